@@ -1,0 +1,388 @@
+//! `grasp inspect`: validate a part, print its key numbers, and draw it with its tolerance,
+//! 100 perturbations and the candidate approach lines (the paper's Fig. 1).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+use grasp_core::LENGTH_TOLERANCE_FRACTION;
+use grasp_core::candidates::{CandidateSet, generate_candidates};
+use grasp_core::contact::{ContactKind, Jaw, first_contact};
+use grasp_core::geometry::Point;
+use grasp_core::part::Part;
+use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
+use serde::Serialize;
+
+use crate::args::{ModelArgs, PartArg};
+use crate::output::{ensure_dir, safe_folder_name, write_atomically};
+use crate::svg::{Style, Svg};
+use crate::{CliError, load_part};
+
+/// Perturbations drawn for the picture and the contact statistics.
+const PICTURE_PERTURBATIONS: u64 = 100;
+
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    #[command(flatten)]
+    pub part: PartArg,
+
+    #[command(flatten)]
+    pub model: ModelArgs,
+
+    /// Output folder for part.svg (default: grasp-out/<part name>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Print the summary as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// First-contact kinds counted over (perturbation, grasp) pairs.
+#[derive(Debug, Default, Clone, Copy, Serialize, PartialEq, Eq)]
+pub struct ContactCounts {
+    pub corner_on_edge: u64,
+    pub face_on_vertex: u64,
+    pub line: u64,
+    pub multi_point: u64,
+    pub corner_on_vertex: u64,
+    pub none: u64,
+}
+
+impl ContactCounts {
+    fn add(&mut self, kind: Option<ContactKind>) {
+        let slot = match kind {
+            Some(ContactKind::CornerOnEdge { .. }) => &mut self.corner_on_edge,
+            Some(ContactKind::FaceOnVertex { .. }) => &mut self.face_on_vertex,
+            Some(ContactKind::Line { .. }) => &mut self.line,
+            Some(ContactKind::MultiPoint) => &mut self.multi_point,
+            Some(ContactKind::CornerOnVertex { .. }) => &mut self.corner_on_vertex,
+            None => &mut self.none,
+        };
+        *slot += 1;
+    }
+
+    fn total(&self) -> u64 {
+        self.corner_on_edge
+            + self.face_on_vertex
+            + self.line
+            + self.multi_point
+            + self.corner_on_vertex
+            + self.none
+    }
+}
+
+/// Where the jaw of each candidate first touches the nominal part.
+#[derive(Debug, Default, Clone, Copy, Serialize)]
+pub struct NominalContacts {
+    /// At the grasp's own contact point p.
+    pub at_contact_point: usize,
+    /// Elsewhere first: a feature in the band protrudes (the paper's Fig. 2, C and D).
+    pub elsewhere: usize,
+    /// Not at all.
+    pub miss: usize,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PerturbationSummary {
+    pub drawn: u64,
+    pub valid: u64,
+    pub redraws: u64,
+}
+
+/// Everything `grasp inspect` reports.
+#[derive(Debug, Serialize)]
+pub struct InspectSummary {
+    pub name: String,
+    pub units: String,
+    pub vertices: usize,
+    pub input_vertices: usize,
+    pub merged_collinear: usize,
+    pub clockwise_input: bool,
+    pub area: f64,
+    pub centroid: [f64; 2],
+    pub com: [f64; 2],
+    pub com_given: bool,
+    pub r_max: f64,
+    pub d_max: f64,
+    pub filter_distance: f64,
+    pub filtered_edges: usize,
+    pub rho: f64,
+    pub contact_points: usize,
+    pub angles_deg: Vec<f64>,
+    pub candidates: usize,
+    pub jaw_width: f64,
+    pub mu: f64,
+    pub vertex_sigma: f64,
+    pub com_sigma: f64,
+    pub seed: u64,
+    pub perturbations: PerturbationSummary,
+    pub first_contacts: ContactCounts,
+    pub nominal_contacts: NominalContacts,
+    pub svg: PathBuf,
+}
+
+pub fn run(args: InspectArgs) -> Result<(), CliError> {
+    let part = load_part(&args.part.part)?;
+    let part = part
+        .clone()
+        .with_tolerance(args.model.tolerance(part.tolerance()))
+        .map_err(|e| CliError::Input(e.into()))?;
+    let candidate_config = args.model.candidate_config();
+    let gripper = args.model.gripper();
+    gripper.validate().map_err(|e| CliError::Input(e.into()))?;
+    let candidates =
+        generate_candidates(&part, &candidate_config).map_err(|e| CliError::Input(e.into()))?;
+    let jaw_width = gripper.jaw_width.resolve(part.d_max());
+    let tolerance = LENGTH_TOLERANCE_FRACTION * part.r_max();
+    let sampler = PerturbationSampler::new(&part, args.model.seed, SamplerConfig::default());
+
+    let mut perturbations = Vec::with_capacity(PICTURE_PERTURBATIONS as usize);
+    let mut first_contacts = ContactCounts::default();
+    let mut redraws = 0u64;
+    for k in 0..PICTURE_PERTURBATIONS {
+        let mut perturbed = PerturbedPart::default();
+        let draw = sampler.draw_into(k, &mut perturbed);
+        redraws += u64::from(draw.redraws());
+        if draw.is_valid() {
+            for grasp in &candidates.grasps {
+                let contact = first_contact(
+                    &perturbed.vertices,
+                    &Jaw::new(grasp, jaw_width),
+                    tolerance,
+                );
+                first_contacts.add(contact.map(|c| c.kind));
+            }
+            perturbations.push(perturbed);
+        }
+    }
+    let nominal_contacts = nominal_contacts(&part, &candidates, jaw_width, tolerance);
+
+    let out_dir = args.out.unwrap_or_else(|| {
+        Path::new("grasp-out").join(safe_folder_name(part.name()))
+    });
+    let svg_path = out_dir.join("part.svg");
+    let svg = draw_part(&part, &candidates, &perturbations, jaw_width);
+    ensure_dir(&out_dir).map_err(CliError::Runtime)?;
+    write_atomically(&svg_path, svg.as_bytes()).map_err(CliError::Runtime)?;
+
+    let sigmas = part.tolerance().resolve(part.r_max());
+    let summary = InspectSummary {
+        name: part.name().to_owned(),
+        units: part.units().to_owned(),
+        vertices: part.vertices().len(),
+        input_vertices: part.input_vertex_count(),
+        merged_collinear: part.merged_vertices(),
+        clockwise_input: part.was_clockwise(),
+        area: part.area(),
+        centroid: [part.centroid().x, part.centroid().y],
+        com: [part.com().x, part.com().y],
+        com_given: part.com_given(),
+        r_max: part.r_max(),
+        d_max: part.d_max(),
+        filter_distance: candidate_config.filter_distance,
+        filtered_edges: candidates.filtered.len(),
+        rho: candidate_config.density,
+        contact_points: candidates.contact_points,
+        angles_deg: candidate_config.angles_deg.clone(),
+        candidates: candidates.grasps.len(),
+        jaw_width,
+        mu: gripper.friction,
+        vertex_sigma: sigmas.vertex,
+        com_sigma: sigmas.com,
+        seed: args.model.seed,
+        perturbations: PerturbationSummary {
+            drawn: PICTURE_PERTURBATIONS,
+            valid: perturbations.len() as u64,
+            redraws,
+        },
+        first_contacts,
+        nominal_contacts,
+        svg: svg_path,
+    };
+    if args.json {
+        let text = serde_json::to_string_pretty(&summary)
+            .context("cannot format the summary")
+            .map_err(CliError::Runtime)?;
+        println!("{text}");
+    } else {
+        print_summary(&summary);
+    }
+    Ok(())
+}
+
+fn nominal_contacts(
+    part: &Part,
+    candidates: &CandidateSet,
+    jaw_width: f64,
+    tolerance: f64,
+) -> NominalContacts {
+    let mut counts = NominalContacts::default();
+    for grasp in &candidates.grasps {
+        match first_contact(part.vertices(), &Jaw::new(grasp, jaw_width), tolerance) {
+            None => counts.miss += 1,
+            Some(c) if c.travel.abs() <= tolerance && c.span.0 <= tolerance => {
+                counts.at_contact_point += 1
+            }
+            Some(_) => counts.elsewhere += 1,
+        }
+    }
+    counts
+}
+
+fn percent(part: u64, whole: u64) -> String {
+    if whole == 0 {
+        "-".to_owned()
+    } else {
+        format!("{:.1}%", 100.0 * part as f64 / whole as f64)
+    }
+}
+
+fn print_summary(s: &InspectSummary) {
+    let u = &s.units;
+    println!("part            {} ({u})", s.name);
+    println!(
+        "vertices        {} (file: {}, {} collinear merged{})",
+        s.vertices,
+        s.input_vertices,
+        s.merged_collinear,
+        if s.clockwise_input {
+            ", clockwise order reversed"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "area            {:.4} {u}^2, centroid ({:.4}, {:.4})",
+        s.area, s.centroid[0], s.centroid[1]
+    );
+    println!(
+        "COM             ({:.4}, {:.4}){}",
+        s.com[0],
+        s.com[1],
+        if s.com_given {
+            ""
+        } else {
+            " (area centroid)"
+        }
+    );
+    println!("R_max           {:.4} {u}", s.r_max);
+    println!("D_max           {:.4} {u}", s.d_max);
+    println!(
+        "filtered S_C    {} edges (d_C = {} R_max)",
+        s.filtered_edges, s.filter_distance
+    );
+    println!(
+        "candidates      {} grasps = {} contact points x {} angles (rho = {}, angles {:?} deg)",
+        s.candidates,
+        s.contact_points,
+        s.angles_deg.len(),
+        s.rho,
+        s.angles_deg
+    );
+    println!(
+        "jaw             width {:.4} {u} ({:.3} D_max), mu = {}",
+        s.jaw_width,
+        s.jaw_width / s.d_max,
+        s.mu
+    );
+    println!(
+        "tolerance       sigma_v = {:.4} {u} ({:.4} R_max), sigma_c = {:.4} {u} ({:.4} R_max)",
+        s.vertex_sigma,
+        s.vertex_sigma / s.r_max,
+        s.com_sigma,
+        s.com_sigma / s.r_max
+    );
+    println!(
+        "perturbations   {} drawn with seed {}: {} valid, {} redraws",
+        s.perturbations.drawn, s.seed, s.perturbations.valid, s.perturbations.redraws
+    );
+    let c = &s.first_contacts;
+    let t = c.total();
+    println!(
+        "first contacts  corner-on-edge {}, face-on-vertex {}, line {}, multi-point {}, corner-on-vertex {}, none {} (of {t} grasp x perturbation pairs)",
+        percent(c.corner_on_edge, t),
+        percent(c.face_on_vertex, t),
+        percent(c.line, t),
+        percent(c.multi_point, t),
+        percent(c.corner_on_vertex, t),
+        percent(c.none, t)
+    );
+    let n = &s.nominal_contacts;
+    println!(
+        "nominal part    {} grasps touch at their contact point, {} touch another feature first, {} miss",
+        n.at_contact_point, n.elsewhere, n.miss
+    );
+    println!("wrote           {}", s.svg.display());
+}
+
+/// The paper's Fig. 1: perturbations in grey under the nominal part, one-sigma circles on the
+/// vertices and the COM, and each candidate's approach line.
+fn draw_part(
+    part: &Part,
+    candidates: &CandidateSet,
+    perturbations: &[PerturbedPart],
+    jaw_width: f64,
+) -> String {
+    let r = part.r_max();
+    let sigmas = part.tolerance().resolve(r);
+    let approach_length = 0.35 * r;
+    let (mut min, mut max) = (part.vertices()[0], part.vertices()[0]);
+    for v in part.vertices() {
+        min = Point::new(min.x.min(v.x), min.y.min(v.y));
+        max = Point::new(max.x.max(v.x), max.y.max(v.y));
+    }
+    let margin = approach_length + 3.0 * sigmas.vertex.max(sigmas.com) + 0.1 * r;
+    let mut svg = Svg::new(min, max, margin);
+    let line = 0.004 * r;
+    svg.comment(&format!(
+        "{}: {} perturbations, {} candidate grasps, jaw width {jaw_width:.4}",
+        part.name(),
+        perturbations.len(),
+        candidates.grasps.len()
+    ));
+    for p in perturbations {
+        svg.polygon(
+            &p.vertices,
+            Style::stroke("#808080", line).with_opacity(0.35),
+        );
+    }
+    svg.polygon(
+        part.vertices(),
+        Style::stroke("#1f3b73", 2.5 * line)
+            .with_fill("#9ec5ff")
+            .with_opacity(0.85),
+    );
+    if candidates.filtered.len() < part.vertices().len() {
+        let mut filtered: Vec<Point> = candidates
+            .filtered
+            .iter()
+            .map(|&i| part.vertices()[i])
+            .collect();
+        filtered.push(filtered[0]);
+        svg.polyline(&filtered, Style::stroke("#7a4fb0", 1.5 * line));
+    }
+    for v in part.vertices() {
+        svg.circle(*v, sigmas.vertex, Style::stroke("#e07b00", 1.5 * line));
+    }
+    for g in &candidates.grasps {
+        let start = g.contact - g.approach * approach_length;
+        svg.line(start, g.contact, Style::stroke("#0a8a5a", 1.2 * line));
+        svg.circle(g.contact, 2.0 * line, Style::filled("#0a8a5a"));
+    }
+    svg.circle(part.com(), sigmas.com, Style::stroke("#c00000", 2.0 * line));
+    svg.circle(part.com(), 6.0 * line, Style::filled("#c00000"));
+    let label = 0.06 * r;
+    svg.text(
+        Point::new(min.x - margin + label, max.y + margin - 1.5 * label),
+        label,
+        "#000000",
+        &format!(
+            "{}: {} perturbations (grey), 1-sigma circles, {} approach lines",
+            part.name(),
+            perturbations.len(),
+            candidates.grasps.len()
+        ),
+    );
+    svg.finish(900.0)
+}

@@ -1,0 +1,73 @@
+//! `grasp`: the user-facing command line.
+//!
+//! Exit status: 0 on success, 2 for bad input (an invalid part, an out-of-range parameter, an
+//! unreadable input file, a usage error), 1 when something else fails (for example the output
+//! folder cannot be written).
+
+mod args;
+mod inspect;
+mod output;
+mod svg;
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use grasp_core::part::Part;
+
+/// Grasp analysis and planning for toleranced parts with parallel-jaw grippers.
+#[derive(Debug, Parser)]
+#[command(name = "grasp", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Validate a part, print its key numbers and draw it with its tolerance and candidates.
+    Inspect(inspect::InspectArgs),
+}
+
+/// An error and the exit status it deserves.
+#[derive(Debug)]
+pub enum CliError {
+    /// The user's input is wrong: exit status 2.
+    Input(anyhow::Error),
+    /// Something else failed: exit status 1.
+    Runtime(anyhow::Error),
+}
+
+/// Read and validate a part file; every failure is the user's input.
+pub fn load_part(path: &Path) -> Result<Part, CliError> {
+    let text = output::read_bounded_text(path, output::MAX_PART_FILE_BYTES)
+        .map_err(CliError::Input)?;
+    Part::from_json_str(&text).map_err(|e| {
+        CliError::Input(anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())))
+    })
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect(args) => inspect::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError::Input(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+        Err(CliError::Runtime(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,426 @@
+//! f_C: where the first jaw actually touches a (perturbed) part.
+//!
+//! The jaw is a flat face of width `w`, perpendicular to the approach direction `d`, whose near
+//! corner runs along the approach line through the grasp's contact point `p`. Coming from
+//! infinity along `d`, it sweeps the band `{x : 0 <= (x - p).tau <= w}`; the first contact is the
+//! part point in the band with the smallest travel `(x - p).d` (model notes, "f_C").
+//!
+//! Jaw coordinates: `u = (x - p).tau` across the face (0 at the near corner, `w` at the far
+//! corner), `s = (x - p).d` along the approach. Points within `length_tolerance` of the smallest
+//! travel all touch at once; that is how line and multi-point contacts are recognised, and how a
+//! vertex within the tolerance of a band boundary is told apart from one strictly inside.
+//!
+//! ```
+//! use grasp_core::candidates::{Grasp, JawSide};
+//! use grasp_core::contact::{ContactKind, Jaw, first_contact};
+//! use grasp_core::geometry::{Point, Vector};
+//! let square = [Point::new(0.0, 0.0), Point::new(10.0, 0.0), Point::new(10.0, 10.0), Point::new(0.0, 10.0)];
+//! // Push the bottom edge upward with the jaw extending to -x from p = (5, 0): a line contact.
+//! let grasp = Grasp { id: 0, contact: Point::new(5.0, 0.0), approach: Vector::new(0.0, 1.0),
+//!                     jaw_side: JawSide::Left, phi: 0.0, edge: 0, filtered_edge: 0 };
+//! let contact = first_contact(&square, &Jaw::new(&grasp, 3.0), 1e-9).unwrap();
+//! assert_eq!(contact.kind, ContactKind::Line { edge: 0 });
+//! assert_eq!((contact.span.0, contact.span.1), (0.0, 3.0));
+//! ```
+
+use crate::candidates::Grasp;
+use crate::geometry::{Point, Vector};
+
+/// Which corner of the jaw face touches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum JawCorner {
+    /// The corner on the approach line (`u = 0`).
+    Near,
+    /// The corner a jaw width away (`u = w`).
+    Far,
+}
+
+/// The kind of first contact.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ContactKind {
+    /// A jaw corner touches the interior of an edge (contact normal: the edge's inward normal).
+    CornerOnEdge { edge: usize, corner: JawCorner },
+    /// A part vertex strictly inside the band touches the face (contact normal: `d`).
+    FaceOnVertex { vertex: usize },
+    /// An edge parallel to the face touches along a segment (contact angle 0).
+    Line { edge: usize },
+    /// Several separate points touch at once (for example two collinear edges, or two vertices
+    /// at equal height); `Contact::span` covers them.
+    MultiPoint,
+    /// A jaw corner meets a vertex: the contact normal is undefined, the analysis fails it.
+    CornerOnVertex { vertex: usize, corner: JawCorner },
+}
+
+/// The first contact of a jaw with a part.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    pub kind: ContactKind,
+    /// The touching point with the smallest `u` (for single-point contacts, the contact point).
+    pub point: Point,
+    /// Travel `s` of the face from the approach line's reference point `p` when it touches.
+    pub travel: f64,
+    /// Smallest and largest `u` of the touching points, in `[0, w]`.
+    pub span: (f64, f64),
+    /// Contact angle between the face and the touched edge, radians in `[0, pi/2]`, for
+    /// corner-on-edge and line contacts; `None` for vertex and multi-point contacts.
+    pub theta: Option<f64>,
+}
+
+/// The first jaw of a grasp, as a face in the world (part) frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jaw {
+    /// The near corner's reference point on the approach line (the grasp's `p`).
+    pub origin: Point,
+    /// Unit approach direction `d`.
+    pub approach: Vector,
+    /// Unit vector `tau` from the near corner toward the far corner.
+    pub across: Vector,
+    /// Face width `w`.
+    pub width: f64,
+}
+
+impl Jaw {
+    pub fn new(grasp: &Grasp, width: f64) -> Jaw {
+        Jaw {
+            origin: grasp.contact,
+            approach: grasp.approach,
+            across: grasp.jaw_direction(),
+            width,
+        }
+    }
+
+    /// Jaw coordinates `(u, s)` of a point.
+    #[inline]
+    pub fn coordinates(&self, x: Point) -> (f64, f64) {
+        let r = x - self.origin;
+        (r.dot(&self.across), r.dot(&self.approach))
+    }
+
+    /// The world point at jaw coordinates `(u, s)`.
+    #[inline]
+    pub fn point_at(&self, u: f64, s: f64) -> Point {
+        self.origin + self.across * u + self.approach * s
+    }
+}
+
+/// What one end of an edge's in-band part is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum EndFeature {
+    Vertex(usize),
+    /// The edge crosses a band boundary here: a jaw corner lies on the edge's interior.
+    Boundary(JawCorner),
+}
+
+/// The in-band part of edge `a -> b` as its two ends `(u, s, feature)`, or `None` when the edge
+/// lies outside the band.
+#[inline]
+fn clip_edge(
+    (ua, sa): (f64, f64),
+    (ub, sb): (f64, f64),
+    a: usize,
+    b: usize,
+    width: f64,
+) -> Option<[(f64, f64, EndFeature); 2]> {
+    if (ua < 0.0 && ub < 0.0) || (ua > width && ub > width) {
+        return None;
+    }
+    let du = ub - ua;
+    let end = |t: f64, u_boundary: f64, corner: JawCorner| {
+        (u_boundary, sa + (sb - sa) * t, EndFeature::Boundary(corner))
+    };
+    let start = if ua < 0.0 {
+        end(-ua / du, 0.0, JawCorner::Near)
+    } else if ua > width {
+        end((width - ua) / du, width, JawCorner::Far)
+    } else {
+        (ua, sa, EndFeature::Vertex(a))
+    };
+    let finish = if ub < 0.0 {
+        end(-ua / du, 0.0, JawCorner::Near)
+    } else if ub > width {
+        end((width - ua) / du, width, JawCorner::Far)
+    } else {
+        (ub, sb, EndFeature::Vertex(b))
+    };
+    Some([start, finish])
+}
+
+/// f_C: the first contact of `jaw` with the polygon `vertices` (counter-clockwise, edge `i` from
+/// vertex `i` to `i + 1`), or `None` when the band misses the part.
+pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Option<Contact> {
+    let n = vertices.len();
+    if n < 3 {
+        return None;
+    }
+    let w = jaw.width;
+    let coords = |i: usize| jaw.coordinates(vertices[i]);
+
+    // Pass 1: the smallest travel over every edge's in-band part (s is linear along an edge, so
+    // its minimum is at an end of the clipped segment).
+    let mut travel = f64::INFINITY;
+    let mut prev = coords(n - 1);
+    for i in 0..n {
+        let here = coords(i);
+        if let Some(ends) = clip_edge(prev, here, (i + n - 1) % n, i, w) {
+            travel = travel.min(ends[0].1).min(ends[1].1);
+        }
+        prev = here;
+    }
+    if !travel.is_finite() {
+        return None;
+    }
+
+    // Pass 2: the extent of everything touching within the tolerance, the touching point nearest
+    // the near corner, and the first edge that touches along its whole in-band part.
+    let touches = |s: f64| s <= travel + length_tolerance;
+    let mut u_lo = f64::INFINITY;
+    let mut u_hi = f64::NEG_INFINITY;
+    let mut line_edge = None;
+    let mut lowest: Option<(f64, EndFeature, usize)> = None;
+    let mut prev = coords(n - 1);
+    for i in 0..n {
+        let here = coords(i);
+        let edge = (i + n - 1) % n;
+        if let Some([first, second]) = clip_edge(prev, here, edge, i, w) {
+            if touches(first.1)
+                && touches(second.1)
+                && (second.0 - first.0).abs() > length_tolerance
+            {
+                line_edge.get_or_insert(edge);
+            }
+            for (u, s, feature) in [first, second] {
+                if touches(s) {
+                    u_lo = u_lo.min(u);
+                    u_hi = u_hi.max(u);
+                    if lowest.is_none_or(|(lu, _, _)| u < lu) {
+                        lowest = Some((u, feature, edge));
+                    }
+                }
+            }
+        }
+        prev = here;
+    }
+    let (u_first, feature, edge) = lowest?;
+    let point = jaw.point_at(u_first, travel);
+    let span = (u_lo.max(0.0), u_hi.min(w));
+    let edge_angle = |e: usize| {
+        let dir = vertices[(e + 1) % n] - vertices[e];
+        dir.dot(&jaw.approach).abs().atan2(dir.dot(&jaw.across).abs())
+    };
+    let corner_at = |u: f64| {
+        if u <= length_tolerance {
+            JawCorner::Near
+        } else {
+            JawCorner::Far
+        }
+    };
+    let (kind, theta) = if let Some(edge) = line_edge {
+        if in_band_part_covers(vertices, jaw, edge, u_lo, u_hi, length_tolerance) {
+            (ContactKind::Line { edge }, Some(edge_angle(edge)))
+        } else {
+            (ContactKind::MultiPoint, None)
+        }
+    } else if u_hi - u_lo > length_tolerance {
+        (ContactKind::MultiPoint, None)
+    } else {
+        match feature {
+            EndFeature::Vertex(vertex) if u_first > length_tolerance && u_first < w - length_tolerance => {
+                (ContactKind::FaceOnVertex { vertex }, None)
+            }
+            EndFeature::Vertex(vertex) => (
+                ContactKind::CornerOnVertex {
+                    vertex,
+                    corner: corner_at(u_first),
+                },
+                None,
+            ),
+            EndFeature::Boundary(corner) => {
+                // A corner within the tolerance of an edge's end is a corner on that vertex:
+                // its contact normal is undecided.
+                let ends = [edge, (edge + 1) % n];
+                match ends
+                    .into_iter()
+                    .find(|&v| (vertices[v] - point).norm() <= length_tolerance)
+                {
+                    Some(vertex) => (ContactKind::CornerOnVertex { vertex, corner }, None),
+                    None => (
+                        ContactKind::CornerOnEdge { edge, corner },
+                        Some(edge_angle(edge)),
+                    ),
+                }
+            }
+        }
+    };
+    Some(Contact {
+        kind,
+        point,
+        travel,
+        span,
+        theta,
+    })
+}
+
+/// Whether all touching points lie on edge `edge`'s in-band segment (a pure line contact) rather
+/// than on it and on some separate feature at the same height.
+fn in_band_part_covers(
+    vertices: &[Point],
+    jaw: &Jaw,
+    edge: usize,
+    u_lo: f64,
+    u_hi: f64,
+    length_tolerance: f64,
+) -> bool {
+    let n = vertices.len();
+    let (ua, _) = jaw.coordinates(vertices[edge]);
+    let (ub, _) = jaw.coordinates(vertices[(edge + 1) % n]);
+    let lo = ua.min(ub).max(0.0);
+    let hi = ua.max(ub).min(jaw.width);
+    u_lo >= lo - length_tolerance && u_hi <= hi + length_tolerance
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::candidates::JawSide;
+    use crate::geometry::rotate;
+
+    fn pts(coords: &[(f64, f64)]) -> Vec<Point> {
+        coords.iter().map(|&(x, y)| Point::new(x, y)).collect()
+    }
+
+    fn grasp(p: (f64, f64), d: Vector, side: JawSide) -> Grasp {
+        Grasp {
+            id: 0,
+            contact: Point::new(p.0, p.1),
+            approach: d.normalize(),
+            jaw_side: side,
+            phi: 0.0,
+            edge: 0,
+            filtered_edge: 0,
+        }
+    }
+
+    fn rectangle() -> Vec<Point> {
+        pts(&[(0.0, 0.0), (40.0, 0.0), (40.0, 20.0), (0.0, 20.0)])
+    }
+
+    #[test]
+    fn rectangle_bottom_edge_at_any_angle() {
+        // Approach the bottom edge at (20, 0) tilted by phi; the jaw extends to the side where the
+        // edge recedes, so the near corner touches the edge at p itself, with theta = |phi|.
+        let r = rectangle();
+        for deg in [-60.0f64, -30.0, -15.0, -1.0, 1.0, 15.0, 30.0, 60.0] {
+            let phi = deg.to_radians();
+            let d = rotate(Vector::new(0.0, 1.0), -phi);
+            let side = JawSide::for_approach_angle(phi);
+            let g = grasp((20.0, 0.0), d, side);
+            let c = first_contact(&r, &Jaw::new(&g, 5.0), 1e-9).expect("touches");
+            assert_eq!(
+                c.kind,
+                ContactKind::CornerOnEdge {
+                    edge: 0,
+                    corner: JawCorner::Near
+                },
+                "{deg}"
+            );
+            assert!((c.point - Point::new(20.0, 0.0)).norm() < 1e-9);
+            assert!(c.travel.abs() < 1e-9);
+            assert!((c.theta.expect("edge contact") - phi.abs()).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn wrong_side_jaw_touches_with_its_far_corner() {
+        // phi = +15 deg but the jaw extends to the left: the far corner hits the edge first.
+        let r = rectangle();
+        let phi = 15f64.to_radians();
+        let d = rotate(Vector::new(0.0, 1.0), -phi);
+        let g = grasp((20.0, 0.0), d, JawSide::Left);
+        let c = first_contact(&r, &Jaw::new(&g, 5.0), 1e-9).expect("touches");
+        assert_eq!(
+            c.kind,
+            ContactKind::CornerOnEdge {
+                edge: 0,
+                corner: JawCorner::Far
+            }
+        );
+        assert!(c.travel < 0.0);
+        assert!(c.point.y.abs() < 1e-9 && c.point.x < 20.0);
+    }
+
+    #[test]
+    fn square_push_is_a_line_contact_clipped_by_the_edge_end() {
+        let r = rectangle();
+        // From p = (3, 0) the left-extending jaw of width 5 overhangs the corner at x = 0.
+        let g = grasp((3.0, 0.0), Vector::new(0.0, 1.0), JawSide::Left);
+        let c = first_contact(&r, &Jaw::new(&g, 5.0), 1e-9).expect("touches");
+        assert_eq!(c.kind, ContactKind::Line { edge: 0 });
+        assert_eq!(c.span, (0.0, 3.0));
+        assert_eq!(c.theta, Some(0.0));
+    }
+
+    #[test]
+    fn protruding_feature_is_hit_first() {
+        // A rectangle with a tab sticking down at x in [10, 14]; a jaw at p = (16, 0) extending
+        // left with width 8 meets the tab's bottom edge before the main edge.
+        let part = pts(&[
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (10.0, -3.0),
+            (14.0, -3.0),
+            (14.0, 0.0),
+            (40.0, 0.0),
+            (40.0, 20.0),
+            (0.0, 20.0),
+        ]);
+        let g = grasp((16.0, 0.0), Vector::new(0.0, 1.0), JawSide::Left);
+        let c = first_contact(&part, &Jaw::new(&g, 8.0), 1e-9).expect("touches");
+        assert_eq!(c.kind, ContactKind::Line { edge: 2 });
+        assert!((c.travel + 3.0).abs() < 1e-12);
+        assert!((c.span.0 - 2.0).abs() < 1e-12 && (c.span.1 - 6.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn face_on_vertex() {
+        // A diamond pushed upward from below: its bottom vertex is inside the band.
+        let diamond = pts(&[(0.0, -10.0), (10.0, 0.0), (0.0, 10.0), (-10.0, 0.0)]);
+        let g = grasp((2.0, -20.0), Vector::new(0.0, 1.0), JawSide::Left);
+        let c = first_contact(&diamond, &Jaw::new(&g, 5.0), 1e-9).expect("touches");
+        assert_eq!(c.kind, ContactKind::FaceOnVertex { vertex: 0 });
+        assert!((c.point - Point::new(0.0, -10.0)).norm() < 1e-12);
+        assert!((c.travel - 10.0).abs() < 1e-12);
+        assert_eq!(c.theta, None);
+        // Move the band so the vertex sits on its boundary: a corner meets the vertex.
+        let g = grasp((0.0, -20.0), Vector::new(0.0, 1.0), JawSide::Left);
+        let c = first_contact(&diamond, &Jaw::new(&g, 5.0), 1e-9).expect("touches");
+        assert_eq!(
+            c.kind,
+            ContactKind::CornerOnVertex {
+                vertex: 0,
+                corner: JawCorner::Near
+            }
+        );
+    }
+
+    #[test]
+    fn two_separate_points_and_no_contact() {
+        // A U-channel pushed on its two arm tips: two collinear edges touch at once.
+        let u = pts(&[
+            (0.0, 0.0),
+            (30.0, 0.0),
+            (30.0, 20.0),
+            (24.0, 20.0),
+            (24.0, 6.0),
+            (6.0, 6.0),
+            (6.0, 20.0),
+            (0.0, 20.0),
+        ]);
+        let g = grasp((28.0, 30.0), Vector::new(0.0, -1.0), JawSide::Right);
+        let c = first_contact(&u, &Jaw::new(&g, 26.0), 1e-9).expect("touches");
+        assert_eq!(c.kind, ContactKind::MultiPoint);
+        assert!((c.span.0 - 0.0).abs() < 1e-12 && (c.span.1 - 26.0).abs() < 1e-12);
+        // A band entirely beside the part.
+        let g = grasp((50.0, -10.0), Vector::new(0.0, 1.0), JawSide::Right);
+        assert_eq!(first_contact(&u, &Jaw::new(&g, 5.0), 1e-9), None);
+    }
+}

@@ -1,0 +1,311 @@
+//! Plane geometry shared by every algorithm: points, exact orientation, polygon area and
+//! centroid, and the simple-polygon test used both to validate parts and to accept perturbations.
+//!
+//! Orientation signs come from [`robust::orient2d`] (Shewchuk's adaptive exact predicate), so the
+//! simple-polygon test never misjudges a near-degenerate perturbation because of rounding.
+//!
+//! ```
+//! use grasp_core::geometry::{Point, first_self_intersection, signed_area};
+//! let square = [Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 1.0), Point::new(0.0, 1.0)];
+//! assert_eq!(signed_area(&square), 1.0);
+//! assert_eq!(first_self_intersection(&square), None);
+//! let bow_tie = [Point::new(0.0, 0.0), Point::new(1.0, 1.0), Point::new(1.0, 0.0), Point::new(0.0, 1.0)];
+//! assert_eq!(first_self_intersection(&bow_tie), Some((0, 2)));
+//! ```
+
+/// A point in the part's plane (part units).
+pub type Point = nalgebra::Point2<f64>;
+/// A displacement or direction in the part's plane.
+pub type Vector = nalgebra::Vector2<f64>;
+
+/// Above this many edges the simple-polygon test sweeps edges sorted by x instead of trying all
+/// pairs; below it the all-pairs loop with a bounding-box reject is faster (no sort, no allocation).
+const BRUTE_FORCE_EDGE_LIMIT: usize = 64;
+
+/// z-component of the cross product `a x b`.
+#[inline]
+pub fn cross(a: Vector, b: Vector) -> f64 {
+    a.x * b.y - a.y * b.x
+}
+
+/// `v` rotated a quarter turn counter-clockwise.
+#[inline]
+pub fn perp_ccw(v: Vector) -> Vector {
+    Vector::new(-v.y, v.x)
+}
+
+/// `v` rotated a quarter turn clockwise.
+#[inline]
+pub fn perp_cw(v: Vector) -> Vector {
+    Vector::new(v.y, -v.x)
+}
+
+/// `v` rotated by `angle` radians counter-clockwise.
+#[inline]
+pub fn rotate(v: Vector, angle: f64) -> Vector {
+    let (s, c) = angle.sin_cos();
+    Vector::new(c * v.x - s * v.y, s * v.x + c * v.y)
+}
+
+/// Exact orientation of `c` relative to the directed line `a -> b`: positive when `c` lies to
+/// the left (counter-clockwise turn), negative to the right, exactly zero when collinear.
+#[inline]
+pub fn orient(a: Point, b: Point, c: Point) -> f64 {
+    robust::orient2d(
+        robust::Coord { x: a.x, y: a.y },
+        robust::Coord { x: b.x, y: b.y },
+        robust::Coord { x: c.x, y: c.y },
+    )
+}
+
+/// Twice the signed area would overflow less, but the area itself is what users read; positive
+/// for counter-clockwise vertex order.
+pub fn signed_area(vertices: &[Point]) -> f64 {
+    let n = vertices.len();
+    if n < 3 {
+        return 0.0;
+    }
+    // Shoelace about the first vertex keeps the terms small for parts far from the origin.
+    let origin = vertices[0];
+    let mut twice_area = 0.0;
+    for i in 1..n - 1 {
+        twice_area += cross(vertices[i] - origin, vertices[i + 1] - origin);
+    }
+    0.5 * twice_area
+}
+
+/// Area centroid of a simple polygon with nonzero area.
+pub fn area_centroid(vertices: &[Point]) -> Point {
+    let origin = vertices[0];
+    let mut twice_area = 0.0;
+    let mut weighted = Vector::zeros();
+    for i in 1..vertices.len() - 1 {
+        let a = vertices[i] - origin;
+        let b = vertices[i + 1] - origin;
+        let w = cross(a, b);
+        twice_area += w;
+        weighted += (a + b) * w;
+    }
+    origin + weighted / (3.0 * twice_area)
+}
+
+/// Does `p`, known to be collinear with segment `a b`, lie on that closed segment?
+#[inline]
+fn collinear_point_on_segment(a: Point, b: Point, p: Point) -> bool {
+    p.x >= a.x.min(b.x) && p.x <= a.x.max(b.x) && p.y >= a.y.min(b.y) && p.y <= a.y.max(b.y)
+}
+
+/// Do the closed segments `a b` and `c d` share any point? Exact.
+pub fn segments_intersect(a: Point, b: Point, c: Point, d: Point) -> bool {
+    let o1 = orient(c, d, a);
+    let o2 = orient(c, d, b);
+    let o3 = orient(a, b, c);
+    let o4 = orient(a, b, d);
+    if o1 * o2 < 0.0 && o3 * o4 < 0.0 {
+        return true;
+    }
+    (o1 == 0.0 && collinear_point_on_segment(c, d, a))
+        || (o2 == 0.0 && collinear_point_on_segment(c, d, b))
+        || (o3 == 0.0 && collinear_point_on_segment(a, b, c))
+        || (o4 == 0.0 && collinear_point_on_segment(a, b, d))
+}
+
+/// Edges `i -> i+1` and `i+1 -> i+2` share their middle vertex; they intersect elsewhere only
+/// if the boundary folds straight back on itself (a zero-width spike).
+#[inline]
+fn adjacent_edges_fold_back(a: Point, b: Point, c: Point) -> bool {
+    orient(a, b, c) == 0.0 && (b - a).dot(&(c - b)) < 0.0
+}
+
+#[inline]
+fn boxes_overlap(a: Point, b: Point, c: Point, d: Point) -> bool {
+    a.x.max(b.x) >= c.x.min(d.x)
+        && c.x.max(d.x) >= a.x.min(b.x)
+        && a.y.max(b.y) >= c.y.min(d.y)
+        && c.y.max(d.y) >= a.y.min(b.y)
+}
+
+/// The first pair of edges `(i, j)`, `i < j`, that touch where a simple polygon's edges must not
+/// (any contact between non-adjacent edges, or a fold-back between adjacent ones), or `None` if
+/// the closed polyline `vertices[0] -> ... -> vertices[n-1] -> vertices[0]` is simple.
+///
+/// Edge `i` runs from vertex `i` to vertex `i + 1` (mod n). Repeated consecutive vertices are the
+/// caller's to reject first: a zero-length edge is reported as touching its neighbours' neighbours
+/// only by accident.
+pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
+    let n = vertices.len();
+    if n < 3 {
+        return None;
+    }
+    let edge = |i: usize| (vertices[i], vertices[(i + 1) % n]);
+    for i in 0..n {
+        let (a, b) = edge(i);
+        let c = vertices[(i + 2) % n];
+        if adjacent_edges_fold_back(a, b, c) {
+            let j = (i + 1) % n;
+            return Some((i.min(j), i.max(j)));
+        }
+    }
+    if n <= BRUTE_FORCE_EDGE_LIMIT {
+        for i in 0..n {
+            let (a, b) = edge(i);
+            // Skip j = i + 1 (adjacent), and for i = 0 skip the last edge (adjacent through v0).
+            let last = if i == 0 { n - 1 } else { n };
+            for j in i + 2..last {
+                let (c, d) = edge(j);
+                if boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d) {
+                    return Some((i, j));
+                }
+            }
+        }
+        return None;
+    }
+    sweep_self_intersection(vertices)
+}
+
+/// Sort-and-sweep over x-extents: near-linear on real outlines, where few edges overlap in x.
+/// Returns the lexicographically first intersecting pair, like the brute-force loop.
+fn sweep_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
+    let n = vertices.len();
+    let edge = |i: usize| (vertices[i], vertices[(i + 1) % n]);
+    let mut order: Vec<usize> = (0..n).collect();
+    let x_min = |i: usize| {
+        let (a, b) = edge(i);
+        a.x.min(b.x)
+    };
+    order.sort_by(|&i, &j| x_min(i).total_cmp(&x_min(j)));
+    let mut best: Option<(usize, usize)> = None;
+    for (rank, &i) in order.iter().enumerate() {
+        let (a, b) = edge(i);
+        let x_max = a.x.max(b.x);
+        for &j in &order[rank + 1..] {
+            if x_min(j) > x_max {
+                break;
+            }
+            let (lo, hi) = (i.min(j), i.max(j));
+            let adjacent = hi == lo + 1 || (lo == 0 && hi == n - 1);
+            if adjacent {
+                continue;
+            }
+            let (c, d) = edge(j);
+            if boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d) {
+                best = Some(best.map_or((lo, hi), |current| current.min((lo, hi))));
+            }
+        }
+    }
+    best
+}
+
+/// Distance from `p` to the closed segment `a b`, and the parameter `t in [0, 1]` of the closest
+/// point `a + t (b - a)`.
+pub fn closest_on_segment(p: Point, a: Point, b: Point) -> (f64, f64) {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    ((a + ab * t - p).norm(), t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pts(coords: &[(f64, f64)]) -> Vec<Point> {
+        coords.iter().map(|&(x, y)| Point::new(x, y)).collect()
+    }
+
+    #[test]
+    fn area_and_centroid_of_rectangle() {
+        let r = pts(&[(0.0, 0.0), (4.0, 0.0), (4.0, 2.0), (0.0, 2.0)]);
+        assert_eq!(signed_area(&r), 8.0);
+        let c = area_centroid(&r);
+        assert!((c - Point::new(2.0, 1.0)).norm() < 1e-12);
+        let mut cw = r.clone();
+        cw.reverse();
+        assert_eq!(signed_area(&cw), -8.0);
+    }
+
+    #[test]
+    fn centroid_of_l_shape_lies_outside_the_thin_arms() {
+        let l = pts(&[
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (10.0, 1.0),
+            (1.0, 1.0),
+            (1.0, 10.0),
+            (0.0, 10.0),
+        ]);
+        let c = area_centroid(&l);
+        // Two 10x1 arms overlapping in a unit square: area 19, centroid (x = y) by symmetry.
+        assert!((signed_area(&l) - 19.0).abs() < 1e-12);
+        assert!((c.x - c.y).abs() < 1e-12);
+        let expected = (10.0 * 5.0 + 9.0 * 0.5) / 19.0;
+        assert!((c.x - expected).abs() < 1e-12);
+    }
+
+    #[test]
+    fn detects_crossing_touching_and_fold_back() {
+        let bow_tie = pts(&[(0.0, 0.0), (1.0, 1.0), (1.0, 0.0), (0.0, 1.0)]);
+        assert_eq!(first_self_intersection(&bow_tie), Some((0, 2)));
+        // A vertex touching a non-adjacent edge.
+        let touching = pts(&[(0.0, 0.0), (4.0, 0.0), (4.0, 4.0), (2.0, 0.0), (0.0, 4.0)]);
+        assert!(first_self_intersection(&touching).is_some());
+        // A zero-width spike: edges 1 and 2 overlap.
+        let spike = pts(&[(0.0, 0.0), (2.0, 0.0), (3.0, 0.0), (2.5, 0.0), (2.0, 2.0)]);
+        assert_eq!(first_self_intersection(&spike), Some((1, 2)));
+        let triangle = pts(&[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]);
+        assert_eq!(first_self_intersection(&triangle), None);
+    }
+
+    #[test]
+    fn sweep_agrees_with_brute_force() {
+        // A star with many spikes, valid, then with one vertex pulled across.
+        let n = 200;
+        let mut star: Vec<Point> = (0..n)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / n as f64;
+                let r = if k % 2 == 0 { 10.0 } else { 6.0 };
+                Point::new(r * a.cos(), r * a.sin())
+            })
+            .collect();
+        assert_eq!(first_self_intersection(&star), None);
+        star[50] = Point::new(-9.0, 0.5);
+        let swept = sweep_self_intersection(&star);
+        assert!(swept.is_some());
+        // Brute force over the same edges gives the same first pair.
+        let mut brute = None;
+        'outer: for i in 0..n {
+            for j in i + 2..n {
+                if i == 0 && j == n - 1 {
+                    continue;
+                }
+                let (a, b) = (star[i], star[(i + 1) % n]);
+                let (c, d) = (star[j], star[(j + 1) % n]);
+                if segments_intersect(a, b, c, d) {
+                    brute = Some((i, j));
+                    break 'outer;
+                }
+            }
+        }
+        assert_eq!(swept, brute);
+    }
+
+    #[test]
+    fn closest_point_parameter() {
+        let (d, t) = closest_on_segment(
+            Point::new(1.0, 1.0),
+            Point::new(0.0, 0.0),
+            Point::new(2.0, 0.0),
+        );
+        assert_eq!((d, t), (1.0, 0.5));
+        let (d, t) = closest_on_segment(
+            Point::new(-1.0, 0.0),
+            Point::new(0.0, 0.0),
+            Point::new(2.0, 0.0),
+        );
+        assert_eq!((d, t), (1.0, 0.0));
+    }
+}

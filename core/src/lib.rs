@@ -1,0 +1,30 @@
+//! `grasp-core`: the computation behind grasp analysis and planning of toleranced parts.
+//!
+//! Everything here is pure computation on plain data: no networking, no wire format, no global
+//! state. The distributed system and the command line convert to and from these types at their
+//! edges.
+//!
+//! Map of the crate (one algorithm per module):
+//! - [`geometry`]: points, exact orientation, area, the simple-polygon test.
+//! - [`part`]: the part file format, validation and normalisation, scale (R_max, D_max).
+//! - [`tolerance`]: the tolerance model (sigmas absolute or relative to R_max).
+//! - [`sampling`]: perturbation `k` drawn from its own `(seed, k)` stream.
+//! - [`simplify`]: the polygon extension of Ramer-Douglas-Peucker (S_C).
+//! - [`candidates`]: nominal contact points, approach angles, the candidate set G_1.
+//! - [`contact`]: f_C, the first contact of the jaw with a (perturbed) part.
+//! - [`gripper`]: jaw width and friction.
+//! - [`params`]: typed parameter errors.
+
+pub mod candidates;
+pub mod contact;
+pub mod geometry;
+pub mod gripper;
+pub mod params;
+pub mod part;
+pub mod sampling;
+pub mod simplify;
+pub mod tolerance;
+
+/// The numerical length tolerance of the model, as a fraction of R_max (model notes: "about
+/// 1e-9 R_max"): points closer than this are the same point, travels closer than this are equal.
+pub const LENGTH_TOLERANCE_FRACTION: f64 = 1e-9;
