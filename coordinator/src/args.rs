@@ -18,11 +18,21 @@ pub struct PartArg {
 #[derive(Debug, Clone, Args)]
 pub struct ModelArgs {
     /// Filtering distance d_C for the candidate contact points, as a fraction of R_max.
-    #[arg(long = "dc", value_name = "FRACTION", default_value_t = 0.0)]
+    #[arg(
+        long = "dc",
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        default_value_t = 0.0
+    )]
     pub filter_distance: f64,
 
     /// Sample density rho: nominal contact points per mean-length edge of the filtered part.
-    #[arg(long, value_name = "RHO", default_value_t = 1.5)]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "RHO",
+        default_value_t = 1.5
+    )]
     pub rho: f64,
 
     /// Number of approach angles, evenly spaced over +-`--max-angle` degrees inclusive.
@@ -30,39 +40,70 @@ pub struct ModelArgs {
     pub angles: usize,
 
     /// Largest approach angle magnitude in degrees, for `--angles`.
-    #[arg(long, value_name = "DEG", default_value_t = 15.0)]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "DEG",
+        default_value_t = 15.0
+    )]
     pub max_angle: f64,
 
     /// Explicit approach angles in degrees, comma-separated (overrides --angles).
-    #[arg(long, value_name = "DEG,...", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "DEG,...",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub angle_list: Option<Vec<f64>>,
 
     /// Jaw width as a fraction of D_max (the largest vertex-to-vertex distance).
-    #[arg(long, value_name = "FRACTION", default_value_t = 0.25, conflicts_with = "jaw_width_abs")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        default_value_t = 0.25,
+        conflicts_with = "jaw_width_abs"
+    )]
     pub jaw_width: f64,
 
     /// Jaw width in part units (overrides --jaw-width).
-    #[arg(long, value_name = "LENGTH")]
+    #[arg(long, allow_negative_numbers = true, value_name = "LENGTH")]
     pub jaw_width_abs: Option<f64>,
 
     /// Friction coefficient mu between jaws and part.
-    #[arg(long, value_name = "MU", default_value_t = 0.7)]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "MU",
+        default_value_t = 0.7
+    )]
     pub mu: f64,
 
     /// Vertex standard deviation as a fraction of R_max (default: the part file's, else 0.02).
-    #[arg(long, value_name = "FRACTION", conflicts_with = "vertex_sigma_abs")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "vertex_sigma_abs"
+    )]
     pub vertex_sigma: Option<f64>,
 
     /// Vertex standard deviation in part units.
-    #[arg(long, value_name = "LENGTH")]
+    #[arg(long, allow_negative_numbers = true, value_name = "LENGTH")]
     pub vertex_sigma_abs: Option<f64>,
 
     /// COM standard deviation as a fraction of R_max (default: the part file's, else 0.07).
-    #[arg(long, value_name = "FRACTION", conflicts_with = "com_sigma_abs")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "com_sigma_abs"
+    )]
     pub com_sigma: Option<f64>,
 
     /// COM standard deviation in part units.
-    #[arg(long, value_name = "LENGTH")]
+    #[arg(long, allow_negative_numbers = true, value_name = "LENGTH")]
     pub com_sigma_abs: Option<f64>,
 
     /// Job seed: perturbation k is drawn from the stream keyed by (seed, k).

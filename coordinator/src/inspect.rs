@@ -146,11 +146,8 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         redraws += u64::from(draw.redraws());
         if draw.is_valid() {
             for grasp in &candidates.grasps {
-                let contact = first_contact(
-                    &perturbed.vertices,
-                    &Jaw::new(grasp, jaw_width),
-                    tolerance,
-                );
+                let contact =
+                    first_contact(&perturbed.vertices, &Jaw::new(grasp, jaw_width), tolerance);
                 first_contacts.add(contact.map(|c| c.kind));
             }
             perturbations.push(perturbed);
@@ -158,9 +155,9 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
     }
     let nominal_contacts = nominal_contacts(&part, &candidates, jaw_width, tolerance);
 
-    let out_dir = args.out.unwrap_or_else(|| {
-        Path::new("grasp-out").join(safe_folder_name(part.name()))
-    });
+    let out_dir = args
+        .out
+        .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
     let svg_path = out_dir.join("part.svg");
     let svg = draw_part(&part, &candidates, &perturbations, jaw_width);
     ensure_dir(&out_dir).map_err(CliError::Runtime)?;
@@ -260,11 +257,7 @@ fn print_summary(s: &InspectSummary) {
         "COM             ({:.4}, {:.4}){}",
         s.com[0],
         s.com[1],
-        if s.com_given {
-            ""
-        } else {
-            " (area centroid)"
-        }
+        if s.com_given { "" } else { " (area centroid)" }
     );
     println!("R_max           {:.4} {u}", s.r_max);
     println!("D_max           {:.4} {u}", s.d_max);

@@ -40,10 +40,12 @@ pub enum CliError {
 
 /// Read and validate a part file; every failure is the user's input.
 pub fn load_part(path: &Path) -> Result<Part, CliError> {
-    let text = output::read_bounded_text(path, output::MAX_PART_FILE_BYTES)
-        .map_err(CliError::Input)?;
+    let text =
+        output::read_bounded_text(path, output::MAX_PART_FILE_BYTES).map_err(CliError::Input)?;
     Part::from_json_str(&text).map_err(|e| {
-        CliError::Input(anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())))
+        CliError::Input(
+            anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())),
+        )
     })
 }
 

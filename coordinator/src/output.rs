@@ -7,9 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
-/// Part files larger than this are refused before parsing (a 10,000-vertex part is well under
-/// 1 MiB; this leaves room for formatting and comments in descriptions).
-pub const MAX_PART_FILE_BYTES: u64 = 16 * 1024 * 1024;
+/// Part files larger than this are refused before parsing. A 10,000-vertex part is well under
+/// 1 MiB; the limit is high enough that an oversized outline (say a million vertices) is still
+/// parsed and refused with its vertex count, which says more than its byte count.
+pub const MAX_PART_FILE_BYTES: u64 = 64 * 1024 * 1024;
 
 /// Read a UTF-8 text file of at most `limit` bytes.
 pub fn read_bounded_text(path: &Path, limit: u64) -> anyhow::Result<String> {
@@ -43,8 +44,8 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> anyhow::Result<()> {
     temp_name.push(format!(".tmp-{}", std::process::id()));
     let temp: PathBuf = dir.join(temp_name);
     let result = (|| {
-        let mut file = fs::File::create(&temp)
-            .with_context(|| format!("cannot create {}", temp.display()))?;
+        let mut file =
+            fs::File::create(&temp).with_context(|| format!("cannot create {}", temp.display()))?;
         file.write_all(contents)
             .and_then(|()| file.sync_all())
             .with_context(|| format!("cannot write {}", temp.display()))?;

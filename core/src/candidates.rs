@@ -194,8 +194,9 @@ pub fn generate_candidates(
     let n = vertices.len();
     let filtered = filter_outline(vertices, config.filter_distance * part.r_max());
     let m = filtered.len();
-    let filtered_edges: Vec<(usize, usize)> =
-        (0..m).map(|k| (filtered[k], filtered[(k + 1) % m])).collect();
+    let filtered_edges: Vec<(usize, usize)> = (0..m)
+        .map(|k| (filtered[k], filtered[(k + 1) % m]))
+        .collect();
     let lengths: Vec<f64> = filtered_edges
         .iter()
         .map(|&(a, b)| (vertices[b] - vertices[a]).norm())
@@ -245,7 +246,13 @@ pub fn generate_candidates(
 
 /// The closest point to `placed` on the S_0 chain `a -> a+1 -> ... -> b` that the filtered edge
 /// `a -> b` replaced, and the S_0 edge it lies on.
-fn map_onto_chain(vertices: &[Point], a: usize, b: usize, n: usize, placed: Point) -> (Point, usize) {
+fn map_onto_chain(
+    vertices: &[Point],
+    a: usize,
+    b: usize,
+    n: usize,
+    placed: Point,
+) -> (Point, usize) {
     let mut best = (f64::INFINITY, placed, a);
     let mut i = a;
     while i != b {

@@ -26,6 +26,9 @@
 use crate::candidates::Grasp;
 use crate::geometry::{Point, Vector};
 
+/// Parts with at most this many vertices keep their jaw coordinates on the stack.
+const STACK_VERTICES: usize = 64;
+
 /// Which corner of the jaw face touches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum JawCorner {
@@ -61,9 +64,18 @@ pub struct Contact {
     pub travel: f64,
     /// Smallest and largest `u` of the touching points, in `[0, w]`.
     pub span: (f64, f64),
-    /// Contact angle between the face and the touched edge, radians in `[0, pi/2]`, for
-    /// corner-on-edge and line contacts; `None` for vertex and multi-point contacts.
-    pub theta: Option<f64>,
+    /// tan of the contact angle theta between the face and the touched edge (theta in
+    /// `[0, pi/2]`), for corner-on-edge contacts, and exactly 0 for line contacts; `None` for
+    /// vertex and multi-point contacts. Kept as a tangent because the push conditions compare
+    /// `r tan(theta)` with lengths, and an arctangent per contact would dominate f_C's cost.
+    pub tan_theta: Option<f64>,
+}
+
+impl Contact {
+    /// The contact angle theta in radians, where defined.
+    pub fn theta(&self) -> Option<f64> {
+        self.tan_theta.map(f64::atan)
+    }
 }
 
 /// The first jaw of a grasp, as a face in the world (part) frame.
@@ -124,25 +136,35 @@ fn clip_edge(
     if (ua < 0.0 && ub < 0.0) || (ua > width && ub > width) {
         return None;
     }
-    let du = ub - ua;
-    let end = |t: f64, u_boundary: f64, corner: JawCorner| {
-        (u_boundary, sa + (sb - sa) * t, EndFeature::Boundary(corner))
+    let end = |u_boundary: f64, corner: JawCorner| {
+        (
+            u_boundary,
+            boundary_travel((ua, sa), (ub, sb), u_boundary),
+            EndFeature::Boundary(corner),
+        )
     };
     let start = if ua < 0.0 {
-        end(-ua / du, 0.0, JawCorner::Near)
+        end(0.0, JawCorner::Near)
     } else if ua > width {
-        end((width - ua) / du, width, JawCorner::Far)
+        end(width, JawCorner::Far)
     } else {
         (ua, sa, EndFeature::Vertex(a))
     };
     let finish = if ub < 0.0 {
-        end(-ua / du, 0.0, JawCorner::Near)
+        end(0.0, JawCorner::Near)
     } else if ub > width {
-        end((width - ua) / du, width, JawCorner::Far)
+        end(width, JawCorner::Far)
     } else {
         (ub, sb, EndFeature::Vertex(b))
     };
     Some([start, finish])
+}
+
+/// Travel `s` where edge `a -> b` crosses the band boundary `u = boundary` (the edge must cross
+/// it). Both passes of [`first_contact`] use this one formula, so they agree to the last bit.
+#[inline]
+fn boundary_travel((ua, sa): (f64, f64), (ub, sb): (f64, f64), boundary: f64) -> f64 {
+    sa + (sb - sa) * ((boundary - ua) / (ub - ua))
 }
 
 /// f_C: the first contact of `jaw` with the polygon `vertices` (counter-clockwise, edge `i` from
@@ -153,18 +175,33 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
         return None;
     }
     let w = jaw.width;
-    let coords = |i: usize| jaw.coordinates(vertices[i]);
-
+    // Jaw coordinates of every vertex, computed once; parts up to the stack size avoid the heap.
+    let mut stack = [(0.0, 0.0); STACK_VERTICES];
+    let mut heap = Vec::new();
+    let coords: &mut [(f64, f64)] = if n <= STACK_VERTICES {
+        &mut stack[..n]
+    } else {
+        heap.resize(n, (0.0, 0.0));
+        &mut heap
+    };
+    for (slot, v) in coords.iter_mut().zip(vertices) {
+        *slot = jaw.coordinates(*v);
+    }
+    let coords: &[(f64, f64)] = coords;
     // Pass 1: the smallest travel over every edge's in-band part (s is linear along an edge, so
-    // its minimum is at an end of the clipped segment).
+    // its minimum is at an end of the clipped segment). An edge whose nearer end is no nearer
+    // than the best so far cannot improve it. Iterating with a carried previous vertex rather
+    // than indexing keeps bounds checks out of this, the hottest loop of the analysis.
+    let edge_before = |i: usize| if i == 0 { n - 1 } else { i - 1 };
     let mut travel = f64::INFINITY;
-    let mut prev = coords(n - 1);
-    for i in 0..n {
-        let here = coords(i);
-        if let Some(ends) = clip_edge(prev, here, (i + n - 1) % n, i, w) {
+    let mut last = coords[n - 1];
+    for (i, &b) in coords.iter().enumerate() {
+        let a = std::mem::replace(&mut last, b);
+        if a.1.min(b.1) < travel
+            && let Some(ends) = clip_edge(a, b, edge_before(i), i, w)
+        {
             travel = travel.min(ends[0].1).min(ends[1].1);
         }
-        prev = here;
     }
     if !travel.is_finite() {
         return None;
@@ -172,16 +209,20 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
 
     // Pass 2: the extent of everything touching within the tolerance, the touching point nearest
     // the near corner, and the first edge that touches along its whole in-band part.
-    let touches = |s: f64| s <= travel + length_tolerance;
+    let limit = travel + length_tolerance;
+    let touches = |s: f64| s <= limit;
     let mut u_lo = f64::INFINITY;
     let mut u_hi = f64::NEG_INFINITY;
     let mut line_edge = None;
     let mut lowest: Option<(f64, EndFeature, usize)> = None;
-    let mut prev = coords(n - 1);
-    for i in 0..n {
-        let here = coords(i);
-        let edge = (i + n - 1) % n;
-        if let Some([first, second]) = clip_edge(prev, here, edge, i, w) {
+    let mut last = coords[n - 1];
+    for (i, &b) in coords.iter().enumerate() {
+        let a = std::mem::replace(&mut last, b);
+        let edge = edge_before(i);
+        if a.1.min(b.1) > limit {
+            continue;
+        }
+        if let Some([first, second]) = clip_edge(a, b, edge, i, w) {
             if touches(first.1)
                 && touches(second.1)
                 && (second.0 - first.0).abs() > length_tolerance
@@ -198,14 +239,13 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
                 }
             }
         }
-        prev = here;
     }
     let (u_first, feature, edge) = lowest?;
     let point = jaw.point_at(u_first, travel);
     let span = (u_lo.max(0.0), u_hi.min(w));
-    let edge_angle = |e: usize| {
+    let edge_slope = |e: usize| {
         let dir = vertices[(e + 1) % n] - vertices[e];
-        dir.dot(&jaw.approach).abs().atan2(dir.dot(&jaw.across).abs())
+        dir.dot(&jaw.approach).abs() / dir.dot(&jaw.across).abs()
     };
     let corner_at = |u: f64| {
         if u <= length_tolerance {
@@ -214,9 +254,9 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
             JawCorner::Far
         }
     };
-    let (kind, theta) = if let Some(edge) = line_edge {
+    let (kind, tan_theta) = if let Some(edge) = line_edge {
         if in_band_part_covers(vertices, jaw, edge, u_lo, u_hi, length_tolerance) {
-            (ContactKind::Line { edge }, Some(edge_angle(edge)))
+            (ContactKind::Line { edge }, Some(0.0))
         } else {
             (ContactKind::MultiPoint, None)
         }
@@ -224,7 +264,9 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
         (ContactKind::MultiPoint, None)
     } else {
         match feature {
-            EndFeature::Vertex(vertex) if u_first > length_tolerance && u_first < w - length_tolerance => {
+            EndFeature::Vertex(vertex)
+                if u_first > length_tolerance && u_first < w - length_tolerance =>
+            {
                 (ContactKind::FaceOnVertex { vertex }, None)
             }
             EndFeature::Vertex(vertex) => (
@@ -245,7 +287,7 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
                     Some(vertex) => (ContactKind::CornerOnVertex { vertex, corner }, None),
                     None => (
                         ContactKind::CornerOnEdge { edge, corner },
-                        Some(edge_angle(edge)),
+                        Some(edge_slope(edge)),
                     ),
                 }
             }
@@ -256,7 +298,7 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
         point,
         travel,
         span,
-        theta,
+        tan_theta,
     })
 }
 
@@ -325,7 +367,7 @@ mod tests {
             );
             assert!((c.point - Point::new(20.0, 0.0)).norm() < 1e-9);
             assert!(c.travel.abs() < 1e-9);
-            assert!((c.theta.expect("edge contact") - phi.abs()).abs() < 1e-12);
+            assert!((c.theta().expect("edge contact") - phi.abs()).abs() < 1e-12);
         }
     }
 
@@ -356,7 +398,7 @@ mod tests {
         let c = first_contact(&r, &Jaw::new(&g, 5.0), 1e-9).expect("touches");
         assert_eq!(c.kind, ContactKind::Line { edge: 0 });
         assert_eq!(c.span, (0.0, 3.0));
-        assert_eq!(c.theta, Some(0.0));
+        assert_eq!(c.theta(), Some(0.0));
     }
 
     #[test]
@@ -389,7 +431,7 @@ mod tests {
         assert_eq!(c.kind, ContactKind::FaceOnVertex { vertex: 0 });
         assert!((c.point - Point::new(0.0, -10.0)).norm() < 1e-12);
         assert!((c.travel - 10.0).abs() < 1e-12);
-        assert_eq!(c.theta, None);
+        assert_eq!(c.theta(), None);
         // Move the band so the vertex sits on its boundary: a corner meets the vertex.
         let g = grasp((0.0, -20.0), Vector::new(0.0, 1.0), JawSide::Left);
         let c = first_contact(&diamond, &Jaw::new(&g, 5.0), 1e-9).expect("touches");

@@ -326,10 +326,7 @@ fn merge_collinear(ordered: &[(Point, usize)]) -> Vec<(Point, usize)> {
 /// size rather than O(n^2).
 fn max_vertex_distance(vertices: &[Point]) -> f64 {
     use geo::ConvexHull;
-    let multi: geo::MultiPoint<f64> = vertices
-        .iter()
-        .map(|v| geo::Point::new(v.x, v.y))
-        .collect();
+    let multi: geo::MultiPoint<f64> = vertices.iter().map(|v| geo::Point::new(v.x, v.y)).collect();
     let hull = multi.convex_hull();
     let hull_points: Vec<Point> = hull
         .exterior()

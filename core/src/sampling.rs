@@ -247,11 +247,10 @@ mod tests {
         // A triangle is always simple; about half the draws are clockwise.
         let invalid = outcomes.iter().filter(|d| !d.is_valid()).count();
         assert!((60..140).contains(&invalid), "{invalid}");
-        assert!(
-            outcomes
-                .iter()
-                .all(|d| matches!(d, Draw::Valid { redraws: 0 } | Draw::Invalid { attempts: 1 }))
-        );
+        assert!(outcomes.iter().all(|d| matches!(
+            d,
+            Draw::Valid { redraws: 0 } | Draw::Invalid { attempts: 1 }
+        )));
         let patient = PerturbationSampler::new(&part, 3, SamplerConfig { max_attempts: 32 });
         let redrawn: Vec<Draw> = (0..200).map(|k| patient.draw(k).1).collect();
         assert!(redrawn.iter().all(|d| d.is_valid()));
