@@ -15,8 +15,8 @@ use serde::Serialize;
 
 use crate::args::{ModelArgs, PartArg};
 use crate::output::{ensure_dir, safe_folder_name, write_atomically};
-use crate::svg::{Style, Svg};
-use crate::{CliError, load_part};
+use crate::svg::{Style, Svg, part_bounds};
+use crate::{CliError, load_part_with_tolerance};
 
 /// Perturbations drawn for the picture and the contact statistics.
 const PICTURE_PERTURBATIONS: u64 = 100;
@@ -123,11 +123,7 @@ pub struct InspectSummary {
 }
 
 pub fn run(args: InspectArgs) -> Result<(), CliError> {
-    let part = load_part(&args.part.part)?;
-    let part = part
-        .clone()
-        .with_tolerance(args.model.tolerance(part.tolerance()))
-        .map_err(|e| CliError::Input(e.into()))?;
+    let part = load_part_with_tolerance(&args.part, &args.model)?;
     let candidate_config = args.model.candidate_config();
     let gripper = args.model.gripper();
     gripper.validate().map_err(|e| CliError::Input(e.into()))?;
@@ -320,11 +316,7 @@ fn draw_part(
     let r = part.r_max();
     let sigmas = part.tolerance().resolve(r);
     let approach_length = 0.35 * r;
-    let (mut min, mut max) = (part.vertices()[0], part.vertices()[0]);
-    for v in part.vertices() {
-        min = Point::new(min.x.min(v.x), min.y.min(v.y));
-        max = Point::new(max.x.max(v.x), max.y.max(v.y));
-    }
+    let (min, max) = part_bounds(part.vertices());
     let margin = approach_length + 3.0 * sigmas.vertex.max(sigmas.com) + 0.1 * r;
     let mut svg = Svg::new(min, max, margin);
     let line = 0.004 * r;

@@ -7,6 +7,8 @@
 mod args;
 mod inspect;
 mod output;
+mod plan;
+mod report;
 mod svg;
 
 use std::path::Path;
@@ -27,6 +29,9 @@ struct Cli {
 enum Command {
     /// Validate a part, print its key numbers and draw it with its tolerance and candidates.
     Inspect(inspect::InspectArgs),
+    /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
+    /// whisker diagram.
+    Plan(plan::PlanArgs),
 }
 
 /// An error and the exit status it deserves.
@@ -49,6 +54,18 @@ pub fn load_part(path: &Path) -> Result<Part, CliError> {
     })
 }
 
+/// Read a part file and apply the tolerance flags on top of the file's tolerance.
+pub fn load_part_with_tolerance(
+    part: &args::PartArg,
+    model: &args::ModelArgs,
+) -> Result<Part, CliError> {
+    let loaded = load_part(&part.part)?;
+    let tolerance = model.tolerance(loaded.tolerance());
+    loaded
+        .with_tolerance(tolerance)
+        .map_err(|e| CliError::Input(e.into()))
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -60,6 +77,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args),
+        Command::Plan(args) => plan::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -209,6 +209,76 @@ pub fn closest_on_segment(p: Point, a: Point, b: Point) -> (f64, f64) {
     ((a + ab * t - p).norm(), t)
 }
 
+/// A closed half-plane `{x : normal . x <= offset}`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HalfPlane {
+    pub normal: Vector,
+    pub offset: f64,
+}
+
+impl HalfPlane {
+    /// The half-plane of points `x` with `(x - through) . normal <= 0`.
+    pub fn through(through: Point, normal: Vector) -> HalfPlane {
+        HalfPlane {
+            normal,
+            offset: normal.dot(&through.coords),
+        }
+    }
+}
+
+/// The parameter range `[t0, t1]` of segment `a + t (b - a)`, `t in [0, 1]`, that lies inside
+/// every half-plane and, if given, inside the closed disk `(centre, radius)`; `None` if empty.
+pub fn clip_segment(
+    a: Point,
+    b: Point,
+    half_planes: &[HalfPlane],
+    disk: Option<(Point, f64)>,
+) -> Option<(f64, f64)> {
+    let ab = b - a;
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for h in half_planes {
+        let start = h.normal.dot(&a.coords) - h.offset;
+        let end = h.normal.dot(&b.coords) - h.offset;
+        // Most edges lie wholly on one side of a plane: no division needed.
+        if start > 0.0 && end > 0.0 {
+            return None;
+        }
+        if start <= 0.0 && end <= 0.0 {
+            continue;
+        }
+        let t = start / (start - end);
+        if start > 0.0 {
+            t0 = t0.max(t);
+        } else {
+            t1 = t1.min(t);
+        }
+        if t0 > t1 {
+            return None;
+        }
+    }
+    if let Some((centre, radius)) = disk {
+        // |a - centre + t ab|^2 <= radius^2
+        let r0 = a - centre;
+        let qa = ab.norm_squared();
+        let qb = 2.0 * r0.dot(&ab);
+        let qc = r0.norm_squared() - radius * radius;
+        if qa == 0.0 {
+            if qc > 0.0 {
+                return None;
+            }
+        } else {
+            let disc = qb * qb - 4.0 * qa * qc;
+            if disc < 0.0 {
+                return None;
+            }
+            let root = disc.sqrt();
+            t0 = t0.max((-qb - root) / (2.0 * qa));
+            t1 = t1.min((-qb + root) / (2.0 * qa));
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -291,6 +361,28 @@ mod tests {
             }
         }
         assert_eq!(swept, brute);
+    }
+
+    #[test]
+    fn clipping_to_half_planes_and_disk() {
+        let a = Point::new(-2.0, 0.5);
+        let b = Point::new(2.0, 0.5);
+        // Inside y >= 0 (i.e. -y <= 0) and the unit disk.
+        let upper = HalfPlane::through(Point::origin(), Vector::new(0.0, -1.0));
+        let (t0, t1) = clip_segment(a, b, &[upper], Some((Point::origin(), 1.0))).expect("hits");
+        let half_chord = (1.0f64 - 0.25).sqrt();
+        assert!((a.x + 4.0 * t0 + half_chord).abs() < 1e-12);
+        assert!((a.x + 4.0 * t1 - half_chord).abs() < 1e-12);
+        let right = HalfPlane::through(Point::new(1.5, 0.0), Vector::new(1.0, 0.0));
+        let left = HalfPlane::through(Point::new(1.0, 0.0), Vector::new(-1.0, 0.0));
+        let (t0, t1) = clip_segment(a, b, &[right, left], None).expect("hits");
+        assert!((t0 - 0.75).abs() < 1e-12 && (t1 - 0.875).abs() < 1e-12);
+        let below = HalfPlane::through(Point::origin(), Vector::new(0.0, 1.0));
+        assert_eq!(clip_segment(a, b, &[below], None), None);
+        assert_eq!(
+            clip_segment(a, b, &[], Some((Point::new(0.0, 5.0), 1.0))),
+            None
+        );
     }
 
     #[test]

@@ -12,15 +12,27 @@
 //! - [`simplify`]: the polygon extension of Ramer-Douglas-Peucker (S_C).
 //! - [`candidates`]: nominal contact points, approach angles, the candidate set G_1.
 //! - [`contact`]: f_C, the first contact of the jaw with a (perturbed) part.
+//! - [`push`]: f_alpha, the conservative-slip push analysis.
+//! - [`closure`]: f_beta, second-jaw closure as intervals per edge, two-point and slip closure.
+//! - [`evaluate`]: f_gamma over a part, with similar configuration sets.
+//! - [`model`]: friction, jaw width, margins and closure options resolved for a part.
+//! - [`outcome`]: success modes and failure reasons.
+//! - [`plan`]: Algorithm 2 in-process: rounds, adaptive elimination, Q, g*, the nominal baseline.
 //! - [`gripper`]: jaw width and friction.
 //! - [`params`]: typed parameter errors.
 
 pub mod candidates;
+pub mod closure;
 pub mod contact;
+pub mod evaluate;
 pub mod geometry;
 pub mod gripper;
+pub mod model;
+pub mod outcome;
 pub mod params;
 pub mod part;
+pub mod plan;
+pub mod push;
 pub mod sampling;
 pub mod simplify;
 pub mod tolerance;

@@ -1,0 +1,346 @@
+//! `grasp plan`: run the planner in-process and write `result.json`, `whisker.svg` and,
+//! optionally, the success matrix.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use grasp_core::contact::{Jaw, first_contact};
+use grasp_core::geometry::{Point, Vector};
+use grasp_core::model::{ClosureOptions, Margins};
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanError, PlanOutputs, PlanResult, Progress, plan};
+use grasp_core::sampling::SamplerConfig;
+
+use crate::args::{ModelArgs, PartArg};
+use crate::output::{ensure_dir, safe_folder_name, write_atomically};
+use crate::report::{matrix_bytes, result_json};
+use crate::svg::{Style, Svg, part_bounds};
+use crate::{CliError, load_part_with_tolerance};
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    #[command(flatten)]
+    pub part: PartArg,
+
+    #[command(flatten)]
+    pub model: ModelArgs,
+
+    /// Number of perturbations N (one round unless --schedule is given).
+    #[arg(long, short = 'n', value_name = "N", default_value_t = 100)]
+    pub perturbations: u64,
+
+    /// Adaptive schedule M_1,M_2,...: perturbations per round (their sum replaces N).
+    #[arg(long, value_name = "M1,M2,...", value_delimiter = ',')]
+    pub schedule: Option<Vec<u64>>,
+
+    /// Fraction R of the active grasps removed after each round but the last, in [0, 1).
+    #[arg(
+        long = "elimination",
+        short = 'R',
+        allow_negative_numbers = true,
+        value_name = "R",
+        default_value_t = 0.0
+    )]
+    pub elimination: f64,
+
+    /// Worker threads (0: all cores). Results do not depend on it.
+    #[arg(long, value_name = "T", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Try slip closure where friction and vertex closure fail (conservative form; off by
+    /// default, see docs/model.md).
+    #[arg(long)]
+    pub slip_closure: bool,
+
+    /// The paper's strict vertex closure (vertex opposite a touching part of jaw 1).
+    #[arg(long)]
+    pub strict_vertex_closure: bool,
+
+    /// Physical length margin on coverage and rotation conditions, fraction of R_max.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        default_value_t = 0.01
+    )]
+    pub length_margin: f64,
+
+    /// Angle margin on friction-cone limits, degrees.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "DEG",
+        default_value_t = 0.5
+    )]
+    pub angle_margin: f64,
+
+    /// Draws tried per perturbation index before it counts as invalid.
+    #[arg(long, value_name = "COUNT", default_value_t = 32)]
+    pub max_attempts: u32,
+
+    /// Output folder (default: grasp-out/<part name>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Also write the success matrix (perturbations x grasps, bit-packed; docs/result-format.md).
+    #[arg(long, value_name = "FILE")]
+    pub matrix: Option<PathBuf>,
+
+    /// Print nothing but errors.
+    #[arg(long, short = 'q')]
+    pub quiet: bool,
+}
+
+impl PlanArgs {
+    fn config(&self) -> PlanConfig {
+        PlanConfig {
+            candidates: self.model.candidate_config(),
+            gripper: self.model.gripper(),
+            margins: Margins {
+                length_margin: self.length_margin,
+                angle_margin_deg: self.angle_margin,
+                ..Margins::default()
+            },
+            closure: ClosureOptions {
+                slip: self.slip_closure,
+                strict_vertex: self.strict_vertex_closure,
+            },
+            schedule: self
+                .schedule
+                .clone()
+                .unwrap_or_else(|| vec![self.perturbations]),
+            elimination: self.elimination,
+            seed: self.model.seed,
+            sampler: SamplerConfig {
+                max_attempts: self.max_attempts,
+            },
+            threads: self.threads,
+        }
+    }
+}
+
+pub fn run(args: PlanArgs) -> Result<(), CliError> {
+    let started = Instant::now();
+    let part = load_part_with_tolerance(&args.part, &args.model)?;
+    let config = args.config();
+    if let Some(schedule) = &args.schedule {
+        let total: u64 = schedule.iter().sum();
+        if args.perturbations != 100 && args.perturbations != total {
+            return Err(CliError::Input(anyhow::anyhow!(
+                "--perturbations {} disagrees with --schedule, whose sum is {total}",
+                args.perturbations
+            )));
+        }
+    }
+    config.validate().map_err(|e| CliError::Input(e.into()))?;
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
+
+    let bar = progress_bar(&args, &part, &config);
+    let report = |p: Progress| {
+        if let Some(bar) = &bar {
+            bar.set_position(p.evaluated);
+        }
+    };
+    let evaluation_start = Instant::now();
+    let result = plan(
+        &part,
+        &config,
+        PlanOutputs {
+            matrix: args.matrix.is_some(),
+        },
+        &report,
+    )
+    .map_err(|e| match e {
+        PlanError::Parameter(p) => CliError::Input(p.into()),
+        other => CliError::Runtime(other.into()),
+    })?;
+    let evaluation = evaluation_start.elapsed();
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+
+    let whisker = draw_whisker(&part, &result);
+    let json = result_json(&part, &config, &result, evaluation, started.elapsed());
+    let text = serde_json::to_string_pretty(&json)
+        .context("cannot format the result")
+        .map_err(CliError::Runtime)?;
+    ensure_dir(&out_dir).map_err(CliError::Runtime)?;
+    write_atomically(&out_dir.join("result.json"), text.as_bytes()).map_err(CliError::Runtime)?;
+    write_atomically(&out_dir.join("whisker.svg"), whisker.as_bytes())
+        .map_err(CliError::Runtime)?;
+    if let (Some(path), Some(matrix)) = (&args.matrix, &result.matrix) {
+        write_atomically(path, &matrix_bytes(matrix)).map_err(CliError::Runtime)?;
+    }
+    if !args.quiet {
+        print_summary(&part, &result, evaluation, &out_dir);
+    }
+    Ok(())
+}
+
+fn progress_bar(
+    args: &PlanArgs,
+    part: &Part,
+    config: &PlanConfig,
+) -> Option<indicatif::ProgressBar> {
+    // Only worth drawing for long runs, and only for a person watching.
+    let rough_evaluations = config.perturbations().saturating_mul(
+        (config.candidates.angles_deg.len() as f64
+            * config.candidates.density
+            * part.vertices().len() as f64) as u64,
+    );
+    if args.quiet || !std::io::stderr().is_terminal() || rough_evaluations < 20_000_000 {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(config.perturbations());
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] {pos}/{len} perturbations ({eta} left)",
+    ) {
+        bar.set_style(style);
+    }
+    Some(bar)
+}
+
+fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Duration, out: &Path) {
+    let evaluations = result.eta;
+    println!(
+        "part          {} ({} vertices, {} candidate grasps)",
+        part.name(),
+        part.vertices().len(),
+        result.grasps.len()
+    );
+    match result.best {
+        Some(best) => {
+            let g = &result.candidates.grasps[best];
+            let r = &result.grasps[best];
+            println!(
+                "best grasp    #{best}: contact ({:.3}, {:.3}) on edge {}, phi {:+.1} deg, jaw {:?}",
+                g.contact.x,
+                g.contact.y,
+                g.edge,
+                g.phi.to_degrees(),
+                g.jaw_side
+            );
+            println!(
+                "Q*            {:.3} ({} of {}), 95% lower bound {:.3}",
+                r.q(),
+                r.successes,
+                r.trials,
+                r.q_lower95()
+            );
+        }
+        None => println!("best grasp    none"),
+    }
+    println!(
+        "perturbations {} requested, {} valid, {} redraws",
+        result.perturbations.requested, result.perturbations.valid, result.perturbations.redraws
+    );
+    println!(
+        "evaluations   {evaluations} grasp evaluations, eta_hat {:.3}",
+        result.eta_hat
+    );
+    println!(
+        "nominal       {} grasps succeed on the nominal part; {} of them among the best; mean Q {:.0}% of Q*",
+        result.nominal.successful,
+        result.nominal.among_best,
+        100.0 * result.nominal.mean_q_relative
+    );
+    let seconds = evaluation.as_secs_f64();
+    println!(
+        "time          {:.1} ms ({:.2} M evaluations/s)",
+        seconds * 1e3,
+        if seconds > 0.0 {
+            evaluations as f64 / seconds / 1e6
+        } else {
+            0.0
+        }
+    );
+    println!(
+        "wrote         {} and {}",
+        out.join("result.json").display(),
+        out.join("whisker.svg").display()
+    );
+}
+
+/// The paper's whisker diagram: each candidate a segment from its contact point back along its
+/// approach line, length proportional to Q; eliminated grasps in red; the best grasp labelled,
+/// with both jaws drawn.
+fn draw_whisker(part: &Part, result: &PlanResult) -> String {
+    let r = part.r_max();
+    let longest = 0.6 * r;
+    let (min, max) = part_bounds(part.vertices());
+    let mut svg = Svg::new(min, max, longest + 0.15 * r);
+    let line = 0.004 * r;
+    svg.comment(&format!(
+        "{}: whisker diagram, {} grasps, Q* = {:.3}",
+        part.name(),
+        result.grasps.len(),
+        result.q_star
+    ));
+    svg.polygon(
+        part.vertices(),
+        Style::stroke("#1f3b73", 2.5 * line).with_fill("#dbe8ff"),
+    );
+    svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
+    for (g, outcome) in result.candidates.grasps.iter().zip(&result.grasps) {
+        let colour = if outcome.eliminated_after_round.is_some() {
+            "#d62728"
+        } else {
+            "#2a9d5c"
+        };
+        let tip = g.contact - g.approach * (longest * outcome.q());
+        svg.line(g.contact, tip, Style::stroke(colour, 1.6 * line));
+        svg.circle(g.contact, 1.8 * line, Style::filled(colour));
+    }
+    if let Some(best) = result.best {
+        let g = &result.candidates.grasps[best];
+        let w = result.model.jaw_width;
+        let jaw = Jaw::new(g, w);
+        let tau = g.jaw_direction();
+        // Jaw 1 where it first touches the nominal part, jaw 2 where it would close.
+        let travel1 = first_contact(part.vertices(), &jaw, result.model.length_tolerance)
+            .map_or(0.0, |c| c.travel);
+        let opposite = Jaw {
+            approach: -jaw.approach,
+            ..jaw
+        };
+        let travel2 = first_contact(part.vertices(), &opposite, result.model.length_tolerance)
+            .map_or(2.0 * r, |c| -c.travel);
+        let thickness = 0.04 * r;
+        for (travel, outward) in [(travel1, -1.0), (travel2, 1.0)] {
+            let a = jaw.point_at(0.0, travel);
+            let b = a + tau * w;
+            let back = g.approach * (outward * thickness);
+            svg.polygon(
+                &[a, b, b + back, a + back],
+                Style::stroke("#222222", line).with_fill("#f2b134"),
+            );
+        }
+        let tip = g.contact - g.approach * (longest * result.grasps[best].q());
+        svg.line(g.contact, tip, Style::stroke("#000000", 3.0 * line));
+        let label = 0.07 * r;
+        svg.text(
+            tip + (tip - g.contact).normalize() * label * 0.5 + Vector::new(0.0, -label / 2.0),
+            label,
+            "#000000",
+            &format!("g* #{best}: Q = {:.2}", result.grasps[best].q()),
+        );
+    }
+    let label = 0.06 * r;
+    svg.text(
+        Point::new(min.x - longest, max.y + longest),
+        label,
+        "#000000",
+        &format!(
+            "{}: {} grasps, whisker length = Q (green kept, red eliminated)",
+            part.name(),
+            result.grasps.len()
+        ),
+    );
+    svg.finish(900.0)
+}

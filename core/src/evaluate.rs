@@ -1,0 +1,159 @@
+//! f_gamma over one part: every active grasp's outcome on one (perturbed) part, with the push
+//! results batched into similar configuration sets (Algorithm 1, steps 3 to 18).
+//!
+//! For each grasp: f_C (first contact), then f_alpha (the push). Successful aligned pushes are
+//! grouped by the edge they end on; per edge, f_beta computes the closure intervals once over
+//! the union of the group's positions, and each grasp succeeds iff its whole interval of
+//! positions lies in one of them. Two-point pushes are closed one by one.
+//!
+//! ```
+//! use grasp_core::candidates::{CandidateConfig, generate_candidates};
+//! use grasp_core::evaluate::{Evaluator, Scratch};
+//! use grasp_core::gripper::GripperConfig;
+//! use grasp_core::model::{ClosureOptions, Margins, ModelConfig};
+//! use grasp_core::part::Part;
+//! let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#).unwrap();
+//! let grasps = generate_candidates(&part, &CandidateConfig::default()).unwrap().grasps;
+//! let config = ModelConfig::new(&part, &GripperConfig::default(), &Margins::default(),
+//!                               ClosureOptions::default()).unwrap();
+//! let evaluator = Evaluator::new(&grasps, config);
+//! let active: Vec<usize> = (0..grasps.len()).collect();
+//! let mut outcomes = Vec::new();
+//! evaluator.evaluate(part.vertices(), part.com(), &active, &mut Scratch::default(), &mut outcomes);
+//! assert!(outcomes.iter().any(|o| o.is_success()));
+//! ```
+
+use crate::candidates::Grasp;
+use crate::closure::{ClosureSpans, EdgeView, closure_spans, slip_closure_at, two_point_closure};
+use crate::contact::{Jaw, first_contact};
+use crate::geometry::Point;
+use crate::model::ModelConfig;
+use crate::outcome::{ClosureMode, FailureReason, Outcome};
+use crate::push::{Push, PushCase, analyze_push};
+
+/// Reusable buffers for [`Evaluator::evaluate`], one per thread.
+#[derive(Debug, Default, Clone)]
+pub struct Scratch {
+    aligned: Vec<(usize, f64, f64, usize)>,
+    queries: Vec<(f64, f64)>,
+    view: EdgeView,
+    events: Vec<f64>,
+    spans: ClosureSpans,
+    /// Push cases of the last evaluation, indexed like [`PushCase::ALL`].
+    pub push_cases: [u32; 6],
+}
+
+/// Evaluates a fixed candidate set under one model configuration.
+#[derive(Debug, Clone)]
+pub struct Evaluator<'a> {
+    grasps: &'a [Grasp],
+    jaws: Vec<Jaw>,
+    config: ModelConfig,
+}
+
+impl<'a> Evaluator<'a> {
+    pub fn new(grasps: &'a [Grasp], config: ModelConfig) -> Self {
+        let jaws = grasps
+            .iter()
+            .map(|g| Jaw::new(g, config.jaw_width))
+            .collect();
+        Evaluator {
+            grasps,
+            jaws,
+            config,
+        }
+    }
+
+    pub fn grasps(&self) -> &[Grasp] {
+        self.grasps
+    }
+
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Outcomes of the grasps `active` (indices into the candidate set) on the part with
+    /// `vertices` (counter-clockwise) and `com`; `outcomes[j]` belongs to `active[j]`.
+    pub fn evaluate(
+        &self,
+        vertices: &[Point],
+        com: Point,
+        active: &[usize],
+        scratch: &mut Scratch,
+        outcomes: &mut Vec<Outcome>,
+    ) {
+        let config = &self.config;
+        outcomes.clear();
+        outcomes.resize(active.len(), Outcome::Failure(FailureReason::NoClosure));
+        scratch.aligned.clear();
+        scratch.push_cases = [0; 6];
+        for (slot, &g) in active.iter().enumerate() {
+            let jaw = &self.jaws[g];
+            let Some(contact) = first_contact(vertices, jaw, config.length_tolerance) else {
+                outcomes[slot] = Outcome::Failure(FailureReason::NoContact);
+                continue;
+            };
+            match analyze_push(vertices, com, jaw, &contact, config) {
+                Push::Failed(reason) => outcomes[slot] = Outcome::Failure(reason),
+                Push::Aligned(push) => {
+                    scratch.push_cases[case_index(push.case)] += 1;
+                    scratch
+                        .aligned
+                        .push((push.edge, push.b_lo, push.b_hi, slot));
+                }
+                Push::TwoPoint(push) => {
+                    scratch.push_cases[case_index(PushCase::TwoPoint)] += 1;
+                    outcomes[slot] = match two_point_closure(vertices, &push, config) {
+                        Some(mode) => Outcome::Success(mode),
+                        None => Outcome::Failure(FailureReason::NoClosure),
+                    };
+                }
+            }
+        }
+        // Similar configuration sets: aligned pushes grouped by edge.
+        scratch
+            .aligned
+            .sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        let mut start = 0;
+        while start < scratch.aligned.len() {
+            let edge = scratch.aligned[start].0;
+            let end = start
+                + scratch.aligned[start..]
+                    .iter()
+                    .take_while(|a| a.0 == edge)
+                    .count();
+            scratch.queries.clear();
+            for &(_, lo, hi, _) in &scratch.aligned[start..end] {
+                match scratch.queries.last_mut() {
+                    Some(last) if lo <= last.1 => last.1 = last.1.max(hi),
+                    _ => scratch.queries.push((lo, hi)),
+                }
+            }
+            scratch.view.load(vertices, edge);
+            closure_spans(
+                &scratch.view,
+                &scratch.queries,
+                config,
+                &mut scratch.events,
+                &mut scratch.spans,
+            );
+            for &(_, lo, hi, slot) in &scratch.aligned[start..end] {
+                outcomes[slot] = match scratch.spans.query(lo, hi) {
+                    Some(mode) => Outcome::Success(mode),
+                    None if config.closure.slip
+                        && lo == hi
+                        && slip_closure_at(&scratch.view, vertices, com, lo, config) =>
+                    {
+                        Outcome::Success(ClosureMode::Slip)
+                    }
+                    None => Outcome::Failure(FailureReason::NoClosure),
+                };
+            }
+            start = end;
+        }
+    }
+}
+
+fn case_index(case: PushCase) -> usize {
+    PushCase::ALL.iter().position(|&c| c == case).unwrap_or(0)
+}

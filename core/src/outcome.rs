@@ -1,0 +1,146 @@
+//! What one (grasp, perturbation) evaluation produced: a success by closure mode, or the reason
+//! it failed. Every failure has a reason, so conservative choices stay visible in the results.
+
+use serde::{Deserialize, Serialize};
+
+/// How the second jaw closed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClosureMode {
+    /// Jaw 2 touched an edge; the two-contact friction-cone test holds.
+    Friction,
+    /// Jaw 2's face touched a convex vertex; the two-contact test holds with the vertex's cone
+    /// about the jaw normal.
+    Vertex,
+    /// Jaw 2's corner slid along a far edge into friction closure with the next edge.
+    Slip,
+}
+
+/// Why a grasp failed on a perturbation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureReason {
+    /// The perturbation index yielded no valid polygon within its redraws.
+    InvalidPerturbation,
+    /// The first jaw's band missed the part.
+    NoContact,
+    /// A jaw corner met a vertex, or several separate features touched at once: the contact
+    /// normal is undecided.
+    AmbiguousContact,
+    /// The COM is not on the part side of the contact (r <= 0).
+    ComBehindContact,
+    /// The push rotates the part away from alignment, or the rotation sense is within the
+    /// margin of undecided.
+    RotationAway,
+    /// The contact slips without a guaranteed path into a zero-slip push (contact angle at or
+    /// beyond the friction limit, within the margins).
+    UnsafeSlip,
+    /// Another part of the boundary lies in the path of the rotating or sliding jaw.
+    BlockedPush,
+    /// The aligned jaw does not cover the COM's foot (with the margin).
+    ComNotCovered,
+    /// No closure mode proves force closure.
+    NoClosure,
+}
+
+impl FailureReason {
+    pub const ALL: [FailureReason; 9] = [
+        FailureReason::InvalidPerturbation,
+        FailureReason::NoContact,
+        FailureReason::AmbiguousContact,
+        FailureReason::ComBehindContact,
+        FailureReason::RotationAway,
+        FailureReason::UnsafeSlip,
+        FailureReason::BlockedPush,
+        FailureReason::ComNotCovered,
+        FailureReason::NoClosure,
+    ];
+
+    /// The snake_case name used in result files.
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureReason::InvalidPerturbation => "invalid_perturbation",
+            FailureReason::NoContact => "no_contact",
+            FailureReason::AmbiguousContact => "ambiguous_contact",
+            FailureReason::ComBehindContact => "com_behind_contact",
+            FailureReason::RotationAway => "rotation_away",
+            FailureReason::UnsafeSlip => "unsafe_slip",
+            FailureReason::BlockedPush => "blocked_push",
+            FailureReason::ComNotCovered => "com_not_covered",
+            FailureReason::NoClosure => "no_closure",
+        }
+    }
+}
+
+impl ClosureMode {
+    pub const ALL: [ClosureMode; 3] = [
+        ClosureMode::Friction,
+        ClosureMode::Vertex,
+        ClosureMode::Slip,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ClosureMode::Friction => "friction",
+            ClosureMode::Vertex => "vertex",
+            ClosureMode::Slip => "slip",
+        }
+    }
+}
+
+/// The result of f_gamma for one (grasp, perturbation) pair.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Outcome {
+    Success(ClosureMode),
+    Failure(FailureReason),
+}
+
+/// Number of distinct outcome codes.
+pub const OUTCOME_CODES: usize = 12;
+
+impl Outcome {
+    pub fn is_success(self) -> bool {
+        matches!(self, Outcome::Success(_))
+    }
+
+    /// A compact code in `0..OUTCOME_CODES` (0..3 successes by mode, 3.. failures), for
+    /// histograms and the wire.
+    pub fn code(self) -> u8 {
+        match self {
+            Outcome::Success(ClosureMode::Friction) => 0,
+            Outcome::Success(ClosureMode::Vertex) => 1,
+            Outcome::Success(ClosureMode::Slip) => 2,
+            Outcome::Failure(reason) => {
+                3 + FailureReason::ALL
+                    .iter()
+                    .position(|&r| r == reason)
+                    .unwrap_or(0) as u8
+            }
+        }
+    }
+
+    pub fn from_code(code: u8) -> Option<Outcome> {
+        match code {
+            0 => Some(Outcome::Success(ClosureMode::Friction)),
+            1 => Some(Outcome::Success(ClosureMode::Vertex)),
+            2 => Some(Outcome::Success(ClosureMode::Slip)),
+            c => FailureReason::ALL
+                .get(usize::from(c).checked_sub(3)?)
+                .map(|&r| Outcome::Failure(r)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn codes_round_trip() {
+        for code in 0..OUTCOME_CODES as u8 {
+            let outcome = Outcome::from_code(code).expect("valid code");
+            assert_eq!(outcome.code(), code);
+        }
+        assert_eq!(Outcome::from_code(OUTCOME_CODES as u8), None);
+    }
+}
