@@ -115,8 +115,18 @@ pub fn result_json(
             "threads": config.threads,
             "evaluation_ms": evaluation.as_secs_f64() * 1e3,
             "total_ms": total.as_secs_f64() * 1e3,
+            "peak_rss_kib": peak_rss_kib(),
         },
     })
+}
+
+/// The process's peak resident memory (Linux `VmHWM`), if the platform tells.
+fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|line| line.strip_prefix("VmHWM:"))
+        .and_then(|rest| rest.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
 /// The success matrix as bytes: `GRASPMX1`, rows (u64 LE), grasps (u64 LE), then per row

@@ -23,11 +23,10 @@
 //! assert_eq!((contact.span.0, contact.span.1), (0.0, 3.0));
 //! ```
 
+use arrayvec::ArrayVec;
+
 use crate::candidates::Grasp;
 use crate::geometry::{Point, Vector};
-
-/// Parts with at most this many vertices keep their jaw coordinates on the stack.
-const STACK_VERTICES: usize = 64;
 
 /// Which corner of the jaw face touches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -175,67 +174,109 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
         return None;
     }
     let w = jaw.width;
-    // Jaw coordinates of every vertex, computed once; parts up to the stack size avoid the heap.
-    let mut stack = [(0.0, 0.0); STACK_VERTICES];
-    let mut heap = Vec::new();
-    let coords: &mut [(f64, f64)] = if n <= STACK_VERTICES {
-        &mut stack[..n]
-    } else {
-        heap.resize(n, (0.0, 0.0));
-        &mut heap
-    };
-    for (slot, v) in coords.iter_mut().zip(vertices) {
-        *slot = jaw.coordinates(*v);
-    }
-    let coords: &[(f64, f64)] = coords;
-    // Pass 1: the smallest travel over every edge's in-band part (s is linear along an edge, so
-    // its minimum is at an end of the clipped segment). An edge whose nearer end is no nearer
-    // than the best so far cannot improve it. Iterating with a carried previous vertex rather
-    // than indexing keeps bounds checks out of this, the hottest loop of the analysis.
+    let tol = length_tolerance;
     let edge_before = |i: usize| if i == 0 { n - 1 } else { i - 1 };
+
+    // One pass: the smallest travel over every edge's in-band part (s is linear along an edge,
+    // so its minimum is at an end of the clipped segment), keeping the clipped edges that come
+    // within the tolerance of the best so far. An edge whose nearer end is beyond that cannot
+    // matter. Coordinates are computed on the fly with a carried predecessor: no buffer, no
+    // bounds checks, in the hottest loop of the analysis.
+    let mut records: ArrayVec<Record, MAX_RECORDS> = ArrayVec::new();
+    let mut overflow = false;
     let mut travel = f64::INFINITY;
-    let mut last = coords[n - 1];
-    for (i, &b) in coords.iter().enumerate() {
-        let a = std::mem::replace(&mut last, b);
-        if a.1.min(b.1) < travel
+    let mut a = jaw.coordinates(vertices[n - 1]);
+    for (i, v) in vertices.iter().enumerate() {
+        let b = jaw.coordinates(*v);
+        if a.1.min(b.1) <= travel + tol
             && let Some(ends) = clip_edge(a, b, edge_before(i), i, w)
         {
-            travel = travel.min(ends[0].1).min(ends[1].1);
+            let low = ends[0].1.min(ends[1].1);
+            if low <= travel + tol {
+                if low < travel - tol {
+                    records.retain(|r| r.low() <= low + tol);
+                }
+                travel = travel.min(low);
+                overflow |= records
+                    .try_push(Record {
+                        edge: edge_before(i),
+                        ends,
+                    })
+                    .is_err();
+            }
         }
+        a = b;
     }
     if !travel.is_finite() {
         return None;
     }
+    if overflow {
+        // Many features within the tolerance of each other (a finely serrated edge parallel
+        // to the jaw): collect them all in a second pass.
+        records.clear();
+        let mut all = Vec::new();
+        let mut a = jaw.coordinates(vertices[n - 1]);
+        for (i, v) in vertices.iter().enumerate() {
+            let b = jaw.coordinates(*v);
+            if let Some(ends) = clip_edge(a, b, edge_before(i), i, w) {
+                all.push(Record {
+                    edge: edge_before(i),
+                    ends,
+                });
+            }
+            a = b;
+        }
+        return classify(vertices, jaw, travel, tol, all.iter());
+    }
+    classify(vertices, jaw, travel, tol, records.iter())
+}
 
-    // Pass 2: the extent of everything touching within the tolerance, the touching point nearest
-    // the near corner, and the first edge that touches along its whole in-band part.
+/// Most clipped edges kept near the best travel in the single pass of [`first_contact`].
+const MAX_RECORDS: usize = 16;
+
+/// An edge's in-band part.
+#[derive(Debug, Clone, Copy)]
+struct Record {
+    edge: usize,
+    ends: [(f64, f64, EndFeature); 2],
+}
+
+impl Record {
+    fn low(&self) -> f64 {
+        self.ends[0].1.min(self.ends[1].1)
+    }
+}
+
+/// Classify the first contact at `travel` from the clipped edges that may touch (in edge
+/// order): the extent of everything touching within the tolerance, the touching point nearest
+/// the near corner, and the first edge that touches along its whole in-band part.
+fn classify<'r>(
+    vertices: &[Point],
+    jaw: &Jaw,
+    travel: f64,
+    length_tolerance: f64,
+    records: impl Iterator<Item = &'r Record>,
+) -> Option<Contact> {
+    let n = vertices.len();
+    let w = jaw.width;
     let limit = travel + length_tolerance;
     let touches = |s: f64| s <= limit;
     let mut u_lo = f64::INFINITY;
     let mut u_hi = f64::NEG_INFINITY;
     let mut line_edge = None;
     let mut lowest: Option<(f64, EndFeature, usize)> = None;
-    let mut last = coords[n - 1];
-    for (i, &b) in coords.iter().enumerate() {
-        let a = std::mem::replace(&mut last, b);
-        let edge = edge_before(i);
-        if a.1.min(b.1) > limit {
-            continue;
+    for record in records {
+        let [first, second] = record.ends;
+        let edge = record.edge;
+        if touches(first.1) && touches(second.1) && (second.0 - first.0).abs() > length_tolerance {
+            line_edge.get_or_insert(edge);
         }
-        if let Some([first, second]) = clip_edge(a, b, edge, i, w) {
-            if touches(first.1)
-                && touches(second.1)
-                && (second.0 - first.0).abs() > length_tolerance
-            {
-                line_edge.get_or_insert(edge);
-            }
-            for (u, s, feature) in [first, second] {
-                if touches(s) {
-                    u_lo = u_lo.min(u);
-                    u_hi = u_hi.max(u);
-                    if lowest.is_none_or(|(lu, _, _)| u < lu) {
-                        lowest = Some((u, feature, edge));
-                    }
+        for (u, s, feature) in [first, second] {
+            if touches(s) {
+                u_lo = u_lo.min(u);
+                u_hi = u_hi.max(u);
+                if lowest.is_none_or(|(lu, _, _)| u < lu) {
+                    lowest = Some((u, feature, edge));
                 }
             }
         }
@@ -442,6 +483,27 @@ mod tests {
                 corner: JawCorner::Near
             }
         );
+    }
+
+    #[test]
+    fn many_touching_features_take_the_second_pass() {
+        // A comb whose 20 teeth end on one line: more touching edges than the single pass keeps.
+        let mut comb = vec![Point::new(0.0, 0.0)];
+        for k in 0..20 {
+            let x = 2.0 * k as f64;
+            comb.push(Point::new(x + 1.0, 0.0));
+            comb.push(Point::new(x + 1.0, 1.0));
+            comb.push(Point::new(x + 2.0, 1.0));
+            comb.push(Point::new(x + 2.0, 0.0));
+        }
+        comb.push(Point::new(41.0, 0.0));
+        comb.push(Point::new(41.0, 10.0));
+        comb.push(Point::new(0.0, 10.0));
+        let g = grasp((0.0, -5.0), Vector::new(0.0, 1.0), JawSide::Right);
+        let c = first_contact(&comb, &Jaw::new(&g, 41.0), 1e-9).expect("touches");
+        assert_eq!(c.kind, ContactKind::MultiPoint);
+        assert_eq!(c.span, (0.0, 41.0));
+        assert!((c.travel - 5.0).abs() < 1e-12);
     }
 
     #[test]

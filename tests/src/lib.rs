@@ -94,3 +94,32 @@ pub fn stderr(output: &Output) -> String {
 pub fn stdout(output: &Output) -> String {
     String::from_utf8_lossy(&output.stdout).into_owned()
 }
+
+/// Serves the project's own schemas (`https://grasp.invalid/schemas/NAME` is `docs/NAME`) and
+/// nothing else, so validation never touches the network.
+struct DocsRetriever;
+
+impl jsonschema::Retrieve for DocsRetriever {
+    fn retrieve(
+        &self,
+        uri: &jsonschema::Uri<String>,
+    ) -> Result<serde_json::Value, Box<dyn std::error::Error + Send + Sync>> {
+        let name = uri
+            .as_str()
+            .strip_prefix("https://grasp.invalid/schemas/")
+            .ok_or_else(|| format!("not a project schema: {}", uri.as_str()))?;
+        let text = std::fs::read_to_string(workspace_root().join("docs").join(name))?;
+        Ok(serde_json::from_str(&text)?)
+    }
+}
+
+/// A validator for one of the schemas in `docs/`.
+pub fn schema_validator(name: &str) -> jsonschema::Validator {
+    let text = std::fs::read_to_string(workspace_root().join("docs").join(name))
+        .unwrap_or_else(|e| panic!("docs/{name}: {e}"));
+    let schema: serde_json::Value = serde_json::from_str(&text).expect("schema is JSON");
+    jsonschema::options()
+        .with_retriever(DocsRetriever)
+        .build(&schema)
+        .unwrap_or_else(|e| panic!("docs/{name} does not compile: {e}"))
+}

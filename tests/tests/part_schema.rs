@@ -4,13 +4,11 @@
 use std::fs;
 
 use grasp_core::part::Part;
-use grasp_tests::{example_parts, workspace_root};
+use grasp_tests::{example_parts, schema_validator};
 use serde_json::Value;
 
 fn schema() -> jsonschema::Validator {
-    let text = fs::read_to_string(workspace_root().join("docs/part.schema.json")).expect("schema");
-    let schema: Value = serde_json::from_str(&text).expect("schema is JSON");
-    jsonschema::validator_for(&schema).expect("schema compiles")
+    schema_validator("part.schema.json")
 }
 
 #[test]

@@ -1,0 +1,218 @@
+//! `grasp plan` end to end: the result file against its schema, the whisker diagram, the
+//! success matrix, reproducibility across runs and thread counts, adaptive runs, and every
+//! bad-input path.
+
+use std::fs;
+use std::path::Path;
+
+use grasp_tests::{example_part, grasp, schema_validator, stderr, stdout};
+use serde_json::Value;
+
+fn plan(part: &Path, out: &Path, extra: &[&str]) -> Value {
+    let mut args = vec![
+        "plan",
+        part.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    args.extend_from_slice(extra);
+    let output = grasp(&args, out.parent().expect("parent"));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = fs::read_to_string(out.join("result.json")).expect("result.json written");
+    serde_json::from_str(&text).expect("result.json is JSON")
+}
+
+fn without_run(mut value: Value) -> Value {
+    value.as_object_mut().expect("object").remove("run");
+    value
+}
+
+#[test]
+fn result_matches_its_schema_and_the_summary() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("l");
+    let part = example_part("l-bracket");
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let summary = stdout(&output);
+    for key in ["best grasp", "Q*", "95% lower bound", "eta_hat", "time"] {
+        assert!(summary.contains(key), "{key} missing:\n{summary}");
+    }
+    let result: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("result.json")).expect("read"))
+            .expect("JSON");
+    let validator = schema_validator("result.schema.json");
+    let errors: Vec<String> = validator
+        .iter_errors(&result)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:#?}");
+    // Paper defaults and internal consistency.
+    let params = &result["parameters"];
+    assert_eq!(params["perturbations"], 100);
+    assert_eq!(params["rho"], 1.5);
+    assert_eq!(params["mu"], 0.7);
+    assert_eq!(params["angles_deg"].as_array().map(Vec::len), Some(5));
+    let grasps = result["grasps"].as_array().expect("grasps");
+    let best = result["best"]["id"].as_u64().expect("best") as usize;
+    let q_star = result["q_star"].as_f64().expect("q*");
+    assert!(grasps.iter().all(|g| g["q"].as_f64() <= Some(q_star)));
+    assert_eq!(grasps[best]["q"].as_f64(), Some(q_star));
+    for g in grasps {
+        let successes = g["successes"].as_u64().expect("successes");
+        let by_mode: u64 = g["successes_by_mode"]
+            .as_object()
+            .expect("modes")
+            .values()
+            .filter_map(Value::as_u64)
+            .sum();
+        let failures: u64 = g["failures"]
+            .as_object()
+            .expect("failures")
+            .values()
+            .filter_map(Value::as_u64)
+            .sum();
+        assert_eq!(by_mode, successes);
+        assert_eq!(successes + failures, g["trials"].as_u64().expect("trials"));
+        assert!(g["q_lower95"].as_f64() <= g["q"].as_f64());
+    }
+    let svg = fs::read_to_string(out.join("whisker.svg")).expect("whisker.svg");
+    assert!(svg.contains(&format!("g* #{best}")));
+}
+
+#[test]
+fn same_seed_same_numbers_on_any_thread_count() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("flange-plate");
+    let one = plan(&part, &dir.path().join("a"), &["--threads", "1"]);
+    let two = plan(&part, &dir.path().join("b"), &["--threads", "2"]);
+    let again = plan(&part, &dir.path().join("c"), &["--threads", "3"]);
+    assert_eq!(without_run(one.clone()), without_run(two));
+    assert_eq!(without_run(one.clone()), without_run(again));
+    let other_seed = plan(&part, &dir.path().join("d"), &["--seed", "2"]);
+    assert_ne!(
+        without_run(one)["grasps"],
+        without_run(other_seed)["grasps"]
+    );
+}
+
+#[test]
+fn success_matrix_agrees_with_the_counts() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let matrix_path = dir.path().join("m.bin");
+    let result = plan(
+        &example_part("hat-channel"),
+        &dir.path().join("h"),
+        &["-n", "37", "--matrix", matrix_path.to_str().expect("utf-8")],
+    );
+    let bytes = fs::read(&matrix_path).expect("matrix written");
+    assert_eq!(&bytes[..8], b"GRASPMX1");
+    let rows = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
+    let grasps = u64::from_le_bytes(bytes[16..24].try_into().expect("8 bytes")) as usize;
+    assert_eq!(rows, 37);
+    let entries = result["grasps"].as_array().expect("grasps");
+    assert_eq!(grasps, entries.len());
+    let row_bytes = grasps.div_ceil(8);
+    assert_eq!(bytes.len(), 24 + row_bytes * rows as usize);
+    for (g, entry) in entries.iter().enumerate() {
+        let column: u64 = (0..rows as usize)
+            .map(|r| u64::from(bytes[24 + r * row_bytes + g / 8] >> (g % 8) & 1))
+            .sum();
+        assert_eq!(Some(column), entry["successes"].as_u64(), "grasp {g}");
+    }
+}
+
+#[test]
+fn adaptive_runs_record_eliminations() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let result = plan(
+        &example_part("clevis-bracket"),
+        &dir.path().join("c"),
+        &["--schedule", "10,90", "-R", "0.8"],
+    );
+    let grasps = result["grasps"].as_array().expect("grasps");
+    let eliminated = grasps
+        .iter()
+        .filter(|g| g["eliminated_after_round"] == 1)
+        .count();
+    let g = grasps.len();
+    assert_eq!(eliminated, (0.8 * g as f64).floor() as usize);
+    assert!(result["eta_hat"].as_f64().expect("eta_hat") < 0.3);
+    assert_eq!(result["rounds"].as_array().map(Vec::len), Some(2));
+    let best = result["best"]["id"].as_u64().expect("best") as usize;
+    assert!(grasps[best]["eliminated_after_round"].is_null());
+}
+
+#[test]
+fn default_output_folder_is_named_after_the_part() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let output = grasp(&["plan", part.to_str().expect("utf-8"), "-q"], dir.path());
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(stdout(&output).is_empty());
+    assert!(dir.path().join("grasp-out/rectangle/result.json").exists());
+    assert!(dir.path().join("grasp-out/rectangle/whisker.svg").exists());
+}
+
+fn expect_refused(args: &[&str], needle: &str) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let out = dir.path().join("out");
+    let mut full = vec![
+        "plan",
+        part.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    full.extend_from_slice(args);
+    let output = grasp(&full, dir.path());
+    let message = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: {message}");
+    assert!(message.contains(needle), "{needle:?} not in {message}");
+    assert!(!message.contains("panicked"));
+    assert!(!out.exists(), "{args:?} wrote output");
+}
+
+#[test]
+fn bad_parameters_are_refused_with_status_2() {
+    expect_refused(&["--mu", "-0.5"], "invalid mu = -0.5");
+    expect_refused(&["-R", "1"], "invalid elimination = 1");
+    expect_refused(&["-R", "-0.1"], "invalid elimination = -0.1");
+    expect_refused(&["--angle-list", ""], "invalid value");
+    expect_refused(&["--angles", "0"], "at least one approach angle");
+    expect_refused(&["--jaw-width", "0"], "invalid jaw-width = 0");
+    expect_refused(&["--jaw-width-abs", "-1"], "invalid jaw-width-abs = -1");
+    expect_refused(&["-n", "0"], "at least one perturbation");
+    expect_refused(&["--schedule", "10,0"], "at least one perturbation");
+    expect_refused(
+        &["-n", "50", "--schedule", "10,20"],
+        "disagrees with --schedule",
+    );
+    expect_refused(&["--length-margin", "-1"], "invalid length-margin = -1");
+    expect_refused(&["--angle-margin", "90"], "invalid angle-margin = 90");
+    expect_refused(&["--max-attempts", "0"], "invalid max-attempts = 0");
+    expect_refused(&["--rho", "0"], "invalid rho = 0");
+}
+
+#[test]
+fn invalid_part_is_refused_with_status_2() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = dir.path().join("bad.json");
+    fs::write(
+        &part,
+        r#"{"name": "bow", "vertices": [[0,0],[1,1],[1,0],[0,1]]}"#,
+    )
+    .expect("write");
+    let output = grasp(&["plan", part.to_str().expect("utf-8")], dir.path());
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("edges 0 and 2 intersect"));
+    assert!(!dir.path().join("grasp-out").exists());
+}
