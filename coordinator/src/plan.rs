@@ -250,6 +250,31 @@ fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Durati
         result.nominal.among_best,
         100.0 * result.nominal.mean_q_relative
     );
+    if result.model.closure.slip {
+        // Slip closure is only tried where friction and vertex closure failed, so its
+        // successes are exactly what it adds.
+        let added: u64 = result
+            .grasps
+            .iter()
+            .map(|g| g.successes_by(grasp_core::outcome::ClosureMode::Slip))
+            .sum();
+        let grasps_changed = result
+            .grasps
+            .iter()
+            .filter(|g| g.successes_by(grasp_core::outcome::ClosureMode::Slip) > 0)
+            .count();
+        println!(
+            "slip closure  added {added} successes over {grasps_changed} grasps (Q up by at most {:.3})",
+            result
+                .grasps
+                .iter()
+                .map(
+                    |g| g.successes_by(grasp_core::outcome::ClosureMode::Slip) as f64
+                        / g.trials.max(1) as f64
+                )
+                .fold(0.0, f64::max)
+        );
+    }
     let seconds = evaluation.as_secs_f64();
     println!(
         "time          {:.1} ms ({:.2} M evaluations/s)",
