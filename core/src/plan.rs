@@ -25,7 +25,7 @@ use crate::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, Outcome};
 use crate::params::InvalidParameter;
 use crate::part::Part;
 use crate::push::PushCase;
-use crate::sampling::{Draw, PerturbationSampler, PerturbedPart, SamplerConfig};
+use crate::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 
 /// The most perturbations one job may request.
 pub const MAX_PERTURBATIONS: u64 = 100_000_000;
@@ -256,29 +256,427 @@ pub enum PlanError {
     Parameter(#[from] InvalidParameter),
     #[error("cannot start {threads} worker threads: {message}")]
     Threads { threads: usize, message: String },
+    #[error("internal error: {0}")]
+    Internal(String),
 }
 
-/// One perturbation's outcomes for the active grasps.
-#[derive(Debug, Clone)]
-struct Row {
-    draw: Draw,
-    codes: Vec<u8>,
-    push_cases: [u32; 6],
-}
-
-/// Chunks of this many perturbations are the unit of parallel work and progress.
+/// Chunks of this many perturbations are the unit of in-process parallel work and progress.
 const CHUNK: u64 = 32;
 
-/// Run a planning job in-process.
+/// Everything needed to evaluate any shard of a job: the candidates, the resolved model and
+/// the perturbation sampler. Workers build the same context from the same inputs.
+#[derive(Debug, Clone)]
+pub struct JobContext {
+    pub candidates: CandidateSet,
+    pub model: ModelConfig,
+    pub sampler: PerturbationSampler,
+}
+
+impl JobContext {
+    pub fn new(part: &Part, config: &PlanConfig) -> Result<JobContext, PlanError> {
+        config.validate()?;
+        let candidates = generate_candidates(part, &config.candidates)?;
+        let model = ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?;
+        let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
+        Ok(JobContext {
+            candidates,
+            model,
+            sampler,
+        })
+    }
+
+    /// Evaluate perturbation indices `[first, end)` on the grasps `active` (sorted indices into
+    /// the candidate set), on this thread.
+    pub fn evaluate_shard(&self, first: u64, end: u64, active: &[usize]) -> ShardResult {
+        let evaluator = Evaluator::new(&self.candidates.grasps, self.model);
+        let mut scratch = Scratch::default();
+        let mut perturbed = PerturbedPart::default();
+        let mut outcomes = Vec::new();
+        let mut shard = ShardResult::empty(first, active.len());
+        let row_bytes = active.len().div_ceil(8);
+        let invalid = Outcome::Failure(FailureReason::InvalidPerturbation).code();
+        for k in first..end {
+            let draw = self.sampler.draw_into(k, &mut perturbed);
+            shard.redraws += u64::from(draw.redraws());
+            shard.valid.push(draw.is_valid());
+            let row_start = shard.success_bits.len();
+            shard.success_bits.resize(row_start + row_bytes, 0);
+            if !draw.is_valid() {
+                for counts in &mut shard.outcome_counts {
+                    counts[usize::from(invalid)] += 1;
+                }
+                continue;
+            }
+            evaluator.evaluate(
+                &perturbed.vertices,
+                perturbed.com,
+                active,
+                &mut scratch,
+                &mut outcomes,
+            );
+            for (j, outcome) in outcomes.iter().enumerate() {
+                shard.outcome_counts[j][usize::from(outcome.code())] += 1;
+                if outcome.is_success() {
+                    shard.success_bits[row_start + j / 8] |= 1 << (j % 8);
+                }
+            }
+            for (total, &c) in shard.push_cases.iter_mut().zip(&scratch.push_cases) {
+                *total += u64::from(c);
+            }
+        }
+        shard.end = end;
+        shard
+    }
+}
+
+/// The outcomes of one shard: perturbation indices `[first, end)` on `active_count` grasps.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShardResult {
+    pub first: u64,
+    pub end: u64,
+    pub active_count: usize,
+    /// Row-major success bits: row `k - first`, `ceil(active_count / 8)` bytes, bit `j % 8` of
+    /// byte `j / 8` for the j-th active grasp.
+    pub success_bits: Vec<u8>,
+    /// Whether each row's index yielded a valid perturbation.
+    pub valid: Vec<bool>,
+    /// Per active grasp, outcome counts by [`Outcome::code`].
+    pub outcome_counts: Vec<[u64; OUTCOME_CODES]>,
+    pub push_cases: [u64; 6],
+    pub redraws: u64,
+}
+
+/// Why a shard result does not fit the shard it answers.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InvalidShard {
+    #[error("shard covers [{got_first}, {got_end}), expected [{first}, {end})")]
+    WrongRange {
+        first: u64,
+        end: u64,
+        got_first: u64,
+        got_end: u64,
+    },
+    #[error("shard has {got} active grasps, expected {expected}")]
+    WrongGraspCount { expected: usize, got: usize },
+    #[error("shard's {field} has {got} entries, expected {expected}")]
+    WrongSize {
+        field: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("shard's counts for active grasp {grasp} do not add up to its rows")]
+    InconsistentCounts { grasp: usize },
+}
+
+impl ShardResult {
+    /// An empty result starting at `first`.
+    pub fn empty(first: u64, active_count: usize) -> ShardResult {
+        ShardResult {
+            first,
+            end: first,
+            active_count,
+            success_bits: Vec::new(),
+            valid: Vec::new(),
+            outcome_counts: vec![[0; OUTCOME_CODES]; active_count],
+            push_cases: [0; 6],
+            redraws: 0,
+        }
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.end - self.first
+    }
+
+    /// Append the next shard (`other.first == self.end`, same grasps).
+    pub fn extend(&mut self, other: &ShardResult) {
+        debug_assert_eq!(other.first, self.end);
+        self.end = other.end;
+        self.success_bits.extend_from_slice(&other.success_bits);
+        self.valid.extend_from_slice(&other.valid);
+        for (mine, theirs) in self.outcome_counts.iter_mut().zip(&other.outcome_counts) {
+            for (a, b) in mine.iter_mut().zip(theirs) {
+                *a += b;
+            }
+        }
+        for (a, b) in self.push_cases.iter_mut().zip(&other.push_cases) {
+            *a += b;
+        }
+        self.redraws += other.redraws;
+    }
+
+    /// Check that this answers the shard `[first, end)` on `active_count` grasps and is
+    /// internally consistent: a result from elsewhere (a worker) must pass before it counts.
+    pub fn check(&self, first: u64, end: u64, active_count: usize) -> Result<(), InvalidShard> {
+        if self.first != first || self.end != end {
+            return Err(InvalidShard::WrongRange {
+                first,
+                end,
+                got_first: self.first,
+                got_end: self.end,
+            });
+        }
+        if self.active_count != active_count {
+            return Err(InvalidShard::WrongGraspCount {
+                expected: active_count,
+                got: self.active_count,
+            });
+        }
+        let rows = (end - first) as usize;
+        let row_bytes = active_count.div_ceil(8);
+        let sizes = [
+            ("success_bits", rows * row_bytes, self.success_bits.len()),
+            ("valid", rows, self.valid.len()),
+            ("outcome_counts", active_count, self.outcome_counts.len()),
+        ];
+        for (field, expected, got) in sizes {
+            if expected != got {
+                return Err(InvalidShard::WrongSize {
+                    field,
+                    expected,
+                    got,
+                });
+            }
+        }
+        for (j, counts) in self.outcome_counts.iter().enumerate() {
+            let successes_in_bits = (0..rows)
+                .filter(|&r| self.success_bits[r * row_bytes + j / 8] >> (j % 8) & 1 == 1)
+                .count() as u64;
+            let total: u64 = counts.iter().sum();
+            let successes: u64 = counts[..3].iter().sum();
+            if total != rows as u64 || successes != successes_in_bits {
+                return Err(InvalidShard::InconsistentCounts { grasp: j });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The work of one round: indices `[first, end)` on the grasps `active`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RoundWork {
+    pub round: usize,
+    pub first: u64,
+    pub end: u64,
+    pub active: Vec<usize>,
+}
+
+/// A planning job as a state machine over rounds: [`Planner::next_round`] says what to
+/// evaluate, [`Planner::absorb`] takes the shards of that round (split any way, in index
+/// order), [`Planner::end_round`] eliminates, [`Planner::finish`] produces the result. The
+/// in-process run and the distributed coordinator both drive it, so they fold identically.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    context: JobContext,
+    config: PlanConfig,
+    grasps: Vec<GraspResult>,
+    counts: PerturbationCounts,
+    push_cases: [u64; 6],
+    matrix: Option<SuccessMatrix>,
+    active: Vec<usize>,
+    rounds: Vec<Round>,
+    round: usize,
+    next_index: u64,
+    eta: u64,
+}
+
+impl Planner {
+    pub fn new(
+        part: &Part,
+        config: &PlanConfig,
+        outputs: PlanOutputs,
+    ) -> Result<Planner, PlanError> {
+        let context = JobContext::new(part, config)?;
+        let g = context.candidates.grasps.len();
+        let n = config.perturbations();
+        let matrix = outputs.matrix.then(|| SuccessMatrix {
+            rows: n,
+            grasps: g,
+            words: vec![0; n as usize * SuccessMatrix::words_per_row(g)],
+        });
+        Ok(Planner {
+            context,
+            config: config.clone(),
+            grasps: vec![
+                GraspResult {
+                    successes: 0,
+                    trials: 0,
+                    outcomes: [0; OUTCOME_CODES],
+                    eliminated_after_round: None,
+                    nominal_success: false,
+                };
+                g
+            ],
+            counts: PerturbationCounts {
+                requested: n,
+                ..PerturbationCounts::default()
+            },
+            push_cases: [0; 6],
+            matrix,
+            active: (0..g).collect(),
+            rounds: Vec::with_capacity(config.schedule.len()),
+            round: 0,
+            next_index: 0,
+            eta: 0,
+        })
+    }
+
+    pub fn context(&self) -> &JobContext {
+        &self.context
+    }
+
+    pub fn config(&self) -> &PlanConfig {
+        &self.config
+    }
+
+    /// The current round's work, or `None` when every round is done.
+    pub fn next_round(&self) -> Option<RoundWork> {
+        let m = *self.config.schedule.get(self.round)?;
+        let first: u64 = self.config.schedule[..self.round].iter().sum();
+        Some(RoundWork {
+            round: self.round,
+            first,
+            end: first + m,
+            active: self.active.clone(),
+        })
+    }
+
+    /// Fold one shard of the current round. Shards must arrive in index order and cover the
+    /// round exactly; a shard that does not fit is refused and changes nothing.
+    pub fn absorb(&mut self, shard: &ShardResult) -> Result<(), InvalidShard> {
+        let Some(work) = self.next_round() else {
+            return Err(InvalidShard::WrongRange {
+                first: self.next_index,
+                end: self.next_index,
+                got_first: shard.first,
+                got_end: shard.end,
+            });
+        };
+        let start = self.next_index.max(work.first);
+        if shard.first != start || shard.end > work.end || shard.end <= shard.first {
+            return Err(InvalidShard::WrongRange {
+                first: start,
+                end: work.end,
+                got_first: shard.first,
+                got_end: shard.end,
+            });
+        }
+        shard.check(shard.first, shard.end, work.active.len())?;
+        if start == work.first {
+            self.rounds.push(Round {
+                first_index: work.first,
+                perturbations: work.end - work.first,
+                active_grasps: work.active.len(),
+            });
+            self.eta += work.active.len() as u64 * (work.end - work.first);
+        }
+        let words = SuccessMatrix::words_per_row(self.grasps.len());
+        let row_bytes = work.active.len().div_ceil(8);
+        self.counts.redraws += shard.redraws;
+        self.counts.valid += shard.valid.iter().filter(|&&v| v).count() as u64;
+        for (total, c) in self.push_cases.iter_mut().zip(&shard.push_cases) {
+            *total += c;
+        }
+        let rows = shard.rows();
+        for (j, &gi) in work.active.iter().enumerate() {
+            let result = &mut self.grasps[gi];
+            result.trials += rows;
+            for (total, c) in result.outcomes.iter_mut().zip(&shard.outcome_counts[j]) {
+                *total += c;
+            }
+            result.successes += shard.outcome_counts[j][..3].iter().sum::<u64>();
+            if let Some(matrix) = self.matrix.as_mut() {
+                for r in 0..rows as usize {
+                    if shard.success_bits[r * row_bytes + j / 8] >> (j % 8) & 1 == 1 {
+                        let k = shard.first as usize + r;
+                        matrix.words[k * words + gi / 64] |= 1 << (gi % 64);
+                    }
+                }
+            }
+        }
+        self.next_index = shard.end;
+        Ok(())
+    }
+
+    /// Whether every index of the current round has been absorbed.
+    pub fn round_complete(&self) -> bool {
+        self.next_round()
+            .is_some_and(|work| self.next_index == work.end)
+    }
+
+    /// Close the current round (it must be complete) and eliminate before the next one.
+    pub fn end_round(&mut self) {
+        debug_assert!(self.round_complete());
+        let round_index = self.round;
+        self.round += 1;
+        if self.round < self.config.schedule.len() {
+            let kept = eliminate(&self.active, &self.grasps, &self.config, round_index);
+            let mut still_active = vec![false; self.grasps.len()];
+            for &gi in &kept {
+                still_active[gi] = true;
+            }
+            for &gi in &self.active {
+                if !still_active[gi] {
+                    self.grasps[gi].eliminated_after_round = Some(round_index + 1);
+                }
+            }
+            self.active = kept;
+        }
+    }
+
+    /// The result, once every round is done: g*, Q*, the nominal baseline.
+    pub fn finish(mut self, part: &Part) -> PlanResult {
+        let g = self.grasps.len();
+        let n = self.config.perturbations();
+        let all: Vec<usize> = (0..g).collect();
+        let mut nominal_outcomes = Vec::new();
+        Evaluator::new(&self.context.candidates.grasps, self.context.model).evaluate(
+            part.vertices(),
+            part.com(),
+            &all,
+            &mut Scratch::default(),
+            &mut nominal_outcomes,
+        );
+        for (result, outcome) in self.grasps.iter_mut().zip(&nominal_outcomes) {
+            result.nominal_success = outcome.is_success();
+        }
+        let best = self
+            .grasps
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.eliminated_after_round.is_none())
+            .max_by(|(ia, a), (ib, b)| a.q().total_cmp(&b.q()).then(ib.cmp(ia)))
+            .map(|(i, _)| i);
+        let q_star = best.map_or(0.0, |i| self.grasps[i].q());
+        let nominal = nominal_baseline(&self.grasps, q_star);
+        PlanResult {
+            eta_hat: if n == 0 || g == 0 {
+                0.0
+            } else {
+                self.eta as f64 / (n as f64 * g as f64)
+            },
+            candidates: self.context.candidates,
+            model: self.context.model,
+            grasps: self.grasps,
+            perturbations: self.counts,
+            rounds: self.rounds,
+            eta: self.eta,
+            best,
+            q_star,
+            push_cases: self.push_cases,
+            nominal,
+            matrix: self.matrix,
+        }
+    }
+}
+
+/// Run a planning job in-process, on `config.threads` threads.
 pub fn plan(
     part: &Part,
     config: &PlanConfig,
     outputs: PlanOutputs,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult, PlanError> {
-    config.validate()?;
-    let candidates = generate_candidates(part, &config.candidates)?;
-    let model = ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?;
+    let mut planner = Planner::new(part, config, outputs)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.threads)
         .build()
@@ -286,186 +684,39 @@ pub fn plan(
             threads: config.threads,
             message: e.to_string(),
         })?;
-    let evaluator = Evaluator::new(&candidates.grasps, model);
-    let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
-    let g = candidates.grasps.len();
     let n = config.perturbations();
-    let mut grasps = vec![
-        GraspResult {
-            successes: 0,
-            trials: 0,
-            outcomes: [0; OUTCOME_CODES],
-            eliminated_after_round: None,
-            nominal_success: false,
-        };
-        g
-    ];
-    let mut counts = PerturbationCounts {
-        requested: n,
-        ..PerturbationCounts::default()
-    };
-    let mut push_cases = [0u64; 6];
-    let words = SuccessMatrix::words_per_row(g);
-    let mut matrix = outputs.matrix.then(|| SuccessMatrix {
-        rows: n,
-        grasps: g,
-        words: vec![0; n as usize * words],
-    });
-    let mut active: Vec<usize> = (0..g).collect();
-    let mut rounds = Vec::with_capacity(config.schedule.len());
-    let mut eta = 0u64;
-    let mut first = 0u64;
-    let mut evaluated = 0u64;
-    for (round_index, &m) in config.schedule.iter().enumerate() {
-        rounds.push(Round {
-            first_index: first,
-            perturbations: m,
-            active_grasps: active.len(),
-        });
-        eta += active.len() as u64 * m;
-        let mut chunk_start = first;
-        let end = first + m;
-        while chunk_start < end {
-            // A batch of chunks evaluated in parallel, then folded in index order.
-            let batch_end = (chunk_start + CHUNK * 64).min(end);
-            let chunks: Vec<(u64, u64)> = (chunk_start..batch_end)
+    let mut evaluated = 0;
+    while let Some(work) = planner.next_round() {
+        let mut start = work.first;
+        while start < work.end {
+            // A batch of chunks in parallel, folded in index order.
+            let batch_end = (start + CHUNK * 64).min(work.end);
+            let chunks: Vec<(u64, u64)> = (start..batch_end)
                 .step_by(CHUNK as usize)
                 .map(|lo| (lo, (lo + CHUNK).min(batch_end)))
                 .collect();
-            let rows: Vec<Vec<Row>> = pool.install(|| {
+            let context = planner.context();
+            let shards: Vec<ShardResult> = pool.install(|| {
                 chunks
                     .par_iter()
-                    .map_init(
-                        || (Scratch::default(), PerturbedPart::default(), Vec::new()),
-                        |(scratch, perturbed, outcomes), &(lo, hi)| {
-                            (lo..hi)
-                                .map(|k| {
-                                    evaluate_row(
-                                        &evaluator, &sampler, k, &active, scratch, perturbed,
-                                        outcomes,
-                                    )
-                                })
-                                .collect()
-                        },
-                    )
+                    .map(|&(lo, hi)| context.evaluate_shard(lo, hi, &work.active))
                     .collect()
             });
-            for (k, row) in (chunk_start..batch_end).zip(rows.iter().flatten()) {
-                counts.redraws += u64::from(row.draw.redraws());
-                if row.draw.is_valid() {
-                    counts.valid += 1;
-                }
-                for (case, &c) in push_cases.iter_mut().zip(&row.push_cases) {
-                    *case += u64::from(c);
-                }
-                for (&gi, &code) in active.iter().zip(&row.codes) {
-                    let result = &mut grasps[gi];
-                    result.trials += 1;
-                    result.outcomes[usize::from(code)] += 1;
-                    if code < 3 {
-                        result.successes += 1;
-                        if let Some(matrix) = matrix.as_mut() {
-                            matrix.words[k as usize * words + gi / 64] |= 1 << (gi % 64);
-                        }
-                    }
-                }
+            for shard in &shards {
+                planner
+                    .absorb(shard)
+                    .map_err(|e| PlanError::Internal(e.to_string()))?;
             }
-            evaluated += batch_end - chunk_start;
+            evaluated += batch_end - start;
             progress(Progress {
                 evaluated,
                 total: n,
             });
-            chunk_start = batch_end;
+            start = batch_end;
         }
-        first = end;
-        if round_index + 1 < config.schedule.len() {
-            let kept = eliminate(&active, &grasps, config, round_index);
-            let mut still_active = vec![false; g];
-            for &gi in &kept {
-                still_active[gi] = true;
-            }
-            for &gi in &active {
-                if !still_active[gi] {
-                    grasps[gi].eliminated_after_round = Some(round_index + 1);
-                }
-            }
-            active = kept;
-        }
+        planner.end_round();
     }
-
-    // The nominal part: the ignore-uncertainty baseline.
-    let all: Vec<usize> = (0..g).collect();
-    let mut nominal_outcomes = Vec::new();
-    evaluator.evaluate(
-        part.vertices(),
-        part.com(),
-        &all,
-        &mut Scratch::default(),
-        &mut nominal_outcomes,
-    );
-    for (result, outcome) in grasps.iter_mut().zip(&nominal_outcomes) {
-        result.nominal_success = outcome.is_success();
-    }
-
-    let best = grasps
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| r.eliminated_after_round.is_none())
-        .max_by(|(ia, a), (ib, b)| a.q().total_cmp(&b.q()).then(ib.cmp(ia)))
-        .map(|(i, _)| i);
-    let q_star = best.map_or(0.0, |i| grasps[i].q());
-    let nominal = nominal_baseline(&grasps, q_star);
-    Ok(PlanResult {
-        eta_hat: if n == 0 || g == 0 {
-            0.0
-        } else {
-            eta as f64 / (n as f64 * g as f64)
-        },
-        candidates,
-        model,
-        grasps,
-        perturbations: counts,
-        rounds,
-        eta,
-        best,
-        q_star,
-        push_cases,
-        nominal,
-        matrix,
-    })
-}
-
-#[allow(clippy::too_many_arguments)]
-fn evaluate_row(
-    evaluator: &Evaluator,
-    sampler: &PerturbationSampler,
-    k: u64,
-    active: &[usize],
-    scratch: &mut Scratch,
-    perturbed: &mut PerturbedPart,
-    outcomes: &mut Vec<Outcome>,
-) -> Row {
-    let draw = sampler.draw_into(k, perturbed);
-    if !draw.is_valid() {
-        let code = Outcome::Failure(FailureReason::InvalidPerturbation).code();
-        return Row {
-            draw,
-            codes: vec![code; active.len()],
-            push_cases: [0; 6],
-        };
-    }
-    evaluator.evaluate(
-        &perturbed.vertices,
-        perturbed.com,
-        active,
-        scratch,
-        outcomes,
-    );
-    Row {
-        draw,
-        codes: outcomes.iter().map(|o| o.code()).collect(),
-        push_cases: scratch.push_cases,
-    }
+    Ok(planner.finish(part))
 }
 
 /// Keep the `|G_m| - floor(R |G_m|)` (at least one) active grasps with the most successes, ties
@@ -515,6 +766,77 @@ pub fn push_case_names() -> [&'static str; 6] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn part() -> Part {
+        Part::from_json_str(
+            r#"{"name":"l","vertices":[[0,0],[80,0],[80,10],[10,10],[10,60],[0,60]]}"#,
+        )
+        .expect("valid")
+    }
+
+    #[test]
+    fn shards_split_any_way_fold_to_the_same_result() {
+        let part = part();
+        let config = PlanConfig {
+            schedule: vec![40],
+            ..PlanConfig::default()
+        };
+        let whole = plan(&part, &config, PlanOutputs { matrix: true }, &|_| {}).expect("plan");
+        for split in [1u64, 3, 7, 40] {
+            let mut planner =
+                Planner::new(&part, &config, PlanOutputs { matrix: true }).expect("planner");
+            let work = planner.next_round().expect("one round");
+            let mut k = work.first;
+            while k < work.end {
+                let hi = (k + split).min(work.end);
+                let shard = planner.context().evaluate_shard(k, hi, &work.active);
+                planner.absorb(&shard).expect("fits");
+                k = hi;
+            }
+            assert!(planner.round_complete());
+            planner.end_round();
+            assert_eq!(planner.next_round(), None);
+            let result = planner.finish(&part);
+            assert_eq!(result, whole, "split {split}");
+        }
+    }
+
+    #[test]
+    fn shards_that_do_not_fit_are_refused() {
+        let part = part();
+        let config = PlanConfig {
+            schedule: vec![10],
+            ..PlanConfig::default()
+        };
+        let mut planner = Planner::new(&part, &config, PlanOutputs::default()).expect("planner");
+        let work = planner.next_round().expect("round");
+        let good = planner.context().evaluate_shard(0, 5, &work.active);
+        // Out of order.
+        let later = planner.context().evaluate_shard(5, 10, &work.active);
+        assert!(matches!(
+            planner.absorb(&later),
+            Err(InvalidShard::WrongRange { .. })
+        ));
+        // A bitmap one byte short.
+        let mut short = good.clone();
+        short.success_bits.pop();
+        assert!(matches!(
+            planner.absorb(&short),
+            Err(InvalidShard::WrongSize {
+                field: "success_bits",
+                ..
+            })
+        ));
+        // Counts that disagree with the bits.
+        let mut lying = good.clone();
+        lying.outcome_counts[0][0] += 1;
+        lying.outcome_counts[0][3] -= lying.outcome_counts[0][3].min(1);
+        assert!(planner.absorb(&lying).is_err());
+        // The good one still fits: refusals changed nothing.
+        planner.absorb(&good).expect("fits");
+        planner.absorb(&later).expect("fits");
+        assert!(planner.round_complete());
+    }
 
     #[test]
     fn wilson_bounds() {
