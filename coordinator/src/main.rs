@@ -5,6 +5,7 @@
 //! folder cannot be written).
 
 mod args;
+mod cluster;
 mod inspect;
 mod output;
 mod plan;

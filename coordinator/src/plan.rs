@@ -3,7 +3,7 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
@@ -15,6 +15,7 @@ use grasp_core::plan::{PlanConfig, PlanError, PlanOutputs, PlanResult, Progress,
 use grasp_core::sampling::SamplerConfig;
 
 use crate::args::{ModelArgs, PartArg};
+use crate::cluster::{ClusterConfig, ClusterError, plan_on_cluster};
 use crate::output::{ensure_dir, safe_folder_name, write_atomically};
 use crate::report::{matrix_bytes, result_json};
 use crate::svg::{Style, Svg, part_bounds};
@@ -92,6 +93,26 @@ pub struct PlanArgs {
     /// Print nothing but errors.
     #[arg(long, short = 'q')]
     pub quiet: bool,
+
+    /// Run through these workers (`host:port,...`) instead of in-process.
+    #[arg(long, value_name = "HOST:PORT,...", value_delimiter = ',')]
+    pub workers: Option<Vec<String>>,
+
+    /// Perturbation indices per shard sent to a worker.
+    #[arg(long, value_name = "ROWS", default_value_t = 25)]
+    pub shard_size: u64,
+
+    /// Seconds a worker may take for one shard before it is retried elsewhere.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    pub shard_deadline: f64,
+
+    /// Attempts per shard before the job fails.
+    #[arg(long, value_name = "COUNT", default_value_t = 4)]
+    pub shard_attempts: u32,
+
+    /// File holding the bearer token for the workers (or set GRASP_TOKEN).
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
 }
 
 impl PlanArgs {
@@ -147,26 +168,51 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
             bar.set_position(p.evaluated);
         }
     };
+    let outputs = PlanOutputs {
+        matrix: args.matrix.is_some(),
+    };
     let evaluation_start = Instant::now();
-    let result = plan(
-        &part,
-        &config,
-        PlanOutputs {
-            matrix: args.matrix.is_some(),
-        },
-        &report,
-    )
-    .map_err(|e| match e {
-        PlanError::Parameter(p) => CliError::Input(p.into()),
-        other => CliError::Runtime(other.into()),
-    })?;
+    let (result, workers) = match &args.workers {
+        None => (
+            plan(&part, &config, outputs, &report).map_err(|e| match e {
+                PlanError::Parameter(p) => CliError::Input(p.into()),
+                other => CliError::Runtime(other.into()),
+            })?,
+            None,
+        ),
+        Some(workers) => {
+            let cluster = cluster_config(&args, workers)?;
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("cannot start the async runtime")
+                .map_err(CliError::Runtime)?;
+            let (result, reports) = runtime
+                .block_on(plan_on_cluster(&part, &config, outputs, &cluster, &report))
+                .map_err(|e| match e {
+                    ClusterError::Plan(PlanError::Parameter(p)) => CliError::Input(p.into()),
+                    ClusterError::BadAddress { .. } | ClusterError::NoWorkers => {
+                        CliError::Input(e.into())
+                    }
+                    other => CliError::Runtime(other.into()),
+                })?;
+            (result, Some(reports))
+        }
+    };
     let evaluation = evaluation_start.elapsed();
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
 
     let whisker = draw_whisker(&part, &result);
-    let json = result_json(&part, &config, &result, evaluation, started.elapsed());
+    let json = result_json(
+        &part,
+        &config,
+        &result,
+        workers.as_deref(),
+        evaluation,
+        started.elapsed(),
+    );
     let text = serde_json::to_string_pretty(&json)
         .context("cannot format the result")
         .map_err(CliError::Runtime)?;
@@ -181,6 +227,48 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         print_summary(&part, &result, evaluation, &out_dir);
     }
     Ok(())
+}
+
+fn cluster_config(args: &PlanArgs, workers: &[String]) -> Result<ClusterConfig, CliError> {
+    let input = |message: String| CliError::Input(anyhow::anyhow!(message));
+    if workers.is_empty() || workers.iter().any(|w| w.trim().is_empty()) {
+        return Err(input("--workers needs at least one host:port".to_owned()));
+    }
+    if args.shard_size == 0 {
+        return Err(input(
+            "invalid shard-size = 0: at least one row per shard".to_owned(),
+        ));
+    }
+    if !(args.shard_deadline.is_finite() && args.shard_deadline > 0.0) {
+        return Err(input(format!(
+            "invalid shard-deadline = {}: seconds > 0",
+            args.shard_deadline
+        )));
+    }
+    if args.shard_attempts == 0 {
+        return Err(input(
+            "invalid shard-attempts = 0: at least one attempt".to_owned(),
+        ));
+    }
+    let token = match &args.token_file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read token file {}", path.display()))
+                .map_err(CliError::Input)?;
+            Some(text.trim().to_owned())
+        }
+        None => std::env::var("GRASP_TOKEN")
+            .ok()
+            .filter(|t| !t.trim().is_empty()),
+    };
+    Ok(ClusterConfig {
+        workers: workers.iter().map(|w| w.trim().to_owned()).collect(),
+        shard_size: args.shard_size,
+        shard_deadline: Duration::from_secs_f64(args.shard_deadline),
+        max_attempts: args.shard_attempts,
+        token,
+        ..ClusterConfig::default()
+    })
 }
 
 fn progress_bar(

@@ -9,6 +9,8 @@ use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanResult, SuccessMatrix, push_case_names};
 use serde_json::{Map, Value, json};
 
+use crate::cluster::WorkerReport;
+
 /// Version of the result format; bump on incompatible changes.
 pub const RESULT_FORMAT_VERSION: u32 = 1;
 
@@ -19,6 +21,7 @@ pub fn result_json(
     part: &Part,
     config: &PlanConfig,
     result: &PlanResult,
+    workers: Option<&[WorkerReport]>,
     evaluation: Duration,
     total: Duration,
 ) -> Value {
@@ -116,6 +119,12 @@ pub fn result_json(
             "evaluation_ms": evaluation.as_secs_f64() * 1e3,
             "total_ms": total.as_secs_f64() * 1e3,
             "peak_rss_kib": peak_rss_kib(),
+            "workers": workers.map(|reports| reports.iter().map(|w| json!({
+                "address": w.address,
+                "shards": w.shards,
+                "failures": w.failures,
+                "gave_up": w.gave_up,
+            })).collect::<Vec<_>>()),
         },
     })
 }

@@ -123,3 +123,80 @@ pub fn schema_validator(name: &str) -> jsonschema::Validator {
         .build(&schema)
         .unwrap_or_else(|e| panic!("docs/{name} does not compile: {e}"))
 }
+
+/// A `grasp-worker` process on a free loopback port, killed when dropped.
+pub struct WorkerProcess {
+    pub child: std::process::Child,
+    pub address: String,
+}
+
+impl WorkerProcess {
+    /// Start a worker with extra arguments and wait (bounded) until it listens.
+    pub fn start(extra: &[&str]) -> WorkerProcess {
+        use std::io::BufRead;
+        let mut child = Command::new(binary("grasp-worker"))
+            .args(["--listen", "127.0.0.1:0"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("grasp-worker starts");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (sender, receiver) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut lines = std::io::BufReader::new(stdout).lines();
+            if let Some(Ok(line)) = lines.next() {
+                let _ = sender.send(line);
+            }
+            // Keep draining so the worker never blocks on a full pipe.
+            for _ in lines {}
+        });
+        let line = receiver
+            .recv_timeout(std::time::Duration::from_secs(20))
+            .expect("worker reports its address");
+        let address = line
+            .strip_prefix("listening on ")
+            .unwrap_or_else(|| panic!("unexpected worker output {line:?}"))
+            .to_owned();
+        WorkerProcess { child, address }
+    }
+
+    /// Send a signal (`"KILL"`, `"STOP"`, `"CONT"`, `"TERM"`) to the worker.
+    pub fn signal(&self, name: &str) {
+        let status = Command::new("kill")
+            .arg(format!("-{name}"))
+            .arg(self.child.id().to_string())
+            .status()
+            .expect("kill runs");
+        assert!(status.success(), "kill -{name} failed");
+    }
+}
+
+impl Drop for WorkerProcess {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg("-CONT")
+            .arg(self.child.id().to_string())
+            .status();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `result.json` of a `grasp plan` run, without its `run` object (the reproducible part).
+pub fn reproducible_result(out: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(out.join("result.json")).expect("result.json");
+    let mut value: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    value.as_object_mut().expect("object").remove("run");
+    value
+}
+
+/// The `run.workers` reports of a `grasp plan` run.
+pub fn worker_reports(out: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(out.join("result.json")).expect("result.json");
+    let value: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    value["run"]["workers"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+}

@@ -1,35 +1,108 @@
-//! `grasp-worker`: the stateless worker of the distributed grasp analysis.
+//! `grasp-worker --listen ADDR [--threads T]`: run a stateless worker.
 //!
-//! The worker evaluates shards of perturbations for a coordinator over gRPC. The service itself
-//! is the distributed-execution milestone (see docs/architecture.md); until it lands, this
-//! binary accepts its documented flags and says plainly that it cannot serve yet, so that
-//! deployment files can already name it.
+//! Prints `listening on ADDR` (the bound address, useful with port 0) on standard output once it
+//! accepts connections; stops gracefully on SIGTERM or Ctrl-C.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::Parser;
+use grasp_worker::{WorkerConfig, run};
 
 /// Stateless worker: evaluates shards of perturbations for a grasp coordinator.
 #[derive(Debug, Parser)]
 #[command(name = "grasp-worker", version, about)]
 struct Args {
-    /// Address to serve the Worker gRPC service on.
+    /// Address to serve the Worker gRPC service on (port 0 picks a free port).
     #[arg(long, default_value = "0.0.0.0:50051")]
     listen: SocketAddr,
 
-    /// Threads used to evaluate a shard (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
+    /// Threads evaluating shards (default: all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+
+    /// Shards evaluated at once; more are refused with RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = 4)]
+    max_concurrent_shards: usize,
+
+    /// File holding the bearer token every call must carry (or set GRASP_TOKEN).
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
+
+    /// Largest gRPC message accepted or sent, in MiB.
+    #[arg(long, default_value_t = 64)]
+    max_message_mib: usize,
 }
 
-fn main() -> ExitCode {
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = term.recv() => {}
+                    _ = tokio::signal::ctrl_c() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+    tracing::info!("shutting down: finishing in-flight shards");
+}
+
+fn token(args: &Args) -> anyhow::Result<Option<String>> {
+    if let Some(path) = &args.token_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read token file {}", path.display()))?;
+        let token = text.trim().to_owned();
+        anyhow::ensure!(!token.is_empty(), "token file {} is empty", path.display());
+        return Ok(Some(token));
+    }
+    Ok(std::env::var("GRASP_TOKEN")
+        .ok()
+        .filter(|t| !t.trim().is_empty()))
+}
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
     let args = Args::parse();
-    eprintln!(
-        "grasp-worker {}: the Worker service is not available in this build yet (asked to listen on {}); run `grasp inspect` in-process instead",
-        env!("CARGO_PKG_VERSION"),
-        args.listen
-    );
-    let _ = args.threads;
-    ExitCode::from(1)
+    let result = async {
+        let config = WorkerConfig {
+            threads: args.threads,
+            max_concurrent_shards: args.max_concurrent_shards,
+            token: token(&args)?,
+            max_message_bytes: args.max_message_mib.max(1) * 1024 * 1024,
+        };
+        let listener = tokio::net::TcpListener::bind(args.listen)
+            .await
+            .with_context(|| format!("cannot listen on {}", args.listen))?;
+        let address = listener.local_addr()?;
+        println!("listening on {address}");
+        tracing::info!(%address, threads = config.threads, "worker serving");
+        run(listener, config, shutdown_signal()).await
+    }
+    .await;
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
 }

@@ -1,0 +1,310 @@
+//! Conversions between the wire types and `grasp-core` types, in one place. Incoming messages
+//! are validated here into typed errors naming the offending field, so that a server can
+//! answer INVALID_ARGUMENT with a precise message and never panic.
+
+use grasp_core::candidates::CandidateConfig;
+use grasp_core::gripper::{GripperConfig, JawWidth};
+use grasp_core::model::{ClosureOptions, Margins};
+use grasp_core::outcome::OUTCOME_CODES;
+use grasp_core::part::{Part, PartSpec};
+use grasp_core::plan::{PlanConfig, ShardResult};
+use grasp_core::sampling::SamplerConfig;
+use grasp_core::tolerance::{Sigma, ToleranceSpec};
+
+use crate::v1;
+
+/// A message that cannot be turned into core types.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidMessage {
+    #[error("{field} is missing")]
+    Missing { field: &'static str },
+    #[error("{field} is invalid: {reason}")]
+    Invalid { field: &'static str, reason: String },
+}
+
+fn missing(field: &'static str) -> InvalidMessage {
+    InvalidMessage::Missing { field }
+}
+
+fn invalid(field: &'static str, reason: impl ToString) -> InvalidMessage {
+    InvalidMessage::Invalid {
+        field,
+        reason: reason.to_string(),
+    }
+}
+
+fn sigma_to_wire(s: Sigma) -> v1::Sigma {
+    v1::Sigma {
+        kind: Some(match s {
+            Sigma::FractionOfRMax(f) => v1::sigma::Kind::FractionOfRMax(f),
+            Sigma::Absolute(a) => v1::sigma::Kind::Absolute(a),
+        }),
+    }
+}
+
+fn sigma_from_wire(s: Option<&v1::Sigma>, field: &'static str) -> Result<Sigma, InvalidMessage> {
+    match s.and_then(|s| s.kind) {
+        Some(v1::sigma::Kind::FractionOfRMax(f)) => Ok(Sigma::FractionOfRMax(f)),
+        Some(v1::sigma::Kind::Absolute(a)) => Ok(Sigma::Absolute(a)),
+        None => Err(missing(field)),
+    }
+}
+
+/// The part on the wire: normalised vertices, explicit COM and tolerance.
+pub fn part_to_wire(part: &Part) -> v1::Part {
+    let spec = part.to_spec();
+    let tolerance = part.tolerance();
+    v1::Part {
+        name: spec.name,
+        units: spec.units,
+        vertices: spec
+            .vertices
+            .iter()
+            .map(|&[x, y]| v1::Point { x, y })
+            .collect(),
+        com: spec.com.map(|[x, y]| v1::Point { x, y }),
+        tolerance: Some(v1::Tolerance {
+            vertex_sigma: Some(sigma_to_wire(tolerance.vertex_sigma)),
+            com_sigma: Some(sigma_to_wire(tolerance.com_sigma)),
+        }),
+    }
+}
+
+/// A part from the wire, validated exactly like a part file.
+pub fn part_from_wire(part: &v1::Part) -> Result<Part, InvalidMessage> {
+    let tolerance = part.tolerance.as_ref().ok_or(missing("part.tolerance"))?;
+    let spec = PartSpec {
+        name: part.name.clone(),
+        units: part.units.clone(),
+        description: None,
+        vertices: part.vertices.iter().map(|p| [p.x, p.y]).collect(),
+        com: part.com.as_ref().map(|p| [p.x, p.y]),
+        tolerance: Some(ToleranceSpec {
+            vertex_sigma: sigma_from_wire(
+                tolerance.vertex_sigma.as_ref(),
+                "part.tolerance.vertex_sigma",
+            )?,
+            com_sigma: sigma_from_wire(tolerance.com_sigma.as_ref(), "part.tolerance.com_sigma")?,
+        }),
+    };
+    Part::from_spec(spec).map_err(|e| invalid("part", e))
+}
+
+pub fn parameters_to_wire(config: &PlanConfig) -> v1::Parameters {
+    v1::Parameters {
+        filter_distance: config.candidates.filter_distance,
+        density: config.candidates.density,
+        angles_deg: config.candidates.angles_deg.clone(),
+        jaw_width: Some(v1::JawWidth {
+            kind: Some(match config.gripper.jaw_width {
+                JawWidth::FractionOfDMax(f) => v1::jaw_width::Kind::FractionOfDMax(f),
+                JawWidth::Absolute(a) => v1::jaw_width::Kind::Absolute(a),
+            }),
+        }),
+        friction: config.gripper.friction,
+        length_tolerance: config.margins.length_tolerance,
+        length_margin: config.margins.length_margin,
+        angle_margin_deg: config.margins.angle_margin_deg,
+        slip_closure: config.closure.slip,
+        strict_vertex_closure: config.closure.strict_vertex,
+        max_attempts: config.sampler.max_attempts,
+        schedule: config.schedule.clone(),
+        elimination: config.elimination,
+        seed: config.seed,
+    }
+}
+
+/// Parameters from the wire, validated (the thread count is the receiver's own business).
+pub fn parameters_from_wire(p: &v1::Parameters) -> Result<PlanConfig, InvalidMessage> {
+    let jaw_width = match p.jaw_width.as_ref().and_then(|w| w.kind) {
+        Some(v1::jaw_width::Kind::FractionOfDMax(f)) => JawWidth::FractionOfDMax(f),
+        Some(v1::jaw_width::Kind::Absolute(a)) => JawWidth::Absolute(a),
+        None => return Err(missing("parameters.jaw_width")),
+    };
+    let config = PlanConfig {
+        candidates: CandidateConfig {
+            filter_distance: p.filter_distance,
+            density: p.density,
+            angles_deg: p.angles_deg.clone(),
+        },
+        gripper: GripperConfig {
+            jaw_width,
+            friction: p.friction,
+        },
+        margins: Margins {
+            length_tolerance: p.length_tolerance,
+            length_margin: p.length_margin,
+            angle_margin_deg: p.angle_margin_deg,
+        },
+        closure: ClosureOptions {
+            slip: p.slip_closure,
+            strict_vertex: p.strict_vertex_closure,
+        },
+        schedule: p.schedule.clone(),
+        elimination: p.elimination,
+        seed: p.seed,
+        sampler: SamplerConfig {
+            max_attempts: p.max_attempts,
+        },
+        threads: 0,
+    };
+    config
+        .validate()
+        .map_err(|e| invalid_parameter_field(e.name, e))?;
+    Ok(config)
+}
+
+/// The wire field that a core parameter name came from.
+fn invalid_parameter_field(name: &str, error: impl ToString) -> InvalidMessage {
+    let field = match name {
+        "dc" => "parameters.filter_distance",
+        "rho" => "parameters.density",
+        "angles" => "parameters.angles_deg",
+        "jaw-width" | "jaw-width-abs" => "parameters.jaw_width",
+        "mu" => "parameters.friction",
+        "length-tolerance" => "parameters.length_tolerance",
+        "length-margin" => "parameters.length_margin",
+        "angle-margin" => "parameters.angle_margin_deg",
+        "schedule" | "perturbations" => "parameters.schedule",
+        "elimination" => "parameters.elimination",
+        "max-attempts" => "parameters.max_attempts",
+        _ => "parameters",
+    };
+    invalid(field, error)
+}
+
+fn pack_bits(bits: &[bool]) -> Vec<u8> {
+    let mut out = vec![0u8; bits.len().div_ceil(8)];
+    for (i, &b) in bits.iter().enumerate() {
+        if b {
+            out[i / 8] |= 1 << (i % 8);
+        }
+    }
+    out
+}
+
+pub fn shard_to_wire(shard: &ShardResult, compute_micros: u64) -> v1::EvaluateShardResponse {
+    v1::EvaluateShardResponse {
+        first_index: shard.first,
+        end_index: shard.end,
+        active_count: shard.active_count as u32,
+        success_bits: shard.success_bits.clone(),
+        valid_rows: pack_bits(&shard.valid),
+        outcome_counts: shard.outcome_counts.iter().flatten().copied().collect(),
+        push_cases: shard.push_cases.to_vec(),
+        redraws: shard.redraws,
+        compute_micros,
+    }
+}
+
+/// A shard answer from the wire. Only the shapes are checked here;
+/// [`ShardResult::check`] checks it against the shard it answers.
+pub fn shard_from_wire(r: &v1::EvaluateShardResponse) -> Result<ShardResult, InvalidMessage> {
+    if r.end_index < r.first_index {
+        return Err(invalid("end_index", "before first_index"));
+    }
+    let rows = usize::try_from(r.end_index - r.first_index)
+        .map_err(|_| invalid("end_index", "too many rows"))?;
+    let active = r.active_count as usize;
+    if r.valid_rows.len() != rows.div_ceil(8) {
+        return Err(invalid("valid_rows", "wrong length"));
+    }
+    if r.outcome_counts.len() != active * OUTCOME_CODES {
+        return Err(invalid("outcome_counts", "wrong length"));
+    }
+    let push_cases: [u64; 6] = r
+        .push_cases
+        .as_slice()
+        .try_into()
+        .map_err(|_| invalid("push_cases", "needs 6 counts"))?;
+    let outcome_counts = r
+        .outcome_counts
+        .chunks_exact(OUTCOME_CODES)
+        .map(|c| {
+            let mut counts = [0u64; OUTCOME_CODES];
+            counts.copy_from_slice(c);
+            counts
+        })
+        .collect();
+    Ok(ShardResult {
+        first: r.first_index,
+        end: r.end_index,
+        active_count: active,
+        success_bits: r.success_bits.clone(),
+        valid: (0..rows)
+            .map(|i| r.valid_rows[i / 8] >> (i % 8) & 1 == 1)
+            .collect(),
+        outcome_counts,
+        push_cases,
+        redraws: r.redraws,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use grasp_core::plan::JobContext;
+
+    #[test]
+    fn part_parameters_and_shards_round_trip() {
+        let part = Part::from_json_str(
+            r#"{"name":"l","vertices":[[0,0],[80,0],[80,10],[10,10],[10,60],[0,60]],
+                "tolerance":{"vertex_sigma":{"absolute":0.4},"com_sigma":{"fraction_of_r_max":0.05}}}"#,
+        )
+        .expect("valid");
+        let back = part_from_wire(&part_to_wire(&part)).expect("round trip");
+        assert_eq!(back.vertices(), part.vertices());
+        assert_eq!(back.com(), part.com());
+        assert_eq!(back.tolerance(), part.tolerance());
+        let config = PlanConfig {
+            schedule: vec![10, 20],
+            elimination: 0.5,
+            seed: 9,
+            ..PlanConfig::default()
+        };
+        assert_eq!(
+            parameters_from_wire(&parameters_to_wire(&config)).expect("valid"),
+            config
+        );
+        let context = JobContext::new(&part, &config).expect("context");
+        let active: Vec<usize> = (0..context.candidates.grasps.len()).step_by(3).collect();
+        let shard = context.evaluate_shard(3, 11, &active);
+        assert_eq!(
+            shard_from_wire(&shard_to_wire(&shard, 5)).expect("valid"),
+            shard
+        );
+    }
+
+    #[test]
+    fn bad_messages_name_the_field() {
+        let part = v1::Part {
+            name: "x".into(),
+            units: "mm".into(),
+            vertices: vec![v1::Point { x: 0.0, y: 0.0 }],
+            com: None,
+            tolerance: None,
+        };
+        assert_eq!(
+            part_from_wire(&part).map(|_| ()),
+            Err(missing("part.tolerance"))
+        );
+        let mut p = parameters_to_wire(&PlanConfig::default());
+        p.friction = -1.0;
+        assert!(matches!(
+            parameters_from_wire(&p),
+            Err(InvalidMessage::Invalid {
+                field: "parameters.friction",
+                ..
+            })
+        ));
+        p.friction = 0.7;
+        p.jaw_width = None;
+        assert_eq!(
+            parameters_from_wire(&p).map(|_| ()),
+            Err(missing("parameters.jaw_width"))
+        );
+        let mut response = shard_to_wire(&grasp_core::plan::ShardResult::empty(0, 3), 0);
+        response.push_cases.pop();
+        assert!(shard_from_wire(&response).is_err());
+    }
+}

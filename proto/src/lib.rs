@@ -1,0 +1,14 @@
+//! The gRPC contract (`proto/grasp/v1/grasp.proto`), generated at build time with protox and
+//! tonic-prost-build, and the conversions between wire and core types ([`convert`]): the
+//! core knows nothing of the wire.
+
+pub mod convert;
+
+#[allow(clippy::all, clippy::pedantic, missing_docs)]
+pub mod v1 {
+    tonic::include_proto!("grasp.v1");
+}
+
+/// The encoded file descriptor set, for gRPC server reflection.
+pub const FILE_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/grasp_descriptor.bin"));

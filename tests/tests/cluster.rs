@@ -1,0 +1,284 @@
+//! Jobs through real `grasp-worker` processes on loopback: bit-identical to the in-process run
+//! for any worker count and shard size, surviving a killed worker, a stopped one, a lying one,
+//! refusing bad tokens, and failing clearly (never hanging) when every worker is gone.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use grasp_tests::{
+    WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_reports,
+};
+
+fn plan_args<'a>(part: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["plan", part, "--out", out, "-q"];
+    args.extend_from_slice(extra);
+    args
+}
+
+fn in_process(part: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let out = dir.join("local");
+    let output = grasp(
+        &plan_args(
+            part.to_str().expect("utf-8"),
+            out.to_str().expect("utf-8"),
+            extra,
+        ),
+        dir,
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    reproducible_result(&out)
+}
+
+fn through(
+    workers: &[&WorkerProcess],
+    part: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let list = workers
+        .iter()
+        .map(|w| w.address.clone())
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut args = plan_args(
+        part.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+        extra,
+    );
+    args.push("--workers");
+    args.push(&list);
+    grasp(&args, out.parent().expect("parent"))
+}
+
+#[test]
+fn results_are_bit_identical_for_any_worker_count_and_shard_size() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("flange-plate");
+    let common = ["-n", "60", "--matrix"];
+    let local_matrix = dir.path().join("local.bin");
+    let mut local_args: Vec<&str> = common.to_vec();
+    local_args.push(local_matrix.to_str().expect("utf-8"));
+    let expected = in_process(&part, dir.path(), &local_args);
+    let workers: Vec<WorkerProcess> = (0..4)
+        .map(|_| WorkerProcess::start(&["--threads", "1"]))
+        .collect();
+    for (count, shard) in [(1, "60"), (2, "7"), (4, "1"), (4, "13")] {
+        let out: PathBuf = dir.path().join(format!("w{count}-s{shard}"));
+        let matrix = out.with_extension("bin");
+        let pool: Vec<&WorkerProcess> = workers.iter().take(count).collect();
+        let output = through(
+            &pool,
+            &part,
+            &out,
+            &[
+                "-n",
+                "60",
+                "--shard-size",
+                shard,
+                "--matrix",
+                matrix.to_str().expect("utf-8"),
+            ],
+        );
+        assert!(output.status.success(), "{}", stderr(&output));
+        assert_eq!(
+            reproducible_result(&out),
+            expected,
+            "{count} workers, shards of {shard}"
+        );
+        assert_eq!(
+            std::fs::read(&matrix).expect("matrix"),
+            std::fs::read(&local_matrix).expect("matrix"),
+            "{count} workers, shards of {shard}"
+        );
+        let shards: u64 = worker_reports(&out)
+            .iter()
+            .filter_map(|w| w["shards"].as_u64())
+            .sum();
+        let size: u64 = shard.parse().expect("number");
+        assert_eq!(shards, 60u64.div_ceil(size));
+    }
+    // Adaptive rounds run distributed too.
+    let adaptive = ["--schedule", "10,50", "-R", "0.7"];
+    let expected = in_process(&part, dir.path(), &adaptive);
+    let out = dir.path().join("adaptive");
+    let mut args: Vec<&str> = adaptive.to_vec();
+    args.extend_from_slice(&["--shard-size", "4"]);
+    let output = through(
+        &workers.iter().take(3).collect::<Vec<_>>(),
+        &part,
+        &out,
+        &args,
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected);
+}
+
+#[test]
+fn a_killed_worker_loses_no_work() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("curved-arm");
+    let job = ["-n", "3000", "--shard-size", "10"];
+    let expected = in_process(&part, dir.path(), &job);
+    let doomed = WorkerProcess::start(&["--threads", "1"]);
+    let survivor = WorkerProcess::start(&["--threads", "1"]);
+    let out = dir.path().join("killed");
+    let list = format!("{},{}", doomed.address, survivor.address);
+    let mut args = plan_args(
+        part.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+        &job,
+    );
+    args.extend_from_slice(&["--workers", &list]);
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    std::thread::sleep(Duration::from_millis(400));
+    doomed.signal("KILL");
+    let output = child.wait_with_output().expect("grasp finishes");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(reproducible_result(&out), expected);
+    let reports = worker_reports(&out);
+    assert!(reports[1]["shards"].as_u64() > Some(0));
+    // The kill happened mid-job: the dead worker's calls failed.
+    assert!(reports[0]["failures"].as_u64() >= Some(1), "{reports:?}");
+}
+
+#[test]
+fn a_stopped_worker_is_waited_out_and_its_shard_retried() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let job = ["-n", "200", "--shard-size", "20", "--shard-deadline", "1"];
+    let expected = in_process(&part, dir.path(), &job);
+    let straggler = WorkerProcess::start(&["--threads", "1"]);
+    let healthy = WorkerProcess::start(&["--threads", "1"]);
+    straggler.signal("STOP");
+    let out = dir.path().join("stopped");
+    let started = Instant::now();
+    let output = through(&[&straggler, &healthy], &part, &out, &job);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(started.elapsed() < Duration::from_secs(30));
+    assert_eq!(reproducible_result(&out), expected);
+    let reports = worker_reports(&out);
+    assert!(reports[0]["failures"].as_u64() >= Some(1), "{reports:?}");
+    assert_eq!(reports[1]["shards"].as_u64(), Some(10));
+}
+
+#[test]
+fn tokens_are_required_when_set() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, "s3cret\n").expect("write");
+    let wrong_file = dir.path().join("wrong");
+    std::fs::write(&wrong_file, "guess").expect("write");
+    let worker = WorkerProcess::start(&["--token-file", token_file.to_str().expect("utf-8")]);
+    let part = example_part("rectangle");
+    let job = ["-n", "20", "--shard-attempts", "2"];
+    let out = dir.path().join("none");
+    let output = through(&[&worker], &part, &out, &job);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("a bearer token is required"),
+        "{}",
+        stderr(&output)
+    );
+    let mut with_wrong: Vec<&str> = job.to_vec();
+    with_wrong.extend_from_slice(&["--token-file", wrong_file.to_str().expect("utf-8")]);
+    let output = through(
+        &[&worker],
+        &part,
+        &dir.path().join("wrong-out"),
+        &with_wrong,
+    );
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("wrong bearer token"),
+        "{}",
+        stderr(&output)
+    );
+    let mut with_right: Vec<&str> = job.to_vec();
+    with_right.extend_from_slice(&["--token-file", token_file.to_str().expect("utf-8")]);
+    let out = dir.path().join("right");
+    let output = through(&[&worker], &part, &out, &with_right);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(
+        reproducible_result(&out),
+        in_process(&part, dir.path(), &job)
+    );
+}
+
+#[test]
+fn every_worker_gone_fails_clearly_without_hanging() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let gone = WorkerProcess::start(&[]);
+    let address = gone.address.clone();
+    drop(gone);
+    let part = example_part("rectangle");
+    let out = dir.path().join("gone");
+    let started = Instant::now();
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--out",
+            out.to_str().expect("utf-8"),
+            "--workers",
+            &address,
+            "-n",
+            "40",
+        ],
+        dir.path(),
+    );
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    let message = stderr(&output);
+    assert!(
+        message.contains("the job cannot finish: shards [0, 25), [25, 40) failed"),
+        "{message}"
+    );
+    assert!(started.elapsed() < Duration::from_secs(30));
+    assert!(!out.exists(), "a failed job wrote results");
+}
+
+#[test]
+fn bad_cluster_flags_are_input_errors() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    for (flags, needle) in [
+        (
+            vec!["--workers", "", "-n", "5"],
+            "--workers needs at least one",
+        ),
+        (
+            vec!["--workers", "127.0.0.1:1", "--shard-size", "0"],
+            "invalid shard-size = 0",
+        ),
+        (
+            vec!["--workers", "127.0.0.1:1", "--shard-deadline", "0"],
+            "invalid shard-deadline",
+        ),
+        (
+            vec!["--workers", "not a uri ::", "-n", "5"],
+            "invalid worker address",
+        ),
+    ] {
+        let mut args = vec!["plan", part.to_str().expect("utf-8")];
+        args.extend(flags.iter().copied());
+        let output = grasp(&args, dir.path());
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{flags:?}: {}",
+            stderr(&output)
+        );
+        assert!(
+            stderr(&output).contains(needle),
+            "{flags:?}: {}",
+            stderr(&output)
+        );
+    }
+}

@@ -1,0 +1,233 @@
+//! The stateless worker: serves `grasp.v1.Worker/EvaluateShard`, plus gRPC health and server
+//! reflection.
+//!
+//! Every request carries the part, the parameters, the candidate count and the active grasps;
+//! the worker rebuilds the job context from them (a few microseconds), evaluates the shard's
+//! perturbation indices, drawing each perturbation from its own `(seed, k)` stream, and
+//! answers with packed success bitmaps and outcome counts. It keeps no job state.
+//!
+//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`, stopped
+//! gracefully (in-flight shards finish) when `shutdown` completes.
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Instant;
+
+use grasp_core::plan::{JobContext, ShardResult};
+use grasp_proto::convert::{parameters_from_wire, part_from_wire, shard_to_wire};
+use grasp_proto::v1;
+use grasp_proto::v1::worker_server::{Worker, WorkerServer};
+use rayon::prelude::*;
+use tokio::net::TcpListener;
+use tokio::sync::Semaphore;
+use tonic::{Request, Response, Status};
+
+/// Largest shard one request may ask for (rows).
+pub const MAX_SHARD_ROWS: u64 = 10_000_000;
+
+/// Rows per unit of parallel work inside one shard.
+const CHUNK: u64 = 32;
+
+/// How a worker runs.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// Threads evaluating shards (0: all cores).
+    pub threads: usize,
+    /// Shards evaluated at once; more get RESOURCE_EXHAUSTED instead of queueing.
+    pub max_concurrent_shards: usize,
+    /// Bearer token every Worker call must carry (health answers without one).
+    pub token: Option<String>,
+    /// Largest message accepted or sent, bytes.
+    pub max_message_bytes: usize,
+}
+
+impl Default for WorkerConfig {
+    fn default() -> Self {
+        WorkerConfig {
+            threads: 0,
+            max_concurrent_shards: 4,
+            token: None,
+            max_message_bytes: 64 * 1024 * 1024,
+        }
+    }
+}
+
+/// The Worker service.
+pub struct WorkerService {
+    pool: Arc<rayon::ThreadPool>,
+    permits: Arc<Semaphore>,
+}
+
+impl WorkerService {
+    pub fn new(config: &WorkerConfig) -> Result<WorkerService, rayon::ThreadPoolBuildError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(config.threads)
+            .thread_name(|i| format!("grasp-worker-{i}"))
+            .build()?;
+        Ok(WorkerService {
+            pool: Arc::new(pool),
+            permits: Arc::new(Semaphore::new(config.max_concurrent_shards.max(1))),
+        })
+    }
+}
+
+fn invalid_argument(message: impl std::fmt::Display) -> Status {
+    Status::invalid_argument(message.to_string())
+}
+
+/// Validate a request into the job context and the shard it names.
+fn prepare(request: &v1::EvaluateShardRequest) -> Result<(JobContext, Vec<usize>), Status> {
+    let part = part_from_wire(
+        request
+            .part
+            .as_ref()
+            .ok_or_else(|| invalid_argument("part is missing"))?,
+    )
+    .map_err(invalid_argument)?;
+    let config = parameters_from_wire(
+        request
+            .parameters
+            .as_ref()
+            .ok_or_else(|| invalid_argument("parameters is missing"))?,
+    )
+    .map_err(invalid_argument)?;
+    let context = JobContext::new(&part, &config).map_err(invalid_argument)?;
+    let g = context.candidates.grasps.len();
+    if request.candidate_count != g as u64 {
+        return Err(invalid_argument(format!(
+            "candidate_count is {}, but the part and parameters give {g} candidates",
+            request.candidate_count
+        )));
+    }
+    let mut active = Vec::with_capacity(request.active.len());
+    for (i, &a) in request.active.iter().enumerate() {
+        let a = a as usize;
+        if a >= g || active.last().is_some_and(|&last| a <= last) {
+            return Err(invalid_argument(format!(
+                "active[{i}] = {a}: active grasps must be strictly increasing indices below {g}"
+            )));
+        }
+        active.push(a);
+    }
+    let (first, end) = (request.first_index, request.end_index);
+    if first >= end {
+        return Err(invalid_argument(format!(
+            "first_index {first} must be below end_index {end}"
+        )));
+    }
+    if end - first > MAX_SHARD_ROWS || end > config.perturbations() {
+        return Err(invalid_argument(format!(
+            "end_index {end}: a shard holds at most {MAX_SHARD_ROWS} rows within the job's {} perturbations",
+            config.perturbations()
+        )));
+    }
+    Ok((context, active))
+}
+
+#[tonic::async_trait]
+impl Worker for WorkerService {
+    async fn evaluate_shard(
+        &self,
+        request: Request<v1::EvaluateShardRequest>,
+    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
+        let permit = self.permits.clone().try_acquire_owned().map_err(|_| {
+            Status::resource_exhausted("the worker is already evaluating its maximum of shards")
+        })?;
+        let request = request.into_inner();
+        let (context, active) = prepare(&request)?;
+        let (first, end) = (request.first_index, request.end_index);
+        let pool = self.pool.clone();
+        let started = Instant::now();
+        let shard = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            pool.install(|| {
+                let chunks: Vec<(u64, u64)> = (first..end)
+                    .step_by(CHUNK as usize)
+                    .map(|lo| (lo, (lo + CHUNK).min(end)))
+                    .collect();
+                let parts: Vec<ShardResult> = chunks
+                    .par_iter()
+                    .map(|&(lo, hi)| context.evaluate_shard(lo, hi, &active))
+                    .collect();
+                let mut whole = ShardResult::empty(first, active.len());
+                for part in &parts {
+                    whole.extend(part);
+                }
+                whole
+            })
+        })
+        .await
+        .map_err(|e| Status::internal(format!("shard evaluation failed: {e}")))?;
+        let micros = started.elapsed().as_micros() as u64;
+        tracing::debug!(first, end, micros, "evaluated shard");
+        Ok(Response::new(shard_to_wire(&shard, micros)))
+    }
+}
+
+/// Compare secrets in time independent of where they differ.
+fn same_secret(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// A request interceptor that demands `authorization: Bearer <token>` when a token is set.
+#[derive(Clone)]
+pub struct BearerAuth {
+    expected: Option<Arc<Vec<u8>>>,
+}
+
+impl BearerAuth {
+    pub fn new(token: Option<&str>) -> Self {
+        BearerAuth {
+            expected: token.map(|t| Arc::new(format!("Bearer {t}").into_bytes())),
+        }
+    }
+}
+
+impl tonic::service::Interceptor for BearerAuth {
+    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
+        let Some(expected) = &self.expected else {
+            return Ok(request);
+        };
+        match request.metadata().get("authorization") {
+            Some(value) if same_secret(value.as_bytes(), expected) => Ok(request),
+            Some(_) => Err(Status::unauthenticated("wrong bearer token")),
+            None => Err(Status::unauthenticated("a bearer token is required")),
+        }
+    }
+}
+
+/// Serve the worker on `listener` until `shutdown` completes; in-flight shards finish first.
+pub async fn run(
+    listener: TcpListener,
+    config: WorkerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let service = WorkerService::new(&config)?;
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<WorkerServer<WorkerService>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(grasp_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let worker = WorkerServer::new(service)
+        .max_decoding_message_size(config.max_message_bytes)
+        .max_encoding_message_size(config.max_message_bytes);
+    let worker = tonic::service::interceptor::InterceptedService::new(
+        worker,
+        BearerAuth::new(config.token.as_deref()),
+    );
+    tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(worker)
+        .serve_with_incoming_shutdown(
+            // Small request-answer exchanges: Nagle's algorithm against delayed acks would add
+            // tens of milliseconds to every shard.
+            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
+            shutdown,
+        )
+        .await?;
+    Ok(())
+}
