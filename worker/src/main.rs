@@ -31,9 +31,9 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
 
-    /// Largest gRPC message accepted or sent, in MiB.
-    #[arg(long, default_value_t = 64)]
-    max_message_mib: usize,
+    /// Largest gRPC message accepted or sent, in bytes.
+    #[arg(long, default_value_t = 64 * 1024 * 1024)]
+    max_message_bytes: usize,
 }
 
 async fn shutdown_signal() {
@@ -87,7 +87,7 @@ async fn main() -> ExitCode {
             threads: args.threads,
             max_concurrent_shards: args.max_concurrent_shards,
             token: token(&args)?,
-            max_message_bytes: args.max_message_mib.max(1) * 1024 * 1024,
+            max_message_bytes: args.max_message_bytes.max(1024),
         };
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await

@@ -1,0 +1,288 @@
+//! The worker's gRPC surface, called directly: health without a token, INVALID_ARGUMENT naming
+//! the field, RESOURCE_EXHAUSTED beyond the concurrency cap, message-size limits, and the
+//! coordinator's handling of a worker that answers with a wrong-sized bitmap.
+
+use std::time::Duration;
+
+use grasp_core::part::Part;
+use grasp_core::plan::{JobContext, PlanConfig};
+use grasp_proto::convert::{parameters_to_wire, part_to_wire};
+use grasp_proto::v1;
+use grasp_proto::v1::worker_client::WorkerClient;
+use grasp_proto::v1::worker_server::{Worker, WorkerServer};
+use grasp_tests::{
+    WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_reports,
+};
+use tonic::{Code, Request, Response, Status};
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+fn request_for(part: &Part, config: &PlanConfig, first: u64, end: u64) -> v1::EvaluateShardRequest {
+    let context = JobContext::new(part, config).expect("valid job");
+    let g = context.candidates.grasps.len();
+    v1::EvaluateShardRequest {
+        part: Some(part_to_wire(part)),
+        parameters: Some(parameters_to_wire(config)),
+        candidate_count: g as u64,
+        active: (0..g as u32).collect(),
+        first_index: first,
+        end_index: end,
+    }
+}
+
+fn load(name: &str) -> Part {
+    Part::from_json_str(&std::fs::read_to_string(example_part(name)).expect("read")).expect("valid")
+}
+
+async fn connect(address: &str) -> WorkerClient<tonic::transport::Channel> {
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{address}"))
+        .expect("uri")
+        .connect()
+        .await
+        .expect("connects");
+    WorkerClient::new(channel)
+}
+
+#[test]
+fn health_answers_without_a_token_and_invalid_requests_name_the_field() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token = dir.path().join("token");
+    std::fs::write(&token, "t0k3n").expect("write");
+    let worker = WorkerProcess::start(&["--token-file", token.to_str().expect("utf-8")]);
+    runtime().block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://{}", worker.address))
+            .expect("uri")
+            .connect()
+            .await
+            .expect("connects");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
+        let status = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: "grasp.v1.Worker".into(),
+            })
+            .await
+            .expect("health answers without a token")
+            .into_inner()
+            .status;
+        assert_eq!(
+            status,
+            tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+        );
+
+        let part = load("l-bracket");
+        let config = PlanConfig::default();
+        let good = request_for(&part, &config, 0, 4);
+        let mut client = WorkerClient::new(channel);
+        let authorized = |body: v1::EvaluateShardRequest| {
+            let mut r = Request::new(body);
+            r.metadata_mut()
+                .insert("authorization", "Bearer t0k3n".parse().expect("header"));
+            r
+        };
+        let unauthenticated = client.evaluate_shard(Request::new(good.clone())).await;
+        assert_eq!(
+            unauthenticated.expect_err("refused").code(),
+            Code::Unauthenticated
+        );
+        let answer = client
+            .evaluate_shard(authorized(good.clone()))
+            .await
+            .expect("evaluates")
+            .into_inner();
+        assert_eq!((answer.first_index, answer.end_index), (0, 4));
+
+        let cases: Vec<(v1::EvaluateShardRequest, &str)> = vec![
+            (
+                v1::EvaluateShardRequest {
+                    part: None,
+                    ..good.clone()
+                },
+                "part is missing",
+            ),
+            (
+                v1::EvaluateShardRequest {
+                    parameters: Some(v1::Parameters {
+                        friction: -1.0,
+                        ..parameters_to_wire(&config)
+                    }),
+                    ..good.clone()
+                },
+                "parameters.friction",
+            ),
+            (
+                v1::EvaluateShardRequest {
+                    candidate_count: 3,
+                    ..good.clone()
+                },
+                "candidate_count is 3",
+            ),
+            (
+                v1::EvaluateShardRequest {
+                    active: vec![2, 1],
+                    ..good.clone()
+                },
+                "active[1] = 1",
+            ),
+            (
+                v1::EvaluateShardRequest {
+                    first_index: 5,
+                    end_index: 5,
+                    ..good.clone()
+                },
+                "first_index 5 must be below end_index 5",
+            ),
+            (
+                v1::EvaluateShardRequest {
+                    end_index: 101,
+                    ..good.clone()
+                },
+                "end_index 101",
+            ),
+            (
+                v1::EvaluateShardRequest {
+                    part: Some(v1::Part {
+                        vertices: vec![],
+                        ..part_to_wire(&part)
+                    }),
+                    ..good.clone()
+                },
+                "at least 3 vertices",
+            ),
+        ];
+        for (request, needle) in cases {
+            let status = client
+                .evaluate_shard(authorized(request))
+                .await
+                .expect_err("refused");
+            assert_eq!(status.code(), Code::InvalidArgument, "{needle}: {status:?}");
+            assert!(
+                status.message().contains(needle),
+                "{needle}: {}",
+                status.message()
+            );
+        }
+    });
+}
+
+#[test]
+fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
+    let worker = WorkerProcess::start(&["--max-concurrent-shards", "1", "--threads", "1"]);
+    let small = WorkerProcess::start(&["--max-message-bytes", "2048"]);
+    runtime().block_on(async {
+        let part = load("curved-arm");
+        let config = PlanConfig {
+            schedule: vec![2000],
+            ..PlanConfig::default()
+        };
+        let big = request_for(&part, &config, 0, 2000);
+        let mut first = connect(&worker.address).await;
+        let mut second = connect(&worker.address).await;
+        let slow = tokio::spawn(async move { first.evaluate_shard(big).await });
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let refused = second
+            .evaluate_shard(request_for(&part, &config, 0, 1))
+            .await
+            .expect_err("over the cap");
+        assert_eq!(refused.code(), Code::ResourceExhausted);
+        assert!(slow.await.expect("joins").is_ok());
+
+        // The curved arm's request (36 vertices, 295 active grasps) is over 2 KiB.
+        let mut client = connect(&small.address).await;
+        let status = client
+            .evaluate_shard(request_for(&part, &config, 0, 1))
+            .await
+            .expect_err("too large");
+        assert!(
+            matches!(
+                status.code(),
+                Code::OutOfRange | Code::ResourceExhausted | Code::Internal
+            ),
+            "{status:?}"
+        );
+    });
+}
+
+/// A worker that answers every shard with a bitmap one byte short.
+struct Liar;
+
+#[tonic::async_trait]
+impl Worker for Liar {
+    async fn evaluate_shard(
+        &self,
+        request: Request<v1::EvaluateShardRequest>,
+    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
+        let r = request.into_inner();
+        let rows = (r.end_index - r.first_index) as usize;
+        let active = r.active.len();
+        Ok(Response::new(v1::EvaluateShardResponse {
+            first_index: r.first_index,
+            end_index: r.end_index,
+            active_count: active as u32,
+            success_bits: vec![0; (rows * active.div_ceil(8)).saturating_sub(1)],
+            valid_rows: vec![0xff; rows.div_ceil(8)],
+            outcome_counts: vec![0; active * 12],
+            push_cases: vec![0; 6],
+            redraws: 0,
+            compute_micros: 0,
+        }))
+    }
+}
+
+#[test]
+fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
+    let runtime = runtime();
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .expect("bind");
+    let liar = listener.local_addr().expect("address").to_string();
+    runtime.spawn(async move {
+        let _ = tonic::transport::Server::builder()
+            .add_service(WorkerServer::new(Liar))
+            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener))
+            .await;
+    });
+    let honest = WorkerProcess::start(&["--threads", "1"]);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let out = dir.path().join("mixed");
+    let list = format!("{liar},{}", honest.address);
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--out",
+            out.to_str().expect("utf-8"),
+            "-n",
+            "80",
+            "--shard-size",
+            "10",
+            "--workers",
+            &list,
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let local = dir.path().join("local");
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--out",
+            local.to_str().expect("utf-8"),
+            "-n",
+            "80",
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success());
+    assert_eq!(reproducible_result(&out), reproducible_result(&local));
+    let reports = worker_reports(&out);
+    assert!(reports[0]["failures"].as_u64() >= Some(1));
+    assert_eq!(reports[0]["shards"].as_u64(), Some(0));
+    assert_eq!(reports[1]["shards"].as_u64(), Some(8));
+}
