@@ -1,5 +1,7 @@
 //! Running a job through workers: each round of the planner is split into shards of a fixed
-//! size, the shards are handed to workers as they become free, failed shards (connection lost,
+//! size, the shards are handed to workers as they become free (in backup mode, idle workers
+//! also run copies of the last running shards; in async mode the round ends with the first K
+//! shards), failed shards (connection lost,
 //! deadline, malformed or wrong-sized answer, refusal) are retried on another worker with
 //! bounded attempts, and the finished shards are folded in index order by the same
 //! [`Planner`] the in-process run uses, so the result is bit-identical whatever the shard size
@@ -15,7 +17,7 @@ use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, Planner, Progress, S
 use grasp_proto::convert::{parameters_to_wire, part_to_wire, shard_from_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_client::WorkerClient;
-use tokio::sync::Mutex;
+use tokio::sync::{Mutex, watch};
 use tonic::metadata::MetadataValue;
 use tonic::transport::{Channel, Endpoint};
 
@@ -54,8 +56,11 @@ impl Default for ClusterConfig {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct WorkerReport {
     pub address: String,
+    /// Shards whose answer from this worker was used.
     pub shards: u64,
     pub failures: u64,
+    /// Copies abandoned because another copy answered first or the round finished.
+    pub cancelled: u64,
     pub gave_up: bool,
 }
 
@@ -70,25 +75,6 @@ pub enum ClusterError {
     BadAddress { address: String, reason: String },
     #[error("the job cannot finish: shards {shards} failed ({last_error})")]
     ShardsFailed { shards: String, last_error: String },
-}
-
-/// One shard waiting for, or being, evaluated.
-#[derive(Debug, Clone)]
-struct Pending {
-    index: usize,
-    first: u64,
-    end: u64,
-    attempts: u32,
-    last_worker: Option<usize>,
-}
-
-/// Shared state of one round's dispatch.
-struct Round {
-    queue: VecDeque<Pending>,
-    results: Vec<Option<ShardResult>>,
-    in_flight: usize,
-    failed: Vec<(Pending, String)>,
-    live_workers: usize,
 }
 
 type Client = WorkerClient<tonic::service::interceptor::InterceptedService<Channel, AddToken>>;
@@ -141,6 +127,99 @@ fn client(address: &str, config: &ClusterConfig) -> Result<Client, ClusterError>
             .max_encoding_message_size(config.max_message_bytes),
     )
 }
+/// How a round's shards are reduced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reduction {
+    /// Wait for every shard.
+    Sync,
+    /// Use the first `shards` shards to finish; the result records which.
+    Async { shards: usize },
+    /// Every shard, with speculative copies of the last running ones on idle workers: the
+    /// first answer wins, the other copy is cancelled.
+    Backup,
+}
+
+/// One shard of a round.
+#[derive(Debug)]
+struct ShardState {
+    first: u64,
+    end: u64,
+    attempts: u32,
+    last_failed_on: Option<usize>,
+    /// Workers running a copy now, and since when.
+    running: Vec<(usize, Instant)>,
+    done: bool,
+    result: Option<ShardResult>,
+    /// Time the winning copy took, as measured here.
+    elapsed: Duration,
+    cancel: watch::Sender<bool>,
+}
+
+/// Shared state of one round's dispatch.
+#[derive(Debug)]
+struct RoundState {
+    shards: Vec<ShardState>,
+    queue: VecDeque<usize>,
+    completed: Vec<usize>,
+    target: usize,
+    failed: Vec<(usize, String)>,
+    live_workers: usize,
+    backups: u64,
+}
+
+impl RoundState {
+    fn finished(&self) -> bool {
+        self.completed.len() >= self.target
+    }
+
+    fn cancel_all(&self) {
+        for shard in &self.shards {
+            if !shard.running.is_empty() {
+                let _ = shard.cancel.send(true);
+            }
+        }
+    }
+
+    /// Pick work for `worker`: a queued shard (not one it just failed, unless it is the only
+    /// worker left), or in backup mode a copy of the longest-running shard once nothing is
+    /// queued.
+    fn pick(&mut self, worker: usize, reduction: Reduction) -> Option<usize> {
+        let position = self
+            .queue
+            .iter()
+            .position(|&i| self.shards[i].last_failed_on != Some(worker))
+            .or_else(|| (self.live_workers <= 1 && !self.queue.is_empty()).then_some(0));
+        if let Some(index) = position.and_then(|p| self.queue.remove(p)) {
+            return Some(index);
+        }
+        if reduction == Reduction::Backup && self.queue.is_empty() {
+            let candidate = self
+                .shards
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| {
+                    !s.done && s.running.len() == 1 && s.running.iter().all(|&(w, _)| w != worker)
+                })
+                .min_by_key(|(_, s)| s.running[0].1)
+                .map(|(i, _)| i);
+            if candidate.is_some() {
+                self.backups += 1;
+            }
+            return candidate;
+        }
+        None
+    }
+}
+
+/// What happened in an asynchronous round.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AsyncReport {
+    /// The index ranges used, in the order they finished.
+    pub used: Vec<(u64, u64)>,
+    /// Pearson correlation between a used shard's runtime and its success rate (the paper's
+    /// worry that early finishers bias Q); `None` with fewer than 3 shards or no variation.
+    pub runtime_success_correlation: Option<f64>,
+}
 
 /// Run a planning job through the workers in `cluster`.
 pub async fn plan_on_cluster(
@@ -148,8 +227,9 @@ pub async fn plan_on_cluster(
     config: &PlanConfig,
     outputs: PlanOutputs,
     cluster: &ClusterConfig,
+    reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
-) -> Result<(PlanResult, Vec<WorkerReport>), ClusterError> {
+) -> Result<(PlanResult, Vec<WorkerReport>, Option<AsyncReport>), ClusterError> {
     if cluster.workers.is_empty() {
         return Err(ClusterError::NoWorkers);
     }
@@ -172,28 +252,38 @@ pub async fn plan_on_cluster(
     let candidate_count = planner.context().candidates.grasps.len() as u64;
     let total = config.perturbations();
     let mut evaluated = 0u64;
+    let mut async_report = None;
     while let Some(work) = planner.next_round() {
         let shard_size = cluster.shard_size.max(1);
-        let pending: VecDeque<Pending> = (work.first..work.end)
+        let shards: Vec<ShardState> = (work.first..work.end)
             .step_by(shard_size as usize)
-            .enumerate()
-            .map(|(index, first)| Pending {
-                index,
+            .map(|first| ShardState {
                 first,
                 end: (first + shard_size).min(work.end),
                 attempts: 0,
-                last_worker: None,
+                last_failed_on: None,
+                running: Vec::new(),
+                done: false,
+                result: None,
+                elapsed: Duration::ZERO,
+                cancel: watch::channel(false).0,
             })
             .collect();
-        let shards = pending.len();
-        let state = Arc::new(Mutex::new(Round {
-            queue: pending,
-            results: vec![None; shards],
-            in_flight: 0,
+        let count = shards.len();
+        let target = match reduction {
+            Reduction::Async { shards } => shards.clamp(1, count),
+            Reduction::Sync | Reduction::Backup => count,
+        };
+        let state = Arc::new(Mutex::new(RoundState {
+            shards,
+            queue: (0..count).collect(),
+            completed: Vec::with_capacity(count),
+            target,
             failed: Vec::new(),
             live_workers: clients.len(),
+            backups: 0,
         }));
-        let request = v1::EvaluateShardRequest {
+        let template = v1::EvaluateShardRequest {
             part: Some(wire_part.clone()),
             parameters: Some(wire_parameters.clone()),
             candidate_count,
@@ -201,39 +291,36 @@ pub async fn plan_on_cluster(
             first_index: 0,
             end_index: 0,
         };
-        let mut tasks = Vec::with_capacity(clients.len());
-        for (w, client) in clients.iter().enumerate() {
-            tasks.push(tokio::spawn(worker_loop(
-                w,
-                client.clone(),
-                request.clone(),
-                work.active.len(),
-                state.clone(),
-                cluster.clone(),
-            )));
-        }
-        let mut round_reports = Vec::with_capacity(tasks.len());
-        for task in tasks {
-            round_reports.push(task.await.unwrap_or_default());
-        }
-        for (report, round) in reports.iter_mut().zip(round_reports) {
+        let tasks: Vec<_> = clients
+            .iter()
+            .enumerate()
+            .map(|(w, client)| {
+                tokio::spawn(worker_loop(
+                    w,
+                    client.clone(),
+                    template.clone(),
+                    work.active.len(),
+                    state.clone(),
+                    cluster.clone(),
+                    reduction,
+                ))
+            })
+            .collect();
+        for (report, task) in reports.iter_mut().zip(tasks) {
+            let round = task.await.unwrap_or_default();
             report.shards += round.shards;
             report.failures += round.failures;
+            report.cancelled += round.cancelled;
             report.gave_up |= round.gave_up;
         }
         let mut state = state.lock().await;
-        if !state.failed.is_empty() || state.results.iter().any(Option::is_none) {
-            let mut missing: Vec<String> = state
-                .results
+        if !state.finished() {
+            let missing: Vec<String> = state
+                .shards
                 .iter()
-                .enumerate()
-                .filter(|(_, r)| r.is_none())
-                .map(|(i, _)| {
-                    let first = work.first + i as u64 * shard_size;
-                    format!("[{first}, {})", (first + shard_size).min(work.end))
-                })
+                .filter(|s| !s.done)
+                .map(|s| format!("[{}, {})", s.first, s.end))
                 .collect();
-            missing.dedup();
             let last_error = state
                 .failed
                 .last()
@@ -244,81 +331,143 @@ pub async fn plan_on_cluster(
                 last_error,
             });
         }
-        for result in state.results.iter_mut() {
-            let shard = result.take().unwrap_or_else(|| ShardResult::empty(0, 0));
-            planner
-                .absorb(&shard)
-                .map_err(|e| ClusterError::ShardsFailed {
-                    shards: format!("[{}, {})", shard.first, shard.end),
-                    last_error: e.to_string(),
-                })?;
+        let used: Vec<usize> = state.completed[..state.target].to_vec();
+        if let Reduction::Async { .. } = reduction {
+            let mut samples = Vec::with_capacity(used.len());
+            for &i in &used {
+                let shard = &state.shards[i];
+                let Some(result) = &shard.result else {
+                    continue;
+                };
+                let cells = (result.rows() as usize * result.active_count).max(1);
+                let successes: u64 = result
+                    .outcome_counts
+                    .iter()
+                    .map(|c| c[..3].iter().sum::<u64>())
+                    .sum();
+                samples.push((shard.elapsed.as_secs_f64(), successes as f64 / cells as f64));
+            }
+            async_report = Some(AsyncReport {
+                used: used
+                    .iter()
+                    .map(|&i| (state.shards[i].first, state.shards[i].end))
+                    .collect(),
+                runtime_success_correlation: pearson(&samples),
+            });
+        }
+        let mut order = used;
+        order.sort_unstable();
+        for i in order {
+            let Some(shard) = state.shards[i].result.take() else {
+                continue;
+            };
+            let folded = match reduction {
+                Reduction::Async { .. } => planner.absorb_unordered(&shard),
+                Reduction::Sync | Reduction::Backup => planner.absorb(&shard),
+            };
+            folded.map_err(|e| ClusterError::ShardsFailed {
+                shards: format!("[{}, {})", shard.first, shard.end),
+                last_error: e.to_string(),
+            })?;
             evaluated += shard.rows();
             progress(Progress { evaluated, total });
         }
+        tracing::debug!(backups = state.backups, "round done");
         planner.end_round();
     }
-    Ok((planner.finish(part), reports))
+    Ok((planner.finish(part), reports, async_report))
 }
 
-/// One worker's share of a round: take shards until none are left, retrying failures
+/// Pearson correlation of `(x, y)` samples.
+fn pearson(samples: &[(f64, f64)]) -> Option<f64> {
+    if samples.len() < 3 {
+        return None;
+    }
+    let n = samples.len() as f64;
+    let (mx, my) = samples
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x / n, b + y / n));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for &(x, y) in samples {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// One worker's share of a round: take shards until the round is finished, retrying failures
 /// elsewhere.
 async fn worker_loop(
     worker: usize,
     mut client: Client,
     template: v1::EvaluateShardRequest,
     active_count: usize,
-    state: Arc<Mutex<Round>>,
+    state: Arc<Mutex<RoundState>>,
     cluster: ClusterConfig,
+    reduction: Reduction,
 ) -> WorkerReport {
     let mut report = WorkerReport::default();
     let mut consecutive_failures = 0u32;
+    let name = &cluster.workers[worker];
     loop {
-        let next = {
+        let picked = {
             let mut s = state.lock().await;
-            // Prefer a shard this worker has not just failed; another worker may be free for it.
-            let position = s
-                .queue
-                .iter()
-                .position(|p| p.last_worker != Some(worker))
-                .or_else(|| {
-                    (s.live_workers <= 1)
-                        .then_some(0)
-                        .filter(|_| !s.queue.is_empty())
-                });
-            match position.and_then(|i| s.queue.remove(i)) {
-                Some(p) => {
-                    s.in_flight += 1;
-                    Some(p)
+            if s.finished() {
+                s.cancel_all();
+                return report;
+            }
+            match s.pick(worker, reduction) {
+                Some(index) => {
+                    let shard = &mut s.shards[index];
+                    shard.running.push((worker, Instant::now()));
+                    Some((index, shard.first, shard.end, shard.cancel.subscribe()))
                 }
-                None if s.queue.is_empty() && s.in_flight == 0 => return report,
-                None => None,
+                None => {
+                    let idle = s.queue.is_empty() && s.shards.iter().all(|x| x.running.is_empty());
+                    if idle {
+                        // Nothing queued, nothing running, round not finished: the remaining
+                        // shards have failed for good.
+                        return report;
+                    }
+                    None
+                }
             }
         };
-        let Some(mut pending) = next else {
-            // Shards are in flight elsewhere (they may come back): wait a little.
-            tokio::time::sleep(Duration::from_millis(10)).await;
+        let Some((index, first, end, mut cancelled)) = picked else {
+            // Work is in flight elsewhere and may come back: wait a little.
+            tokio::time::sleep(Duration::from_millis(5)).await;
             continue;
         };
         let mut request = tonic::Request::new(v1::EvaluateShardRequest {
-            first_index: pending.first,
-            end_index: pending.end,
+            first_index: first,
+            end_index: end,
             ..template.clone()
         });
         request.set_timeout(cluster.shard_deadline);
         let started = Instant::now();
-        let answer = tokio::time::timeout(
+        let call = tokio::time::timeout(
             cluster.shard_deadline + Duration::from_secs(1),
             client.evaluate_shard(request),
-        )
-        .await;
+        );
+        let answer = tokio::select! {
+            answer = call => Some(answer),
+            _ = cancelled.changed() => None,
+        };
+        let mut s = state.lock().await;
+        s.shards[index].running.retain(|&(w, _)| w != worker);
+        let Some(answer) = answer else {
+            // Another copy won, or the round finished without this shard.
+            report.cancelled += 1;
+            continue;
+        };
         let outcome: Result<ShardResult, String> = match answer {
             Err(_) => Err(format!(
-                "worker {} did not answer within {:?}",
-                cluster.workers[worker], cluster.shard_deadline
+                "worker {name} did not answer within {:?}",
+                cluster.shard_deadline
             )),
             Ok(Err(status)) => Err(format!(
-                "worker {}: {} ({:?})",
-                cluster.workers[worker],
+                "worker {name}: {} ({:?})",
                 status.message(),
                 status.code()
             )),
@@ -326,45 +475,52 @@ async fn worker_loop(
                 .map_err(|e| e.to_string())
                 .and_then(|shard| {
                     shard
-                        .check(pending.first, pending.end, active_count)
+                        .check(first, end, active_count)
                         .map(|()| shard)
                         .map_err(|e| e.to_string())
                 })
-                .map_err(|e| format!("worker {} answered badly: {e}", cluster.workers[worker])),
+                .map_err(|e| format!("worker {name} answered badly: {e}")),
         };
-        let mut s = state.lock().await;
-        s.in_flight -= 1;
         match outcome {
             Ok(shard) => {
-                tracing::debug!(
-                    worker = %cluster.workers[worker],
-                    first = pending.first,
-                    millis = started.elapsed().as_millis() as u64,
-                    "shard done"
-                );
-                report.shards += 1;
                 consecutive_failures = 0;
-                s.results[pending.index] = Some(shard);
+                let state_of = &mut s.shards[index];
+                if state_of.done {
+                    continue;
+                }
+                report.shards += 1;
+                state_of.done = true;
+                state_of.result = Some(shard);
+                state_of.elapsed = started.elapsed();
+                if !state_of.running.is_empty() {
+                    // The first answer wins; cancel the other copy.
+                    let _ = state_of.cancel.send(true);
+                }
+                s.completed.push(index);
             }
             Err(error) => {
-                tracing::warn!(%error, first = pending.first, "shard failed; retrying elsewhere");
+                tracing::warn!(%error, first, "shard failed; retrying elsewhere");
                 report.failures += 1;
                 consecutive_failures += 1;
-                pending.attempts += 1;
-                pending.last_worker = Some(worker);
-                if pending.attempts >= cluster.max_attempts {
-                    s.failed.push((pending, error.clone()));
-                } else {
-                    s.queue.push_back(pending);
+                let max_attempts = cluster.max_attempts;
+                let shard = &mut s.shards[index];
+                if !shard.done && shard.running.is_empty() {
+                    shard.attempts += 1;
+                    shard.last_failed_on = Some(worker);
+                    if shard.attempts >= max_attempts {
+                        s.failed.push((index, error.clone()));
+                    } else {
+                        s.queue.push_back(index);
+                    }
                 }
                 if consecutive_failures >= cluster.max_consecutive_failures {
                     report.gave_up = true;
                     s.live_workers -= 1;
                     if s.live_workers == 0 {
                         // Nobody is left to take the queue: it fails with this error.
-                        let leftovers: Vec<Pending> = s.queue.drain(..).collect();
-                        for p in leftovers {
-                            s.failed.push((p, error.clone()));
+                        let leftovers: Vec<usize> = s.queue.drain(..).collect();
+                        for i in leftovers {
+                            s.failed.push((i, error.clone()));
                         }
                     }
                     return report;

@@ -15,9 +15,9 @@ use grasp_core::plan::{PlanConfig, PlanError, PlanOutputs, PlanResult, Progress,
 use grasp_core::sampling::SamplerConfig;
 
 use crate::args::{ModelArgs, PartArg};
-use crate::cluster::{ClusterConfig, ClusterError, plan_on_cluster};
+use crate::cluster::{ClusterConfig, ClusterError, Reduction, plan_on_cluster};
 use crate::output::{ensure_dir, safe_folder_name, write_atomically};
-use crate::report::{matrix_bytes, result_json};
+use crate::report::{Distributed, matrix_bytes, result_json};
 use crate::svg::{Style, Svg, part_bounds};
 use crate::{CliError, load_part_with_tolerance};
 
@@ -98,6 +98,15 @@ pub struct PlanArgs {
     #[arg(long, value_name = "HOST:PORT,...", value_delimiter = ',')]
     pub workers: Option<Vec<String>>,
 
+    /// How shards are reduced with --workers: sync (all), async (the first --first shards to
+    /// finish), backup (all, with speculative copies of stragglers).
+    #[arg(long, value_enum, default_value_t = Mode::Sync)]
+    pub mode: Mode,
+
+    /// With --mode async: how many shards to wait for.
+    #[arg(long, value_name = "SHARDS")]
+    pub first: Option<usize>,
+
     /// Perturbation indices per shard sent to a worker.
     #[arg(long, value_name = "ROWS", default_value_t = 25)]
     pub shard_size: u64,
@@ -113,6 +122,14 @@ pub struct PlanArgs {
     /// File holding the bearer token for the workers (or set GRASP_TOKEN).
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
+}
+
+/// The reduction modes of a distributed run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Sync,
+    Async,
+    Backup,
 }
 
 impl PlanArgs {
@@ -172,6 +189,11 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         matrix: args.matrix.is_some(),
     };
     let evaluation_start = Instant::now();
+    if args.workers.is_none() && (args.mode != Mode::Sync || args.first.is_some()) {
+        return Err(CliError::Input(anyhow::anyhow!(
+            "--mode and --first need --workers (an in-process run is always complete)"
+        )));
+    }
     let (result, workers) = match &args.workers {
         None => (
             plan(&part, &config, outputs, &report).map_err(|e| match e {
@@ -187,8 +209,11 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
                 .build()
                 .context("cannot start the async runtime")
                 .map_err(CliError::Runtime)?;
-            let (result, reports) = runtime
-                .block_on(plan_on_cluster(&part, &config, outputs, &cluster, &report))
+            let reduction = reduction(&args, &config)?;
+            let (result, reports, async_report) = runtime
+                .block_on(plan_on_cluster(
+                    &part, &config, outputs, &cluster, reduction, &report,
+                ))
                 .map_err(|e| match e {
                     ClusterError::Plan(PlanError::Parameter(p)) => CliError::Input(p.into()),
                     ClusterError::BadAddress { .. } | ClusterError::NoWorkers => {
@@ -196,7 +221,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
                     }
                     other => CliError::Runtime(other.into()),
                 })?;
-            (result, Some(reports))
+            (result, Some((reports, async_report)))
         }
     };
     let evaluation = evaluation_start.elapsed();
@@ -205,11 +230,21 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     }
 
     let whisker = draw_whisker(&part, &result);
+    let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
+        mode: match args.mode {
+            Mode::Sync => "sync",
+            Mode::Async => "async",
+            Mode::Backup => "backup",
+        },
+        shard_size: args.shard_size,
+        workers: reports,
+        async_report: async_report.as_ref(),
+    });
     let json = result_json(
         &part,
         &config,
         &result,
-        workers.as_deref(),
+        distributed.as_ref(),
         evaluation,
         started.elapsed(),
     );
@@ -227,6 +262,25 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         print_summary(&part, &result, evaluation, &out_dir);
     }
     Ok(())
+}
+
+fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
+    let input = |message: String| CliError::Input(anyhow::anyhow!(message));
+    match (args.mode, args.first) {
+        (Mode::Async, Some(0)) => Err(input(
+            "invalid first = 0: wait for at least one shard".into(),
+        )),
+        (Mode::Async, Some(first)) if config.schedule.len() == 1 => {
+            Ok(Reduction::Async { shards: first })
+        }
+        (Mode::Async, Some(_)) => Err(input(
+            "--mode async takes a single round: it cannot be combined with --schedule".into(),
+        )),
+        (Mode::Async, None) => Err(input("--mode async needs --first SHARDS".into())),
+        (_, Some(_)) => Err(input("--first goes with --mode async".into())),
+        (Mode::Sync, None) => Ok(Reduction::Sync),
+        (Mode::Backup, None) => Ok(Reduction::Backup),
+    }
 }
 
 fn cluster_config(args: &PlanArgs, workers: &[String]) -> Result<ClusterConfig, CliError> {

@@ -9,7 +9,7 @@ use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanResult, SuccessMatrix, push_case_names};
 use serde_json::{Map, Value, json};
 
-use crate::cluster::WorkerReport;
+use crate::cluster::{AsyncReport, WorkerReport};
 
 /// Version of the result format; bump on incompatible changes.
 pub const RESULT_FORMAT_VERSION: u32 = 1;
@@ -17,11 +17,19 @@ pub const RESULT_FORMAT_VERSION: u32 = 1;
 /// Magic bytes that open a success-matrix file.
 pub const MATRIX_MAGIC: &[u8; 8] = b"GRASPMX1";
 
+/// How a distributed run went, for the `run` object.
+pub struct Distributed<'a> {
+    pub mode: &'static str,
+    pub shard_size: u64,
+    pub workers: &'a [WorkerReport],
+    pub async_report: Option<&'a AsyncReport>,
+}
+
 pub fn result_json(
     part: &Part,
     config: &PlanConfig,
     result: &PlanResult,
-    workers: Option<&[WorkerReport]>,
+    distributed: Option<&Distributed>,
     evaluation: Duration,
     total: Duration,
 ) -> Value {
@@ -95,6 +103,7 @@ pub fn result_json(
         },
         "perturbation_counts": {
             "requested": result.perturbations.requested,
+            "used": result.perturbations.used,
             "valid": result.perturbations.valid,
             "redraws": result.perturbations.redraws,
         },
@@ -119,12 +128,21 @@ pub fn result_json(
             "evaluation_ms": evaluation.as_secs_f64() * 1e3,
             "total_ms": total.as_secs_f64() * 1e3,
             "peak_rss_kib": peak_rss_kib(),
-            "workers": workers.map(|reports| reports.iter().map(|w| json!({
-                "address": w.address,
-                "shards": w.shards,
-                "failures": w.failures,
-                "gave_up": w.gave_up,
-            })).collect::<Vec<_>>()),
+            "distributed": distributed.map(|d| json!({
+                "mode": d.mode,
+                "shard_size": d.shard_size,
+                "workers": d.workers.iter().map(|w| json!({
+                    "address": w.address,
+                    "shards": w.shards,
+                    "failures": w.failures,
+                    "cancelled": w.cancelled,
+                    "gave_up": w.gave_up,
+                })).collect::<Vec<_>>(),
+                "async": d.async_report.map(|a| json!({
+                    "used": a.used.iter().map(|&(lo, hi)| [lo, hi]).collect::<Vec<_>>(),
+                    "runtime_success_correlation": a.runtime_success_correlation,
+                })),
+            })),
         },
     })
 }

@@ -171,6 +171,8 @@ impl GraspResult {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PerturbationCounts {
     pub requested: u64,
+    /// Indices whose outcomes were used: all of them, except in an asynchronous run.
+    pub used: u64,
     pub valid: u64,
     pub redraws: u64,
 }
@@ -476,6 +478,8 @@ pub struct Planner {
     rounds: Vec<Round>,
     round: usize,
     next_index: u64,
+    /// Ranges of the current round absorbed out of order (asynchronous runs).
+    unordered: Vec<(u64, u64)>,
     eta: u64,
 }
 
@@ -516,6 +520,7 @@ impl Planner {
             rounds: Vec::with_capacity(config.schedule.len()),
             round: 0,
             next_index: 0,
+            unordered: Vec::new(),
             eta: 0,
         })
     }
@@ -561,14 +566,53 @@ impl Planner {
             });
         }
         shard.check(shard.first, shard.end, work.active.len())?;
-        if start == work.first {
+        self.fold(&work, shard);
+        self.next_index = shard.end;
+        Ok(())
+    }
+
+    /// Fold a shard of the current round that need not follow the previous one (an
+    /// asynchronous run folds whichever shards finished first); it must not overlap any shard
+    /// already folded. Every count is a sum, so the order does not change the result.
+    pub fn absorb_unordered(&mut self, shard: &ShardResult) -> Result<(), InvalidShard> {
+        let Some(work) = self.next_round() else {
+            return Err(InvalidShard::WrongRange {
+                first: 0,
+                end: 0,
+                got_first: shard.first,
+                got_end: shard.end,
+            });
+        };
+        let overlaps = self
+            .unordered
+            .iter()
+            .any(|&(lo, hi)| shard.first < hi && lo < shard.end);
+        if shard.first < work.first || shard.end > work.end || shard.end <= shard.first || overlaps
+        {
+            return Err(InvalidShard::WrongRange {
+                first: work.first,
+                end: work.end,
+                got_first: shard.first,
+                got_end: shard.end,
+            });
+        }
+        shard.check(shard.first, shard.end, work.active.len())?;
+        self.fold(&work, shard);
+        self.unordered.push((shard.first, shard.end));
+        Ok(())
+    }
+
+    fn fold(&mut self, work: &RoundWork, shard: &ShardResult) {
+        if self.rounds.len() == self.round {
             self.rounds.push(Round {
                 first_index: work.first,
                 perturbations: work.end - work.first,
                 active_grasps: work.active.len(),
             });
-            self.eta += work.active.len() as u64 * (work.end - work.first);
         }
+        let rows = shard.rows();
+        self.eta += work.active.len() as u64 * rows;
+        self.counts.used += rows;
         let words = SuccessMatrix::words_per_row(self.grasps.len());
         let row_bytes = work.active.len().div_ceil(8);
         self.counts.redraws += shard.redraws;
@@ -576,7 +620,6 @@ impl Planner {
         for (total, c) in self.push_cases.iter_mut().zip(&shard.push_cases) {
             *total += c;
         }
-        let rows = shard.rows();
         for (j, &gi) in work.active.iter().enumerate() {
             let result = &mut self.grasps[gi];
             result.trials += rows;
@@ -593,8 +636,6 @@ impl Planner {
                 }
             }
         }
-        self.next_index = shard.end;
-        Ok(())
     }
 
     /// Whether every index of the current round has been absorbed.
@@ -603,11 +644,12 @@ impl Planner {
             .is_some_and(|work| self.next_index == work.end)
     }
 
-    /// Close the current round (it must be complete) and eliminate before the next one.
+    /// Close the current round and eliminate before the next one. A synchronous run closes a
+    /// round only once it is complete; an asynchronous one closes it with what it absorbed.
     pub fn end_round(&mut self) {
-        debug_assert!(self.round_complete());
         let round_index = self.round;
         self.round += 1;
+        self.unordered.clear();
         if self.round < self.config.schedule.len() {
             let kept = eliminate(&self.active, &self.grasps, &self.config, round_index);
             let mut still_active = vec![false; self.grasps.len()];

@@ -195,7 +195,7 @@ pub fn reproducible_result(out: &Path) -> serde_json::Value {
 pub fn worker_reports(out: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(out.join("result.json")).expect("result.json");
     let value: serde_json::Value = serde_json::from_str(&text).expect("JSON");
-    value["run"]["workers"]
+    value["run"]["distributed"]["workers"]
         .as_array()
         .cloned()
         .unwrap_or_default()

@@ -282,3 +282,188 @@ fn bad_cluster_flags_are_input_errors() {
         );
     }
 }
+
+fn read_json(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).expect("read"))
+        .expect("JSON")
+}
+
+#[test]
+fn async_runs_record_their_shards_and_match_a_recomputation() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("hat-channel");
+    // The full in-process matrix gives every index's outcomes.
+    let matrix = dir.path().join("all.bin");
+    let expected_all = in_process(
+        &part,
+        dir.path(),
+        &["-n", "80", "--matrix", matrix.to_str().expect("utf-8")],
+    );
+    let bits = std::fs::read(&matrix).expect("matrix");
+    let grasps = u64::from_le_bytes(bits[16..24].try_into().expect("8 bytes")) as usize;
+    let row_bytes = grasps.div_ceil(8);
+    let success = |k: u64, g: usize| bits[24 + k as usize * row_bytes + g / 8] >> (g % 8) & 1 == 1;
+
+    let workers: Vec<WorkerProcess> = (0..2)
+        .map(|_| WorkerProcess::start(&["--threads", "1"]))
+        .collect();
+    let pool: Vec<&WorkerProcess> = workers.iter().collect();
+    // K = all shards equals the synchronous result.
+    let out = dir.path().join("all");
+    let output = through(
+        &pool,
+        &part,
+        &out,
+        &[
+            "-n",
+            "80",
+            "--shard-size",
+            "10",
+            "--mode",
+            "async",
+            "--first",
+            "8",
+        ],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected_all);
+
+    // K = 3 of 8: the result uses exactly the recorded shards.
+    let out = dir.path().join("three");
+    let output = through(
+        &pool,
+        &part,
+        &out,
+        &[
+            "-n",
+            "80",
+            "--shard-size",
+            "10",
+            "--mode",
+            "async",
+            "--first",
+            "3",
+        ],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let result = read_json(&out);
+    let used: Vec<(u64, u64)> = result["run"]["distributed"]["async"]["used"]
+        .as_array()
+        .expect("used shards")
+        .iter()
+        .map(|r| (r[0].as_u64().expect("lo"), r[1].as_u64().expect("hi")))
+        .collect();
+    assert_eq!(used.len(), 3);
+    assert_eq!(result["perturbation_counts"]["used"], 30);
+    for (g, entry) in result["grasps"]
+        .as_array()
+        .expect("grasps")
+        .iter()
+        .enumerate()
+    {
+        let recomputed = used
+            .iter()
+            .flat_map(|&(lo, hi)| lo..hi)
+            .filter(|&k| success(k, g))
+            .count() as u64;
+        assert_eq!(entry["successes"].as_u64(), Some(recomputed), "grasp {g}");
+        assert_eq!(entry["trials"], 30);
+    }
+    assert!(
+        result["run"]["distributed"]["async"]
+            .get("runtime_success_correlation")
+            .is_some()
+    );
+    let errors: Vec<String> = grasp_tests::schema_validator("result.schema.json")
+        .iter_errors(&result)
+        .map(|e| format!("{e} at {}", e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:#?}");
+}
+
+#[test]
+fn backup_mode_does_not_wait_for_a_straggler() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let job = ["-n", "200", "--shard-size", "20"];
+    let expected = in_process(&part, dir.path(), &job);
+    let straggler = WorkerProcess::start(&["--threads", "1"]);
+    let healthy = WorkerProcess::start(&["--threads", "1"]);
+    straggler.signal("STOP");
+    let out = dir.path().join("backup");
+    let mut args: Vec<&str> = job.to_vec();
+    // A deadline far longer than the test may take: only a backup copy can finish in time.
+    args.extend_from_slice(&["--mode", "backup", "--shard-deadline", "600"]);
+    let started = Instant::now();
+    let output = through(&[&straggler, &healthy], &part, &out, &args);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        started.elapsed() < Duration::from_secs(60),
+        "{:?}",
+        started.elapsed()
+    );
+    assert_eq!(reproducible_result(&out), expected);
+    let reports = worker_reports(&out);
+    assert_eq!(reports[1]["shards"].as_u64(), Some(10), "{reports:?}");
+    assert!(reports[0]["cancelled"].as_u64() >= Some(1), "{reports:?}");
+}
+
+#[test]
+fn mode_flags_are_checked() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    for (flags, needle) in [
+        (vec!["--mode", "async"], "--mode and --first need --workers"),
+        (
+            vec!["--workers", "127.0.0.1:1", "--mode", "async"],
+            "--mode async needs --first",
+        ),
+        (
+            vec!["--workers", "127.0.0.1:1", "--first", "2"],
+            "--first goes with --mode async",
+        ),
+        (
+            vec![
+                "--workers",
+                "127.0.0.1:1",
+                "--mode",
+                "async",
+                "--first",
+                "2",
+                "--schedule",
+                "5,5",
+            ],
+            "cannot be combined with --schedule",
+        ),
+        (
+            vec![
+                "--workers",
+                "127.0.0.1:1",
+                "--mode",
+                "async",
+                "--first",
+                "0",
+            ],
+            "invalid first = 0",
+        ),
+        (
+            vec!["--workers", "127.0.0.1:1", "--mode", "later"],
+            "invalid value 'later'",
+        ),
+    ] {
+        let mut args = vec!["plan", part.to_str().expect("utf-8")];
+        args.extend(flags.iter().copied());
+        let output = grasp(&args, dir.path());
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{flags:?}: {}",
+            stderr(&output)
+        );
+        assert!(
+            stderr(&output).contains(needle),
+            "{flags:?}: {}",
+            stderr(&output)
+        );
+    }
+}

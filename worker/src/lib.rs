@@ -11,6 +11,7 @@
 
 use std::future::Future;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use grasp_core::plan::{JobContext, ShardResult};
@@ -138,6 +139,10 @@ impl Worker for WorkerService {
         let (first, end) = (request.first_index, request.end_index);
         let pool = self.pool.clone();
         let started = Instant::now();
+        // If the caller goes away (a backup copy won, the job was cancelled), this handler's
+        // future is dropped: the guard flags it and the remaining chunks are skipped.
+        let abandoned = Arc::new(AtomicBool::new(false));
+        let _guard = AbandonOnDrop(abandoned.clone());
         let shard = tokio::task::spawn_blocking(move || {
             let _permit = permit;
             pool.install(|| {
@@ -145,22 +150,35 @@ impl Worker for WorkerService {
                     .step_by(CHUNK as usize)
                     .map(|lo| (lo, (lo + CHUNK).min(end)))
                     .collect();
-                let parts: Vec<ShardResult> = chunks
+                let parts: Vec<Option<ShardResult>> = chunks
                     .par_iter()
-                    .map(|&(lo, hi)| context.evaluate_shard(lo, hi, &active))
+                    .map(|&(lo, hi)| {
+                        (!abandoned.load(Ordering::Relaxed))
+                            .then(|| context.evaluate_shard(lo, hi, &active))
+                    })
                     .collect();
                 let mut whole = ShardResult::empty(first, active.len());
                 for part in &parts {
-                    whole.extend(part);
+                    whole.extend(part.as_ref()?);
                 }
-                whole
+                Some(whole)
             })
         })
         .await
-        .map_err(|e| Status::internal(format!("shard evaluation failed: {e}")))?;
+        .map_err(|e| Status::internal(format!("shard evaluation failed: {e}")))?
+        .ok_or_else(|| Status::cancelled("the shard was abandoned"))?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "evaluated shard");
         Ok(Response::new(shard_to_wire(&shard, micros)))
+    }
+}
+
+/// Sets its flag when dropped.
+struct AbandonOnDrop(Arc<AtomicBool>);
+
+impl Drop for AbandonOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
     }
 }
 
