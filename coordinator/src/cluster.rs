@@ -8,7 +8,7 @@
 //! or the number of workers. A synchronous result is never produced with a shard missing: if a
 //! shard runs out of attempts, or every worker is gone, the job fails naming the shards.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -24,8 +24,8 @@ use tonic::transport::{Channel, Endpoint};
 /// How a job runs on workers.
 #[derive(Debug, Clone)]
 pub struct ClusterConfig {
-    /// Worker addresses, `host:port`.
-    pub workers: Vec<String>,
+    /// Where the workers are.
+    pub workers: WorkerSource,
     /// Perturbation indices per shard.
     pub shard_size: u64,
     /// A shard not answered within this is abandoned and retried elsewhere.
@@ -36,18 +36,67 @@ pub struct ClusterConfig {
     pub max_consecutive_failures: u32,
     pub token: Option<String>,
     pub max_message_bytes: usize,
+    /// How long to keep resolving a worker name that resolves to nothing.
+    pub resolve_patience: Duration,
 }
 
 impl Default for ClusterConfig {
     fn default() -> Self {
         ClusterConfig {
-            workers: Vec::new(),
+            workers: WorkerSource::List(Vec::new()),
             shard_size: 25,
             shard_deadline: Duration::from_secs(60),
             max_attempts: 4,
             max_consecutive_failures: 3,
             token: None,
             max_message_bytes: 64 * 1024 * 1024,
+            resolve_patience: Duration::from_secs(60),
+        }
+    }
+}
+
+/// Where a job finds its workers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum WorkerSource {
+    /// Fixed addresses, `host:port`.
+    List(Vec<String>),
+    /// One name that resolves to every worker (a compose service, a Kubernetes headless
+    /// service), `name:port`; resolved again before every round, so the pool can change.
+    Dns(String),
+}
+
+impl WorkerSource {
+    /// The current worker addresses; a name that resolves to nothing yet (workers still
+    /// starting) is tried again for up to `patience`.
+    async fn resolve(&self, patience: Duration) -> Result<Vec<String>, ClusterError> {
+        match self {
+            WorkerSource::List(list) if list.is_empty() => Err(ClusterError::NoWorkers),
+            WorkerSource::List(list) => Ok(list.clone()),
+            WorkerSource::Dns(name) => {
+                let started = Instant::now();
+                loop {
+                    let found: Result<Vec<String>, std::io::Error> =
+                        tokio::net::lookup_host(name.as_str())
+                            .await
+                            .map(|addresses| addresses.map(|a| a.to_string()).collect());
+                    let mut addresses = found.as_ref().cloned().unwrap_or_default();
+                    addresses.sort();
+                    addresses.dedup();
+                    if !addresses.is_empty() {
+                        return Ok(addresses);
+                    }
+                    if started.elapsed() >= patience {
+                        return Err(ClusterError::Unresolved {
+                            name: name.clone(),
+                            reason: match found {
+                                Err(e) => e.to_string(),
+                                Ok(_) => "no addresses".to_owned(),
+                            },
+                        });
+                    }
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                }
+            }
         }
     }
 }
@@ -71,6 +120,8 @@ pub enum ClusterError {
     Plan(#[from] grasp_core::plan::PlanError),
     #[error("no workers given")]
     NoWorkers,
+    #[error("worker name {name} does not resolve: {reason}")]
+    Unresolved { name: String, reason: String },
     #[error("invalid worker address {address:?}: {reason}")]
     BadAddress { address: String, reason: String },
     #[error("the job cannot finish: shards {shards} failed ({last_error})")]
@@ -230,22 +281,8 @@ pub async fn plan_on_cluster(
     reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(PlanResult, Vec<WorkerReport>, Option<AsyncReport>), ClusterError> {
-    if cluster.workers.is_empty() {
-        return Err(ClusterError::NoWorkers);
-    }
-    let clients: Vec<Client> = cluster
-        .workers
-        .iter()
-        .map(|a| client(a, cluster))
-        .collect::<Result<_, _>>()?;
-    let mut reports: Vec<WorkerReport> = cluster
-        .workers
-        .iter()
-        .map(|a| WorkerReport {
-            address: a.clone(),
-            ..WorkerReport::default()
-        })
-        .collect();
+    let mut clients: BTreeMap<String, Client> = BTreeMap::new();
+    let mut reports: BTreeMap<String, WorkerReport> = BTreeMap::new();
     let mut planner = Planner::new(part, config, outputs)?;
     let wire_part = part_to_wire(part);
     let wire_parameters = parameters_to_wire(config);
@@ -254,6 +291,17 @@ pub async fn plan_on_cluster(
     let mut evaluated = 0u64;
     let mut async_report = None;
     while let Some(work) = planner.next_round() {
+        // The pool as it is now (a DNS name may resolve to more or fewer workers than before).
+        let addresses = cluster.workers.resolve(cluster.resolve_patience).await?;
+        for address in &addresses {
+            if !clients.contains_key(address) {
+                clients.insert(address.clone(), client(address, cluster)?);
+            }
+        }
+        let pool: Vec<(String, Client)> = addresses
+            .iter()
+            .filter_map(|a| clients.get(a).map(|c| (a.clone(), c.clone())))
+            .collect();
         let shard_size = cluster.shard_size.max(1);
         let shards: Vec<ShardState> = (work.first..work.end)
             .step_by(shard_size as usize)
@@ -280,7 +328,7 @@ pub async fn plan_on_cluster(
             completed: Vec::with_capacity(count),
             target,
             failed: Vec::new(),
-            live_workers: clients.len(),
+            live_workers: pool.len(),
             backups: 0,
         }));
         let template = v1::EvaluateShardRequest {
@@ -291,12 +339,14 @@ pub async fn plan_on_cluster(
             first_index: 0,
             end_index: 0,
         };
-        let tasks: Vec<_> = clients
+        let names: Vec<String> = pool.iter().map(|(a, _)| a.clone()).collect();
+        let tasks: Vec<_> = pool
             .iter()
             .enumerate()
-            .map(|(w, client)| {
+            .map(|(w, (_, client))| {
                 tokio::spawn(worker_loop(
                     w,
+                    names.clone(),
                     client.clone(),
                     template.clone(),
                     work.active.len(),
@@ -306,8 +356,14 @@ pub async fn plan_on_cluster(
                 ))
             })
             .collect();
-        for (report, task) in reports.iter_mut().zip(tasks) {
+        for ((address, _), task) in pool.iter().zip(tasks) {
             let round = task.await.unwrap_or_default();
+            let report = reports
+                .entry(address.clone())
+                .or_insert_with(|| WorkerReport {
+                    address: address.clone(),
+                    ..WorkerReport::default()
+                });
             report.shards += round.shards;
             report.failures += round.failures;
             report.cancelled += round.cancelled;
@@ -375,7 +431,11 @@ pub async fn plan_on_cluster(
         tracing::debug!(backups = state.backups, "round done");
         planner.end_round();
     }
-    Ok((planner.finish(part), reports, async_report))
+    Ok((
+        planner.finish(part),
+        reports.into_values().collect(),
+        async_report,
+    ))
 }
 
 /// Pearson correlation of `(x, y)` samples.
@@ -398,8 +458,10 @@ fn pearson(samples: &[(f64, f64)]) -> Option<f64> {
 
 /// One worker's share of a round: take shards until the round is finished, retrying failures
 /// elsewhere.
+#[allow(clippy::too_many_arguments)]
 async fn worker_loop(
     worker: usize,
+    names: Vec<String>,
     mut client: Client,
     template: v1::EvaluateShardRequest,
     active_count: usize,
@@ -409,7 +471,7 @@ async fn worker_loop(
 ) -> WorkerReport {
     let mut report = WorkerReport::default();
     let mut consecutive_failures = 0u32;
-    let name = &cluster.workers[worker];
+    let name = &names[worker];
     loop {
         let picked = {
             let mut s = state.lock().await;

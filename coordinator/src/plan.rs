@@ -15,7 +15,7 @@ use grasp_core::plan::{PlanConfig, PlanError, PlanOutputs, PlanResult, Progress,
 use grasp_core::sampling::SamplerConfig;
 
 use crate::args::{ModelArgs, PartArg};
-use crate::cluster::{ClusterConfig, ClusterError, Reduction, plan_on_cluster};
+use crate::cluster::{ClusterConfig, ClusterError, Reduction, WorkerSource, plan_on_cluster};
 use crate::output::{ensure_dir, safe_folder_name, write_atomically};
 use crate::report::{Distributed, matrix_bytes, result_json};
 use crate::svg::{Style, Svg, part_bounds};
@@ -95,8 +95,18 @@ pub struct PlanArgs {
     pub quiet: bool,
 
     /// Run through these workers (`host:port,...`) instead of in-process.
-    #[arg(long, value_name = "HOST:PORT,...", value_delimiter = ',')]
+    #[arg(
+        long,
+        value_name = "HOST:PORT,...",
+        value_delimiter = ',',
+        conflicts_with = "workers_dns"
+    )]
     pub workers: Option<Vec<String>>,
+
+    /// Run through every worker a name resolves to (`name:port`, e.g. a compose service or a
+    /// Kubernetes headless service), resolved again before each round.
+    #[arg(long, value_name = "NAME:PORT")]
+    pub workers_dns: Option<String>,
 
     /// How shards are reduced with --workers: sync (all), async (the first --first shards to
     /// finish), backup (all, with speculative copies of stragglers).
@@ -106,6 +116,10 @@ pub struct PlanArgs {
     /// With --mode async: how many shards to wait for.
     #[arg(long, value_name = "SHARDS")]
     pub first: Option<usize>,
+
+    /// Seconds to keep resolving a --workers-dns name that resolves to nothing yet.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    pub resolve_timeout: f64,
 
     /// Perturbation indices per shard sent to a worker.
     #[arg(long, value_name = "ROWS", default_value_t = 25)]
@@ -189,12 +203,17 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         matrix: args.matrix.is_some(),
     };
     let evaluation_start = Instant::now();
-    if args.workers.is_none() && (args.mode != Mode::Sync || args.first.is_some()) {
+    let source = match (&args.workers, &args.workers_dns) {
+        (Some(list), _) => Some(WorkerSource::List(list.clone())),
+        (None, Some(name)) => Some(WorkerSource::Dns(name.clone())),
+        (None, None) => None,
+    };
+    if source.is_none() && (args.mode != Mode::Sync || args.first.is_some()) {
         return Err(CliError::Input(anyhow::anyhow!(
             "--mode and --first need --workers (an in-process run is always complete)"
         )));
     }
-    let (result, workers) = match &args.workers {
+    let (result, workers) = match source {
         None => (
             plan(&part, &config, outputs, &report).map_err(|e| match e {
                 PlanError::Parameter(p) => CliError::Input(p.into()),
@@ -202,8 +221,8 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
             })?,
             None,
         ),
-        Some(workers) => {
-            let cluster = cluster_config(&args, workers)?;
+        Some(source) => {
+            let cluster = cluster_config(&args, source)?;
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()
@@ -216,9 +235,9 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
                 ))
                 .map_err(|e| match e {
                     ClusterError::Plan(PlanError::Parameter(p)) => CliError::Input(p.into()),
-                    ClusterError::BadAddress { .. } | ClusterError::NoWorkers => {
-                        CliError::Input(e.into())
-                    }
+                    ClusterError::BadAddress { .. }
+                    | ClusterError::NoWorkers
+                    | ClusterError::Unresolved { .. } => CliError::Input(e.into()),
                     other => CliError::Runtime(other.into()),
                 })?;
             (result, Some((reports, async_report)))
@@ -283,11 +302,24 @@ fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError
     }
 }
 
-fn cluster_config(args: &PlanArgs, workers: &[String]) -> Result<ClusterConfig, CliError> {
+fn cluster_config(args: &PlanArgs, source: WorkerSource) -> Result<ClusterConfig, CliError> {
     let input = |message: String| CliError::Input(anyhow::anyhow!(message));
-    if workers.is_empty() || workers.iter().any(|w| w.trim().is_empty()) {
-        return Err(input("--workers needs at least one host:port".to_owned()));
-    }
+    let source = match source {
+        WorkerSource::List(list) => {
+            if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
+                return Err(input("--workers needs at least one host:port".to_owned()));
+            }
+            WorkerSource::List(list.iter().map(|w| w.trim().to_owned()).collect())
+        }
+        WorkerSource::Dns(name) => {
+            if !name.contains(':') {
+                return Err(input(format!(
+                    "--workers-dns {name:?} needs a port: name:port"
+                )));
+            }
+            WorkerSource::Dns(name)
+        }
+    };
     if args.shard_size == 0 {
         return Err(input(
             "invalid shard-size = 0: at least one row per shard".to_owned(),
@@ -315,8 +347,15 @@ fn cluster_config(args: &PlanArgs, workers: &[String]) -> Result<ClusterConfig, 
             .ok()
             .filter(|t| !t.trim().is_empty()),
     };
+    if !(args.resolve_timeout.is_finite() && args.resolve_timeout >= 0.0) {
+        return Err(input(format!(
+            "invalid resolve-timeout = {}: seconds >= 0",
+            args.resolve_timeout
+        )));
+    }
     Ok(ClusterConfig {
-        workers: workers.iter().map(|w| w.trim().to_owned()).collect(),
+        workers: source,
+        resolve_patience: Duration::from_secs_f64(args.resolve_timeout),
         shard_size: args.shard_size,
         shard_deadline: Duration::from_secs_f64(args.shard_deadline),
         max_attempts: args.shard_attempts,

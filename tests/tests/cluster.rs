@@ -467,3 +467,50 @@ fn mode_flags_are_checked() {
         );
     }
 }
+
+#[test]
+fn workers_can_be_found_by_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("t-bracket");
+    let job = ["-n", "50", "--shard-size", "10"];
+    let expected = in_process(&part, dir.path(), &job);
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let port = worker.address.rsplit(':').next().expect("port").to_owned();
+    let name = format!("localhost:{port}");
+    let out = dir.path().join("dns");
+    let mut args = plan_args(
+        part.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+        &job,
+    );
+    args.extend_from_slice(&["--workers-dns", &name]);
+    let output = grasp(&args, dir.path());
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected);
+    let used: u64 = worker_reports(&out)
+        .iter()
+        .filter_map(|w| w["shards"].as_u64())
+        .sum();
+    assert_eq!(used, 5);
+
+    // A name that never resolves fails clearly once the patience runs out.
+    let started = Instant::now();
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--workers-dns",
+            "no-such-worker.invalid:50051",
+            "--resolve-timeout",
+            "1",
+        ],
+        dir.path(),
+    );
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("does not resolve"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(started.elapsed() < Duration::from_secs(30));
+}
