@@ -32,7 +32,7 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
     /// whisker diagram.
-    Plan(plan::PlanArgs),
+    Plan(Box<plan::PlanArgs>),
 }
 
 /// An error and the exit status it deserves.
@@ -78,7 +78,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args),
-        Command::Plan(args) => plan::run(args),
+        Command::Plan(args) => plan::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
