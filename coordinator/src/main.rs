@@ -29,7 +29,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Validate a part, print its key numbers and draw it with its tolerance and candidates.
-    Inspect(inspect::InspectArgs),
+    Inspect(Box<inspect::InspectArgs>),
     /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
     /// whisker diagram.
     Plan(Box<plan::PlanArgs>),
@@ -77,7 +77,7 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Inspect(args) => inspect::run(args),
+        Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
     };
     match result {
