@@ -1,11 +1,17 @@
 //! Command-line flags shared by the commands, and their conversion into core configurations.
 
 use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
 
 use clap::Args;
 use grasp_core::candidates::{CandidateConfig, evenly_spaced_angles};
 use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
+
+use crate::CliError;
+use crate::cluster::{ClusterConfig, WorkerSource};
 
 /// The part file argument.
 #[derive(Debug, Args)]
@@ -149,5 +155,113 @@ impl ModelArgs {
             ),
             com_sigma: pick(self.com_sigma, self.com_sigma_abs, from_part.com_sigma),
         }
+    }
+}
+
+/// Where the workers of a distributed run are, and how shards travel to them.
+#[derive(Debug, Clone, Args)]
+pub struct ClusterArgs {
+    /// Run through these workers (`host:port,...`) instead of in-process.
+    #[arg(
+        long,
+        value_name = "HOST:PORT,...",
+        value_delimiter = ',',
+        conflicts_with = "workers_dns"
+    )]
+    pub workers: Option<Vec<String>>,
+
+    /// Run through every worker a name resolves to (`name:port`, e.g. a compose service or a
+    /// Kubernetes headless service), resolved again before each round.
+    #[arg(long, value_name = "NAME:PORT")]
+    pub workers_dns: Option<String>,
+
+    /// Seconds to keep resolving a --workers-dns name that resolves to nothing yet.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    pub resolve_timeout: f64,
+
+    /// Perturbation indices per shard sent to a worker.
+    #[arg(long, value_name = "ROWS", default_value_t = 25)]
+    pub shard_size: u64,
+
+    /// Seconds a worker may take for one shard before it is retried elsewhere.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    pub shard_deadline: f64,
+
+    /// Attempts per shard before the job fails.
+    #[arg(long, value_name = "COUNT", default_value_t = 4)]
+    pub shard_attempts: u32,
+
+    /// File holding the bearer token for workers and coordinator (or set GRASP_TOKEN).
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+}
+
+impl ClusterArgs {
+    /// The bearer token from --token-file or GRASP_TOKEN.
+    pub fn token(&self) -> Result<Option<String>, CliError> {
+        match &self.token_file {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read token file {}", path.display()))
+                    .map_err(CliError::Input)?;
+                Ok(Some(text.trim().to_owned()))
+            }
+            None => Ok(std::env::var("GRASP_TOKEN")
+                .ok()
+                .filter(|t| !t.trim().is_empty())),
+        }
+    }
+
+    /// The cluster configuration, or `None` when no workers are named.
+    pub fn config(&self) -> Result<Option<ClusterConfig>, CliError> {
+        let input = |message: String| CliError::Input(anyhow::anyhow!(message));
+        let source = match (&self.workers, &self.workers_dns) {
+            (Some(list), _) => {
+                if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
+                    return Err(input("--workers needs at least one host:port".to_owned()));
+                }
+                WorkerSource::List(list.iter().map(|w| w.trim().to_owned()).collect())
+            }
+            (None, Some(name)) => {
+                if !name.contains(':') {
+                    return Err(input(format!(
+                        "--workers-dns {name:?} needs a port: name:port"
+                    )));
+                }
+                WorkerSource::Dns(name.clone())
+            }
+            (None, None) => return Ok(None),
+        };
+        if self.shard_size == 0 {
+            return Err(input(
+                "invalid shard-size = 0: at least one row per shard".to_owned(),
+            ));
+        }
+        if !(self.shard_deadline.is_finite() && self.shard_deadline > 0.0) {
+            return Err(input(format!(
+                "invalid shard-deadline = {}: seconds > 0",
+                self.shard_deadline
+            )));
+        }
+        if self.shard_attempts == 0 {
+            return Err(input(
+                "invalid shard-attempts = 0: at least one attempt".to_owned(),
+            ));
+        }
+        if !(self.resolve_timeout.is_finite() && self.resolve_timeout >= 0.0) {
+            return Err(input(format!(
+                "invalid resolve-timeout = {}: seconds >= 0",
+                self.resolve_timeout
+            )));
+        }
+        Ok(Some(ClusterConfig {
+            workers: source,
+            resolve_patience: Duration::from_secs_f64(self.resolve_timeout),
+            shard_size: self.shard_size,
+            shard_deadline: Duration::from_secs_f64(self.shard_deadline),
+            max_attempts: self.shard_attempts,
+            token: self.token()?,
+            ..ClusterConfig::default()
+        }))
     }
 }

@@ -14,11 +14,11 @@ use std::time::{Duration, Instant};
 
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, Planner, Progress, ShardResult};
+use grasp_proto::auth::AddToken;
 use grasp_proto::convert::{parameters_to_wire, part_to_wire, shard_from_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_client::WorkerClient;
 use tokio::sync::{Mutex, watch};
-use tonic::metadata::MetadataValue;
 use tonic::transport::{Channel, Endpoint};
 
 /// How a job runs on workers.
@@ -130,26 +130,6 @@ pub enum ClusterError {
 
 type Client = WorkerClient<tonic::service::interceptor::InterceptedService<Channel, AddToken>>;
 
-/// Adds the bearer token to every call.
-#[derive(Clone)]
-pub struct AddToken {
-    header: Option<MetadataValue<tonic::metadata::Ascii>>,
-}
-
-impl tonic::service::Interceptor for AddToken {
-    fn call(
-        &mut self,
-        mut request: tonic::Request<()>,
-    ) -> Result<tonic::Request<()>, tonic::Status> {
-        if let Some(header) = &self.header {
-            request
-                .metadata_mut()
-                .insert("authorization", header.clone());
-        }
-        Ok(request)
-    }
-}
-
 fn client(address: &str, config: &ClusterConfig) -> Result<Client, ClusterError> {
     let bad = |reason: String| ClusterError::BadAddress {
         address: address.to_owned(),
@@ -164,20 +144,14 @@ fn client(address: &str, config: &ClusterConfig) -> Result<Client, ClusterError>
         .map_err(|e| bad(e.to_string()))?
         .connect_timeout(Duration::from_secs(5))
         .tcp_nodelay(true);
-    let header = match &config.token {
-        Some(token) => Some(
-            format!("Bearer {token}")
-                .parse()
-                .map_err(|_| bad("the token is not valid header text".to_owned()))?,
-        ),
-        None => None,
-    };
+    let token = AddToken::new(config.token.as_deref()).map_err(|e| bad(e.to_string()))?;
     Ok(
-        WorkerClient::with_interceptor(endpoint.connect_lazy(), AddToken { header })
+        WorkerClient::with_interceptor(endpoint.connect_lazy(), token)
             .max_decoding_message_size(config.max_message_bytes)
             .max_encoding_message_size(config.max_message_bytes),
     )
 }
+
 /// How a round's shards are reduced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reduction {

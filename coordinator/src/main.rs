@@ -9,7 +9,9 @@ mod cluster;
 mod inspect;
 mod output;
 mod plan;
+mod remote;
 mod report;
+mod server;
 mod svg;
 
 use std::path::Path;
@@ -33,6 +35,45 @@ enum Command {
     /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
     /// whisker diagram.
     Plan(Box<plan::PlanArgs>),
+    /// Serve the Coordinator API: clients submit jobs that run through the workers.
+    Coordinator(Box<CoordinatorArgs>),
+}
+
+#[derive(Debug, clap::Args)]
+struct CoordinatorArgs {
+    /// Address to serve the Coordinator gRPC API on (port 0 picks a free port).
+    #[arg(long, default_value = "0.0.0.0:50050")]
+    listen: std::net::SocketAddr,
+
+    #[command(flatten)]
+    cluster: args::ClusterArgs,
+}
+
+fn serve_coordinator(args: CoordinatorArgs) -> Result<(), CliError> {
+    let cluster = args.cluster.config()?.ok_or_else(|| {
+        CliError::Input(anyhow::anyhow!(
+            "the coordinator needs workers: --workers host:port,... or --workers-dns name:port"
+        ))
+    })?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.listen)
+            .await
+            .map_err(|e| {
+                CliError::Input(anyhow::anyhow!("cannot listen on {}: {e}", args.listen))
+            })?;
+        let address = listener
+            .local_addr()
+            .map_err(|e| CliError::Runtime(e.into()))?;
+        println!("listening on {address}");
+        tracing::info!(%address, "coordinator serving");
+        server::run(listener, cluster, grasp_proto::serve::shutdown_signal())
+            .await
+            .map_err(CliError::Runtime)
+    })
 }
 
 /// An error and the exit status it deserves.
@@ -79,6 +120,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
+        Command::Coordinator(args) => serve_coordinator(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,7 +3,7 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
@@ -14,8 +14,9 @@ use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanError, PlanOutputs, PlanResult, Progress, plan};
 use grasp_core::sampling::SamplerConfig;
 
+use crate::args::ClusterArgs;
 use crate::args::{ModelArgs, PartArg};
-use crate::cluster::{ClusterConfig, ClusterError, Reduction, WorkerSource, plan_on_cluster};
+use crate::cluster::{ClusterError, Reduction, plan_on_cluster};
 use crate::output::{ensure_dir, safe_folder_name, write_atomically};
 use crate::report::{Distributed, matrix_bytes, result_json};
 use crate::svg::{Style, Svg, part_bounds};
@@ -94,19 +95,12 @@ pub struct PlanArgs {
     #[arg(long, short = 'q')]
     pub quiet: bool,
 
-    /// Run through these workers (`host:port,...`) instead of in-process.
-    #[arg(
-        long,
-        value_name = "HOST:PORT,...",
-        value_delimiter = ',',
-        conflicts_with = "workers_dns"
-    )]
-    pub workers: Option<Vec<String>>,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
 
-    /// Run through every worker a name resolves to (`name:port`, e.g. a compose service or a
-    /// Kubernetes headless service), resolved again before each round.
-    #[arg(long, value_name = "NAME:PORT")]
-    pub workers_dns: Option<String>,
+    /// Submit the job to a running `grasp coordinator` (`http://host:port`) instead.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["workers", "workers_dns"])]
+    pub coordinator: Option<String>,
 
     /// How shards are reduced with --workers: sync (all), async (the first --first shards to
     /// finish), backup (all, with speculative copies of stragglers).
@@ -116,26 +110,6 @@ pub struct PlanArgs {
     /// With --mode async: how many shards to wait for.
     #[arg(long, value_name = "SHARDS")]
     pub first: Option<usize>,
-
-    /// Seconds to keep resolving a --workers-dns name that resolves to nothing yet.
-    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
-    pub resolve_timeout: f64,
-
-    /// Perturbation indices per shard sent to a worker.
-    #[arg(long, value_name = "ROWS", default_value_t = 25)]
-    pub shard_size: u64,
-
-    /// Seconds a worker may take for one shard before it is retried elsewhere.
-    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
-    pub shard_deadline: f64,
-
-    /// Attempts per shard before the job fails.
-    #[arg(long, value_name = "COUNT", default_value_t = 4)]
-    pub shard_attempts: u32,
-
-    /// File holding the bearer token for the workers (or set GRASP_TOKEN).
-    #[arg(long, value_name = "FILE")]
-    pub token_file: Option<PathBuf>,
 }
 
 /// The reduction modes of a distributed run.
@@ -147,7 +121,7 @@ pub enum Mode {
 }
 
 impl PlanArgs {
-    fn config(&self) -> PlanConfig {
+    pub fn config(&self) -> PlanConfig {
         PlanConfig {
             candidates: self.model.candidate_config(),
             gripper: self.model.gripper(),
@@ -203,17 +177,19 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         matrix: args.matrix.is_some(),
     };
     let evaluation_start = Instant::now();
-    let source = match (&args.workers, &args.workers_dns) {
-        (Some(list), _) => Some(WorkerSource::List(list.clone())),
-        (None, Some(name)) => Some(WorkerSource::Dns(name.clone())),
-        (None, None) => None,
-    };
-    if source.is_none() && (args.mode != Mode::Sync || args.first.is_some()) {
+    let cluster = args.cluster.config()?;
+    if cluster.is_none()
+        && args.coordinator.is_none()
+        && (args.mode != Mode::Sync || args.first.is_some())
+    {
         return Err(CliError::Input(anyhow::anyhow!(
             "--mode and --first need --workers (an in-process run is always complete)"
         )));
     }
-    let (result, workers) = match source {
+    if let Some(url) = &args.coordinator {
+        return crate::remote::plan_remotely(url, &args, &part, &config, &out_dir);
+    }
+    let (result, workers) = match cluster {
         None => (
             plan(&part, &config, outputs, &report).map_err(|e| match e {
                 PlanError::Parameter(p) => CliError::Input(p.into()),
@@ -221,8 +197,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
             })?,
             None,
         ),
-        Some(source) => {
-            let cluster = cluster_config(&args, source)?;
+        Some(cluster) => {
             let runtime = tokio::runtime::Builder::new_multi_thread()
                 .enable_all()
                 .build()
@@ -255,7 +230,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
             Mode::Async => "async",
             Mode::Backup => "backup",
         },
-        shard_size: args.shard_size,
+        shard_size: args.cluster.shard_size,
         workers: reports,
         async_report: async_report.as_ref(),
     });
@@ -283,7 +258,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
+pub fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
     let input = |message: String| CliError::Input(anyhow::anyhow!(message));
     match (args.mode, args.first) {
         (Mode::Async, Some(0)) => Err(input(
@@ -300,68 +275,6 @@ fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError
         (Mode::Sync, None) => Ok(Reduction::Sync),
         (Mode::Backup, None) => Ok(Reduction::Backup),
     }
-}
-
-fn cluster_config(args: &PlanArgs, source: WorkerSource) -> Result<ClusterConfig, CliError> {
-    let input = |message: String| CliError::Input(anyhow::anyhow!(message));
-    let source = match source {
-        WorkerSource::List(list) => {
-            if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
-                return Err(input("--workers needs at least one host:port".to_owned()));
-            }
-            WorkerSource::List(list.iter().map(|w| w.trim().to_owned()).collect())
-        }
-        WorkerSource::Dns(name) => {
-            if !name.contains(':') {
-                return Err(input(format!(
-                    "--workers-dns {name:?} needs a port: name:port"
-                )));
-            }
-            WorkerSource::Dns(name)
-        }
-    };
-    if args.shard_size == 0 {
-        return Err(input(
-            "invalid shard-size = 0: at least one row per shard".to_owned(),
-        ));
-    }
-    if !(args.shard_deadline.is_finite() && args.shard_deadline > 0.0) {
-        return Err(input(format!(
-            "invalid shard-deadline = {}: seconds > 0",
-            args.shard_deadline
-        )));
-    }
-    if args.shard_attempts == 0 {
-        return Err(input(
-            "invalid shard-attempts = 0: at least one attempt".to_owned(),
-        ));
-    }
-    let token = match &args.token_file {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read token file {}", path.display()))
-                .map_err(CliError::Input)?;
-            Some(text.trim().to_owned())
-        }
-        None => std::env::var("GRASP_TOKEN")
-            .ok()
-            .filter(|t| !t.trim().is_empty()),
-    };
-    if !(args.resolve_timeout.is_finite() && args.resolve_timeout >= 0.0) {
-        return Err(input(format!(
-            "invalid resolve-timeout = {}: seconds >= 0",
-            args.resolve_timeout
-        )));
-    }
-    Ok(ClusterConfig {
-        workers: source,
-        resolve_patience: Duration::from_secs_f64(args.resolve_timeout),
-        shard_size: args.shard_size,
-        shard_deadline: Duration::from_secs_f64(args.shard_deadline),
-        max_attempts: args.shard_attempts,
-        token,
-        ..ClusterConfig::default()
-    })
 }
 
 fn progress_bar(
@@ -476,7 +389,7 @@ fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Durati
 /// The paper's whisker diagram: each candidate a segment from its contact point back along its
 /// approach line, length proportional to Q; eliminated grasps in red; the best grasp labelled,
 /// with both jaws drawn.
-fn draw_whisker(part: &Part, result: &PlanResult) -> String {
+pub fn draw_whisker(part: &Part, result: &PlanResult) -> String {
     let r = part.r_max();
     let longest = 0.6 * r;
     let (min, max) = part_bounds(part.vertices());

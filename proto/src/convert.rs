@@ -67,6 +67,7 @@ pub fn part_to_wire(part: &Part) -> v1::Part {
             vertex_sigma: Some(sigma_to_wire(tolerance.vertex_sigma)),
             com_sigma: Some(sigma_to_wire(tolerance.com_sigma)),
         }),
+        description: spec.description,
     }
 }
 
@@ -76,7 +77,7 @@ pub fn part_from_wire(part: &v1::Part) -> Result<Part, InvalidMessage> {
     let spec = PartSpec {
         name: part.name.clone(),
         units: part.units.clone(),
-        description: None,
+        description: part.description.clone(),
         vertices: part.vertices.iter().map(|p| [p.x, p.y]).collect(),
         com: part.com.as_ref().map(|p| [p.x, p.y]),
         tolerance: Some(ToleranceSpec {
@@ -283,6 +284,7 @@ mod tests {
             vertices: vec![v1::Point { x: 0.0, y: 0.0 }],
             com: None,
             tolerance: None,
+            description: None,
         };
         assert_eq!(
             part_from_wire(&part).map(|_| ()),

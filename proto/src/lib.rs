@@ -2,7 +2,9 @@
 //! tonic-prost-build, and the conversions between wire and core types ([`convert`]): the
 //! core knows nothing of the wire.
 
+pub mod auth;
 pub mod convert;
+pub mod serve;
 
 #[allow(clippy::all, clippy::pedantic, missing_docs)]
 pub mod v1 {

@@ -124,7 +124,8 @@ pub fn schema_validator(name: &str) -> jsonschema::Validator {
         .unwrap_or_else(|e| panic!("docs/{name} does not compile: {e}"))
 }
 
-/// A `grasp-worker` process on a free loopback port, killed when dropped.
+/// A server process (`grasp-worker`, `grasp coordinator`) on a free loopback port, killed
+/// when dropped.
 pub struct WorkerProcess {
     pub child: std::process::Child,
     pub address: String,
@@ -133,8 +134,19 @@ pub struct WorkerProcess {
 impl WorkerProcess {
     /// Start a worker with extra arguments and wait (bounded) until it listens.
     pub fn start(extra: &[&str]) -> WorkerProcess {
+        WorkerProcess::serve("grasp-worker", &[], extra)
+    }
+
+    /// Start `grasp coordinator` with extra arguments.
+    pub fn coordinator(extra: &[&str]) -> WorkerProcess {
+        WorkerProcess::serve("grasp", &["coordinator"], extra)
+    }
+
+    /// Start a server binary on a free loopback port and wait (bounded) until it listens.
+    fn serve(name: &str, leading: &[&str], extra: &[&str]) -> WorkerProcess {
         use std::io::BufRead;
-        let mut child = Command::new(binary("grasp-worker"))
+        let mut child = Command::new(binary(name))
+            .args(leading)
             .args(["--listen", "127.0.0.1:0"])
             .args(extra)
             .stdout(std::process::Stdio::piped())

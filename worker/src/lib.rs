@@ -15,6 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use grasp_core::plan::{JobContext, ShardResult};
+use grasp_proto::auth::RequireToken;
 use grasp_proto::convert::{parameters_from_wire, part_from_wire, shard_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_server::{Worker, WorkerServer};
@@ -182,38 +183,6 @@ impl Drop for AbandonOnDrop {
     }
 }
 
-/// Compare secrets in time independent of where they differ.
-fn same_secret(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
-/// A request interceptor that demands `authorization: Bearer <token>` when a token is set.
-#[derive(Clone)]
-pub struct BearerAuth {
-    expected: Option<Arc<Vec<u8>>>,
-}
-
-impl BearerAuth {
-    pub fn new(token: Option<&str>) -> Self {
-        BearerAuth {
-            expected: token.map(|t| Arc::new(format!("Bearer {t}").into_bytes())),
-        }
-    }
-}
-
-impl tonic::service::Interceptor for BearerAuth {
-    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
-        let Some(expected) = &self.expected else {
-            return Ok(request);
-        };
-        match request.metadata().get("authorization") {
-            Some(value) if same_secret(value.as_bytes(), expected) => Ok(request),
-            Some(_) => Err(Status::unauthenticated("wrong bearer token")),
-            None => Err(Status::unauthenticated("a bearer token is required")),
-        }
-    }
-}
-
 /// Serve the worker on `listener` until `shutdown` completes; in-flight shards finish first.
 pub async fn run(
     listener: TcpListener,
@@ -234,7 +203,7 @@ pub async fn run(
         .max_encoding_message_size(config.max_message_bytes);
     let worker = tonic::service::interceptor::InterceptedService::new(
         worker,
-        BearerAuth::new(config.token.as_deref()),
+        RequireToken::new(config.token.as_deref()),
     );
     tonic::transport::Server::builder()
         .add_service(health_service)

@@ -1,0 +1,124 @@
+//! `grasp plan --coordinator URL`: submit the job to a running coordinator, follow its
+//! progress, and write the same files an in-process run writes.
+
+use std::io::IsTerminal;
+use std::path::Path;
+use std::time::Duration;
+
+use anyhow::Context;
+use grasp_core::part::Part;
+use grasp_core::plan::PlanConfig;
+use grasp_proto::auth::AddToken;
+use grasp_proto::convert::{parameters_to_wire, part_to_wire};
+use grasp_proto::v1;
+use grasp_proto::v1::coordinator_client::CoordinatorClient;
+use tonic::transport::Endpoint;
+
+use crate::CliError;
+use crate::output::{ensure_dir, write_atomically};
+use crate::plan::{Mode, PlanArgs};
+
+pub fn plan_remotely(
+    url: &str,
+    args: &PlanArgs,
+    part: &Part,
+    config: &PlanConfig,
+    out_dir: &Path,
+) -> Result<(), CliError> {
+    let input = |e: anyhow::Error| CliError::Input(e);
+    let mode = match args.mode {
+        Mode::Sync => v1::Mode::Sync,
+        Mode::Async => v1::Mode::Async,
+        Mode::Backup => v1::Mode::Backup,
+    };
+    if args.mode == Mode::Async && args.first.is_none_or(|f| f == 0) {
+        return Err(input(anyhow::anyhow!(
+            "--mode async needs --first SHARDS (at least 1)"
+        )));
+    }
+    let request = v1::SubmitJobRequest {
+        part: Some(part_to_wire(part)),
+        parameters: Some(parameters_to_wire(config)),
+        mode: mode as i32,
+        first_shards: args.first.unwrap_or(0) as u32,
+        shard_size: args.cluster.shard_size,
+        matrix: args.matrix.is_some(),
+    };
+    let endpoint = Endpoint::from_shared(url.to_owned())
+        .map_err(|e| input(anyhow::anyhow!("invalid coordinator URL {url:?}: {e}")))?
+        .connect_timeout(Duration::from_secs(10));
+    let token = AddToken::new(args.cluster.token()?.as_deref()).map_err(|e| input(e.into()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")
+        .map_err(CliError::Runtime)?;
+    let show_progress = !args.quiet && std::io::stderr().is_terminal();
+    let result = runtime.block_on(async {
+        let channel = endpoint
+            .connect()
+            .await
+            .with_context(|| format!("cannot reach the coordinator at {url}"))?;
+        let mut client = CoordinatorClient::with_interceptor(channel, token)
+            .max_decoding_message_size(256 * 1024 * 1024);
+        let mut stream = client
+            .submit_job(request)
+            .await
+            .map_err(|s| anyhow::anyhow!("the coordinator refused the job: {}", s.message()))?
+            .into_inner();
+        let bar = show_progress.then(|| indicatif::ProgressBar::new(config.perturbations()));
+        let mut job_id = String::new();
+        while let Some(message) = stream
+            .message()
+            .await
+            .map_err(|s| anyhow::anyhow!("lost the job stream: {}", s.message()))?
+        {
+            job_id = message.job_id.clone();
+            match message.event {
+                Some(v1::job_event::Event::Progress(p)) => {
+                    if let Some(bar) = &bar {
+                        bar.set_position(p.evaluated);
+                    }
+                }
+                Some(v1::job_event::Event::Result(result)) => {
+                    if let Some(bar) = &bar {
+                        bar.finish_and_clear();
+                    }
+                    return Ok((job_id, result));
+                }
+                Some(v1::job_event::Event::Error(error)) => {
+                    anyhow::bail!("job {job_id} failed: {error}");
+                }
+                None => {}
+            }
+        }
+        anyhow::bail!("the coordinator closed job {job_id} without a result")
+    });
+    let (job_id, result) = result.map_err(CliError::Runtime)?;
+    ensure_dir(out_dir).map_err(CliError::Runtime)?;
+    write_atomically(&out_dir.join("result.json"), result.result_json.as_bytes())
+        .map_err(CliError::Runtime)?;
+    write_atomically(&out_dir.join("whisker.svg"), result.whisker_svg.as_bytes())
+        .map_err(CliError::Runtime)?;
+    if let Some(path) = &args.matrix {
+        write_atomically(path, &result.matrix).map_err(CliError::Runtime)?;
+    }
+    if !args.quiet {
+        let parsed: serde_json::Value = serde_json::from_str(&result.result_json)
+            .context("the coordinator's result is not JSON")
+            .map_err(CliError::Runtime)?;
+        println!("job           {job_id} on {url}");
+        println!(
+            "best grasp    #{} with Q* = {:.3} (95% lower bound {:.3})",
+            parsed["best"]["id"],
+            parsed["q_star"].as_f64().unwrap_or(0.0),
+            parsed["best"]["q_lower95"].as_f64().unwrap_or(0.0)
+        );
+        println!(
+            "wrote         {} and {}",
+            out_dir.join("result.json").display(),
+            out_dir.join("whisker.svg").display()
+        );
+    }
+    Ok(())
+}

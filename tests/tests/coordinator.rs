@@ -1,0 +1,200 @@
+//! The Coordinator API end to end: `grasp coordinator` in front of real workers, a job
+//! submitted by `grasp plan --coordinator`, and GetJob / CancelJob called directly.
+
+use std::time::Duration;
+
+use grasp_core::part::Part;
+use grasp_core::plan::PlanConfig;
+use grasp_proto::convert::{parameters_to_wire, part_to_wire};
+use grasp_proto::v1;
+use grasp_proto::v1::coordinator_client::CoordinatorClient;
+use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr};
+use tonic::Code;
+
+#[test]
+fn a_job_through_the_coordinator_equals_the_in_process_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token = dir.path().join("token");
+    std::fs::write(&token, "shared-secret").expect("write");
+    let token_arg = token.to_str().expect("utf-8");
+    let workers: Vec<WorkerProcess> = (0..2)
+        .map(|_| WorkerProcess::start(&["--threads", "1", "--token-file", token_arg]))
+        .collect();
+    let list = format!("{},{}", workers[0].address, workers[1].address);
+    let coordinator = WorkerProcess::coordinator(&["--workers", &list, "--token-file", token_arg]);
+    let url = format!("http://{}", coordinator.address);
+    let part = example_part("z-bracket");
+    let part_arg = part.to_str().expect("utf-8");
+    let remote = dir.path().join("remote");
+    let output = grasp(
+        &[
+            "plan",
+            part_arg,
+            "--coordinator",
+            &url,
+            "--token-file",
+            token_arg,
+            "-n",
+            "60",
+            "--shard-size",
+            "7",
+            "--out",
+            remote.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let local = dir.path().join("local");
+    let output = grasp(
+        &[
+            "plan",
+            part_arg,
+            "-n",
+            "60",
+            "--out",
+            local.to_str().expect("utf-8"),
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success());
+    assert_eq!(reproducible_result(&remote), reproducible_result(&local));
+    assert!(remote.join("whisker.svg").exists());
+
+    // Without the token the coordinator refuses the job.
+    let output = grasp(
+        &["plan", part_arg, "--coordinator", &url, "-n", "10"],
+        dir.path(),
+    );
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("a bearer token is required"),
+        "{}",
+        stderr(&output)
+    );
+}
+
+#[test]
+fn jobs_can_be_followed_fetched_and_cancelled() {
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let coordinator =
+        WorkerProcess::coordinator(&["--workers", &worker.address, "--shard-size", "5"]);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    runtime.block_on(async {
+        let channel =
+            tonic::transport::Endpoint::from_shared(format!("http://{}", coordinator.address))
+                .expect("uri")
+                .connect()
+                .await
+                .expect("connects");
+        let mut client = CoordinatorClient::new(channel);
+        let part = Part::from_json_str(
+            &std::fs::read_to_string(example_part("curved-arm")).expect("read"),
+        )
+        .expect("valid");
+        let long = PlanConfig {
+            schedule: vec![20_000],
+            ..PlanConfig::default()
+        };
+        let request = v1::SubmitJobRequest {
+            part: Some(part_to_wire(&part)),
+            parameters: Some(parameters_to_wire(&long)),
+            mode: v1::Mode::Sync as i32,
+            first_shards: 0,
+            shard_size: 0,
+            matrix: false,
+        };
+        let mut stream = client
+            .submit_job(request.clone())
+            .await
+            .expect("accepted")
+            .into_inner();
+        let first = stream
+            .message()
+            .await
+            .expect("stream")
+            .expect("first event");
+        let job_id = first.job_id.clone();
+        assert!(matches!(
+            first.event,
+            Some(v1::job_event::Event::Progress(_))
+        ));
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let status = client
+            .get_job(v1::GetJobRequest {
+                job_id: job_id.clone(),
+            })
+            .await
+            .expect("known job")
+            .into_inner();
+        assert_eq!(status.state, v1::JobState::Running as i32);
+        let cancelled = client
+            .cancel_job(v1::CancelJobRequest {
+                job_id: job_id.clone(),
+            })
+            .await
+            .expect("cancel")
+            .into_inner();
+        assert!(cancelled.cancelled);
+        // The stream ends with the cancellation.
+        let mut last = None;
+        while let Some(message) = stream.message().await.expect("stream") {
+            last = message.event;
+        }
+        assert_eq!(last, Some(v1::job_event::Event::Error("cancelled".into())));
+        let status = client
+            .get_job(v1::GetJobRequest {
+                job_id: job_id.clone(),
+            })
+            .await
+            .expect("known job")
+            .into_inner();
+        assert_eq!(status.state, v1::JobState::Cancelled as i32);
+        let again = client
+            .cancel_job(v1::CancelJobRequest { job_id })
+            .await
+            .expect("cancel")
+            .into_inner();
+        assert!(!again.cancelled);
+
+        // Unknown jobs and bad requests get the right status codes.
+        let missing = client
+            .get_job(v1::GetJobRequest {
+                job_id: "job-999".into(),
+            })
+            .await
+            .expect_err("unknown");
+        assert_eq!(missing.code(), Code::NotFound);
+        let bad = v1::SubmitJobRequest {
+            parameters: Some(v1::Parameters {
+                friction: -2.0,
+                ..parameters_to_wire(&long)
+            }),
+            ..request.clone()
+        };
+        let refused = client.submit_job(bad).await.expect_err("invalid");
+        assert_eq!(refused.code(), Code::InvalidArgument);
+        assert!(
+            refused.message().contains("parameters.friction"),
+            "{}",
+            refused.message()
+        );
+        let bad_async = v1::SubmitJobRequest {
+            mode: v1::Mode::Async as i32,
+            ..request
+        };
+        let refused = client.submit_job(bad_async).await.expect_err("invalid");
+        assert_eq!(refused.code(), Code::InvalidArgument);
+    });
+}
+
+#[test]
+fn a_coordinator_needs_workers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let output = grasp(&["coordinator", "--listen", "127.0.0.1:0"], dir.path());
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("the coordinator needs workers"));
+}
