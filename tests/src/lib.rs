@@ -212,3 +212,11 @@ pub fn worker_reports(out: &Path) -> Vec<serde_json::Value> {
         .cloned()
         .unwrap_or_default()
 }
+
+/// The `run.distributed.workers` report of the worker at `address`.
+pub fn worker_report(out: &Path, address: &str) -> serde_json::Value {
+    worker_reports(out)
+        .into_iter()
+        .find(|w| w["address"] == address)
+        .unwrap_or_else(|| panic!("no report for worker {address}"))
+}

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use grasp_tests::{
-    WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_reports,
+    WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_report, worker_reports,
 };
 
 fn plan_args<'a>(part: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
@@ -143,10 +143,10 @@ fn a_killed_worker_loses_no_work() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(reproducible_result(&out), expected);
-    let reports = worker_reports(&out);
-    assert!(reports[1]["shards"].as_u64() > Some(0));
+    assert!(worker_report(&out, &survivor.address)["shards"].as_u64() > Some(0));
     // The kill happened mid-job: the dead worker's calls failed.
-    assert!(reports[0]["failures"].as_u64() >= Some(1), "{reports:?}");
+    let dead = worker_report(&out, &doomed.address);
+    assert!(dead["failures"].as_u64() >= Some(1), "{dead:?}");
 }
 
 #[test]
@@ -164,9 +164,12 @@ fn a_stopped_worker_is_waited_out_and_its_shard_retried() {
     assert!(output.status.success(), "{}", stderr(&output));
     assert!(started.elapsed() < Duration::from_secs(30));
     assert_eq!(reproducible_result(&out), expected);
-    let reports = worker_reports(&out);
-    assert!(reports[0]["failures"].as_u64() >= Some(1), "{reports:?}");
-    assert_eq!(reports[1]["shards"].as_u64(), Some(10));
+    let stopped = worker_report(&out, &straggler.address);
+    assert!(stopped["failures"].as_u64() >= Some(1), "{stopped:?}");
+    assert_eq!(
+        worker_report(&out, &healthy.address)["shards"].as_u64(),
+        Some(10)
+    );
 }
 
 #[test]
@@ -403,9 +406,12 @@ fn backup_mode_does_not_wait_for_a_straggler() {
         started.elapsed()
     );
     assert_eq!(reproducible_result(&out), expected);
-    let reports = worker_reports(&out);
-    assert_eq!(reports[1]["shards"].as_u64(), Some(10), "{reports:?}");
-    assert!(reports[0]["cancelled"].as_u64() >= Some(1), "{reports:?}");
+    assert_eq!(
+        worker_report(&out, &healthy.address)["shards"].as_u64(),
+        Some(10)
+    );
+    let stopped = worker_report(&out, &straggler.address);
+    assert!(stopped["cancelled"].as_u64() >= Some(1), "{stopped:?}");
 }
 
 #[test]

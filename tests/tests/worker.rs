@@ -10,9 +10,7 @@ use grasp_proto::convert::{parameters_to_wire, part_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_client::WorkerClient;
 use grasp_proto::v1::worker_server::{Worker, WorkerServer};
-use grasp_tests::{
-    WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_reports,
-};
+use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_report};
 use tonic::{Code, Request, Response, Status};
 
 fn runtime() -> tokio::runtime::Runtime {
@@ -281,8 +279,11 @@ fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
     );
     assert!(output.status.success());
     assert_eq!(reproducible_result(&out), reproducible_result(&local));
-    let reports = worker_reports(&out);
-    assert!(reports[0]["failures"].as_u64() >= Some(1));
-    assert_eq!(reports[0]["shards"].as_u64(), Some(0));
-    assert_eq!(reports[1]["shards"].as_u64(), Some(8));
+    let lying = worker_report(&out, &liar);
+    assert!(lying["failures"].as_u64() >= Some(1), "{lying:?}");
+    assert_eq!(lying["shards"].as_u64(), Some(0));
+    assert_eq!(
+        worker_report(&out, &honest.address)["shards"].as_u64(),
+        Some(8)
+    );
 }
