@@ -356,10 +356,13 @@ pub async fn plan_on_cluster(
                 .last()
                 .map(|(_, e)| e.clone())
                 .unwrap_or_else(|| "every worker is gone".to_owned());
-            return Err(ClusterError::ShardsFailed {
-                shards: missing.join(", "),
-                last_error,
-            });
+            // Name the first few; a dead pool can leave thousands.
+            const NAMED: usize = 6;
+            let mut shards = missing[..missing.len().min(NAMED)].join(", ");
+            if missing.len() > NAMED {
+                shards.push_str(&format!(" and {} more", missing.len() - NAMED));
+            }
+            return Err(ClusterError::ShardsFailed { shards, last_error });
         }
         let used: Vec<usize> = state.completed[..state.target].to_vec();
         if let Reduction::Async { .. } = reduction {
