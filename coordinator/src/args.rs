@@ -194,6 +194,14 @@ pub struct ClusterArgs {
     /// File holding the bearer token for workers and coordinator (or set GRASP_TOKEN).
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
+
+    /// Talk TLS to workers (and to --coordinator), trusting this CA certificate (PEM).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
+
+    /// The name the servers' certificates must carry (default: the host in each address).
+    #[arg(long, value_name = "NAME", requires = "tls_ca")]
+    pub tls_domain: Option<String>,
 }
 
 impl ClusterArgs {
@@ -210,6 +218,18 @@ impl ClusterArgs {
                 .ok()
                 .filter(|t| !t.trim().is_empty())),
         }
+    }
+
+    /// The CA certificate from --tls-ca, read.
+    pub fn tls_ca(&self) -> Result<Option<Vec<u8>>, CliError> {
+        self.tls_ca
+            .as_ref()
+            .map(|path| {
+                std::fs::read(path)
+                    .with_context(|| format!("cannot read CA certificate {}", path.display()))
+                    .map_err(CliError::Input)
+            })
+            .transpose()
     }
 
     /// The cluster configuration, or `None` when no workers are named.
@@ -261,6 +281,8 @@ impl ClusterArgs {
             shard_deadline: Duration::from_secs_f64(self.shard_deadline),
             max_attempts: self.shard_attempts,
             token: self.token()?,
+            tls_ca: self.tls_ca()?,
+            tls_domain: self.tls_domain.clone(),
             ..ClusterConfig::default()
         }))
     }

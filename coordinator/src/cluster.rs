@@ -38,6 +38,10 @@ pub struct ClusterConfig {
     pub max_message_bytes: usize,
     /// How long to keep resolving a worker name that resolves to nothing.
     pub resolve_patience: Duration,
+    /// Talk TLS to the workers, trusting this CA certificate (PEM bytes), checking the name
+    /// `tls_domain` (default: the host of each address).
+    pub tls_ca: Option<Vec<u8>>,
+    pub tls_domain: Option<String>,
 }
 
 impl Default for ClusterConfig {
@@ -51,6 +55,8 @@ impl Default for ClusterConfig {
             token: None,
             max_message_bytes: 64 * 1024 * 1024,
             resolve_patience: Duration::from_secs(60),
+            tls_ca: None,
+            tls_domain: None,
         }
     }
 }
@@ -135,15 +141,31 @@ fn client(address: &str, config: &ClusterConfig) -> Result<Client, ClusterError>
         address: address.to_owned(),
         reason,
     };
+    let scheme = if config.tls_ca.is_some() {
+        "https"
+    } else {
+        "http"
+    };
     let uri = if address.contains("://") {
         address.to_owned()
     } else {
-        format!("http://{address}")
+        format!("{scheme}://{address}")
     };
-    let endpoint = Endpoint::from_shared(uri)
+    let mut endpoint = Endpoint::from_shared(uri)
         .map_err(|e| bad(e.to_string()))?
         .connect_timeout(Duration::from_secs(5))
         .tcp_nodelay(true);
+    if let Some(ca) = &config.tls_ca {
+        let host = address
+            .rsplit_once(':')
+            .map_or(address, |(host, _)| host)
+            .trim_start_matches('[')
+            .trim_end_matches(']');
+        let domain = config.tls_domain.as_deref().unwrap_or(host);
+        endpoint = endpoint
+            .tls_config(grasp_proto::serve::client_tls(ca, domain))
+            .map_err(|e| bad(e.to_string()))?;
+    }
     let token = AddToken::new(config.token.as_deref()).map_err(|e| bad(e.to_string()))?;
     Ok(
         WorkerClient::with_interceptor(endpoint.connect_lazy(), token)

@@ -45,6 +45,14 @@ struct CoordinatorArgs {
     #[arg(long, default_value = "0.0.0.0:50050")]
     listen: std::net::SocketAddr,
 
+    /// Serve the API over TLS with this certificate chain (PEM); needs --tls-key.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    tls_cert: Option<std::path::PathBuf>,
+
+    /// The private key (PEM) for --tls-cert.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<std::path::PathBuf>,
+
     #[command(flatten)]
     cluster: args::ClusterArgs,
 }
@@ -70,9 +78,15 @@ fn serve_coordinator(args: CoordinatorArgs) -> Result<(), CliError> {
             .map_err(|e| CliError::Runtime(e.into()))?;
         println!("listening on {address}");
         tracing::info!(%address, "coordinator serving");
-        server::run(listener, cluster, grasp_proto::serve::shutdown_signal())
-            .await
-            .map_err(CliError::Runtime)
+        let tls = args.tls_cert.clone().zip(args.tls_key.clone());
+        server::run(
+            listener,
+            cluster,
+            tls,
+            grasp_proto::serve::shutdown_signal(),
+        )
+        .await
+        .map_err(CliError::Runtime)
     })
 }
 

@@ -44,9 +44,16 @@ pub fn plan_remotely(
         shard_size: args.cluster.shard_size,
         matrix: args.matrix.is_some(),
     };
-    let endpoint = Endpoint::from_shared(url.to_owned())
+    let mut endpoint = Endpoint::from_shared(url.to_owned())
         .map_err(|e| input(anyhow::anyhow!("invalid coordinator URL {url:?}: {e}")))?
         .connect_timeout(Duration::from_secs(10));
+    if let Some(ca) = args.cluster.tls_ca()? {
+        let host = endpoint.uri().host().unwrap_or("localhost").to_owned();
+        let domain = args.cluster.tls_domain.clone().unwrap_or(host);
+        endpoint = endpoint
+            .tls_config(grasp_proto::serve::client_tls(&ca, &domain))
+            .map_err(|e| input(e.into()))?;
+    }
     let token = AddToken::new(args.cluster.token()?.as_deref()).map_err(|e| input(e.into()))?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

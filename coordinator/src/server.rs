@@ -305,6 +305,7 @@ impl Coordinator for CoordinatorService {
 pub async fn run(
     listener: TcpListener,
     cluster: ClusterConfig,
+    tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let token = cluster.token.clone();
@@ -320,7 +321,11 @@ pub async fn run(
         .register_encoded_file_descriptor_set(grasp_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
-    tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some((cert, key)) = &tls {
+        builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;
+    }
+    builder
         .add_service(health_service)
         .add_service(reflection)
         .add_service(tonic::service::interceptor::InterceptedService::new(

@@ -22,3 +22,22 @@ pub async fn shutdown_signal() {
         let _ = tokio::signal::ctrl_c().await;
     }
 }
+
+/// Server TLS from PEM files (certificate chain and private key).
+pub fn server_tls(
+    cert: &std::path::Path,
+    key: &std::path::Path,
+) -> Result<tonic::transport::ServerTlsConfig, std::io::Error> {
+    let cert = std::fs::read(cert)?;
+    let key = std::fs::read(key)?;
+    Ok(tonic::transport::ServerTlsConfig::new()
+        .identity(tonic::transport::Identity::from_pem(cert, key)))
+}
+
+/// Client TLS trusting the PEM CA certificate in `ca`, checking the server's name against
+/// `domain`.
+pub fn client_tls(ca: &[u8], domain: &str) -> tonic::transport::ClientTlsConfig {
+    tonic::transport::ClientTlsConfig::new()
+        .ca_certificate(tonic::transport::Certificate::from_pem(ca))
+        .domain_name(domain)
+}

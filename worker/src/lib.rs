@@ -41,6 +41,8 @@ pub struct WorkerConfig {
     pub token: Option<String>,
     /// Largest message accepted or sent, bytes.
     pub max_message_bytes: usize,
+    /// Serve TLS with this certificate and key (PEM files).
+    pub tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
 }
 
 impl Default for WorkerConfig {
@@ -50,6 +52,7 @@ impl Default for WorkerConfig {
             max_concurrent_shards: 4,
             token: None,
             max_message_bytes: 64 * 1024 * 1024,
+            tls: None,
         }
     }
 }
@@ -205,7 +208,11 @@ pub async fn run(
         worker,
         RequireToken::new(config.token.as_deref()),
     );
-    tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some((cert, key)) = &config.tls {
+        builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;
+    }
+    builder
         .add_service(health_service)
         .add_service(reflection)
         .add_service(worker)

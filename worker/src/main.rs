@@ -31,6 +31,14 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
 
+    /// Serve TLS with this certificate chain (PEM); needs --tls-key.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+
+    /// The private key (PEM) for --tls-cert.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+
     /// Largest gRPC message accepted or sent, in bytes.
     #[arg(long, default_value_t = 64 * 1024 * 1024)]
     max_message_bytes: usize,
@@ -70,6 +78,7 @@ async fn main() -> ExitCode {
             max_concurrent_shards: args.max_concurrent_shards,
             token: token(&args)?,
             max_message_bytes: args.max_message_bytes.max(1024),
+            tls: args.tls_cert.clone().zip(args.tls_key.clone()),
         };
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
