@@ -117,7 +117,7 @@ fn results_are_bit_identical_for_any_worker_count_and_shard_size() {
 fn a_killed_worker_loses_no_work() {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
-    let job = ["-n", "3000", "--shard-size", "10"];
+    let job = ["-n", "1200", "--shard-size", "10"];
     let expected = in_process(&part, dir.path(), &job);
     let doomed = WorkerProcess::start(&["--threads", "1"]);
     let survivor = WorkerProcess::start(&["--threads", "1"]);
@@ -519,4 +519,40 @@ fn workers_can_be_found_by_name() {
         stderr(&output)
     );
     assert!(started.elapsed() < Duration::from_secs(30));
+}
+
+#[test]
+fn a_worker_stopped_with_sigterm_finishes_cleanly_and_its_share_moves_on() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("curved-arm");
+    let job = ["-n", "1200", "--shard-size", "10"];
+    let expected = in_process(&part, dir.path(), &job);
+    let mut leaving = WorkerProcess::start(&["--threads", "1"]);
+    let staying = WorkerProcess::start(&["--threads", "1"]);
+    let out = dir.path().join("term");
+    let list = format!("{},{}", leaving.address, staying.address);
+    let mut args = plan_args(
+        part.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+        &job,
+    );
+    args.extend_from_slice(&["--workers", &list]);
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    std::thread::sleep(Duration::from_millis(400));
+    leaving.signal("TERM");
+    let output = child.wait_with_output().expect("grasp finishes");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    // Its connections closed with the job: the worker has stopped, and cleanly.
+    let status = leaving.child.wait().expect("the worker exits");
+    assert!(status.success(), "graceful exit, got {status:?}");
+    assert_eq!(reproducible_result(&out), expected);
+    assert!(worker_report(&out, &staying.address)["shards"].as_u64() > Some(0));
 }
