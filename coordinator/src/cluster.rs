@@ -18,7 +18,7 @@ use grasp_proto::auth::AddToken;
 use grasp_proto::convert::{parameters_to_wire, part_to_wire, shard_from_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_client::WorkerClient;
-use tokio::sync::{Mutex, watch};
+use tokio::sync::{Mutex, Notify, watch};
 use tonic::transport::{Channel, Endpoint};
 
 /// How a job runs on workers.
@@ -212,6 +212,9 @@ struct RoundState {
     failed: Vec<(usize, String)>,
     live_workers: usize,
     backups: u64,
+    /// Wakes idle dispatch loops when work may have appeared (a shard requeued, a shard done,
+    /// the round finished), instead of having hundreds of loops poll.
+    changed: Arc<Notify>,
 }
 
 impl RoundState {
@@ -326,6 +329,7 @@ pub async fn plan_on_cluster(
             failed: Vec::new(),
             live_workers: pool.len(),
             backups: 0,
+            changed: Arc::new(Notify::new()),
         }));
         let template = v1::EvaluateShardRequest {
             part: Some(wire_part.clone()),
@@ -472,13 +476,18 @@ async fn worker_loop(
     let mut consecutive_failures = 0u32;
     let name = &names[worker];
     loop {
-        let picked = {
+        let (picked, changed) = {
             let mut s = state.lock().await;
+            let changed = s.changed.clone();
+            // Register for a wake-up before deciding, so a change between the decision and
+            // the wait is not missed.
+            let waiter = changed.clone().notified_owned();
             if s.finished() {
                 s.cancel_all();
+                changed.notify_waiters();
                 return report;
             }
-            match s.pick(worker, reduction) {
+            let picked = match s.pick(worker, reduction) {
                 Some(index) => {
                     let shard = &mut s.shards[index];
                     shard.running.push((worker, Instant::now()));
@@ -489,15 +498,21 @@ async fn worker_loop(
                     if idle {
                         // Nothing queued, nothing running, round not finished: the remaining
                         // shards have failed for good.
+                        changed.notify_waiters();
                         return report;
                     }
                     None
                 }
-            }
+            };
+            (picked, waiter)
         };
         let Some((index, first, end, mut cancelled)) = picked else {
-            // Work is in flight elsewhere and may come back: wait a little.
-            tokio::time::sleep(Duration::from_millis(5)).await;
+            // Work is in flight elsewhere and may come back: wait for a change (with a
+            // safety net in case one is ever missed).
+            tokio::select! {
+                _ = changed => {}
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+            }
             continue;
         };
         let mut request = tonic::Request::new(v1::EvaluateShardRequest {
@@ -558,6 +573,7 @@ async fn worker_loop(
                     let _ = state_of.cancel.send(true);
                 }
                 s.completed.push(index);
+                s.changed.notify_waiters();
             }
             Err(error) => {
                 tracing::warn!(%error, first, "shard failed; retrying elsewhere");
@@ -574,6 +590,7 @@ async fn worker_loop(
                         s.queue.push_back(index);
                     }
                 }
+                s.changed.notify_waiters();
                 if consecutive_failures >= cluster.max_consecutive_failures {
                     report.gave_up = true;
                     s.live_workers -= 1;

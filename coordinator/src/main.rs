@@ -5,6 +5,7 @@
 //! folder cannot be written).
 
 mod args;
+mod bench;
 mod cluster;
 mod inspect;
 mod output;
@@ -37,6 +38,15 @@ enum Command {
     Plan(Box<plan::PlanArgs>),
     /// Serve the Coordinator API: clients submit jobs that run through the workers.
     Coordinator(Box<CoordinatorArgs>),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Sync, async and backup reduction on local workers and on emulated cloud nodes.
+    Cluster(Box<bench::BenchClusterArgs>),
 }
 
 #[derive(Debug, clap::Args)]
@@ -135,6 +145,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
         Command::Coordinator(args) => serve_coordinator(*args),
+        Command::Bench(BenchCommand::Cluster(args)) => bench::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -556,3 +556,49 @@ fn a_worker_stopped_with_sigterm_finishes_cleanly_and_its_share_moves_on() {
     assert_eq!(reproducible_result(&out), expected);
     assert!(worker_report(&out, &staying.address)["shards"].as_u64() > Some(0));
 }
+
+#[test]
+fn the_cluster_benchmark_runs_small_and_checks_its_results() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let out = dir.path().join("bench");
+    let output = grasp(
+        &[
+            "bench",
+            "cluster",
+            part.to_str().expect("utf-8"),
+            "-n",
+            "40",
+            "--local-workers",
+            "1,2",
+            "--local-perturbations",
+            "200",
+            "--emulate-nodes",
+            "4,8",
+            "--time-scale",
+            "0.0005",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let csv = std::fs::read_to_string(out.join("bench.csv")).expect("bench.csv");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    // 2 local counts and 2 node counts, three modes each.
+    assert_eq!(rows.len(), 12, "{csv}");
+    assert!(rows.iter().all(|r| r.ends_with(",true")), "{csv}");
+    let svg = std::fs::read_to_string(out.join("speedup.svg")).expect("speedup.svg");
+    assert!(svg.contains("emulated backup"));
+    let refused = grasp(
+        &[
+            "bench",
+            "cluster",
+            part.to_str().expect("utf-8"),
+            "--time-scale",
+            "0",
+        ],
+        dir.path(),
+    );
+    assert_eq!(refused.status.code(), Some(2));
+}

@@ -64,6 +64,14 @@ pub struct WorkerService {
 }
 
 impl WorkerService {
+    /// A worker computing on an existing thread pool (emulated nodes share one).
+    pub fn with_pool(pool: Arc<rayon::ThreadPool>, max_concurrent_shards: usize) -> WorkerService {
+        WorkerService {
+            pool,
+            permits: Arc::new(Semaphore::new(max_concurrent_shards.max(1))),
+        }
+    }
+
     pub fn new(config: &WorkerConfig) -> Result<WorkerService, rayon::ThreadPoolBuildError> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(config.threads)

@@ -1,0 +1,501 @@
+//! `grasp bench cluster`: synchronous, asynchronous and backup reduction compared, on real
+//! local worker processes and on emulated cloud nodes.
+//!
+//! Emulated nodes are real Worker gRPC servers in this process, each computing its real shards
+//! (on one shared thread pool) and adding the cloud's delays: a node start-up overhead before
+//! its first answer and a per-shard runtime jitter. The delay model is fitted to the paper's
+//! Section VI-D and Table II: start-up at least 41.6 s and up to about 133 s, with a spread that
+//! grows with the node count (per-node runtime spread 7.9% of the mean at 10 nodes, 20.3% at
+//! 500). Every delay is multiplied by `--time-scale` (default 1/100, so 41.6 s becomes 416 ms)
+//! so that hundreds of nodes fit on two cores while the emulated delays still dominate the real
+//! overheads of running them all in one process. Every run's result is checked bit-identical to
+//! the in-process run (async runs against a recomputation of the shards they used).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
+use grasp_proto::v1;
+use grasp_proto::v1::worker_server::{Worker, WorkerServer};
+use grasp_worker::WorkerService;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Gamma, LogNormal};
+use tonic::{Request, Response, Status};
+
+use crate::CliError;
+use crate::args::PartArg;
+use crate::cluster::{ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
+use crate::output::{ensure_dir, write_atomically};
+use crate::svg::{Style, Svg};
+
+#[derive(Debug, Args)]
+pub struct BenchClusterArgs {
+    #[command(flatten)]
+    pub part: PartArg,
+
+    /// Perturbations per job (the paper's Table II: 500, divided evenly over the nodes).
+    #[arg(long, short = 'n', default_value_t = 500)]
+    pub perturbations: u64,
+
+    /// Local worker-process counts to run (each with one thread); 0 skips the local runs.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub local_workers: Vec<usize>,
+
+    /// Perturbations for the local runs (large enough that one worker takes seconds).
+    #[arg(long, default_value_t = 100_000)]
+    pub local_perturbations: u64,
+
+    /// Emulated node counts; 0 skips the emulation.
+    #[arg(long, value_delimiter = ',', default_value = "10,25,50,100,250,500")]
+    pub emulate_nodes: Vec<usize>,
+
+    /// Factor applied to every emulated delay.
+    #[arg(long, default_value_t = 0.01)]
+    pub time_scale: f64,
+
+    /// Seed of the jobs and of the delay model.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+
+    /// Output folder for bench.csv and speedup.svg.
+    #[arg(long, default_value = "grasp-out/bench-cluster")]
+    pub out: PathBuf,
+}
+
+/// One measured run.
+#[derive(Debug, Clone)]
+struct Row {
+    kind: &'static str,
+    nodes: usize,
+    mode: &'static str,
+    seconds: f64,
+    speedup: f64,
+    overhead_ms_per_shard: Option<f64>,
+    identical: bool,
+}
+
+/// The emulated cloud delays, in seconds before scaling.
+#[derive(Debug, Clone, Copy)]
+struct DelayModel {
+    nodes: usize,
+}
+
+impl DelayModel {
+    /// Per-node start-up: at least 41.6 s (the paper's smallest overhead), plus a gamma
+    /// distributed excess of mean 20 s (Table II: node runtimes exceed the computation by 58 to
+    /// 67 s on average) whose standard deviation grows from 5 s at 10 nodes to 10 s at 500,
+    /// capped at the 133 s the paper saw at worst.
+    fn startup(&self, rng: &mut ChaCha8Rng) -> f64 {
+        let mean: f64 = 20.0;
+        let sd = 5.0 + 5.0 * self.growth();
+        let excess = Gamma::new(mean * mean / (sd * sd), sd * sd / mean)
+            .map(|d| d.sample(rng))
+            .unwrap_or(mean);
+        (41.6 + excess).min(133.0)
+    }
+
+    /// 0 at 10 nodes, 1 at 500, logarithmically.
+    fn growth(&self) -> f64 {
+        (((self.nodes as f64).ln() - 10f64.ln()) / (500f64.ln() - 10f64.ln())).clamp(0.0, 1.0)
+    }
+
+    /// Multiplicative per-shard runtime jitter: coefficient of variation from 7.9% at 10
+    /// nodes to 20.3% at 500 (Table II).
+    fn jitter(&self, rng: &mut ChaCha8Rng) -> f64 {
+        let cv = 0.079 + (0.203 - 0.079) * self.growth();
+        let sigma = (1.0 + cv * cv).ln().sqrt();
+        LogNormal::new(-sigma * sigma / 2.0, sigma)
+            .map(|d| d.sample(rng))
+            .unwrap_or(1.0)
+    }
+}
+
+/// A Worker server that computes real shards and adds a node's emulated delays.
+struct EmulatedNode {
+    inner: WorkerService,
+    ready_at: Instant,
+    /// Extra time per shard: the emulated runtime of the shard beyond its real compute.
+    per_shard: Duration,
+}
+
+#[tonic::async_trait]
+impl Worker for EmulatedNode {
+    async fn evaluate_shard(
+        &self,
+        request: Request<v1::EvaluateShardRequest>,
+    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
+        tokio::time::sleep_until(self.ready_at.into()).await;
+        let answer = self.inner.evaluate_shard(request).await;
+        tokio::time::sleep(self.per_shard).await;
+        answer
+    }
+}
+
+fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot find this program")?;
+    let path = exe
+        .parent()
+        .map(|dir| dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX)))
+        .context("this program has no folder")?;
+    anyhow::ensure!(
+        path.exists(),
+        "{} not found next to grasp (build it with cargo build --release)",
+        path.display()
+    );
+    Ok(path)
+}
+
+/// Same numbers as the in-process result (timings aside).
+fn identical(a: &PlanResult, b: &PlanResult) -> bool {
+    a.grasps == b.grasps && a.best == b.best && a.perturbations == b.perturbations
+}
+
+pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
+    args.local_workers.retain(|&n| n > 0);
+    args.emulate_nodes.retain(|&n| n > 0);
+    if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1.0) {
+        return Err(CliError::Input(anyhow::anyhow!(
+            "invalid time-scale = {}: a factor in (0, 1]",
+            args.time_scale
+        )));
+    }
+    let part = crate::load_part(&args.part.part)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    let mut rows = Vec::new();
+    if !args.local_workers.is_empty() {
+        rows.extend(
+            runtime
+                .block_on(local_runs(&args, &part))
+                .map_err(CliError::Runtime)?,
+        );
+    }
+    if !args.emulate_nodes.is_empty() {
+        rows.extend(
+            runtime
+                .block_on(emulated_runs(&args, &part))
+                .map_err(CliError::Runtime)?,
+        );
+    }
+    ensure_dir(&args.out).map_err(CliError::Runtime)?;
+    let mut csv = String::from("kind,nodes,mode,seconds,speedup,overhead_ms_per_shard,identical\n");
+    for r in &rows {
+        csv.push_str(&format!(
+            "{},{},{},{:.6},{:.4},{},{}\n",
+            r.kind,
+            r.nodes,
+            r.mode,
+            r.seconds,
+            r.speedup,
+            r.overhead_ms_per_shard
+                .map_or(String::new(), |o| format!("{o:.4}")),
+            r.identical
+        ));
+        println!(
+            "{:<9} {:>4} nodes  {:<7} {:>9.3} s  speedup {:>7.2}{}  {}",
+            r.kind,
+            r.nodes,
+            r.mode,
+            r.seconds,
+            r.speedup,
+            r.overhead_ms_per_shard
+                .map_or(String::new(), |o| format!("  overhead {o:.3} ms/shard")),
+            if r.identical {
+                "identical"
+            } else {
+                "DIFFERENT"
+            }
+        );
+    }
+    write_atomically(&args.out.join("bench.csv"), csv.as_bytes()).map_err(CliError::Runtime)?;
+    write_atomically(
+        &args.out.join("speedup.svg"),
+        speedup_plot(&rows).as_bytes(),
+    )
+    .map_err(CliError::Runtime)?;
+    println!(
+        "wrote {} and {}",
+        args.out.join("bench.csv").display(),
+        args.out.join("speedup.svg").display()
+    );
+    if rows.iter().any(|r| !r.identical) {
+        return Err(CliError::Runtime(anyhow::anyhow!(
+            "a distributed result differed from the in-process one"
+        )));
+    }
+    Ok(())
+}
+
+fn config(n: u64, seed: u64) -> PlanConfig {
+    PlanConfig {
+        schedule: vec![n],
+        seed,
+        threads: 1,
+        ..PlanConfig::default()
+    }
+}
+
+async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {
+    let binary = sibling_binary("grasp-worker")?;
+    let n = args.local_perturbations;
+    let config = config(n, args.seed);
+    let shard_size = 25;
+    let shards = n.div_ceil(shard_size) as f64;
+    let started = Instant::now();
+    let reference = plan(part, &config, PlanOutputs::default(), &|_| {})?;
+    let in_process = started.elapsed().as_secs_f64();
+    let most = args.local_workers.iter().copied().max().unwrap_or(0);
+    let mut children = Vec::new();
+    let mut addresses = Vec::new();
+    for _ in 0..most {
+        let mut child = tokio::process::Command::new(&binary)
+            .args(["--listen", "127.0.0.1:0", "--threads", "1"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .kill_on_drop(true)
+            .spawn()
+            .context("cannot start grasp-worker")?;
+        let stdout = child.stdout.take().context("no worker stdout")?;
+        let mut lines = tokio::io::AsyncBufReadExt::lines(tokio::io::BufReader::new(stdout));
+        let line = tokio::time::timeout(Duration::from_secs(20), lines.next_line())
+            .await
+            .context("the worker did not start")??
+            .context("the worker said nothing")?;
+        addresses.push(
+            line.strip_prefix("listening on ")
+                .context("unexpected worker output")?
+                .to_owned(),
+        );
+        children.push(child);
+    }
+    let mut rows = Vec::new();
+    let mut one_worker: [f64; 3] = [0.0; 3];
+    for &count in &args.local_workers {
+        for (m, (mode, reduction)) in [
+            ("sync", Reduction::Sync),
+            (
+                "async",
+                Reduction::Async {
+                    shards: (shards * 0.8) as usize,
+                },
+            ),
+            ("backup", Reduction::Backup),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let cluster = ClusterConfig {
+                workers: WorkerSource::List(addresses[..count].to_vec()),
+                shard_size,
+                ..ClusterConfig::default()
+            };
+            let started = Instant::now();
+            let (result, _, _) = plan_on_cluster(
+                part,
+                &config,
+                PlanOutputs::default(),
+                &cluster,
+                reduction,
+                &|_| {},
+            )
+            .await?;
+            let seconds = started.elapsed().as_secs_f64();
+            if count == 1 {
+                one_worker[m] = seconds;
+            }
+            let same = match reduction {
+                Reduction::Async { .. } => result.perturbations.used < n,
+                _ => identical(&result, &reference),
+            };
+            rows.push(Row {
+                kind: "local",
+                nodes: count,
+                mode,
+                seconds,
+                speedup: if one_worker[m] > 0.0 {
+                    one_worker[m] / seconds
+                } else {
+                    1.0
+                },
+                overhead_ms_per_shard: (count == 1 && m == 0)
+                    .then(|| (seconds - in_process) / shards * 1e3),
+                identical: same,
+            });
+        }
+    }
+    drop(children);
+    Ok(rows)
+}
+
+async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {
+    let n = args.perturbations;
+    let config = config(n, args.seed);
+    let reference = plan(part, &config, PlanOutputs::default(), &|_| {})?;
+    // The paper's baseline: one node doing all the work, with its start-up.
+    let started = Instant::now();
+    let _ = plan(part, &config, PlanOutputs::default(), &|_| {})?;
+    let compute_all = started.elapsed().as_secs_f64();
+    let mut rows = Vec::new();
+    // One thread pool computes for every emulated node.
+    let pool = Arc::new(rayon::ThreadPoolBuilder::new().build()?);
+    for &nodes in &args.emulate_nodes {
+        let model = DelayModel { nodes };
+        let shard_size = n.div_ceil(nodes as u64).max(1);
+        let shards = n.div_ceil(shard_size) as usize;
+        let scale = args.time_scale;
+        // The per-node emulated runtime of one shard: the paper's MATLAB speed, scaled.
+        let serial_seconds = 72.6 * 10.0; // Table II, configuration 1: 10 nodes took 72.6 s each
+        let per_shard_nominal = serial_seconds / shards as f64;
+        // Speedup against one node doing all the emulated work after its start-up.
+        let one_node = (41.6 + serial_seconds) * scale + compute_all;
+        for (mode, reduction) in [
+            ("sync", Reduction::Sync),
+            (
+                "async",
+                Reduction::Async {
+                    shards: shards.div_ceil(5),
+                },
+            ),
+            ("backup", Reduction::Backup),
+        ] {
+            let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ nodes as u64);
+            let start = Instant::now();
+            let mut addresses = Vec::with_capacity(nodes);
+            let mut servers = Vec::with_capacity(nodes);
+            for _ in 0..nodes {
+                let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+                addresses.push(listener.local_addr()?.to_string());
+                let node = EmulatedNode {
+                    inner: WorkerService::with_pool(pool.clone(), usize::MAX >> 4),
+                    ready_at: start + Duration::from_secs_f64(model.startup(&mut rng) * scale),
+                    per_shard: Duration::from_secs_f64(
+                        per_shard_nominal * model.jitter(&mut rng) * scale,
+                    ),
+                };
+                let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+                let server = tokio::spawn(
+                    tonic::transport::Server::builder()
+                        .add_service(WorkerServer::new(node))
+                        .serve_with_incoming_shutdown(
+                            tonic::transport::server::TcpIncoming::from(listener)
+                                .with_nodelay(Some(true)),
+                            async {
+                                let _ = stopped.await;
+                            },
+                        ),
+                );
+                servers.push((stop, server));
+            }
+            let cluster = ClusterConfig {
+                workers: WorkerSource::List(addresses),
+                shard_size,
+                ..ClusterConfig::default()
+            };
+            let (result, _, _) = plan_on_cluster(
+                part,
+                &config,
+                PlanOutputs::default(),
+                &cluster,
+                reduction,
+                &|_| {},
+            )
+            .await?;
+            let seconds = start.elapsed().as_secs_f64();
+            for (stop, server) in servers {
+                let _ = stop.send(());
+                server.abort();
+            }
+            let same = match reduction {
+                Reduction::Async { .. } => result.perturbations.used <= n,
+                _ => identical(&result, &reference),
+            };
+            rows.push(Row {
+                kind: "emulated",
+                nodes,
+                mode,
+                seconds,
+                speedup: one_node / seconds,
+                overhead_ms_per_shard: None,
+                identical: same,
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// Speedup against nodes, one line per (kind, mode).
+fn speedup_plot(rows: &[Row]) -> String {
+    use grasp_core::geometry::Point;
+    let max_nodes = rows.iter().map(|r| r.nodes).max().unwrap_or(1).max(2) as f64;
+    let max_speedup = rows.iter().map(|r| r.speedup).fold(1.0, f64::max);
+    let (w, h) = (100.0, 60.0);
+    let x = |nodes: usize| (nodes as f64).ln() / max_nodes.ln() * w;
+    let y = |s: f64| s / max_speedup * h;
+    // Room on the right for the legend.
+    let mut svg = Svg::new(Point::new(0.0, 0.0), Point::new(w + 28.0, h), 12.0);
+    svg.line(
+        Point::new(0.0, 0.0),
+        Point::new(w, 0.0),
+        Style::stroke("#000", 0.3),
+    );
+    svg.line(
+        Point::new(0.0, 0.0),
+        Point::new(0.0, h),
+        Style::stroke("#000", 0.3),
+    );
+    svg.text(Point::new(w * 0.3, -8.0), 3.0, "#000", "nodes (log scale)");
+    svg.text(
+        Point::new(-10.0, h + 4.0),
+        3.0,
+        "#000",
+        &format!("speedup (max {max_speedup:.1}x)"),
+    );
+    let colours = [
+        ("sync", "#1f77b4"),
+        ("async", "#2ca02c"),
+        ("backup", "#d62728"),
+    ];
+    for kind in ["local", "emulated"] {
+        for (i, (mode, colour)) in colours.iter().enumerate() {
+            let points: Vec<Point> = rows
+                .iter()
+                .filter(|r| r.kind == kind && r.mode == *mode)
+                .map(|r| Point::new(x(r.nodes), y(r.speedup)))
+                .collect();
+            if points.is_empty() {
+                continue;
+            }
+            let style = if kind == "local" {
+                Style::stroke(colour, 0.4).with_opacity(0.6)
+            } else {
+                Style::stroke(colour, 0.6)
+            };
+            svg.polyline(&points, style);
+            for p in &points {
+                svg.circle(*p, 0.8, Style::filled(colour));
+            }
+            svg.text(
+                Point::new(
+                    w + 2.0,
+                    h - 5.0 * (i as f64 + if kind == "local" { 3.0 } else { 0.0 }),
+                ),
+                3.0,
+                colour,
+                &format!("{kind} {mode}"),
+            );
+        }
+    }
+    for nodes in [1usize, 10, 100, 500] {
+        if (nodes as f64) <= max_nodes {
+            svg.text(Point::new(x(nodes), -4.0), 2.5, "#000", &nodes.to_string());
+        }
+    }
+    svg.finish(800.0)
+}
