@@ -113,16 +113,20 @@ fn results_are_bit_identical_for_any_worker_count_and_shard_size() {
     assert_eq!(reproducible_result(&out), expected);
 }
 
-#[test]
-fn a_killed_worker_loses_no_work() {
+/// A job on two workers; 400 ms in, one of them gets `signal`. The job must still finish with
+/// the in-process result. Returns the folder, the result folder, and the two workers
+/// (signalled first).
+fn job_with_a_signal_mid_run(
+    signal: &str,
+) -> (tempfile::TempDir, PathBuf, WorkerProcess, WorkerProcess) {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
     let job = ["-n", "1200", "--shard-size", "10"];
     let expected = in_process(&part, dir.path(), &job);
-    let doomed = WorkerProcess::start(&["--threads", "1"]);
-    let survivor = WorkerProcess::start(&["--threads", "1"]);
-    let out = dir.path().join("killed");
-    let list = format!("{},{}", doomed.address, survivor.address);
+    let signalled = WorkerProcess::start(&["--threads", "1"]);
+    let other = WorkerProcess::start(&["--threads", "1"]);
+    let out = dir.path().join(signal);
+    let list = format!("{},{}", signalled.address, other.address);
     let mut args = plan_args(
         part.to_str().expect("utf-8"),
         out.to_str().expect("utf-8"),
@@ -135,7 +139,7 @@ fn a_killed_worker_loses_no_work() {
         .spawn()
         .expect("grasp runs");
     std::thread::sleep(Duration::from_millis(400));
-    doomed.signal("KILL");
+    signalled.signal(signal);
     let output = child.wait_with_output().expect("grasp finishes");
     assert!(
         output.status.success(),
@@ -143,6 +147,12 @@ fn a_killed_worker_loses_no_work() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(reproducible_result(&out), expected);
+    (dir, out, signalled, other)
+}
+
+#[test]
+fn a_killed_worker_loses_no_work() {
+    let (_dir, out, doomed, survivor) = job_with_a_signal_mid_run("KILL");
     assert!(worker_report(&out, &survivor.address)["shards"].as_u64() > Some(0));
     // The kill happened mid-job: the dead worker's calls failed.
     let dead = worker_report(&out, &doomed.address);
@@ -523,37 +533,10 @@ fn workers_can_be_found_by_name() {
 
 #[test]
 fn a_worker_stopped_with_sigterm_finishes_cleanly_and_its_share_moves_on() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let part = example_part("curved-arm");
-    let job = ["-n", "1200", "--shard-size", "10"];
-    let expected = in_process(&part, dir.path(), &job);
-    let mut leaving = WorkerProcess::start(&["--threads", "1"]);
-    let staying = WorkerProcess::start(&["--threads", "1"]);
-    let out = dir.path().join("term");
-    let list = format!("{},{}", leaving.address, staying.address);
-    let mut args = plan_args(
-        part.to_str().expect("utf-8"),
-        out.to_str().expect("utf-8"),
-        &job,
-    );
-    args.extend_from_slice(&["--workers", &list]);
-    let child = std::process::Command::new(grasp_tests::binary("grasp"))
-        .args(&args)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("grasp runs");
-    std::thread::sleep(Duration::from_millis(400));
-    leaving.signal("TERM");
-    let output = child.wait_with_output().expect("grasp finishes");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let (_dir, out, mut leaving, staying) = job_with_a_signal_mid_run("TERM");
     // Its connections closed with the job: the worker has stopped, and cleanly.
     let status = leaving.child.wait().expect("the worker exits");
     assert!(status.success(), "graceful exit, got {status:?}");
-    assert_eq!(reproducible_result(&out), expected);
     assert!(worker_report(&out, &staying.address)["shards"].as_u64() > Some(0));
 }
 
