@@ -18,7 +18,9 @@ use grasp_proto::auth::AddToken;
 use grasp_proto::convert::{parameters_to_wire, part_to_wire, shard_from_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_client::WorkerClient;
-use tokio::sync::{Mutex, Notify, watch};
+use std::sync::Mutex;
+
+use tokio::sync::{Notify, watch};
 use tonic::transport::{Channel, Endpoint};
 
 /// How a job runs on workers.
@@ -212,6 +214,9 @@ struct RoundState {
     failed: Vec<(usize, String)>,
     live_workers: usize,
     backups: u64,
+    /// Workers that have answered a shard this round: only they get backup copies (a worker
+    /// that has not answered yet may be the straggler itself, still starting up).
+    answered: Vec<bool>,
     /// Wakes idle dispatch loops when work may have appeared (a shard requeued, a shard done,
     /// the round finished), instead of having hundreds of loops poll.
     changed: Arc<Notify>,
@@ -242,7 +247,7 @@ impl RoundState {
         if let Some(index) = position.and_then(|p| self.queue.remove(p)) {
             return Some(index);
         }
-        if reduction == Reduction::Backup && self.queue.is_empty() {
+        if reduction == Reduction::Backup && self.queue.is_empty() && self.answered[worker] {
             let candidate = self
                 .shards
                 .iter()
@@ -329,6 +334,7 @@ pub async fn plan_on_cluster(
             failed: Vec::new(),
             live_workers: pool.len(),
             backups: 0,
+            answered: vec![false; pool.len()],
             changed: Arc::new(Notify::new()),
         }));
         let template = v1::EvaluateShardRequest {
@@ -369,7 +375,7 @@ pub async fn plan_on_cluster(
             report.cancelled += round.cancelled;
             report.gave_up |= round.gave_up;
         }
-        let mut state = state.lock().await;
+        let mut state = lock(&state);
         if !state.finished() {
             let missing: Vec<String> = state
                 .shards
@@ -459,6 +465,14 @@ fn pearson(samples: &[(f64, f64)]) -> Option<f64> {
     (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
 }
 
+/// The round state, even if a dispatch loop panicked while holding it (the state stays
+/// consistent between statements, and the round fails cleanly if work is missing).
+fn lock(state: &Mutex<RoundState>) -> std::sync::MutexGuard<'_, RoundState> {
+    state
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// One worker's share of a round: take shards until the round is finished, retrying failures
 /// elsewhere.
 #[allow(clippy::too_many_arguments)]
@@ -477,7 +491,7 @@ async fn worker_loop(
     let name = &names[worker];
     loop {
         let (picked, changed) = {
-            let mut s = state.lock().await;
+            let mut s = lock(&state);
             let changed = s.changed.clone();
             // Register for a wake-up before deciding, so a change between the decision and
             // the wait is not missed.
@@ -530,84 +544,97 @@ async fn worker_loop(
             answer = call => Some(answer),
             _ = cancelled.changed() => None,
         };
-        let mut s = state.lock().await;
-        s.shards[index].running.retain(|&(w, _)| w != worker);
-        let Some(answer) = answer else {
-            // Another copy won, or the round finished without this shard.
-            report.cancelled += 1;
-            continue;
-        };
-        let outcome: Result<ShardResult, String> = match answer {
-            Err(_) => Err(format!(
-                "worker {name} did not answer within {:?}",
-                cluster.shard_deadline
-            )),
-            Ok(Err(status)) => Err(format!(
-                "worker {name}: {} ({:?})",
-                status.message(),
-                status.code()
-            )),
-            Ok(Ok(response)) => shard_from_wire(response.get_ref())
-                .map_err(|e| e.to_string())
-                .and_then(|shard| {
-                    shard
-                        .check(first, end, active_count)
-                        .map(|()| shard)
-                        .map_err(|e| e.to_string())
-                })
-                .map_err(|e| format!("worker {name} answered badly: {e}")),
-        };
-        match outcome {
-            Ok(shard) => {
-                consecutive_failures = 0;
-                let state_of = &mut s.shards[index];
-                if state_of.done {
-                    continue;
-                }
-                report.shards += 1;
-                state_of.done = true;
-                state_of.result = Some(shard);
-                state_of.elapsed = started.elapsed();
-                if !state_of.running.is_empty() {
-                    // The first answer wins; cancel the other copy.
-                    let _ = state_of.cancel.send(true);
-                }
-                s.completed.push(index);
-                s.changed.notify_waiters();
-            }
-            Err(error) => {
-                tracing::warn!(%error, first, "shard failed; retrying elsewhere");
-                report.failures += 1;
-                consecutive_failures += 1;
-                let max_attempts = cluster.max_attempts;
-                let shard = &mut s.shards[index];
-                if !shard.done && shard.running.is_empty() {
-                    shard.attempts += 1;
-                    shard.last_failed_on = Some(worker);
-                    if shard.attempts >= max_attempts {
-                        s.failed.push((index, error.clone()));
-                    } else {
-                        s.queue.push_back(index);
+        let back_off = {
+            let mut s = lock(&state);
+            s.shards[index].running.retain(|&(w, _)| w != worker);
+            let Some(answer) = answer else {
+                // Another copy won, or the round finished without this shard.
+                report.cancelled += 1;
+                continue;
+            };
+            let outcome: Result<ShardResult, String> = match answer {
+                Err(_) => Err(format!(
+                    "worker {name} did not answer within {:?}",
+                    cluster.shard_deadline
+                )),
+                Ok(Err(status)) => Err(format!(
+                    "worker {name}: {} ({:?})",
+                    status.message(),
+                    status.code()
+                )),
+                Ok(Ok(response)) => shard_from_wire(response.get_ref())
+                    .map_err(|e| e.to_string())
+                    .and_then(|shard| {
+                        shard
+                            .check(first, end, active_count)
+                            .map(|()| shard)
+                            .map_err(|e| e.to_string())
+                    })
+                    .map_err(|e| format!("worker {name} answered badly: {e}")),
+            };
+            match outcome {
+                Ok(shard) => {
+                    consecutive_failures = 0;
+                    let state_of = &mut s.shards[index];
+                    if state_of.done {
+                        continue;
                     }
+                    report.shards += 1;
+                    s.answered[worker] = true;
+                    let state_of = &mut s.shards[index];
+                    state_of.done = true;
+                    state_of.result = Some(shard);
+                    state_of.elapsed = started.elapsed();
+                    if !state_of.running.is_empty() {
+                        // The first answer wins; cancel the other copy.
+                        let _ = state_of.cancel.send(true);
+                    }
+                    s.completed.push(index);
+                    // A completion gives no one else work; it only matters to idle loops when it
+                    // ends the round (or leaves nothing running), so they can exit. Waking every
+                    // loop on every completion made hundreds of nodes fight over this lock.
+                    if s.finished()
+                        || (s.queue.is_empty() && s.shards.iter().all(|x| x.running.is_empty()))
+                    {
+                        s.changed.notify_waiters();
+                    }
+                    None
                 }
-                s.changed.notify_waiters();
-                if consecutive_failures >= cluster.max_consecutive_failures {
-                    report.gave_up = true;
-                    s.live_workers -= 1;
-                    if s.live_workers == 0 {
-                        // Nobody is left to take the queue: it fails with this error.
-                        let leftovers: Vec<usize> = s.queue.drain(..).collect();
-                        for i in leftovers {
-                            s.failed.push((i, error.clone()));
+                Err(error) => {
+                    tracing::warn!(%error, first, "shard failed; retrying elsewhere");
+                    report.failures += 1;
+                    consecutive_failures += 1;
+                    let max_attempts = cluster.max_attempts;
+                    let shard = &mut s.shards[index];
+                    if !shard.done && shard.running.is_empty() {
+                        shard.attempts += 1;
+                        shard.last_failed_on = Some(worker);
+                        if shard.attempts >= max_attempts {
+                            s.failed.push((index, error.clone()));
+                        } else {
+                            s.queue.push_back(index);
                         }
                     }
-                    return report;
+                    s.changed.notify_waiters();
+                    if consecutive_failures >= cluster.max_consecutive_failures {
+                        report.gave_up = true;
+                        s.live_workers -= 1;
+                        if s.live_workers == 0 {
+                            // Nobody is left to take the queue: it fails with this error.
+                            let leftovers: Vec<usize> = s.queue.drain(..).collect();
+                            for i in leftovers {
+                                s.failed.push((i, error.clone()));
+                            }
+                        }
+                        return report;
+                    }
+                    // Back off before this worker tries again (outside the lock).
+                    Some(Duration::from_millis(50 * u64::from(consecutive_failures)))
                 }
-                drop(s);
-                // Back off before this worker tries again.
-                tokio::time::sleep(Duration::from_millis(50 * u64::from(consecutive_failures)))
-                    .await;
             }
+        };
+        if let Some(pause) = back_off {
+            tokio::time::sleep(pause).await;
         }
     }
 }
