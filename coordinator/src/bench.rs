@@ -76,6 +76,9 @@ struct Row {
     seconds: f64,
     speedup: f64,
     overhead_ms_per_shard: Option<f64>,
+    /// Emulated runs: speedup of the nodes' computation alone, on average and for the slowest
+    /// node (the paper's Figs. 16 and 17, without start-up).
+    compute_speedup: Option<(f64, f64)>,
     identical: bool,
 }
 
@@ -185,10 +188,17 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
         );
     }
     ensure_dir(&args.out).map_err(CliError::Runtime)?;
-    let mut csv = String::from("kind,nodes,mode,seconds,speedup,overhead_ms_per_shard,identical\n");
+    let mut csv = String::from(
+        "kind,nodes,mode,seconds,speedup,overhead_ms_per_shard,compute_speedup_mean,compute_speedup_worst,identical\n",
+    );
     for r in &rows {
+        let (mean, worst) = r
+            .compute_speedup
+            .map_or((String::new(), String::new()), |(m, w)| {
+                (format!("{m:.3}"), format!("{w:.3}"))
+            });
         csv.push_str(&format!(
-            "{},{},{},{:.6},{:.4},{},{}\n",
+            "{},{},{},{:.6},{:.4},{},{mean},{worst},{}\n",
             r.kind,
             r.nodes,
             r.mode,
@@ -324,6 +334,7 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
                 } else {
                     1.0
                 },
+                compute_speedup: None,
                 overhead_ms_per_shard: (count == 1 && m == 0)
                     .then(|| (seconds - in_process) / shards * 1e3),
                 identical: same,
@@ -369,15 +380,17 @@ async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<V
             let start = Instant::now();
             let mut addresses = Vec::with_capacity(nodes);
             let mut servers = Vec::with_capacity(nodes);
+            let mut compute_times = Vec::with_capacity(nodes);
             for _ in 0..nodes {
                 let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
                 addresses.push(listener.local_addr()?.to_string());
+                let ready_at = start + Duration::from_secs_f64(model.startup(&mut rng) * scale);
+                let compute = per_shard_nominal * model.jitter(&mut rng);
+                compute_times.push(compute);
                 let node = EmulatedNode {
                     inner: WorkerService::with_pool(pool.clone(), usize::MAX >> 4),
-                    ready_at: start + Duration::from_secs_f64(model.startup(&mut rng) * scale),
-                    per_shard: Duration::from_secs_f64(
-                        per_shard_nominal * model.jitter(&mut rng) * scale,
-                    ),
+                    ready_at,
+                    per_shard: Duration::from_secs_f64(compute * scale),
                 };
                 let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
                 let server = tokio::spawn(
@@ -423,6 +436,11 @@ async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<V
                 seconds,
                 speedup: one_node / seconds,
                 overhead_ms_per_shard: None,
+                compute_speedup: {
+                    let mean = compute_times.iter().sum::<f64>() / compute_times.len() as f64;
+                    let worst = compute_times.iter().copied().fold(0.0, f64::max);
+                    Some((serial_seconds / mean, serial_seconds / worst))
+                },
                 identical: same,
             });
         }
