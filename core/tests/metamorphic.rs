@@ -15,6 +15,8 @@ use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
+mod common;
+
 fn example(name: &str) -> Part {
     let path = format!(
         "{}/../examples/parts/{name}.json",
@@ -53,18 +55,7 @@ fn qs(result: &PlanResult) -> Vec<(u64, u64)> {
 
 /// A random star-shaped outline with a bracket-like number of vertices.
 fn star(n: usize) -> impl Strategy<Value = Vec<Point>> {
-    (
-        prop::collection::vec(10.0f64..50.0, n),
-        prop::collection::vec(0.15f64..0.85, n),
-    )
-        .prop_map(move |(radii, jitter)| {
-            (0..n)
-                .map(|k| {
-                    let a = (k as f64 + jitter[k]) * std::f64::consts::TAU / n as f64;
-                    Point::new(radii[k] * a.cos(), radii[k] * a.sin())
-                })
-                .collect()
-        })
+    common::star_polygon(n, 10.0..50.0, 0.15..0.85)
 }
 
 fn part_from(vertices: &[Point], com: Point) -> Part {

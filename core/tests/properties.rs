@@ -10,20 +10,11 @@ use grasp_core::simplify::filter_outline;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use proptest::prelude::*;
 
+mod common;
+
 /// A random star-shaped polygon (always simple), counter-clockwise, with `n` vertices.
 fn star_polygon(n: usize) -> impl Strategy<Value = Vec<Point>> {
-    (
-        prop::collection::vec(5.0f64..50.0, n),
-        prop::collection::vec(0.1f64..0.9, n),
-    )
-        .prop_map(move |(radii, jitter)| {
-            (0..n)
-                .map(|k| {
-                    let a = (k as f64 + jitter[k]) * std::f64::consts::TAU / n as f64;
-                    Point::new(radii[k] * a.cos(), radii[k] * a.sin())
-                })
-                .collect()
-        })
+    common::star_polygon(n, 5.0..50.0, 0.1..0.9)
 }
 
 fn part_from(vertices: &[Point], vertex_sigma: f64) -> Part {

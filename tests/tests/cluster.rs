@@ -279,21 +279,26 @@ fn bad_cluster_flags_are_input_errors() {
             "invalid worker address",
         ),
     ] {
-        let mut args = vec!["plan", part.to_str().expect("utf-8")];
-        args.extend(flags.iter().copied());
-        let output = grasp(&args, dir.path());
-        assert_eq!(
-            output.status.code(),
-            Some(2),
-            "{flags:?}: {}",
-            stderr(&output)
-        );
-        assert!(
-            stderr(&output).contains(needle),
-            "{flags:?}: {}",
-            stderr(&output)
-        );
+        expect_plan_refused(&part, dir.path(), &flags, needle);
     }
+}
+
+/// `grasp plan PART FLAGS...` must fail as bad input (status 2) with `needle` in its message.
+fn expect_plan_refused(part: &Path, dir: &Path, flags: &[&str], needle: &str) {
+    let mut args = vec!["plan", part.to_str().expect("utf-8")];
+    args.extend(flags.iter().copied());
+    let output = grasp(&args, dir);
+    assert_eq!(
+        output.status.code(),
+        Some(2),
+        "{flags:?}: {}",
+        stderr(&output)
+    );
+    assert!(
+        stderr(&output).contains(needle),
+        "{flags:?}: {}",
+        stderr(&output)
+    );
 }
 
 fn read_json(out: &Path) -> serde_json::Value {
@@ -467,20 +472,7 @@ fn mode_flags_are_checked() {
             "invalid value 'later'",
         ),
     ] {
-        let mut args = vec!["plan", part.to_str().expect("utf-8")];
-        args.extend(flags.iter().copied());
-        let output = grasp(&args, dir.path());
-        assert_eq!(
-            output.status.code(),
-            Some(2),
-            "{flags:?}: {}",
-            stderr(&output)
-        );
-        assert!(
-            stderr(&output).contains(needle),
-            "{flags:?}: {}",
-            stderr(&output)
-        );
+        expect_plan_refused(&part, dir.path(), &flags, needle);
     }
 }
 
