@@ -27,6 +27,9 @@ use crate::part::Part;
 use crate::push::PushCase;
 use crate::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 
+/// The largest success matrix a job may keep in memory.
+pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
+
 /// The most perturbations one job may request.
 pub const MAX_PERTURBATIONS: u64 = 100_000_000;
 
@@ -492,6 +495,16 @@ impl Planner {
         let context = JobContext::new(part, config)?;
         let g = context.candidates.grasps.len();
         let n = config.perturbations();
+        if outputs.matrix {
+            let bytes = (n as u128) * (SuccessMatrix::words_per_row(g) as u128) * 8;
+            if bytes > MAX_MATRIX_BYTES {
+                return Err(PlanError::Parameter(InvalidParameter::new(
+                    "matrix",
+                    format!("{n} perturbations x {g} grasps"),
+                    "the success matrix would exceed 1 GiB: ask for fewer perturbations or grasps",
+                )));
+            }
+        }
         let matrix = outputs.matrix.then(|| SuccessMatrix {
             rows: n,
             grasps: g,
@@ -878,6 +891,22 @@ mod tests {
         planner.absorb(&good).expect("fits");
         planner.absorb(&later).expect("fits");
         assert!(planner.round_complete());
+    }
+
+    #[test]
+    fn an_oversized_success_matrix_is_refused_before_allocation() {
+        let config = PlanConfig {
+            schedule: vec![MAX_PERTURBATIONS],
+            candidates: CandidateConfig {
+                density: 100.0,
+                ..CandidateConfig::default()
+            },
+            ..PlanConfig::default()
+        };
+        match Planner::new(&part(), &config, PlanOutputs { matrix: true }) {
+            Err(PlanError::Parameter(e)) => assert_eq!(e.name, "matrix"),
+            other => panic!("expected a refusal, got {:?}", other.map(|_| ())),
+        }
     }
 
     #[test]

@@ -189,19 +189,51 @@ fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
         assert_eq!(refused.code(), Code::ResourceExhausted);
         assert!(slow.await.expect("joins").is_ok());
 
-        // The curved arm's request (36 vertices, 295 active grasps) is over 2 KiB.
+        // An answer too large for the worker's message limit is refused before computing.
+        let limited = WorkerProcess::start(&["--max-message-bytes", "65536"]);
+        let mut client = connect(&limited.address).await;
+        let status = client
+            .evaluate_shard(request_for(&part, &config, 0, 2000))
+            .await
+            .expect_err("answer too large");
+        assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+        assert!(
+            status.message().contains("message limit"),
+            "{}",
+            status.message()
+        );
+
+        // A 400-vertex part makes a request of well over 2 KiB: refused by the transport.
+        let ring: Vec<[f64; 2]> = (0..400)
+            .map(|k| {
+                let a = f64::from(k) * std::f64::consts::TAU / 400.0;
+                let r = if k % 2 == 0 { 50.0 } else { 45.0 };
+                [r * a.cos(), r * a.sin()]
+            })
+            .collect();
+        let big_part = Part::from_spec(grasp_core::part::PartSpec {
+            name: "ring".into(),
+            units: "mm".into(),
+            description: None,
+            vertices: ring,
+            com: None,
+            tolerance: None,
+        })
+        .expect("valid");
+        let small_config = PlanConfig {
+            schedule: vec![1],
+            candidates: grasp_core::candidates::CandidateConfig {
+                density: 0.1,
+                ..Default::default()
+            },
+            ..PlanConfig::default()
+        };
         let mut client = connect(&small.address).await;
         let status = client
-            .evaluate_shard(request_for(&part, &config, 0, 1))
+            .evaluate_shard(request_for(&big_part, &small_config, 0, 1))
             .await
             .expect_err("too large");
-        assert!(
-            matches!(
-                status.code(),
-                Code::OutOfRange | Code::ResourceExhausted | Code::Internal
-            ),
-            "{status:?}"
-        );
+        assert_eq!(status.code(), Code::OutOfRange, "{status:?}");
     });
 }
 

@@ -61,6 +61,7 @@ impl Default for WorkerConfig {
 pub struct WorkerService {
     pool: Arc<rayon::ThreadPool>,
     permits: Arc<Semaphore>,
+    max_message_bytes: usize,
 }
 
 impl WorkerService {
@@ -69,6 +70,7 @@ impl WorkerService {
         WorkerService {
             pool,
             permits: Arc::new(Semaphore::new(max_concurrent_shards.max(1))),
+            max_message_bytes: WorkerConfig::default().max_message_bytes,
         }
     }
 
@@ -80,6 +82,7 @@ impl WorkerService {
         Ok(WorkerService {
             pool: Arc::new(pool),
             permits: Arc::new(Semaphore::new(config.max_concurrent_shards.max(1))),
+            max_message_bytes: config.max_message_bytes,
         })
     }
 }
@@ -89,7 +92,10 @@ fn invalid_argument(message: impl std::fmt::Display) -> Status {
 }
 
 /// Validate a request into the job context and the shard it names.
-fn prepare(request: &v1::EvaluateShardRequest) -> Result<(JobContext, Vec<usize>), Status> {
+fn prepare(
+    request: &v1::EvaluateShardRequest,
+    max_message_bytes: usize,
+) -> Result<(JobContext, Vec<usize>), Status> {
     let part = part_from_wire(
         request
             .part
@@ -134,6 +140,16 @@ fn prepare(request: &v1::EvaluateShardRequest) -> Result<(JobContext, Vec<usize>
             config.perturbations()
         )));
     }
+    // The answer carries a bitmap row per index and 12 counts per grasp: refuse what could
+    // not be sent back instead of computing it.
+    let answer_bytes =
+        (end - first) as u128 * active.len().div_ceil(8) as u128 + active.len() as u128 * 12 * 8;
+    if answer_bytes > max_message_bytes as u128 {
+        return Err(invalid_argument(format!(
+            "end_index {end}: the answer to [{first}, {end}) on {} grasps would exceed the {max_message_bytes}-byte message limit; use smaller shards",
+            active.len()
+        )));
+    }
     Ok((context, active))
 }
 
@@ -147,7 +163,7 @@ impl Worker for WorkerService {
             Status::resource_exhausted("the worker is already evaluating its maximum of shards")
         })?;
         let request = request.into_inner();
-        let (context, active) = prepare(&request)?;
+        let (context, active) = prepare(&request, self.max_message_bytes)?;
         let (first, end) = (request.first_index, request.end_index);
         let pool = self.pool.clone();
         let started = Instant::now();
