@@ -41,6 +41,56 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Ask a worker or coordinator for its gRPC health (exit 0 when SERVING): for container
+    /// health checks.
+    Health(HealthArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct HealthArgs {
+    /// The server, `host:port` or a URL.
+    address: String,
+
+    /// Seconds to wait for an answer.
+    #[arg(long, default_value_t = 3.0)]
+    timeout: f64,
+}
+
+fn health(args: HealthArgs) -> Result<(), CliError> {
+    let url = if args.address.contains("://") {
+        args.address.clone()
+    } else {
+        format!("http://{}", args.address)
+    };
+    let timeout = std::time::Duration::from_secs_f64(args.timeout.clamp(0.1, 600.0));
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    runtime.block_on(async {
+        let endpoint = tonic::transport::Endpoint::from_shared(url.clone())
+            .map_err(|e| CliError::Input(anyhow::anyhow!("invalid address {url:?}: {e}")))?
+            .connect_timeout(timeout)
+            .timeout(timeout);
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|e| CliError::Runtime(anyhow::anyhow!("cannot reach {url}: {e}")))?;
+        let status = tonic_health::pb::health_client::HealthClient::new(channel)
+            .check(tonic_health::pb::HealthCheckRequest::default())
+            .await
+            .map_err(|s| CliError::Runtime(anyhow::anyhow!("{url}: {}", s.message())))?
+            .into_inner()
+            .status;
+        if status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32 {
+            println!("{url}: serving");
+            Ok(())
+        } else {
+            Err(CliError::Runtime(anyhow::anyhow!(
+                "{url}: not serving ({status})"
+            )))
+        }
+    })
 }
 
 #[derive(Debug, Subcommand)]
@@ -146,6 +196,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => plan::run(*args),
         Command::Coordinator(args) => serve_coordinator(*args),
         Command::Bench(BenchCommand::Cluster(args)) => bench::run(*args),
+        Command::Health(args) => health(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

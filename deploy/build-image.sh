@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Build the grasp container image without pulling anything: compile the binaries with cargo,
+# then assemble an image FROM scratch holding exactly the binaries, the shared libraries they
+# load (found with ldd), the dynamic loader, and the few files name lookups and a non-root user
+# need. For machines that can pull base images, deploy/Dockerfile is the ordinary build.
+#   deploy/build-image.sh [TAG]        (default tag: grasp:local)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+tag=${1:-grasp:local}
+cargo build --release --locked --bin grasp --bin grasp-worker
+root=$(mktemp -d)
+trap 'rm -rf "$root"' EXIT
+mkdir -p "$root/usr/local/bin" "$root/etc" "$root/tmp" "$root/work"
+chmod 1777 "$root/tmp"
+cp target/release/grasp target/release/grasp-worker "$root/usr/local/bin/"
+# Every shared library the binaries load, and the loader, at their own paths.
+for lib in $(ldd target/release/grasp target/release/grasp-worker \
+    | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// {print $1}' | sort -u); do
+  mkdir -p "$root$(dirname "$lib")"
+  cp -L "$lib" "$root$lib"
+done
+# Name lookups (service names in compose or Kubernetes) go through glibc's NSS: files, then DNS.
+printf 'hosts: files dns\n' > "$root/etc/nsswitch.conf"
+printf 'root:x:0:0:root:/:/sbin/nologin\ngrasp:x:10001:10001:grasp:/work:/sbin/nologin\n' > "$root/etc/passwd"
+printf 'root:x:0:\ngrasp:x:10001:\n' > "$root/etc/group"
+cp -r examples "$root/work/examples"
+cat > "$root/Dockerfile" <<'DOCKERFILE'
+FROM scratch
+COPY . /
+USER 10001:10001
+WORKDIR /work
+EXPOSE 50050 50051
+HEALTHCHECK --interval=5s --timeout=3s --retries=3 CMD ["/usr/local/bin/grasp", "health", "127.0.0.1:50051"]
+ENTRYPOINT ["/usr/local/bin/grasp-worker"]
+CMD ["--listen", "0.0.0.0:50051"]
+DOCKERFILE
+docker build --quiet -t "$tag" "$root" >/dev/null
+echo "built $tag"

@@ -1,0 +1,27 @@
+# One coordinator and N workers: docker-compose -f deploy/docker-compose.yml up -d --scale worker=N
+# The coordinator finds the workers through the service name's DNS (every replica's address).
+# Build the image first: deploy/build-image.sh (no registry needed) or
+# docker build -f deploy/Dockerfile -t grasp:local .
+version: "3.8"
+services:
+  worker:
+    image: ${GRASP_IMAGE:-grasp:local}
+    command: ["--listen", "0.0.0.0:50051", "--threads", "1"]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/grasp", "health", "127.0.0.1:50051"]
+      interval: 5s
+      timeout: 3s
+      retries: 3
+  coordinator:
+    image: ${GRASP_IMAGE:-grasp:local}
+    entrypoint: ["/usr/local/bin/grasp", "coordinator"]
+    command: ["--listen", "0.0.0.0:50050", "--workers-dns", "worker:50051"]
+    ports:
+      - "${GRASP_COORDINATOR_PORT:-50050}:50050"
+    depends_on:
+      - worker
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/grasp", "health", "127.0.0.1:50050"]
+      interval: 5s
+      timeout: 3s
+      retries: 3
