@@ -319,3 +319,21 @@ fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
         Some(8)
     );
 }
+
+#[test]
+fn grasp_health_is_the_container_health_check() {
+    let worker = WorkerProcess::start(&[]);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let output = grasp(&["health", &worker.address], dir.path());
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(grasp_tests::stdout(&output).contains("serving"));
+    let address = worker.address.clone();
+    drop(worker);
+    let output = grasp(&["health", &address, "--timeout", "1"], dir.path());
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("cannot reach"),
+        "{}",
+        stderr(&output)
+    );
+}
