@@ -29,7 +29,7 @@ use tonic::{Request, Response, Status};
 
 use crate::CliError;
 use crate::args::PartArg;
-use crate::cluster::{ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
+use crate::cluster::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
 use crate::output::{ensure_dir, write_atomically};
 use crate::svg::{Style, Svg};
 
@@ -153,9 +153,59 @@ fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// Same numbers as the in-process result (timings aside).
-fn identical(a: &PlanResult, b: &PlanResult) -> bool {
-    a.grasps == b.grasps && a.best == b.best && a.perturbations == b.perturbations
+/// Whether a distributed result has the in-process numbers: all of them for sync and backup;
+/// for async, per grasp exactly the successes the in-process success matrix (`reference` must
+/// carry it) holds on the index ranges the run recorded, and those ranges as trials.
+fn matches_reference(
+    result: &PlanResult,
+    async_report: Option<&AsyncReport>,
+    reference: &PlanResult,
+) -> bool {
+    let Some(report) = async_report else {
+        return result.grasps == reference.grasps
+            && result.best == reference.best
+            && result.perturbations == reference.perturbations;
+    };
+    let Some(matrix) = &reference.matrix else {
+        return false;
+    };
+    let rows: u64 = report.used.iter().map(|&(lo, hi)| hi - lo).sum();
+    result.perturbations.used == rows
+        && result.grasps.iter().enumerate().all(|(g, r)| {
+            let successes = report
+                .used
+                .iter()
+                .flat_map(|&(lo, hi)| lo..hi)
+                .filter(|&k| matrix.get(k, g))
+                .count() as u64;
+            r.trials == rows && r.successes == successes
+        })
+}
+
+/// One job through the workers at `addresses`: its result, async report and wall time.
+async fn run_job(
+    part: &Part,
+    config: &PlanConfig,
+    addresses: Vec<String>,
+    shard_size: u64,
+    reduction: Reduction,
+) -> anyhow::Result<(PlanResult, Option<AsyncReport>, f64)> {
+    let cluster = ClusterConfig {
+        workers: WorkerSource::List(addresses),
+        shard_size,
+        ..ClusterConfig::default()
+    };
+    let started = Instant::now();
+    let (result, _, async_report) = plan_on_cluster(
+        part,
+        config,
+        PlanOutputs::default(),
+        &cluster,
+        reduction,
+        &|_| {},
+    )
+    .await?;
+    Ok((result, async_report, started.elapsed().as_secs_f64()))
 }
 
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
@@ -259,7 +309,7 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
     let shard_size = 25;
     let shards = n.div_ceil(shard_size) as f64;
     let started = Instant::now();
-    let reference = plan(part, &config, PlanOutputs::default(), &|_| {})?;
+    let reference = plan(part, &config, PlanOutputs { matrix: true }, &|_| {})?;
     let in_process = started.elapsed().as_secs_f64();
     let most = args.local_workers.iter().copied().max().unwrap_or(0);
     let mut children = Vec::new();
@@ -301,29 +351,18 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
         .into_iter()
         .enumerate()
         {
-            let cluster = ClusterConfig {
-                workers: WorkerSource::List(addresses[..count].to_vec()),
-                shard_size,
-                ..ClusterConfig::default()
-            };
-            let started = Instant::now();
-            let (result, _, _) = plan_on_cluster(
+            let (result, async_report, seconds) = run_job(
                 part,
                 &config,
-                PlanOutputs::default(),
-                &cluster,
+                addresses[..count].to_vec(),
+                shard_size,
                 reduction,
-                &|_| {},
             )
             .await?;
-            let seconds = started.elapsed().as_secs_f64();
             if count == 1 {
                 one_worker[m] = seconds;
             }
-            let same = match reduction {
-                Reduction::Async { .. } => result.perturbations.used < n,
-                _ => identical(&result, &reference),
-            };
+            let same = matches_reference(&result, async_report.as_ref(), &reference);
             rows.push(Row {
                 kind: "local",
                 nodes: count,
@@ -348,7 +387,7 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
 async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {
     let n = args.perturbations;
     let config = config(n, args.seed);
-    let reference = plan(part, &config, PlanOutputs::default(), &|_| {})?;
+    let reference = plan(part, &config, PlanOutputs { matrix: true }, &|_| {})?;
     // The paper's baseline: one node doing all the work, with its start-up.
     let started = Instant::now();
     let _ = plan(part, &config, PlanOutputs::default(), &|_| {})?;
@@ -406,29 +445,15 @@ async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<V
                 );
                 servers.push((stop, server));
             }
-            let cluster = ClusterConfig {
-                workers: WorkerSource::List(addresses),
-                shard_size,
-                ..ClusterConfig::default()
-            };
-            let (result, _, _) = plan_on_cluster(
-                part,
-                &config,
-                PlanOutputs::default(),
-                &cluster,
-                reduction,
-                &|_| {},
-            )
-            .await?;
+            let (result, async_report, _) =
+                run_job(part, &config, addresses, shard_size, reduction).await?;
+            // Measured from before the nodes were created: their start-up counts.
             let seconds = start.elapsed().as_secs_f64();
             for (stop, server) in servers {
                 let _ = stop.send(());
                 server.abort();
             }
-            let same = match reduction {
-                Reduction::Async { .. } => result.perturbations.used <= n,
-                _ => identical(&result, &reference),
-            };
+            let same = matches_reference(&result, async_report.as_ref(), &reference);
             rows.push(Row {
                 kind: "emulated",
                 nodes,
