@@ -171,11 +171,12 @@ pub struct ClusterArgs {
     pub workers: Option<Vec<String>>,
 
     /// Run through every worker a name resolves to (`name:port`, e.g. a compose service or a
-    /// Kubernetes headless service), resolved again before each round.
+    /// Kubernetes headless service), resolved again during and before each round.
     #[arg(long, value_name = "NAME:PORT")]
     pub workers_dns: Option<String>,
 
-    /// Seconds to keep resolving a --workers-dns name that resolves to nothing yet.
+    /// Seconds a round waits for its first healthy worker (gRPC health SERVING): workers still
+    /// starting, or a --workers-dns name that resolves to nothing yet.
     #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
     pub resolve_timeout: f64,
 

@@ -432,8 +432,11 @@ async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<V
                     per_shard: Duration::from_secs_f64(compute * scale),
                 };
                 let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+                // Up at once (health SERVING); the start-up delay is in the first answer.
+                let (_, health) = tonic_health::server::health_reporter();
                 let server = tokio::spawn(
                     tonic::transport::Server::builder()
+                        .add_service(health)
                         .add_service(WorkerServer::new(node))
                         .serve_with_incoming_shutdown(
                             tonic::transport::server::TcpIncoming::from(listener)

@@ -8,7 +8,7 @@
 //! or the number of workers. A synchronous result is never produced with a shard missing: if a
 //! shard runs out of attempts, or every worker is gone, the job fails naming the shards.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -21,7 +21,11 @@ use grasp_proto::v1::worker_client::WorkerClient;
 use std::sync::Mutex;
 
 use tokio::sync::{Notify, watch};
+use tokio::task::JoinSet;
 use tonic::transport::{Channel, Endpoint};
+use tonic_health::pb::HealthCheckRequest;
+use tonic_health::pb::health_check_response::ServingStatus;
+use tonic_health::pb::health_client::HealthClient;
 
 /// How a job runs on workers.
 #[derive(Debug, Clone)]
@@ -38,7 +42,8 @@ pub struct ClusterConfig {
     pub max_consecutive_failures: u32,
     pub token: Option<String>,
     pub max_message_bytes: usize,
-    /// How long to keep resolving a worker name that resolves to nothing.
+    /// How long a round waits for its first healthy worker (a name that resolves to nothing
+    /// yet, workers not listening or not serving yet).
     pub resolve_patience: Duration,
     /// Talk TLS to the workers, trusting this CA certificate (PEM bytes), checking the name
     /// `tls_domain` (default: the host of each address).
@@ -74,40 +79,38 @@ pub enum WorkerSource {
 }
 
 impl WorkerSource {
-    /// The current worker addresses; a name that resolves to nothing yet (workers still
-    /// starting) is tried again for up to `patience`.
-    async fn resolve(&self, patience: Duration) -> Result<Vec<String>, ClusterError> {
+    /// The current worker addresses, sorted; empty when a name resolves to nothing (yet).
+    async fn resolve_once(&self) -> Result<Vec<String>, ClusterError> {
         match self {
             WorkerSource::List(list) if list.is_empty() => Err(ClusterError::NoWorkers),
             WorkerSource::List(list) => Ok(list.clone()),
             WorkerSource::Dns(name) => {
-                let started = Instant::now();
-                loop {
-                    let found: Result<Vec<String>, std::io::Error> =
-                        tokio::net::lookup_host(name.as_str())
-                            .await
-                            .map(|addresses| addresses.map(|a| a.to_string()).collect());
-                    let mut addresses = found.as_ref().cloned().unwrap_or_default();
-                    addresses.sort();
-                    addresses.dedup();
-                    if !addresses.is_empty() {
-                        return Ok(addresses);
-                    }
-                    if started.elapsed() >= patience {
-                        return Err(ClusterError::Unresolved {
-                            name: name.clone(),
-                            reason: match found {
-                                Err(e) => e.to_string(),
-                                Ok(_) => "no addresses".to_owned(),
-                            },
-                        });
-                    }
-                    tokio::time::sleep(Duration::from_millis(500)).await;
-                }
+                let lookup =
+                    tokio::time::timeout(HEALTH_TIMEOUT, tokio::net::lookup_host(name.as_str()))
+                        .await
+                        .map_err(|_| std::io::Error::other("the lookup timed out"))
+                        .and_then(|found| found);
+                let mut addresses: Vec<String> = lookup
+                    .map_err(|e| ClusterError::Unresolved {
+                        name: name.clone(),
+                        reason: e.to_string(),
+                    })?
+                    .map(|a| a.to_string())
+                    .collect();
+                addresses.sort();
+                addresses.dedup();
+                Ok(addresses)
             }
         }
     }
 }
+
+/// How long one health check (or one name lookup) may take.
+const HEALTH_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// How often a running round looks for workers that were not in it: a name that resolves to
+/// new addresses, or listed workers that were not serving yet.
+const POOL_REFRESH: Duration = Duration::from_secs(1);
 
 /// What each worker did in a job.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -130,6 +133,8 @@ pub enum ClusterError {
     NoWorkers,
     #[error("worker name {name} does not resolve: {reason}")]
     Unresolved { name: String, reason: String },
+    #[error("no worker became healthy within {waited:?}: {details}")]
+    NoHealthyWorker { waited: Duration, details: String },
     #[error("invalid worker address {address:?}: {reason}")]
     BadAddress { address: String, reason: String },
     #[error("the job cannot finish: shards {shards} failed ({last_error})")]
@@ -138,7 +143,15 @@ pub enum ClusterError {
 
 type Client = WorkerClient<tonic::service::interceptor::InterceptedService<Channel, AddToken>>;
 
-fn client(address: &str, config: &ClusterConfig) -> Result<Client, ClusterError> {
+/// One worker's channel (made once per address per job): the Worker API, which carries the
+/// token, and gRPC health, which needs none.
+#[derive(Clone)]
+struct Connection {
+    worker: Client,
+    health: HealthClient<Channel>,
+}
+
+fn connect(address: &str, config: &ClusterConfig) -> Result<Connection, ClusterError> {
     let bad = |reason: String| ClusterError::BadAddress {
         address: address.to_owned(),
         reason,
@@ -169,11 +182,106 @@ fn client(address: &str, config: &ClusterConfig) -> Result<Client, ClusterError>
             .map_err(|e| bad(e.to_string()))?;
     }
     let token = AddToken::new(config.token.as_deref()).map_err(|e| bad(e.to_string()))?;
-    Ok(
-        WorkerClient::with_interceptor(endpoint.connect_lazy(), token)
+    let channel = endpoint.connect_lazy();
+    Ok(Connection {
+        worker: WorkerClient::with_interceptor(channel.clone(), token)
             .max_decoding_message_size(config.max_message_bytes)
             .max_encoding_message_size(config.max_message_bytes),
-    )
+        health: HealthClient::new(channel),
+    })
+}
+
+/// Whether the worker answers its gRPC health check with SERVING, and if not, why.
+async fn check_health(mut health: HealthClient<Channel>) -> Result<(), String> {
+    let mut request = tonic::Request::new(HealthCheckRequest::default());
+    request.set_timeout(HEALTH_TIMEOUT);
+    match tokio::time::timeout(HEALTH_TIMEOUT, health.check(request)).await {
+        Err(_) => Err(format!("no health answer within {HEALTH_TIMEOUT:?}")),
+        Ok(Err(status)) => Err(describe(&status)),
+        Ok(Ok(answer)) => match answer.into_inner().status {
+            status if status == ServingStatus::Serving as i32 => Ok(()),
+            status => Err(format!("not serving (health status {status})")),
+        },
+    }
+}
+
+/// A status with the chain of errors beneath it ("transport error" alone says little).
+fn describe(status: &tonic::Status) -> String {
+    let mut text = status.message().to_owned();
+    let mut source = std::error::Error::source(status);
+    while let Some(error) = source {
+        text.push_str(": ");
+        text.push_str(&error.to_string());
+        source = error.source();
+    }
+    text
+}
+
+/// Wait, for up to the patience, until at least one worker is healthy. Returns the healthy
+/// addresses and the others (which may still come up while the round runs).
+async fn first_healthy(
+    cluster: &ClusterConfig,
+    connections: &mut BTreeMap<String, Connection>,
+) -> Result<(Vec<String>, Vec<String>), ClusterError> {
+    let started = Instant::now();
+    let mut warned = false;
+    loop {
+        let (mut healthy, mut unhealthy, problem) = match cluster.workers.resolve_once().await {
+            Err(ClusterError::NoWorkers) => return Err(ClusterError::NoWorkers),
+            Err(error) => (Vec::new(), Vec::new(), error),
+            Ok(addresses) => {
+                let mut checks = JoinSet::new();
+                for address in &addresses {
+                    let connection = match connections.get(address) {
+                        Some(c) => c.clone(),
+                        None => {
+                            let c = connect(address, cluster)?;
+                            connections.insert(address.clone(), c.clone());
+                            c
+                        }
+                    };
+                    let address = address.clone();
+                    checks.spawn(async move { (address, check_health(connection.health).await) });
+                }
+                let (mut healthy, mut unhealthy, mut reasons) =
+                    (Vec::new(), Vec::new(), Vec::new());
+                while let Some(Ok((address, health))) = checks.join_next().await {
+                    match health {
+                        Ok(()) => healthy.push(address),
+                        Err(reason) => {
+                            reasons.push(format!("{address}: {reason}"));
+                            unhealthy.push(address);
+                        }
+                    }
+                }
+                reasons.sort();
+                let problem = match &cluster.workers {
+                    WorkerSource::Dns(name) if addresses.is_empty() => ClusterError::Unresolved {
+                        name: name.clone(),
+                        reason: "no addresses".to_owned(),
+                    },
+                    _ => ClusterError::NoHealthyWorker {
+                        waited: started.elapsed(),
+                        details: reasons.join("; "),
+                    },
+                };
+                (healthy, unhealthy, problem)
+            }
+        };
+        if !healthy.is_empty() {
+            healthy.sort();
+            unhealthy.sort();
+            return Ok((healthy, unhealthy));
+        }
+        if started.elapsed() >= cluster.resolve_patience {
+            return Err(problem);
+        }
+        if !warned {
+            tracing::warn!(%problem, "waiting for a healthy worker");
+            warned = true;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
 }
 
 /// How a round's shards are reduced.
@@ -225,6 +333,20 @@ struct RoundState {
 impl RoundState {
     fn finished(&self) -> bool {
         self.completed.len() >= self.target
+    }
+
+    /// Finished, or nothing left that anyone could do: nothing queued and nothing running
+    /// (the remaining shards, if any, have failed for good).
+    fn over(&self) -> bool {
+        self.finished()
+            || (self.queue.is_empty() && self.shards.iter().all(|s| s.running.is_empty()))
+    }
+
+    /// A worker joins the round; returns its index in the round.
+    fn join(&mut self) -> usize {
+        self.answered.push(false);
+        self.live_workers += 1;
+        self.answered.len() - 1
     }
 
     fn cancel_all(&self) {
@@ -285,7 +407,7 @@ pub async fn plan_on_cluster(
     reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(PlanResult, Vec<WorkerReport>, Option<AsyncReport>), ClusterError> {
-    let mut clients: BTreeMap<String, Client> = BTreeMap::new();
+    let mut connections: BTreeMap<String, Connection> = BTreeMap::new();
     let mut reports: BTreeMap<String, WorkerReport> = BTreeMap::new();
     let mut planner = Planner::new(part, config, outputs)?;
     let wire_part = part_to_wire(part);
@@ -295,17 +417,9 @@ pub async fn plan_on_cluster(
     let mut evaluated = 0u64;
     let mut async_report = None;
     while let Some(work) = planner.next_round() {
-        // The pool as it is now (a DNS name may resolve to more or fewer workers than before).
-        let addresses = cluster.workers.resolve(cluster.resolve_patience).await?;
-        for address in &addresses {
-            if !clients.contains_key(address) {
-                clients.insert(address.clone(), client(address, cluster)?);
-            }
-        }
-        let pool: Vec<(String, Client)> = addresses
-            .iter()
-            .filter_map(|a| clients.get(a).map(|c| (a.clone(), c.clone())))
-            .collect();
+        // The pool as it is now: a name may resolve to more or fewer workers than last round,
+        // and a worker that was down may be back.
+        let (healthy, waiting) = first_healthy(cluster, &mut connections).await?;
         let shard_size = cluster.shard_size.max(1);
         let shards: Vec<ShardState> = (work.first..work.end)
             .step_by(shard_size as usize)
@@ -332,48 +446,92 @@ pub async fn plan_on_cluster(
             completed: Vec::with_capacity(count),
             target,
             failed: Vec::new(),
-            live_workers: pool.len(),
+            live_workers: 0,
             backups: 0,
-            answered: vec![false; pool.len()],
+            answered: Vec::new(),
             changed: Arc::new(Notify::new()),
         }));
-        let template = v1::EvaluateShardRequest {
-            part: Some(wire_part.clone()),
-            parameters: Some(wire_parameters.clone()),
-            candidate_count,
-            active: work.active.iter().map(|&a| a as u32).collect(),
-            first_index: 0,
-            end_index: 0,
-        };
-        let names: Vec<String> = pool.iter().map(|(a, _)| a.clone()).collect();
-        let tasks: Vec<_> = pool
-            .iter()
-            .enumerate()
-            .map(|(w, (_, client))| {
-                tokio::spawn(worker_loop(
-                    w,
-                    names.clone(),
-                    client.clone(),
-                    template.clone(),
-                    work.active.len(),
-                    state.clone(),
-                    cluster.clone(),
-                    reduction,
-                ))
-            })
-            .collect();
-        for ((address, _), task) in pool.iter().zip(tasks) {
-            let round = task.await.unwrap_or_default();
-            let report = reports
-                .entry(address.clone())
-                .or_insert_with(|| WorkerReport {
-                    address: address.clone(),
-                    ..WorkerReport::default()
-                });
-            report.shards += round.shards;
-            report.failures += round.failures;
-            report.cancelled += round.cancelled;
-            report.gave_up |= round.gave_up;
+        let round = Arc::new(Round {
+            state: state.clone(),
+            template: v1::EvaluateShardRequest {
+                part: Some(wire_part.clone()),
+                parameters: Some(wire_parameters.clone()),
+                candidate_count,
+                active: work.active.iter().map(|&a| a as u32).collect(),
+                first_index: 0,
+                end_index: 0,
+            },
+            active_count: work.active.len(),
+            cluster: cluster.clone(),
+            reduction,
+        });
+        let mut tasks = JoinSet::new();
+        let mut in_round = BTreeSet::new();
+        for address in healthy {
+            let index = lock(&state).join();
+            let connection = connections[&address].clone();
+            tasks.spawn(worker_loop(
+                round.clone(),
+                address.clone(),
+                connection,
+                Some(index),
+            ));
+            in_round.insert(address);
+        }
+        for address in waiting {
+            let connection = connections[&address].clone();
+            tasks.spawn(worker_loop(
+                round.clone(),
+                address.clone(),
+                connection,
+                None,
+            ));
+            in_round.insert(address);
+        }
+        let mut refresh =
+            tokio::time::interval_at(tokio::time::Instant::now() + POOL_REFRESH, POOL_REFRESH);
+        loop {
+            tokio::select! {
+                joined = tasks.join_next() => match joined {
+                    None => break,
+                    Some(Ok((address, Some(round_report)))) => {
+                        let report = reports.entry(address.clone()).or_insert_with(|| WorkerReport {
+                            address,
+                            ..WorkerReport::default()
+                        });
+                        report.shards += round_report.shards;
+                        report.failures += round_report.failures;
+                        report.cancelled += round_report.cancelled;
+                        report.gave_up |= round_report.gave_up;
+                    }
+                    // A worker that never became healthy this round did nothing to report.
+                    Some(Ok((_, None))) => {}
+                    Some(Err(error)) => tracing::error!(%error, "a dispatch loop failed"),
+                },
+                _ = refresh.tick() => {
+                    if lock(&state).over() {
+                        continue;
+                    }
+                    // Workers that appeared since the round began join it once healthy.
+                    let Ok(addresses) = cluster.workers.resolve_once().await else {
+                        continue;
+                    };
+                    for address in addresses {
+                        if in_round.contains(&address) {
+                            continue;
+                        }
+                        if !connections.contains_key(&address) {
+                            let Ok(connection) = connect(&address, cluster) else {
+                                continue;
+                            };
+                            connections.insert(address.clone(), connection);
+                        }
+                        let connection = connections[&address].clone();
+                        tasks.spawn(worker_loop(round.clone(), address.clone(), connection, None));
+                        in_round.insert(address);
+                    }
+                }
+            }
         }
         let mut state = lock(&state);
         if !state.finished() {
@@ -473,25 +631,61 @@ fn lock(state: &Mutex<RoundState>) -> std::sync::MutexGuard<'_, RoundState> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// One worker's share of a round: take shards until the round is finished, retrying failures
-/// elsewhere.
-#[allow(clippy::too_many_arguments)]
-async fn worker_loop(
-    worker: usize,
-    names: Vec<String>,
-    mut client: Client,
+/// What every dispatch loop of a round shares.
+struct Round {
+    state: Arc<Mutex<RoundState>>,
+    /// The request without its index range.
     template: v1::EvaluateShardRequest,
     active_count: usize,
-    state: Arc<Mutex<RoundState>>,
     cluster: ClusterConfig,
     reduction: Reduction,
-) -> WorkerReport {
+}
+
+/// One worker's share of a round: take shards until the round is finished, retrying failures
+/// elsewhere. A worker not yet known to be healthy (`joined` is `None`) first waits until its
+/// health check passes, and returns no report if the round ends before that.
+async fn worker_loop(
+    round: Arc<Round>,
+    address: String,
+    connection: Connection,
+    joined: Option<usize>,
+) -> (String, Option<WorkerReport>) {
+    let worker = match joined {
+        Some(index) => index,
+        None => loop {
+            if lock(&round.state).over() {
+                return (address, None);
+            }
+            if check_health(connection.health.clone()).await.is_ok() {
+                let mut s = lock(&round.state);
+                if s.over() {
+                    return (address, None);
+                }
+                tracing::info!(%address, "worker joined the round");
+                break s.join();
+            }
+            tokio::time::sleep(POOL_REFRESH).await;
+        },
+    };
+    let report = dispatch(&round, &address, connection.worker, worker).await;
+    (address, Some(report))
+}
+
+/// Hand shards to one worker of the round until there is nothing left for it.
+async fn dispatch(round: &Round, name: &str, mut client: Client, worker: usize) -> WorkerReport {
+    let Round {
+        state,
+        template,
+        active_count,
+        cluster,
+        reduction,
+    } = round;
+    let (active_count, reduction) = (*active_count, *reduction);
     let mut report = WorkerReport::default();
     let mut consecutive_failures = 0u32;
-    let name = &names[worker];
     loop {
         let (picked, changed) = {
-            let mut s = lock(&state);
+            let mut s = lock(state);
             let changed = s.changed.clone();
             // Register for a wake-up before deciding, so a change between the decision and
             // the wait is not missed.
@@ -545,7 +739,7 @@ async fn worker_loop(
             _ = cancelled.changed() => None,
         };
         let back_off = {
-            let mut s = lock(&state);
+            let mut s = lock(state);
             s.shards[index].running.retain(|&(w, _)| w != worker);
             let Some(answer) = answer else {
                 // Another copy won, or the round finished without this shard.

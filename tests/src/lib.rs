@@ -137,6 +137,13 @@ impl WorkerProcess {
         WorkerProcess::serve("grasp-worker", &[], extra)
     }
 
+    /// Start a worker on a given loopback address (`127.0.0.1:PORT`).
+    pub fn start_on(address: &str, extra: &[&str]) -> WorkerProcess {
+        let mut arguments = vec!["--listen", address];
+        arguments.extend_from_slice(extra);
+        WorkerProcess::spawn("grasp-worker", &arguments)
+    }
+
     /// Start `grasp coordinator` with extra arguments.
     pub fn coordinator(extra: &[&str]) -> WorkerProcess {
         WorkerProcess::serve("grasp", &["coordinator"], extra)
@@ -144,11 +151,17 @@ impl WorkerProcess {
 
     /// Start a server binary on a free loopback port and wait (bounded) until it listens.
     fn serve(name: &str, leading: &[&str], extra: &[&str]) -> WorkerProcess {
+        let mut arguments = leading.to_vec();
+        arguments.extend_from_slice(&["--listen", "127.0.0.1:0"]);
+        arguments.extend_from_slice(extra);
+        WorkerProcess::spawn(name, &arguments)
+    }
+
+    /// Start a server binary with these arguments and wait (bounded) until it listens.
+    fn spawn(name: &str, arguments: &[&str]) -> WorkerProcess {
         use std::io::BufRead;
         let mut child = Command::new(binary(name))
-            .args(leading)
-            .args(["--listen", "127.0.0.1:0"])
-            .args(extra)
+            .args(arguments)
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::null())
             .spawn()

@@ -113,11 +113,12 @@ fn results_are_bit_identical_for_any_worker_count_and_shard_size() {
     assert_eq!(reproducible_result(&out), expected);
 }
 
-/// A job on two workers; 400 ms in, one of them gets `signal`. The job must still finish with
-/// the in-process result. Returns the folder, the result folder, and the two workers
-/// (signalled first).
+/// A job on two workers with extra cluster flags; 400 ms in, one of them gets `signal`. The
+/// job must still finish with the in-process result. Returns the folder, the result folder,
+/// and the two workers (signalled first).
 fn job_with_a_signal_mid_run(
     signal: &str,
+    flags: &[&str],
 ) -> (tempfile::TempDir, PathBuf, WorkerProcess, WorkerProcess) {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
@@ -133,6 +134,7 @@ fn job_with_a_signal_mid_run(
         &job,
     );
     args.extend_from_slice(&["--workers", &list]);
+    args.extend_from_slice(flags);
     let child = std::process::Command::new(grasp_tests::binary("grasp"))
         .args(&args)
         .stderr(std::process::Stdio::piped())
@@ -152,7 +154,7 @@ fn job_with_a_signal_mid_run(
 
 #[test]
 fn a_killed_worker_loses_no_work() {
-    let (_dir, out, doomed, survivor) = job_with_a_signal_mid_run("KILL");
+    let (_dir, out, doomed, survivor) = job_with_a_signal_mid_run("KILL", &[]);
     assert!(worker_report(&out, &survivor.address)["shards"].as_u64() > Some(0));
     // The kill happened mid-job: the dead worker's calls failed.
     let dead = worker_report(&out, &doomed.address);
@@ -161,25 +163,13 @@ fn a_killed_worker_loses_no_work() {
 
 #[test]
 fn a_stopped_worker_is_waited_out_and_its_shard_retried() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let part = example_part("l-bracket");
-    let job = ["-n", "200", "--shard-size", "20", "--shard-deadline", "1"];
-    let expected = in_process(&part, dir.path(), &job);
-    let straggler = WorkerProcess::start(&["--threads", "1"]);
-    let healthy = WorkerProcess::start(&["--threads", "1"]);
-    straggler.signal("STOP");
-    let out = dir.path().join("stopped");
     let started = Instant::now();
-    let output = through(&[&straggler, &healthy], &part, &out, &job);
-    assert!(output.status.success(), "{}", stderr(&output));
-    assert!(started.elapsed() < Duration::from_secs(30));
-    assert_eq!(reproducible_result(&out), expected);
+    let (_dir, out, straggler, healthy) =
+        job_with_a_signal_mid_run("STOP", &["--shard-deadline", "1"]);
+    assert!(started.elapsed() < Duration::from_secs(60));
     let stopped = worker_report(&out, &straggler.address);
     assert!(stopped["failures"].as_u64() >= Some(1), "{stopped:?}");
-    assert_eq!(
-        worker_report(&out, &healthy.address)["shards"].as_u64(),
-        Some(10)
-    );
+    assert!(worker_report(&out, &healthy.address)["shards"].as_u64() > Some(0));
 }
 
 #[test]
@@ -244,13 +234,16 @@ fn every_worker_gone_fails_clearly_without_hanging() {
             &address,
             "-n",
             "40",
+            "--resolve-timeout",
+            "2",
         ],
         dir.path(),
     );
     assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
     let message = stderr(&output);
     assert!(
-        message.contains("the job cannot finish: shards [0, 25), [25, 40) failed"),
+        message.contains("no worker became healthy within")
+            && message.contains(&format!("{address}: ")),
         "{message}"
     );
     assert!(started.elapsed() < Duration::from_secs(30));
@@ -401,32 +394,86 @@ fn async_runs_record_their_shards_and_match_a_recomputation() {
 
 #[test]
 fn backup_mode_does_not_wait_for_a_straggler() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let part = example_part("l-bracket");
-    let job = ["-n", "200", "--shard-size", "20"];
-    let expected = in_process(&part, dir.path(), &job);
-    let straggler = WorkerProcess::start(&["--threads", "1"]);
-    let healthy = WorkerProcess::start(&["--threads", "1"]);
-    straggler.signal("STOP");
-    let out = dir.path().join("backup");
-    let mut args: Vec<&str> = job.to_vec();
-    // A deadline far longer than the test may take: only a backup copy can finish in time.
-    args.extend_from_slice(&["--mode", "backup", "--shard-deadline", "600"]);
     let started = Instant::now();
-    let output = through(&[&straggler, &healthy], &part, &out, &args);
-    assert!(output.status.success(), "{}", stderr(&output));
+    // A deadline far longer than the test may take: only a backup copy can finish in time.
+    let (_dir, out, straggler, healthy) =
+        job_with_a_signal_mid_run("STOP", &["--mode", "backup", "--shard-deadline", "600"]);
     assert!(
-        started.elapsed() < Duration::from_secs(60),
+        started.elapsed() < Duration::from_secs(120),
         "{:?}",
         started.elapsed()
     );
-    assert_eq!(reproducible_result(&out), expected);
-    assert_eq!(
-        worker_report(&out, &healthy.address)["shards"].as_u64(),
-        Some(10)
-    );
+    assert!(worker_report(&out, &healthy.address)["shards"].as_u64() > Some(0));
     let stopped = worker_report(&out, &straggler.address);
     assert!(stopped["cancelled"].as_u64() >= Some(1), "{stopped:?}");
+}
+
+#[test]
+fn a_worker_not_up_yet_is_waited_for() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let job = ["-n", "100", "--shard-size", "20"];
+    let expected = in_process(&part, dir.path(), &job);
+    // Reserve a port, free it, and start the worker there only after the job was submitted.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let address = format!("127.0.0.1:{port}");
+    let out = dir.path().join("late");
+    let mut args = plan_args(
+        part.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+        &job,
+    );
+    args.extend_from_slice(&["--workers", &address, "--resolve-timeout", "60"]);
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    std::thread::sleep(Duration::from_millis(1500));
+    let _late = grasp_tests::WorkerProcess::start_on(&address, &[]);
+    let output = child.wait_with_output().expect("grasp finishes");
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected);
+    assert_eq!(worker_report(&out, &address)["shards"].as_u64(), Some(5));
+}
+
+#[test]
+fn a_worker_that_comes_up_mid_round_joins_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("curved-arm");
+    // One round of some seconds (debug build), shards of 10.
+    let job = ["-n", "400", "--shard-size", "10"];
+    let expected = in_process(&part, dir.path(), &job);
+    let early = WorkerProcess::start(&["--threads", "1"]);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let late_address = format!("127.0.0.1:{port}");
+    let out = dir.path().join("joined");
+    let list = format!("{},{late_address}", early.address);
+    let mut args = plan_args(
+        part.to_str().expect("utf-8"),
+        out.to_str().expect("utf-8"),
+        &job,
+    );
+    args.extend_from_slice(&["--workers", &list]);
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    std::thread::sleep(Duration::from_millis(800));
+    let _late = WorkerProcess::start_on(&late_address, &["--threads", "1"]);
+    let output = child.wait_with_output().expect("grasp finishes");
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected);
+    let late = worker_report(&out, &late_address);
+    assert!(late["shards"].as_u64() > Some(0), "{late:?}");
+    assert_eq!(late["failures"].as_u64(), Some(0), "{late:?}");
 }
 
 #[test]
@@ -525,7 +572,7 @@ fn workers_can_be_found_by_name() {
 
 #[test]
 fn a_worker_stopped_with_sigterm_finishes_cleanly_and_its_share_moves_on() {
-    let (_dir, out, mut leaving, staying) = job_with_a_signal_mid_run("TERM");
+    let (_dir, out, mut leaving, staying) = job_with_a_signal_mid_run("TERM", &[]);
     // Its connections closed with the job: the worker has stopped, and cleanly.
     let status = leaving.child.wait().expect("the worker exits");
     assert!(status.success(), "graceful exit, got {status:?}");

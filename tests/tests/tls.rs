@@ -88,14 +88,14 @@ fn tls_all_the_way() {
             "-q",
             "--workers",
             &worker.address,
-            "--shard-attempts",
+            "--resolve-timeout",
             "1",
         ],
         dir.path(),
     );
     assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
     assert!(
-        stderr(&output).contains("the job cannot finish"),
+        stderr(&output).contains("no worker became healthy"),
         "{}",
         stderr(&output)
     );
