@@ -271,7 +271,10 @@ fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
         .expect("bind");
     let liar = listener.local_addr().expect("address").to_string();
     runtime.spawn(async move {
+        // Healthy by its own account: the coordinator admits it, then catches the lie.
+        let (_, health) = tonic_health::server::health_reporter();
         let _ = tonic::transport::Server::builder()
+            .add_service(health)
             .add_service(WorkerServer::new(Liar))
             .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener))
             .await;
