@@ -4,6 +4,8 @@
 //! explicitly, once per test process, with the same cargo, profile and target folder as the
 //! tests themselves.
 
+pub mod compose;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;

@@ -1,0 +1,226 @@
+//! The system as operators run it: one coordinator and N workers in containers
+//! (`deploy/docker-compose.yml` on the image `deploy/build-image.sh` builds), a job submitted
+//! from the host through the published coordinator port. Results must be bit-identical to the
+//! in-process run, also when a worker container is killed or cut off from the network mid-job,
+//! and a scaled-up deployment must use its new workers.
+//!
+//! Skipped with a printed reason where no Docker engine answers, except under `CI=true`.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use grasp_tests::compose::{ComposeProject, containers_available, one_at_a_time, release_binary};
+use grasp_tests::{example_part, reproducible_result, worker_reports};
+
+/// `grasp plan` in-process (the release build the image holds) for the reference result.
+fn in_process(part: &str, out: &Path, job: &[&str]) -> serde_json::Value {
+    let output = Command::new(release_binary("grasp"))
+        .args(["plan", &example_part(part).to_string_lossy(), "-q", "--out"])
+        .arg(out)
+        .args(job)
+        .output()
+        .expect("grasp runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    reproducible_result(out)
+}
+
+/// Submit a job to the deployment's coordinator from the host.
+fn submit(project: &ComposeProject, part: &str, out: &Path, job: &[&str]) -> Child {
+    Command::new(release_binary("grasp"))
+        .args(["plan", &example_part(part).to_string_lossy(), "-q", "--out"])
+        .arg(out)
+        .args(job)
+        .args(["--coordinator", &project.coordinator_url()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("grasp runs")
+}
+
+/// Wait for a submitted job, at most `limit`; panics (with the deployment's logs) if it fails
+/// or takes longer.
+fn finish(project: &ComposeProject, mut job: Child, limit: Duration) {
+    let started = Instant::now();
+    loop {
+        if job.try_wait().expect("wait works").is_some() {
+            break;
+        }
+        if started.elapsed() > limit {
+            let _ = job.kill();
+            panic!("the job took over {limit:?}\n{}", project.logs());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let output = job.wait_with_output().expect("grasp finishes");
+    assert!(
+        output.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&output.stderr),
+        project.logs()
+    );
+}
+
+/// Addresses of the workers whose answers a job used.
+fn workers_used(out: &Path) -> BTreeSet<String> {
+    worker_reports(out)
+        .iter()
+        .filter(|w| w["shards"].as_u64() > Some(0))
+        .filter_map(|w| w["address"].as_str().map(str::to_owned))
+        .collect()
+}
+
+fn report_of(out: &Path, address: &str) -> serde_json::Value {
+    worker_reports(out)
+        .into_iter()
+        .find(|w| w["address"] == address)
+        .unwrap_or_else(|| panic!("no report for {address}: {:?}", worker_reports(out)))
+}
+
+/// A job of a few seconds on four single-threaded workers sharing two cores.
+const LONG_JOB: [&str; 4] = ["-n", "80000", "--shard-size", "200"];
+
+/// Start a long job and do `disrupt` to one worker container once it is well under way;
+/// returns the job's result folder and the disrupted worker's address.
+fn long_job_with(
+    dir: &Path,
+    project: &ComposeProject,
+    extra: &[&str],
+    disrupt: impl FnOnce(&str),
+) -> (std::path::PathBuf, String) {
+    let out = dir.join("distributed");
+    let mut job: Vec<&str> = LONG_JOB.to_vec();
+    job.extend_from_slice(extra);
+    let mut child = submit(project, "curved-arm", &out, &job);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        child.try_wait().expect("wait works").is_none(),
+        "the job ended before the disruption; make it longer"
+    );
+    let victim = project.workers()[0].clone();
+    let address = project.worker_address(&victim);
+    disrupt(&victim);
+    finish(project, child, Duration::from_secs(120));
+    (out, address)
+}
+
+#[test]
+fn four_worker_containers_give_the_in_process_result() {
+    if !containers_available() {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = ["-n", "20000", "--shard-size", "100", "--dc", "0.03"];
+    let expected = in_process("l-bracket", &dir.path().join("local"), &job);
+    let project = ComposeProject::up(4);
+    let out = dir.path().join("distributed");
+    finish(
+        &project,
+        submit(&project, "l-bracket", &out, &job),
+        Duration::from_secs(120),
+    );
+    assert_eq!(reproducible_result(&out), expected);
+    let addresses: BTreeSet<String> = project
+        .workers()
+        .iter()
+        .map(|c| project.worker_address(c))
+        .collect();
+    assert_eq!(workers_used(&out), addresses);
+}
+
+#[test]
+fn a_worker_container_killed_mid_job_loses_no_work() {
+    if !containers_available() {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let expected = in_process("curved-arm", &dir.path().join("local"), &LONG_JOB);
+    let project = ComposeProject::up(4);
+    let (out, killed) = long_job_with(dir.path(), &project, &[], |container| {
+        Command::new("docker")
+            .args(["kill", container])
+            .output()
+            .expect("docker kill runs");
+    });
+    assert_eq!(reproducible_result(&out), expected);
+    let report = report_of(&out, &killed);
+    assert!(report["failures"].as_u64() >= Some(1), "{report:?}");
+}
+
+#[test]
+fn a_worker_cut_off_from_the_network_mid_job_is_backed_up() {
+    if !containers_available() {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let expected = in_process("curved-arm", &dir.path().join("local"), &LONG_JOB);
+    let project = ComposeProject::up(4);
+    let network = project.network();
+    let started = Instant::now();
+    // Its calls hang rather than fail (no one answers for the address any more): only a copy
+    // on another worker, or the 60 s shard deadline, can finish its shard.
+    let (out, cut_off) = long_job_with(dir.path(), &project, &["--mode", "backup"], |c| {
+        let output = Command::new("docker")
+            .args(["network", "disconnect", "--force", &network, c])
+            .output()
+            .expect("docker network disconnect runs");
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    });
+    assert!(
+        started.elapsed() < Duration::from_secs(50),
+        "the job waited for the deadline: {:?}",
+        started.elapsed()
+    );
+    assert_eq!(reproducible_result(&out), expected);
+    let report = report_of(&out, &cut_off);
+    assert!(
+        report["cancelled"].as_u64() >= Some(1) || report["failures"].as_u64() >= Some(1),
+        "{report:?}"
+    );
+}
+
+#[test]
+fn scaling_from_two_to_four_workers_puts_all_four_to_work() {
+    if !containers_available() {
+        return;
+    }
+    let _serial = one_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let job = ["-n", "20000", "--shard-size", "100"];
+    let expected = in_process("l-bracket", &dir.path().join("local"), &job);
+    let project = ComposeProject::up(2);
+    let first = dir.path().join("first");
+    finish(
+        &project,
+        submit(&project, "l-bracket", &first, &job),
+        Duration::from_secs(120),
+    );
+    assert_eq!(workers_used(&first).len(), 2);
+    project.scale(4);
+    let second = dir.path().join("second");
+    finish(
+        &project,
+        submit(&project, "l-bracket", &second, &job),
+        Duration::from_secs(120),
+    );
+    let addresses: BTreeSet<String> = project
+        .workers()
+        .iter()
+        .map(|c| project.worker_address(c))
+        .collect();
+    assert_eq!(addresses.len(), 4);
+    assert_eq!(workers_used(&second), addresses);
+    assert_eq!(reproducible_result(&first), expected);
+    assert_eq!(reproducible_result(&second), expected);
+}
