@@ -161,29 +161,64 @@ impl WorkerProcess {
 
     /// Start a server binary with these arguments and wait (bounded) until it listens.
     fn spawn(name: &str, arguments: &[&str]) -> WorkerProcess {
+        WorkerProcess::spawn_with_env(name, arguments, &[])
+    }
+
+    /// Start a server binary (`grasp` or `grasp-worker`) with these arguments and extra
+    /// environment variables, and wait (bounded) until it listens.
+    pub fn spawn_with_env(
+        name: &str,
+        arguments: &[&str],
+        env: &[(String, String)],
+    ) -> WorkerProcess {
         use std::io::BufRead;
         let mut child = Command::new(binary(name))
             .args(arguments)
+            .envs(env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
             .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
             .spawn()
-            .expect("grasp-worker starts");
+            .unwrap_or_else(|e| panic!("{name} does not start: {e}"));
         let stdout = child.stdout.take().expect("piped stdout");
+        let stderr = child.stderr.take().expect("piped stderr");
         let (sender, receiver) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let mut lines = std::io::BufReader::new(stdout).lines();
             if let Some(Ok(line)) = lines.next() {
                 let _ = sender.send(line);
             }
-            // Keep draining so the worker never blocks on a full pipe.
+            // Keep draining so the server never blocks on a full pipe.
             for _ in lines {}
+        });
+        // The first lines of standard error, to say why a server did not come up; the rest
+        // is drained.
+        let errors = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let collected = errors.clone();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                let mut text = collected.lock().unwrap_or_else(|p| p.into_inner());
+                if text.len() < 4096 {
+                    text.push_str(&line);
+                    text.push('\n');
+                }
+            }
         });
         let line = receiver
             .recv_timeout(std::time::Duration::from_secs(20))
-            .expect("worker reports its address");
+            .unwrap_or_else(|_| {
+                // Stop it (if it still runs) and let its last words arrive.
+                let _ = child.kill();
+                let _ = child.wait();
+                std::thread::sleep(std::time::Duration::from_millis(100));
+                let text = errors.lock().unwrap_or_else(|p| p.into_inner());
+                panic!("{name} {arguments:?} did not report its address: {text}")
+            });
         let address = line
             .strip_prefix("listening on ")
-            .unwrap_or_else(|| panic!("unexpected worker output {line:?}"))
+            .unwrap_or_else(|| panic!("unexpected {name} output {line:?}"))
             .to_owned();
         WorkerProcess { child, address }
     }

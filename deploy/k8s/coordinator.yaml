@@ -1,0 +1,94 @@
+# The coordinator: takes jobs (grasp plan --coordinator URL) and shards them over the workers.
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: grasp-coordinator
+  namespace: grasp
+  labels:
+    app.kubernetes.io/name: grasp-coordinator
+    app.kubernetes.io/part-of: grasp
+spec:
+  # Jobs live in the coordinator's memory: one replica.
+  replicas: 1
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: grasp-coordinator
+  template:
+    metadata:
+      labels:
+        app.kubernetes.io/name: grasp-coordinator
+        app.kubernetes.io/part-of: grasp
+    spec:
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+      containers:
+        - name: coordinator
+          image: grasp:local
+          imagePullPolicy: IfNotPresent
+          command: ["/usr/local/bin/grasp"]
+          args:
+            - "coordinator"
+            - "--listen"
+            - "0.0.0.0:50050"
+            - "--workers-dns"
+            - "$(GRASP_WORKERS_DNS)"
+            - "--shard-deadline"
+            - "$(GRASP_SHARD_DEADLINE)"
+            - "--shard-attempts"
+            - "$(GRASP_SHARD_ATTEMPTS)"
+            - "--resolve-timeout"
+            - "$(GRASP_WORKER_WAIT)"
+          env:
+            - name: GRASP_WORKERS_DNS
+              valueFrom:
+                configMapKeyRef: {name: grasp-config, key: GRASP_WORKERS_DNS}
+            - name: GRASP_SHARD_DEADLINE
+              valueFrom:
+                configMapKeyRef: {name: grasp-config, key: GRASP_SHARD_DEADLINE}
+            - name: GRASP_SHARD_ATTEMPTS
+              valueFrom:
+                configMapKeyRef: {name: grasp-config, key: GRASP_SHARD_ATTEMPTS}
+            - name: GRASP_WORKER_WAIT
+              valueFrom:
+                configMapKeyRef: {name: grasp-config, key: GRASP_WORKER_WAIT}
+            # Sent to the workers, and required from clients.
+            - name: GRASP_TOKEN
+              valueFrom:
+                secretKeyRef: {name: grasp-token, key: token}
+          ports:
+            - name: grpc
+              containerPort: 50050
+              protocol: TCP
+          readinessProbe:
+            grpc: {port: 50050}
+            periodSeconds: 5
+          livenessProbe:
+            grpc: {port: 50050}
+            initialDelaySeconds: 5
+            periodSeconds: 10
+          resources:
+            # The coordinator folds shard results; it computes little but holds jobs in memory.
+            requests: {cpu: 500m, memory: 256Mi}
+            limits: {cpu: "2", memory: 2Gi}
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities: {drop: ["ALL"]}
+---
+apiVersion: v1
+kind: Service
+metadata:
+  name: grasp-coordinator
+  namespace: grasp
+  labels:
+    app.kubernetes.io/name: grasp-coordinator
+    app.kubernetes.io/part-of: grasp
+spec:
+  selector:
+    app.kubernetes.io/name: grasp-coordinator
+  ports:
+    - name: grpc
+      port: 50050
+      targetPort: grpc
