@@ -8,9 +8,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 tag=${1:-grasp:local}
 cargo build --release --locked --bin grasp --bin grasp-worker
-root=$(mktemp -d)
-trap 'rm -rf "$root"' EXIT
-mkdir -p "$root/usr/local/bin" "$root/etc" "$root/tmp" "$root/work"
+context=$(mktemp -d)
+trap 'rm -rf "$context"' EXIT
+# rootfs/ is the image's file system (owned by root); work/ becomes /work, the non-root user's
+# writable working folder (results of a one-off `grasp plan` go there).
+root=$context/rootfs
+mkdir -p "$root/usr/local/bin" "$root/etc" "$root/tmp" "$context/work"
 chmod 1777 "$root/tmp"
 cp target/release/grasp target/release/grasp-worker "$root/usr/local/bin/"
 # Every shared library the binaries load, and the loader, at their own paths.
@@ -23,10 +26,11 @@ done
 printf 'hosts: files dns\n' > "$root/etc/nsswitch.conf"
 printf 'root:x:0:0:root:/:/sbin/nologin\ngrasp:x:10001:10001:grasp:/work:/sbin/nologin\n' > "$root/etc/passwd"
 printf 'root:x:0:\ngrasp:x:10001:\n' > "$root/etc/group"
-cp -r examples "$root/work/examples"
-cat > "$root/Dockerfile" <<'DOCKERFILE'
+cp -r examples "$context/work/examples"
+cat > "$context/Dockerfile" <<'DOCKERFILE'
 FROM scratch
-COPY . /
+COPY rootfs/ /
+COPY --chown=10001:10001 work/ /work/
 USER 10001:10001
 WORKDIR /work
 EXPOSE 50050 50051
@@ -34,5 +38,5 @@ HEALTHCHECK --interval=5s --timeout=3s --retries=3 CMD ["/usr/local/bin/grasp", 
 ENTRYPOINT ["/usr/local/bin/grasp-worker"]
 CMD ["--listen", "0.0.0.0:50051"]
 DOCKERFILE
-docker build --quiet -t "$tag" "$root" >/dev/null
+docker build --quiet -t "$tag" "$context" >/dev/null
 echo "built $tag"

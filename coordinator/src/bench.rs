@@ -46,6 +46,16 @@ pub struct BenchClusterArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub local_workers: Vec<usize>,
 
+    /// Run the worker-count comparison on these running workers (`host:port,...`, e.g. worker
+    /// containers) instead of starting local processes: each `--local-workers` count takes
+    /// the first that many. Rows are marked `remote`.
+    #[arg(long, value_name = "HOST:PORT,...", value_delimiter = ',')]
+    pub workers: Option<Vec<String>>,
+
+    /// Perturbations per shard in the local (and remote) runs.
+    #[arg(long, value_name = "ROWS", default_value_t = 25)]
+    pub shard_size: u64,
+
     /// Perturbations for the local runs (large enough that one worker takes seconds).
     #[arg(long, default_value_t = 100_000)]
     pub local_perturbations: u64,
@@ -210,6 +220,20 @@ async fn run_job(
 
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     args.local_workers.retain(|&n| n > 0);
+    if args.shard_size == 0 {
+        return Err(CliError::Input(anyhow::anyhow!(
+            "invalid shard-size = 0: at least one row per shard"
+        )));
+    }
+    if let Some(workers) = &args.workers {
+        let most = args.local_workers.iter().copied().max().unwrap_or(0);
+        if workers.iter().any(|w| w.trim().is_empty()) || workers.len() < most {
+            return Err(CliError::Input(anyhow::anyhow!(
+                "--workers lists {} workers; --local-workers needs {most}",
+                workers.len()
+            )));
+        }
+    }
     args.emulate_nodes.retain(|&n| n > 0);
     if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1.0) {
         return Err(CliError::Input(anyhow::anyhow!(
@@ -303,19 +327,23 @@ fn config(n: u64, seed: u64) -> PlanConfig {
 }
 
 async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {
-    let binary = sibling_binary("grasp-worker")?;
     let n = args.local_perturbations;
     let config = config(n, args.seed);
-    let shard_size = 25;
+    let shard_size = args.shard_size;
     let shards = n.div_ceil(shard_size) as f64;
     let started = Instant::now();
     let reference = plan(part, &config, PlanOutputs { matrix: true }, &|_| {})?;
     let in_process = started.elapsed().as_secs_f64();
     let most = args.local_workers.iter().copied().max().unwrap_or(0);
     let mut children = Vec::new();
-    let mut addresses = Vec::new();
-    for _ in 0..most {
-        let mut child = tokio::process::Command::new(&binary)
+    let mut addresses = args.workers.clone().unwrap_or_default();
+    let kind = if args.workers.is_some() {
+        "remote"
+    } else {
+        "local"
+    };
+    for _ in addresses.len()..most {
+        let mut child = tokio::process::Command::new(sibling_binary("grasp-worker")?)
             .args(["--listen", "127.0.0.1:0", "--threads", "1"])
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::null())
@@ -364,7 +392,7 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
             }
             let same = matches_reference(&result, async_report.as_ref(), &reference);
             rows.push(Row {
-                kind: "local",
+                kind,
                 nodes: count,
                 mode,
                 seconds,
@@ -508,7 +536,7 @@ fn speedup_plot(rows: &[Row]) -> String {
         ("async", "#2ca02c"),
         ("backup", "#d62728"),
     ];
-    for kind in ["local", "emulated"] {
+    for kind in ["local", "remote", "emulated"] {
         for (i, (mode, colour)) in colours.iter().enumerate() {
             let points: Vec<Point> = rows
                 .iter()
@@ -518,7 +546,7 @@ fn speedup_plot(rows: &[Row]) -> String {
             if points.is_empty() {
                 continue;
             }
-            let style = if kind == "local" {
+            let style = if kind != "emulated" {
                 Style::stroke(colour, 0.4).with_opacity(0.6)
             } else {
                 Style::stroke(colour, 0.6)
@@ -530,7 +558,7 @@ fn speedup_plot(rows: &[Row]) -> String {
             svg.text(
                 Point::new(
                     w + 2.0,
-                    h - 5.0 * (i as f64 + if kind == "local" { 3.0 } else { 0.0 }),
+                    h - 5.0 * (i as f64 + if kind != "emulated" { 3.0 } else { 0.0 }),
                 ),
                 3.0,
                 colour,

@@ -624,3 +624,48 @@ fn the_cluster_benchmark_runs_small_and_checks_its_results() {
     );
     assert_eq!(refused.status.code(), Some(2));
 }
+
+#[test]
+fn the_cluster_benchmark_runs_on_given_workers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let workers = [WorkerProcess::start(&[]), WorkerProcess::start(&[])];
+    let list = format!("{},{}", workers[0].address, workers[1].address);
+    let out = dir.path().join("bench");
+    let bench = |counts: &str| {
+        grasp(
+            &[
+                "bench",
+                "cluster",
+                part.to_str().expect("utf-8"),
+                "--workers",
+                &list,
+                "--local-workers",
+                counts,
+                "--local-perturbations",
+                "200",
+                "--shard-size",
+                "30",
+                "--emulate-nodes",
+                "0",
+                "--out",
+                out.to_str().expect("utf-8"),
+            ],
+            dir.path(),
+        )
+    };
+    let output = bench("1,2");
+    assert!(output.status.success(), "{}", stderr(&output));
+    let csv = std::fs::read_to_string(out.join("bench.csv")).expect("bench.csv");
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 6, "{csv}");
+    assert!(
+        rows.iter()
+            .all(|r| r.starts_with("remote,") && r.ends_with(",true")),
+        "{csv}"
+    );
+    // More workers asked for than given: an input error, and nothing written over.
+    let refused = bench("1,3");
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("--workers lists 2 workers"));
+}
