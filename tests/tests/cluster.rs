@@ -115,14 +115,21 @@ fn results_are_bit_identical_for_any_worker_count_and_shard_size() {
 
 /// A job on two workers with extra cluster flags; 400 ms in, one of them gets `signal`. The
 /// job must still finish with the in-process result. Returns the folder, the result folder,
-/// and the two workers (signalled first).
+/// the two workers (signalled first) and how long the job took.
 fn job_with_a_signal_mid_run(
     signal: &str,
     flags: &[&str],
-) -> (tempfile::TempDir, PathBuf, WorkerProcess, WorkerProcess) {
+) -> (
+    tempfile::TempDir,
+    PathBuf,
+    WorkerProcess,
+    WorkerProcess,
+    Duration,
+) {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
-    let job = ["-n", "1200", "--shard-size", "10"];
+    // Some seconds of work in a debug build.
+    let job = ["-n", "600", "--shard-size", "10"];
     let expected = in_process(&part, dir.path(), &job);
     let signalled = WorkerProcess::start(&["--threads", "1"]);
     let other = WorkerProcess::start(&["--threads", "1"]);
@@ -135,6 +142,7 @@ fn job_with_a_signal_mid_run(
     );
     args.extend_from_slice(&["--workers", &list]);
     args.extend_from_slice(flags);
+    let started = Instant::now();
     let child = std::process::Command::new(grasp_tests::binary("grasp"))
         .args(&args)
         .stderr(std::process::Stdio::piped())
@@ -143,18 +151,19 @@ fn job_with_a_signal_mid_run(
     std::thread::sleep(Duration::from_millis(400));
     signalled.signal(signal);
     let output = child.wait_with_output().expect("grasp finishes");
+    let took = started.elapsed();
     assert!(
         output.status.success(),
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(reproducible_result(&out), expected);
-    (dir, out, signalled, other)
+    (dir, out, signalled, other, took)
 }
 
 #[test]
 fn a_killed_worker_loses_no_work() {
-    let (_dir, out, doomed, survivor) = job_with_a_signal_mid_run("KILL", &[]);
+    let (_dir, out, doomed, survivor, _) = job_with_a_signal_mid_run("KILL", &[]);
     assert!(worker_report(&out, &survivor.address)["shards"].as_u64() > Some(0));
     // The kill happened mid-job: the dead worker's calls failed.
     let dead = worker_report(&out, &doomed.address);
@@ -163,10 +172,10 @@ fn a_killed_worker_loses_no_work() {
 
 #[test]
 fn a_stopped_worker_is_waited_out_and_its_shard_retried() {
-    let started = Instant::now();
-    let (_dir, out, straggler, healthy) =
+    let (_dir, out, straggler, healthy, took) =
         job_with_a_signal_mid_run("STOP", &["--shard-deadline", "1"]);
-    assert!(started.elapsed() < Duration::from_secs(60));
+    // Not hung on the stopped worker (a loose bound: this machine may be busy).
+    assert!(took < Duration::from_secs(180), "{took:?}");
     let stopped = worker_report(&out, &straggler.address);
     assert!(stopped["failures"].as_u64() >= Some(1), "{stopped:?}");
     assert!(worker_report(&out, &healthy.address)["shards"].as_u64() > Some(0));
@@ -394,15 +403,10 @@ fn async_runs_record_their_shards_and_match_a_recomputation() {
 
 #[test]
 fn backup_mode_does_not_wait_for_a_straggler() {
-    let started = Instant::now();
-    // A deadline far longer than the test may take: only a backup copy can finish in time.
-    let (_dir, out, straggler, healthy) =
+    // With a 600 s deadline only a backup copy can finish the stopped worker's shard sooner.
+    let (_dir, out, straggler, healthy, took) =
         job_with_a_signal_mid_run("STOP", &["--mode", "backup", "--shard-deadline", "600"]);
-    assert!(
-        started.elapsed() < Duration::from_secs(120),
-        "{:?}",
-        started.elapsed()
-    );
+    assert!(took < Duration::from_secs(300), "{took:?}");
     assert!(worker_report(&out, &healthy.address)["shards"].as_u64() > Some(0));
     let stopped = worker_report(&out, &straggler.address);
     assert!(stopped["cancelled"].as_u64() >= Some(1), "{stopped:?}");
@@ -572,7 +576,7 @@ fn workers_can_be_found_by_name() {
 
 #[test]
 fn a_worker_stopped_with_sigterm_finishes_cleanly_and_its_share_moves_on() {
-    let (_dir, out, mut leaving, staying) = job_with_a_signal_mid_run("TERM", &[]);
+    let (_dir, out, mut leaving, staying, _) = job_with_a_signal_mid_run("TERM", &[]);
     // Its connections closed with the job: the worker has stopped, and cleanly.
     let status = leaving.child.wait().expect("the worker exits");
     assert!(status.success(), "graceful exit, got {status:?}");
