@@ -6,6 +6,7 @@
 
 mod args;
 mod bench;
+mod chart;
 mod cluster;
 mod inspect;
 mod output;
@@ -13,7 +14,9 @@ mod plan;
 mod remote;
 mod report;
 mod server;
+mod study;
 mod svg;
+mod tolerance;
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -36,6 +39,12 @@ enum Command {
     /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
     /// whisker diagram.
     Plan(Box<plan::PlanArgs>),
+    /// Bound part tolerances for a grasp: the largest near-edge, other-vertex (and COM)
+    /// tolerances keeping its Q at or above a threshold, with the sweep of Q against them.
+    Tolerance(Box<tolerance::ToleranceArgs>),
+    /// The paper's experiments: sensitivity, convergence, nominal, adaptive, cloud.
+    #[command(subcommand)]
+    Study(Box<study::StudyCommand>),
     /// Serve the Coordinator API: clients submit jobs that run through the workers.
     Coordinator(Box<CoordinatorArgs>),
     /// Benchmarks.
@@ -194,6 +203,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
+        Command::Tolerance(args) => tolerance::run(*args),
+        Command::Study(command) => study::run(*command),
         Command::Coordinator(args) => serve_coordinator(*args),
         Command::Bench(BenchCommand::Cluster(args)) => bench::run(*args),
         Command::Health(args) => health(args),

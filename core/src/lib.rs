@@ -35,7 +35,9 @@ pub mod plan;
 pub mod push;
 pub mod sampling;
 pub mod simplify;
+pub mod studies;
 pub mod tolerance;
+pub mod tolerancing;
 
 /// The numerical length tolerance of the model, as a fraction of R_max (model notes: "about
 /// 1e-9 R_max"): points closer than this are the same point, travels closer than this are equal.

@@ -1,0 +1,366 @@
+//! `grasp tolerance` and `grasp study ...` as a user runs them, on reduced grids: their files,
+//! their numbers' invariants, determinism (also through a worker), and their bad-input errors.
+
+use std::path::Path;
+
+use grasp_tests::{WorkerProcess, example_part, grasp, stderr, stdout};
+
+fn part(name: &str) -> String {
+    example_part(name).to_string_lossy().into_owned()
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// CSV rows as fields, header dropped.
+fn rows(text: &str) -> Vec<Vec<String>> {
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect()
+}
+
+#[test]
+fn tolerance_bounds_bracket_the_threshold_and_near_edge_matters_more_on_a_thin_bar() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("tol");
+    let output = grasp(
+        &[
+            "tolerance",
+            &part("thin-bar"),
+            "--threshold",
+            "0.8",
+            "-n",
+            "200",
+            "--rho",
+            "4",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report: serde_json::Value =
+        serde_json::from_str(&read(&out.join("tolerance.json"))).expect("JSON");
+    let bounds = report["bounds"].as_array().expect("bounds");
+    assert_eq!(bounds.len(), 2, "centroid COM: near-edge and other only");
+    for bound in bounds {
+        let q = bound["quality"]["q"].as_f64().expect("q");
+        match bound["kind"].as_str() {
+            Some("crossing") => {
+                assert!(q >= 0.8, "{bound}");
+                let failing = bound["failing_quality"]["q"].as_f64().expect("failing q");
+                assert!(failing < 0.8, "{bound}");
+                assert!(bound["failing_scale"].as_f64() > bound["scale"].as_f64());
+            }
+            Some("at_max_scale") => assert!(q >= 0.8),
+            other => panic!("unexpected bound kind {other:?}: {bound}"),
+        }
+    }
+    assert_eq!(
+        report["near_edge_vertices"].as_array().map(Vec::len),
+        Some(2)
+    );
+    // The sweep: Q at scale 0 of either group is the same (both then have the other group at
+    // its base), and the CSV has both columns for every scale.
+    let sweep = rows(&read(&out.join("sweep.csv")));
+    assert_eq!(sweep.len(), 17);
+    assert_eq!(sweep[0][0].parse::<f64>().ok(), Some(0.0));
+    for name in ["tolerance.svg", "sweep.svg"] {
+        assert!(read(&out.join(name)).starts_with("<?xml"), "{name}");
+    }
+    // Deterministic for a seed.
+    let again = dir.path().join("again");
+    let output = grasp(
+        &[
+            "tolerance",
+            &part("thin-bar"),
+            "--threshold",
+            "0.8",
+            "-n",
+            "200",
+            "--rho",
+            "4",
+            "--out",
+            again.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(
+        read(&out.join("tolerance.json")),
+        read(&again.join("tolerance.json"))
+    );
+}
+
+#[test]
+fn tolerance_refuses_bad_requests_with_status_2() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (flags, needle) in [
+        (vec!["--threshold", "0"], "invalid threshold"),
+        (vec!["--threshold", "1.5"], "invalid threshold"),
+        (vec!["--grasp", "100000"], "grasp 100000 does not exist"),
+        (vec!["-n", "0"], "perturbations"),
+        (vec!["--sweep-steps", "0"], "invalid sweep"),
+    ] {
+        let out = dir.path().join("never");
+        let mut args = vec!["tolerance", "--out", out.to_str().expect("utf-8")];
+        let rectangle = part("rectangle");
+        args.push(&rectangle);
+        args.extend_from_slice(&flags);
+        let output = grasp(&args, dir.path());
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{flags:?}: {}",
+            stderr(&output)
+        );
+        assert!(
+            stderr(&output).contains(needle),
+            "{flags:?}: {}",
+            stderr(&output)
+        );
+        assert!(!out.exists(), "{flags:?} wrote results");
+    }
+}
+
+#[test]
+fn the_sensitivity_study_runs_a_small_grid_deterministically_in_process_and_on_a_worker() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let parts = format!("{},{}", part("l-bracket"), part("rectangle"));
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "study",
+            "sensitivity",
+            "--parts",
+            &parts,
+            "--dc",
+            "0,0.06",
+            "--rho",
+            "1.5,3",
+            "--angles",
+            "5",
+            "-n",
+            "30",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        let output = grasp(&args, dir.path());
+        assert!(output.status.success(), "{}", stderr(&output));
+        out
+    };
+    let local = run("local", &[]);
+    let worker = WorkerProcess::start(&[]);
+    let remote = run("remote", &["--workers", &worker.address]);
+    let without_runtime = |out: &Path| -> Vec<Vec<String>> {
+        rows(&read(&out.join("sensitivity.csv")))
+            .into_iter()
+            .map(|mut r| {
+                r.pop();
+                r
+            })
+            .collect()
+    };
+    let table = without_runtime(&local);
+    assert_eq!(table.len(), 2 * 2 * 2);
+    assert_eq!(table, without_runtime(&remote));
+    for row in &table {
+        let q: f64 = row[5].parse().expect("q_star");
+        assert!((0.0..=1.0).contains(&q), "{row:?}");
+    }
+    // More contact points on the same filtered part never means fewer grasps.
+    let grasps = |dc: &str, rho: &str| -> usize {
+        table
+            .iter()
+            .find(|r| r[0] == "l-bracket" && r[1] == dc && r[2] == rho)
+            .map(|r| r[4].parse().expect("grasps"))
+            .expect("row")
+    };
+    assert!(grasps("0", "3") >= grasps("0", "1.5"));
+    assert!(read(&local.join("table1.md")).contains("| l-bracket |"));
+}
+
+#[test]
+fn the_convergence_nominal_and_adaptive_studies_run_small() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let parts = format!("{},{}", part("l-bracket"), part("t-bracket"));
+    let out = dir.path().join("convergence");
+    let output = grasp(
+        &[
+            "study",
+            "convergence",
+            "--parts",
+            &parts,
+            "-n",
+            "60",
+            "--window",
+            "10",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let prefixes = rows(&read(&out.join("convergence.csv")));
+    assert_eq!(prefixes.len(), 2 * 60);
+    // Q* after n perturbations is a count over n.
+    for row in &prefixes {
+        let n: f64 = row[1].parse().expect("n");
+        let q: f64 = row[2].parse().expect("q");
+        assert!(((q * n).round() - q * n).abs() < 1e-3, "{row:?}");
+    }
+    assert!(read(&out.join("summary.md")).contains("| t-bracket |"));
+
+    let out = dir.path().join("nominal");
+    let output = grasp(
+        &[
+            "study",
+            "nominal",
+            "--parts",
+            &parts,
+            "--dc",
+            "0",
+            "--rho",
+            "1.5,3",
+            "--angles",
+            "5",
+            "-n",
+            "40",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(stdout(&output).contains("nominal successes among the best"));
+    for row in rows(&read(&out.join("nominal.csv"))) {
+        let successful: usize = row[6].parse().expect("successful");
+        let among_best: usize = row[7].parse().expect("among best");
+        assert!(among_best <= successful, "{row:?}");
+    }
+
+    let out = dir.path().join("adaptive");
+    let output = grasp(
+        &[
+            "study",
+            "adaptive",
+            "--parts",
+            &parts,
+            "--sets",
+            "2",
+            "-n",
+            "20",
+            "--elimination",
+            "0,0.5,0.9",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let cells = rows(&read(&out.join("adaptive.csv")));
+    assert_eq!(cells.len(), 19 * 3);
+    for cell in &cells {
+        let value = |i: usize| -> f64 { cell[i].parse().expect("number") };
+        // The worst case is no better than the expectation; R = 0 loses nothing.
+        assert!(value(4) <= value(3) + 1e-12, "{cell:?}");
+        assert!(value(2) > 0.0 && value(2) <= 1.0 + 1e-12, "{cell:?}");
+        if cell[1] == "0" {
+            assert_eq!((value(2), value(3), value(4)), (1.0, 1.0, 1.0), "{cell:?}");
+        }
+    }
+    // More elimination at the same M_1 never costs more evaluations.
+    let eta = |m1: &str, r: &str| -> f64 {
+        cells
+            .iter()
+            .find(|c| c[0] == m1 && c[1] == r)
+            .map(|c| c[2].parse().expect("eta"))
+            .expect("cell")
+    };
+    assert!(eta("5", "0.9") <= eta("5", "0.5"));
+    for name in ["pareto.svg", "map.svg", "summary.md"] {
+        assert!(out.join(name).exists(), "{name}");
+    }
+}
+
+#[test]
+fn the_cloud_study_runs_small() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("cloud");
+    let output = grasp(
+        &[
+            "study",
+            "cloud",
+            "--part",
+            &part("rectangle"),
+            "--nodes",
+            "4,8",
+            "--time-scale",
+            "0.0005",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let table = rows(&read(&out.join("bench.csv")));
+    assert_eq!(table.len(), 2 * 3);
+    assert!(
+        table
+            .iter()
+            .all(|r| r[0] == "emulated" && r.last().map(String::as_str) == Some("true"))
+    );
+}
+
+#[test]
+fn studies_refuse_bad_input_with_status_2() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rectangle = part("rectangle");
+    for args in [
+        vec!["study", "nonsense"],
+        vec![
+            "study",
+            "sensitivity",
+            "--parts",
+            &rectangle,
+            "--angles",
+            "0",
+        ],
+        vec!["study", "sensitivity", "--parts", &rectangle, "--rho", "-1"],
+        vec!["study", "sensitivity", "--parts", "no-such-part.json"],
+        vec!["study", "adaptive", "--parts", &rectangle, "--sets", "0"],
+        vec![
+            "study",
+            "adaptive",
+            "--parts",
+            &rectangle,
+            "--elimination",
+            "1.5",
+        ],
+        vec![
+            "study",
+            "convergence",
+            "--parts",
+            &rectangle,
+            "--change",
+            "0",
+        ],
+        vec!["study", "cloud", "--nodes", "0"],
+    ] {
+        let output = grasp(&args, dir.path());
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            stderr(&output)
+        );
+        assert!(!stderr(&output).trim().is_empty(), "{args:?}: no message");
+    }
+    assert!(
+        !dir.path().join("grasp-out").exists(),
+        "a refused study wrote results"
+    );
+}
