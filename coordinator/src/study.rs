@@ -540,7 +540,7 @@ fn convergence(args: &ConvergenceArgs) -> Result<(), CliError> {
     let config = base_config(args.common.seed, args.perturbations);
     let mut csv = String::from("part,n,q_star,best\n");
     let mut summary = String::from(
-        "| part | Q* at N | g* settles at | rule stops at | Q* there | gap to Q* at N |\n|---|---|---|---|---|---|\n",
+        "| part | Q* at N | g* settles at | rule stops at | Q* there | gap to Q* at N | gap at 100 |\n|---|---|---|---|---|---|---|\n",
     );
     let mut chart = Chart::new(
         "Q* against perturbations evaluated (Fig. 10)",
@@ -570,17 +570,16 @@ fn convergence(args: &ConvergenceArgs) -> Result<(), CliError> {
         let settles = best_settles_at(&points);
         let stop = stopping_point(&points, args.window, args.change);
         let at_stop = stop.map(|n| points[n as usize - 1].q_star);
+        let gap = |q: f64| format!("{:.1}%", 100.0 * (q - last).abs() / last.max(1e-12));
         summary.push_str(&format!(
-            "| {} | {:.3} | {} | {} | {} | {} |\n",
+            "| {} | {:.3} | {} | {} | {} | {} | {} |\n",
             part.name(),
             last,
             settles.map_or("-".to_owned(), |n| n.to_string()),
             stop.map_or("never".to_owned(), |n| n.to_string()),
             at_stop.map_or("-".to_owned(), |q| format!("{q:.3}")),
-            at_stop.map_or("-".to_owned(), |q| format!(
-                "{:.1}%",
-                100.0 * (q - last).abs() / last.max(1e-12)
-            )),
+            at_stop.map_or("-".to_owned(), gap),
+            points.get(99).map_or("-".to_owned(), |p| gap(p.q_star)),
         ));
         chart.series.push(Series::line(
             part.name(),

@@ -104,23 +104,10 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     };
     // Check the request before the (possibly long) plan that picks the grasp.
     let bad = |e: InvalidBound| CliError::Input(e.into());
-    ToleranceProbe::new(
-        &part,
-        &context,
-        args.grasp.unwrap_or(0),
-        ComModel::Centroid,
-        0,
-    )
-    .map_err(bad)?
-    .bound(
-        Group::Other,
-        &BoundConfig {
-            perturbations: 1,
-            max_scale: 1e-9,
-            ..config
-        },
-    )
-    .map_err(bad)?;
+    config.validate().map_err(bad)?;
+    if let Some(id) = args.grasp {
+        ToleranceProbe::new(&part, &context, id, ComModel::Centroid, 0).map_err(bad)?;
+    }
     let grasp = match args.grasp {
         Some(id) => id,
         None => plan(&part, &plan_config, PlanOutputs::default(), &|_| {})

@@ -322,7 +322,7 @@ impl<'a> ToleranceProbe<'a> {
     /// threshold: doubling from 1 until Q falls below, then bisection. With common random
     /// numbers Q is nearly monotone in the scale; where it is not, this finds a crossing.
     pub fn bound(&self, group: Group, config: &BoundConfig) -> Result<Bound, InvalidBound> {
-        validate(config)?;
+        config.validate()?;
         if group == Group::Com && self.com_model == ComModel::Centroid {
             return Err(InvalidBound::ComIsCentroid);
         }
@@ -407,17 +407,19 @@ impl<'a> ToleranceProbe<'a> {
     }
 }
 
-fn validate(config: &BoundConfig) -> Result<(), InvalidBound> {
-    if !(config.threshold > 0.0 && config.threshold <= 1.0) {
-        return Err(InvalidBound::Threshold(config.threshold));
+impl BoundConfig {
+    pub fn validate(&self) -> Result<(), InvalidBound> {
+        if !(self.threshold > 0.0 && self.threshold <= 1.0) {
+            return Err(InvalidBound::Threshold(self.threshold));
+        }
+        if self.perturbations == 0 {
+            return Err(InvalidBound::NoPerturbations);
+        }
+        if !(self.max_scale.is_finite() && self.max_scale > 0.0) {
+            return Err(InvalidBound::MaxScale(self.max_scale));
+        }
+        Ok(())
     }
-    if config.perturbations == 0 {
-        return Err(InvalidBound::NoPerturbations);
-    }
-    if !(config.max_scale.is_finite() && config.max_scale > 0.0) {
-        return Err(InvalidBound::MaxScale(config.max_scale));
-    }
-    Ok(())
 }
 
 #[inline]
