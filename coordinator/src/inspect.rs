@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::args::{ModelArgs, PartArg};
 use crate::output::{ensure_dir, safe_folder_name, write_atomically};
-use crate::svg::{Style, Svg, part_bounds};
+use crate::svg::{Style, Svg, draw_over_perturbations, part_bounds};
 use crate::{CliError, load_part_with_tolerance};
 
 /// Perturbations drawn for the picture and the contact statistics.
@@ -326,18 +326,7 @@ fn draw_part(
         perturbations.len(),
         candidates.grasps.len()
     ));
-    for p in perturbations {
-        svg.polygon(
-            &p.vertices,
-            Style::stroke("#808080", line).with_opacity(0.35),
-        );
-    }
-    svg.polygon(
-        part.vertices(),
-        Style::stroke("#1f3b73", 2.5 * line)
-            .with_fill("#9ec5ff")
-            .with_opacity(0.85),
-    );
+    draw_over_perturbations(&mut svg, part.vertices(), perturbations, line);
     if candidates.filtered.len() < part.vertices().len() {
         let mut filtered: Vec<Point> = candidates
             .filtered

@@ -83,6 +83,22 @@ pub fn safe_folder_name(name: &str) -> String {
     }
 }
 
+/// Write each `(name, contents)` into `folder` atomically, then say which files were written.
+pub fn write_files(folder: &Path, files: &[(&str, String)]) -> anyhow::Result<()> {
+    for (name, text) in files {
+        write_atomically(&folder.join(name), text.as_bytes())?;
+    }
+    println!(
+        "wrote {}",
+        files
+            .iter()
+            .map(|(n, _)| folder.join(n).display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -19,7 +19,7 @@ use grasp_core::studies::{
 use crate::args::ClusterArgs;
 use crate::chart::{Chart, PALETTE, Series};
 use crate::cluster::{ClusterConfig, Reduction, plan_on_cluster};
-use crate::output::{ensure_dir, write_atomically};
+use crate::output::{ensure_dir, write_files};
 use crate::svg::{Style, Svg};
 use crate::{CliError, load_part};
 
@@ -290,18 +290,7 @@ fn with_grid(config: &PlanConfig, dc: f64, rho: f64, angles: usize) -> PlanConfi
 }
 
 fn write_all(out: &Path, files: &[(&str, String)]) -> Result<(), CliError> {
-    for (name, text) in files {
-        write_atomically(&out.join(name), text.as_bytes()).map_err(CliError::Runtime)?;
-    }
-    println!(
-        "wrote {}",
-        files
-            .iter()
-            .map(|(n, _)| out.join(n).display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    Ok(())
+    write_files(out, files).map_err(CliError::Runtime)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -322,6 +311,24 @@ struct GridRun {
     nominal_successful: usize,
     nominal_among_best: usize,
     nominal_mean_q_relative: f64,
+}
+
+/// The columns every grid study's CSV starts with.
+const GRID_COLUMNS: &str = "part,dc,rho,angles,grasps,q_star";
+
+impl GridRun {
+    /// The values of [`GRID_COLUMNS`].
+    fn fields(&self, parts: &[Part]) -> String {
+        format!(
+            "{},{},{},{},{},{:.4}",
+            parts[self.part].name(),
+            self.dc,
+            self.rho,
+            self.angles,
+            self.grasps,
+            self.q_star
+        )
+    }
 }
 
 fn grid_study(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
@@ -384,18 +391,9 @@ fn grid_study(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
 }
 
 fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), CliError> {
-    let mut csv = String::from("part,dc,rho,angles,grasps,q_star,runtime_ms\n");
+    let mut csv = format!("{GRID_COLUMNS},runtime_ms\n");
     for r in runs {
-        csv.push_str(&format!(
-            "{},{},{},{},{},{:.4},{:.3}\n",
-            parts[r.part].name(),
-            r.dc,
-            r.rho,
-            r.angles,
-            r.grasps,
-            r.q_star,
-            r.ms
-        ));
+        csv.push_str(&format!("{},{:.3}\n", r.fields(parts), r.ms));
     }
     // Table I: per part, the runs no other run beats on both Q* and runtime.
     let mut table = String::from(
@@ -447,18 +445,11 @@ fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(),
 }
 
 fn write_nominal(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), CliError> {
-    let mut csv = String::from(
-        "part,dc,rho,angles,grasps,q_star,nominal_successful,among_best,mean_q_relative\n",
-    );
+    let mut csv = format!("{GRID_COLUMNS},nominal_successful,among_best,mean_q_relative\n");
     for r in runs {
         csv.push_str(&format!(
-            "{},{},{},{},{},{:.4},{},{},{:.4}\n",
-            parts[r.part].name(),
-            r.dc,
-            r.rho,
-            r.angles,
-            r.grasps,
-            r.q_star,
+            "{},{},{},{:.4}\n",
+            r.fields(parts),
             r.nominal_successful,
             r.nominal_among_best,
             r.nominal_mean_q_relative

@@ -139,6 +139,27 @@ impl Svg {
     }
 }
 
+/// Perturbed outlines in light grey under the nominal outline (the paper's Figs. 1 and 11).
+pub fn draw_over_perturbations(
+    svg: &mut Svg,
+    nominal: &[Point],
+    perturbations: &[grasp_core::sampling::PerturbedPart],
+    line: f64,
+) {
+    for p in perturbations {
+        svg.polygon(
+            &p.vertices,
+            Style::stroke("#808080", line).with_opacity(0.35),
+        );
+    }
+    svg.polygon(
+        nominal,
+        Style::stroke("#1f3b73", 2.5 * line)
+            .with_fill("#9ec5ff")
+            .with_opacity(0.85),
+    );
+}
+
 /// The bounding box of a set of points.
 pub fn part_bounds(points: &[Point]) -> (Point, Point) {
     let mut min = Point::new(f64::INFINITY, f64::INFINITY);

@@ -8,18 +8,17 @@ use clap::Args;
 use grasp_core::candidates::Grasp;
 use grasp_core::geometry::Point;
 use grasp_core::part::Part;
-use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, plan};
+use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, SuccessRate, plan};
 use grasp_core::sampling::PerturbedPart;
 use grasp_core::tolerancing::{
-    Bound, BoundConfig, BoundKind, ComModel, GraspQuality, Group, InvalidBound, Scales,
-    ToleranceProbe,
+    Bound, BoundConfig, BoundKind, ComModel, Group, InvalidBound, Scales, ToleranceProbe,
 };
 use serde_json::json;
 
 use crate::args::{ModelArgs, PartArg};
 use crate::chart::{Chart, PALETTE, Series};
-use crate::output::{ensure_dir, safe_folder_name, write_atomically};
-use crate::svg::{Style, Svg, part_bounds};
+use crate::output::{ensure_dir, safe_folder_name, write_files};
+use crate::svg::{Style, Svg, draw_over_perturbations, part_bounds};
 use crate::{CliError, load_part_with_tolerance};
 
 /// The COM during the search.
@@ -236,9 +235,7 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         ("sweep.csv", csv),
         ("sweep.svg", chart.to_svg()),
     ];
-    for (name, text) in &files {
-        write_atomically(&out.join(name), text.as_bytes()).map_err(CliError::Runtime)?;
-    }
+    write_files(&out, &files).map_err(CliError::Runtime)?;
     println!("grasp         #{grasp} (Q must stay >= {})", args.threshold);
     for b in &bounds {
         println!(
@@ -261,14 +258,6 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         combined.q(),
         combined.q_lower95()
     );
-    println!(
-        "wrote         {}",
-        files
-            .iter()
-            .map(|(n, _)| out.join(n).display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
     Ok(())
 }
 
@@ -284,7 +273,7 @@ fn format_scale(bound: &Bound) -> String {
     format!("{:.3}", bound.scale)
 }
 
-fn quality_json(q: GraspQuality) -> serde_json::Value {
+fn quality_json(q: SuccessRate) -> serde_json::Value {
     json!({"successes": q.successes, "trials": q.trials, "q": q.q(), "q_lower95": q.q_lower95()})
 }
 
@@ -294,10 +283,10 @@ fn report_json(
     probe: &ToleranceProbe,
     args: &ToleranceArgs,
     bounds: &[Bound],
-    combined: GraspQuality,
+    combined: SuccessRate,
     scales: &[f64],
-    near: &[GraspQuality],
-    other: &[GraspQuality],
+    near: &[SuccessRate],
+    other: &[SuccessRate],
 ) -> serde_json::Value {
     let r_max = part.r_max();
     // Vertex indices as in the file.
@@ -356,21 +345,15 @@ fn draw_bounds(
     let margin = 0.5 * r + 2.0 * near_sigma.max(other_sigma).min(r);
     let mut svg = Svg::new(min, max, margin);
     let line = 0.004 * r;
-    let mut perturbed = PerturbedPart::default();
-    for k in 0..100 {
-        if probe.draw_into(k, found, 32, &mut perturbed) {
-            svg.polygon(
-                &perturbed.vertices,
-                Style::stroke("#808080", line).with_opacity(0.35),
-            );
-        }
-    }
-    svg.polygon(
-        part.vertices(),
-        Style::stroke("#1f3b73", 2.5 * line)
-            .with_fill("#9ec5ff")
-            .with_opacity(0.85),
-    );
+    let perturbations: Vec<PerturbedPart> = (0..100)
+        .filter_map(|k| {
+            let mut perturbed = PerturbedPart::default();
+            probe
+                .draw_into(k, found, 32, &mut perturbed)
+                .then_some(perturbed)
+        })
+        .collect();
+    draw_over_perturbations(&mut svg, part.vertices(), &perturbations, line);
     for (v, near) in part.vertices().iter().zip(probe.near_edge()) {
         let (sigma, colour) = if *near {
             (near_sigma, "#d62728")

@@ -147,8 +147,15 @@ pub struct GraspResult {
     pub nominal_success: bool,
 }
 
-impl GraspResult {
-    /// Q: successes over trials.
+/// Successes of one grasp over a number of trials: an estimate of Q with its lower bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SuccessRate {
+    pub successes: u64,
+    pub trials: u64,
+}
+
+impl SuccessRate {
+    /// Q: successes over trials (0 without trials).
     pub fn q(&self) -> f64 {
         if self.trials == 0 {
             0.0
@@ -157,8 +164,27 @@ impl GraspResult {
         }
     }
 
+    /// One-sided 95% Wilson lower bound on Q.
     pub fn q_lower95(&self) -> f64 {
         wilson_lower_95(self.successes, self.trials)
+    }
+}
+
+impl GraspResult {
+    pub fn rate(&self) -> SuccessRate {
+        SuccessRate {
+            successes: self.successes,
+            trials: self.trials,
+        }
+    }
+
+    /// Q: successes over trials.
+    pub fn q(&self) -> f64 {
+        self.rate().q()
+    }
+
+    pub fn q_lower95(&self) -> f64 {
+        self.rate().q_lower95()
     }
 
     pub fn successes_by(&self, mode: ClosureMode) -> u64 {

@@ -35,7 +35,7 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::evaluate::{Evaluator, Scratch};
 use crate::geometry::{Point, Vector, area_centroid};
 use crate::part::Part;
-use crate::plan::{JobContext, wilson_lower_95};
+use crate::plan::{JobContext, SuccessRate};
 use crate::sampling::{PerturbedPart, is_valid_outline};
 
 /// Where each perturbation's COM is.
@@ -88,28 +88,6 @@ impl Scales {
     }
 }
 
-/// Successes of one grasp over a number of perturbations.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct GraspQuality {
-    pub successes: u64,
-    pub trials: u64,
-}
-
-impl GraspQuality {
-    pub fn q(&self) -> f64 {
-        if self.trials == 0 {
-            0.0
-        } else {
-            self.successes as f64 / self.trials as f64
-        }
-    }
-
-    /// One-sided 95% Wilson lower bound on Q.
-    pub fn q_lower95(&self) -> f64 {
-        wilson_lower_95(self.successes, self.trials)
-    }
-}
-
 /// How a bound is searched.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoundConfig {
@@ -159,9 +137,9 @@ pub struct Bound {
     /// The tolerance found: `scale` times the base sigma, in part units.
     pub sigma: f64,
     /// Q at `scale`.
-    pub quality: GraspQuality,
+    pub quality: SuccessRate,
     /// The smallest scale seen to fail, and its Q (for a crossing).
-    pub failing: Option<(f64, GraspQuality)>,
+    pub failing: Option<(f64, SuccessRate)>,
     /// Q estimates spent.
     pub evaluations: u32,
 }
@@ -290,7 +268,7 @@ impl<'a> ToleranceProbe<'a> {
     }
 
     /// Q of the grasp over perturbations `0..perturbations` at `scales`.
-    pub fn quality(&self, scales: Scales, perturbations: u64, max_attempts: u32) -> GraspQuality {
+    pub fn quality(&self, scales: Scales, perturbations: u64, max_attempts: u32) -> SuccessRate {
         let evaluator = Evaluator::new(&self.context.candidates.grasps, self.context.model);
         let mut scratch = Scratch::default();
         let mut perturbed = PerturbedPart::default();
@@ -312,7 +290,7 @@ impl<'a> ToleranceProbe<'a> {
                 successes += 1;
             }
         }
-        GraspQuality {
+        SuccessRate {
             successes,
             trials: perturbations,
         }
@@ -340,7 +318,7 @@ impl<'a> ToleranceProbe<'a> {
                 config.max_attempts,
             )
         };
-        let passes = |q: &GraspQuality| q.q() >= config.threshold;
+        let passes = |q: &SuccessRate| q.q() >= config.threshold;
         let at_zero = q_at(0.0);
         let bound = |kind, scale: f64, quality, failing, evaluations| Bound {
             group,
@@ -393,7 +371,7 @@ impl<'a> ToleranceProbe<'a> {
     }
 
     /// Q with `group` at each of `scales` (the others at their base): the paper's Fig. 12.
-    pub fn sweep(&self, group: Group, scales: &[f64], config: &BoundConfig) -> Vec<GraspQuality> {
+    pub fn sweep(&self, group: Group, scales: &[f64], config: &BoundConfig) -> Vec<SuccessRate> {
         scales
             .iter()
             .map(|&s| {

@@ -24,23 +24,27 @@ fn rows(text: &str) -> Vec<Vec<String>> {
 #[test]
 fn tolerance_bounds_bracket_the_threshold_and_near_edge_matters_more_on_a_thin_bar() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("tol");
-    let output = grasp(
-        &[
-            "tolerance",
-            &part("thin-bar"),
-            "--threshold",
-            "0.8",
-            "-n",
-            "200",
-            "--rho",
-            "4",
-            "--out",
-            out.to_str().expect("utf-8"),
-        ],
-        dir.path(),
-    );
-    assert!(output.status.success(), "{}", stderr(&output));
+    let bound = |name: &str| {
+        let out = dir.path().join(name);
+        let output = grasp(
+            &[
+                "tolerance",
+                &part("thin-bar"),
+                "--threshold",
+                "0.8",
+                "-n",
+                "200",
+                "--rho",
+                "4",
+                "--out",
+                out.to_str().expect("utf-8"),
+            ],
+            dir.path(),
+        );
+        assert!(output.status.success(), "{}", stderr(&output));
+        out
+    };
+    let out = bound("tol");
     let report: serde_json::Value =
         serde_json::from_str(&read(&out.join("tolerance.json"))).expect("JSON");
     let bounds = report["bounds"].as_array().expect("bounds");
@@ -71,23 +75,7 @@ fn tolerance_bounds_bracket_the_threshold_and_near_edge_matters_more_on_a_thin_b
         assert!(read(&out.join(name)).starts_with("<?xml"), "{name}");
     }
     // Deterministic for a seed.
-    let again = dir.path().join("again");
-    let output = grasp(
-        &[
-            "tolerance",
-            &part("thin-bar"),
-            "--threshold",
-            "0.8",
-            "-n",
-            "200",
-            "--rho",
-            "4",
-            "--out",
-            again.to_str().expect("utf-8"),
-        ],
-        dir.path(),
-    );
-    assert!(output.status.success(), "{}", stderr(&output));
+    let again = bound("again");
     assert_eq!(
         read(&out.join("tolerance.json")),
         read(&again.join("tolerance.json"))
