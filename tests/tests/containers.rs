@@ -108,16 +108,30 @@ fn long_job_with(
     (out, address)
 }
 
+/// What a container test starts with: its turn, a folder and a deployment of `workers`
+/// workers; `None` (after saying why) where containers cannot run.
+fn deployment(
+    workers: usize,
+) -> Option<(
+    std::sync::MutexGuard<'static, ()>,
+    tempfile::TempDir,
+    ComposeProject,
+)> {
+    if !containers_available() {
+        return None;
+    }
+    let turn = one_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    Some((turn, dir, ComposeProject::up(workers)))
+}
+
 #[test]
 fn four_worker_containers_give_the_in_process_result() {
-    if !containers_available() {
+    let Some((_turn, dir, project)) = deployment(4) else {
         return;
-    }
-    let _serial = one_at_a_time();
-    let dir = tempfile::tempdir().expect("tempdir");
+    };
     let job = ["-n", "20000", "--shard-size", "100", "--dc", "0.03"];
     let expected = in_process("l-bracket", &dir.path().join("local"), &job);
-    let project = ComposeProject::up(4);
     let out = dir.path().join("distributed");
     finish(
         &project,
@@ -135,13 +149,10 @@ fn four_worker_containers_give_the_in_process_result() {
 
 #[test]
 fn a_worker_container_killed_mid_job_loses_no_work() {
-    if !containers_available() {
+    let Some((_turn, dir, project)) = deployment(4) else {
         return;
-    }
-    let _serial = one_at_a_time();
-    let dir = tempfile::tempdir().expect("tempdir");
+    };
     let expected = in_process("curved-arm", &dir.path().join("local"), &LONG_JOB);
-    let project = ComposeProject::up(4);
     let (out, killed) = long_job_with(dir.path(), &project, &[], |container| {
         Command::new("docker")
             .args(["kill", container])
@@ -155,13 +166,10 @@ fn a_worker_container_killed_mid_job_loses_no_work() {
 
 #[test]
 fn a_worker_cut_off_from_the_network_mid_job_is_backed_up() {
-    if !containers_available() {
+    let Some((_turn, dir, project)) = deployment(4) else {
         return;
-    }
-    let _serial = one_at_a_time();
-    let dir = tempfile::tempdir().expect("tempdir");
+    };
     let expected = in_process("curved-arm", &dir.path().join("local"), &LONG_JOB);
-    let project = ComposeProject::up(4);
     let network = project.network();
     let started = Instant::now();
     // Its calls hang rather than fail (no one answers for the address any more): only a copy
@@ -192,14 +200,11 @@ fn a_worker_cut_off_from_the_network_mid_job_is_backed_up() {
 
 #[test]
 fn scaling_from_two_to_four_workers_puts_all_four_to_work() {
-    if !containers_available() {
+    let Some((_turn, dir, project)) = deployment(2) else {
         return;
-    }
-    let _serial = one_at_a_time();
-    let dir = tempfile::tempdir().expect("tempdir");
+    };
     let job = ["-n", "20000", "--shard-size", "100"];
     let expected = in_process("l-bracket", &dir.path().join("local"), &job);
-    let project = ComposeProject::up(2);
     let first = dir.path().join("first");
     finish(
         &project,
