@@ -1,12 +1,13 @@
 //! Running a job through workers: each round of the planner is split into shards of a fixed
-//! size, the shards are handed to workers as they become free (in backup mode, idle workers
-//! also run copies of the last running shards; in async mode the round ends with the first K
-//! shards), failed shards (connection lost,
-//! deadline, malformed or wrong-sized answer, refusal) are retried on another worker with
-//! bounded attempts, and the finished shards are folded in index order by the same
-//! [`Planner`] the in-process run uses, so the result is bit-identical whatever the shard size
-//! or the number of workers. A synchronous result is never produced with a shard missing: if a
-//! shard runs out of attempts, or every worker is gone, the job fails naming the shards.
+//! size, the shards are handed to workers whose gRPC health says SERVING as they become free
+//! (in backup mode, idle workers also run copies of the last running shards; in async mode the
+//! round ends with the first K shards), workers that come up while a round runs join it, failed
+//! shards (connection lost, deadline, malformed or wrong-sized answer, refusal) are retried on
+//! another worker with bounded attempts, and the finished shards are folded in index order by
+//! the same [`Planner`] the in-process run uses, so the result is bit-identical whatever the
+//! shard size or the number of workers. A synchronous result is never produced with a shard
+//! missing: if no worker becomes healthy in time the job fails naming the workers and why; if a
+//! shard runs out of attempts, or every worker is gone, it fails naming the shards.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
