@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use grasp_core::plan::{PlanOutputs, Progress};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::{parameters_from_wire, part_from_wire};
+use grasp_proto::convert::job_from_wire;
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use tokio::net::TcpListener;
@@ -93,20 +93,8 @@ impl Coordinator for CoordinatorService {
         request: Request<v1::SubmitJobRequest>,
     ) -> Result<Response<Self::SubmitJobStream>, Status> {
         let request = request.into_inner();
-        let part = part_from_wire(
-            request
-                .part
-                .as_ref()
-                .ok_or_else(|| Status::invalid_argument("part is missing"))?,
-        )
-        .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let config = parameters_from_wire(
-            request
-                .parameters
-                .as_ref()
-                .ok_or_else(|| Status::invalid_argument("parameters is missing"))?,
-        )
-        .map_err(|e| Status::invalid_argument(e.to_string()))?;
+        let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
+            .map_err(|e| Status::invalid_argument(e.to_string()))?;
         let reduction = match v1::Mode::try_from(request.mode) {
             Ok(v1::Mode::Sync) => Reduction::Sync,
             Ok(v1::Mode::Backup) => Reduction::Backup,
@@ -317,10 +305,7 @@ pub async fn run(
     health_reporter
         .set_serving::<CoordinatorServer<CoordinatorService>>()
         .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(grasp_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    let reflection = grasp_proto::serve::reflection_service()?;
     let mut builder = tonic::transport::Server::builder();
     if let Some((cert, key)) = &tls {
         builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;

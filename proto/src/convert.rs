@@ -91,6 +91,17 @@ pub fn part_from_wire(part: &v1::Part) -> Result<Part, InvalidMessage> {
     Part::from_spec(spec).map_err(|e| invalid("part", e))
 }
 
+/// The part and parameters every job request carries (both optional on the wire, both
+/// required), as core types.
+pub fn job_from_wire(
+    part: Option<&v1::Part>,
+    parameters: Option<&v1::Parameters>,
+) -> Result<(Part, PlanConfig), InvalidMessage> {
+    let part = part_from_wire(part.ok_or(missing("part"))?)?;
+    let config = parameters_from_wire(parameters.ok_or(missing("parameters"))?)?;
+    Ok((part, config))
+}
+
 pub fn parameters_to_wire(config: &PlanConfig) -> v1::Parameters {
     v1::Parameters {
         filter_distance: config.candidates.filter_distance,

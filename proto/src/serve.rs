@@ -23,6 +23,20 @@ pub async fn shutdown_signal() {
     }
 }
 
+/// Server reflection (for grpcurl and the like) describing the project's services and gRPC
+/// health, as every server of the system offers it.
+pub fn reflection_service() -> Result<
+    tonic_reflection::server::v1::ServerReflectionServer<
+        impl tonic_reflection::server::v1::ServerReflection,
+    >,
+    tonic_reflection::server::Error,
+> {
+    tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(crate::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+}
+
 /// Server TLS from PEM files (certificate chain and private key).
 pub fn server_tls(
     cert: &std::path::Path,

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use grasp_core::plan::{JobContext, ShardResult};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::{parameters_from_wire, part_from_wire, shard_to_wire};
+use grasp_proto::convert::{job_from_wire, shard_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
@@ -96,20 +96,8 @@ fn prepare(
     request: &v1::EvaluateShardRequest,
     max_message_bytes: usize,
 ) -> Result<(JobContext, Vec<usize>), Status> {
-    let part = part_from_wire(
-        request
-            .part
-            .as_ref()
-            .ok_or_else(|| invalid_argument("part is missing"))?,
-    )
-    .map_err(invalid_argument)?;
-    let config = parameters_from_wire(
-        request
-            .parameters
-            .as_ref()
-            .ok_or_else(|| invalid_argument("parameters is missing"))?,
-    )
-    .map_err(invalid_argument)?;
+    let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
+        .map_err(invalid_argument)?;
     let context = JobContext::new(&part, &config).map_err(invalid_argument)?;
     let g = context.candidates.grasps.len();
     if request.candidate_count != g as u64 {
@@ -221,10 +209,7 @@ pub async fn run(
     health_reporter
         .set_serving::<WorkerServer<WorkerService>>()
         .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(grasp_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    let reflection = grasp_proto::serve::reflection_service()?;
     let worker = WorkerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);
