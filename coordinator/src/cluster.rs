@@ -192,6 +192,20 @@ fn connect(address: &str, config: &ClusterConfig) -> Result<Connection, ClusterE
     })
 }
 
+/// The job's connection to `address`, made on first use.
+fn connection_to(
+    connections: &mut BTreeMap<String, Connection>,
+    address: &str,
+    cluster: &ClusterConfig,
+) -> Result<Connection, ClusterError> {
+    if let Some(connection) = connections.get(address) {
+        return Ok(connection.clone());
+    }
+    let connection = connect(address, cluster)?;
+    connections.insert(address.to_owned(), connection.clone());
+    Ok(connection)
+}
+
 /// Whether the worker answers its gRPC health check with SERVING, and if not, why.
 async fn check_health(mut health: HealthClient<Channel>) -> Result<(), String> {
     let mut request = tonic::Request::new(HealthCheckRequest::default());
@@ -233,14 +247,7 @@ async fn first_healthy(
             Ok(addresses) => {
                 let mut checks = JoinSet::new();
                 for address in &addresses {
-                    let connection = match connections.get(address) {
-                        Some(c) => c.clone(),
-                        None => {
-                            let c = connect(address, cluster)?;
-                            connections.insert(address.clone(), c.clone());
-                            c
-                        }
-                    };
+                    let connection = connection_to(connections, address, cluster)?;
                     let address = address.clone();
                     checks.spawn(async move { (address, check_health(connection.health).await) });
                 }
@@ -521,13 +528,9 @@ pub async fn plan_on_cluster(
                         if in_round.contains(&address) {
                             continue;
                         }
-                        if !connections.contains_key(&address) {
-                            let Ok(connection) = connect(&address, cluster) else {
-                                continue;
-                            };
-                            connections.insert(address.clone(), connection);
-                        }
-                        let connection = connections[&address].clone();
+                        let Ok(connection) = connection_to(&mut connections, &address, cluster) else {
+                            continue;
+                        };
                         tasks.spawn(worker_loop(round.clone(), address.clone(), connection, None));
                         in_round.insert(address);
                     }

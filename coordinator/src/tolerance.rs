@@ -239,9 +239,9 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     println!("grasp         #{grasp} (Q must stay >= {})", args.threshold);
     for b in &bounds {
         println!(
-            "{:<13} {} x base = sigma {:.4} {} (Q {:.3}, 95% lower bound {:.3}){}",
+            "{:<13} {:.3} x base = sigma {:.4} {} (Q {:.3}, 95% lower bound {:.3}){}",
             group_name(b.group),
-            format_scale(b),
+            b.scale,
             b.sigma,
             part.units(),
             b.quality.q(),
@@ -267,10 +267,6 @@ fn group_name(group: Group) -> &'static str {
         Group::Other => "other",
         Group::Com => "COM",
     }
-}
-
-fn format_scale(bound: &Bound) -> String {
-    format!("{:.3}", bound.scale)
 }
 
 fn quality_json(q: SuccessRate) -> serde_json::Value {

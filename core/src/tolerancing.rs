@@ -166,7 +166,8 @@ pub enum InvalidBound {
 /// One grasp of a job and the tolerance model around it, ready to estimate Q at any scales.
 #[derive(Debug)]
 pub struct ToleranceProbe<'a> {
-    context: &'a JobContext,
+    /// The job's model over its candidates, built once for every Q estimate.
+    evaluator: Evaluator<'a>,
     grasp: usize,
     nominal: Vec<Point>,
     com: Point,
@@ -200,7 +201,7 @@ impl<'a> ToleranceProbe<'a> {
         near_edge[edge % n] = true;
         near_edge[(edge + 1) % n] = true;
         Ok(ToleranceProbe {
-            context,
+            evaluator: Evaluator::new(&context.candidates.grasps, context.model),
             grasp,
             nominal,
             com: part.com(),
@@ -269,7 +270,6 @@ impl<'a> ToleranceProbe<'a> {
 
     /// Q of the grasp over perturbations `0..perturbations` at `scales`.
     pub fn quality(&self, scales: Scales, perturbations: u64, max_attempts: u32) -> SuccessRate {
-        let evaluator = Evaluator::new(&self.context.candidates.grasps, self.context.model);
         let mut scratch = Scratch::default();
         let mut perturbed = PerturbedPart::default();
         let mut outcomes = Vec::new();
@@ -279,7 +279,7 @@ impl<'a> ToleranceProbe<'a> {
             if !self.draw_into(k, scales, max_attempts, &mut perturbed) {
                 continue;
             }
-            evaluator.evaluate(
+            self.evaluator.evaluate(
                 &perturbed.vertices,
                 perturbed.com,
                 &active,
