@@ -11,7 +11,7 @@ use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
 use crate::CliError;
-use crate::cluster::{ClusterConfig, WorkerSource};
+use crate::scheduler::{ClusterConfig, WorkerSource};
 
 /// The part file argument.
 #[derive(Debug, Args)]
@@ -188,9 +188,14 @@ pub struct ClusterArgs {
     #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
     pub shard_deadline: f64,
 
-    /// Attempts per shard before the job fails.
+    /// Attempts per shard before the job fails (answers from a busy worker do not count).
     #[arg(long, value_name = "COUNT", default_value_t = 4)]
     pub shard_attempts: u32,
+
+    /// Calls in flight to one worker at once, over all jobs (at most the worker's
+    /// --max-concurrent-shards); further shards wait their turn.
+    #[arg(long, value_name = "COUNT", default_value_t = 4)]
+    pub worker_slots: usize,
 
     /// File holding the bearer token for workers and coordinator (or set GRASP_TOKEN).
     #[arg(long, value_name = "FILE")]
@@ -213,7 +218,14 @@ impl ClusterArgs {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("cannot read token file {}", path.display()))
                     .map_err(CliError::Input)?;
-                Ok(Some(text.trim().to_owned()))
+                let token = text.trim();
+                if token.is_empty() {
+                    return Err(CliError::Input(anyhow::anyhow!(
+                        "token file {} is empty",
+                        path.display()
+                    )));
+                }
+                Ok(Some(token.to_owned()))
             }
             None => Ok(std::env::var("GRASP_TOKEN")
                 .ok()
@@ -233,9 +245,49 @@ impl ClusterArgs {
             .transpose()
     }
 
-    /// The cluster configuration, or `None` when no workers are named.
+    /// The cluster configuration, or `None` when no workers are named. The shard flags are
+    /// checked either way: a bad value is an error even where it would not be used.
     pub fn config(&self) -> Result<Option<ClusterConfig>, CliError> {
         let input = |message: String| CliError::Input(anyhow::anyhow!(message));
+        if self.shard_size == 0 {
+            return Err(input(
+                "invalid shard-size = 0: at least one row per shard".to_owned(),
+            ));
+        }
+        if self.shard_size > grasp_worker::MAX_SHARD_ROWS {
+            return Err(input(format!(
+                "invalid shard-size = {}: at most {} rows per shard",
+                self.shard_size,
+                grasp_worker::MAX_SHARD_ROWS
+            )));
+        }
+        if !(self.shard_deadline.is_finite()
+            && self.shard_deadline > 0.0
+            && self.shard_deadline <= 86_400.0)
+        {
+            return Err(input(format!(
+                "invalid shard-deadline = {}: seconds, more than 0 and at most 86400",
+                self.shard_deadline
+            )));
+        }
+        if self.shard_attempts == 0 || self.shard_attempts > 100 {
+            return Err(input(format!(
+                "invalid shard-attempts = {}: from 1 to 100 attempts",
+                self.shard_attempts
+            )));
+        }
+        if self.worker_slots == 0 || self.worker_slots > 1024 {
+            return Err(input(format!(
+                "invalid worker-slots = {}: from 1 to 1024 calls per worker",
+                self.worker_slots
+            )));
+        }
+        if !(self.resolve_timeout.is_finite() && (0.0..=86_400.0).contains(&self.resolve_timeout)) {
+            return Err(input(format!(
+                "invalid resolve-timeout = {}: seconds from 0 to 86400",
+                self.resolve_timeout
+            )));
+        }
         let source = match (&self.workers, &self.workers_dns) {
             (Some(list), _) => {
                 if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
@@ -253,34 +305,13 @@ impl ClusterArgs {
             }
             (None, None) => return Ok(None),
         };
-        if self.shard_size == 0 {
-            return Err(input(
-                "invalid shard-size = 0: at least one row per shard".to_owned(),
-            ));
-        }
-        if !(self.shard_deadline.is_finite() && self.shard_deadline > 0.0) {
-            return Err(input(format!(
-                "invalid shard-deadline = {}: seconds > 0",
-                self.shard_deadline
-            )));
-        }
-        if self.shard_attempts == 0 {
-            return Err(input(
-                "invalid shard-attempts = 0: at least one attempt".to_owned(),
-            ));
-        }
-        if !(self.resolve_timeout.is_finite() && self.resolve_timeout >= 0.0) {
-            return Err(input(format!(
-                "invalid resolve-timeout = {}: seconds >= 0",
-                self.resolve_timeout
-            )));
-        }
         Ok(Some(ClusterConfig {
             workers: source,
             resolve_patience: Duration::from_secs_f64(self.resolve_timeout),
             shard_size: self.shard_size,
             shard_deadline: Duration::from_secs_f64(self.shard_deadline),
             max_attempts: self.shard_attempts,
+            slots_per_worker: self.worker_slots,
             token: self.token()?,
             tls_ca: self.tls_ca()?,
             tls_domain: self.tls_domain.clone(),

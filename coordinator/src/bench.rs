@@ -29,8 +29,8 @@ use tonic::{Request, Response, Status};
 
 use crate::CliError;
 use crate::args::PartArg;
-use crate::cluster::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
 use crate::output::{ensure_dir, write_atomically};
+use crate::scheduler::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
 use crate::svg::{Style, Svg};
 
 #[derive(Debug, Args)]
@@ -206,7 +206,7 @@ async fn run_job(
         ..ClusterConfig::default()
     };
     let started = Instant::now();
-    let (result, _, async_report) = plan_on_cluster(
+    let outcome = plan_on_cluster(
         part,
         config,
         PlanOutputs::default(),
@@ -215,7 +215,11 @@ async fn run_job(
         &|_| {},
     )
     .await?;
-    Ok((result, async_report, started.elapsed().as_secs_f64()))
+    Ok((
+        outcome.result,
+        outcome.async_report,
+        started.elapsed().as_secs_f64(),
+    ))
 }
 
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {

@@ -7,12 +7,12 @@
 mod args;
 mod bench;
 mod chart;
-mod cluster;
 mod inspect;
 mod output;
 mod plan;
 mod remote;
 mod report;
+mod scheduler;
 mod server;
 mod study;
 mod svg;
@@ -122,11 +122,49 @@ struct CoordinatorArgs {
     #[arg(long, value_name = "FILE", requires = "tls_cert")]
     tls_key: Option<std::path::PathBuf>,
 
+    /// Jobs running at once; more are refused with RESOURCE_EXHAUSTED.
+    #[arg(long, value_name = "COUNT", default_value_t = 64)]
+    max_jobs: usize,
+
+    /// Memory one job may need (its success matrix, result and in-flight answers), in MiB;
+    /// a larger job is refused with INVALID_ARGUMENT before any work is done.
+    #[arg(long, value_name = "MIB", default_value_t = 1024)]
+    max_job_memory: u64,
+
+    /// Memory all running jobs and kept results may need together, in MiB; a job that does
+    /// not fit (after dropping the oldest finished results) is refused with RESOURCE_EXHAUSTED.
+    #[arg(long, value_name = "MIB", default_value_t = 4096)]
+    max_memory: u64,
+
     #[command(flatten)]
     cluster: args::ClusterArgs,
 }
 
+impl CoordinatorArgs {
+    fn limits(&self) -> Result<server::ServiceLimits, CliError> {
+        const MIB: u64 = 1024 * 1024;
+        if self.max_jobs == 0 || self.max_job_memory == 0 || self.max_memory == 0 {
+            return Err(CliError::Input(anyhow::anyhow!(
+                "--max-jobs, --max-job-memory and --max-memory must be at least 1"
+            )));
+        }
+        if self.max_job_memory > self.max_memory {
+            return Err(CliError::Input(anyhow::anyhow!(
+                "--max-job-memory {} is more than --max-memory {}",
+                self.max_job_memory,
+                self.max_memory
+            )));
+        }
+        Ok(server::ServiceLimits {
+            max_jobs: self.max_jobs,
+            max_job_bytes: self.max_job_memory.saturating_mul(MIB),
+            max_total_bytes: self.max_memory.saturating_mul(MIB),
+        })
+    }
+}
+
 fn serve_coordinator(args: CoordinatorArgs) -> Result<(), CliError> {
+    let limits = args.limits()?;
     let cluster = args.cluster.config()?.ok_or_else(|| {
         CliError::Input(anyhow::anyhow!(
             "the coordinator needs workers: --workers host:port,... or --workers-dns name:port"
@@ -151,6 +189,7 @@ fn serve_coordinator(args: CoordinatorArgs) -> Result<(), CliError> {
         server::run(
             listener,
             cluster,
+            limits,
             tls,
             grasp_proto::serve::shutdown_signal(),
         )

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
-/// Part files larger than this are refused before parsing. A 10,000-vertex part is well under
+/// Part files larger than this are refused before parsing. A part at the vertex cap is well under
 /// 1 MiB; the limit is high enough that an oversized outline (say a million vertices) is still
 /// parsed and refused with its vertex count, which says more than its byte count.
 pub const MAX_PART_FILE_BYTES: u64 = 64 * 1024 * 1024;
@@ -32,17 +32,7 @@ pub fn read_bounded_text(path: &Path, limit: u64) -> anyhow::Result<String> {
 /// Write `contents` to `path` through a temporary file in the same folder and a rename, so that
 /// readers (and a crash) see either the old file or the whole new one.
 pub fn write_atomically(path: &Path, contents: &[u8]) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let file_name = path
-        .file_name()
-        .with_context(|| format!("{} is not a file path", path.display()))?;
-    let mut temp_name = std::ffi::OsString::from(".");
-    temp_name.push(file_name);
-    temp_name.push(format!(".tmp-{}", std::process::id()));
-    let temp: PathBuf = dir.join(temp_name);
+    let temp = temp_path(path)?;
     let result = (|| {
         let mut file =
             fs::File::create(&temp).with_context(|| format!("cannot create {}", temp.display()))?;
@@ -57,17 +47,135 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> anyhow::Result<()> {
     result
 }
 
+/// The longest file or folder name most file systems take (bytes).
+const MAX_NAME_BYTES: usize = 255;
+
+/// Check, before any work, that files can later be created in `dir`: no name on the path is
+/// too long, and `dir` (or, if it does not exist yet, the nearest folder above it that does)
+/// is a folder this process can create files in. Creates nothing that stays: a probe file is
+/// made and removed, and missing folders are made only when the results are written.
+pub fn check_output_dir(dir: &Path) -> anyhow::Result<()> {
+    check_names(dir)?;
+    let existing = dir
+        .ancestors()
+        .filter(|a| !a.as_os_str().is_empty())
+        .find(|a| a.symlink_metadata().is_ok())
+        .unwrap_or(Path::new("."));
+    if !existing.is_dir() {
+        bail!(
+            "cannot write into {}: {} is not a folder",
+            dir.display(),
+            existing.display()
+        );
+    }
+    let probe = existing.join(format!(".grasp-probe-{}", std::process::id()));
+    fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .with_context(|| format!("cannot write into {}", existing.display()))?;
+    let _ = fs::remove_file(&probe);
+    Ok(())
+}
+
+/// [`check_output_dir`] for a file's folder, and the file must not be a folder itself.
+pub fn check_output_file(file: &Path) -> anyhow::Result<()> {
+    if file.is_dir() {
+        bail!("cannot write {}: it is a folder", file.display());
+    }
+    if file.file_name().is_none() {
+        bail!("{} is not a file path", file.display());
+    }
+    let dir = file
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    check_names(file)?;
+    check_output_dir(dir)
+}
+
+fn check_names(path: &Path) -> anyhow::Result<()> {
+    if let Some(long) = path
+        .components()
+        .find(|c| c.as_os_str().len() > MAX_NAME_BYTES)
+    {
+        bail!(
+            "cannot write {}: the name {:?} is longer than {MAX_NAME_BYTES} bytes",
+            path.display(),
+            long.as_os_str()
+        );
+    }
+    Ok(())
+}
+
+/// Write a set of files all or nothing: each into a temporary file beside it first, and only
+/// when every one is written are they renamed into place (a rename within a folder does not
+/// fail for want of space). Creates the folders they need.
+pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
+    // The one way a rename into place fails when the temporary files could be written.
+    if let Some((folder, _)) = files.iter().find(|(path, _)| path.is_dir()) {
+        bail!("cannot write {}: it is a folder", folder.display());
+    }
+    let mut written: Vec<(PathBuf, &Path)> = Vec::with_capacity(files.len());
+    let result = (|| {
+        for (path, contents) in files {
+            let dir = path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            ensure_dir(dir)?;
+            let temp = temp_path(path)?;
+            written.push((temp.clone(), path));
+            let mut file = fs::File::create(&temp)
+                .with_context(|| format!("cannot create {}", temp.display()))?;
+            file.write_all(contents)
+                .and_then(|()| file.sync_all())
+                .with_context(|| format!("cannot write {}", temp.display()))?;
+        }
+        for (temp, path) in &written {
+            fs::rename(temp, path).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        for (temp, _) in &written {
+            let _ = fs::remove_file(temp);
+        }
+    }
+    result
+}
+
+/// `.NAME.tmp-PID` beside `path`.
+fn temp_path(path: &Path) -> anyhow::Result<PathBuf> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let file_name = path
+        .file_name()
+        .with_context(|| format!("{} is not a file path", path.display()))?;
+    let mut temp_name = std::ffi::OsString::from(".");
+    temp_name.push(file_name);
+    temp_name.push(format!(".tmp-{}", std::process::id()));
+    Ok(dir.join(temp_name))
+}
+
 /// Create the output folder (and its parents).
 pub fn ensure_dir(dir: &Path) -> anyhow::Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create folder {}", dir.display()))
 }
 
+/// The longest folder name made from a part name (characters).
+const MAX_FOLDER_NAME: usize = 100;
+
 /// A folder name made from a part name: letters, digits, `-`, `_` and `.` kept, anything else
-/// replaced by `_`, so a part called "../x" cannot escape the output root.
+/// replaced by `_`, so a part called "../x" cannot escape the output root; at most
+/// [`MAX_FOLDER_NAME`] characters.
 pub fn safe_folder_name(name: &str) -> String {
     let cleaned: String = name
         .trim()
         .chars()
+        .take(MAX_FOLDER_NAME)
         .map(|c| {
             if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
                 c
@@ -109,6 +217,7 @@ mod tests {
         assert_eq!(safe_folder_name("../../etc"), ".._.._etc");
         assert_eq!(safe_folder_name(".."), "part");
         assert_eq!(safe_folder_name("a b/c"), "a_b_c");
+        assert_eq!(safe_folder_name(&"x".repeat(300)).len(), MAX_FOLDER_NAME);
     }
 
     #[test]
@@ -124,6 +233,39 @@ mod tests {
             .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
             .collect();
         assert!(leftovers.is_empty());
+    }
+
+    #[test]
+    fn output_checks_refuse_what_cannot_be_written_and_create_nothing() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let file = dir.path().join("a-file");
+        fs::write(&file, "x").expect("write");
+        assert!(check_output_dir(&dir.path().join("new/deeper")).is_ok());
+        assert!(!dir.path().join("new").exists());
+        let error = check_output_dir(&file.join("below")).expect_err("under a file");
+        assert!(error.to_string().contains("is not a folder"), "{error}");
+        let error = check_output_file(dir.path()).expect_err("a folder");
+        assert!(error.to_string().contains("it is a folder"), "{error}");
+        let error = check_output_dir(&dir.path().join("y".repeat(300))).expect_err("long");
+        assert!(error.to_string().contains("longer than 255"), "{error}");
+        let entries = fs::read_dir(dir.path()).expect("list").count();
+        assert_eq!(entries, 1, "only the file made here");
+    }
+
+    #[test]
+    fn a_set_that_cannot_be_written_whole_is_not_written_at_all() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let good = dir.path().join("out/result.json");
+        let blocked = dir.path().join("blocker");
+        fs::create_dir(&blocked).expect("mkdir");
+        // A folder where a file should go.
+        let error = write_all_or_nothing(&[(&good, b"one"), (&blocked, b"two")]);
+        assert!(error.is_err());
+        assert!(!good.exists());
+        let made = fs::read_dir(dir.path()).expect("list").count();
+        assert_eq!(made, 1, "only the blocking folder");
+        write_all_or_nothing(&[(&good, b"one")]).expect("writes");
+        assert_eq!(fs::read(&good).expect("read"), b"one");
     }
 
     #[test]

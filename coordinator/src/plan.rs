@@ -16,9 +16,9 @@ use grasp_core::sampling::SamplerConfig;
 
 use crate::args::ClusterArgs;
 use crate::args::{ModelArgs, PartArg};
-use crate::cluster::{ClusterError, Reduction, plan_on_cluster};
-use crate::output::{ensure_dir, safe_folder_name, write_atomically};
+use crate::output::{check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing};
 use crate::report::{Distributed, matrix_bytes, result_json};
+use crate::scheduler::{ClusterError, Reduction, plan_on_cluster};
 use crate::svg::{Style, Svg, part_bounds};
 use crate::{CliError, load_part_with_tolerance};
 
@@ -30,9 +30,10 @@ pub struct PlanArgs {
     #[command(flatten)]
     pub model: ModelArgs,
 
-    /// Number of perturbations N (one round unless --schedule is given).
-    #[arg(long, short = 'n', value_name = "N", default_value_t = 100)]
-    pub perturbations: u64,
+    /// Number of perturbations N, in one round (default 100; with --schedule, N is the
+    /// schedule's sum and -n, if given, must equal it).
+    #[arg(long, short = 'n', value_name = "N")]
+    pub perturbations: Option<u64>,
 
     /// Adaptive schedule M_1,M_2,...: perturbations per round (their sum replaces N).
     #[arg(long, value_name = "M1,M2,...", value_delimiter = ',')]
@@ -120,6 +121,9 @@ pub enum Mode {
     Backup,
 }
 
+/// N when neither -n nor --schedule is given (the paper's default).
+const DEFAULT_PERTURBATIONS: u64 = 100;
+
 impl PlanArgs {
     pub fn config(&self) -> PlanConfig {
         PlanConfig {
@@ -137,7 +141,7 @@ impl PlanArgs {
             schedule: self
                 .schedule
                 .clone()
-                .unwrap_or_else(|| vec![self.perturbations]),
+                .unwrap_or_else(|| vec![self.perturbations.unwrap_or(DEFAULT_PERTURBATIONS)]),
             elimination: self.elimination,
             seed: self.model.seed,
             sampler: SamplerConfig {
@@ -152,12 +156,16 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let started = Instant::now();
     let part = load_part_with_tolerance(&args.part, &args.model)?;
     let config = args.config();
-    if let Some(schedule) = &args.schedule {
-        let total: u64 = schedule.iter().sum();
-        if args.perturbations != 100 && args.perturbations != total {
+    if let (Some(schedule), Some(n)) = (&args.schedule, args.perturbations) {
+        let total = schedule.iter().try_fold(0u64, |sum, &m| sum.checked_add(m));
+        if total != Some(n) {
             return Err(CliError::Input(anyhow::anyhow!(
-                "--perturbations {} disagrees with --schedule, whose sum is {total}",
-                args.perturbations
+                "--perturbations {n} disagrees with --schedule {}, whose sum is N",
+                schedule
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(",")
             )));
         }
     }
@@ -166,6 +174,11 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
+    // Every output must be writable before any work is done.
+    check_output_dir(&out_dir).map_err(CliError::Input)?;
+    if let Some(path) = &args.matrix {
+        check_output_file(path).map_err(CliError::Input)?;
+    }
 
     let bar = progress_bar(&args, &part, &config);
     let report = |p: Progress| {
@@ -204,7 +217,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
                 .context("cannot start the async runtime")
                 .map_err(CliError::Runtime)?;
             let reduction = reduction(&args, &config)?;
-            let (result, reports, async_report) = runtime
+            let outcome = runtime
                 .block_on(plan_on_cluster(
                     &part, &config, outputs, &cluster, reduction, &report,
                 ))
@@ -215,7 +228,10 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
                     | ClusterError::Unresolved { .. } => CliError::Input(e.into()),
                     other => CliError::Runtime(other.into()),
                 })?;
-            (result, Some((reports, async_report)))
+            (
+                outcome.result,
+                Some((outcome.workers, outcome.async_report)),
+            )
         }
     };
     let evaluation = evaluation_start.elapsed();
@@ -245,17 +261,33 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let text = serde_json::to_string_pretty(&json)
         .context("cannot format the result")
         .map_err(CliError::Runtime)?;
-    ensure_dir(&out_dir).map_err(CliError::Runtime)?;
-    write_atomically(&out_dir.join("result.json"), text.as_bytes()).map_err(CliError::Runtime)?;
-    write_atomically(&out_dir.join("whisker.svg"), whisker.as_bytes())
-        .map_err(CliError::Runtime)?;
-    if let (Some(path), Some(matrix)) = (&args.matrix, &result.matrix) {
-        write_atomically(path, &matrix_bytes(matrix)).map_err(CliError::Runtime)?;
-    }
+    let matrix = result.matrix.as_ref().map(matrix_bytes);
+    write_plan_outputs(
+        &out_dir,
+        text.as_bytes(),
+        whisker.as_bytes(),
+        args.matrix.as_deref().zip(matrix.as_deref()),
+    )
+    .map_err(CliError::Runtime)?;
     if !args.quiet {
         print_summary(&part, &result, evaluation, &out_dir);
     }
     Ok(())
+}
+
+/// Write `result.json`, `whisker.svg` and the matrix file, if any, all or nothing.
+pub fn write_plan_outputs(
+    out_dir: &Path,
+    result_json: &[u8],
+    whisker: &[u8],
+    matrix: Option<(&Path, &[u8])>,
+) -> anyhow::Result<()> {
+    let result_path = out_dir.join("result.json");
+    let whisker_path = out_dir.join("whisker.svg");
+    let mut files: Vec<(&Path, &[u8])> =
+        vec![(&result_path, result_json), (&whisker_path, whisker)];
+    files.extend(matrix);
+    write_all_or_nothing(&files)
 }
 
 pub fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
@@ -443,8 +475,15 @@ pub fn draw_whisker(part: &Part, result: &PlanResult) -> String {
         let tip = g.contact - g.approach * (longest * result.grasps[best].q());
         svg.line(g.contact, tip, Style::stroke("#000000", 3.0 * line));
         let label = 0.07 * r;
+        // Beyond the tip, away from the part; along the approach line when Q = 0 leaves no
+        // whisker to point along.
+        let outward = if tip == g.contact {
+            -g.approach
+        } else {
+            (tip - g.contact).normalize()
+        };
         svg.text(
-            tip + (tip - g.contact).normalize() * label * 0.5 + Vector::new(0.0, -label / 2.0),
+            tip + outward * label * 0.5 + Vector::new(0.0, -label / 2.0),
             label,
             "#000000",
             &format!("g* #{best}: Q = {:.2}", result.grasps[best].q()),

@@ -15,8 +15,7 @@ use grasp_proto::v1::coordinator_client::CoordinatorClient;
 use tonic::transport::Endpoint;
 
 use crate::CliError;
-use crate::output::{ensure_dir, write_atomically};
-use crate::plan::{Mode, PlanArgs};
+use crate::plan::{Mode, PlanArgs, write_plan_outputs};
 
 pub fn plan_remotely(
     url: &str,
@@ -102,14 +101,15 @@ pub fn plan_remotely(
         anyhow::bail!("the coordinator closed job {job_id} without a result")
     });
     let (job_id, result) = result.map_err(CliError::Runtime)?;
-    ensure_dir(out_dir).map_err(CliError::Runtime)?;
-    write_atomically(&out_dir.join("result.json"), result.result_json.as_bytes())
-        .map_err(CliError::Runtime)?;
-    write_atomically(&out_dir.join("whisker.svg"), result.whisker_svg.as_bytes())
-        .map_err(CliError::Runtime)?;
-    if let Some(path) = &args.matrix {
-        write_atomically(path, &result.matrix).map_err(CliError::Runtime)?;
-    }
+    write_plan_outputs(
+        out_dir,
+        result.result_json.as_bytes(),
+        result.whisker_svg.as_bytes(),
+        args.matrix
+            .as_deref()
+            .map(|path| (path, result.matrix.as_slice())),
+    )
+    .map_err(CliError::Runtime)?;
     if !args.quiet {
         let parsed: serde_json::Value = serde_json::from_str(&result.result_json)
             .context("the coordinator's result is not JSON")

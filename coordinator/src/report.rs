@@ -9,7 +9,7 @@ use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanResult, SuccessMatrix, push_case_names};
 use serde_json::{Map, Value, json};
 
-use crate::cluster::{AsyncReport, WorkerReport};
+use crate::scheduler::{AsyncReport, WorkerReport};
 
 /// Version of the result format; bump on incompatible changes.
 pub const RESULT_FORMAT_VERSION: u32 = 1;
@@ -136,6 +136,8 @@ pub fn result_json(
                     "shards": w.shards,
                     "failures": w.failures,
                     "cancelled": w.cancelled,
+                    "busy": w.busy,
+                    "down": w.down,
                     "gave_up": w.gave_up,
                 })).collect::<Vec<_>>(),
                 "async": d.async_report.map(|a| json!({

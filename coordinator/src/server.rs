@@ -1,62 +1,248 @@
 //! `grasp coordinator`: the Coordinator gRPC service that clients (robots, the CLI, programs in
 //! other languages) call: submit a job and follow its progress to the result, get a job, cancel
-//! a job. Jobs run through the configured workers exactly as `grasp plan --workers` does.
+//! a job. Jobs run through one shared [`Scheduler`], so concurrent jobs share the workers'
+//! slots in turn.
 //!
-//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`, stopped
-//! gracefully when `shutdown` completes.
+//! Admission: every job is checked before any work is done. A job whose own memory estimate
+//! exceeds [`ServiceLimits::max_job_bytes`], or whose result could not be sent in one message,
+//! is refused with INVALID_ARGUMENT; one that does not fit beside the jobs already held
+//! ([`ServiceLimits::max_jobs`], [`ServiceLimits::max_total_bytes`], after dropping the oldest
+//! finished results) with RESOURCE_EXHAUSTED. Either way the message names the limit.
+//!
+//! Progress: the job task publishes the latest state on a `watch` channel at every finished
+//! shard; each SubmitJob stream forwards it at most every [`PROGRESS_INTERVAL`] (a slow client
+//! only sees fewer, newer events) and always ends with the final progress and the result or
+//! error; GetJob reads the same state at any time.
+//!
+//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`. When
+//! `shutdown` completes, the server stops accepting calls and waits for the open ones; running
+//! jobs are dropped with the runtime (their worker calls are cancelled, so workers stop).
 
 use std::collections::HashMap;
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use grasp_core::plan::{PlanOutputs, Progress};
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanOutputs, Progress, SuccessMatrix};
 use grasp_proto::auth::RequireToken;
 use grasp_proto::convert::job_from_wire;
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
+use prost::Message;
 use tokio::net::TcpListener;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
-use crate::cluster::{ClusterConfig, Reduction, plan_on_cluster};
 use crate::plan::draw_whisker;
 use crate::report::{Distributed, matrix_bytes, result_json};
+use crate::scheduler::{ClusterConfig, ClusterOutcome, JobShape, Reduction, Scheduler};
 
-/// Jobs kept for GetJob after they end.
+/// Finished jobs kept for GetJob (their results count against the memory limit until dropped).
 const KEEP_FINISHED_JOBS: usize = 256;
 
-#[derive(Debug)]
-struct Job {
-    state: v1::JobState,
-    progress: v1::JobProgress,
-    result: Option<v1::JobResult>,
-    error: String,
-    abort: Option<tokio::task::AbortHandle>,
-    events: Option<mpsc::Sender<Result<v1::JobEvent, Status>>>,
-    ended: Option<Instant>,
+/// The least time between two progress events on one stream.
+pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
+
+/// Bytes of `result.json` and of the whisker diagram per candidate grasp, generously (measured:
+/// about 820 and 330), plus a fixed part: what the result estimate adds to the matrix.
+const RESULT_BYTES_PER_GRASP: u64 = 1_600;
+const RESULT_BYTES_FIXED: u64 = 256 * 1024;
+
+/// Largest shard a job may ask for: the workers' own limit.
+const MAX_SHARD_ROWS: u64 = grasp_worker::MAX_SHARD_ROWS;
+
+/// What the coordinator admits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceLimits {
+    /// Jobs running at once; more are refused with RESOURCE_EXHAUSTED.
+    pub max_jobs: usize,
+    /// The memory estimate one job may have (its success matrix, its result, the answers it
+    /// may hold while a straggler runs); more is refused with INVALID_ARGUMENT.
+    pub max_job_bytes: u64,
+    /// The memory estimates of every running job and every kept result together; a job that
+    /// does not fit is refused with RESOURCE_EXHAUSTED (after dropping old finished results).
+    pub max_total_bytes: u64,
 }
 
-/// The Coordinator service.
-pub struct CoordinatorService {
-    cluster: ClusterConfig,
-    jobs: Arc<Mutex<HashMap<String, Job>>>,
-    next_id: AtomicU64,
-}
-
-impl CoordinatorService {
-    pub fn new(cluster: ClusterConfig) -> Self {
-        CoordinatorService {
-            cluster,
-            jobs: Arc::new(Mutex::new(HashMap::new())),
-            next_id: AtomicU64::new(1),
+impl Default for ServiceLimits {
+    fn default() -> Self {
+        ServiceLimits {
+            max_jobs: 64,
+            max_job_bytes: 1 << 30,
+            max_total_bytes: 4 << 30,
         }
     }
 }
 
-fn lock(jobs: &Mutex<HashMap<String, Job>>) -> std::sync::MutexGuard<'_, HashMap<String, Job>> {
+/// What a stream and GetJob see of a job.
+#[derive(Debug, Clone)]
+struct JobView {
+    state: v1::JobState,
+    progress: v1::JobProgress,
+    result: Option<Arc<v1::JobResult>>,
+    error: String,
+}
+
+#[derive(Debug)]
+struct Job {
+    view: watch::Sender<JobView>,
+    abort: Option<tokio::task::AbortHandle>,
+    ended: Option<Instant>,
+    /// The admitted memory estimate, held until the job is dropped (a finished job's result
+    /// stays in memory for GetJob).
+    bytes: u64,
+}
+
+#[derive(Debug, Default)]
+struct JobTable {
+    jobs: HashMap<String, Job>,
+    held_bytes: u64,
+}
+
+impl JobTable {
+    fn running(&self) -> usize {
+        self.jobs.values().filter(|j| j.ended.is_none()).count()
+    }
+
+    fn remove(&mut self, id: &str) {
+        if let Some(job) = self.jobs.remove(id) {
+            self.held_bytes -= job.bytes;
+        }
+    }
+
+    /// Finished jobs, oldest first.
+    fn finished_oldest_first(&self) -> Vec<String> {
+        let mut finished: Vec<(Instant, &String)> = self
+            .jobs
+            .iter()
+            .filter_map(|(id, job)| job.ended.map(|t| (t, id)))
+            .collect();
+        finished.sort();
+        finished.into_iter().map(|(_, id)| id.clone()).collect()
+    }
+
+    /// Forget the oldest finished jobs beyond the limit.
+    fn prune(&mut self) {
+        let finished = self.finished_oldest_first();
+        let excess = finished.len().saturating_sub(KEEP_FINISHED_JOBS);
+        for id in &finished[..excess] {
+            self.remove(id);
+        }
+    }
+
+    /// Admit a job of `bytes` under `limits`, dropping old finished results to make room.
+    fn admit(&mut self, bytes: u64, limits: &ServiceLimits) -> Result<(), Status> {
+        if self.running() >= limits.max_jobs {
+            return Err(Status::resource_exhausted(format!(
+                "the coordinator already runs its maximum of {} jobs (--max-jobs); try again later",
+                limits.max_jobs
+            )));
+        }
+        for id in self.finished_oldest_first() {
+            if self.held_bytes + bytes <= limits.max_total_bytes {
+                break;
+            }
+            self.remove(&id);
+        }
+        if self.held_bytes + bytes > limits.max_total_bytes {
+            return Err(Status::resource_exhausted(format!(
+                "the job needs about {} MiB and the running jobs hold {} MiB of the coordinator's {} MiB (--max-memory); try again later",
+                mib(bytes),
+                mib(self.held_bytes),
+                mib(limits.max_total_bytes)
+            )));
+        }
+        self.held_bytes += bytes;
+        Ok(())
+    }
+}
+
+fn mib(bytes: u64) -> u64 {
+    bytes.div_ceil(1024 * 1024)
+}
+
+/// The Coordinator service.
+pub struct CoordinatorService {
+    scheduler: Arc<Scheduler>,
+    limits: ServiceLimits,
+    jobs: Arc<Mutex<JobTable>>,
+    next_id: AtomicU64,
+}
+
+impl CoordinatorService {
+    pub fn new(cluster: ClusterConfig, limits: ServiceLimits) -> Self {
+        CoordinatorService {
+            scheduler: Arc::new(Scheduler::new(cluster)),
+            limits,
+            jobs: Arc::new(Mutex::new(JobTable::default())),
+            next_id: AtomicU64::new(1),
+        }
+    }
+
+    /// The memory one job needs, and the size of its result message, estimated before any
+    /// work: refused with INVALID_ARGUMENT when either exceeds its limit.
+    fn estimate(
+        &self,
+        part: &Part,
+        config: &PlanConfig,
+        shape: JobShape,
+        matrix: bool,
+    ) -> Result<u64, Status> {
+        let grasps = grasp_core::candidates::generate_candidates(part, &config.candidates)
+            .map_err(|e| Status::invalid_argument(e.to_string()))?
+            .grasps
+            .len() as u64;
+        let n = config.perturbations();
+        let matrix_file = if matrix {
+            n.saturating_mul(grasps.div_ceil(8)) + 24
+        } else {
+            0
+        };
+        let result_message = matrix_file + grasps * RESULT_BYTES_PER_GRASP + RESULT_BYTES_FIXED;
+        let message_limit = self.scheduler.config().max_message_bytes as u64;
+        if result_message > message_limit {
+            return Err(Status::invalid_argument(format!(
+                "the result would be about {} MiB ({n} perturbations x {grasps} grasps{}), more than the {} MiB message limit (--max-message-bytes): ask for fewer perturbations{}",
+                mib(result_message),
+                if matrix { " with the matrix" } else { "" },
+                mib(message_limit),
+                if matrix { " or no matrix" } else { "" },
+            )));
+        }
+        let answer_bytes = shape.shard_size.saturating_mul(grasps.div_ceil(8)) + grasps * 96;
+        if answer_bytes > message_limit {
+            return Err(Status::invalid_argument(format!(
+                "shard_size {}: a shard's answer on {grasps} grasps would exceed the {} MiB message limit; use smaller shards",
+                shape.shard_size,
+                mib(message_limit)
+            )));
+        }
+        let matrix_in_memory = if matrix {
+            n.saturating_mul(SuccessMatrix::words_per_row(grasps as usize) as u64 * 8)
+        } else {
+            0
+        };
+        // The matrix while planning, the result (with its matrix file) as built and as kept,
+        // and the finished answers a straggler may hold back.
+        let bytes = matrix_in_memory
+            .saturating_add(2 * result_message)
+            .saturating_add(self.scheduler.held_answer_bytes(shape, grasps as usize));
+        if bytes > self.limits.max_job_bytes {
+            return Err(Status::invalid_argument(format!(
+                "the job needs about {} MiB, more than the {} MiB a job may hold (--max-job-memory): ask for fewer perturbations{}",
+                mib(bytes),
+                mib(self.limits.max_job_bytes),
+                if matrix { " or no matrix" } else { "" },
+            )));
+        }
+        Ok(bytes)
+    }
+}
+
+fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
     // A panic while holding the lock cannot leave a job half-updated in a way that matters
     // more than refusing every later call: keep serving.
     jobs.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -69,18 +255,63 @@ fn event(job_id: &str, event: v1::job_event::Event) -> v1::JobEvent {
     }
 }
 
-/// Forget the oldest finished jobs beyond the limit.
-fn prune(jobs: &mut HashMap<String, Job>) {
-    let mut finished: Vec<(Instant, String)> = jobs
-        .iter()
-        .filter_map(|(id, job)| job.ended.map(|t| (t, id.clone())))
-        .collect();
-    if finished.len() <= KEEP_FINISHED_JOBS {
-        return;
+/// The reduction a request asks for, checked.
+fn reduction_from_wire(
+    request: &v1::SubmitJobRequest,
+    config: &PlanConfig,
+) -> Result<Reduction, Status> {
+    match v1::Mode::try_from(request.mode) {
+        Ok(v1::Mode::Sync) => Ok(Reduction::Sync),
+        Ok(v1::Mode::Backup) => Ok(Reduction::Backup),
+        Ok(v1::Mode::Async) => {
+            if request.first_shards == 0 {
+                return Err(Status::invalid_argument(
+                    "first_shards must be at least 1 with MODE_ASYNC",
+                ));
+            }
+            if config.schedule.len() != 1 {
+                return Err(Status::invalid_argument(
+                    "MODE_ASYNC takes a single round: parameters.schedule must have one entry",
+                ));
+            }
+            Ok(Reduction::Async {
+                shards: request.first_shards as usize,
+            })
+        }
+        Err(_) => Err(Status::invalid_argument(format!(
+            "mode {} is not a known mode",
+            request.mode
+        ))),
     }
-    finished.sort();
-    for (_, id) in &finished[..finished.len() - KEEP_FINISHED_JOBS] {
-        jobs.remove(id);
+}
+
+/// Forward a job's state to one SubmitJob stream: progress at most every
+/// [`PROGRESS_INTERVAL`], then the final progress and the result or error. Ends early if the
+/// client goes away (the job goes on; GetJob still answers).
+async fn forward(
+    job_id: String,
+    mut view: watch::Receiver<JobView>,
+    sender: mpsc::Sender<Result<v1::JobEvent, Status>>,
+) {
+    loop {
+        let current = view.borrow_and_update().clone();
+        let progress = event(&job_id, v1::job_event::Event::Progress(current.progress));
+        if sender.send(Ok(progress)).await.is_err() {
+            return;
+        }
+        if current.state != v1::JobState::Running {
+            let last = match current.result {
+                Some(result) => v1::job_event::Event::Result((*result).clone()),
+                None => v1::job_event::Event::Error(current.error),
+            };
+            let _ = sender.send(Ok(event(&job_id, last))).await;
+            return;
+        }
+        tokio::time::sleep(PROGRESS_INTERVAL).await;
+        // Wait for something new (the job task keeps the sender until it ends).
+        if view.changed().await.is_err() {
+            return;
+        }
     }
 }
 
@@ -95,146 +326,103 @@ impl Coordinator for CoordinatorService {
         let request = request.into_inner();
         let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
             .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let reduction = match v1::Mode::try_from(request.mode) {
-            Ok(v1::Mode::Sync) => Reduction::Sync,
-            Ok(v1::Mode::Backup) => Reduction::Backup,
-            Ok(v1::Mode::Async) => {
-                if request.first_shards == 0 {
-                    return Err(Status::invalid_argument(
-                        "first_shards must be at least 1 with MODE_ASYNC",
-                    ));
-                }
-                if config.schedule.len() != 1 {
-                    return Err(Status::invalid_argument(
-                        "MODE_ASYNC takes a single round: parameters.schedule must have one entry",
-                    ));
-                }
-                Reduction::Async {
-                    shards: request.first_shards as usize,
-                }
-            }
-            Err(_) => {
+        let reduction = reduction_from_wire(&request, &config)?;
+        let shard_size = match request.shard_size {
+            0 => self.scheduler.config().shard_size,
+            size if size > MAX_SHARD_ROWS => {
                 return Err(Status::invalid_argument(format!(
-                    "mode {} is not a known mode",
-                    request.mode
+                    "shard_size {size}: at most {MAX_SHARD_ROWS} perturbations per shard"
                 )));
             }
+            size => size,
         };
-        let mut cluster = self.cluster.clone();
-        if request.shard_size > 0 {
-            cluster.shard_size = request.shard_size;
-        }
+        let shape = JobShape {
+            reduction,
+            shard_size,
+        };
+        let matrix = request.matrix;
+        let bytes = self.estimate(&part, &config, shape, matrix)?;
         let job_id = format!("job-{}", self.next_id.fetch_add(1, Ordering::Relaxed));
         let total = config.perturbations();
-        let (sender, receiver) = mpsc::channel(64);
-        let first = event(
-            &job_id,
-            v1::job_event::Event::Progress(v1::JobProgress {
+        let (view, view_receiver) = watch::channel(JobView {
+            state: v1::JobState::Running,
+            progress: v1::JobProgress {
                 evaluated: 0,
                 total,
-            }),
-        );
-        sender
-            .send(Ok(first))
-            .await
-            .map_err(|_| Status::cancelled("the client went away"))?;
-        let jobs = self.jobs.clone();
-        lock(&jobs).insert(
-            job_id.clone(),
-            Job {
-                state: v1::JobState::Running,
-                progress: v1::JobProgress {
-                    evaluated: 0,
-                    total,
-                },
-                result: None,
-                error: String::new(),
-                abort: None,
-                events: Some(sender.clone()),
-                ended: None,
             },
-        );
-        let task_jobs = jobs.clone();
-        let id = job_id.clone();
-        let matrix = request.matrix;
+            result: None,
+            error: String::new(),
+        });
+        {
+            let mut jobs = lock(&self.jobs);
+            jobs.admit(bytes, &self.limits)?;
+            jobs.jobs.insert(
+                job_id.clone(),
+                Job {
+                    view: view.clone(),
+                    abort: None,
+                    ended: None,
+                    bytes,
+                },
+            );
+        }
+        let scheduler = self.scheduler.clone();
+        let max_message = self.scheduler.config().max_message_bytes;
         let task = tokio::spawn(async move {
             let started = Instant::now();
             let progress = |p: Progress| {
-                let mut jobs = lock(&task_jobs);
-                if let Some(job) = jobs.get_mut(&id) {
-                    job.progress = v1::JobProgress {
+                view.send_modify(|v| {
+                    v.progress = v1::JobProgress {
                         evaluated: p.evaluated,
                         total: p.total,
                     };
-                    if let Some(events) = &job.events {
-                        let _ = events
-                            .try_send(Ok(event(&id, v1::job_event::Event::Progress(job.progress))));
+                });
+            };
+            let outcome = scheduler
+                .plan(&part, &config, PlanOutputs { matrix }, shape, &progress)
+                .await;
+            let ended = match outcome {
+                Ok(outcome) => job_result(&part, &config, shape, &outcome, started.elapsed())
+                    .and_then(|result| fits(&result, max_message).map(|()| Arc::new(result))),
+                Err(e) => Err(e.to_string()),
+            };
+            view.send_modify(|v| {
+                // A cancellation that raced the end stands.
+                if v.state != v1::JobState::Running {
+                    return;
+                }
+                match ended {
+                    Ok(result) => {
+                        v.state = v1::JobState::Done;
+                        v.result = Some(result);
+                    }
+                    Err(error) => {
+                        v.state = v1::JobState::Failed;
+                        v.error = error;
                     }
                 }
-            };
-            let outcome = plan_on_cluster(
-                &part,
-                &config,
-                PlanOutputs { matrix },
-                &cluster,
-                reduction,
-                &progress,
-            )
-            .await;
-            let elapsed = started.elapsed();
-            let (state, result, error) = match outcome {
-                Ok((result, reports, async_report)) => {
-                    let distributed = Distributed {
-                        mode: match reduction {
-                            Reduction::Sync => "sync",
-                            Reduction::Async { .. } => "async",
-                            Reduction::Backup => "backup",
-                        },
-                        shard_size: cluster.shard_size,
-                        workers: &reports,
-                        async_report: async_report.as_ref(),
-                    };
-                    let json = result_json(
-                        &part,
-                        &config,
-                        &result,
-                        Some(&distributed),
-                        elapsed,
-                        elapsed,
-                    );
-                    let job_result = v1::JobResult {
-                        result_json: serde_json::to_string_pretty(&json).unwrap_or_default(),
-                        whisker_svg: draw_whisker(&part, &result),
-                        matrix: result.matrix.as_ref().map(matrix_bytes).unwrap_or_default(),
-                    };
-                    (v1::JobState::Done, Some(job_result), String::new())
-                }
-                Err(e) => (v1::JobState::Failed, None, e.to_string()),
-            };
-            let mut jobs = lock(&task_jobs);
-            if let Some(job) = jobs.get_mut(&id) {
-                job.state = state;
-                job.result = result.clone();
-                job.error = error.clone();
-                job.ended = Some(Instant::now());
-                if let Some(events) = job.events.take() {
-                    let last = match result {
-                        Some(result) => v1::job_event::Event::Result(result),
-                        None => v1::job_event::Event::Error(error),
-                    };
-                    // The stream may be full of progress events: wait for room outside the
-                    // lock.
-                    let id = id.clone();
-                    tokio::spawn(async move {
-                        let _ = events.send(Ok(event(&id, last))).await;
-                    });
-                }
-            }
-            prune(&mut jobs);
+            });
         });
-        if let Some(job) = lock(&jobs).get_mut(&job_id) {
-            job.abort = Some(task.abort_handle());
+        let (sender, receiver) = mpsc::channel(4);
+        {
+            let mut jobs = lock(&self.jobs);
+            if let Some(job) = jobs.jobs.get_mut(&job_id) {
+                job.abort = Some(task.abort_handle());
+            }
         }
+        // Record the end in the table once the task is over, however it ended.
+        let jobs = self.jobs.clone();
+        let id = job_id.clone();
+        tokio::spawn(async move {
+            let _ = task.await;
+            let mut jobs = lock(&jobs);
+            if let Some(job) = jobs.jobs.get_mut(&id) {
+                job.ended.get_or_insert_with(Instant::now);
+                job.abort = None;
+            }
+            jobs.prune();
+        });
+        tokio::spawn(forward(job_id, view_receiver, sender));
         Ok(Response::new(ReceiverStream::new(receiver)))
     }
 
@@ -243,16 +431,20 @@ impl Coordinator for CoordinatorService {
         request: Request<v1::GetJobRequest>,
     ) -> Result<Response<v1::JobStatus>, Status> {
         let id = request.into_inner().job_id;
-        let jobs = lock(&self.jobs);
-        let job = jobs
-            .get(&id)
-            .ok_or_else(|| Status::not_found(format!("no job {id:?}")))?;
+        let view = {
+            let jobs = lock(&self.jobs);
+            let job = jobs
+                .jobs
+                .get(&id)
+                .ok_or_else(|| Status::not_found(format!("no job {id:?}")))?;
+            job.view.borrow().clone()
+        };
         Ok(Response::new(v1::JobStatus {
-            job_id: id.clone(),
-            state: job.state as i32,
-            progress: Some(job.progress),
-            result: job.result.clone(),
-            error: job.error.clone(),
+            job_id: id,
+            state: view.state as i32,
+            progress: Some(view.progress),
+            result: view.result.map(|r| (*r).clone()),
+            error: view.error,
         }))
     }
 
@@ -263,56 +455,108 @@ impl Coordinator for CoordinatorService {
         let id = request.into_inner().job_id;
         let mut jobs = lock(&self.jobs);
         let job = jobs
+            .jobs
             .get_mut(&id)
             .ok_or_else(|| Status::not_found(format!("no job {id:?}")))?;
-        if job.state != v1::JobState::Running {
+        if job.view.borrow().state != v1::JobState::Running {
             return Ok(Response::new(v1::CancelJobResponse { cancelled: false }));
         }
+        // Dropping the job's task drops its dispatch loops and their calls: the workers see
+        // the calls go and stop those shards.
         if let Some(abort) = job.abort.take() {
             abort.abort();
         }
-        job.state = v1::JobState::Cancelled;
-        job.error = "cancelled".to_owned();
         job.ended = Some(Instant::now());
-        if let Some(events) = job.events.take() {
-            let id = id.clone();
-            tokio::spawn(async move {
-                let _ = events
-                    .send(Ok(event(
-                        &id,
-                        v1::job_event::Event::Error("cancelled".to_owned()),
-                    )))
-                    .await;
-            });
-        }
+        job.view.send_modify(|v| {
+            v.state = v1::JobState::Cancelled;
+            v.error = "cancelled".to_owned();
+        });
         Ok(Response::new(v1::CancelJobResponse { cancelled: true }))
     }
+}
+
+/// The result message of a finished job, or why it cannot be sent.
+fn job_result(
+    part: &Part,
+    config: &PlanConfig,
+    shape: JobShape,
+    outcome: &ClusterOutcome,
+    elapsed: Duration,
+) -> Result<v1::JobResult, String> {
+    let distributed = Distributed {
+        mode: match shape.reduction {
+            Reduction::Sync => "sync",
+            Reduction::Async { .. } => "async",
+            Reduction::Backup => "backup",
+        },
+        shard_size: shape.shard_size,
+        workers: &outcome.workers,
+        async_report: outcome.async_report.as_ref(),
+    };
+    let json = result_json(
+        part,
+        config,
+        &outcome.result,
+        Some(&distributed),
+        elapsed,
+        elapsed,
+    );
+    let result = v1::JobResult {
+        result_json: serde_json::to_string_pretty(&json)
+            .map_err(|e| format!("cannot format the result: {e}"))?,
+        whisker_svg: draw_whisker(part, &outcome.result),
+        matrix: outcome
+            .result
+            .matrix
+            .as_ref()
+            .map(matrix_bytes)
+            .unwrap_or_default(),
+    };
+    Ok(result)
+}
+
+/// Check a finished result against the message limit: the estimate made at admission is
+/// generous, but a result that still does not fit gets a clear error, not a broken stream.
+fn fits(result: &v1::JobResult, max_message_bytes: usize) -> Result<(), String> {
+    let size = result.encoded_len();
+    if size > max_message_bytes {
+        return Err(format!(
+            "the result is {} MiB, more than the {} MiB message limit",
+            mib(size as u64),
+            mib(max_message_bytes as u64)
+        ));
+    }
+    Ok(())
 }
 
 /// Serve the Coordinator API (plus health and reflection) on `listener` until `shutdown`.
 pub async fn run(
     listener: TcpListener,
     cluster: ClusterConfig,
+    limits: ServiceLimits,
     tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let token = cluster.token.clone();
     let max_message = cluster.max_message_bytes;
-    let service = CoordinatorServer::new(CoordinatorService::new(cluster))
+    let service = CoordinatorServer::new(CoordinatorService::new(cluster, limits))
         .max_decoding_message_size(max_message)
         .max_encoding_message_size(max_message);
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<CoordinatorServer<CoordinatorService>>()
         .await;
-    let reflection = grasp_proto::serve::reflection_service()?;
+    let (reflection_v1, reflection_v1alpha) =
+        grasp_proto::serve::reflection_services(&["grasp.v1.Coordinator"])?;
     let mut builder = tonic::transport::Server::builder();
     if let Some((cert, key)) = &tls {
         builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;
     }
     builder
+        .layer(grasp_proto::serve::StatusConventionsLayer)
         .add_service(health_service)
-        .add_service(reflection)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(tonic::service::interceptor::InterceptedService::new(
             service,
             RequireToken::new(token.as_deref()),

@@ -18,8 +18,8 @@ use grasp_core::studies::{
 
 use crate::args::ClusterArgs;
 use crate::chart::{Chart, PALETTE, Series};
-use crate::cluster::{ClusterConfig, Reduction, plan_on_cluster};
 use crate::output::{ensure_dir, write_files};
+use crate::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
 use crate::svg::{Style, Svg};
 use crate::{CliError, load_part};
 
@@ -252,7 +252,7 @@ impl Runner {
                     Reduction::Sync,
                     &|_| {},
                 ))
-                .map(|(result, _, _)| result)
+                .map(|outcome| outcome.result)
                 .map_err(|e| CliError::Runtime(e.into()))?,
             _ => plan(part, config, outputs, &|_| {}).map_err(|e| CliError::Runtime(e.into()))?,
         };

@@ -13,6 +13,8 @@
 //! assert_eq!(first_self_intersection(&bow_tie), Some((0, 2)));
 //! ```
 
+use std::ops::ControlFlow;
+
 /// A point in the part's plane (part units).
 pub type Point = nalgebra::Point2<f64>;
 /// A displacement or direction in the part's plane.
@@ -166,6 +168,35 @@ pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
 /// Sort-and-sweep over x-extents: near-linear on real outlines, where few edges overlap in x.
 /// Returns the lexicographically first intersecting pair, like the brute-force loop.
 fn sweep_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
+    let mut best: Option<(usize, usize)> = None;
+    let _visited_all = sweep_intersecting_pairs(vertices, |pair| {
+        best = Some(best.map_or(pair, |current| current.min(pair)));
+        ControlFlow::Continue(())
+    });
+    best
+}
+
+/// Whether the closed polygon `vertices` is *not* simple: the same test as
+/// [`first_self_intersection`], but it stops at the first crossing it meets. A badly perturbed
+/// outline crosses itself almost everywhere, so this answers in near-linear time where naming
+/// the first pair would visit every crossing.
+pub fn has_self_intersection(vertices: &[Point]) -> bool {
+    let n = vertices.len();
+    if n <= BRUTE_FORCE_EDGE_LIMIT {
+        return first_self_intersection(vertices).is_some();
+    }
+    let folds = (0..n).any(|i| {
+        adjacent_edges_fold_back(vertices[i], vertices[(i + 1) % n], vertices[(i + 2) % n])
+    });
+    folds || sweep_intersecting_pairs(vertices, |_| ControlFlow::Break(())).is_break()
+}
+
+/// Visit every pair `(lo, hi)` of non-adjacent edges that intersect, in sweep order, until the
+/// visitor breaks.
+fn sweep_intersecting_pairs(
+    vertices: &[Point],
+    mut visit: impl FnMut((usize, usize)) -> ControlFlow<()>,
+) -> ControlFlow<()> {
     let n = vertices.len();
     let edge = |i: usize| (vertices[i], vertices[(i + 1) % n]);
     let mut order: Vec<usize> = (0..n).collect();
@@ -174,7 +205,6 @@ fn sweep_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
         a.x.min(b.x)
     };
     order.sort_by(|&i, &j| x_min(i).total_cmp(&x_min(j)));
-    let mut best: Option<(usize, usize)> = None;
     for (rank, &i) in order.iter().enumerate() {
         let (a, b) = edge(i);
         let x_max = a.x.max(b.x);
@@ -189,11 +219,11 @@ fn sweep_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
             }
             let (c, d) = edge(j);
             if boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d) {
-                best = Some(best.map_or((lo, hi), |current| current.min((lo, hi))));
+                visit((lo, hi))?;
             }
         }
     }
-    best
+    ControlFlow::Continue(())
 }
 
 /// Distance from `p` to the closed segment `a b`, and the parameter `t in [0, 1]` of the closest

@@ -18,12 +18,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{Point, area_centroid, first_self_intersection, orient, signed_area};
+use crate::geometry::{Point, area_centroid, cross, first_self_intersection, orient, signed_area};
 use crate::tolerance::{InvalidTolerance, ToleranceSpec};
 
-/// The most vertices a part may have. The simple-polygon check and the filtering step are
-/// super-linear in the vertex count; this cap keeps every step bounded (well under a second).
-pub const MAX_VERTICES: usize = 10_000;
+/// The most vertices a part may have. Candidate generation, the nominal analysis and the
+/// filtering step grow faster than linearly in the vertex count (a fine circle has a candidate
+/// per edge and angle, each touched by a sweep over all edges); at this cap a worst case (a
+/// 2,000-vertex circle) plans 20 perturbations in about half a second and inspects in under
+/// one (docs/perf.md). Outlines from CAD with more vertices should be simplified first.
+pub const MAX_VERTICES: usize = 2_000;
 
 /// The largest coordinate magnitude accepted, in part units. Products of two coordinates (areas,
 /// cross products) then stay far from overflow.
@@ -39,17 +42,39 @@ pub struct PartSpec {
     #[serde(default = "default_units")]
     pub units: String,
     /// Free-text description.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
     pub description: Option<String>,
     /// Outline vertices `[x, y]`, in either order; the polygon closes itself (do not repeat the
     /// first vertex).
     pub vertices: Vec<[f64; 2]>,
     /// Nominal centre of mass; the area centroid when absent.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
     pub com: Option<[f64; 2]>,
     /// Manufacturing tolerance; the model notes' defaults when absent.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
     pub tolerance: Option<ToleranceSpec>,
+}
+
+/// An optional field that, when present, must hold a value: `null` is refused as the schema
+/// refuses it (a missing field is the way to say "absent").
+fn present<'de, D, T>(deserializer: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de>,
+{
+    T::deserialize(deserializer).map(Some)
 }
 
 fn default_units() -> String {
@@ -82,9 +107,37 @@ pub enum InvalidPart {
     ZeroArea,
     #[error("the centre of mass is not a finite point within +-{max:e} part units")]
     InvalidCom { max: f64 },
+    #[error(
+        "the part is only {extent:e} part units across, below the limit of {min:e}: give the coordinates in smaller units"
+    )]
+    TooSmall { extent: f64, min: f64 },
+    #[error(
+        "the polygon is a sliver: it is {thickness:e} part units thick and {extent:e} across, thinner than {ratio:e} of its extent (vertices nearly on one line)"
+    )]
+    TooThin {
+        thickness: f64,
+        extent: f64,
+        ratio: f64,
+    },
+    // Not `#[from]`, which would also make it the error's source and print it twice.
     #[error("invalid tolerance: {0}")]
-    Tolerance(#[from] InvalidTolerance),
+    Tolerance(InvalidTolerance),
 }
+
+impl From<InvalidTolerance> for InvalidPart {
+    fn from(error: InvalidTolerance) -> Self {
+        InvalidPart::Tolerance(error)
+    }
+}
+
+/// The smallest extent (bounding-box diagonal) a part may have, in part units: lengths are
+/// squared in the model, and far below this they underflow.
+pub const MIN_EXTENT: f64 = 1e-9;
+
+/// The least thickness a part may have relative to its extent (the farthest any vertex lies
+/// from the line through the first vertex and the vertex farthest from it): below this the
+/// outline is a sliver whose orientation and edges no longer mean anything in floating point.
+pub const MIN_THICKNESS_RATIO: f64 = 1e-9;
 
 /// A validated, normalised part.
 #[derive(Debug, Clone, PartialEq)]
@@ -108,6 +161,14 @@ pub struct Part {
 impl Part {
     /// Parse and validate a part file's text.
     pub fn from_json_str(text: &str) -> Result<Part, InvalidPart> {
+        // serde reads a struct from an array of its fields in order too; the format is an
+        // object.
+        if text.trim_start().starts_with('[') {
+            return Err(InvalidPart::Json(
+                "a part file is a JSON object ({\"name\": ..., \"vertices\": ...}), not an array"
+                    .to_owned(),
+            ));
+        }
         let spec: PartSpec =
             serde_json::from_str(text).map_err(|e| InvalidPart::Json(e.to_string()))?;
         Part::from_spec(spec)
@@ -126,6 +187,7 @@ impl Part {
                 return Err(InvalidPart::RepeatedVertex { vertex: i, next });
             }
         }
+        check_proportions(&input)?;
         if let Some((first, second)) = first_self_intersection(&input) {
             return Err(InvalidPart::SelfIntersection { first, second });
         }
@@ -159,11 +221,11 @@ impl Part {
             }
         };
         let tolerance = spec.tolerance.unwrap_or_default();
-        tolerance.validate()?;
         let r_max = vertices
             .iter()
             .map(|v| (v - centroid).norm())
             .fold(0.0, f64::max);
+        tolerance.validate_for(r_max)?;
         let d_max = max_vertex_distance(&vertices);
         Ok(Part {
             name: spec.name,
@@ -253,10 +315,51 @@ impl Part {
     }
     /// The same part with another tolerance (tolerance flags override the file's).
     pub fn with_tolerance(mut self, tolerance: ToleranceSpec) -> Result<Part, InvalidPart> {
-        tolerance.validate()?;
+        tolerance.validate_for(self.r_max)?;
         self.tolerance = tolerance;
         Ok(self)
     }
+}
+
+/// Refuse outlines too small or too thin to compute with, before tests whose answers would be
+/// misleading on them (an underflowing area reads as "all on one line", a sliver as an
+/// intersection).
+fn check_proportions(points: &[Point]) -> Result<(), InvalidPart> {
+    let (mut lo, mut hi) = (points[0], points[0]);
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let extent = (hi - lo).norm();
+    if extent < MIN_EXTENT {
+        return Err(InvalidPart::TooSmall {
+            extent,
+            min: MIN_EXTENT,
+        });
+    }
+    let origin = points[0];
+    let far = points
+        .iter()
+        .copied()
+        .max_by(|a, b| (a - origin).norm().total_cmp(&(b - origin).norm()))
+        .unwrap_or(origin);
+    let base = far - origin;
+    let thickness = points
+        .iter()
+        .map(|&p| cross(base, p - origin).abs() / base.norm())
+        .fold(0.0, f64::max);
+    // Flat for certain only when the exact orientation says so too (a product can underflow).
+    if thickness == 0.0 && points.iter().all(|&p| orient(origin, far, p) == 0.0) {
+        return Err(InvalidPart::ZeroArea);
+    }
+    if thickness < MIN_THICKNESS_RATIO * extent {
+        return Err(InvalidPart::TooThin {
+            thickness,
+            extent,
+            ratio: MIN_THICKNESS_RATIO,
+        });
+    }
+    Ok(())
 }
 
 fn checked_points(raw: &[[f64; 2]]) -> Result<Vec<Point>, InvalidPart> {
@@ -322,7 +425,7 @@ fn merge_collinear(ordered: &[(Point, usize)]) -> Vec<(Point, usize)> {
 }
 
 /// D_max: the diameter of the vertex set, found on the convex hull (the farthest pair of any
-/// point set is a pair of hull vertices), so a 10,000-vertex outline costs O(h^2) with h the hull
+/// point set is a pair of hull vertices), so an outline at the vertex cap costs O(h^2) with h the hull
 /// size rather than O(n^2).
 fn max_vertex_distance(vertices: &[Point]) -> f64 {
     use geo::ConvexHull;
@@ -421,11 +524,11 @@ mod tests {
                 second: 2
             }
         );
-        // Collinear vertices that fold back make a degenerate spike: reported as an intersection.
-        assert!(matches!(
+        // Vertices all on one line, folding back or not, have no area.
+        assert_eq!(
             err(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
-            InvalidPart::SelfIntersection { .. }
-        ));
+            InvalidPart::ZeroArea
+        );
         assert_eq!(
             err(&[[0.0, 0.0], [1e10, 0.0], [0.0, 1.0]]),
             InvalidPart::CoordinateTooLarge {
@@ -459,16 +562,25 @@ mod tests {
 
     #[test]
     fn zero_area_is_rejected() {
-        // Collinear points going out and back fold onto themselves: an intersection.
-        assert!(matches!(
-            err(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 0.0]]),
-            InvalidPart::SelfIntersection { .. }
-        ));
-        // A real triangle whose area underflows to zero in floating point.
+        // Collinear points going out and back fold onto themselves: still no area.
         assert_eq!(
-            err(&[[0.0, 0.0], [1e-200, 0.0], [0.0, 1e-200]]),
+            err(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 0.0]]),
             InvalidPart::ZeroArea
         );
+        // A real triangle too small to compute with is said to be so, not to be flat.
+        for scale in [1e-200, 1e-300] {
+            assert!(matches!(
+                err(&[[0.0, 0.0], [scale, 0.0], [0.0, scale]]),
+                InvalidPart::TooSmall { .. }
+            ));
+        }
+        // A triangle of subnormal height is a sliver, not an intersection.
+        assert!(matches!(
+            err(&[[0.0, 0.0], [1.0, 0.0], [0.5, 5e-324]]),
+            InvalidPart::TooThin { .. }
+        ));
+        // Thin but real parts pass: a 1 m by 1 um strip.
+        assert!(Part::from_spec(spec(&[[0.0, 0.0], [1.0, 0.0], [1.0, 1e-6], [0.0, 1e-6]])).is_ok());
     }
 
     #[test]

@@ -12,6 +12,8 @@
 //! the most successes so far; ties at the cut are broken at random from the job seed. `R` is the
 //! fraction *removed*; `R = 0` is the non-adaptive algorithm.
 
+use std::collections::BTreeMap;
+
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -22,13 +24,17 @@ use crate::evaluate::{Evaluator, Scratch};
 use crate::gripper::GripperConfig;
 use crate::model::{ClosureOptions, Margins, ModelConfig};
 use crate::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, Outcome};
-use crate::params::InvalidParameter;
+use crate::params::{InvalidParameter, check_threads};
 use crate::part::Part;
 use crate::push::PushCase;
 use crate::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 
 /// The largest success matrix a job may keep in memory.
 pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
+
+/// The most draws one perturbation may take (the first and its redraws): bounds the time one
+/// index can cost, whatever the tolerance.
+pub const MAX_DRAW_ATTEMPTS: u32 = 256;
 
 /// The most perturbations one job may request.
 pub const MAX_PERTURBATIONS: u64 = 100_000_000;
@@ -109,14 +115,14 @@ impl PlanConfig {
                 "the elimination fraction R must be in [0, 1)",
             ));
         }
-        if self.sampler.max_attempts == 0 {
+        if !(1..=MAX_DRAW_ATTEMPTS).contains(&self.sampler.max_attempts) {
             return Err(InvalidParameter::new(
                 "max-attempts",
-                0,
-                "at least one draw per perturbation",
+                self.sampler.max_attempts,
+                "from 1 to 256 draws per perturbation",
             ));
         }
-        Ok(())
+        check_threads(self.threads)
     }
 }
 
@@ -319,6 +325,20 @@ impl JobContext {
     /// Evaluate perturbation indices `[first, end)` on the grasps `active` (sorted indices into
     /// the candidate set), on this thread.
     pub fn evaluate_shard(&self, first: u64, end: u64, active: &[usize]) -> ShardResult {
+        self.evaluate_shard_unless(first, end, active, || false)
+            .unwrap_or_else(|| ShardResult::empty(first, active.len()))
+    }
+
+    /// [`JobContext::evaluate_shard`], asking `abandoned` before every perturbation: `None` as
+    /// soon as it says yes (the caller went away, the worker is stopping), so an abandoned
+    /// shard stops within one perturbation's time (at most [`MAX_DRAW_ATTEMPTS`] draws).
+    pub fn evaluate_shard_unless(
+        &self,
+        first: u64,
+        end: u64,
+        active: &[usize],
+        abandoned: impl Fn() -> bool,
+    ) -> Option<ShardResult> {
         let evaluator = Evaluator::new(&self.candidates.grasps, self.model);
         let mut scratch = Scratch::default();
         let mut perturbed = PerturbedPart::default();
@@ -327,6 +347,9 @@ impl JobContext {
         let row_bytes = active.len().div_ceil(8);
         let invalid = Outcome::Failure(FailureReason::InvalidPerturbation).code();
         for k in first..end {
+            if abandoned() {
+                return None;
+            }
             let draw = self.sampler.draw_into(k, &mut perturbed);
             shard.redraws += u64::from(draw.redraws());
             shard.valid.push(draw.is_valid());
@@ -356,7 +379,7 @@ impl JobContext {
             }
         }
         shard.end = end;
-        shard
+        Some(shard)
     }
 }
 
@@ -507,8 +530,9 @@ pub struct Planner {
     rounds: Vec<Round>,
     round: usize,
     next_index: u64,
-    /// Ranges of the current round absorbed out of order (asynchronous runs).
-    unordered: Vec<(u64, u64)>,
+    /// Ranges of the current round absorbed out of order (asynchronous runs), by first index:
+    /// an overlap check is a look-up, not a scan (a round may have hundreds of thousands).
+    unordered: BTreeMap<u64, u64>,
     eta: u64,
 }
 
@@ -559,7 +583,7 @@ impl Planner {
             rounds: Vec::with_capacity(config.schedule.len()),
             round: 0,
             next_index: 0,
-            unordered: Vec::new(),
+            unordered: BTreeMap::new(),
             eta: 0,
         })
     }
@@ -622,10 +646,12 @@ impl Planner {
                 got_end: shard.end,
             });
         };
+        // Ranges are disjoint, so only the last one starting before `shard.end` can overlap.
         let overlaps = self
             .unordered
-            .iter()
-            .any(|&(lo, hi)| shard.first < hi && lo < shard.end);
+            .range(..shard.end)
+            .next_back()
+            .is_some_and(|(_, &hi)| shard.first < hi);
         if shard.first < work.first || shard.end > work.end || shard.end <= shard.first || overlaps
         {
             return Err(InvalidShard::WrongRange {
@@ -637,7 +663,7 @@ impl Planner {
         }
         shard.check(shard.first, shard.end, work.active.len())?;
         self.fold(&work, shard);
-        self.unordered.push((shard.first, shard.end));
+        self.unordered.insert(shard.first, shard.end);
         Ok(())
     }
 

@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::geometry::{Point, Vector, first_self_intersection, signed_area};
+use crate::geometry::{Point, Vector, has_self_intersection, signed_area};
 use crate::part::Part;
 use crate::tolerance::Sigmas;
 
@@ -163,7 +163,7 @@ pub fn is_valid_outline(vertices: &[Point]) -> bool {
     let n = vertices.len();
     (0..n).all(|i| vertices[i] != vertices[(i + 1) % n])
         && signed_area(vertices) > 0.0
-        && first_self_intersection(vertices).is_none()
+        && !has_self_intersection(vertices)
 }
 
 #[cfg(test)]

@@ -87,6 +87,28 @@ impl ToleranceSpec {
         self.com_sigma.validate("com_sigma")
     }
 
+    /// [`ToleranceSpec::validate`], and absolute sigmas no larger than
+    /// [`MAX_RELATIVE_SIGMA`] R_max of the part they apply to (a larger one would turn every
+    /// draw into an invalid outline).
+    pub fn validate_for(&self, r_max: f64) -> Result<(), InvalidTolerance> {
+        self.validate()?;
+        for (field, sigma) in [
+            ("vertex_sigma", self.vertex_sigma),
+            ("com_sigma", self.com_sigma),
+        ] {
+            if let Sigma::Absolute(value) = sigma
+                && value > MAX_RELATIVE_SIGMA * r_max
+            {
+                return Err(InvalidTolerance::AbsoluteTooLarge {
+                    field,
+                    value,
+                    max: MAX_RELATIVE_SIGMA * r_max,
+                });
+            }
+        }
+        Ok(())
+    }
+
     pub fn resolve(&self, r_max: f64) -> Sigmas {
         Sigmas {
             vertex: self.vertex_sigma.resolve(r_max),
@@ -102,6 +124,14 @@ pub enum InvalidTolerance {
     NotANonNegativeNumber { field: &'static str, value: f64 },
     #[error("{field} = {value} R_max is larger than the limit of {max} R_max")]
     FractionTooLarge {
+        field: &'static str,
+        value: f64,
+        max: f64,
+    },
+    #[error(
+        "{field} = {value:e} part units is larger than the limit of R_max = {max:e} part units"
+    )]
+    AbsoluteTooLarge {
         field: &'static str,
         value: f64,
         max: f64,
@@ -148,5 +178,22 @@ mod tests {
             })
         ));
         assert_eq!(ToleranceSpec::default().validate(), Ok(()));
+        let huge = ToleranceSpec {
+            vertex_sigma: Sigma::Absolute(1e300),
+            ..ToleranceSpec::default()
+        };
+        assert_eq!(huge.validate(), Ok(()));
+        assert!(matches!(
+            huge.validate_for(40.0),
+            Err(InvalidTolerance::AbsoluteTooLarge { field: "vertex_sigma", max, .. }) if max == 40.0
+        ));
+        assert_eq!(
+            ToleranceSpec {
+                com_sigma: Sigma::Absolute(40.0),
+                ..ToleranceSpec::default()
+            }
+            .validate_for(40.0),
+            Ok(())
+        );
     }
 }

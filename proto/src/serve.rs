@@ -23,18 +23,83 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Server reflection (for grpcurl and the like) describing the project's services and gRPC
-/// health, as every server of the system offers it.
-pub fn reflection_service() -> Result<
-    tonic_reflection::server::v1::ServerReflectionServer<
-        impl tonic_reflection::server::v1::ServerReflection,
-    >,
+/// Server reflection (for grpcurl and the like), in both versions tools ask for (v1, and
+/// v1alpha, which most still use), listing `services` (the ones this server serves, e.g.
+/// `grasp.v1.Worker`) and gRPC health.
+#[allow(clippy::type_complexity)]
+pub fn reflection_services(
+    services: &[&str],
+) -> Result<
+    (
+        tonic_reflection::server::v1::ServerReflectionServer<
+            impl tonic_reflection::server::v1::ServerReflection,
+        >,
+        tonic_reflection::server::v1alpha::ServerReflectionServer<
+            impl tonic_reflection::server::v1alpha::ServerReflection,
+        >,
+    ),
     tonic_reflection::server::Error,
 > {
-    tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(crate::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
+    let builder = || {
+        let mut builder = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(crate::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .with_service_name("grpc.health.v1.Health");
+        for service in services {
+            builder = builder.with_service_name(*service);
+        }
+        builder
+    };
+    Ok((builder().build_v1()?, builder().build_v1alpha()?))
+}
+
+type HttpResponse = http::Response<tonic::body::Body>;
+
+/// A server layer that answers two request errors tonic reports unconventionally with the
+/// codes gRPC clients expect: an undecodable request (tonic: INTERNAL) gets INVALID_ARGUMENT,
+/// and a request over the message limit (tonic: OUT_OF_RANGE) gets RESOURCE_EXHAUSTED. Both
+/// happen before a handler runs, so tonic answers them in the response headers
+/// ("trailers-only"), which is all this rewrites; the handlers' own statuses pass unchanged.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StatusConventionsLayer;
+
+impl<S> tower::Layer<S> for StatusConventionsLayer {
+    type Service = tower::util::MapResponse<S, fn(HttpResponse) -> HttpResponse>;
+
+    fn layer(&self, inner: S) -> Self::Service {
+        tower::util::MapResponse::new(
+            inner,
+            conventional_status as fn(HttpResponse) -> HttpResponse,
+        )
+    }
+}
+
+fn conventional_status(mut response: HttpResponse) -> HttpResponse {
+    let headers = response.headers_mut();
+    let code = headers
+        .get("grpc-status")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<i32>().ok())
+        .map(tonic::Code::from_i32);
+    // grpc-message is percent-encoded.
+    let message = headers
+        .get("grpc-message")
+        .and_then(|v| v.to_str().ok())
+        .map(|m| m.replace("%20", " "))
+        .unwrap_or_default();
+    let conventional = match code {
+        Some(tonic::Code::Internal) if message.contains("failed to decode Protobuf message") => {
+            Some(tonic::Code::InvalidArgument)
+        }
+        Some(tonic::Code::OutOfRange) if message.contains("message length too large") => {
+            Some(tonic::Code::ResourceExhausted)
+        }
+        _ => None,
+    };
+    if let Some(code) = conventional {
+        headers.insert("grpc-status", http::HeaderValue::from(code as i32));
+    }
+    response
 }
 
 /// Server TLS from PEM files (certificate chain and private key).

@@ -212,7 +212,7 @@ fn a_million_vertices_is_refused_quickly() {
         text.push_str(&format!("[{:.6},{:.6}]", 100.0 * a.cos(), 100.0 * a.sin()));
     }
     text.push_str("]}");
-    expect_input_error(text.as_bytes(), &[], "more than the limit of 10000");
+    expect_input_error(text.as_bytes(), &[], "more than the limit of 2000");
 }
 
 #[test]

@@ -233,7 +233,8 @@ fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
             .evaluate_shard(request_for(&big_part, &small_config, 0, 1))
             .await
             .expect_err("too large");
-        assert_eq!(status.code(), Code::OutOfRange, "{status:?}");
+        // gRPC's convention for a message over the limit (tonic itself says OUT_OF_RANGE).
+        assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
     });
 }
 

@@ -6,13 +6,21 @@
 //! perturbation indices, drawing each perturbation from its own `(seed, k)` stream, and
 //! answers with packed success bitmaps and outcome counts. It keeps no job state.
 //!
-//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`, stopped
-//! gracefully (in-flight shards finish) when `shutdown` completes.
+//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`. Shutdown, in
+//! three steps so that SIGTERM always ends the process within a known time:
+//! 1. when `shutdown` completes, health turns NOT_SERVING and the server stops accepting
+//!    calls; in-flight shards go on for up to [`WorkerConfig::shutdown_grace`];
+//! 2. then every in-flight shard is halted (it checks before each perturbation, so within
+//!    milliseconds) and answers UNAVAILABLE, which coordinators retry elsewhere;
+//! 3. a second after that, `run` returns whatever is still open.
+//!
+//! Every shard also stops within one perturbation when its caller goes away (a backup copy
+//! won, the job was cancelled), so no client can keep a slot busy after it left.
 
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use grasp_core::plan::{JobContext, ShardResult};
 use grasp_proto::auth::RequireToken;
@@ -43,6 +51,8 @@ pub struct WorkerConfig {
     pub max_message_bytes: usize,
     /// Serve TLS with this certificate and key (PEM files).
     pub tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
+    /// How long in-flight shards may go on after shutdown begins before they are halted.
+    pub shutdown_grace: Duration,
 }
 
 impl Default for WorkerConfig {
@@ -53,6 +63,7 @@ impl Default for WorkerConfig {
             token: None,
             max_message_bytes: 64 * 1024 * 1024,
             tls: None,
+            shutdown_grace: Duration::from_secs(10),
         }
     }
 }
@@ -62,6 +73,8 @@ pub struct WorkerService {
     pool: Arc<rayon::ThreadPool>,
     permits: Arc<Semaphore>,
     max_message_bytes: usize,
+    /// Set when shutdown's grace is over: every in-flight shard stops.
+    halted: Arc<AtomicBool>,
 }
 
 impl WorkerService {
@@ -71,10 +84,12 @@ impl WorkerService {
             pool,
             permits: Arc::new(Semaphore::new(max_concurrent_shards.max(1))),
             max_message_bytes: WorkerConfig::default().max_message_bytes,
+            halted: Arc::new(AtomicBool::new(false)),
         }
     }
 
-    pub fn new(config: &WorkerConfig) -> Result<WorkerService, rayon::ThreadPoolBuildError> {
+    pub fn new(config: &WorkerConfig) -> anyhow::Result<WorkerService> {
+        grasp_core::params::check_threads(config.threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(config.threads)
             .thread_name(|i| format!("grasp-worker-{i}"))
@@ -83,6 +98,7 @@ impl WorkerService {
             pool: Arc::new(pool),
             permits: Arc::new(Semaphore::new(config.max_concurrent_shards.max(1))),
             max_message_bytes: config.max_message_bytes,
+            halted: Arc::new(AtomicBool::new(false)),
         })
     }
 }
@@ -159,6 +175,7 @@ impl Worker for WorkerService {
         // future is dropped: the guard flags it and the remaining chunks are skipped.
         let abandoned = Arc::new(AtomicBool::new(false));
         let _guard = AbandonOnDrop(abandoned.clone());
+        let halted = self.halted.clone();
         let shard = tokio::task::spawn_blocking(move || {
             let _permit = permit;
             pool.install(|| {
@@ -166,12 +183,10 @@ impl Worker for WorkerService {
                     .step_by(CHUNK as usize)
                     .map(|lo| (lo, (lo + CHUNK).min(end)))
                     .collect();
+                let stop = || abandoned.load(Ordering::Relaxed) || halted.load(Ordering::Relaxed);
                 let parts: Vec<Option<ShardResult>> = chunks
                     .par_iter()
-                    .map(|&(lo, hi)| {
-                        (!abandoned.load(Ordering::Relaxed))
-                            .then(|| context.evaluate_shard(lo, hi, &active))
-                    })
+                    .map(|&(lo, hi)| context.evaluate_shard_unless(lo, hi, &active, stop))
                     .collect();
                 let mut whole = ShardResult::empty(first, active.len());
                 for part in &parts {
@@ -182,7 +197,13 @@ impl Worker for WorkerService {
         })
         .await
         .map_err(|e| Status::internal(format!("shard evaluation failed: {e}")))?
-        .ok_or_else(|| Status::cancelled("the shard was abandoned"))?;
+        .ok_or_else(|| {
+            if self.halted.load(Ordering::Relaxed) {
+                Status::unavailable("the worker is shutting down")
+            } else {
+                Status::cancelled("the shard was abandoned")
+            }
+        })?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "evaluated shard");
         Ok(Response::new(shard_to_wire(&shard, micros)))
@@ -198,18 +219,21 @@ impl Drop for AbandonOnDrop {
     }
 }
 
-/// Serve the worker on `listener` until `shutdown` completes; in-flight shards finish first.
+/// Serve the worker on `listener` until `shutdown` completes, then stop as the module doc
+/// says: within `config.shutdown_grace` plus about a second.
 pub async fn run(
     listener: TcpListener,
     config: WorkerConfig,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let service = WorkerService::new(&config)?;
+    let halted = service.halted.clone();
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<WorkerServer<WorkerService>>()
         .await;
-    let reflection = grasp_proto::serve::reflection_service()?;
+    let (reflection_v1, reflection_v1alpha) =
+        grasp_proto::serve::reflection_services(&["grasp.v1.Worker"])?;
     let worker = WorkerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);
@@ -221,16 +245,44 @@ pub async fn run(
     if let Some((cert, key)) = &config.tls {
         builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;
     }
-    builder
+    // Step 1 ends the accept loop; steps 2 and 3 run on timers started by it.
+    let (began, mut stopping) = tokio::sync::watch::channel(false);
+    let grace = config.shutdown_grace;
+    let first_step = async move {
+        shutdown.await;
+        tracing::info!(
+            ?grace,
+            "shutting down: in-flight shards have the grace to finish"
+        );
+        health_reporter
+            .set_not_serving::<WorkerServer<WorkerService>>()
+            .await;
+        let _ = began.send(true);
+        tokio::spawn(async move {
+            tokio::time::sleep(grace).await;
+            tracing::warn!("shutdown grace over: halting in-flight shards");
+            halted.store(true, Ordering::Relaxed);
+        });
+    };
+    let serve = builder
+        .layer(grasp_proto::serve::StatusConventionsLayer)
         .add_service(health_service)
-        .add_service(reflection)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(worker)
         .serve_with_incoming_shutdown(
             // Small request-answer exchanges: Nagle's algorithm against delayed acks would add
             // tens of milliseconds to every shard.
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
-            shutdown,
-        )
-        .await?;
+            first_step,
+        );
+    let last_step = async move {
+        let _ = stopping.wait_for(|&began| began).await;
+        tokio::time::sleep(grace + Duration::from_secs(1)).await;
+    };
+    tokio::select! {
+        served = serve => served?,
+        () = last_step => tracing::warn!("calls still open after the grace: stopping anyway"),
+    }
     Ok(())
 }

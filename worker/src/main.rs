@@ -42,11 +42,11 @@ struct Args {
     /// Largest gRPC message accepted or sent, in bytes.
     #[arg(long, default_value_t = 64 * 1024 * 1024)]
     max_message_bytes: usize,
-}
 
-async fn shutdown_signal() {
-    grasp_proto::serve::shutdown_signal().await;
-    tracing::info!("shutting down: finishing in-flight shards");
+    /// Seconds in-flight shards may go on after SIGTERM before they are halted (the process
+    /// then ends about a second later).
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
+    shutdown_grace: f64,
 }
 
 fn token(args: &Args) -> anyhow::Result<Option<String>> {
@@ -73,12 +73,20 @@ async fn main() -> ExitCode {
         .init();
     let args = Args::parse();
     let result = async {
+        grasp_core::params::check_threads(args.threads)?;
+        if !(args.shutdown_grace.is_finite() && (0.0..=3600.0).contains(&args.shutdown_grace)) {
+            anyhow::bail!(
+                "invalid shutdown-grace = {}: seconds from 0 to 3600",
+                args.shutdown_grace
+            );
+        }
         let config = WorkerConfig {
             threads: args.threads,
             max_concurrent_shards: args.max_concurrent_shards,
             token: token(&args)?,
             max_message_bytes: args.max_message_bytes.max(1024),
             tls: args.tls_cert.clone().zip(args.tls_key.clone()),
+            shutdown_grace: std::time::Duration::from_secs_f64(args.shutdown_grace),
         };
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
@@ -86,7 +94,7 @@ async fn main() -> ExitCode {
         let address = listener.local_addr()?;
         println!("listening on {address}");
         tracing::info!(%address, threads = config.threads, "worker serving");
-        run(listener, config, shutdown_signal()).await
+        run(listener, config, grasp_proto::serve::shutdown_signal()).await
     }
     .await;
     match result {

@@ -1,0 +1,270 @@
+//! One worker's share of one round: wait for a slot on the worker, take a shard from the round
+//! state, call the worker, tell the state what happened, fold what became foldable. A worker
+//! that fails several shards in a row is health-checked with back-off until it serves again,
+//! then takes work again in the same round.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use grasp_core::plan::{Planner, ShardResult};
+use grasp_proto::convert::shard_from_wire;
+use grasp_proto::v1;
+use tokio::sync::{Notify, watch};
+use tokio_util::sync::CancellationToken;
+
+use super::pool::{PooledWorker, describe};
+use super::round::{Assignment, Completion, Foldable, RoundState, ShardFailure, Take, WorkerId};
+use super::{Reduction, WorkerReport};
+
+/// A job's state across its rounds: the planner that folds, and the round being run.
+#[derive(Debug)]
+pub struct JobRun {
+    pub planner: Planner,
+    pub round: RoundState,
+    pub reduction: Reduction,
+    /// Rows of earlier rounds (for progress).
+    pub rows_before: u64,
+    /// Asynchronous rounds: (runtime in seconds, success rate) of every shard used.
+    pub samples: Vec<(f64, f64)>,
+    /// A finished shard the planner refused (a bug, never a worker's fault: answers are
+    /// checked before they count).
+    pub fold_error: Option<String>,
+}
+
+impl JobRun {
+    fn fold(&mut self, ready: Vec<Foldable>) {
+        for Foldable { result, elapsed } in ready {
+            let folded = match self.reduction {
+                Reduction::Async { .. } => {
+                    self.samples
+                        .push((elapsed.as_secs_f64(), success_rate(&result)));
+                    self.planner.absorb_unordered(&result)
+                }
+                Reduction::Sync | Reduction::Backup => self.planner.absorb(&result),
+            };
+            if let Err(error) = folded {
+                self.fold_error
+                    .get_or_insert_with(|| format!("[{}, {}): {error}", result.first, result.end));
+                self.round
+                    .abandon(format!("internal error folding a shard: {error}"));
+            }
+        }
+    }
+}
+
+fn success_rate(result: &ShardResult) -> f64 {
+    let cells = (result.rows() as usize * result.active_count).max(1);
+    let successes: u64 = result
+        .outcome_counts
+        .iter()
+        .map(|c| c[..3].iter().sum::<u64>())
+        .sum();
+    successes as f64 / cells as f64
+}
+
+/// What every dispatch loop of one round shares.
+pub struct RoundShared {
+    pub job: Arc<Mutex<JobRun>>,
+    /// The request without its index range.
+    pub template: v1::EvaluateShardRequest,
+    pub active_count: usize,
+    pub shard_deadline: Duration,
+    pub max_consecutive_failures: u32,
+    /// Wakes waiting loops when work may have appeared (a shard requeued, the window moved).
+    pub changed: Notify,
+    /// Cancelled once the round is over: loops waiting for a slot or for health stop.
+    pub ended: CancellationToken,
+    /// Rows finished so far in the job, for progress.
+    pub progress: watch::Sender<u64>,
+}
+
+impl RoundShared {
+    pub fn lock(&self) -> MutexGuard<'_, JobRun> {
+        // A panic while holding the lock leaves the state consistent between statements; the
+        // round then fails cleanly if work is missing.
+        self.job
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// After a transition: wake waiting loops, publish progress, end the round if it is over.
+    fn changed_state(&self, job: &JobRun) {
+        self.progress
+            .send_replace(job.rows_before + job.round.rows_completed());
+        if job.round.over() {
+            self.ended.cancel();
+        }
+        self.changed.notify_waiters();
+    }
+
+    /// Wait until `worker` is healthy, checking with back-off; `false` if the round ended first.
+    async fn until_healthy(&self, worker: &PooledWorker) -> bool {
+        let mut pause = Duration::from_millis(100);
+        loop {
+            if self.ended.is_cancelled() {
+                return false;
+            }
+            if worker.check_health().await.is_ok() {
+                return !self.ended.is_cancelled();
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(pause) => {}
+                _ = self.ended.cancelled() => return false,
+            }
+            pause = (pause * 2).min(Duration::from_secs(2));
+        }
+    }
+
+    /// One call of the worker for one assignment.
+    async fn call(
+        &self,
+        worker: &PooledWorker,
+        work: &Assignment,
+    ) -> Result<ShardResult, ShardFailure> {
+        let mut request = tonic::Request::new(v1::EvaluateShardRequest {
+            first_index: work.first,
+            end_index: work.end,
+            ..self.template.clone()
+        });
+        request.set_timeout(self.shard_deadline);
+        let mut client = worker.client.clone();
+        let call = client.evaluate_shard(request);
+        match tokio::time::timeout(self.shard_deadline + Duration::from_secs(1), call).await {
+            Err(_) => Err(ShardFailure::Deadline),
+            Ok(Err(status)) if status.code() == tonic::Code::DeadlineExceeded => {
+                Err(ShardFailure::Deadline)
+            }
+            Ok(Err(status)) => Err(ShardFailure::Status {
+                code: status.code(),
+                message: describe(&status),
+            }),
+            Ok(Ok(response)) => {
+                let shard = shard_from_wire(response.get_ref())
+                    .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+                shard
+                    .check(work.first, work.end, self.active_count)
+                    .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
+                Ok(shard)
+            }
+        }
+    }
+}
+
+/// Pause after a busy answer before asking the same worker again.
+const BUSY_PAUSE: Duration = Duration::from_millis(25);
+
+/// Run `worker`'s share of the round until the round is over. `joined` is the worker's id if
+/// it was healthy when the round began; otherwise it joins once its health check passes (and
+/// reports nothing if the round ends first).
+pub async fn dispatch(
+    round: Arc<RoundShared>,
+    worker: Arc<PooledWorker>,
+    joined: Option<WorkerId>,
+) -> WorkerReport {
+    let mut report = WorkerReport {
+        address: worker.address.clone(),
+        ..WorkerReport::default()
+    };
+    let id = match joined {
+        Some(id) => id,
+        None => {
+            if !round.until_healthy(&worker).await {
+                return report;
+            }
+            tracing::info!(address = %worker.address, "worker joined the round");
+            round.lock().round.join()
+        }
+    };
+    let mut consecutive_failures = 0u32;
+    loop {
+        // A slot on the worker first, shared first come, first served with every other job.
+        let permit = tokio::select! {
+            permit = worker.slots.clone().acquire_owned() => permit,
+            _ = round.ended.cancelled() => break,
+        };
+        let Ok(permit) = permit else { break };
+        let (take, changed) = {
+            let mut job = round.lock();
+            // Registered before deciding, so a change between the decision and the wait is
+            // not missed.
+            let changed = round.changed.notified();
+            (job.round.take(id, Instant::now()), changed)
+        };
+        let work = match take {
+            Take::Exit => break,
+            Take::Wait => {
+                drop(permit);
+                tokio::select! {
+                    _ = changed => {}
+                    _ = round.ended.cancelled() => break,
+                    // A safety net in case a wake-up is ever missed.
+                    _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+                }
+                continue;
+            }
+            Take::Work(work) => work,
+        };
+        let started = Instant::now();
+        let answer = tokio::select! {
+            answer = round.call(&worker, &work) => Some(answer),
+            _ = work.cancel.cancelled() => None,
+        };
+        drop(permit);
+        let mut pause = None;
+        let mut down = false;
+        {
+            let mut job = round.lock();
+            match answer {
+                None => {
+                    job.round.forget(work.ticket);
+                    report.cancelled += 1;
+                }
+                Some(Ok(result)) => {
+                    consecutive_failures = 0;
+                    match job.round.complete(work.ticket, result, started.elapsed()) {
+                        Completion::Accepted(ready) => {
+                            report.shards += 1;
+                            job.fold(ready);
+                        }
+                        Completion::Late => report.cancelled += 1,
+                    }
+                }
+                Some(Err(failure)) if failure.is_back_pressure() => {
+                    job.round.fail(work.ticket, &worker.address, failure);
+                    report.busy += 1;
+                    pause = Some(BUSY_PAUSE);
+                }
+                Some(Err(failure)) => {
+                    tracing::warn!(address = %worker.address, %failure, first = work.first, "shard failed; retrying elsewhere");
+                    job.round.fail(work.ticket, &worker.address, failure);
+                    report.failures += 1;
+                    consecutive_failures += 1;
+                    if consecutive_failures >= round.max_consecutive_failures {
+                        job.round.worker_down(id);
+                        down = true;
+                    } else {
+                        pause = Some(Duration::from_millis(50 * u64::from(consecutive_failures)));
+                    }
+                }
+            }
+            round.changed_state(&job);
+        }
+        if down {
+            report.down += 1;
+            tracing::warn!(address = %worker.address, "worker failing: waiting until it is healthy again");
+            if !round.until_healthy(&worker).await {
+                report.gave_up = true;
+                break;
+            }
+            tracing::info!(address = %worker.address, "worker healthy again: back in the round");
+            round.lock().round.worker_up(id);
+            consecutive_failures = 0;
+        } else if let Some(pause) = pause {
+            tokio::select! {
+                _ = tokio::time::sleep(pause) => {}
+                _ = round.ended.cancelled() => {}
+            }
+        }
+    }
+    report
+}

@@ -1,0 +1,468 @@
+//! Running jobs through workers.
+//!
+//! A [`Scheduler`] owns a [`pool::WorkerPool`] (connections and call slots, shared by every
+//! job it runs) and drives each job's core [`Planner`] round by round:
+//!
+//! ```text
+//!  Planner::next_round ──► pool.first_healthy ──► RoundState (round.rs)
+//!        ▲                                           │ take / complete / fail
+//!        │                          one dispatch loop per worker (dispatch.rs):
+//!  Planner::end_round ◄── round over ◄──── slot ─► call ─► fold the finished prefix
+//! ```
+//!
+//! - Shards are created lazily and folded in index order as soon as the finished prefix grows
+//!   (in any order, up to the first K, for async), so a job's memory is bounded by the shards
+//!   in flight, not by N; the result is bit-identical to the in-process run whatever the shard
+//!   size or the number of workers.
+//! - Busy workers (RESOURCE_EXHAUSTED) are back-pressure: the shard is queued again without
+//!   using an attempt. Other failures (connection lost, deadline, refusal, malformed or
+//!   wrong-sized answer) use an attempt and retry on another worker.
+//! - A worker failing several shards in a row is health-checked with back-off and takes work
+//!   again once it serves; workers that appear while a round runs (new DNS answers, listed
+//!   workers that were down) join it once healthy.
+//! - A synchronous result is never produced with a shard missing: if no worker becomes healthy
+//!   in time the job fails naming the workers and why; if a shard runs out of attempts, or no
+//!   worker is healthy for the patience, it fails naming the shards.
+
+mod dispatch;
+mod pool;
+mod round;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, Planner, Progress};
+use grasp_proto::convert::{parameters_to_wire, part_to_wire};
+use grasp_proto::v1;
+use tokio::sync::{Notify, watch};
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
+
+use dispatch::{JobRun, RoundShared, dispatch};
+pub use pool::WorkerSource;
+use pool::{PooledWorker, WorkerPool};
+use round::{RoundConfig, RoundState};
+
+/// How a scheduler reaches its workers and treats their failures.
+#[derive(Debug, Clone)]
+pub struct ClusterConfig {
+    /// Where the workers are.
+    pub workers: WorkerSource,
+    /// Perturbation indices per shard (a job may ask for its own).
+    pub shard_size: u64,
+    /// A shard not answered within this is abandoned and retried elsewhere.
+    pub shard_deadline: Duration,
+    /// Attempts per shard before the job fails (busy answers do not count).
+    pub max_attempts: u32,
+    /// A worker that fails this many shards in a row is health-checked until it serves again.
+    pub max_consecutive_failures: u32,
+    /// Calls in flight to one worker at once, over all jobs; the worker's own
+    /// `--max-concurrent-shards` should be at least this.
+    pub slots_per_worker: usize,
+    pub token: Option<String>,
+    pub max_message_bytes: usize,
+    /// How long a round waits for its first healthy worker (a name that resolves to nothing
+    /// yet, workers not listening or not serving yet), and how long a running round waits
+    /// with no healthy worker before it fails.
+    pub resolve_patience: Duration,
+    /// Talk TLS to the workers, trusting this CA certificate (PEM bytes), checking the name
+    /// `tls_domain` (default: the host of each address).
+    pub tls_ca: Option<Vec<u8>>,
+    pub tls_domain: Option<String>,
+}
+
+impl Default for ClusterConfig {
+    fn default() -> Self {
+        ClusterConfig {
+            workers: WorkerSource::List(Vec::new()),
+            shard_size: 25,
+            shard_deadline: Duration::from_secs(60),
+            max_attempts: 4,
+            max_consecutive_failures: 3,
+            slots_per_worker: 4,
+            token: None,
+            max_message_bytes: 64 * 1024 * 1024,
+            resolve_patience: Duration::from_secs(60),
+            tls_ca: None,
+            tls_domain: None,
+        }
+    }
+}
+
+/// How often a running round looks for workers that were not in it, and checks that some
+/// worker is still healthy.
+const POOL_REFRESH: Duration = Duration::from_secs(1);
+
+/// Shards a synchronous round may run ahead of its first unfinished one, per worker (at
+/// least [`MIN_WINDOW`]), and the bytes of finished answers that may wait for a straggler.
+const WINDOW_PER_WORKER: usize = 8;
+const MIN_WINDOW: usize = 16;
+const WINDOW_BYTES: u64 = 256 * 1024 * 1024;
+
+/// What each worker did in a job.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WorkerReport {
+    pub address: String,
+    /// Shards whose answer from this worker was used.
+    pub shards: u64,
+    pub failures: u64,
+    /// Copies abandoned because another copy answered first or the round finished.
+    pub cancelled: u64,
+    /// Calls the worker refused as busy (RESOURCE_EXHAUSTED), retried without using an attempt.
+    pub busy: u64,
+    /// Times the worker failed repeatedly and was health-checked until it served again.
+    pub down: u64,
+    /// The job ended while the worker was down.
+    pub gave_up: bool,
+}
+
+impl WorkerReport {
+    fn add(&mut self, other: &WorkerReport) {
+        self.shards += other.shards;
+        self.failures += other.failures;
+        self.cancelled += other.cancelled;
+        self.busy += other.busy;
+        self.down += other.down;
+        self.gave_up = other.gave_up;
+    }
+}
+
+/// Why a distributed job failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ClusterError {
+    #[error(transparent)]
+    Plan(#[from] grasp_core::plan::PlanError),
+    #[error("no workers given")]
+    NoWorkers,
+    #[error("worker name {name} does not resolve: {reason}")]
+    Unresolved { name: String, reason: String },
+    #[error("no worker became healthy within {waited:?}: {details}")]
+    NoHealthyWorker { waited: Duration, details: String },
+    #[error("invalid worker address {address:?}: {reason}")]
+    BadAddress { address: String, reason: String },
+    #[error("the job cannot finish: shards {shards} failed ({last_error})")]
+    ShardsFailed { shards: String, last_error: String },
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+/// How a round's shards are reduced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reduction {
+    /// Wait for every shard.
+    Sync,
+    /// Use the first `shards` shards to finish; the result records which.
+    Async { shards: usize },
+    /// Every shard, with speculative copies of the last running ones on idle workers: the
+    /// first answer wins, the other copy is cancelled.
+    Backup,
+}
+
+/// What happened in an asynchronous round.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AsyncReport {
+    /// The index ranges used, in the order they finished.
+    pub used: Vec<(u64, u64)>,
+    /// Pearson correlation between a used shard's runtime and its success rate (the paper's
+    /// worry that early finishers bias Q); `None` with fewer than 3 shards or no variation.
+    pub runtime_success_correlation: Option<f64>,
+}
+
+/// How one job is spread: its reduction and its shard size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JobShape {
+    pub reduction: Reduction,
+    pub shard_size: u64,
+}
+
+/// What a finished distributed job produced.
+#[derive(Debug)]
+pub struct ClusterOutcome {
+    pub result: PlanResult,
+    pub workers: Vec<WorkerReport>,
+    pub async_report: Option<AsyncReport>,
+}
+
+/// Runs jobs through a pool of workers; jobs run at the same time share the workers' slots.
+#[derive(Debug)]
+pub struct Scheduler {
+    pool: WorkerPool,
+}
+
+impl Scheduler {
+    pub fn new(config: ClusterConfig) -> Scheduler {
+        Scheduler {
+            pool: WorkerPool::new(config),
+        }
+    }
+
+    pub fn config(&self) -> &ClusterConfig {
+        self.pool.config()
+    }
+
+    /// Run one planning job; `progress` is called whenever a shard finishes.
+    pub async fn plan(
+        &self,
+        part: &Part,
+        config: &PlanConfig,
+        outputs: PlanOutputs,
+        shape: JobShape,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<ClusterOutcome, ClusterError> {
+        let planner = Planner::new(part, config, outputs)?;
+        let wire_part = part_to_wire(part);
+        let wire_parameters = parameters_to_wire(config);
+        let candidate_count = planner.context().candidates.grasps.len() as u64;
+        let total = config.perturbations();
+        let placeholder = RoundState::new(0, 0, self.round_config(shape, 0, 0));
+        let job = Arc::new(Mutex::new(JobRun {
+            planner,
+            round: placeholder,
+            reduction: shape.reduction,
+            rows_before: 0,
+            samples: Vec::new(),
+            fold_error: None,
+        }));
+        let (progress_sender, receiver) = watch::channel(0u64);
+        let mut sink = ProgressSink {
+            receiver,
+            report: progress,
+            total,
+        };
+        let mut reports: BTreeMap<String, WorkerReport> = BTreeMap::new();
+        let mut async_report = None;
+        loop {
+            let Some(work) = lock(&job).planner.next_round() else {
+                break;
+            };
+            // The pool as it is now: a name may resolve to more or fewer workers than last
+            // round, and a worker that was down may be back.
+            let (healthy, waiting) = self.pool.first_healthy().await?;
+            let workers = healthy.len() + waiting.len();
+            {
+                let mut run = lock(&job);
+                run.round = RoundState::new(
+                    work.first,
+                    work.end,
+                    self.round_config(shape, workers, work.active.len()),
+                );
+            }
+            let round = Arc::new(RoundShared {
+                job: job.clone(),
+                template: v1::EvaluateShardRequest {
+                    part: Some(wire_part.clone()),
+                    parameters: Some(wire_parameters.clone()),
+                    candidate_count,
+                    active: work.active.iter().map(|&a| a as u32).collect(),
+                    first_index: 0,
+                    end_index: 0,
+                },
+                active_count: work.active.len(),
+                shard_deadline: self.config().shard_deadline,
+                max_consecutive_failures: self.config().max_consecutive_failures.max(1),
+                changed: Notify::new(),
+                ended: CancellationToken::new(),
+                progress: progress_sender.clone(),
+            });
+            self.run_round(&round, healthy, waiting, &mut reports, &mut sink)
+                .await;
+            let mut run = lock(&job);
+            if let Some(error) = run.fold_error.take() {
+                return Err(ClusterError::Internal(error));
+            }
+            if let Some(last_error) = run.round.error() {
+                return Err(ClusterError::ShardsFailed {
+                    shards: run.round.missing(),
+                    last_error,
+                });
+            }
+            if !run.round.finished() {
+                return Err(ClusterError::Internal(
+                    "a round ended with work missing".to_owned(),
+                ));
+            }
+            if let Reduction::Async { .. } = shape.reduction {
+                async_report = Some(AsyncReport {
+                    used: run.round.used().to_vec(),
+                    runtime_success_correlation: pearson(&run.samples),
+                });
+            }
+            tracing::debug!(backups = run.round.backups(), "round done");
+            run.rows_before += run.round.rows_completed();
+            run.planner.end_round();
+        }
+        let run = Arc::into_inner(job)
+            .ok_or_else(|| ClusterError::Internal("a dispatch loop outlived its job".to_owned()))?
+            .into_inner()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        Ok(ClusterOutcome {
+            result: run.planner.finish(part),
+            workers: reports.into_values().collect(),
+            async_report,
+        })
+    }
+
+    /// The most bytes of finished answers one round of a job may hold while it waits for a
+    /// straggler (its window of shards), with the workers known now.
+    pub fn held_answer_bytes(&self, shape: JobShape, grasps: usize) -> u64 {
+        let config = self.round_config(shape, self.pool.known(), grasps);
+        config.window as u64 * config.shard_size * grasps.div_ceil(8) as u64
+    }
+
+    fn round_config(&self, shape: JobShape, workers: usize, active: usize) -> RoundConfig {
+        let shard_size = shape.shard_size.max(1);
+        let answer_bytes = (shard_size * active.div_ceil(8) as u64).max(1);
+        let by_bytes = (WINDOW_BYTES / answer_bytes) as usize;
+        let window = (WINDOW_PER_WORKER * workers)
+            .max(MIN_WINDOW)
+            .min(by_bytes)
+            .max(workers + 1);
+        RoundConfig {
+            shard_size,
+            reduction: shape.reduction,
+            max_attempts: self.config().max_attempts,
+            window,
+        }
+    }
+
+    /// Run the dispatch loops of one round until every one has ended: refresh the pool every
+    /// second (new workers join), publish progress as shards finish, and give the round up
+    /// when no worker has been healthy for the patience.
+    async fn run_round(
+        &self,
+        round: &Arc<RoundShared>,
+        healthy: Vec<Arc<PooledWorker>>,
+        waiting: Vec<Arc<PooledWorker>>,
+        reports: &mut BTreeMap<String, WorkerReport>,
+        sink: &mut ProgressSink<'_>,
+    ) {
+        let mut tasks = JoinSet::new();
+        let mut in_round = BTreeSet::new();
+        for worker in healthy {
+            let id = round.lock().round.join();
+            in_round.insert(worker.address.clone());
+            tasks.spawn(dispatch(round.clone(), worker, Some(id)));
+        }
+        for worker in waiting {
+            in_round.insert(worker.address.clone());
+            tasks.spawn(dispatch(round.clone(), worker, None));
+        }
+        let mut refresh =
+            tokio::time::interval_at(tokio::time::Instant::now() + POOL_REFRESH, POOL_REFRESH);
+        let mut none_healthy_since: Option<Instant> = None;
+        loop {
+            tokio::select! {
+                joined = tasks.join_next() => match joined {
+                    None => break,
+                    Some(Ok(report)) => {
+                        if report.shards + report.failures + report.cancelled + report.busy > 0
+                            || report.gave_up
+                        {
+                            reports
+                                .entry(report.address.clone())
+                                .or_insert_with(|| WorkerReport {
+                                    address: report.address.clone(),
+                                    ..WorkerReport::default()
+                                })
+                                .add(&report);
+                        }
+                    }
+                    Some(Err(error)) => tracing::error!(%error, "a dispatch loop failed"),
+                },
+                Ok(()) = sink.receiver.changed() => sink.publish(),
+                _ = refresh.tick() => {
+                    if round.ended.is_cancelled() {
+                        continue;
+                    }
+                    let live = round.lock().round.live_workers();
+                    if live > 0 {
+                        none_healthy_since = None;
+                    } else {
+                        let since = *none_healthy_since.get_or_insert_with(Instant::now);
+                        let patience = self.config().resolve_patience;
+                        if since.elapsed() >= patience {
+                            let mut run = round.lock();
+                            run.round.abandon(format!(
+                                "every worker is gone: none was healthy for {patience:?}"
+                            ));
+                            round.ended.cancel();
+                            round.changed.notify_waiters();
+                            continue;
+                        }
+                    }
+                    // Workers that appeared since the round began join it once healthy.
+                    let Ok(current) = self.pool.current().await else {
+                        continue;
+                    };
+                    for worker in current {
+                        if in_round.insert(worker.address.clone()) {
+                            tasks.spawn(dispatch(round.clone(), worker, None));
+                        }
+                    }
+                }
+            }
+        }
+        // The last shard's progress, if the loop ended before it was read.
+        sink.publish();
+    }
+}
+
+/// Where a job's progress goes: the rows finished so far, published by the dispatch loops,
+/// handed to the caller's callback from the job's own task.
+struct ProgressSink<'a> {
+    receiver: watch::Receiver<u64>,
+    report: &'a (dyn Fn(Progress) + Sync),
+    total: u64,
+}
+
+impl ProgressSink<'_> {
+    fn publish(&mut self) {
+        let evaluated = *self.receiver.borrow_and_update();
+        (self.report)(Progress {
+            evaluated,
+            total: self.total,
+        });
+    }
+}
+
+/// Run a planning job through the workers in `cluster`, with a scheduler of its own.
+pub async fn plan_on_cluster(
+    part: &Part,
+    config: &PlanConfig,
+    outputs: PlanOutputs,
+    cluster: &ClusterConfig,
+    reduction: Reduction,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<ClusterOutcome, ClusterError> {
+    let shape = JobShape {
+        reduction,
+        shard_size: cluster.shard_size,
+    };
+    Scheduler::new(cluster.clone())
+        .plan(part, config, outputs, shape, progress)
+        .await
+}
+
+fn lock(job: &Mutex<JobRun>) -> std::sync::MutexGuard<'_, JobRun> {
+    job.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Pearson correlation of `(x, y)` samples.
+fn pearson(samples: &[(f64, f64)]) -> Option<f64> {
+    if samples.len() < 3 {
+        return None;
+    }
+    let n = samples.len() as f64;
+    let (mx, my) = samples
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x / n, b + y / n));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for &(x, y) in samples {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}

@@ -1,0 +1,847 @@
+//! One round's shards as a state machine, with no network and no clock of its own: the
+//! dispatch loops ask it for work ([`RoundState::take`]) and tell it what happened
+//! ([`RoundState::complete`], [`RoundState::fail`], [`RoundState::forget`]).
+//!
+//! A round covers perturbation indices `[first, end)`, cut into shards of `shard_size`. Shards
+//! are created lazily, when a worker takes them, and leave the state as soon as they are
+//! folded, so memory grows with the shards in flight, never with N:
+//!
+//! ```text
+//!              take                    complete (first copy)
+//!   (fresh) ────────► Running ──────────────────────────────► Done ──prefix folded──► (gone)
+//!                      │  ▲  take: a backup copy
+//!                      │  └──────┘ (backup mode, nothing else to do)
+//!                fail  │  ▲
+//!     (last copy,      ▼  │ take (another worker, unless it is the only one)
+//!      counted)     Queued ──attempts exhausted──► Failed
+//! ```
+//!
+//! - A busy worker (RESOURCE_EXHAUSTED) is back-pressure, not a failure: the shard goes back to
+//!   the front of the queue without using an attempt.
+//! - Synchronous and backup rounds fold the longest finished prefix of shards in index order
+//!   the moment it grows, and hand out fresh shards only within a window past the first
+//!   unfolded one, so a straggler holds back at most a window of finished answers.
+//! - Asynchronous rounds fold every shard as it finishes, until the first K have; the round
+//!   records which index ranges it used, in the order they finished.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::time::{Duration, Instant};
+
+use grasp_core::plan::ShardResult;
+use tokio_util::sync::CancellationToken;
+
+use super::Reduction;
+
+/// A worker's number within one round.
+pub type WorkerId = usize;
+
+/// One copy of one shard handed to one worker: what [`RoundState::complete`],
+/// [`RoundState::fail`] and [`RoundState::forget`] are told about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ticket {
+    pub shard: usize,
+    pub worker: WorkerId,
+    copy: u64,
+}
+
+/// Work handed to a worker.
+#[derive(Debug, Clone)]
+pub struct Assignment {
+    pub ticket: Ticket,
+    pub first: u64,
+    pub end: u64,
+    /// Cancelled when another copy wins or the round ends without this one.
+    pub cancel: CancellationToken,
+}
+
+/// What [`RoundState::take`] has for a worker.
+#[derive(Debug)]
+pub enum Take {
+    Work(Assignment),
+    /// Nothing now; something may come back (a failed shard, the window moving).
+    Wait,
+    /// The round is over for everyone.
+    Exit,
+}
+
+/// Why one copy of a shard did not produce a usable answer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ShardFailure {
+    /// No answer within the shard deadline.
+    Deadline,
+    /// The worker answered with a gRPC error.
+    Status { code: tonic::Code, message: String },
+    /// The answer could not be decoded into a shard result.
+    Malformed(String),
+    /// The answer decoded but does not fit the shard asked for.
+    Mismatch(String),
+}
+
+impl ShardFailure {
+    /// Busy workers push back; that uses no attempt and says nothing against the worker.
+    pub fn is_back_pressure(&self) -> bool {
+        matches!(self, ShardFailure::Status { code, .. } if *code == tonic::Code::ResourceExhausted)
+    }
+}
+
+impl std::fmt::Display for ShardFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ShardFailure::Deadline => write!(f, "no answer within the shard deadline"),
+            ShardFailure::Status { code, message } => write!(f, "{message} ({code:?})"),
+            ShardFailure::Malformed(e) => write!(f, "undecodable answer: {e}"),
+            ShardFailure::Mismatch(e) => write!(f, "answer does not fit the shard: {e}"),
+        }
+    }
+}
+
+/// A failure and the worker it happened on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FailureOn {
+    pub worker: String,
+    pub failure: ShardFailure,
+}
+
+impl std::fmt::Display for FailureOn {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "worker {}: {}", self.worker, self.failure)
+    }
+}
+
+#[derive(Debug)]
+struct RunningCopy {
+    copy: u64,
+    worker: WorkerId,
+    started: Instant,
+    cancel: CancellationToken,
+}
+
+#[derive(Debug)]
+enum Shard {
+    Queued {
+        attempts: u32,
+        last_failed_on: Option<WorkerId>,
+    },
+    Running {
+        attempts: u32,
+        copies: Vec<RunningCopy>,
+    },
+    /// Finished, waiting for the shards before it (synchronous and backup rounds).
+    Done {
+        result: ShardResult,
+    },
+    Failed {
+        error: FailureOn,
+    },
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct WorkerSlot {
+    /// Has answered a shard this round: only such workers get backup copies (one that has not
+    /// answered yet may be the straggler itself, still starting up).
+    answered: bool,
+    live: bool,
+}
+
+/// How a round is cut and how far it may run ahead.
+#[derive(Debug, Clone, Copy)]
+pub struct RoundConfig {
+    pub shard_size: u64,
+    pub reduction: Reduction,
+    /// Attempts per shard (failures that count) before the round fails.
+    pub max_attempts: u32,
+    /// Shards that may be issued past the first unfolded one (synchronous and backup rounds):
+    /// the bound on finished answers held while a straggler runs.
+    pub window: usize,
+}
+
+/// A shard that finished and can be folded now, in the order given.
+#[derive(Debug)]
+pub struct Foldable {
+    pub result: ShardResult,
+    /// How long its winning copy took (for the asynchronous runtime/success correlation).
+    pub elapsed: Duration,
+}
+
+/// What [`RoundState::complete`] made of an answer.
+#[derive(Debug)]
+pub enum Completion {
+    /// The first answer for its shard: fold these (possibly none yet, if earlier shards are
+    /// still out), in order.
+    Accepted(Vec<Foldable>),
+    /// Another copy answered first, or the round no longer needs it.
+    Late,
+}
+
+/// The state of one round.
+#[derive(Debug)]
+pub struct RoundState {
+    first: u64,
+    end: u64,
+    count: usize,
+    config: RoundConfig,
+    /// Shards `[fresh, count)` have never been issued.
+    fresh: usize,
+    /// Issued shards that are not folded yet (or, async, not finished yet).
+    shards: BTreeMap<usize, Shard>,
+    /// Queued shards, in the order they should be retried.
+    queue: VecDeque<usize>,
+    /// Synchronous/backup: shards below this are folded.
+    folded: usize,
+    completed: usize,
+    target: usize,
+    failed: usize,
+    last_failure: Option<FailureOn>,
+    abandoned: Option<String>,
+    workers: Vec<WorkerSlot>,
+    next_copy: u64,
+    backups: u64,
+    rows_completed: u64,
+    /// Asynchronous: the index ranges used, in the order they finished.
+    used: Vec<(u64, u64)>,
+}
+
+impl RoundState {
+    pub fn new(first: u64, end: u64, config: RoundConfig) -> RoundState {
+        let shard_size = config.shard_size.max(1);
+        let count = (end - first).div_ceil(shard_size) as usize;
+        let target = match config.reduction {
+            Reduction::Async { shards } => shards.clamp(1, count.max(1)),
+            Reduction::Sync | Reduction::Backup => count,
+        };
+        RoundState {
+            first,
+            end,
+            count,
+            config: RoundConfig {
+                shard_size,
+                window: config.window.max(1),
+                max_attempts: config.max_attempts.max(1),
+                ..config
+            },
+            fresh: 0,
+            shards: BTreeMap::new(),
+            queue: VecDeque::new(),
+            folded: 0,
+            completed: 0,
+            target,
+            failed: 0,
+            last_failure: None,
+            abandoned: None,
+            workers: Vec::new(),
+            next_copy: 0,
+            backups: 0,
+            rows_completed: 0,
+            used: Vec::new(),
+        }
+    }
+
+    /// The index range of shard `i`.
+    pub fn range(&self, i: usize) -> (u64, u64) {
+        let first = self.first + i as u64 * self.config.shard_size;
+        (first, (first + self.config.shard_size).min(self.end))
+    }
+
+    /// A worker joins the round.
+    pub fn join(&mut self) -> WorkerId {
+        self.workers.push(WorkerSlot {
+            answered: false,
+            live: true,
+        });
+        self.workers.len() - 1
+    }
+
+    /// A worker stopped answering (it will be health-checked until it is back).
+    pub fn worker_down(&mut self, worker: WorkerId) {
+        self.workers[worker].live = false;
+    }
+
+    /// A worker that was down is healthy again.
+    pub fn worker_up(&mut self, worker: WorkerId) {
+        self.workers[worker].live = true;
+    }
+
+    pub fn live_workers(&self) -> usize {
+        self.workers.iter().filter(|w| w.live).count()
+    }
+
+    pub fn finished(&self) -> bool {
+        self.completed >= self.target
+    }
+
+    /// Finished, or it can no longer finish.
+    pub fn over(&self) -> bool {
+        self.finished() || self.error().is_some()
+    }
+
+    /// Why the round cannot finish, if it cannot.
+    pub fn error(&self) -> Option<String> {
+        if self.finished() {
+            return None;
+        }
+        if let Some(reason) = &self.abandoned {
+            return Some(reason.clone());
+        }
+        // Sync and backup need every shard; async needs K of them. Name the first shard's
+        // failure that made it so.
+        (self.count - self.failed < self.target).then(|| {
+            self.shards
+                .values()
+                .find_map(|shard| match shard {
+                    Shard::Failed { error } => Some(error),
+                    _ => None,
+                })
+                .or(self.last_failure.as_ref())
+                .map_or_else(|| "shards failed".to_owned(), ToString::to_string)
+        })
+    }
+
+    /// The index ranges the round still lacks, the first few named (a dead pool can leave
+    /// thousands), for an error message.
+    pub fn missing(&self) -> String {
+        const NAMED: usize = 6;
+        let unfinished = self
+            .shards
+            .iter()
+            .filter(|(_, s)| !matches!(s, Shard::Done { .. }))
+            .map(|(&i, _)| i)
+            .chain(self.fresh..self.count);
+        let total = self.count - self.completed;
+        let named: Vec<String> = unfinished
+            .take(NAMED)
+            .map(|i| {
+                let (first, end) = self.range(i);
+                format!("[{first}, {end})")
+            })
+            .collect();
+        let mut text = named.join(", ");
+        if total > named.len() {
+            text.push_str(&format!(" and {} more", total - named.len()));
+        }
+        text
+    }
+
+    /// Give up on the round: nothing can run it (every worker gone for too long).
+    pub fn abandon(&mut self, reason: String) {
+        self.abandoned = Some(reason);
+        self.cancel_running();
+    }
+
+    /// Rows of the round's shards that have finished (for progress).
+    pub fn rows_completed(&self) -> u64 {
+        self.rows_completed
+    }
+
+    pub fn backups(&self) -> u64 {
+        self.backups
+    }
+
+    /// Asynchronous rounds: the index ranges used, in the order they finished.
+    pub fn used(&self) -> &[(u64, u64)] {
+        &self.used
+    }
+
+    fn cancel_running(&self) {
+        for shard in self.shards.values() {
+            if let Shard::Running { copies, .. } = shard {
+                for copy in copies {
+                    copy.cancel.cancel();
+                }
+            }
+        }
+    }
+
+    /// Work for `worker`: a queued shard it did not just fail (any queued shard if it is the
+    /// only live worker), else a fresh shard within the window, else (backup mode, once it has
+    /// answered) a second copy of the longest-running shard.
+    pub fn take(&mut self, worker: WorkerId, now: Instant) -> Take {
+        if self.over() {
+            return Take::Exit;
+        }
+        let only_worker = self.live_workers() <= 1;
+        let queued = self.queue.iter().position(|i| match self.shards.get(i) {
+            Some(Shard::Queued { last_failed_on, .. }) => {
+                *last_failed_on != Some(worker) || only_worker
+            }
+            _ => false,
+        });
+        if let Some(position) = queued
+            && let Some(index) = self.queue.remove(position)
+        {
+            let attempts = match self.shards.get(&index) {
+                Some(Shard::Queued { attempts, .. }) => *attempts,
+                _ => 0,
+            };
+            return Take::Work(self.start(index, worker, attempts, now));
+        }
+        let window_open = match self.config.reduction {
+            Reduction::Async { .. } => true,
+            Reduction::Sync | Reduction::Backup => self.fresh < self.folded + self.config.window,
+        };
+        if self.fresh < self.count && window_open {
+            let index = self.fresh;
+            self.fresh += 1;
+            return Take::Work(self.start(index, worker, 0, now));
+        }
+        if self.config.reduction == Reduction::Backup
+            && self.queue.is_empty()
+            && self.workers[worker].answered
+            && let Some(index) = self.backup_candidate(worker)
+        {
+            self.backups += 1;
+            return Take::Work(self.add_copy(index, worker, now));
+        }
+        Take::Wait
+    }
+
+    /// The shard running longest with a single copy, on another worker.
+    fn backup_candidate(&self, worker: WorkerId) -> Option<usize> {
+        self.shards
+            .iter()
+            .filter_map(|(&i, shard)| match shard {
+                Shard::Running { copies, .. }
+                    if copies.len() == 1 && copies[0].worker != worker =>
+                {
+                    Some((copies[0].started, i))
+                }
+                _ => None,
+            })
+            .min()
+            .map(|(_, i)| i)
+    }
+
+    fn start(&mut self, index: usize, worker: WorkerId, attempts: u32, now: Instant) -> Assignment {
+        self.shards.insert(
+            index,
+            Shard::Running {
+                attempts,
+                copies: Vec::new(),
+            },
+        );
+        self.add_copy(index, worker, now)
+    }
+
+    fn add_copy(&mut self, index: usize, worker: WorkerId, now: Instant) -> Assignment {
+        let copy = self.next_copy;
+        self.next_copy += 1;
+        let cancel = CancellationToken::new();
+        if let Some(Shard::Running { copies, .. }) = self.shards.get_mut(&index) {
+            copies.push(RunningCopy {
+                copy,
+                worker,
+                started: now,
+                cancel: cancel.clone(),
+            });
+        }
+        let (first, end) = self.range(index);
+        Assignment {
+            ticket: Ticket {
+                shard: index,
+                worker,
+                copy,
+            },
+            first,
+            end,
+            cancel,
+        }
+    }
+
+    /// Take `ticket`'s copy off its shard; `Some(attempts)` if it was running and no other copy
+    /// of it runs now.
+    fn remove_copy(&mut self, ticket: Ticket) -> Option<Option<u32>> {
+        let Some(Shard::Running { attempts, copies }) = self.shards.get_mut(&ticket.shard) else {
+            return None;
+        };
+        let position = copies.iter().position(|c| c.copy == ticket.copy)?;
+        copies.remove(position);
+        Some(copies.is_empty().then_some(*attempts))
+    }
+
+    /// A valid answer for `ticket` (the caller has checked it against the shard's range).
+    pub fn complete(
+        &mut self,
+        ticket: Ticket,
+        result: ShardResult,
+        elapsed: Duration,
+    ) -> Completion {
+        if self.finished() || self.abandoned.is_some() {
+            return Completion::Late;
+        }
+        let Some(Shard::Running { copies, .. }) = self.shards.get(&ticket.shard) else {
+            return Completion::Late;
+        };
+        if !copies.iter().any(|c| c.copy == ticket.copy) {
+            return Completion::Late;
+        }
+        // The first answer wins; cancel the other copies.
+        for copy in copies {
+            if copy.copy != ticket.copy {
+                copy.cancel.cancel();
+            }
+        }
+        self.workers[ticket.worker].answered = true;
+        self.completed += 1;
+        self.rows_completed += result.rows();
+        let foldable = match self.config.reduction {
+            Reduction::Async { .. } => {
+                self.shards.remove(&ticket.shard);
+                self.used.push((result.first, result.end));
+                if self.finished() {
+                    self.cancel_running();
+                }
+                vec![Foldable { result, elapsed }]
+            }
+            Reduction::Sync | Reduction::Backup => {
+                self.shards.insert(ticket.shard, Shard::Done { result });
+                self.fold_prefix()
+            }
+        };
+        Completion::Accepted(foldable)
+    }
+
+    /// The finished shards that now continue the folded prefix, removed from the state.
+    fn fold_prefix(&mut self) -> Vec<Foldable> {
+        let mut ready = Vec::new();
+        while let Some(Shard::Done { .. }) = self.shards.get(&self.folded) {
+            if let Some(Shard::Done { result }) = self.shards.remove(&self.folded) {
+                ready.push(Foldable {
+                    result,
+                    elapsed: Duration::ZERO,
+                });
+            }
+            self.folded += 1;
+        }
+        ready
+    }
+
+    /// `ticket`'s copy failed on the worker named `worker_name`. Once no copy of the shard
+    /// runs, it is queued again: at the front, using no attempt, for back-pressure; at the back,
+    /// using an attempt, otherwise; failed for good when its attempts are used up.
+    pub fn fail(&mut self, ticket: Ticket, worker_name: &str, failure: ShardFailure) {
+        let Some(last_copy) = self.remove_copy(ticket) else {
+            return;
+        };
+        let Some(attempts) = last_copy else {
+            // Another copy still runs; it decides.
+            return;
+        };
+        if failure.is_back_pressure() {
+            self.shards.insert(
+                ticket.shard,
+                Shard::Queued {
+                    attempts,
+                    last_failed_on: None,
+                },
+            );
+            self.queue.push_front(ticket.shard);
+            return;
+        }
+        let attempts = attempts + 1;
+        let error = FailureOn {
+            worker: worker_name.to_owned(),
+            failure,
+        };
+        self.last_failure = Some(error.clone());
+        if attempts >= self.config.max_attempts {
+            self.failed += 1;
+            self.shards.insert(ticket.shard, Shard::Failed { error });
+            if self.over() {
+                self.cancel_running();
+            }
+        } else {
+            self.shards.insert(
+                ticket.shard,
+                Shard::Queued {
+                    attempts,
+                    last_failed_on: Some(ticket.worker),
+                },
+            );
+            self.queue.push_back(ticket.shard);
+        }
+    }
+
+    /// `ticket`'s copy was cancelled here (another copy won, or the round ended): no attempt
+    /// is used; a shard left with no copy and no answer is queued again.
+    pub fn forget(&mut self, ticket: Ticket) {
+        if let Some(Some(attempts)) = self.remove_copy(ticket) {
+            self.shards.insert(
+                ticket.shard,
+                Shard::Queued {
+                    attempts,
+                    last_failed_on: None,
+                },
+            );
+            self.queue.push_front(ticket.shard);
+        }
+    }
+
+    /// The shard's failure for good, if it failed for good (tests and messages).
+    #[cfg(test)]
+    fn failure_of(&self, shard: usize) -> Option<&FailureOn> {
+        match self.shards.get(&shard) {
+            Some(Shard::Failed { error }) => Some(error),
+            _ => None,
+        }
+    }
+
+    /// Shards held in the state now (issued, not yet folded).
+    #[cfg(test)]
+    fn held(&self) -> usize {
+        self.shards.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(first: u64, end: u64) -> ShardResult {
+        let mut shard = ShardResult::empty(first, 1);
+        shard.end = end;
+        shard
+    }
+
+    fn config(reduction: Reduction) -> RoundConfig {
+        RoundConfig {
+            shard_size: 10,
+            reduction,
+            max_attempts: 2,
+            window: 4,
+        }
+    }
+
+    fn work(take: Take) -> Assignment {
+        match take {
+            Take::Work(a) => a,
+            other => panic!("expected work, got {other:?}"),
+        }
+    }
+
+    fn answer(round: &mut RoundState, a: &Assignment) -> Vec<(u64, u64)> {
+        match round.complete(a.ticket, result(a.first, a.end), Duration::ZERO) {
+            Completion::Accepted(ready) => ready
+                .iter()
+                .map(|f| (f.result.first, f.result.end))
+                .collect(),
+            Completion::Late => panic!("late"),
+        }
+    }
+
+    fn busy() -> ShardFailure {
+        ShardFailure::Status {
+            code: tonic::Code::ResourceExhausted,
+            message: "busy".into(),
+        }
+    }
+
+    #[test]
+    fn shards_cover_the_round_and_fold_in_index_order() {
+        let now = Instant::now();
+        let mut round = RoundState::new(100, 135, config(Reduction::Sync));
+        let w = round.join();
+        let a = work(round.take(w, now));
+        let b = work(round.take(w, now));
+        let c = work(round.take(w, now));
+        let d = work(round.take(w, now));
+        assert_eq!(
+            [
+                (a.first, a.end),
+                (b.first, b.end),
+                (c.first, c.end),
+                (d.first, d.end)
+            ],
+            [(100, 110), (110, 120), (120, 130), (130, 135)]
+        );
+        assert!(matches!(round.take(w, now), Take::Wait));
+        // Out of order: nothing folds until the prefix is complete.
+        assert_eq!(answer(&mut round, &c), vec![]);
+        assert_eq!(answer(&mut round, &b), vec![]);
+        assert_eq!(
+            answer(&mut round, &a),
+            vec![(100, 110), (110, 120), (120, 130)]
+        );
+        assert!(!round.finished());
+        assert_eq!(answer(&mut round, &d), vec![(130, 135)]);
+        assert!(round.finished() && round.over());
+        assert!(matches!(round.take(w, now), Take::Exit));
+        assert_eq!(round.rows_completed(), 35);
+        assert_eq!(round.held(), 0);
+    }
+
+    #[test]
+    fn the_window_bounds_what_a_straggler_holds_back() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 1_000_000, config(Reduction::Sync));
+        let slow = round.join();
+        let fast = round.join();
+        let straggler = work(round.take(slow, now));
+        // The fast worker gets at most window - 1 more, then waits.
+        for _ in 0..3 {
+            let a = work(round.take(fast, now));
+            assert_eq!(answer(&mut round, &a), vec![]);
+        }
+        assert!(matches!(round.take(fast, now), Take::Wait));
+        assert!(round.held() <= 4);
+        assert_eq!(answer(&mut round, &straggler).len(), 4);
+        assert!(matches!(round.take(fast, now), Take::Work(_)));
+    }
+
+    #[test]
+    fn a_failed_shard_is_retried_elsewhere_and_fails_the_round_when_out_of_attempts() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+        let w0 = round.join();
+        let w1 = round.join();
+        let a = work(round.take(w0, now));
+        round.fail(a.ticket, "w0", ShardFailure::Deadline);
+        // Not back to the worker that just failed it while another is live.
+        assert!(matches!(round.take(w0, now), Take::Wait));
+        let again = work(round.take(w1, now));
+        assert_eq!((again.first, again.end), (0, 10));
+        round.fail(
+            again.ticket,
+            "w1",
+            ShardFailure::Malformed("garbage".into()),
+        );
+        assert!(round.over() && !round.finished());
+        let error = round.error().expect("failed");
+        assert!(
+            error.contains("worker w1") && error.contains("garbage"),
+            "{error}"
+        );
+        assert_eq!(round.failure_of(0).map(|f| f.worker.as_str()), Some("w1"));
+        assert_eq!(round.missing(), "[0, 10)");
+        assert!(matches!(round.take(w0, now), Take::Exit));
+    }
+
+    #[test]
+    fn the_only_worker_may_retry_its_own_failure() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+        let w = round.join();
+        let other = round.join();
+        round.worker_down(other);
+        let a = work(round.take(w, now));
+        round.fail(a.ticket, "w", ShardFailure::Deadline);
+        assert!(matches!(round.take(w, now), Take::Work(_)));
+    }
+
+    #[test]
+    fn back_pressure_uses_no_attempt() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+        let w = round.join();
+        for _ in 0..50 {
+            let a = work(round.take(w, now));
+            round.fail(a.ticket, "w", busy());
+            assert!(!round.over());
+        }
+        let a = work(round.take(w, now));
+        assert_eq!(answer(&mut round, &a), vec![(0, 10)]);
+        assert!(round.finished());
+    }
+
+    #[test]
+    fn a_lying_worker_is_a_counted_failure() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 20, config(Reduction::Sync));
+        let liar = round.join();
+        let honest = round.join();
+        let a = work(round.take(liar, now));
+        round.fail(
+            a.ticket,
+            "liar",
+            ShardFailure::Mismatch("wrong size".into()),
+        );
+        let b = work(round.take(honest, now));
+        assert_eq!((b.first, b.end), (0, 10));
+        let c = work(round.take(honest, now));
+        assert_eq!(answer(&mut round, &b), vec![(0, 10)]);
+        assert_eq!(answer(&mut round, &c), vec![(10, 20)]);
+        assert!(round.finished());
+    }
+
+    #[test]
+    fn backup_copies_go_to_idle_proven_workers_and_the_first_answer_wins() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 20, config(Reduction::Backup));
+        let slow = round.join();
+        let fast = round.join();
+        let straggler = work(round.take(slow, now));
+        // Not proven yet: no backup copy.
+        let b = work(round.take(fast, now));
+        assert!(matches!(round.take(fast, now), Take::Wait));
+        assert_eq!(answer(&mut round, &b), vec![]);
+        let copy = work(round.take(fast, now));
+        assert_eq!((copy.first, copy.end), (0, 10));
+        assert_eq!(round.backups(), 1);
+        // No third copy.
+        assert!(matches!(round.take(fast, now), Take::Wait));
+        assert_eq!(answer(&mut round, &copy), vec![(0, 10), (10, 20)]);
+        assert!(straggler.cancel.is_cancelled());
+        assert!(matches!(
+            round.complete(straggler.ticket, result(0, 10), Duration::ZERO),
+            Completion::Late
+        ));
+        round.forget(straggler.ticket);
+        assert!(round.finished());
+    }
+
+    #[test]
+    fn a_cancelled_copy_requeues_its_shard_when_no_other_copy_runs() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+        let w = round.join();
+        let a = work(round.take(w, now));
+        round.forget(a.ticket);
+        let again = work(round.take(w, now));
+        assert_eq!((again.first, again.end), (0, 10));
+    }
+
+    #[test]
+    fn async_rounds_use_the_first_k_shards_to_finish() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 40, config(Reduction::Async { shards: 2 }));
+        let w = round.join();
+        let a = work(round.take(w, now));
+        let b = work(round.take(w, now));
+        let c = work(round.take(w, now));
+        assert_eq!(answer(&mut round, &c), vec![(20, 30)]);
+        assert_eq!(answer(&mut round, &a), vec![(0, 10)]);
+        assert!(round.finished());
+        assert!(b.cancel.is_cancelled());
+        assert_eq!(round.used(), &[(20, 30), (0, 10)]);
+        assert!(matches!(round.take(w, now), Take::Exit));
+    }
+
+    #[test]
+    fn async_rounds_fail_only_when_too_few_shards_can_finish() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 30, config(Reduction::Async { shards: 2 }));
+        let w = round.join();
+        let a = work(round.take(w, now));
+        round.fail(a.ticket, "w", ShardFailure::Deadline);
+        let a = work(round.take(w, now));
+        round.fail(a.ticket, "w", ShardFailure::Deadline);
+        assert!(!round.over(), "two shards can still finish");
+        let b = work(round.take(w, now));
+        round.fail(b.ticket, "w", ShardFailure::Deadline);
+        let b = work(round.take(w, now));
+        round.fail(b.ticket, "w", ShardFailure::Deadline);
+        assert!(round.over() && round.error().is_some());
+    }
+
+    #[test]
+    fn every_shard_failed_names_the_missing_ranges() {
+        let now = Instant::now();
+        let mut round = RoundState::new(0, 1000, config(Reduction::Sync));
+        let w = round.join();
+        round.abandon("every worker is gone".into());
+        assert_eq!(round.error().as_deref(), Some("every worker is gone"));
+        assert_eq!(
+            round.missing(),
+            "[0, 10), [10, 20), [20, 30), [30, 40), [40, 50), [50, 60) and 94 more"
+        );
+        assert!(matches!(round.take(w, now), Take::Exit));
+    }
+}
