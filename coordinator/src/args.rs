@@ -197,6 +197,11 @@ pub struct ClusterArgs {
     #[arg(long, value_name = "COUNT", default_value_t = 4)]
     pub worker_slots: usize,
 
+    /// Largest gRPC message sent to or accepted from workers (and, for `grasp coordinator`,
+    /// clients), in bytes; a job whose result would not fit is refused before it starts.
+    #[arg(long, value_name = "BYTES", default_value_t = 64 * 1024 * 1024)]
+    pub max_message_bytes: usize,
+
     /// File holding the bearer token for workers and coordinator (or set GRASP_TOKEN).
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
@@ -288,6 +293,12 @@ impl ClusterArgs {
                 self.resolve_timeout
             )));
         }
+        if !(1024..=1 << 31).contains(&self.max_message_bytes) {
+            return Err(input(format!(
+                "invalid max-message-bytes = {}: from 1024 to 2147483648",
+                self.max_message_bytes
+            )));
+        }
         let source = match (&self.workers, &self.workers_dns) {
             (Some(list), _) => {
                 if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
@@ -312,6 +323,7 @@ impl ClusterArgs {
             shard_deadline: Duration::from_secs_f64(self.shard_deadline),
             max_attempts: self.shard_attempts,
             slots_per_worker: self.worker_slots,
+            max_message_bytes: self.max_message_bytes,
             token: self.token()?,
             tls_ca: self.tls_ca()?,
             tls_domain: self.tls_domain.clone(),

@@ -347,24 +347,8 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
         "local"
     };
     for _ in addresses.len()..most {
-        let mut child = tokio::process::Command::new(sibling_binary("grasp-worker")?)
-            .args(["--listen", "127.0.0.1:0", "--threads", "1"])
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
-            .kill_on_drop(true)
-            .spawn()
-            .context("cannot start grasp-worker")?;
-        let stdout = child.stdout.take().context("no worker stdout")?;
-        let mut lines = tokio::io::AsyncBufReadExt::lines(tokio::io::BufReader::new(stdout));
-        let line = tokio::time::timeout(Duration::from_secs(20), lines.next_line())
-            .await
-            .context("the worker did not start")??
-            .context("the worker said nothing")?;
-        addresses.push(
-            line.strip_prefix("listening on ")
-                .context("unexpected worker output")?
-                .to_owned(),
-        );
+        let (child, address) = start_local_worker().await?;
+        addresses.push(address);
         children.push(child);
     }
     let mut rows = Vec::new();
@@ -414,6 +398,29 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
     }
     drop(children);
     Ok(rows)
+}
+
+/// A `grasp-worker` process with one thread on a free loopback port (killed when dropped), and
+/// its address.
+pub async fn start_local_worker() -> anyhow::Result<(tokio::process::Child, String)> {
+    let mut child = tokio::process::Command::new(sibling_binary("grasp-worker")?)
+        .args(["--listen", "127.0.0.1:0", "--threads", "1"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .context("cannot start grasp-worker")?;
+    let stdout = child.stdout.take().context("no worker stdout")?;
+    let mut lines = tokio::io::AsyncBufReadExt::lines(tokio::io::BufReader::new(stdout));
+    let line = tokio::time::timeout(Duration::from_secs(20), lines.next_line())
+        .await
+        .context("the worker did not start")??
+        .context("the worker said nothing")?;
+    let address = line
+        .strip_prefix("listening on ")
+        .context("unexpected worker output")?
+        .to_owned();
+    Ok((child, address))
 }
 
 async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {

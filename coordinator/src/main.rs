@@ -6,6 +6,7 @@
 
 mod args;
 mod bench;
+mod bench_load;
 mod chart;
 mod inspect;
 mod output;
@@ -106,6 +107,8 @@ fn health(args: HealthArgs) -> Result<(), CliError> {
 enum BenchCommand {
     /// Sync, async and backup reduction on local workers and on emulated cloud nodes.
     Cluster(Box<bench::BenchClusterArgs>),
+    /// The coordinator under a load of small jobs: jobs per second and latency percentiles.
+    Load(Box<bench_load::BenchLoadArgs>),
 }
 
 #[derive(Debug, clap::Args)]
@@ -246,6 +249,7 @@ fn main() -> ExitCode {
         Command::Study(command) => study::run(*command),
         Command::Coordinator(args) => serve_coordinator(*args),
         Command::Bench(BenchCommand::Cluster(args)) => bench::run(*args),
+        Command::Bench(BenchCommand::Load(args)) => bench_load::run_bench(*args),
         Command::Health(args) => health(args),
     };
     match result {

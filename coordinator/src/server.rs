@@ -293,11 +293,15 @@ async fn forward(
     mut view: watch::Receiver<JobView>,
     sender: mpsc::Sender<Result<v1::JobEvent, Status>>,
 ) {
+    let mut last_sent = None;
     loop {
         let current = view.borrow_and_update().clone();
-        let progress = event(&job_id, v1::job_event::Event::Progress(current.progress));
-        if sender.send(Ok(progress)).await.is_err() {
-            return;
+        if last_sent != Some(current.progress) || current.state != v1::JobState::Running {
+            let progress = event(&job_id, v1::job_event::Event::Progress(current.progress));
+            if sender.send(Ok(progress)).await.is_err() {
+                return;
+            }
+            last_sent = Some(current.progress);
         }
         if current.state != v1::JobState::Running {
             let last = match current.result {
@@ -307,8 +311,20 @@ async fn forward(
             let _ = sender.send(Ok(event(&job_id, last))).await;
             return;
         }
-        tokio::time::sleep(PROGRESS_INTERVAL).await;
-        // Wait for something new (the job task keeps the sender until it ends).
+        // Coalesce: no more than one progress event per interval, but the end goes out at
+        // once.
+        let ended = view.wait_for(|v| v.state != v1::JobState::Running);
+        match tokio::time::timeout(PROGRESS_INTERVAL, ended).await {
+            Ok(Ok(_)) => continue,
+            // The job is gone from the table: nothing more will come.
+            Ok(Err(_)) => return,
+            Err(_) => {}
+        }
+        if view.borrow().progress != current.progress {
+            continue;
+        }
+        // Nothing new: wait for the next change (the job's entry keeps a sender while the
+        // job is known).
         if view.changed().await.is_err() {
             return;
         }

@@ -394,6 +394,39 @@ mod tests {
     }
 
     #[test]
+    fn the_early_exit_test_agrees_with_naming_the_first_pair() {
+        // Jagged rings of every size around the brute-force limit, valid and with a spike
+        // pulled across; then random zigzags (almost all crossing themselves).
+        let mut rng_state = 7u64;
+        let mut next = || {
+            rng_state = rng_state.wrapping_mul(6364136223846793005).wrapping_add(1);
+            (rng_state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for n in [5usize, 40, 64, 65, 200, 1000] {
+            let mut ring: Vec<Point> = (0..n)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / n as f64;
+                    let r = if k % 2 == 0 { 10.0 } else { 9.0 };
+                    Point::new(r * a.cos(), r * a.sin())
+                })
+                .collect();
+            assert!(!has_self_intersection(&ring));
+            ring[n / 2] = Point::new(12.0, 0.3);
+            assert_eq!(
+                has_self_intersection(&ring),
+                first_self_intersection(&ring).is_some()
+            );
+            let zigzag: Vec<Point> = (0..n)
+                .map(|_| Point::new(next() * 10.0, next() * 10.0))
+                .collect();
+            assert_eq!(
+                has_self_intersection(&zigzag),
+                first_self_intersection(&zigzag).is_some()
+            );
+        }
+    }
+
+    #[test]
     fn clipping_to_half_planes_and_disk() {
         let a = Point::new(-2.0, 0.5);
         let b = Point::new(2.0, 0.5);

@@ -329,9 +329,9 @@ impl JobContext {
             .unwrap_or_else(|| ShardResult::empty(first, active.len()))
     }
 
-    /// [`JobContext::evaluate_shard`], asking `abandoned` before every perturbation: `None` as
-    /// soon as it says yes (the caller went away, the worker is stopping), so an abandoned
-    /// shard stops within one perturbation's time (at most [`MAX_DRAW_ATTEMPTS`] draws).
+    /// [`JobContext::evaluate_shard`], asking `abandoned` before every draw: `None` as soon as
+    /// it says yes (the caller went away, the worker is stopping), so an abandoned shard stops
+    /// within one draw and one evaluation.
     pub fn evaluate_shard_unless(
         &self,
         first: u64,
@@ -347,10 +347,9 @@ impl JobContext {
         let row_bytes = active.len().div_ceil(8);
         let invalid = Outcome::Failure(FailureReason::InvalidPerturbation).code();
         for k in first..end {
-            if abandoned() {
-                return None;
-            }
-            let draw = self.sampler.draw_into(k, &mut perturbed);
+            let draw = self
+                .sampler
+                .draw_into_unless(k, &mut perturbed, &abandoned)?;
             shard.redraws += u64::from(draw.redraws());
             shard.valid.push(draw.is_valid());
             let row_start = shard.success_bits.len();
@@ -906,6 +905,73 @@ mod tests {
             let result = planner.finish(&part);
             assert_eq!(result, whole, "split {split}");
         }
+    }
+
+    #[test]
+    fn an_abandoned_shard_stops_at_once_and_an_unabandoned_one_is_unchanged() {
+        let part = part();
+        let config = PlanConfig {
+            schedule: vec![50],
+            ..PlanConfig::default()
+        };
+        let context = JobContext::new(&part, &config).expect("context");
+        let active: Vec<usize> = (0..context.candidates.grasps.len()).collect();
+        let whole = context.evaluate_shard(0, 50, &active);
+        assert_eq!(
+            context.evaluate_shard_unless(0, 50, &active, || false),
+            Some(whole)
+        );
+        // Asked before every draw: stopping after the 10th question evaluates no more.
+        let asked = std::cell::Cell::new(0u32);
+        let stopped = context.evaluate_shard_unless(0, 50, &active, || {
+            asked.set(asked.get() + 1);
+            asked.get() > 10
+        });
+        assert_eq!(stopped, None);
+        assert_eq!(asked.get(), 11);
+    }
+
+    #[test]
+    fn draws_and_threads_are_bounded() {
+        let too_patient = PlanConfig {
+            sampler: SamplerConfig {
+                max_attempts: u32::MAX,
+            },
+            ..PlanConfig::default()
+        };
+        let error = too_patient.validate().expect_err("refused");
+        assert_eq!(error.name, "max-attempts");
+        let crowded = PlanConfig {
+            threads: crate::params::max_threads() + 1,
+            ..PlanConfig::default()
+        };
+        assert_eq!(crowded.validate().expect_err("refused").name, "threads");
+        let most = PlanConfig {
+            threads: crate::params::max_threads(),
+            sampler: SamplerConfig {
+                max_attempts: MAX_DRAW_ATTEMPTS,
+            },
+            ..PlanConfig::default()
+        };
+        assert_eq!(most.validate(), Ok(()));
+    }
+
+    #[test]
+    fn unordered_shards_may_not_overlap() {
+        let part = part();
+        let config = PlanConfig {
+            schedule: vec![30],
+            ..PlanConfig::default()
+        };
+        let mut planner = Planner::new(&part, &config, PlanOutputs::default()).expect("planner");
+        let work = planner.next_round().expect("round");
+        let shard = |lo, hi| planner.context().evaluate_shard(lo, hi, &work.active);
+        let (a, b, c, overlapping) = (shard(20, 30), shard(0, 10), shard(10, 20), shard(5, 15));
+        planner.absorb_unordered(&a).expect("fits");
+        planner.absorb_unordered(&b).expect("fits");
+        assert!(planner.absorb_unordered(&overlapping).is_err());
+        assert!(planner.absorb_unordered(&a).is_err());
+        planner.absorb_unordered(&c).expect("fits");
     }
 
     #[test]

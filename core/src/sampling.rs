@@ -123,23 +123,41 @@ impl PerturbationSampler {
 
     /// Draw perturbation `index` into `out`, reusing its allocation.
     pub fn draw_into(&self, index: u64, out: &mut PerturbedPart) -> Draw {
+        self.draw_into_unless(index, out, || false)
+            .unwrap_or(Draw::Invalid {
+                attempts: self.config.max_attempts,
+            })
+    }
+
+    /// [`PerturbationSampler::draw_into`], asking `abandoned` before every attempt: `None` as
+    /// soon as it says yes, so a hopeless tolerance on a large part cannot hold a caller that
+    /// went away for all its redraws.
+    pub fn draw_into_unless(
+        &self,
+        index: u64,
+        out: &mut PerturbedPart,
+        abandoned: impl Fn() -> bool,
+    ) -> Option<Draw> {
         let mut rng = self.stream(index);
         let n = self.nominal.len();
         out.vertices.clear();
         out.vertices.extend_from_slice(&self.nominal);
         for attempt in 0..self.config.max_attempts {
+            if abandoned() {
+                return None;
+            }
             for (v, nominal) in out.vertices.iter_mut().zip(&self.nominal) {
                 *v = nominal + gaussian(&mut rng, self.sigmas.vertex);
             }
             out.com = self.com + gaussian(&mut rng, self.sigmas.com);
             if is_valid_outline(&out.vertices) {
-                return Draw::Valid { redraws: attempt };
+                return Some(Draw::Valid { redraws: attempt });
             }
         }
         debug_assert_eq!(out.vertices.len(), n);
-        Draw::Invalid {
+        Some(Draw::Invalid {
             attempts: self.config.max_attempts,
-        }
+        })
     }
 
     /// Draw perturbation `index` into a new buffer.

@@ -273,3 +273,26 @@ fn worker_binary_accepts_its_documented_flags() {
     assert!(output.status.success());
     assert!(stdout(&output).contains("--listen"));
 }
+
+#[test]
+fn the_reader_and_the_schema_agree_on_arrays_and_nulls() {
+    expect_input_error(
+        br#"["l", "mm", null, [[0,0],[1,0],[0,1]]]"#,
+        &[],
+        "a part file is a JSON object",
+    );
+    for field in ["com", "tolerance", "description"] {
+        let text = format!(r#"{{"name": "n", "vertices": [[0,0],[1,0],[0,1]], "{field}": null}}"#);
+        expect_input_error(text.as_bytes(), &[], "invalid type: null");
+    }
+    expect_input_error(
+        br#"{"name": "tiny", "vertices": [[0,0],[1e-300,0],[0,1e-300]]}"#,
+        &[],
+        "give the coordinates in smaller units",
+    );
+    expect_input_error(
+        br#"{"name": "sliver", "vertices": [[0,0],[1,0],[0.5,5e-324]]}"#,
+        &[],
+        "the polygon is a sliver",
+    );
+}

@@ -216,3 +216,160 @@ fn invalid_part_is_refused_with_status_2() {
     assert!(stderr(&output).contains("edges 0 and 2 intersect"));
     assert!(!dir.path().join("grasp-out").exists());
 }
+
+#[test]
+fn the_defects_found_under_hostile_input_stay_fixed() {
+    // Flags that are checked even where they would not be used.
+    expect_refused(&["--shard-size", "0"], "invalid shard-size = 0");
+    expect_refused(&["--shard-attempts", "0"], "invalid shard-attempts = 0");
+    expect_refused(&["--shard-deadline", "0"], "invalid shard-deadline = 0");
+    // -n must equal the schedule's sum, whatever it is.
+    expect_refused(
+        &["-n", "100", "--schedule", "50,40"],
+        "disagrees with --schedule 50,40",
+    );
+    // Bounded: draws per perturbation and threads.
+    expect_refused(
+        &["--max-attempts", "4294967295"],
+        "invalid max-attempts = 4294967295",
+    );
+    expect_refused(&["--threads", "10000"], "invalid threads = 10000");
+    // A huge number is printed compactly.
+    expect_refused(&["--mu", "1e308"], "invalid mu = 1e308");
+    // A tolerance error is told once; an absolute sigma above R_max is refused.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--vertex-sigma",
+            "-1",
+        ],
+        dir.path(),
+    );
+    assert_eq!(output.status.code(), Some(2));
+    assert_eq!(
+        stderr(&output).matches("must be a finite number").count(),
+        1
+    );
+    expect_refused(
+        &["--vertex-sigma-abs", "1e300"],
+        "larger than the limit of R_max",
+    );
+}
+
+#[test]
+fn outputs_are_checked_before_any_work_and_written_all_or_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let part_arg = part.to_str().expect("utf-8");
+    let out = dir.path().join("out");
+    let out_arg = out.to_str().expect("utf-8");
+    let folder = dir.path().join("a-folder");
+    fs::create_dir(&folder).expect("mkdir");
+    let a_file = dir.path().join("a-file");
+    fs::write(&a_file, "x").expect("write");
+    let long = dir.path().join("y".repeat(300));
+    for (args, needle) in [
+        (
+            vec![
+                "--out",
+                out_arg,
+                "--matrix",
+                folder.to_str().expect("utf-8"),
+            ],
+            "it is a folder",
+        ),
+        (
+            vec![
+                "--out",
+                out_arg,
+                "--matrix",
+                a_file.join("m.bin").to_str().expect("utf-8"),
+            ],
+            "is not a folder",
+        ),
+        (
+            vec!["--out", a_file.to_str().expect("utf-8")],
+            "is not a folder",
+        ),
+        (
+            vec!["--out", long.to_str().expect("utf-8")],
+            "longer than 255 bytes",
+        ),
+    ] {
+        let mut full = vec!["plan", part_arg];
+        full.extend_from_slice(&args);
+        let output = grasp(&full, dir.path());
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            stderr(&output)
+        );
+        assert!(
+            stderr(&output).contains(needle),
+            "{needle:?}: {}",
+            stderr(&output)
+        );
+        assert!(!out.exists(), "{args:?} wrote results");
+    }
+    // An unwritable folder (not for root, who may write anywhere).
+    let locked = dir.path().join("locked");
+    fs::create_dir(&locked).expect("mkdir");
+    let mut permissions = fs::metadata(&locked).expect("meta").permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut permissions, 0o555);
+    fs::set_permissions(&locked, permissions).expect("chmod");
+    if fs::write(locked.join("probe"), "x").is_err() {
+        let target = locked.join("out");
+        let output = grasp(
+            &["plan", part_arg, "--out", target.to_str().expect("utf-8")],
+            dir.path(),
+        );
+        assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+        assert!(stderr(&output).contains("cannot write into"));
+    }
+    // A part whose name is too long for a folder gets a shortened one.
+    let named = dir.path().join("named.json");
+    fs::write(
+        &named,
+        format!(
+            r#"{{"name": "{}", "vertices": [[0,0],[40,0],[40,30],[0,30]]}}"#,
+            "n".repeat(300)
+        ),
+    )
+    .expect("write");
+    let output = grasp(&["plan", named.to_str().expect("utf-8"), "-q"], dir.path());
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        dir.path()
+            .join("grasp-out")
+            .join("n".repeat(100))
+            .join("result.json")
+            .exists()
+    );
+}
+
+#[test]
+fn a_best_grasp_of_q_zero_draws_without_nan() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let out = dir.path().join("out");
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().expect("utf-8"),
+            "--mu",
+            "0",
+            "-n",
+            "10",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let svg = fs::read_to_string(out.join("whisker.svg")).expect("svg");
+    assert!(!svg.contains("NaN"), "NaN in the whisker diagram");
+}

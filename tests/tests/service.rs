@@ -1,0 +1,891 @@
+//! The service as its operators meet it: concurrent jobs, floods of malformed and
+//! unauthenticated requests, workers killed and restarted mid-job, memory limits, cancellation,
+//! live progress and shutdown. Real processes on loopback; every loop bounded in count and time.
+
+use std::time::{Duration, Instant};
+
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
+use grasp_proto::convert::{parameters_to_wire, part_to_wire};
+use grasp_proto::v1;
+use grasp_proto::v1::coordinator_client::CoordinatorClient;
+use grasp_proto::v1::worker_client::WorkerClient;
+use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr};
+use tonic::Code;
+use tonic::transport::Channel;
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("runtime")
+}
+
+fn load(name: &str) -> Part {
+    Part::from_json_str(&std::fs::read_to_string(example_part(name)).expect("read")).expect("valid")
+}
+
+async fn channel(address: &str) -> Channel {
+    tonic::transport::Endpoint::from_shared(format!("http://{address}"))
+        .expect("uri")
+        .connect_timeout(Duration::from_secs(5))
+        .connect()
+        .await
+        .expect("connects")
+}
+
+/// A request carrying `token` as its bearer token.
+fn with_token<T>(message: T, token: &str) -> tonic::Request<T> {
+    let mut request = tonic::Request::new(message);
+    request.metadata_mut().insert(
+        "authorization",
+        format!("Bearer {token}").parse().expect("ascii"),
+    );
+    request
+}
+
+fn job(part: &Part, config: &PlanConfig) -> v1::SubmitJobRequest {
+    v1::SubmitJobRequest {
+        part: Some(part_to_wire(part)),
+        parameters: Some(parameters_to_wire(config)),
+        mode: v1::Mode::Sync as i32,
+        first_shards: 0,
+        shard_size: 0,
+        matrix: false,
+    }
+}
+
+/// Follow a job's stream to its end: the progress events seen and the result (or the error).
+async fn follow(
+    mut stream: tonic::Streaming<v1::JobEvent>,
+) -> (Vec<v1::JobProgress>, Result<v1::JobResult, String>) {
+    let mut progress = Vec::new();
+    loop {
+        match stream.message().await {
+            Err(status) => return (progress, Err(format!("stream broke: {status:?}"))),
+            Ok(None) => return (progress, Err("stream ended without a result".into())),
+            Ok(Some(event)) => match event.event {
+                Some(v1::job_event::Event::Progress(p)) => progress.push(p),
+                Some(v1::job_event::Event::Result(result)) => return (progress, Ok(result)),
+                Some(v1::job_event::Event::Error(error)) => return (progress, Err(error)),
+                None => {}
+            },
+        }
+    }
+}
+
+/// The result's per-grasp successes and trials and Q*, which must equal the in-process run's.
+fn assert_same_numbers(result: &v1::JobResult, expected: &PlanResult) {
+    let json: serde_json::Value = serde_json::from_str(&result.result_json).expect("JSON");
+    let grasps = json["grasps"].as_array().expect("grasps");
+    assert_eq!(grasps.len(), expected.grasps.len());
+    for (got, want) in grasps.iter().zip(&expected.grasps) {
+        assert_eq!(got["successes"].as_u64(), Some(want.successes));
+        assert_eq!(got["trials"].as_u64(), Some(want.trials));
+    }
+    assert_eq!(json["q_star"].as_f64(), Some(expected.q_star));
+}
+
+fn in_process(part: &Part, config: &PlanConfig) -> PlanResult {
+    plan(part, config, PlanOutputs::default(), &|_| {}).expect("plans")
+}
+
+#[test]
+fn twenty_concurrent_jobs_through_two_workers_all_finish_with_the_in_process_result() {
+    let workers: Vec<WorkerProcess> = (0..2)
+        .map(|_| WorkerProcess::start(&["--threads", "1"]))
+        .collect();
+    let list = format!("{},{}", workers[0].address, workers[1].address);
+    let coordinator = WorkerProcess::coordinator(&["--workers", &list, "--shard-size", "50"]);
+    let part = load("l-bracket");
+    let configs: Vec<PlanConfig> = (0..20)
+        .map(|seed| PlanConfig {
+            schedule: vec![1000],
+            seed,
+            ..PlanConfig::default()
+        })
+        .collect();
+    let expected: Vec<PlanResult> = configs.iter().map(|c| in_process(&part, c)).collect();
+    runtime().block_on(async {
+        let channel = channel(&coordinator.address).await;
+        let mut jobs = tokio::task::JoinSet::new();
+        for (i, config) in configs.iter().enumerate() {
+            let mut client = CoordinatorClient::new(channel.clone());
+            let request = job(&part, config);
+            jobs.spawn(async move {
+                let stream = client
+                    .submit_job(request)
+                    .await
+                    .expect("admitted")
+                    .into_inner();
+                (i, follow(stream).await)
+            });
+        }
+        let deadline = Duration::from_secs(300);
+        let mut finished = 0;
+        while let Some(joined) = tokio::time::timeout(deadline, jobs.join_next())
+            .await
+            .expect("every job ends in time")
+        {
+            let (i, (_, result)) = joined.expect("joins");
+            let result = result.unwrap_or_else(|e| panic!("job {i} failed: {e}"));
+            assert_same_numbers(&result, &expected[i]);
+            finished += 1;
+        }
+        assert_eq!(finished, 20);
+    });
+}
+
+/// Raw bytes as a gRPC message, to send what no generated client would.
+#[derive(Debug, Clone, Copy, Default)]
+struct RawCodec;
+
+struct RawEncoder;
+struct RawDecoder;
+
+impl tonic::codec::Encoder for RawEncoder {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), tonic::Status> {
+        use bytes::BufMut;
+        dst.put_slice(&item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawDecoder {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn decode(
+        &mut self,
+        src: &mut tonic::codec::DecodeBuf<'_>,
+    ) -> Result<Option<Vec<u8>>, tonic::Status> {
+        use bytes::Buf;
+        Ok(Some(src.copy_to_bytes(src.remaining()).to_vec()))
+    }
+}
+
+impl tonic::codec::Codec for RawCodec {
+    type Encode = Vec<u8>;
+    type Decode = Vec<u8>;
+    type Encoder = RawEncoder;
+    type Decoder = RawDecoder;
+    fn encoder(&mut self) -> RawEncoder {
+        RawEncoder
+    }
+    fn decoder(&mut self) -> RawDecoder {
+        RawDecoder
+    }
+}
+
+/// Send `bytes` as the request of `method` (e.g. `/grasp.v1.Worker/EvaluateShard`).
+async fn raw_call(channel: Channel, method: &'static str, bytes: Vec<u8>, token: &str) -> Code {
+    let mut grpc = tonic::client::Grpc::new(channel);
+    grpc.ready().await.expect("ready");
+    let path = tonic::codegen::http::uri::PathAndQuery::from_static(method);
+    match grpc.unary(with_token(bytes, token), path, RawCodec).await {
+        Ok(_) => Code::Ok,
+        Err(status) => status.code(),
+    }
+}
+
+#[test]
+fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, "flood-secret").expect("write");
+    let token_arg = token_file.to_str().expect("utf-8");
+    let worker = WorkerProcess::start(&["--threads", "1", "--token-file", token_arg]);
+    let coordinator = WorkerProcess::coordinator(&[
+        "--workers",
+        &worker.address,
+        "--token-file",
+        token_arg,
+        "--shard-size",
+        "20",
+    ]);
+    let part = load("z-bracket");
+    let config = PlanConfig {
+        schedule: vec![1500],
+        ..PlanConfig::default()
+    };
+    let expected = in_process(&part, &config);
+    runtime().block_on(async {
+        let coordinator_channel = channel(&coordinator.address).await;
+        let worker_channel = channel(&worker.address).await;
+        let mut client = CoordinatorClient::new(coordinator_channel.clone());
+        let stream = client
+            .submit_job(with_token(job(&part, &config), "flood-secret"))
+            .await
+            .expect("admitted")
+            .into_inner();
+        let running = tokio::spawn(follow(stream));
+
+        // The flood, 100 of each kind, at both servers while the job runs.
+        let shard = v1::EvaluateShardRequest {
+            part: Some(part_to_wire(&part)),
+            parameters: Some(parameters_to_wire(&config)),
+            candidate_count: 1,
+            active: vec![0],
+            first_index: 0,
+            end_index: 1,
+        };
+        let wedging = v1::EvaluateShardRequest {
+            parameters: Some(v1::Parameters {
+                max_attempts: u32::MAX,
+                ..parameters_to_wire(&config)
+            }),
+            ..shard.clone()
+        };
+        let mut calls = tokio::task::JoinSet::new();
+        for round in 0..100u32 {
+            let (c, w) = (coordinator_channel.clone(), worker_channel.clone());
+            let (shard, wedging) = (shard.clone(), wedging.clone());
+            let part = part.clone();
+            let config = config.clone();
+            calls.spawn(async move {
+                let garbage: Vec<u8> = (0..64u32).map(|i| (i * 37 + round) as u8 | 0x80).collect();
+                let mut codes = vec![
+                    (
+                        "garbage to the worker",
+                        Code::InvalidArgument,
+                        raw_call(
+                            w.clone(),
+                            "/grasp.v1.Worker/EvaluateShard",
+                            garbage.clone(),
+                            "flood-secret",
+                        )
+                        .await,
+                    ),
+                    (
+                        "garbage to the coordinator",
+                        Code::InvalidArgument,
+                        raw_call(
+                            c.clone(),
+                            "/grasp.v1.Coordinator/SubmitJob",
+                            garbage,
+                            "flood-secret",
+                        )
+                        .await,
+                    ),
+                ];
+                let mut worker = WorkerClient::new(w);
+                let no_token = worker
+                    .evaluate_shard(shard.clone())
+                    .await
+                    .err()
+                    .map(|s| s.code());
+                codes.push((
+                    "no token",
+                    Code::Unauthenticated,
+                    no_token.unwrap_or(Code::Ok),
+                ));
+                let wrong = worker
+                    .evaluate_shard(with_token(shard, "guess"))
+                    .await
+                    .err()
+                    .map(|s| s.code());
+                codes.push((
+                    "wrong token",
+                    Code::Unauthenticated,
+                    wrong.unwrap_or(Code::Ok),
+                ));
+                let wedge = worker
+                    .evaluate_shard(with_token(wedging, "flood-secret"))
+                    .await
+                    .err()
+                    .map(|s| s.code());
+                codes.push((
+                    "max_attempts = u32::MAX",
+                    Code::InvalidArgument,
+                    wedge.unwrap_or(Code::Ok),
+                ));
+                let mut coordinator = CoordinatorClient::new(c);
+                let unauthenticated = coordinator
+                    .submit_job(job(&part, &config))
+                    .await
+                    .err()
+                    .map(|s| s.code());
+                codes.push((
+                    "job without a token",
+                    Code::Unauthenticated,
+                    unauthenticated.unwrap_or(Code::Ok),
+                ));
+                let mut bad = job(&part, &config);
+                bad.shard_size = u64::MAX;
+                let bad = coordinator
+                    .submit_job(with_token(bad, "flood-secret"))
+                    .await
+                    .err()
+                    .map(|s| s.code());
+                codes.push((
+                    "shard_size = u64::MAX",
+                    Code::InvalidArgument,
+                    bad.unwrap_or(Code::Ok),
+                ));
+                codes
+            });
+        }
+        let mut answered = 0;
+        while let Some(codes) = tokio::time::timeout(Duration::from_secs(120), calls.join_next())
+            .await
+            .expect("the flood is answered in time")
+        {
+            for (what, want, got) in codes.expect("joins") {
+                assert_eq!(got, want, "{what}");
+                answered += 1;
+            }
+        }
+        assert_eq!(answered, 700);
+
+        // An oversized request: RESOURCE_EXHAUSTED, as gRPC clients expect.
+        let oversized = vec![0u8; 80 * 1024 * 1024];
+        let code = raw_call(
+            coordinator_channel.clone(),
+            "/grasp.v1.Coordinator/SubmitJob",
+            oversized,
+            "flood-secret",
+        )
+        .await;
+        assert_eq!(code, Code::ResourceExhausted);
+
+        let (_, result) = tokio::time::timeout(Duration::from_secs(300), running)
+            .await
+            .expect("the job ends in time")
+            .expect("joins");
+        assert_same_numbers(&result.expect("the job finished"), &expected);
+    });
+}
+
+#[test]
+fn a_worker_killed_and_restarted_mid_job_takes_work_again() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("curved-arm");
+    let job_flags = ["-n", "2400", "--shard-size", "10"];
+    let local = dir.path().join("local");
+    let mut args = vec!["plan", part.to_str().expect("utf-8"), "-q", "--out"];
+    args.push(local.to_str().expect("utf-8"));
+    args.extend_from_slice(&job_flags);
+    assert!(grasp(&args, dir.path()).status.success());
+
+    let restarted = WorkerProcess::start(&["--threads", "1"]);
+    let address = restarted.address.clone();
+    let other = WorkerProcess::start(&["--threads", "1"]);
+    let out = dir.path().join("through");
+    let list = format!("{address},{}", other.address);
+    let mut args = vec!["plan", part.to_str().expect("utf-8"), "--out"];
+    args.push(out.to_str().expect("utf-8"));
+    args.extend_from_slice(&job_flags);
+    args.extend_from_slice(&["--workers", &list]);
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    std::thread::sleep(Duration::from_millis(800));
+    drop(restarted); // killed
+    std::thread::sleep(Duration::from_millis(700));
+    let back = WorkerProcess::start_on(&address, &["--threads", "1"]);
+    std::thread::sleep(Duration::from_millis(1500));
+    // Now only the restarted worker is left: the job finishes only if it took work again.
+    drop(other);
+    let output = child.wait_with_output().expect("grasp finishes");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(reproducible_result(&out), reproducible_result(&local));
+    let report = grasp_tests::worker_report(&out, &address);
+    assert!(report["down"].as_u64() >= Some(1), "{report:?}");
+    assert!(report["shards"].as_u64() > Some(0), "{report:?}");
+    drop(back);
+}
+
+#[test]
+fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    // A job may hold 40 MiB, all jobs together 48 MiB, and three run at once.
+    let coordinator = WorkerProcess::coordinator(&[
+        "--workers",
+        &worker.address,
+        "--max-job-memory",
+        "40",
+        "--max-memory",
+        "48",
+        "--max-jobs",
+        "3",
+    ]);
+    let part = load("l-bracket");
+    runtime().block_on(async {
+        let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
+        // A matrix of 5 x 10^6 rows cannot be held by one job.
+        let mut big = job(
+            &part,
+            &PlanConfig {
+                schedule: vec![5_000_000],
+                ..PlanConfig::default()
+            },
+        );
+        big.matrix = true;
+        let refused = client.submit_job(big).await.expect_err("too big");
+        assert_eq!(refused.code(), Code::InvalidArgument);
+        assert!(
+            refused.message().contains("--max-job-memory"),
+            "{}",
+            refused.message()
+        );
+
+        // The request that once aborted the coordinator (10^8 perturbations in shards of one)
+        // is admitted (no shard state is made up front) and cancelled.
+        let mut huge = job(
+            &part,
+            &PlanConfig {
+                schedule: vec![100_000_000],
+                ..PlanConfig::default()
+            },
+        );
+        huge.shard_size = 1;
+        let mut huge_stream = client
+            .submit_job(huge)
+            .await
+            .expect("admitted")
+            .into_inner();
+        let huge_id = huge_stream
+            .message()
+            .await
+            .expect("stream")
+            .expect("first event")
+            .job_id;
+
+        // Two jobs of about 32 MiB each (a matrix of 1.5 x 10^6 rows, held as words while
+        // planning and as a file twice): the first fits, the second does not fit beside it.
+        let mut matrix_job = job(
+            &part,
+            &PlanConfig {
+                schedule: vec![1_500_000],
+                ..PlanConfig::default()
+            },
+        );
+        matrix_job.matrix = true;
+        let first = client
+            .submit_job(matrix_job.clone())
+            .await
+            .expect("fits")
+            .into_inner();
+        let first_id = {
+            let mut first = first;
+            first
+                .message()
+                .await
+                .expect("stream")
+                .expect("event")
+                .job_id
+        };
+        let crowded = client
+            .submit_job(matrix_job)
+            .await
+            .expect_err("does not fit");
+        assert_eq!(crowded.code(), Code::ResourceExhausted);
+        assert!(
+            crowded.message().contains("--max-memory"),
+            "{}",
+            crowded.message()
+        );
+
+        // The third running job is admitted; a fourth is one too many.
+        let small_config = PlanConfig {
+            schedule: vec![200],
+            ..PlanConfig::default()
+        };
+        let third = client
+            .submit_job(job(&part, &small_config))
+            .await
+            .expect("third")
+            .into_inner();
+        let fourth = client
+            .submit_job(job(&part, &small_config))
+            .await
+            .expect_err("fourth");
+        assert_eq!(fourth.code(), Code::ResourceExhausted);
+        assert!(
+            fourth.message().contains("--max-jobs"),
+            "{}",
+            fourth.message()
+        );
+        // The small job is not starved by the huge one beside it.
+        let (_, result) = tokio::time::timeout(Duration::from_secs(120), follow(third))
+            .await
+            .expect("the small job ends in time");
+        assert_same_numbers(
+            &result.expect("finished"),
+            &in_process(&part, &small_config),
+        );
+
+        for id in [huge_id, first_id] {
+            let cancelled = client
+                .cancel_job(v1::CancelJobRequest { job_id: id })
+                .await
+                .expect("cancel")
+                .into_inner();
+            assert!(cancelled.cancelled);
+        }
+        // With those gone, the coordinator takes new work again.
+        let again = client
+            .submit_job(job(&part, &small_config))
+            .await
+            .expect("room again");
+        let (_, result) = follow(again.into_inner()).await;
+        assert!(result.is_ok(), "{result:?}");
+    });
+    // And it held little memory for the huge job: no shard state per perturbation.
+    let status = std::fs::read_to_string(format!("/proc/{}/status", coordinator.child.id()))
+        .expect("the coordinator still runs");
+    let peak_kib: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .expect("VmHWM");
+    assert!(peak_kib < 400 * 1024, "peak {peak_kib} KiB");
+}
+
+#[test]
+fn results_too_large_to_send_are_refused_before_any_work() {
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let coordinator = WorkerProcess::coordinator(&["--workers", &worker.address]);
+    let part = load("curved-arm");
+    runtime().block_on(async {
+        let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
+        let mut request = job(
+            &part,
+            &PlanConfig {
+                schedule: vec![5_000_000],
+                ..PlanConfig::default()
+            },
+        );
+        request.matrix = true;
+        let refused = client.submit_job(request).await.expect_err("too large");
+        assert_eq!(refused.code(), Code::InvalidArgument);
+        assert!(
+            refused.message().contains("message limit"),
+            "{}",
+            refused.message()
+        );
+    });
+}
+
+#[test]
+fn progress_is_live_and_the_stream_ends_with_the_final_state() {
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let coordinator =
+        WorkerProcess::coordinator(&["--workers", &worker.address, "--shard-size", "10"]);
+    let part = load("curved-arm");
+    let config = PlanConfig {
+        schedule: vec![1500],
+        ..PlanConfig::default()
+    };
+    runtime().block_on(async {
+        let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
+        let mut stream = client
+            .submit_job(job(&part, &config))
+            .await
+            .expect("admitted")
+            .into_inner();
+        let job_id = stream
+            .message()
+            .await
+            .expect("stream")
+            .expect("first")
+            .job_id;
+        let started = Instant::now();
+        let mut seen_running = 0;
+        while started.elapsed() < Duration::from_secs(60) {
+            let status = client
+                .get_job(v1::GetJobRequest {
+                    job_id: job_id.clone(),
+                })
+                .await
+                .expect("known")
+                .into_inner();
+            if status.state != v1::JobState::Running as i32 {
+                break;
+            }
+            let evaluated = status.progress.expect("progress").evaluated;
+            if evaluated > 0 && evaluated < 1500 {
+                seen_running += 1;
+                if seen_running >= 2 {
+                    break;
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert!(
+            seen_running >= 2,
+            "GetJob showed no progress while the job ran"
+        );
+        let (progress, result) = follow(stream).await;
+        result.expect("finished");
+        assert!(progress.len() >= 2, "{progress:?}");
+        assert!(
+            progress
+                .windows(2)
+                .all(|w| w[0].evaluated <= w[1].evaluated)
+        );
+        let last = progress.last().expect("progress");
+        assert_eq!((last.evaluated, last.total), (1500, 1500));
+    });
+}
+
+/// A part on which every draw is invalid: 400 vertices about 1.6 apart under a vertex sigma of
+/// 2, so every perturbation takes all its redraws.
+fn hopeless_part() -> Part {
+    let n = 400;
+    let vertices: Vec<[f64; 2]> = (0..n)
+        .map(|k| {
+            let a = f64::from(k) * std::f64::consts::TAU / f64::from(n);
+            [100.0 * a.cos(), 100.0 * a.sin()]
+        })
+        .collect();
+    Part::from_spec(grasp_core::part::PartSpec {
+        name: "hopeless".into(),
+        units: "mm".into(),
+        description: None,
+        vertices,
+        com: None,
+        tolerance: None,
+    })
+    .expect("valid")
+}
+
+#[test]
+fn cancelled_and_abandoned_shards_free_the_worker_quickly() {
+    let worker = WorkerProcess::start(&["--threads", "1", "--max-concurrent-shards", "1"]);
+    let coordinator = WorkerProcess::coordinator(&[
+        "--workers",
+        &worker.address,
+        "--worker-slots",
+        "1",
+        "--shard-size",
+        "1000",
+    ]);
+    let part = hopeless_part();
+    let config = PlanConfig {
+        schedule: vec![100_000],
+        sampler: grasp_core::sampling::SamplerConfig { max_attempts: 256 },
+        ..PlanConfig::default()
+    };
+    let probe_config = PlanConfig {
+        schedule: vec![1],
+        ..PlanConfig::default()
+    };
+    let square = load("rectangle");
+    let context = grasp_core::plan::JobContext::new(&square, &probe_config).expect("valid");
+    let g = context.candidates.grasps.len();
+    let probe = v1::EvaluateShardRequest {
+        part: Some(part_to_wire(&square)),
+        parameters: Some(parameters_to_wire(&probe_config)),
+        candidate_count: g as u64,
+        active: (0..g as u32).collect(),
+        first_index: 0,
+        end_index: 1,
+    };
+    runtime().block_on(async {
+        let mut worker_client = WorkerClient::new(channel(&worker.address).await);
+        // Until the worker is free again: how long that took.
+        let free_within = |mut client: WorkerClient<Channel>| {
+            let probe = probe.clone();
+            async move {
+                let started = Instant::now();
+                loop {
+                    match client.evaluate_shard(probe.clone()).await {
+                        Ok(_) => return started.elapsed(),
+                        Err(s) if s.code() == Code::ResourceExhausted => {}
+                        Err(s) => panic!("probe failed: {s:?}"),
+                    }
+                    assert!(started.elapsed() < Duration::from_secs(30), "never freed");
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                }
+            }
+        };
+
+        // A job cancelled through the coordinator.
+        let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
+        let mut stream = client
+            .submit_job(job(&part, &config))
+            .await
+            .expect("admitted")
+            .into_inner();
+        let job_id = stream
+            .message()
+            .await
+            .expect("stream")
+            .expect("first")
+            .job_id;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let busy = worker_client
+            .evaluate_shard(probe.clone())
+            .await
+            .expect_err("busy");
+        assert_eq!(
+            busy.code(),
+            Code::ResourceExhausted,
+            "the job holds the worker"
+        );
+        client
+            .cancel_job(v1::CancelJobRequest { job_id })
+            .await
+            .expect("cancel");
+        let took = free_within(worker_client.clone()).await;
+        assert!(took < Duration::from_secs(2), "freed after {took:?}");
+
+        // A shard whose caller goes away (dropped call), straight at the worker.
+        let context = grasp_core::plan::JobContext::new(&part, &config).expect("valid");
+        let g = context.candidates.grasps.len();
+        let shard = v1::EvaluateShardRequest {
+            part: Some(part_to_wire(&part)),
+            parameters: Some(parameters_to_wire(&config)),
+            candidate_count: g as u64,
+            active: (0..g as u32).collect(),
+            first_index: 0,
+            end_index: 1000,
+        };
+        let mut abandoning = worker_client.clone();
+        let _ = tokio::time::timeout(Duration::from_millis(700), abandoning.evaluate_shard(shard))
+            .await;
+        let took = free_within(worker_client).await;
+        assert!(took < Duration::from_secs(2), "freed after {took:?}");
+    });
+}
+
+#[test]
+fn sigterm_ends_a_busy_worker_within_its_grace() {
+    let worker = WorkerProcess::start(&["--threads", "1", "--shutdown-grace", "1"]);
+    let part = hopeless_part();
+    let config = PlanConfig {
+        schedule: vec![100_000],
+        sampler: grasp_core::sampling::SamplerConfig { max_attempts: 256 },
+        ..PlanConfig::default()
+    };
+    let context = grasp_core::plan::JobContext::new(&part, &config).expect("valid");
+    let g = context.candidates.grasps.len();
+    let shard = v1::EvaluateShardRequest {
+        part: Some(part_to_wire(&part)),
+        parameters: Some(parameters_to_wire(&config)),
+        candidate_count: g as u64,
+        active: (0..g as u32).collect(),
+        first_index: 0,
+        end_index: 100_000,
+    };
+    let mut worker = worker;
+    runtime().block_on(async {
+        let mut client = WorkerClient::new(channel(&worker.address).await);
+        let call = tokio::spawn(async move { client.evaluate_shard(shard).await });
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        worker.signal("TERM");
+        let started = Instant::now();
+        let answer = tokio::time::timeout(Duration::from_secs(20), call)
+            .await
+            .expect("answered")
+            .expect("joins");
+        let status = answer.expect_err("halted");
+        assert!(
+            matches!(
+                status.code(),
+                Code::Unavailable | Code::Cancelled | Code::Unknown
+            ),
+            "{status:?}"
+        );
+        loop {
+            if let Some(exit) = worker.child.try_wait().expect("wait") {
+                assert!(exit.success(), "{exit:?}");
+                break;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(10),
+                "still running after SIGTERM"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+}
+
+#[test]
+fn server_reflection_lists_what_each_server_serves_in_both_versions() {
+    use tonic_reflection::pb::v1alpha::ServerReflectionRequest;
+    use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1alpha::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1alpha::server_reflection_response::MessageResponse;
+    let worker = WorkerProcess::start(&[]);
+    let coordinator = WorkerProcess::coordinator(&["--workers", &worker.address]);
+    runtime().block_on(async {
+        for (address, serves, not) in [
+            (&worker.address, "grasp.v1.Worker", "grasp.v1.Coordinator"),
+            (
+                &coordinator.address,
+                "grasp.v1.Coordinator",
+                "grasp.v1.Worker",
+            ),
+        ] {
+            let mut client = ServerReflectionClient::new(channel(address).await);
+            let request = ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            };
+            let mut answers = client
+                .server_reflection_info(tokio_stream::iter([request]))
+                .await
+                .expect("v1alpha is served")
+                .into_inner();
+            let answer = answers.message().await.expect("answer").expect("one");
+            let Some(MessageResponse::ListServicesResponse(list)) = answer.message_response else {
+                panic!("unexpected answer {answer:?}");
+            };
+            let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+            assert!(names.iter().any(|n| n == serves), "{names:?}");
+            assert!(!names.iter().any(|n| n == not), "{names:?}");
+            assert!(
+                names.iter().any(|n| n == "grpc.health.v1.Health"),
+                "{names:?}"
+            );
+        }
+    });
+}
+
+#[test]
+fn unbounded_threads_and_bad_shutdown_grace_are_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let output = std::process::Command::new(grasp_tests::binary("grasp-worker"))
+        .args(["--listen", "127.0.0.1:0", "--threads", "100000"])
+        .output()
+        .expect("runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("invalid threads = 100000"),
+        "{}",
+        stderr(&output)
+    );
+    let output = grasp(
+        &[
+            "plan",
+            example_part("rectangle").to_str().expect("utf-8"),
+            "--threads",
+            "10000",
+        ],
+        dir.path(),
+    );
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("invalid threads = 10000"),
+        "{}",
+        stderr(&output)
+    );
+    let output = std::process::Command::new(grasp_tests::binary("grasp-worker"))
+        .args(["--listen", "127.0.0.1:0", "--shutdown-grace", "-1"])
+        .output()
+        .expect("runs");
+    assert_eq!(output.status.code(), Some(2));
+}
