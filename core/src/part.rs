@@ -130,8 +130,8 @@ impl From<InvalidTolerance> for InvalidPart {
     }
 }
 
-/// The smallest extent (bounding-box diagonal) a part may have, in part units: lengths are
-/// squared in the model, and far below this they underflow.
+/// The smallest extent (the larger side of the bounding box) a part may have, in part units:
+/// lengths are squared in the model, and far below this they underflow.
 pub const MIN_EXTENT: f64 = 1e-9;
 
 /// The least thickness a part may have relative to its extent (the farthest any vertex lies
@@ -330,7 +330,8 @@ fn check_proportions(points: &[Point]) -> Result<(), InvalidPart> {
         lo = lo.inf(p);
         hi = hi.sup(p);
     }
-    let extent = (hi - lo).norm();
+    // The larger side of the bounding box: no squares, so no underflow at tiny scales.
+    let extent = (hi.x - lo.x).max(hi.y - lo.y);
     if extent < MIN_EXTENT {
         return Err(InvalidPart::TooSmall {
             extent,

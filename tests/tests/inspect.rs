@@ -182,7 +182,7 @@ fn malformed_part_files_are_refused() {
     expect_input_error(
         br#"{"name": "x", "vertices": [[0,0],[1e-200,0],[0,1e-200]]}"#,
         &[],
-        "zero area",
+        "only 1e-200 part units across",
     );
     expect_input_error(
         br#"{"name": "x", "vertices": [[0,0],[1,0],[0,1]], "com": [1e12, 0]}"#,

@@ -55,6 +55,48 @@ fn job(part: &Part, config: &PlanConfig) -> v1::SubmitJobRequest {
     }
 }
 
+/// A job of `n` perturbations in one round, with the success matrix.
+fn matrix_job(part: &Part, n: u64) -> v1::SubmitJobRequest {
+    let mut request = job(
+        part,
+        &PlanConfig {
+            schedule: vec![n],
+            ..PlanConfig::default()
+        },
+    );
+    request.matrix = true;
+    request
+}
+
+/// A shard request for every candidate of `part` under `config`.
+fn shard_request(
+    part: &Part,
+    config: &PlanConfig,
+    first: u64,
+    end: u64,
+) -> v1::EvaluateShardRequest {
+    let context = grasp_core::plan::JobContext::new(part, config).expect("valid");
+    let g = context.candidates.grasps.len();
+    v1::EvaluateShardRequest {
+        part: Some(part_to_wire(part)),
+        parameters: Some(parameters_to_wire(config)),
+        candidate_count: g as u64,
+        active: (0..g as u32).collect(),
+        first_index: first,
+        end_index: end,
+    }
+}
+
+/// A refusal with this code whose message names `needle`.
+fn assert_refused(status: &tonic::Status, code: Code, needle: &str) {
+    assert_eq!(status.code(), code, "{status:?}");
+    assert!(
+        status.message().contains(needle),
+        "{needle:?} not in {}",
+        status.message()
+    );
+}
+
 /// Follow a job's stream to its end: the progress events seen and the result (or the error).
 async fn follow(
     mut stream: tonic::Streaming<v1::JobEvent>,
@@ -424,21 +466,11 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
     runtime().block_on(async {
         let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
         // A matrix of 5 x 10^6 rows cannot be held by one job.
-        let mut big = job(
-            &part,
-            &PlanConfig {
-                schedule: vec![5_000_000],
-                ..PlanConfig::default()
-            },
-        );
-        big.matrix = true;
-        let refused = client.submit_job(big).await.expect_err("too big");
-        assert_eq!(refused.code(), Code::InvalidArgument);
-        assert!(
-            refused.message().contains("--max-job-memory"),
-            "{}",
-            refused.message()
-        );
+        let refused = client
+            .submit_job(matrix_job(&part, 5_000_000))
+            .await
+            .expect_err("too big");
+        assert_refused(&refused, Code::InvalidArgument, "--max-job-memory");
 
         // The request that once aborted the coordinator (10^8 perturbations in shards of one)
         // is admitted (no shard state is made up front) and cancelled.
@@ -464,14 +496,7 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
 
         // Two jobs of about 32 MiB each (a matrix of 1.5 x 10^6 rows, held as words while
         // planning and as a file twice): the first fits, the second does not fit beside it.
-        let mut matrix_job = job(
-            &part,
-            &PlanConfig {
-                schedule: vec![1_500_000],
-                ..PlanConfig::default()
-            },
-        );
-        matrix_job.matrix = true;
+        let matrix_job = matrix_job(&part, 1_500_000);
         let first = client
             .submit_job(matrix_job.clone())
             .await
@@ -490,12 +515,7 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
             .submit_job(matrix_job)
             .await
             .expect_err("does not fit");
-        assert_eq!(crowded.code(), Code::ResourceExhausted);
-        assert!(
-            crowded.message().contains("--max-memory"),
-            "{}",
-            crowded.message()
-        );
+        assert_refused(&crowded, Code::ResourceExhausted, "--max-memory");
 
         // The third running job is admitted; a fourth is one too many.
         let small_config = PlanConfig {
@@ -511,12 +531,7 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
             .submit_job(job(&part, &small_config))
             .await
             .expect_err("fourth");
-        assert_eq!(fourth.code(), Code::ResourceExhausted);
-        assert!(
-            fourth.message().contains("--max-jobs"),
-            "{}",
-            fourth.message()
-        );
+        assert_refused(&fourth, Code::ResourceExhausted, "--max-jobs");
         // The small job is not starved by the huge one beside it.
         let (_, result) = tokio::time::timeout(Duration::from_secs(120), follow(third))
             .await
@@ -560,21 +575,11 @@ fn results_too_large_to_send_are_refused_before_any_work() {
     let part = load("curved-arm");
     runtime().block_on(async {
         let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
-        let mut request = job(
-            &part,
-            &PlanConfig {
-                schedule: vec![5_000_000],
-                ..PlanConfig::default()
-            },
-        );
-        request.matrix = true;
-        let refused = client.submit_job(request).await.expect_err("too large");
-        assert_eq!(refused.code(), Code::InvalidArgument);
-        assert!(
-            refused.message().contains("message limit"),
-            "{}",
-            refused.message()
-        );
+        let refused = client
+            .submit_job(matrix_job(&part, 5_000_000))
+            .await
+            .expect_err("too large");
+        assert_refused(&refused, Code::InvalidArgument, "message limit");
     });
 }
 
@@ -683,16 +688,7 @@ fn cancelled_and_abandoned_shards_free_the_worker_quickly() {
         ..PlanConfig::default()
     };
     let square = load("rectangle");
-    let context = grasp_core::plan::JobContext::new(&square, &probe_config).expect("valid");
-    let g = context.candidates.grasps.len();
-    let probe = v1::EvaluateShardRequest {
-        part: Some(part_to_wire(&square)),
-        parameters: Some(parameters_to_wire(&probe_config)),
-        candidate_count: g as u64,
-        active: (0..g as u32).collect(),
-        first_index: 0,
-        end_index: 1,
-    };
+    let probe = shard_request(&square, &probe_config, 0, 1);
     runtime().block_on(async {
         let mut worker_client = WorkerClient::new(channel(&worker.address).await);
         // Until the worker is free again: how long that took.
@@ -743,16 +739,7 @@ fn cancelled_and_abandoned_shards_free_the_worker_quickly() {
         assert!(took < Duration::from_secs(2), "freed after {took:?}");
 
         // A shard whose caller goes away (dropped call), straight at the worker.
-        let context = grasp_core::plan::JobContext::new(&part, &config).expect("valid");
-        let g = context.candidates.grasps.len();
-        let shard = v1::EvaluateShardRequest {
-            part: Some(part_to_wire(&part)),
-            parameters: Some(parameters_to_wire(&config)),
-            candidate_count: g as u64,
-            active: (0..g as u32).collect(),
-            first_index: 0,
-            end_index: 1000,
-        };
+        let shard = shard_request(&part, &config, 0, 1000);
         let mut abandoning = worker_client.clone();
         let _ = tokio::time::timeout(Duration::from_millis(700), abandoning.evaluate_shard(shard))
             .await;
@@ -770,16 +757,7 @@ fn sigterm_ends_a_busy_worker_within_its_grace() {
         sampler: grasp_core::sampling::SamplerConfig { max_attempts: 256 },
         ..PlanConfig::default()
     };
-    let context = grasp_core::plan::JobContext::new(&part, &config).expect("valid");
-    let g = context.candidates.grasps.len();
-    let shard = v1::EvaluateShardRequest {
-        part: Some(part_to_wire(&part)),
-        parameters: Some(parameters_to_wire(&config)),
-        candidate_count: g as u64,
-        active: (0..g as u32).collect(),
-        first_index: 0,
-        end_index: 100_000,
-    };
+    let shard = shard_request(&part, &config, 0, 100_000);
     let mut worker = worker;
     runtime().block_on(async {
         let mut client = WorkerClient::new(channel(&worker.address).await);
