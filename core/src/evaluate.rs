@@ -29,7 +29,7 @@ use crate::contact::{Jaw, first_contact};
 use crate::geometry::Point;
 use crate::model::ModelConfig;
 use crate::outcome::{ClosureMode, FailureReason, Outcome};
-use crate::push::{Push, PushCase, analyze_push};
+use crate::push::{PUSH_CASES, Push, PushCase, analyze_push};
 
 /// Reusable buffers for [`Evaluator::evaluate`], one per thread.
 #[derive(Debug, Default, Clone)]
@@ -40,7 +40,7 @@ pub struct Scratch {
     events: Vec<f64>,
     spans: ClosureSpans,
     /// Push cases of the last evaluation, indexed like [`PushCase::ALL`].
-    pub push_cases: [u32; 6],
+    pub push_cases: [u32; PUSH_CASES],
 }
 
 /// Evaluates a fixed candidate set under one model configuration.
@@ -86,7 +86,7 @@ impl<'a> Evaluator<'a> {
         outcomes.clear();
         outcomes.resize(active.len(), Outcome::Failure(FailureReason::NoClosure));
         scratch.aligned.clear();
-        scratch.push_cases = [0; 6];
+        scratch.push_cases = [0; PUSH_CASES];
         for (slot, &g) in active.iter().enumerate() {
             let jaw = &self.jaws[g];
             let Some(contact) = first_contact(vertices, jaw, config.length_tolerance) else {

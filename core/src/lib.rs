@@ -21,6 +21,7 @@
 //! - [`gripper`]: jaw width and friction.
 //! - [`params`]: typed parameter errors.
 
+pub mod bits;
 pub mod candidates;
 pub mod closure;
 pub mod contact;
@@ -37,7 +38,7 @@ pub mod sampling;
 pub mod simplify;
 pub mod studies;
 pub mod tolerance;
-pub mod tolerancing;
+pub mod tolerance_bounding;
 
 /// The numerical length tolerance of the model, as a fraction of R_max (model notes: "about
 /// 1e-9 R_max"): points closer than this are the same point, travels closer than this are equal.

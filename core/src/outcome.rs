@@ -131,6 +131,54 @@ impl Outcome {
     }
 }
 
+/// How often each outcome occurred, indexed by [`Outcome::code`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct OutcomeCounts([u64; OUTCOME_CODES]);
+
+impl OutcomeCounts {
+    /// Counts by code (as the wire carries them).
+    pub fn from_codes(counts: [u64; OUTCOME_CODES]) -> OutcomeCounts {
+        OutcomeCounts(counts)
+    }
+
+    /// Counts by code.
+    pub fn codes(&self) -> &[u64; OUTCOME_CODES] {
+        &self.0
+    }
+
+    pub fn record(&mut self, outcome: Outcome) {
+        self.0[usize::from(outcome.code())] += 1;
+    }
+
+    /// `n` more of one outcome.
+    pub fn record_many(&mut self, outcome: Outcome, n: u64) {
+        self.0[usize::from(outcome.code())] += n;
+    }
+
+    pub fn add(&mut self, other: &OutcomeCounts) {
+        for (mine, theirs) in self.0.iter_mut().zip(&other.0) {
+            *mine += theirs;
+        }
+    }
+
+    pub fn of(&self, outcome: Outcome) -> u64 {
+        self.0[usize::from(outcome.code())]
+    }
+
+    /// Successes, by any closure mode.
+    pub fn successes(&self) -> u64 {
+        ClosureMode::ALL
+            .iter()
+            .map(|&mode| self.of(Outcome::Success(mode)))
+            .sum()
+    }
+
+    /// Every evaluation counted.
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,5 +190,17 @@ mod tests {
             assert_eq!(outcome.code(), code);
         }
         assert_eq!(Outcome::from_code(OUTCOME_CODES as u8), None);
+    }
+
+    #[test]
+    fn counts_know_their_successes() {
+        let mut counts = OutcomeCounts::default();
+        counts.record(Outcome::Success(ClosureMode::Slip));
+        counts.record(Outcome::Success(ClosureMode::Friction));
+        counts.record_many(Outcome::Failure(FailureReason::NoClosure), 3);
+        assert_eq!((counts.successes(), counts.total()), (2, 5));
+        let mut twice = counts;
+        twice.add(&counts);
+        assert_eq!(twice.of(Outcome::Failure(FailureReason::NoClosure)), 6);
     }
 }

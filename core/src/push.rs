@@ -39,8 +39,11 @@ pub enum PushCase {
     VertexSlide,
 }
 
+/// How many push cases there are (the length of every per-case count).
+pub const PUSH_CASES: usize = 6;
+
 impl PushCase {
-    pub const ALL: [PushCase; 6] = [
+    pub const ALL: [PushCase; PUSH_CASES] = [
         PushCase::Line,
         PushCase::ZeroSlip,
         PushCase::ConservativeSlip,

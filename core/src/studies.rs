@@ -7,9 +7,10 @@
 //! use grasp_core::plan::SuccessMatrix;
 //! use grasp_core::studies::{prefix_q_star, simulate_elimination};
 //! // Two perturbations, three grasps: grasp 0 succeeds on both, grasp 2 on the second only.
-//! let mut matrix = SuccessMatrix { rows: 2, grasps: 3, words: vec![0; 2] };
-//! matrix.words[0] = 0b001;
-//! matrix.words[1] = 0b101;
+//! let mut matrix = SuccessMatrix::zeroed(2, 3);
+//! matrix.bits.set(0, 0);
+//! matrix.bits.set(1, 0);
+//! matrix.bits.set(1, 2);
 //! let prefix = prefix_q_star(&matrix);
 //! assert_eq!(prefix[1].q_star, 1.0);
 //! // After one perturbation keep one grasp: grasp 0 is the only one with a success.
@@ -30,9 +31,9 @@ pub struct PrefixPoint {
 
 /// Q* and the best grasp after each prefix `1..=rows` of the matrix.
 pub fn prefix_q_star(matrix: &SuccessMatrix) -> Vec<PrefixPoint> {
-    let mut counts = vec![0u64; matrix.grasps];
-    let mut points = Vec::with_capacity(matrix.rows as usize);
-    for row in 0..matrix.rows {
+    let mut counts = vec![0u64; matrix.grasps()];
+    let mut points = Vec::with_capacity(matrix.rows() as usize);
+    for row in 0..matrix.rows() {
         for (g, count) in counts.iter_mut().enumerate() {
             *count += u64::from(matrix.get(row, g));
         }
@@ -87,8 +88,8 @@ pub struct EliminationOutcome {
 /// count over all rows, so the adaptive Q* is the largest final Q among the survivors.
 pub fn simulate_elimination(matrix: &SuccessMatrix, m1: u64, keep: usize) -> EliminationOutcome {
     let counts = SuccessCounts::new(matrix);
-    let m1 = m1.min(matrix.rows);
-    simulate_elimination_with(&counts.prefix(m1), &counts.total, matrix.rows, m1, keep)
+    let m1 = m1.min(matrix.rows());
+    simulate_elimination_with(&counts.prefix(m1), &counts.total, matrix.rows(), m1, keep)
 }
 
 /// Per-grasp success counts of a matrix, for simulating many eliminations without rereading it.
@@ -102,9 +103,9 @@ pub struct SuccessCounts {
 
 impl SuccessCounts {
     pub fn new(matrix: &SuccessMatrix) -> SuccessCounts {
-        let mut running = vec![0u64; matrix.grasps];
-        let mut by_row = Vec::with_capacity(matrix.rows as usize);
-        for row in 0..matrix.rows {
+        let mut running = vec![0u64; matrix.grasps()];
+        let mut by_row = Vec::with_capacity(matrix.rows() as usize);
+        for row in 0..matrix.rows() {
             for (g, count) in running.iter_mut().enumerate() {
                 *count += u64::from(matrix.get(row, g));
             }
@@ -193,17 +194,11 @@ mod tests {
 
     /// A matrix from rows of '1'/'0' per grasp.
     fn matrix(rows: &[&str]) -> SuccessMatrix {
-        let grasps = rows[0].len();
-        let per_row = SuccessMatrix::words_per_row(grasps);
-        let mut m = SuccessMatrix {
-            rows: rows.len() as u64,
-            grasps,
-            words: vec![0; per_row * rows.len()],
-        };
+        let mut m = SuccessMatrix::zeroed(rows.len() as u64, rows[0].len());
         for (r, row) in rows.iter().enumerate() {
             for (g, c) in row.chars().enumerate() {
                 if c == '1' {
-                    m.words[r * per_row + g / 64] |= 1 << (g % 64);
+                    m.bits.set(r as u64, g);
                 }
             }
         }

@@ -38,6 +38,43 @@ impl tonic::service::Interceptor for RequireToken {
     }
 }
 
+/// The environment variable every program reads its token from when no file is given.
+pub const TOKEN_VARIABLE: &str = "GRASP_TOKEN";
+
+/// Why a token could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum TokenError {
+    #[error("cannot read token file {path}: {source}")]
+    Unreadable {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    #[error("token file {path} is empty")]
+    Empty { path: std::path::PathBuf },
+}
+
+/// The shared bearer token, for servers and clients alike: the trimmed contents of `file`
+/// (which must not be empty), else `GRASP_TOKEN` if set and not blank, else none.
+pub fn read_token(file: Option<&std::path::Path>) -> Result<Option<String>, TokenError> {
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path).map_err(|source| TokenError::Unreadable {
+            path: path.to_owned(),
+            source,
+        })?;
+        let token = text.trim();
+        if token.is_empty() {
+            return Err(TokenError::Empty {
+                path: path.to_owned(),
+            });
+        }
+        return Ok(Some(token.to_owned()));
+    }
+    Ok(std::env::var(TOKEN_VARIABLE)
+        .ok()
+        .map(|t| t.trim().to_owned())
+        .filter(|t| !t.is_empty()))
+}
+
 /// A client interceptor that adds the bearer token to every call.
 #[derive(Clone)]
 pub struct AddToken {

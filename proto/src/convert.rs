@@ -2,12 +2,14 @@
 //! are validated here into typed errors naming the offending field, so that a server can
 //! answer INVALID_ARGUMENT with a precise message and never panic.
 
+use grasp_core::bits::BitRows;
 use grasp_core::candidates::CandidateConfig;
 use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::model::{ClosureOptions, Margins};
-use grasp_core::outcome::OUTCOME_CODES;
+use grasp_core::outcome::{OUTCOME_CODES, OutcomeCounts};
 use grasp_core::part::{Part, PartSpec};
-use grasp_core::plan::{PlanConfig, ShardResult};
+use grasp_core::plan::{PlanConfig, Reduction, ReductionKind, ShardResult};
+use grasp_core::push::PUSH_CASES;
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
@@ -89,6 +91,36 @@ pub fn part_from_wire(part: &v1::Part) -> Result<Part, InvalidMessage> {
         }),
     };
     Part::from_spec(spec).map_err(|e| invalid("part", e))
+}
+
+/// A job's reduction on the wire: its mode and, for async, how many shards to wait for
+/// (0 meaning none given), checked by the one [`Reduction::new`].
+pub fn reduction_from_wire(
+    request: &v1::SubmitJobRequest,
+    config: &PlanConfig,
+) -> Result<Reduction, InvalidMessage> {
+    let kind = match v1::Mode::try_from(request.mode) {
+        Ok(v1::Mode::Sync) => ReductionKind::Sync,
+        Ok(v1::Mode::Async) => ReductionKind::Async,
+        Ok(v1::Mode::Backup) => ReductionKind::Backup,
+        Err(_) => {
+            return Err(invalid(
+                "mode",
+                format!("{} is not a known mode", request.mode),
+            ));
+        }
+    };
+    let first = (request.first_shards > 0).then_some(request.first_shards as usize);
+    Reduction::new(kind, first, config.schedule.len()).map_err(|e| invalid("mode", e))
+}
+
+/// The wire's mode and `first_shards` for a reduction.
+pub fn reduction_to_wire(reduction: Reduction) -> (v1::Mode, u32) {
+    match reduction {
+        Reduction::Sync => (v1::Mode::Sync, 0),
+        Reduction::Async { shards } => (v1::Mode::Async, u32::try_from(shards).unwrap_or(u32::MAX)),
+        Reduction::Backup => (v1::Mode::Backup, 0),
+    }
 }
 
 /// The part and parameters every job request carries (both optional on the wire, both
@@ -185,14 +217,13 @@ fn invalid_parameter_field(name: &str, error: impl ToString) -> InvalidMessage {
     invalid(field, error)
 }
 
-fn pack_bits(bits: &[bool]) -> Vec<u8> {
-    let mut out = vec![0u8; bits.len().div_ceil(8)];
-    for (i, &b) in bits.iter().enumerate() {
-        if b {
-            out[i / 8] |= 1 << (i % 8);
-        }
+/// Valid-row flags as the wire packs them: one row of bits, one per perturbation index.
+fn pack_valid(valid: &[bool]) -> Vec<u8> {
+    let mut bits = BitRows::zeroed(1, valid.len());
+    for (i, _) in valid.iter().enumerate().filter(|(_, v)| **v) {
+        bits.set(0, i);
     }
-    out
+    bits.as_bytes().to_vec()
 }
 
 pub fn shard_to_wire(shard: &ShardResult, compute_micros: u64) -> v1::EvaluateShardResponse {
@@ -200,9 +231,13 @@ pub fn shard_to_wire(shard: &ShardResult, compute_micros: u64) -> v1::EvaluateSh
         first_index: shard.first,
         end_index: shard.end,
         active_count: shard.active_count as u32,
-        success_bits: shard.success_bits.clone(),
-        valid_rows: pack_bits(&shard.valid),
-        outcome_counts: shard.outcome_counts.iter().flatten().copied().collect(),
+        success_bits: shard.success_bits.as_bytes().to_vec(),
+        valid_rows: pack_valid(&shard.valid),
+        outcome_counts: shard
+            .outcome_counts
+            .iter()
+            .flat_map(|c| c.codes().iter().copied())
+            .collect(),
         push_cases: shard.push_cases.to_vec(),
         redraws: shard.redraws,
         compute_micros,
@@ -218,34 +253,33 @@ pub fn shard_from_wire(r: &v1::EvaluateShardResponse) -> Result<ShardResult, Inv
     let rows = usize::try_from(r.end_index - r.first_index)
         .map_err(|_| invalid("end_index", "too many rows"))?;
     let active = r.active_count as usize;
-    if r.valid_rows.len() != rows.div_ceil(8) {
-        return Err(invalid("valid_rows", "wrong length"));
-    }
+    let valid =
+        BitRows::from_bytes(1, rows, r.valid_rows.clone()).map_err(|e| invalid("valid_rows", e))?;
+    let success_bits = BitRows::from_bytes(rows as u64, active, r.success_bits.clone())
+        .map_err(|e| invalid("success_bits", e))?;
     if r.outcome_counts.len() != active * OUTCOME_CODES {
         return Err(invalid("outcome_counts", "wrong length"));
     }
-    let push_cases: [u64; 6] = r
+    let push_cases: [u64; PUSH_CASES] = r
         .push_cases
         .as_slice()
         .try_into()
-        .map_err(|_| invalid("push_cases", "needs 6 counts"))?;
+        .map_err(|_| invalid("push_cases", format!("needs {PUSH_CASES} counts")))?;
     let outcome_counts = r
         .outcome_counts
         .chunks_exact(OUTCOME_CODES)
         .map(|c| {
             let mut counts = [0u64; OUTCOME_CODES];
             counts.copy_from_slice(c);
-            counts
+            OutcomeCounts::from_codes(counts)
         })
         .collect();
     Ok(ShardResult {
         first: r.first_index,
         end: r.end_index,
         active_count: active,
-        success_bits: r.success_bits.clone(),
-        valid: (0..rows)
-            .map(|i| r.valid_rows[i / 8] >> (i % 8) & 1 == 1)
-            .collect(),
+        success_bits,
+        valid: (0..rows).map(|i| valid.get(0, i)).collect(),
         outcome_counts,
         push_cases,
         redraws: r.redraws,

@@ -103,7 +103,7 @@ fn conventional_status(mut response: HttpResponse) -> HttpResponse {
 }
 
 /// Server TLS from PEM files (certificate chain and private key).
-pub fn server_tls(
+fn server_tls(
     cert: &std::path::Path,
     key: &std::path::Path,
 ) -> Result<tonic::transport::ServerTlsConfig, std::io::Error> {
@@ -113,10 +113,88 @@ pub fn server_tls(
         .identity(tonic::transport::Identity::from_pem(cert, key)))
 }
 
-/// Client TLS trusting the PEM CA certificate in `ca`, checking the server's name against
-/// `domain`.
-pub fn client_tls(ca: &[u8], domain: &str) -> tonic::transport::ClientTlsConfig {
-    tonic::transport::ClientTlsConfig::new()
-        .ca_certificate(tonic::transport::Certificate::from_pem(ca))
-        .domain_name(domain)
+/// What a client trusts when it talks TLS: a PEM CA certificate, and the name the server's
+/// certificate must carry (default: the host of the address).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ClientTls {
+    pub ca_pem: Vec<u8>,
+    pub domain: Option<String>,
+}
+
+/// Why an address cannot be turned into an endpoint.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid address {address:?}: {reason}")]
+pub struct BadAddress {
+    pub address: String,
+    pub reason: String,
+}
+
+/// The one way every client of the system reaches a server: `address` is `host:port` (http,
+/// or https with `tls`) or a URL; connections time out after `connect_timeout` and send small
+/// messages without delay. The channel is made lazily by the caller (`connect` or
+/// `connect_lazy`).
+pub fn endpoint(
+    address: &str,
+    tls: Option<&ClientTls>,
+    connect_timeout: std::time::Duration,
+) -> Result<tonic::transport::Endpoint, BadAddress> {
+    let bad = |reason: String| BadAddress {
+        address: address.to_owned(),
+        reason,
+    };
+    let uri = if address.contains("://") {
+        address.to_owned()
+    } else if tls.is_some() {
+        format!("https://{address}")
+    } else {
+        format!("http://{address}")
+    };
+    let mut endpoint = tonic::transport::Endpoint::from_shared(uri)
+        .map_err(|e| bad(e.to_string()))?
+        .connect_timeout(connect_timeout)
+        .tcp_nodelay(true);
+    if let Some(tls) = tls {
+        let host = endpoint.uri().host().unwrap_or("localhost").to_owned();
+        let host = host.trim_start_matches('[').trim_end_matches(']');
+        let domain = tls.domain.as_deref().unwrap_or(host);
+        let config = tonic::transport::ClientTlsConfig::new()
+            .ca_certificate(tonic::transport::Certificate::from_pem(&tls.ca_pem))
+            .domain_name(domain);
+        endpoint = endpoint
+            .tls_config(config)
+            .map_err(|e| bad(e.to_string()))?;
+    }
+    Ok(endpoint)
+}
+
+/// The one server set-up of the system: TLS when given (certificate chain and key, PEM
+/// files) and the status conventions layer. Add the services, then serve on [`incoming`].
+pub fn server(
+    tls: Option<&(std::path::PathBuf, std::path::PathBuf)>,
+) -> Result<
+    tonic::transport::Server<
+        tower::layer::util::Stack<StatusConventionsLayer, tower::layer::util::Identity>,
+    >,
+    ServerError,
+> {
+    let mut builder = tonic::transport::Server::builder();
+    if let Some((cert, key)) = tls {
+        builder = builder.tls_config(server_tls(cert, key)?)?;
+    }
+    Ok(builder.layer(StatusConventionsLayer))
+}
+
+/// Why a server cannot be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error("cannot read the TLS certificate or key: {0}")]
+    TlsFiles(#[from] std::io::Error),
+    #[error("invalid TLS configuration: {0}")]
+    Tls(#[from] tonic::transport::Error),
+}
+
+/// Accepted connections on `listener`, without Nagle's algorithm: small request-answer
+/// exchanges would otherwise wait tens of milliseconds for delayed acks.
+pub fn incoming(listener: tokio::net::TcpListener) -> tonic::transport::server::TcpIncoming {
+    tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true))
 }

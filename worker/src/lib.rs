@@ -241,10 +241,7 @@ pub async fn run(
         worker,
         RequireToken::new(config.token.as_deref()),
     );
-    let mut builder = tonic::transport::Server::builder();
-    if let Some((cert, key)) = &config.tls {
-        builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;
-    }
+    let mut builder = grasp_proto::serve::server(config.tls.as_ref())?;
     // Step 1 ends the accept loop; steps 2 and 3 run on timers started by it.
     let (began, mut stopping) = tokio::sync::watch::channel(false);
     let grace = config.shutdown_grace;
@@ -265,17 +262,11 @@ pub async fn run(
         });
     };
     let serve = builder
-        .layer(grasp_proto::serve::StatusConventionsLayer)
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(worker)
-        .serve_with_incoming_shutdown(
-            // Small request-answer exchanges: Nagle's algorithm against delayed acks would add
-            // tens of milliseconds to every shard.
-            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
-            first_step,
-        );
+        .serve_with_incoming_shutdown(grasp_proto::serve::incoming(listener), first_step);
     let last_step = async move {
         let _ = stopping.wait_for(|&began| began).await;
         tokio::time::sleep(grace + Duration::from_secs(1)).await;

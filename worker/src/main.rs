@@ -49,19 +49,6 @@ struct Args {
     shutdown_grace: f64,
 }
 
-fn token(args: &Args) -> anyhow::Result<Option<String>> {
-    if let Some(path) = &args.token_file {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read token file {}", path.display()))?;
-        let token = text.trim().to_owned();
-        anyhow::ensure!(!token.is_empty(), "token file {} is empty", path.display());
-        return Ok(Some(token));
-    }
-    Ok(std::env::var("GRASP_TOKEN")
-        .ok()
-        .filter(|t| !t.trim().is_empty()))
-}
-
 #[tokio::main]
 async fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -83,7 +70,7 @@ async fn main() -> ExitCode {
         let config = WorkerConfig {
             threads: args.threads,
             max_concurrent_shards: args.max_concurrent_shards,
-            token: token(&args)?,
+            token: grasp_proto::auth::read_token(args.token_file.as_deref())?,
             max_message_bytes: args.max_message_bytes.max(1024),
             tls: args.tls_cert.clone().zip(args.tls_key.clone()),
             shutdown_grace: std::time::Duration::from_secs_f64(args.shutdown_grace),

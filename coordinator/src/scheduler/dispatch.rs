@@ -54,11 +54,7 @@ impl JobRun {
 
 fn success_rate(result: &ShardResult) -> f64 {
     let cells = (result.rows() as usize * result.active_count).max(1);
-    let successes: u64 = result
-        .outcome_counts
-        .iter()
-        .map(|c| c[..3].iter().sum::<u64>())
-        .sum();
+    let successes: u64 = result.outcome_counts.iter().map(|c| c.successes()).sum();
     successes as f64 / cells as f64
 }
 

@@ -33,6 +33,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use grasp_core::part::Part;
+pub use grasp_core::plan::Reduction;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, Planner, Progress};
 use grasp_proto::convert::{parameters_to_wire, part_to_wire};
 use grasp_proto::v1;
@@ -67,10 +68,8 @@ pub struct ClusterConfig {
     /// yet, workers not listening or not serving yet), and how long a running round waits
     /// with no healthy worker before it fails.
     pub resolve_patience: Duration,
-    /// Talk TLS to the workers, trusting this CA certificate (PEM bytes), checking the name
-    /// `tls_domain` (default: the host of each address).
-    pub tls_ca: Option<Vec<u8>>,
-    pub tls_domain: Option<String>,
+    /// Talk TLS to the workers.
+    pub tls: Option<grasp_proto::serve::ClientTls>,
 }
 
 impl Default for ClusterConfig {
@@ -85,8 +84,7 @@ impl Default for ClusterConfig {
             token: None,
             max_message_bytes: 64 * 1024 * 1024,
             resolve_patience: Duration::from_secs(60),
-            tls_ca: None,
-            tls_domain: None,
+            tls: None,
         }
     }
 }
@@ -146,18 +144,6 @@ pub enum ClusterError {
     ShardsFailed { shards: String, last_error: String },
     #[error("internal error: {0}")]
     Internal(String),
-}
-
-/// How a round's shards are reduced.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Reduction {
-    /// Wait for every shard.
-    Sync,
-    /// Use the first `shards` shards to finish; the result records which.
-    Async { shards: usize },
-    /// Every shard, with speculative copies of the last running ones on idle workers: the
-    /// first answer wins, the other copy is cancelled.
-    Backup,
 }
 
 /// What happened in an asynchronous round.

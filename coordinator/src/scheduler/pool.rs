@@ -14,12 +14,15 @@ use grasp_proto::auth::AddToken;
 use grasp_proto::v1::worker_client::WorkerClient;
 use tokio::sync::Semaphore;
 use tokio::task::JoinSet;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 
 use super::{ClusterConfig, ClusterError};
+
+/// How long connecting to a worker may take.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// How long one health check (or one name lookup) may take.
 pub const HEALTH_TIMEOUT: Duration = Duration::from_secs(2);
@@ -229,31 +232,8 @@ fn connect(address: &str, config: &ClusterConfig) -> Result<PooledWorker, Cluste
         address: address.to_owned(),
         reason,
     };
-    let scheme = if config.tls_ca.is_some() {
-        "https"
-    } else {
-        "http"
-    };
-    let uri = if address.contains("://") {
-        address.to_owned()
-    } else {
-        format!("{scheme}://{address}")
-    };
-    let mut endpoint = Endpoint::from_shared(uri)
-        .map_err(|e| bad(e.to_string()))?
-        .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true);
-    if let Some(ca) = &config.tls_ca {
-        let host = address
-            .rsplit_once(':')
-            .map_or(address, |(host, _)| host)
-            .trim_start_matches('[')
-            .trim_end_matches(']');
-        let domain = config.tls_domain.as_deref().unwrap_or(host);
-        endpoint = endpoint
-            .tls_config(grasp_proto::serve::client_tls(ca, domain))
-            .map_err(|e| bad(e.to_string()))?;
-    }
+    let endpoint = grasp_proto::serve::endpoint(address, config.tls.as_ref(), CONNECT_TIMEOUT)
+        .map_err(|e| bad(e.reason))?;
     let token = AddToken::new(config.token.as_deref()).map_err(|e| bad(e.to_string()))?;
     let channel = endpoint.connect_lazy();
     Ok(PooledWorker {

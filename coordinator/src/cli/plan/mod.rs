@@ -1,26 +1,29 @@
 //! `grasp plan`: run the planner in-process and write `result.json`, `whisker.svg` and,
 //! optionally, the success matrix.
 
+pub mod remote;
+
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use grasp_core::contact::{Jaw, first_contact};
-use grasp_core::geometry::{Point, Vector};
 use grasp_core::model::{ClosureOptions, Margins};
 use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, PlanError, PlanOutputs, PlanResult, Progress, plan};
+use grasp_core::plan::{
+    InvalidReduction, PlanConfig, PlanError, PlanOutputs, PlanResult, Progress, Reduction,
+    ReductionKind, plan,
+};
 use grasp_core::sampling::SamplerConfig;
 
-use crate::args::ClusterArgs;
-use crate::args::{ModelArgs, PartArg};
-use crate::output::{check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing};
-use crate::report::{Distributed, matrix_bytes, result_json};
-use crate::scheduler::{ClusterError, Reduction, plan_on_cluster};
-use crate::svg::{Style, Svg, part_bounds};
-use crate::{CliError, load_part_with_tolerance};
+use crate::cli::args::ClusterArgs;
+use crate::cli::args::{ModelArgs, PartArg};
+use crate::cli::io::{check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing};
+use crate::cli::{CliError, load_part_with_tolerance};
+use crate::render::whisker::whisker;
+use crate::report::{Distributed, matrix_bytes, result_file};
+use crate::scheduler::{ClusterError, plan_on_cluster};
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -105,20 +108,16 @@ pub struct PlanArgs {
 
     /// How shards are reduced with --workers: sync (all), async (the first --first shards to
     /// finish), backup (all, with speculative copies of stragglers).
-    #[arg(long, value_enum, default_value_t = Mode::Sync)]
-    pub mode: Mode,
+    #[arg(long, default_value = "sync", value_parser = parse_mode)]
+    pub mode: ReductionKind,
 
     /// With --mode async: how many shards to wait for.
     #[arg(long, value_name = "SHARDS")]
     pub first: Option<usize>,
 }
 
-/// The reduction modes of a distributed run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    Sync,
-    Async,
-    Backup,
+fn parse_mode(text: &str) -> Result<ReductionKind, InvalidReduction> {
+    text.parse()
 }
 
 /// N when neither -n nor --schedule is given (the paper's default).
@@ -193,14 +192,14 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let cluster = args.cluster.config()?;
     if cluster.is_none()
         && args.coordinator.is_none()
-        && (args.mode != Mode::Sync || args.first.is_some())
+        && (args.mode != ReductionKind::Sync || args.first.is_some())
     {
         return Err(CliError::Input(anyhow::anyhow!(
             "--mode and --first need --workers (an in-process run is always complete)"
         )));
     }
     if let Some(url) = &args.coordinator {
-        return crate::remote::plan_remotely(url, &args, &part, &config, &out_dir);
+        return remote::plan_remotely(url, &args, &part, &config, &out_dir);
     }
     let (result, workers) = match cluster {
         None => (
@@ -239,18 +238,14 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         bar.finish_and_clear();
     }
 
-    let whisker = draw_whisker(&part, &result);
+    let whisker = whisker(&part, &result);
     let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
-        mode: match args.mode {
-            Mode::Sync => "sync",
-            Mode::Async => "async",
-            Mode::Backup => "backup",
-        },
+        mode: args.mode.name(),
         shard_size: args.cluster.shard_size,
         workers: reports,
         async_report: async_report.as_ref(),
     });
-    let json = result_json(
+    let json = result_file(
         &part,
         &config,
         &result,
@@ -291,22 +286,8 @@ pub fn write_plan_outputs(
 }
 
 pub fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
-    let input = |message: String| CliError::Input(anyhow::anyhow!(message));
-    match (args.mode, args.first) {
-        (Mode::Async, Some(0)) => Err(input(
-            "invalid first = 0: wait for at least one shard".into(),
-        )),
-        (Mode::Async, Some(first)) if config.schedule.len() == 1 => {
-            Ok(Reduction::Async { shards: first })
-        }
-        (Mode::Async, Some(_)) => Err(input(
-            "--mode async takes a single round: it cannot be combined with --schedule".into(),
-        )),
-        (Mode::Async, None) => Err(input("--mode async needs --first SHARDS".into())),
-        (_, Some(_)) => Err(input("--first goes with --mode async".into())),
-        (Mode::Sync, None) => Ok(Reduction::Sync),
-        (Mode::Backup, None) => Ok(Reduction::Backup),
-    }
+    Reduction::new(args.mode, args.first, config.schedule.len())
+        .map_err(|e| CliError::Input(e.into()))
 }
 
 fn progress_bar(
@@ -416,89 +397,4 @@ fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Durati
         out.join("result.json").display(),
         out.join("whisker.svg").display()
     );
-}
-
-/// The paper's whisker diagram: each candidate a segment from its contact point back along its
-/// approach line, length proportional to Q; eliminated grasps in red; the best grasp labelled,
-/// with both jaws drawn.
-pub fn draw_whisker(part: &Part, result: &PlanResult) -> String {
-    let r = part.r_max();
-    let longest = 0.6 * r;
-    let (min, max) = part_bounds(part.vertices());
-    let mut svg = Svg::new(min, max, longest + 0.15 * r);
-    let line = 0.004 * r;
-    svg.comment(&format!(
-        "{}: whisker diagram, {} grasps, Q* = {:.3}",
-        part.name(),
-        result.grasps.len(),
-        result.q_star
-    ));
-    svg.polygon(
-        part.vertices(),
-        Style::stroke("#1f3b73", 2.5 * line).with_fill("#dbe8ff"),
-    );
-    svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
-    for (g, outcome) in result.candidates.grasps.iter().zip(&result.grasps) {
-        let colour = if outcome.eliminated_after_round.is_some() {
-            "#d62728"
-        } else {
-            "#2a9d5c"
-        };
-        let tip = g.contact - g.approach * (longest * outcome.q());
-        svg.line(g.contact, tip, Style::stroke(colour, 1.6 * line));
-        svg.circle(g.contact, 1.8 * line, Style::filled(colour));
-    }
-    if let Some(best) = result.best {
-        let g = &result.candidates.grasps[best];
-        let w = result.model.jaw_width;
-        let jaw = Jaw::new(g, w);
-        let tau = g.jaw_direction();
-        // Jaw 1 where it first touches the nominal part, jaw 2 where it would close.
-        let travel1 = first_contact(part.vertices(), &jaw, result.model.length_tolerance)
-            .map_or(0.0, |c| c.travel);
-        let opposite = Jaw {
-            approach: -jaw.approach,
-            ..jaw
-        };
-        let travel2 = first_contact(part.vertices(), &opposite, result.model.length_tolerance)
-            .map_or(2.0 * r, |c| -c.travel);
-        let thickness = 0.04 * r;
-        for (travel, outward) in [(travel1, -1.0), (travel2, 1.0)] {
-            let a = jaw.point_at(0.0, travel);
-            let b = a + tau * w;
-            let back = g.approach * (outward * thickness);
-            svg.polygon(
-                &[a, b, b + back, a + back],
-                Style::stroke("#222222", line).with_fill("#f2b134"),
-            );
-        }
-        let tip = g.contact - g.approach * (longest * result.grasps[best].q());
-        svg.line(g.contact, tip, Style::stroke("#000000", 3.0 * line));
-        let label = 0.07 * r;
-        // Beyond the tip, away from the part; along the approach line when Q = 0 leaves no
-        // whisker to point along.
-        let outward = if tip == g.contact {
-            -g.approach
-        } else {
-            (tip - g.contact).normalize()
-        };
-        svg.text(
-            tip + outward * label * 0.5 + Vector::new(0.0, -label / 2.0),
-            label,
-            "#000000",
-            &format!("g* #{best}: Q = {:.2}", result.grasps[best].q()),
-        );
-    }
-    let label = 0.06 * r;
-    svg.text(
-        Point::new(min.x - longest, max.y + longest),
-        label,
-        "#000000",
-        &format!(
-            "{}: {} grasps, whisker length = Q (green kept, red eliminated)",
-            part.name(),
-            result.grasps.len()
-        ),
-    );
-    svg.finish(900.0)
 }

@@ -12,6 +12,24 @@
 //! the most successes so far; ties at the cut are broken at random from the job seed. `R` is the
 //! fraction *removed*; `R = 0` is the non-adaptive algorithm.
 
+mod config;
+mod reduction;
+mod result;
+mod shard;
+
+pub use config::{
+    MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, MAX_PERTURBATIONS, PlanConfig, PlanError, PlanOutputs,
+    Progress,
+};
+pub use reduction::{InvalidReduction, Reduction, ReductionKind};
+pub use result::{
+    GraspResult, NominalBaseline, PerturbationCounts, PlanResult, Round, SuccessMatrix,
+    SuccessRate, wilson_lower_95,
+};
+pub use shard::{InvalidShard, JobContext, ShardResult};
+
+use config::TIE_BREAK_STREAM;
+
 use std::collections::BTreeMap;
 
 use rand::SeedableRng;
@@ -19,490 +37,15 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::candidates::{CandidateConfig, CandidateSet, generate_candidates};
 use crate::evaluate::{Evaluator, Scratch};
-use crate::gripper::GripperConfig;
-use crate::model::{ClosureOptions, Margins, ModelConfig};
-use crate::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, Outcome};
-use crate::params::{InvalidParameter, check_threads};
+use crate::outcome::OutcomeCounts;
+use crate::params::InvalidParameter;
 use crate::part::Part;
+use crate::push::PUSH_CASES;
 use crate::push::PushCase;
-use crate::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
-
-/// The largest success matrix a job may keep in memory.
-pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
-
-/// The most draws one perturbation may take (the first and its redraws): bounds the time one
-/// index can cost, whatever the tolerance.
-pub const MAX_DRAW_ATTEMPTS: u32 = 256;
-
-/// The most perturbations one job may request.
-pub const MAX_PERTURBATIONS: u64 = 100_000_000;
-
-/// Stream numbers from here down are reserved for tie-breaking (one per round); perturbation
-/// indices stay far below.
-const TIE_BREAK_STREAM: u64 = u64::MAX;
-
-/// z for a one-sided 95% bound.
-const Z_95: f64 = 1.644_853_626_951_472_2;
-
-/// Everything a planning job needs besides the part.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlanConfig {
-    pub candidates: CandidateConfig,
-    pub gripper: GripperConfig,
-    pub margins: Margins,
-    pub closure: ClosureOptions,
-    /// Perturbations per round, M = (M_1, ..., M_m); N is their sum.
-    pub schedule: Vec<u64>,
-    /// Fraction R of the active grasps removed after each round but the last, in [0, 1).
-    pub elimination: f64,
-    pub seed: u64,
-    pub sampler: SamplerConfig,
-    /// Worker threads for the in-process run (0: all cores).
-    pub threads: usize,
-}
-
-impl Default for PlanConfig {
-    /// The paper's defaults: N = 100 in one round, no elimination.
-    fn default() -> Self {
-        PlanConfig {
-            candidates: CandidateConfig::default(),
-            gripper: GripperConfig::default(),
-            margins: Margins::default(),
-            closure: ClosureOptions::default(),
-            schedule: vec![100],
-            elimination: 0.0,
-            seed: 1,
-            sampler: SamplerConfig::default(),
-            threads: 0,
-        }
-    }
-}
-
-impl PlanConfig {
-    /// N, the total number of perturbations.
-    pub fn perturbations(&self) -> u64 {
-        self.schedule.iter().sum()
-    }
-
-    pub fn validate(&self) -> Result<(), InvalidParameter> {
-        self.candidates.validate()?;
-        self.gripper.validate()?;
-        self.margins.validate()?;
-        if self.schedule.is_empty() || self.schedule.contains(&0) {
-            return Err(InvalidParameter::new(
-                "schedule",
-                format!("{:?}", self.schedule),
-                "every round needs at least one perturbation (N >= 1)",
-            ));
-        }
-        let total = self
-            .schedule
-            .iter()
-            .try_fold(0u64, |acc, &m| acc.checked_add(m));
-        if total.is_none_or(|t| t > MAX_PERTURBATIONS) {
-            return Err(InvalidParameter::new(
-                "perturbations",
-                format!("{:?}", self.schedule),
-                "at most 100,000,000 perturbations",
-            ));
-        }
-        if !(self.elimination.is_finite() && (0.0..1.0).contains(&self.elimination)) {
-            return Err(InvalidParameter::new(
-                "elimination",
-                self.elimination,
-                "the elimination fraction R must be in [0, 1)",
-            ));
-        }
-        if !(1..=MAX_DRAW_ATTEMPTS).contains(&self.sampler.max_attempts) {
-            return Err(InvalidParameter::new(
-                "max-attempts",
-                self.sampler.max_attempts,
-                "from 1 to 256 draws per perturbation",
-            ));
-        }
-        check_threads(self.threads)
-    }
-}
-
-/// A one-sided 95% lower confidence bound on a proportion (Wilson score).
-pub fn wilson_lower_95(successes: u64, trials: u64) -> f64 {
-    if trials == 0 {
-        return 0.0;
-    }
-    let n = trials as f64;
-    let p = successes as f64 / n;
-    let z2 = Z_95 * Z_95;
-    let centre = p + z2 / (2.0 * n);
-    let spread = Z_95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
-    ((centre - spread) / (1.0 + z2 / n)).max(0.0)
-}
-
-/// Per-grasp results.
-#[derive(Debug, Clone, PartialEq)]
-pub struct GraspResult {
-    pub successes: u64,
-    /// Perturbations this grasp was evaluated on.
-    pub trials: u64,
-    /// Outcome counts by [`Outcome::code`].
-    pub outcomes: [u64; OUTCOME_CODES],
-    /// The round after which it was eliminated (1-based), if it was.
-    pub eliminated_after_round: Option<usize>,
-    /// Whether the grasp succeeds on the nominal part.
-    pub nominal_success: bool,
-}
-
-/// Successes of one grasp over a number of trials: an estimate of Q with its lower bound.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct SuccessRate {
-    pub successes: u64,
-    pub trials: u64,
-}
-
-impl SuccessRate {
-    /// Q: successes over trials (0 without trials).
-    pub fn q(&self) -> f64 {
-        if self.trials == 0 {
-            0.0
-        } else {
-            self.successes as f64 / self.trials as f64
-        }
-    }
-
-    /// One-sided 95% Wilson lower bound on Q.
-    pub fn q_lower95(&self) -> f64 {
-        wilson_lower_95(self.successes, self.trials)
-    }
-}
-
-impl GraspResult {
-    pub fn rate(&self) -> SuccessRate {
-        SuccessRate {
-            successes: self.successes,
-            trials: self.trials,
-        }
-    }
-
-    /// Q: successes over trials.
-    pub fn q(&self) -> f64 {
-        self.rate().q()
-    }
-
-    pub fn q_lower95(&self) -> f64 {
-        self.rate().q_lower95()
-    }
-
-    pub fn successes_by(&self, mode: ClosureMode) -> u64 {
-        self.outcomes[usize::from(Outcome::Success(mode).code())]
-    }
-
-    pub fn failures_by(&self, reason: FailureReason) -> u64 {
-        self.outcomes[usize::from(Outcome::Failure(reason).code())]
-    }
-}
-
-/// Counts over the perturbation indices.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct PerturbationCounts {
-    pub requested: u64,
-    /// Indices whose outcomes were used: all of them, except in an asynchronous run.
-    pub used: u64,
-    pub valid: u64,
-    pub redraws: u64,
-}
-
-/// One round of the schedule.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Round {
-    pub first_index: u64,
-    pub perturbations: u64,
-    pub active_grasps: usize,
-}
-
-/// The ignore-uncertainty baseline (Section V-B).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NominalBaseline {
-    /// Grasps that succeed on the nominal part.
-    pub successful: usize,
-    /// Of those, how many are among the best grasps (Q = Q*, surviving elimination).
-    pub among_best: usize,
-    /// Their mean Q under uncertainty divided by Q* (0 when none or Q* = 0).
-    pub mean_q_relative: f64,
-}
-
-/// The success matrix: one row per perturbation index, one bit per grasp (1 = success).
-/// Grasps not evaluated on a row (eliminated earlier) have 0 there.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct SuccessMatrix {
-    pub rows: u64,
-    pub grasps: usize,
-    /// Row-major, each row `ceil(grasps / 64)` words, bit `g % 64` of word `g / 64`.
-    pub words: Vec<u64>,
-}
-
-impl SuccessMatrix {
-    pub fn words_per_row(grasps: usize) -> usize {
-        grasps.div_ceil(64)
-    }
-
-    pub fn get(&self, row: u64, grasp: usize) -> bool {
-        let w = Self::words_per_row(self.grasps);
-        let word = self.words[row as usize * w + grasp / 64];
-        word >> (grasp % 64) & 1 == 1
-    }
-}
-
-/// The result of a planning job.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlanResult {
-    pub candidates: CandidateSet,
-    pub model: ModelConfig,
-    pub grasps: Vec<GraspResult>,
-    pub perturbations: PerturbationCounts,
-    pub rounds: Vec<Round>,
-    /// Grasp evaluations performed, sum of |G_m| M_m.
-    pub eta: u64,
-    /// eta / (N |G_1|).
-    pub eta_hat: f64,
-    /// g*: the surviving grasp with the highest Q (lowest id on ties).
-    pub best: Option<usize>,
-    pub q_star: f64,
-    pub push_cases: [u64; 6],
-    pub nominal: NominalBaseline,
-    pub matrix: Option<SuccessMatrix>,
-}
-
-/// Progress of a running job, reported after each chunk of perturbations.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Progress {
-    pub evaluated: u64,
-    pub total: u64,
-}
-
-/// What to keep besides the counts.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct PlanOutputs {
-    pub matrix: bool,
-}
-
-/// Why a plan cannot run.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum PlanError {
-    #[error(transparent)]
-    Parameter(#[from] InvalidParameter),
-    #[error("cannot start {threads} worker threads: {message}")]
-    Threads { threads: usize, message: String },
-    #[error("internal error: {0}")]
-    Internal(String),
-}
 
 /// Chunks of this many perturbations are the unit of in-process parallel work and progress.
 const CHUNK: u64 = 32;
-
-/// Everything needed to evaluate any shard of a job: the candidates, the resolved model and
-/// the perturbation sampler. Workers build the same context from the same inputs.
-#[derive(Debug, Clone)]
-pub struct JobContext {
-    pub candidates: CandidateSet,
-    pub model: ModelConfig,
-    pub sampler: PerturbationSampler,
-}
-
-impl JobContext {
-    pub fn new(part: &Part, config: &PlanConfig) -> Result<JobContext, PlanError> {
-        config.validate()?;
-        let candidates = generate_candidates(part, &config.candidates)?;
-        let model = ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?;
-        let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
-        Ok(JobContext {
-            candidates,
-            model,
-            sampler,
-        })
-    }
-
-    /// Evaluate perturbation indices `[first, end)` on the grasps `active` (sorted indices into
-    /// the candidate set), on this thread.
-    pub fn evaluate_shard(&self, first: u64, end: u64, active: &[usize]) -> ShardResult {
-        self.evaluate_shard_unless(first, end, active, || false)
-            .unwrap_or_else(|| ShardResult::empty(first, active.len()))
-    }
-
-    /// [`JobContext::evaluate_shard`], asking `abandoned` before every draw: `None` as soon as
-    /// it says yes (the caller went away, the worker is stopping), so an abandoned shard stops
-    /// within one draw and one evaluation.
-    pub fn evaluate_shard_unless(
-        &self,
-        first: u64,
-        end: u64,
-        active: &[usize],
-        abandoned: impl Fn() -> bool,
-    ) -> Option<ShardResult> {
-        let evaluator = Evaluator::new(&self.candidates.grasps, self.model);
-        let mut scratch = Scratch::default();
-        let mut perturbed = PerturbedPart::default();
-        let mut outcomes = Vec::new();
-        let mut shard = ShardResult::empty(first, active.len());
-        let row_bytes = active.len().div_ceil(8);
-        let invalid = Outcome::Failure(FailureReason::InvalidPerturbation).code();
-        for k in first..end {
-            let draw = self
-                .sampler
-                .draw_into_unless(k, &mut perturbed, &abandoned)?;
-            shard.redraws += u64::from(draw.redraws());
-            shard.valid.push(draw.is_valid());
-            let row_start = shard.success_bits.len();
-            shard.success_bits.resize(row_start + row_bytes, 0);
-            if !draw.is_valid() {
-                for counts in &mut shard.outcome_counts {
-                    counts[usize::from(invalid)] += 1;
-                }
-                continue;
-            }
-            evaluator.evaluate(
-                &perturbed.vertices,
-                perturbed.com,
-                active,
-                &mut scratch,
-                &mut outcomes,
-            );
-            for (j, outcome) in outcomes.iter().enumerate() {
-                shard.outcome_counts[j][usize::from(outcome.code())] += 1;
-                if outcome.is_success() {
-                    shard.success_bits[row_start + j / 8] |= 1 << (j % 8);
-                }
-            }
-            for (total, &c) in shard.push_cases.iter_mut().zip(&scratch.push_cases) {
-                *total += u64::from(c);
-            }
-        }
-        shard.end = end;
-        Some(shard)
-    }
-}
-
-/// The outcomes of one shard: perturbation indices `[first, end)` on `active_count` grasps.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ShardResult {
-    pub first: u64,
-    pub end: u64,
-    pub active_count: usize,
-    /// Row-major success bits: row `k - first`, `ceil(active_count / 8)` bytes, bit `j % 8` of
-    /// byte `j / 8` for the j-th active grasp.
-    pub success_bits: Vec<u8>,
-    /// Whether each row's index yielded a valid perturbation.
-    pub valid: Vec<bool>,
-    /// Per active grasp, outcome counts by [`Outcome::code`].
-    pub outcome_counts: Vec<[u64; OUTCOME_CODES]>,
-    pub push_cases: [u64; 6],
-    pub redraws: u64,
-}
-
-/// Why a shard result does not fit the shard it answers.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum InvalidShard {
-    #[error("shard covers [{got_first}, {got_end}), expected [{first}, {end})")]
-    WrongRange {
-        first: u64,
-        end: u64,
-        got_first: u64,
-        got_end: u64,
-    },
-    #[error("shard has {got} active grasps, expected {expected}")]
-    WrongGraspCount { expected: usize, got: usize },
-    #[error("shard's {field} has {got} entries, expected {expected}")]
-    WrongSize {
-        field: &'static str,
-        expected: usize,
-        got: usize,
-    },
-    #[error("shard's counts for active grasp {grasp} do not add up to its rows")]
-    InconsistentCounts { grasp: usize },
-}
-
-impl ShardResult {
-    /// An empty result starting at `first`.
-    pub fn empty(first: u64, active_count: usize) -> ShardResult {
-        ShardResult {
-            first,
-            end: first,
-            active_count,
-            success_bits: Vec::new(),
-            valid: Vec::new(),
-            outcome_counts: vec![[0; OUTCOME_CODES]; active_count],
-            push_cases: [0; 6],
-            redraws: 0,
-        }
-    }
-
-    pub fn rows(&self) -> u64 {
-        self.end - self.first
-    }
-
-    /// Append the next shard (`other.first == self.end`, same grasps).
-    pub fn extend(&mut self, other: &ShardResult) {
-        debug_assert_eq!(other.first, self.end);
-        self.end = other.end;
-        self.success_bits.extend_from_slice(&other.success_bits);
-        self.valid.extend_from_slice(&other.valid);
-        for (mine, theirs) in self.outcome_counts.iter_mut().zip(&other.outcome_counts) {
-            for (a, b) in mine.iter_mut().zip(theirs) {
-                *a += b;
-            }
-        }
-        for (a, b) in self.push_cases.iter_mut().zip(&other.push_cases) {
-            *a += b;
-        }
-        self.redraws += other.redraws;
-    }
-
-    /// Check that this answers the shard `[first, end)` on `active_count` grasps and is
-    /// internally consistent: a result from elsewhere (a worker) must pass before it counts.
-    pub fn check(&self, first: u64, end: u64, active_count: usize) -> Result<(), InvalidShard> {
-        if self.first != first || self.end != end {
-            return Err(InvalidShard::WrongRange {
-                first,
-                end,
-                got_first: self.first,
-                got_end: self.end,
-            });
-        }
-        if self.active_count != active_count {
-            return Err(InvalidShard::WrongGraspCount {
-                expected: active_count,
-                got: self.active_count,
-            });
-        }
-        let rows = (end - first) as usize;
-        let row_bytes = active_count.div_ceil(8);
-        let sizes = [
-            ("success_bits", rows * row_bytes, self.success_bits.len()),
-            ("valid", rows, self.valid.len()),
-            ("outcome_counts", active_count, self.outcome_counts.len()),
-        ];
-        for (field, expected, got) in sizes {
-            if expected != got {
-                return Err(InvalidShard::WrongSize {
-                    field,
-                    expected,
-                    got,
-                });
-            }
-        }
-        for (j, counts) in self.outcome_counts.iter().enumerate() {
-            let successes_in_bits = (0..rows)
-                .filter(|&r| self.success_bits[r * row_bytes + j / 8] >> (j % 8) & 1 == 1)
-                .count() as u64;
-            let total: u64 = counts.iter().sum();
-            let successes: u64 = counts[..3].iter().sum();
-            if total != rows as u64 || successes != successes_in_bits {
-                return Err(InvalidShard::InconsistentCounts { grasp: j });
-            }
-        }
-        Ok(())
-    }
-}
 
 /// The work of one round: indices `[first, end)` on the grasps `active`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -523,7 +66,7 @@ pub struct Planner {
     config: PlanConfig,
     grasps: Vec<GraspResult>,
     counts: PerturbationCounts,
-    push_cases: [u64; 6],
+    push_cases: [u64; PUSH_CASES],
     matrix: Option<SuccessMatrix>,
     active: Vec<usize>,
     rounds: Vec<Round>,
@@ -545,7 +88,7 @@ impl Planner {
         let g = context.candidates.grasps.len();
         let n = config.perturbations();
         if outputs.matrix {
-            let bytes = (n as u128) * (SuccessMatrix::words_per_row(g) as u128) * 8;
+            let bytes = SuccessMatrix::bytes_for(n, g);
             if bytes > MAX_MATRIX_BYTES {
                 return Err(PlanError::Parameter(InvalidParameter::new(
                     "matrix",
@@ -554,11 +97,7 @@ impl Planner {
                 )));
             }
         }
-        let matrix = outputs.matrix.then(|| SuccessMatrix {
-            rows: n,
-            grasps: g,
-            words: vec![0; n as usize * SuccessMatrix::words_per_row(g)],
-        });
+        let matrix = outputs.matrix.then(|| SuccessMatrix::zeroed(n, g));
         Ok(Planner {
             context,
             config: config.clone(),
@@ -566,7 +105,7 @@ impl Planner {
                 GraspResult {
                     successes: 0,
                     trials: 0,
-                    outcomes: [0; OUTCOME_CODES],
+                    outcomes: OutcomeCounts::default(),
                     eliminated_after_round: None,
                     nominal_success: false,
                 };
@@ -576,7 +115,7 @@ impl Planner {
                 requested: n,
                 ..PerturbationCounts::default()
             },
-            push_cases: [0; 6],
+            push_cases: [0; PUSH_CASES],
             matrix,
             active: (0..g).collect(),
             rounds: Vec::with_capacity(config.schedule.len()),
@@ -677,8 +216,6 @@ impl Planner {
         let rows = shard.rows();
         self.eta += work.active.len() as u64 * rows;
         self.counts.used += rows;
-        let words = SuccessMatrix::words_per_row(self.grasps.len());
-        let row_bytes = work.active.len().div_ceil(8);
         self.counts.redraws += shard.redraws;
         self.counts.valid += shard.valid.iter().filter(|&&v| v).count() as u64;
         for (total, c) in self.push_cases.iter_mut().zip(&shard.push_cases) {
@@ -687,15 +224,12 @@ impl Planner {
         for (j, &gi) in work.active.iter().enumerate() {
             let result = &mut self.grasps[gi];
             result.trials += rows;
-            for (total, c) in result.outcomes.iter_mut().zip(&shard.outcome_counts[j]) {
-                *total += c;
-            }
-            result.successes += shard.outcome_counts[j][..3].iter().sum::<u64>();
+            result.outcomes.add(&shard.outcome_counts[j]);
+            result.successes += shard.outcome_counts[j].successes();
             if let Some(matrix) = self.matrix.as_mut() {
-                for r in 0..rows as usize {
-                    if shard.success_bits[r * row_bytes + j / 8] >> (j % 8) & 1 == 1 {
-                        let k = shard.first as usize + r;
-                        matrix.words[k * words + gi / 64] |= 1 << (gi % 64);
+                for r in 0..rows {
+                    if shard.success_bits.get(r, j) {
+                        matrix.bits.set(shard.first + r, gi);
                     }
                 }
             }
@@ -865,13 +399,15 @@ fn nominal_baseline(grasps: &[GraspResult], q_star: f64) -> NominalBaseline {
 }
 
 /// Push-case counts by name, in [`PushCase::ALL`] order.
-pub fn push_case_names() -> [&'static str; 6] {
+pub fn push_case_names() -> [&'static str; PUSH_CASES] {
     PushCase::ALL.map(PushCase::name)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::candidates::CandidateConfig;
+    use crate::sampling::SamplerConfig;
 
     fn part() -> Part {
         Part::from_json_str(
@@ -992,7 +528,7 @@ mod tests {
         ));
         // A bitmap one byte short.
         let mut short = good.clone();
-        short.success_bits.pop();
+        short.success_bits = crate::bits::BitRows::new(short.success_bits.width());
         assert!(matches!(
             planner.absorb(&short),
             Err(InvalidShard::WrongSize {
@@ -1002,8 +538,10 @@ mod tests {
         ));
         // Counts that disagree with the bits.
         let mut lying = good.clone();
-        lying.outcome_counts[0][0] += 1;
-        lying.outcome_counts[0][3] -= lying.outcome_counts[0][3].min(1);
+        // One more success than the bits show.
+        let mut codes = *lying.outcome_counts[0].codes();
+        codes[0] += 1;
+        lying.outcome_counts[0] = OutcomeCounts::from_codes(codes);
         assert!(planner.absorb(&lying).is_err());
         // The good one still fits: refusals changed nothing.
         planner.absorb(&good).expect("fits");

@@ -8,15 +8,14 @@ use clap::Args;
 use grasp_core::LENGTH_TOLERANCE_FRACTION;
 use grasp_core::candidates::{CandidateSet, generate_candidates};
 use grasp_core::contact::{ContactKind, Jaw, first_contact};
-use grasp_core::geometry::Point;
 use grasp_core::part::Part;
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 use serde::Serialize;
 
-use crate::args::{ModelArgs, PartArg};
-use crate::output::{ensure_dir, safe_folder_name, write_atomically};
-use crate::svg::{Style, Svg, draw_over_perturbations, part_bounds};
-use crate::{CliError, load_part_with_tolerance};
+use crate::cli::args::{ModelArgs, PartArg};
+use crate::cli::io::{ensure_dir, safe_folder_name, write_atomically};
+use crate::cli::{CliError, load_part_with_tolerance};
+use crate::render::part::part_figure;
 
 /// Perturbations drawn for the picture and the contact statistics.
 const PICTURE_PERTURBATIONS: u64 = 100;
@@ -155,7 +154,7 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         .out
         .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
     let svg_path = out_dir.join("part.svg");
-    let svg = draw_part(&part, &candidates, &perturbations, jaw_width);
+    let svg = part_figure(&part, &candidates, &perturbations, jaw_width);
     ensure_dir(&out_dir).map_err(CliError::Runtime)?;
     write_atomically(&svg_path, svg.as_bytes()).map_err(CliError::Runtime)?;
 
@@ -303,60 +302,4 @@ fn print_summary(s: &InspectSummary) {
         n.at_contact_point, n.elsewhere, n.miss
     );
     println!("wrote           {}", s.svg.display());
-}
-
-/// The paper's Fig. 1: perturbations in grey under the nominal part, one-sigma circles on the
-/// vertices and the COM, and each candidate's approach line.
-fn draw_part(
-    part: &Part,
-    candidates: &CandidateSet,
-    perturbations: &[PerturbedPart],
-    jaw_width: f64,
-) -> String {
-    let r = part.r_max();
-    let sigmas = part.tolerance().resolve(r);
-    let approach_length = 0.35 * r;
-    let (min, max) = part_bounds(part.vertices());
-    let margin = approach_length + 3.0 * sigmas.vertex.max(sigmas.com) + 0.1 * r;
-    let mut svg = Svg::new(min, max, margin);
-    let line = 0.004 * r;
-    svg.comment(&format!(
-        "{}: {} perturbations, {} candidate grasps, jaw width {jaw_width:.4}",
-        part.name(),
-        perturbations.len(),
-        candidates.grasps.len()
-    ));
-    draw_over_perturbations(&mut svg, part.vertices(), perturbations, line);
-    if candidates.filtered.len() < part.vertices().len() {
-        let mut filtered: Vec<Point> = candidates
-            .filtered
-            .iter()
-            .map(|&i| part.vertices()[i])
-            .collect();
-        filtered.push(filtered[0]);
-        svg.polyline(&filtered, Style::stroke("#7a4fb0", 1.5 * line));
-    }
-    for v in part.vertices() {
-        svg.circle(*v, sigmas.vertex, Style::stroke("#e07b00", 1.5 * line));
-    }
-    for g in &candidates.grasps {
-        let start = g.contact - g.approach * approach_length;
-        svg.line(start, g.contact, Style::stroke("#0a8a5a", 1.2 * line));
-        svg.circle(g.contact, 2.0 * line, Style::filled("#0a8a5a"));
-    }
-    svg.circle(part.com(), sigmas.com, Style::stroke("#c00000", 2.0 * line));
-    svg.circle(part.com(), 6.0 * line, Style::filled("#c00000"));
-    let label = 0.06 * r;
-    svg.text(
-        Point::new(min.x - margin + label, max.y + margin - 1.5 * label),
-        label,
-        "#000000",
-        &format!(
-            "{}: {} perturbations (grey), 1-sigma circles, {} approach lines",
-            part.name(),
-            perturbations.len(),
-            candidates.grasps.len()
-        ),
-    );
-    svg.finish(900.0)
 }

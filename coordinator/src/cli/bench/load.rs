@@ -17,12 +17,12 @@ use grasp_proto::v1;
 use grasp_proto::v1::coordinator_client::CoordinatorClient;
 use tokio::sync::Semaphore;
 
-use crate::CliError;
-use crate::args::PartArg;
-use crate::bench::start_local_worker;
-use crate::output::{check_output_dir, write_all_or_nothing};
+use crate::cli::CliError;
+use crate::cli::args::PartArg;
+use crate::cli::bench::cluster::start_local_worker;
+use crate::cli::io::{check_output_dir, write_all_or_nothing};
 use crate::scheduler::{ClusterConfig, WorkerSource};
-use crate::server::{ServiceLimits, run};
+use crate::service::{ServiceLimits, run};
 
 #[derive(Debug, Args)]
 pub struct BenchLoadArgs {
@@ -93,7 +93,7 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
             "invalid shard-size = 0: at least one row per shard".into(),
         ));
     }
-    let part = crate::load_part(&args.part.part)?;
+    let part = crate::cli::load_part(&args.part.part)?;
     let config = |seed: u64| PlanConfig {
         schedule: vec![args.perturbations],
         seed,

@@ -12,6 +12,8 @@ pub struct Style<'a> {
     pub stroke_width: f64,
     pub fill: &'a str,
     pub opacity: f64,
+    /// An SVG `stroke-dasharray`, for dashed lines.
+    pub dash: Option<&'a str>,
 }
 
 impl<'a> Style<'a> {
@@ -21,6 +23,7 @@ impl<'a> Style<'a> {
             stroke_width,
             fill: "none",
             opacity: 1.0,
+            dash: None,
         }
     }
     pub fn filled(fill: &'a str) -> Self {
@@ -29,6 +32,7 @@ impl<'a> Style<'a> {
             stroke_width: 0.0,
             fill,
             opacity: 1.0,
+            dash: None,
         }
     }
     pub fn with_opacity(mut self, opacity: f64) -> Self {
@@ -39,12 +43,20 @@ impl<'a> Style<'a> {
         self.fill = fill;
         self
     }
+    pub fn with_dash(mut self, dash: &'a str) -> Self {
+        self.dash = Some(dash);
+        self
+    }
 
     fn attributes(&self) -> String {
-        format!(
+        let mut text = format!(
             r#"stroke="{}" stroke-width="{:.4}" fill="{}" opacity="{:.3}" stroke-linejoin="round" stroke-linecap="round""#,
             self.stroke, self.stroke_width, self.fill, self.opacity
-        )
+        );
+        if let Some(dash) = self.dash {
+            let _ = write!(text, r#" stroke-dasharray="{dash}""#);
+        }
+        text
     }
 }
 

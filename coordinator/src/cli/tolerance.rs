@@ -5,21 +5,18 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use grasp_core::candidates::Grasp;
-use grasp_core::geometry::Point;
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, SuccessRate, plan};
-use grasp_core::sampling::PerturbedPart;
-use grasp_core::tolerancing::{
+use grasp_core::tolerance_bounding::{
     Bound, BoundConfig, BoundKind, ComModel, Group, InvalidBound, Scales, ToleranceProbe,
 };
 use serde_json::json;
 
-use crate::args::{ModelArgs, PartArg};
-use crate::chart::{Chart, PALETTE, Series};
-use crate::output::{ensure_dir, safe_folder_name, write_files};
-use crate::svg::{Style, Svg, draw_over_perturbations, part_bounds};
-use crate::{CliError, load_part_with_tolerance};
+use crate::cli::args::{ModelArgs, PartArg};
+use crate::cli::io::{ensure_dir, safe_folder_name, write_files};
+use crate::cli::{CliError, load_part_with_tolerance};
+use crate::render::chart::{Chart, PALETTE, Series};
+use crate::render::tolerance::tolerance_figure;
 
 /// The COM during the search.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -224,7 +221,7 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         ),
         (
             "tolerance.svg",
-            draw_bounds(
+            tolerance_figure(
                 &part,
                 &probe,
                 &context.candidates.grasps[grasp],
@@ -322,71 +319,4 @@ fn report_json(
             "scale": s, "near_edge": quality_json(*n), "other": quality_json(*o),
         })).collect::<Vec<_>>(),
     })
-}
-
-/// The paper's Fig. 11: the part, 100 perturbations at the found tolerances, two-sigma circles
-/// (red near-edge, blue other vertices, and the COM's when it has its own), and the grasp.
-fn draw_bounds(
-    part: &Part,
-    probe: &ToleranceProbe,
-    grasp: &Grasp,
-    found: Scales,
-    jaw_width: f64,
-) -> String {
-    let r = part.r_max();
-    let base = probe.base_sigma(Group::NearEdge);
-    let near_sigma = found.near_edge * base;
-    let other_sigma = found.other * base;
-    let (min, max) = part_bounds(part.vertices());
-    let margin = 0.5 * r + 2.0 * near_sigma.max(other_sigma).min(r);
-    let mut svg = Svg::new(min, max, margin);
-    let line = 0.004 * r;
-    let perturbations: Vec<PerturbedPart> = (0..100)
-        .filter_map(|k| {
-            let mut perturbed = PerturbedPart::default();
-            probe
-                .draw_into(k, found, 32, &mut perturbed)
-                .then_some(perturbed)
-        })
-        .collect();
-    draw_over_perturbations(&mut svg, part.vertices(), &perturbations, line);
-    for (v, near) in part.vertices().iter().zip(probe.near_edge()) {
-        let (sigma, colour) = if *near {
-            (near_sigma, "#d62728")
-        } else {
-            (other_sigma, "#1f77b4")
-        };
-        svg.circle(*v, 2.0 * sigma, Style::stroke(colour, 1.5 * line));
-    }
-    let com_sigma = found.com * probe.base_sigma(Group::Com);
-    if com_sigma > 0.0 {
-        svg.circle(
-            part.com(),
-            2.0 * com_sigma,
-            Style::stroke("#c00000", 1.5 * line),
-        );
-    }
-    svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
-    // The grasp: its approach line into the contact point, and jaw 1 there.
-    let start = grasp.contact - grasp.approach * (0.35 * r);
-    svg.line(start, grasp.contact, Style::stroke("#000000", 3.0 * line));
-    let jaw_end = grasp.contact + grasp.jaw_direction() * jaw_width;
-    let back = grasp.approach * (-0.04 * r);
-    svg.polygon(
-        &[grasp.contact, jaw_end, jaw_end + back, grasp.contact + back],
-        Style::stroke("#222222", line).with_fill("#f2b134"),
-    );
-    svg.text(
-        Point::new(min.x - margin + 0.05 * r, max.y + margin - 0.1 * r),
-        0.06 * r,
-        "#000000",
-        &format!(
-            "{}: 2-sigma circles at the found tolerances (red near-edge {:.3}, blue other {:.3}), jaw width {:.3}",
-            part.name(),
-            near_sigma,
-            other_sigma,
-            jaw_width
-        ),
-    );
-    svg.finish(900.0)
 }

@@ -27,11 +27,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Gamma, LogNormal};
 use tonic::{Request, Response, Status};
 
-use crate::CliError;
-use crate::args::PartArg;
-use crate::output::{ensure_dir, write_atomically};
+use crate::cli::CliError;
+use crate::cli::args::PartArg;
+use crate::cli::io::{ensure_dir, write_atomically};
+use crate::render::bench::{SpeedupRun, speedup_chart};
 use crate::scheduler::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
-use crate::svg::{Style, Svg};
 
 #[derive(Debug, Args)]
 pub struct BenchClusterArgs {
@@ -245,7 +245,7 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
             args.time_scale
         )));
     }
-    let part = crate::load_part(&args.part.part)?;
+    let part = crate::cli::load_part(&args.part.part)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -517,70 +517,14 @@ async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<V
 
 /// Speedup against nodes, one line per (kind, mode).
 fn speedup_plot(rows: &[Row]) -> String {
-    use grasp_core::geometry::Point;
-    let max_nodes = rows.iter().map(|r| r.nodes).max().unwrap_or(1).max(2) as f64;
-    let max_speedup = rows.iter().map(|r| r.speedup).fold(1.0, f64::max);
-    let (w, h) = (100.0, 60.0);
-    let x = |nodes: usize| (nodes as f64).ln() / max_nodes.ln() * w;
-    let y = |s: f64| s / max_speedup * h;
-    // Room on the right for the legend.
-    let mut svg = Svg::new(Point::new(0.0, 0.0), Point::new(w + 28.0, h), 12.0);
-    svg.line(
-        Point::new(0.0, 0.0),
-        Point::new(w, 0.0),
-        Style::stroke("#000", 0.3),
-    );
-    svg.line(
-        Point::new(0.0, 0.0),
-        Point::new(0.0, h),
-        Style::stroke("#000", 0.3),
-    );
-    svg.text(Point::new(w * 0.3, -8.0), 3.0, "#000", "nodes (log scale)");
-    svg.text(
-        Point::new(-10.0, h + 4.0),
-        3.0,
-        "#000",
-        &format!("speedup (max {max_speedup:.1}x)"),
-    );
-    let colours = [
-        ("sync", "#1f77b4"),
-        ("async", "#2ca02c"),
-        ("backup", "#d62728"),
-    ];
-    for kind in ["local", "remote", "emulated"] {
-        for (i, (mode, colour)) in colours.iter().enumerate() {
-            let points: Vec<Point> = rows
-                .iter()
-                .filter(|r| r.kind == kind && r.mode == *mode)
-                .map(|r| Point::new(x(r.nodes), y(r.speedup)))
-                .collect();
-            if points.is_empty() {
-                continue;
-            }
-            let style = if kind != "emulated" {
-                Style::stroke(colour, 0.4).with_opacity(0.6)
-            } else {
-                Style::stroke(colour, 0.6)
-            };
-            svg.polyline(&points, style);
-            for p in &points {
-                svg.circle(*p, 0.8, Style::filled(colour));
-            }
-            svg.text(
-                Point::new(
-                    w + 2.0,
-                    h - 5.0 * (i as f64 + if kind != "emulated" { 3.0 } else { 0.0 }),
-                ),
-                3.0,
-                colour,
-                &format!("{kind} {mode}"),
-            );
-        }
-    }
-    for nodes in [1usize, 10, 100, 500] {
-        if (nodes as f64) <= max_nodes {
-            svg.text(Point::new(x(nodes), -4.0), 2.5, "#000", &nodes.to_string());
-        }
-    }
-    svg.finish(800.0)
+    let runs: Vec<SpeedupRun> = rows
+        .iter()
+        .map(|r| SpeedupRun {
+            kind: r.kind,
+            mode: r.mode,
+            nodes: r.nodes,
+            speedup: r.speedup,
+        })
+        .collect();
+    speedup_chart(&runs)
 }

@@ -18,7 +18,9 @@
 //! `shutdown` completes, the server stops accepting calls and waits for the open ones; running
 //! jobs are dropped with the runtime (their worker calls are cancelled, so workers stop).
 
-use std::collections::HashMap;
+mod admission;
+mod stream;
+
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -27,7 +29,7 @@ use std::time::{Duration, Instant};
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, Progress, SuccessMatrix};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::job_from_wire;
+use grasp_proto::convert::{job_from_wire, reduction_from_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use prost::Message;
@@ -36,133 +38,17 @@ use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
-use crate::plan::draw_whisker;
-use crate::report::{Distributed, matrix_bytes, result_json};
-use crate::scheduler::{ClusterConfig, ClusterOutcome, JobShape, Reduction, Scheduler};
+use crate::render::whisker::whisker;
+use crate::report::{Distributed, matrix_bytes, result_file};
+use crate::scheduler::{ClusterConfig, ClusterOutcome, JobShape, Scheduler};
 
+pub use admission::ServiceLimits;
 /// Finished jobs kept for GetJob (their results count against the memory limit until dropped).
-const KEEP_FINISHED_JOBS: usize = 256;
-
-/// The least time between two progress events on one stream.
-pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
-
-/// Bytes of `result.json` and of the whisker diagram per candidate grasp, generously (measured:
-/// about 820 and 330), plus a fixed part: what the result estimate adds to the matrix.
-const RESULT_BYTES_PER_GRASP: u64 = 1_600;
-const RESULT_BYTES_FIXED: u64 = 256 * 1024;
-
-/// Largest shard a job may ask for: the workers' own limit.
-const MAX_SHARD_ROWS: u64 = grasp_worker::MAX_SHARD_ROWS;
-
-/// What the coordinator admits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ServiceLimits {
-    /// Jobs running at once; more are refused with RESOURCE_EXHAUSTED.
-    pub max_jobs: usize,
-    /// The memory estimate one job may have (its success matrix, its result, the answers it
-    /// may hold while a straggler runs); more is refused with INVALID_ARGUMENT.
-    pub max_job_bytes: u64,
-    /// The memory estimates of every running job and every kept result together; a job that
-    /// does not fit is refused with RESOURCE_EXHAUSTED (after dropping old finished results).
-    pub max_total_bytes: u64,
-}
-
-impl Default for ServiceLimits {
-    fn default() -> Self {
-        ServiceLimits {
-            max_jobs: 64,
-            max_job_bytes: 1 << 30,
-            max_total_bytes: 4 << 30,
-        }
-    }
-}
-
-/// What a stream and GetJob see of a job.
-#[derive(Debug, Clone)]
-struct JobView {
-    state: v1::JobState,
-    progress: v1::JobProgress,
-    result: Option<Arc<v1::JobResult>>,
-    error: String,
-}
-
-#[derive(Debug)]
-struct Job {
-    view: watch::Sender<JobView>,
-    abort: Option<tokio::task::AbortHandle>,
-    ended: Option<Instant>,
-    /// The admitted memory estimate, held until the job is dropped (a finished job's result
-    /// stays in memory for GetJob).
-    bytes: u64,
-}
-
-#[derive(Debug, Default)]
-struct JobTable {
-    jobs: HashMap<String, Job>,
-    held_bytes: u64,
-}
-
-impl JobTable {
-    fn running(&self) -> usize {
-        self.jobs.values().filter(|j| j.ended.is_none()).count()
-    }
-
-    fn remove(&mut self, id: &str) {
-        if let Some(job) = self.jobs.remove(id) {
-            self.held_bytes -= job.bytes;
-        }
-    }
-
-    /// Finished jobs, oldest first.
-    fn finished_oldest_first(&self) -> Vec<String> {
-        let mut finished: Vec<(Instant, &String)> = self
-            .jobs
-            .iter()
-            .filter_map(|(id, job)| job.ended.map(|t| (t, id)))
-            .collect();
-        finished.sort();
-        finished.into_iter().map(|(_, id)| id.clone()).collect()
-    }
-
-    /// Forget the oldest finished jobs beyond the limit.
-    fn prune(&mut self) {
-        let finished = self.finished_oldest_first();
-        let excess = finished.len().saturating_sub(KEEP_FINISHED_JOBS);
-        for id in &finished[..excess] {
-            self.remove(id);
-        }
-    }
-
-    /// Admit a job of `bytes` under `limits`, dropping old finished results to make room.
-    fn admit(&mut self, bytes: u64, limits: &ServiceLimits) -> Result<(), Status> {
-        if self.running() >= limits.max_jobs {
-            return Err(Status::resource_exhausted(format!(
-                "the coordinator already runs its maximum of {} jobs (--max-jobs); try again later",
-                limits.max_jobs
-            )));
-        }
-        for id in self.finished_oldest_first() {
-            if self.held_bytes + bytes <= limits.max_total_bytes {
-                break;
-            }
-            self.remove(&id);
-        }
-        if self.held_bytes + bytes > limits.max_total_bytes {
-            return Err(Status::resource_exhausted(format!(
-                "the job needs about {} MiB and the running jobs hold {} MiB of the coordinator's {} MiB (--max-memory); try again later",
-                mib(bytes),
-                mib(self.held_bytes),
-                mib(limits.max_total_bytes)
-            )));
-        }
-        self.held_bytes += bytes;
-        Ok(())
-    }
-}
-
-fn mib(bytes: u64) -> u64 {
-    bytes.div_ceil(1024 * 1024)
-}
+use admission::{
+    Job, JobTable, JobView, MAX_SHARD_ROWS, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, mib,
+};
+pub use stream::PROGRESS_INTERVAL;
+use stream::forward;
 
 /// The Coordinator service.
 pub struct CoordinatorService {
@@ -221,7 +107,7 @@ impl CoordinatorService {
             )));
         }
         let matrix_in_memory = if matrix {
-            n.saturating_mul(SuccessMatrix::words_per_row(grasps as usize) as u64 * 8)
+            u64::try_from(SuccessMatrix::bytes_for(n, grasps as usize)).unwrap_or(u64::MAX)
         } else {
             0
         };
@@ -248,89 +134,6 @@ fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
     jobs.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-fn event(job_id: &str, event: v1::job_event::Event) -> v1::JobEvent {
-    v1::JobEvent {
-        job_id: job_id.to_owned(),
-        event: Some(event),
-    }
-}
-
-/// The reduction a request asks for, checked.
-fn reduction_from_wire(
-    request: &v1::SubmitJobRequest,
-    config: &PlanConfig,
-) -> Result<Reduction, Status> {
-    match v1::Mode::try_from(request.mode) {
-        Ok(v1::Mode::Sync) => Ok(Reduction::Sync),
-        Ok(v1::Mode::Backup) => Ok(Reduction::Backup),
-        Ok(v1::Mode::Async) => {
-            if request.first_shards == 0 {
-                return Err(Status::invalid_argument(
-                    "first_shards must be at least 1 with MODE_ASYNC",
-                ));
-            }
-            if config.schedule.len() != 1 {
-                return Err(Status::invalid_argument(
-                    "MODE_ASYNC takes a single round: parameters.schedule must have one entry",
-                ));
-            }
-            Ok(Reduction::Async {
-                shards: request.first_shards as usize,
-            })
-        }
-        Err(_) => Err(Status::invalid_argument(format!(
-            "mode {} is not a known mode",
-            request.mode
-        ))),
-    }
-}
-
-/// Forward a job's state to one SubmitJob stream: progress at most every
-/// [`PROGRESS_INTERVAL`], then the final progress and the result or error. Ends early if the
-/// client goes away (the job goes on; GetJob still answers).
-async fn forward(
-    job_id: String,
-    mut view: watch::Receiver<JobView>,
-    sender: mpsc::Sender<Result<v1::JobEvent, Status>>,
-) {
-    let mut last_sent = None;
-    loop {
-        let current = view.borrow_and_update().clone();
-        if last_sent != Some(current.progress) || current.state != v1::JobState::Running {
-            let progress = event(&job_id, v1::job_event::Event::Progress(current.progress));
-            if sender.send(Ok(progress)).await.is_err() {
-                return;
-            }
-            last_sent = Some(current.progress);
-        }
-        if current.state != v1::JobState::Running {
-            let last = match current.result {
-                Some(result) => v1::job_event::Event::Result((*result).clone()),
-                None => v1::job_event::Event::Error(current.error),
-            };
-            let _ = sender.send(Ok(event(&job_id, last))).await;
-            return;
-        }
-        // Coalesce: no more than one progress event per interval, but the end goes out at
-        // once.
-        let ended = view.wait_for(|v| v.state != v1::JobState::Running);
-        match tokio::time::timeout(PROGRESS_INTERVAL, ended).await {
-            Ok(Ok(_)) => continue,
-            // The job is gone from the table: nothing more will come.
-            Ok(Err(_)) => return,
-            Err(_) => {}
-        }
-        if view.borrow().progress != current.progress {
-            continue;
-        }
-        // Nothing new: wait for the next change (the job's entry keeps a sender while the
-        // job is known).
-        if view.changed().await.is_err() {
-            return;
-        }
-    }
-}
-
 #[tonic::async_trait]
 impl Coordinator for CoordinatorService {
     type SubmitJobStream = ReceiverStream<Result<v1::JobEvent, Status>>;
@@ -342,7 +145,8 @@ impl Coordinator for CoordinatorService {
         let request = request.into_inner();
         let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
             .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let reduction = reduction_from_wire(&request, &config)?;
+        let reduction = reduction_from_wire(&request, &config)
+            .map_err(|e| Status::invalid_argument(e.to_string()))?;
         let shard_size = match request.shard_size {
             0 => self.scheduler.config().shard_size,
             size if size > MAX_SHARD_ROWS => {
@@ -500,16 +304,12 @@ fn job_result(
     elapsed: Duration,
 ) -> Result<v1::JobResult, String> {
     let distributed = Distributed {
-        mode: match shape.reduction {
-            Reduction::Sync => "sync",
-            Reduction::Async { .. } => "async",
-            Reduction::Backup => "backup",
-        },
+        mode: shape.reduction.name(),
         shard_size: shape.shard_size,
         workers: &outcome.workers,
         async_report: outcome.async_report.as_ref(),
     };
-    let json = result_json(
+    let json = result_file(
         part,
         config,
         &outcome.result,
@@ -520,7 +320,7 @@ fn job_result(
     let result = v1::JobResult {
         result_json: serde_json::to_string_pretty(&json)
             .map_err(|e| format!("cannot format the result: {e}"))?,
-        whisker_svg: draw_whisker(part, &outcome.result),
+        whisker_svg: whisker(part, &outcome.result),
         matrix: outcome
             .result
             .matrix
@@ -564,12 +364,7 @@ pub async fn run(
         .await;
     let (reflection_v1, reflection_v1alpha) =
         grasp_proto::serve::reflection_services(&["grasp.v1.Coordinator"])?;
-    let mut builder = tonic::transport::Server::builder();
-    if let Some((cert, key)) = &tls {
-        builder = builder.tls_config(grasp_proto::serve::server_tls(cert, key)?)?;
-    }
-    builder
-        .layer(grasp_proto::serve::StatusConventionsLayer)
+    grasp_proto::serve::server(tls.as_ref())?
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
@@ -577,10 +372,7 @@ pub async fn run(
             service,
             RequireToken::new(token.as_deref()),
         ))
-        .serve_with_incoming_shutdown(
-            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
-            shutdown,
-        )
+        .serve_with_incoming_shutdown(grasp_proto::serve::incoming(listener), shutdown)
         .await?;
     Ok(())
 }

@@ -9,13 +9,13 @@ use anyhow::Context;
 use grasp_core::part::Part;
 use grasp_core::plan::PlanConfig;
 use grasp_proto::auth::AddToken;
-use grasp_proto::convert::{parameters_to_wire, part_to_wire};
+use grasp_proto::convert::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_client::CoordinatorClient;
-use tonic::transport::Endpoint;
 
-use crate::CliError;
-use crate::plan::{Mode, PlanArgs, write_plan_outputs};
+use crate::cli::CliError;
+use crate::cli::plan::{PlanArgs, write_plan_outputs};
+use crate::report::ResultFile;
 
 pub fn plan_remotely(
     url: &str,
@@ -25,34 +25,18 @@ pub fn plan_remotely(
     out_dir: &Path,
 ) -> Result<(), CliError> {
     let input = |e: anyhow::Error| CliError::Input(e);
-    let mode = match args.mode {
-        Mode::Sync => v1::Mode::Sync,
-        Mode::Async => v1::Mode::Async,
-        Mode::Backup => v1::Mode::Backup,
-    };
-    if args.mode == Mode::Async && args.first.is_none_or(|f| f == 0) {
-        return Err(input(anyhow::anyhow!(
-            "--mode async needs --first SHARDS (at least 1)"
-        )));
-    }
+    let (mode, first_shards) = reduction_to_wire(crate::cli::plan::reduction(args, config)?);
     let request = v1::SubmitJobRequest {
         part: Some(part_to_wire(part)),
         parameters: Some(parameters_to_wire(config)),
         mode: mode as i32,
-        first_shards: args.first.unwrap_or(0) as u32,
+        first_shards,
         shard_size: args.cluster.shard_size,
         matrix: args.matrix.is_some(),
     };
-    let mut endpoint = Endpoint::from_shared(url.to_owned())
-        .map_err(|e| input(anyhow::anyhow!("invalid coordinator URL {url:?}: {e}")))?
-        .connect_timeout(Duration::from_secs(10));
-    if let Some(ca) = args.cluster.tls_ca()? {
-        let host = endpoint.uri().host().unwrap_or("localhost").to_owned();
-        let domain = args.cluster.tls_domain.clone().unwrap_or(host);
-        endpoint = endpoint
-            .tls_config(grasp_proto::serve::client_tls(&ca, &domain))
+    let endpoint =
+        grasp_proto::serve::endpoint(url, args.cluster.tls()?.as_ref(), Duration::from_secs(10))
             .map_err(|e| input(e.into()))?;
-    }
     let token = AddToken::new(args.cluster.token()?.as_deref()).map_err(|e| input(e.into()))?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -101,6 +85,10 @@ pub fn plan_remotely(
         anyhow::bail!("the coordinator closed job {job_id} without a result")
     });
     let (job_id, result) = result.map_err(CliError::Runtime)?;
+    // Read back before anything is written: a result that is not a result file is an error.
+    let parsed: ResultFile = serde_json::from_str(&result.result_json)
+        .context("the coordinator's result is not a result file (docs/result-format.md)")
+        .map_err(CliError::Runtime)?;
     write_plan_outputs(
         out_dir,
         result.result_json.as_bytes(),
@@ -111,16 +99,14 @@ pub fn plan_remotely(
     )
     .map_err(CliError::Runtime)?;
     if !args.quiet {
-        let parsed: serde_json::Value = serde_json::from_str(&result.result_json)
-            .context("the coordinator's result is not JSON")
-            .map_err(CliError::Runtime)?;
         println!("job           {job_id} on {url}");
-        println!(
-            "best grasp    #{} with Q* = {:.3} (95% lower bound {:.3})",
-            parsed["best"]["id"],
-            parsed["q_star"].as_f64().unwrap_or(0.0),
-            parsed["best"]["q_lower95"].as_f64().unwrap_or(0.0)
-        );
+        match parsed.best {
+            Some(best) => println!(
+                "best grasp    #{} with Q* = {:.3} (95% lower bound {:.3})",
+                best.id, parsed.q_star, best.q_lower95
+            ),
+            None => println!("best grasp    none"),
+        }
         println!(
             "wrote         {} and {}",
             out_dir.join("result.json").display(),

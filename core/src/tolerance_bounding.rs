@@ -16,7 +16,7 @@
 //! ```
 //! use grasp_core::part::Part;
 //! use grasp_core::plan::{JobContext, PlanConfig};
-//! use grasp_core::tolerancing::{BoundConfig, ComModel, Group, ToleranceProbe};
+//! use grasp_core::tolerance_bounding::{BoundConfig, ComModel, Group, ToleranceProbe};
 //! let part = Part::from_json_str(
 //!     r#"{"name":"r","vertices":[[0,0],[40,0],[40,20],[0,20]],
 //!        "tolerance":{"vertex_sigma":{"fraction_of_r_max":0.01},"com_sigma":{"absolute":0}}}"#,

@@ -10,7 +10,9 @@ use grasp_core::candidates::{CandidateConfig, evenly_spaced_angles};
 use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
-use crate::CliError;
+use grasp_proto::serve::ClientTls;
+
+use crate::cli::CliError;
 use crate::scheduler::{ClusterConfig, WorkerSource};
 
 /// The part file argument.
@@ -218,36 +220,13 @@ pub struct ClusterArgs {
 impl ClusterArgs {
     /// The bearer token from --token-file or GRASP_TOKEN.
     pub fn token(&self) -> Result<Option<String>, CliError> {
-        match &self.token_file {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("cannot read token file {}", path.display()))
-                    .map_err(CliError::Input)?;
-                let token = text.trim();
-                if token.is_empty() {
-                    return Err(CliError::Input(anyhow::anyhow!(
-                        "token file {} is empty",
-                        path.display()
-                    )));
-                }
-                Ok(Some(token.to_owned()))
-            }
-            None => Ok(std::env::var("GRASP_TOKEN")
-                .ok()
-                .filter(|t| !t.trim().is_empty())),
-        }
+        grasp_proto::auth::read_token(self.token_file.as_deref())
+            .map_err(|e| CliError::Input(e.into()))
     }
 
-    /// The CA certificate from --tls-ca, read.
-    pub fn tls_ca(&self) -> Result<Option<Vec<u8>>, CliError> {
-        self.tls_ca
-            .as_ref()
-            .map(|path| {
-                std::fs::read(path)
-                    .with_context(|| format!("cannot read CA certificate {}", path.display()))
-                    .map_err(CliError::Input)
-            })
-            .transpose()
+    /// What clients trust with --tls-ca and --tls-domain, read.
+    pub fn tls(&self) -> Result<Option<ClientTls>, CliError> {
+        read_client_tls(self.tls_ca.as_deref(), self.tls_domain.as_deref())
     }
 
     /// The cluster configuration, or `None` when no workers are named. The shard flags are
@@ -325,9 +304,25 @@ impl ClusterArgs {
             slots_per_worker: self.worker_slots,
             max_message_bytes: self.max_message_bytes,
             token: self.token()?,
-            tls_ca: self.tls_ca()?,
-            tls_domain: self.tls_domain.clone(),
+            tls: self.tls()?,
             ..ClusterConfig::default()
         }))
     }
+}
+
+/// The client TLS settings from a CA file and an optional server name.
+pub fn read_client_tls(
+    ca: Option<&std::path::Path>,
+    domain: Option<&str>,
+) -> Result<Option<ClientTls>, CliError> {
+    ca.map(|path| {
+        let ca_pem = std::fs::read(path)
+            .with_context(|| format!("cannot read CA certificate {}", path.display()))
+            .map_err(CliError::Input)?;
+        Ok(ClientTls {
+            ca_pem,
+            domain: domain.map(str::to_owned),
+        })
+    })
+    .transpose()
 }

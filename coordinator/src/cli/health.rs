@@ -1,0 +1,56 @@
+//! `grasp health ADDRESS`: ask a worker or coordinator for its gRPC health (exit 0 when
+//! SERVING), for container health checks.
+
+use super::CliError;
+use super::args::read_client_tls;
+
+#[derive(Debug, clap::Args)]
+pub struct HealthArgs {
+    /// The server, `host:port` or a URL.
+    pub address: String,
+
+    /// Seconds to wait for an answer.
+    #[arg(long, default_value_t = 3.0)]
+    pub timeout: f64,
+
+    /// Talk TLS, trusting this CA certificate (PEM).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<std::path::PathBuf>,
+
+    /// The name the server's certificate must carry (default: the host in the address).
+    #[arg(long, value_name = "NAME", requires = "tls_ca")]
+    pub tls_domain: Option<String>,
+}
+
+pub fn run(args: HealthArgs) -> Result<(), CliError> {
+    let timeout = std::time::Duration::from_secs_f64(args.timeout.clamp(0.1, 600.0));
+    let tls = read_client_tls(args.tls_ca.as_deref(), args.tls_domain.as_deref())?;
+    let endpoint = grasp_proto::serve::endpoint(&args.address, tls.as_ref(), timeout)
+        .map_err(|e| CliError::Input(e.into()))?
+        .timeout(timeout);
+    let url = endpoint.uri().to_string();
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    runtime.block_on(async {
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|e| CliError::Runtime(anyhow::anyhow!("cannot reach {url}: {e}")))?;
+        let status = tonic_health::pb::health_client::HealthClient::new(channel)
+            .check(tonic_health::pb::HealthCheckRequest::default())
+            .await
+            .map_err(|s| CliError::Runtime(anyhow::anyhow!("{url}: {}", s.message())))?
+            .into_inner()
+            .status;
+        if status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32 {
+            println!("{url}: serving");
+            Ok(())
+        } else {
+            Err(CliError::Runtime(anyhow::anyhow!(
+                "{url}: not serving ({status})"
+            )))
+        }
+    })
+}

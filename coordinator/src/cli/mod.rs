@@ -1,0 +1,128 @@
+//! `grasp`: the user-facing command line.
+//!
+//! Exit status: 0 on success, 2 for bad input (an invalid part, an out-of-range parameter, an
+//! unreadable input file, an output that cannot be written, a usage error), 1 when something
+//! else fails (a worker pool that cannot finish the job, a full disk).
+
+pub mod args;
+pub mod bench;
+mod error;
+pub mod health;
+pub mod inspect;
+pub mod io;
+pub mod plan;
+pub mod serve;
+pub mod study;
+pub mod tolerance;
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use grasp_core::part::Part;
+
+pub use error::CliError;
+
+/// Grasp analysis and planning for toleranced parts with parallel-jaw grippers.
+#[derive(Debug, Parser)]
+#[command(name = "grasp", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Validate a part, print its key numbers and draw it with its tolerance and candidates.
+    Inspect(Box<inspect::InspectArgs>),
+    /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
+    /// whisker diagram.
+    Plan(Box<plan::PlanArgs>),
+    /// Bound part tolerances for a grasp: the largest near-edge, other-vertex (and COM)
+    /// tolerances keeping its Q at or above a threshold, with the sweep of Q against them.
+    Tolerance(Box<tolerance::ToleranceArgs>),
+    /// The paper's experiments: sensitivity, convergence, nominal, adaptive, cloud.
+    #[command(subcommand)]
+    Study(Box<study::StudyCommand>),
+    /// Serve the Coordinator API: clients submit jobs that run through the workers.
+    Coordinator(Box<serve::CoordinatorArgs>),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Ask a worker or coordinator for its gRPC health (exit 0 when SERVING): for container
+    /// health checks.
+    Health(health::HealthArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Sync, async and backup reduction on local workers and on emulated cloud nodes.
+    Cluster(Box<bench::cluster::BenchClusterArgs>),
+    /// The coordinator under a load of small jobs: jobs per second and latency percentiles.
+    Load(Box<bench::load::BenchLoadArgs>),
+}
+
+/// One multi-threaded tokio runtime for a command that talks gRPC.
+pub fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| {
+            CliError::Runtime(anyhow::Error::new(e).context("cannot start the async runtime"))
+        })
+}
+
+/// Read and validate a part file; every failure is the user's input.
+pub fn load_part(path: &Path) -> Result<Part, CliError> {
+    let text = io::read_bounded_text(path, io::MAX_PART_FILE_BYTES).map_err(CliError::Input)?;
+    Part::from_json_str(&text).map_err(|e| {
+        CliError::Input(
+            anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())),
+        )
+    })
+}
+
+/// Read a part file and apply the tolerance flags on top of the file's tolerance.
+pub fn load_part_with_tolerance(
+    part: &args::PartArg,
+    model: &args::ModelArgs,
+) -> Result<Part, CliError> {
+    let loaded = load_part(&part.part)?;
+    let tolerance = model.tolerance(loaded.tolerance());
+    loaded
+        .with_tolerance(tolerance)
+        .map_err(|e| CliError::Input(e.into()))
+}
+
+/// Run the command line: parse, dispatch, report the error with its exit status.
+pub fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect(args) => inspect::run(*args),
+        Command::Plan(args) => plan::run(*args),
+        Command::Tolerance(args) => tolerance::run(*args),
+        Command::Study(command) => study::run(*command),
+        Command::Coordinator(args) => serve::run(*args),
+        Command::Bench(BenchCommand::Cluster(args)) => bench::cluster::run(*args),
+        Command::Bench(BenchCommand::Load(args)) => bench::load::run_bench(*args),
+        Command::Health(args) => health::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError::Input(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+        Err(CliError::Runtime(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! The result file (`result.json`, schema in docs/result.schema.json) and the success-matrix
+//! file, built from a core [`PlanResult`]. The one place where core results become file formats.
+
+use std::time::Duration;
+
+use grasp_core::gripper::JawWidth;
+use grasp_core::outcome::{ClosureMode, FailureReason};
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanResult, SuccessMatrix, push_case_names};
+use serde_json::{Value, json};
+
+use crate::scheduler::{AsyncReport, WorkerReport};
+
+mod result;
+
+pub use result::{
+    AsyncEntry, BestGrasp, CountsEntry, DistributedEntry, GraspEntry, NominalEntry,
+    ParametersEntry, ResultFile, RoundEntry, RunEntry, ScaleEntry, WorkerEntry,
+};
+
+/// What the file's `format` field says.
+pub const RESULT_FORMAT_NAME: &str = "grasp-plan-result";
+
+/// Version of the result format; bump on incompatible changes.
+pub const RESULT_FORMAT_VERSION: u32 = 1;
+
+/// Magic bytes that open a success-matrix file.
+pub const MATRIX_MAGIC: &[u8; 8] = b"GRASPMX1";
+
+/// How a distributed run went, for the `run` object.
+pub struct Distributed<'a> {
+    pub mode: &'static str,
+    pub shard_size: u64,
+    pub workers: &'a [WorkerReport],
+    pub async_report: Option<&'a AsyncReport>,
+}
+
+/// The result file of a plan, ready to serialize.
+pub fn result_file(
+    part: &Part,
+    config: &PlanConfig,
+    result: &PlanResult,
+    distributed: Option<&Distributed>,
+    evaluation: Duration,
+    total: Duration,
+) -> ResultFile {
+    let sigmas = part.tolerance().resolve(part.r_max());
+    let grasps = result
+        .candidates
+        .grasps
+        .iter()
+        .zip(&result.grasps)
+        .map(|(g, r)| GraspEntry {
+            approach: [g.approach.x, g.approach.y],
+            contact: [g.contact.x, g.contact.y],
+            edge: g.edge,
+            eliminated_after_round: r.eliminated_after_round,
+            failures: FailureReason::ALL
+                .iter()
+                .map(|&reason| (reason.name().to_owned(), r.failures_by(reason)))
+                .collect(),
+            id: g.id,
+            jaw_side: g.jaw_side,
+            nominal_success: r.nominal_success,
+            phi_deg: g.phi.to_degrees(),
+            q: r.q(),
+            q_lower95: r.q_lower95(),
+            successes: r.successes,
+            successes_by_mode: ClosureMode::ALL
+                .iter()
+                .map(|&mode| (mode.name().to_owned(), r.successes_by(mode)))
+                .collect(),
+            trials: r.trials,
+        })
+        .collect();
+    let best = result.best.map(|b| {
+        let r = &result.grasps[b];
+        BestGrasp {
+            id: b,
+            q: r.q(),
+            q_lower95: r.q_lower95(),
+            successes: r.successes,
+            trials: r.trials,
+        }
+    });
+    let jaw_width_spec = match config.gripper.jaw_width {
+        JawWidth::FractionOfDMax(f) => json!({"fraction_of_d_max": f}),
+        JawWidth::Absolute(a) => json!({"absolute": a}),
+    };
+    ResultFile {
+        best,
+        eta: result.eta,
+        eta_hat: result.eta_hat,
+        format: RESULT_FORMAT_NAME.to_owned(),
+        grasps,
+        nominal_baseline: NominalEntry {
+            among_best: result.nominal.among_best,
+            mean_q_relative: result.nominal.mean_q_relative,
+            successful: result.nominal.successful,
+        },
+        parameters: ParametersEntry {
+            angles_deg: config.candidates.angles_deg.clone(),
+            closure: sorted(&config.closure),
+            com_sigma: sigmas.com,
+            dc: config.candidates.filter_distance,
+            elimination: config.elimination,
+            jaw_width: result.model.jaw_width,
+            jaw_width_spec,
+            margins: sorted(&config.margins),
+            max_attempts: config.sampler.max_attempts,
+            mu: config.gripper.friction,
+            perturbations: config.perturbations(),
+            rho: config.candidates.density,
+            schedule: config.schedule.clone(),
+            seed: config.seed,
+            vertex_sigma: sigmas.vertex,
+        },
+        part: sorted(&part.to_spec()),
+        perturbation_counts: CountsEntry {
+            redraws: result.perturbations.redraws,
+            requested: result.perturbations.requested,
+            used: result.perturbations.used,
+            valid: result.perturbations.valid,
+        },
+        push_cases: push_case_names()
+            .iter()
+            .zip(result.push_cases)
+            .map(|(name, count)| ((*name).to_owned(), count))
+            .collect(),
+        q_star: result.q_star,
+        rounds: result
+            .rounds
+            .iter()
+            .map(|r| RoundEntry {
+                active_grasps: r.active_grasps,
+                first_index: r.first_index,
+                perturbations: r.perturbations,
+            })
+            .collect(),
+        run: RunEntry {
+            distributed: distributed.map(|d| DistributedEntry {
+                r#async: d.async_report.map(|a| AsyncEntry {
+                    runtime_success_correlation: a.runtime_success_correlation,
+                    used: a.used.iter().map(|&(lo, hi)| [lo, hi]).collect(),
+                }),
+                mode: d.mode.to_owned(),
+                shard_size: d.shard_size,
+                workers: d
+                    .workers
+                    .iter()
+                    .map(|w| WorkerEntry {
+                        address: w.address.clone(),
+                        busy: w.busy,
+                        cancelled: w.cancelled,
+                        down: w.down,
+                        failures: w.failures,
+                        gave_up: w.gave_up,
+                        shards: w.shards,
+                    })
+                    .collect(),
+            }),
+            evaluation_ms: evaluation.as_secs_f64() * 1e3,
+            peak_rss_kib: peak_rss_kib(),
+            threads: config.threads,
+            total_ms: total.as_secs_f64() * 1e3,
+        },
+        scale: ScaleEntry {
+            d_max: part.d_max(),
+            r_max: part.r_max(),
+        },
+        version: RESULT_FORMAT_VERSION,
+    }
+}
+
+/// A configuration echoed into the file as a JSON object with its keys sorted, as every object
+/// of the file has them.
+fn sorted(value: &impl serde::Serialize) -> Value {
+    serde_json::to_value(value).unwrap_or(Value::Null)
+}
+
+/// The process's peak resident memory (Linux `VmHWM`), if the platform tells.
+fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|line| line.strip_prefix("VmHWM:"))
+        .and_then(|rest| rest.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// The success matrix as bytes: `GRASPMX1`, rows (u64 LE), grasps (u64 LE), then per row
+/// `ceil(grasps / 8)` bytes, bit `g % 8` of byte `g / 8` set when grasp `g` succeeded: the
+/// matrix's own layout ([`grasp_core::bits::BitRows`]), copied.
+pub fn matrix_bytes(matrix: &SuccessMatrix) -> Vec<u8> {
+    let bits = matrix.bits.as_bytes();
+    let mut out = Vec::with_capacity(24 + bits.len());
+    out.extend_from_slice(MATRIX_MAGIC);
+    out.extend_from_slice(&matrix.rows().to_le_bytes());
+    out.extend_from_slice(&(matrix.grasps() as u64).to_le_bytes());
+    out.extend_from_slice(bits);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use grasp_core::plan::{PlanOutputs, plan};
+
+    #[test]
+    fn the_result_file_reads_back_as_written() {
+        let part = Part::from_json_str(
+            r#"{"name":"l","vertices":[[0,0],[80,0],[80,10],[10,10],[10,60],[0,60]]}"#,
+        )
+        .expect("valid");
+        let config = PlanConfig {
+            schedule: vec![20],
+            ..PlanConfig::default()
+        };
+        let result = plan(&part, &config, PlanOutputs::default(), &|_| {}).expect("plans");
+        let file = result_file(
+            &part,
+            &config,
+            &result,
+            None,
+            Duration::ZERO,
+            Duration::ZERO,
+        );
+        let text = serde_json::to_string_pretty(&file).expect("serialises");
+        let back: ResultFile = serde_json::from_str(&text).expect("reads back");
+        assert_eq!(back.grasps.len(), result.grasps.len());
+        assert_eq!(back.best.map(|b| b.id), result.best);
+        assert_eq!(back.perturbation_counts, file.perturbation_counts);
+        assert!((back.q_star - result.q_star).abs() < 1e-12);
+        // Every object of the file has its keys in alphabetical order, as a JSON value (a
+        // sorted map) prints them: the order the file has always had.
+        let value = serde_json::to_value(&file).expect("a value");
+        let sorted_text = serde_json::to_string_pretty(&value).expect("text");
+        assert!(
+            sorted_text == text,
+            "result.json fields are not in alphabetical order"
+        );
+    }
+}

@@ -1,0 +1,152 @@
+//! `result.json` as types (docs/result-format.md, schema docs/result.schema.json): written by
+//! `grasp plan` and the Coordinator service, read back by `grasp plan --coordinator`. Fields
+//! are declared in alphabetical order, the order the file has always had; the echoed
+//! configurations (`part`, `margins`, `closure`, `jaw_width_spec`) are JSON objects with sorted
+//! keys.
+
+use std::collections::BTreeMap;
+
+use grasp_core::candidates::JawSide;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResultFile {
+    pub best: Option<BestGrasp>,
+    pub eta: u64,
+    pub eta_hat: f64,
+    pub format: String,
+    pub grasps: Vec<GraspEntry>,
+    pub nominal_baseline: NominalEntry,
+    pub parameters: ParametersEntry,
+    pub part: Value,
+    pub perturbation_counts: CountsEntry,
+    pub push_cases: BTreeMap<String, u64>,
+    pub q_star: f64,
+    pub rounds: Vec<RoundEntry>,
+    pub run: RunEntry,
+    pub scale: ScaleEntry,
+    pub version: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BestGrasp {
+    pub id: usize,
+    pub q: f64,
+    pub q_lower95: f64,
+    pub successes: u64,
+    pub trials: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraspEntry {
+    pub approach: [f64; 2],
+    pub contact: [f64; 2],
+    pub edge: usize,
+    pub eliminated_after_round: Option<usize>,
+    pub failures: BTreeMap<String, u64>,
+    pub id: usize,
+    pub jaw_side: JawSide,
+    pub nominal_success: bool,
+    pub phi_deg: f64,
+    pub q: f64,
+    pub q_lower95: f64,
+    pub successes: u64,
+    pub successes_by_mode: BTreeMap<String, u64>,
+    pub trials: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NominalEntry {
+    pub among_best: usize,
+    pub mean_q_relative: f64,
+    pub successful: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParametersEntry {
+    pub angles_deg: Vec<f64>,
+    pub closure: Value,
+    pub com_sigma: f64,
+    pub dc: f64,
+    pub elimination: f64,
+    pub jaw_width: f64,
+    pub jaw_width_spec: Value,
+    pub margins: Value,
+    pub max_attempts: u32,
+    pub mu: f64,
+    pub perturbations: u64,
+    pub rho: f64,
+    pub schedule: Vec<u64>,
+    pub seed: u64,
+    pub vertex_sigma: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CountsEntry {
+    pub redraws: u64,
+    pub requested: u64,
+    pub used: u64,
+    pub valid: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoundEntry {
+    pub active_grasps: usize,
+    pub first_index: u64,
+    pub perturbations: u64,
+}
+
+/// What is not reproducible: how this run went.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunEntry {
+    pub distributed: Option<DistributedEntry>,
+    pub evaluation_ms: f64,
+    pub peak_rss_kib: Option<u64>,
+    pub threads: usize,
+    pub total_ms: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistributedEntry {
+    pub r#async: Option<AsyncEntry>,
+    pub mode: String,
+    pub shard_size: u64,
+    pub workers: Vec<WorkerEntry>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AsyncEntry {
+    pub runtime_success_correlation: Option<f64>,
+    pub used: Vec<[u64; 2]>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorkerEntry {
+    pub address: String,
+    pub busy: u64,
+    pub cancelled: u64,
+    pub down: u64,
+    pub failures: u64,
+    pub gave_up: bool,
+    pub shards: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScaleEntry {
+    pub d_max: f64,
+    pub r_max: f64,
+}

@@ -1,0 +1,130 @@
+//! Admission: what a job needs (memory, result size) and whether the coordinator can take
+//! it now, and the table of jobs that holds it.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use grasp_proto::v1;
+use tokio::sync::watch;
+use tonic::Status;
+
+pub(super) const KEEP_FINISHED_JOBS: usize = 256;
+
+/// Bytes of `result.json` and of the whisker diagram per candidate grasp, generously (measured:
+/// about 820 and 330), plus a fixed part: what the result estimate adds to the matrix.
+pub(super) const RESULT_BYTES_PER_GRASP: u64 = 1_600;
+pub(super) const RESULT_BYTES_FIXED: u64 = 256 * 1024;
+
+/// Largest shard a job may ask for: the workers' own limit.
+pub(super) const MAX_SHARD_ROWS: u64 = grasp_worker::MAX_SHARD_ROWS;
+
+/// What the coordinator admits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceLimits {
+    /// Jobs running at once; more are refused with RESOURCE_EXHAUSTED.
+    pub max_jobs: usize,
+    /// The memory estimate one job may have (its success matrix, its result, the answers it
+    /// may hold while a straggler runs); more is refused with INVALID_ARGUMENT.
+    pub max_job_bytes: u64,
+    /// The memory estimates of every running job and every kept result together; a job that
+    /// does not fit is refused with RESOURCE_EXHAUSTED (after dropping old finished results).
+    pub max_total_bytes: u64,
+}
+
+impl Default for ServiceLimits {
+    fn default() -> Self {
+        ServiceLimits {
+            max_jobs: 64,
+            max_job_bytes: 1 << 30,
+            max_total_bytes: 4 << 30,
+        }
+    }
+}
+
+/// What a stream and GetJob see of a job.
+#[derive(Debug, Clone)]
+pub(super) struct JobView {
+    pub(super) state: v1::JobState,
+    pub(super) progress: v1::JobProgress,
+    pub(super) result: Option<Arc<v1::JobResult>>,
+    pub(super) error: String,
+}
+
+#[derive(Debug)]
+pub(super) struct Job {
+    pub(super) view: watch::Sender<JobView>,
+    pub(super) abort: Option<tokio::task::AbortHandle>,
+    pub(super) ended: Option<Instant>,
+    /// The admitted memory estimate, held until the job is dropped (a finished job's result
+    /// stays in memory for GetJob).
+    pub(super) bytes: u64,
+}
+
+#[derive(Debug, Default)]
+pub(super) struct JobTable {
+    pub(super) jobs: HashMap<String, Job>,
+    pub(super) held_bytes: u64,
+}
+
+impl JobTable {
+    pub(super) fn running(&self) -> usize {
+        self.jobs.values().filter(|j| j.ended.is_none()).count()
+    }
+
+    pub(super) fn remove(&mut self, id: &str) {
+        if let Some(job) = self.jobs.remove(id) {
+            self.held_bytes -= job.bytes;
+        }
+    }
+
+    /// Finished jobs, oldest first.
+    pub(super) fn finished_oldest_first(&self) -> Vec<String> {
+        let mut finished: Vec<(Instant, &String)> = self
+            .jobs
+            .iter()
+            .filter_map(|(id, job)| job.ended.map(|t| (t, id)))
+            .collect();
+        finished.sort();
+        finished.into_iter().map(|(_, id)| id.clone()).collect()
+    }
+
+    /// Forget the oldest finished jobs beyond the limit.
+    pub(super) fn prune(&mut self) {
+        let finished = self.finished_oldest_first();
+        let excess = finished.len().saturating_sub(KEEP_FINISHED_JOBS);
+        for id in &finished[..excess] {
+            self.remove(id);
+        }
+    }
+
+    /// Admit a job of `bytes` under `limits`, dropping old finished results to make room.
+    pub(super) fn admit(&mut self, bytes: u64, limits: &ServiceLimits) -> Result<(), Status> {
+        if self.running() >= limits.max_jobs {
+            return Err(Status::resource_exhausted(format!(
+                "the coordinator already runs its maximum of {} jobs (--max-jobs); try again later",
+                limits.max_jobs
+            )));
+        }
+        for id in self.finished_oldest_first() {
+            if self.held_bytes + bytes <= limits.max_total_bytes {
+                break;
+            }
+            self.remove(&id);
+        }
+        if self.held_bytes + bytes > limits.max_total_bytes {
+            return Err(Status::resource_exhausted(format!(
+                "the job needs about {} MiB and the running jobs hold {} MiB of the coordinator's {} MiB (--max-memory); try again later",
+                mib(bytes),
+                mib(self.held_bytes),
+                mib(limits.max_total_bytes)
+            )));
+        }
+        self.held_bytes += bytes;
+        Ok(())
+    }
+}
+
+pub(super) fn mib(bytes: u64) -> u64 {
+    bytes.div_ceil(1024 * 1024)
+}

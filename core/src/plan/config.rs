@@ -1,0 +1,125 @@
+//! A planning job's configuration: what it evaluates, its limits, and how it reports.
+
+use crate::candidates::CandidateConfig;
+use crate::gripper::GripperConfig;
+use crate::model::{ClosureOptions, Margins};
+use crate::params::{InvalidParameter, check_threads};
+use crate::sampling::SamplerConfig;
+
+/// The largest success matrix a job may keep in memory.
+pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
+
+/// The most draws one perturbation may take (the first and its redraws): bounds the time one
+/// index can cost, whatever the tolerance.
+pub const MAX_DRAW_ATTEMPTS: u32 = 256;
+
+/// The most perturbations one job may request.
+pub const MAX_PERTURBATIONS: u64 = 100_000_000;
+
+/// Stream numbers from here down are reserved for tie-breaking (one per round); perturbation
+/// indices stay far below.
+pub(super) const TIE_BREAK_STREAM: u64 = u64::MAX;
+
+/// Everything a planning job needs besides the part.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanConfig {
+    pub candidates: CandidateConfig,
+    pub gripper: GripperConfig,
+    pub margins: Margins,
+    pub closure: ClosureOptions,
+    /// Perturbations per round, M = (M_1, ..., M_m); N is their sum.
+    pub schedule: Vec<u64>,
+    /// Fraction R of the active grasps removed after each round but the last, in [0, 1).
+    pub elimination: f64,
+    pub seed: u64,
+    pub sampler: SamplerConfig,
+    /// Worker threads for the in-process run (0: all cores).
+    pub threads: usize,
+}
+
+impl Default for PlanConfig {
+    /// The paper's defaults: N = 100 in one round, no elimination.
+    fn default() -> Self {
+        PlanConfig {
+            candidates: CandidateConfig::default(),
+            gripper: GripperConfig::default(),
+            margins: Margins::default(),
+            closure: ClosureOptions::default(),
+            schedule: vec![100],
+            elimination: 0.0,
+            seed: 1,
+            sampler: SamplerConfig::default(),
+            threads: 0,
+        }
+    }
+}
+
+impl PlanConfig {
+    /// N, the total number of perturbations.
+    pub fn perturbations(&self) -> u64 {
+        self.schedule.iter().sum()
+    }
+
+    pub fn validate(&self) -> Result<(), InvalidParameter> {
+        self.candidates.validate()?;
+        self.gripper.validate()?;
+        self.margins.validate()?;
+        if self.schedule.is_empty() || self.schedule.contains(&0) {
+            return Err(InvalidParameter::new(
+                "schedule",
+                format!("{:?}", self.schedule),
+                "every round needs at least one perturbation (N >= 1)",
+            ));
+        }
+        let total = self
+            .schedule
+            .iter()
+            .try_fold(0u64, |acc, &m| acc.checked_add(m));
+        if total.is_none_or(|t| t > MAX_PERTURBATIONS) {
+            return Err(InvalidParameter::new(
+                "perturbations",
+                format!("{:?}", self.schedule),
+                "at most 100,000,000 perturbations",
+            ));
+        }
+        if !(self.elimination.is_finite() && (0.0..1.0).contains(&self.elimination)) {
+            return Err(InvalidParameter::new(
+                "elimination",
+                self.elimination,
+                "the elimination fraction R must be in [0, 1)",
+            ));
+        }
+        if !(1..=MAX_DRAW_ATTEMPTS).contains(&self.sampler.max_attempts) {
+            return Err(InvalidParameter::new(
+                "max-attempts",
+                self.sampler.max_attempts,
+                "from 1 to 256 draws per perturbation",
+            ));
+        }
+        check_threads(self.threads)
+    }
+}
+
+/// Progress of a running job, reported after each chunk of perturbations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress {
+    pub evaluated: u64,
+    pub total: u64,
+}
+
+/// What to keep besides the counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlanOutputs {
+    pub matrix: bool,
+}
+
+/// Why a plan cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error(transparent)]
+    Parameter(#[from] InvalidParameter),
+    #[error("cannot start {threads} worker threads: {message}")]
+    Threads { threads: usize, message: String },
+    #[error("internal error: {0}")]
+    Internal(String),
+}
