@@ -6,17 +6,17 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use grasp_core::part::Part;
-use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, SuccessRate, plan};
+use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, plan};
 use grasp_core::tolerance_bounding::{
     Bound, BoundConfig, BoundKind, ComModel, Group, InvalidBound, Scales, ToleranceProbe,
 };
-use serde_json::json;
 
 use crate::cli::args::{ModelArgs, PartArg};
 use crate::cli::io::{ensure_dir, safe_folder_name, write_files};
 use crate::cli::{CliError, load_part_with_tolerance};
-use crate::render::chart::{Chart, PALETTE, Series};
-use crate::render::tolerance::tolerance_figure;
+use crate::render::tolerance::{sweep_chart, tolerance_figure};
+use crate::report::table::{csv_text, fixed};
+use crate::report::tolerance::{Sweep, ToleranceFindings, ToleranceRequest, tolerance_json};
 
 /// The COM during the search.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -73,10 +73,9 @@ pub struct ToleranceArgs {
 }
 
 pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
-    let input = |message: String| CliError::Input(anyhow::anyhow!(message));
     let part = load_part_with_tolerance(&args.part, &args.model)?;
     if args.sweep_max.is_some_and(|m| !(m.is_finite() && m > 0.0)) || args.sweep_steps == 0 {
-        return Err(input(format!(
+        return Err(CliError::input(format!(
             "invalid sweep: --sweep-max {:?} must be > 0 and --sweep-steps {} at least 1",
             args.sweep_max, args.sweep_steps
         )));
@@ -88,10 +87,8 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         seed: args.model.seed,
         ..PlanConfig::default()
     };
-    plan_config
-        .validate()
-        .map_err(|e| CliError::Input(e.into()))?;
-    let context = JobContext::new(&part, &plan_config).map_err(|e| CliError::Input(e.into()))?;
+    plan_config.validate()?;
+    let context = JobContext::new(&part, &plan_config)?;
     let config = BoundConfig {
         threshold: args.threshold,
         perturbations: args.perturbations,
@@ -99,121 +96,36 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         ..BoundConfig::default()
     };
     // Check the request before the (possibly long) plan that picks the grasp.
-    let bad = |e: InvalidBound| CliError::Input(e.into());
-    config.validate().map_err(bad)?;
-    if let Some(id) = args.grasp {
-        ToleranceProbe::new(&part, &context, id, ComModel::Centroid, 0).map_err(bad)?;
-    }
-    let grasp = match args.grasp {
-        Some(id) => id,
-        None => plan(&part, &plan_config, PlanOutputs::default(), &|_| {})
-            .map_err(|e| CliError::Runtime(e.into()))?
-            .best
-            .ok_or_else(|| {
-                input("no candidate grasp succeeds on any perturbation: give --grasp".to_owned())
-            })?,
-    };
+    config.validate().map_err(bad_bound)?;
+    let grasp = choose_grasp(&args, &part, &context, &plan_config)?;
     let com_model = match args.com {
         ComChoice::Centroid => ComModel::Centroid,
         ComChoice::Gaussian => ComModel::Gaussian {
             sigma: part.tolerance().resolve(part.r_max()).com,
         },
     };
-    let probe =
-        ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed).map_err(bad)?;
-    let mut groups = vec![Group::NearEdge, Group::Other];
-    if com_model != ComModel::Centroid {
-        groups.push(Group::Com);
-    }
-    let bounds: Vec<Bound> = groups
-        .iter()
-        .map(|&g| probe.bound(g, &config))
-        .collect::<Result<_, _>>()
-        .map_err(bad)?;
-    let scale_of = |group| {
-        bounds
-            .iter()
-            .find(|b| b.group == group)
-            .map_or(1.0, |b| b.scale)
-    };
-    let found = Scales {
-        near_edge: scale_of(Group::NearEdge),
-        other: scale_of(Group::Other),
-        com: scale_of(Group::Com),
-    };
-    let combined = probe.quality(found, config.perturbations, config.max_attempts);
-    let sweep_max = args.sweep_max.unwrap_or_else(|| {
-        1.5 * bounds
-            .iter()
-            .map(|b| b.scale)
-            .fold(1.0, f64::max)
-            .min(args.max_scale)
-    });
-    let sweep_scales: Vec<f64> = (0..=args.sweep_steps)
-        .map(|i| sweep_max * i as f64 / args.sweep_steps as f64)
-        .collect();
-    let near_sweep = probe.sweep(Group::NearEdge, &sweep_scales, &config);
-    let other_sweep = probe.sweep(Group::Other, &sweep_scales, &config);
-
+    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)
+        .map_err(bad_bound)?;
+    let findings = find_bounds(&args, &probe, &config)?;
     let out = args.out.clone().unwrap_or_else(|| {
         Path::new("grasp-out").join(format!("{}-tolerance", safe_folder_name(part.name())))
     });
     ensure_dir(&out).map_err(CliError::Runtime)?;
-    let report = report_json(
-        &part,
-        &probe,
-        &args,
-        &bounds,
-        combined,
-        &sweep_scales,
-        &near_sweep,
-        &other_sweep,
+    let request = ToleranceRequest {
+        threshold: args.threshold,
+        perturbations: args.perturbations,
+        seed: args.model.seed,
+        com_model: match args.com {
+            ComChoice::Centroid => "centroid",
+            ComChoice::Gaussian => "gaussian",
+        },
+    };
+    let report = tolerance_json(&part, &probe, &request, &findings);
+    let found = findings_scales(&findings.bounds);
+    let title = format!(
+        "{}: Q of grasp #{grasp} against tolerance (Fig. 12)",
+        part.name()
     );
-    let mut csv = String::from("scale,near_edge_q,near_edge_q_lower95,other_q,other_q_lower95\n");
-    for ((s, n), o) in sweep_scales.iter().zip(&near_sweep).zip(&other_sweep) {
-        csv.push_str(&format!(
-            "{s:.6},{:.6},{:.6},{:.6},{:.6}\n",
-            n.q(),
-            n.q_lower95(),
-            o.q(),
-            o.q_lower95()
-        ));
-    }
-    let mut chart = Chart::new(
-        format!(
-            "{}: Q of grasp #{grasp} against tolerance (Fig. 12)",
-            part.name()
-        ),
-        "tolerance / base tolerance",
-        "Q",
-    );
-    chart.y_range = Some((0.0, 1.0));
-    chart.series.push(Series::line(
-        "near-edge vertices",
-        PALETTE[0],
-        sweep_scales
-            .iter()
-            .zip(&near_sweep)
-            .map(|(s, q)| (*s, q.q()))
-            .collect(),
-    ));
-    chart.series.push(
-        Series::line(
-            "other vertices",
-            PALETTE[1],
-            sweep_scales
-                .iter()
-                .zip(&other_sweep)
-                .map(|(s, q)| (*s, q.q()))
-                .collect(),
-        )
-        .dashed(),
-    );
-    chart.series.push(Series::line(
-        format!("threshold {}", args.threshold),
-        "#777777",
-        vec![(0.0, args.threshold), (sweep_max, args.threshold)],
-    ));
     let files = [
         (
             "tolerance.json",
@@ -229,12 +141,118 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
                 context.model.jaw_width,
             ),
         ),
-        ("sweep.csv", csv),
-        ("sweep.svg", chart.to_svg()),
+        ("sweep.csv", sweep_table(&findings.sweep)?),
+        (
+            "sweep.svg",
+            sweep_chart(&title, &findings.sweep, args.threshold),
+        ),
     ];
     write_files(&out, &files).map_err(CliError::Runtime)?;
-    println!("grasp         #{grasp} (Q must stay >= {})", args.threshold);
-    for b in &bounds {
+    print_bounds(&part, grasp, args.threshold, &findings);
+    Ok(())
+}
+
+fn bad_bound(error: InvalidBound) -> CliError {
+    CliError::Input(error.into())
+}
+
+/// The grasp asked for (checked), or the best of a plan.
+fn choose_grasp(
+    args: &ToleranceArgs,
+    part: &Part,
+    context: &JobContext,
+    plan_config: &PlanConfig,
+) -> Result<usize, CliError> {
+    if let Some(id) = args.grasp {
+        ToleranceProbe::new(part, context, id, ComModel::Centroid, 0).map_err(bad_bound)?;
+        return Ok(id);
+    }
+    plan(part, plan_config, PlanOutputs::default(), &|_| {})
+        .map_err(|e| CliError::Runtime(e.into()))?
+        .best
+        .ok_or_else(|| {
+            CliError::input("no candidate grasp succeeds on any perturbation: give --grasp")
+        })
+}
+
+/// The bound of every group, Q with all at their bounds, and the sweep of Q against either
+/// vertex group's tolerance.
+fn find_bounds(
+    args: &ToleranceArgs,
+    probe: &ToleranceProbe,
+    config: &BoundConfig,
+) -> Result<ToleranceFindings, CliError> {
+    let mut groups = vec![Group::NearEdge, Group::Other];
+    if args.com == ComChoice::Gaussian {
+        groups.push(Group::Com);
+    }
+    let bounds: Vec<Bound> = groups
+        .iter()
+        .map(|&g| probe.bound(g, config))
+        .collect::<Result<_, _>>()
+        .map_err(bad_bound)?;
+    let combined = probe.quality(
+        findings_scales(&bounds),
+        config.perturbations,
+        config.max_attempts,
+    );
+    let sweep_max = args.sweep_max.unwrap_or_else(|| {
+        1.5 * bounds
+            .iter()
+            .map(|b| b.scale)
+            .fold(1.0, f64::max)
+            .min(args.max_scale)
+    });
+    let scales: Vec<f64> = (0..=args.sweep_steps)
+        .map(|i| sweep_max * i as f64 / args.sweep_steps as f64)
+        .collect();
+    let sweep = Sweep {
+        near: probe.sweep(Group::NearEdge, &scales, config),
+        other: probe.sweep(Group::Other, &scales, config),
+        scales,
+    };
+    Ok(ToleranceFindings {
+        bounds,
+        combined,
+        sweep,
+    })
+}
+
+/// The scale each group was bounded at (1 for a group not searched).
+fn findings_scales(bounds: &[Bound]) -> Scales {
+    let scale_of = |group| {
+        bounds
+            .iter()
+            .find(|b| b.group == group)
+            .map_or(1.0, |b| b.scale)
+    };
+    Scales {
+        near_edge: scale_of(Group::NearEdge),
+        other: scale_of(Group::Other),
+        com: scale_of(Group::Com),
+    }
+}
+
+fn sweep_table(sweep: &Sweep) -> Result<String, CliError> {
+    let rows: Vec<SweepRow> = sweep
+        .scales
+        .iter()
+        .zip(&sweep.near)
+        .zip(&sweep.other)
+        .map(|((&scale, near), other)| SweepRow {
+            scale,
+            near_edge_q: near.q(),
+            near_edge_q_lower95: near.q_lower95(),
+            other_q: other.q(),
+            other_q_lower95: other.q_lower95(),
+        })
+        .collect();
+    csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))
+}
+
+fn print_bounds(part: &Part, grasp: usize, threshold: f64, findings: &ToleranceFindings) {
+    println!("grasp         #{grasp} (Q must stay >= {threshold})");
+    for b in &findings.bounds {
         println!(
             "{:<13} {:.3} x base = sigma {:.4} {} (Q {:.3}, 95% lower bound {:.3}){}",
             group_name(b.group),
@@ -252,10 +270,9 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     }
     println!(
         "all at bounds Q {:.3} (95% lower bound {:.3})",
-        combined.q(),
-        combined.q_lower95()
+        findings.combined.q(),
+        findings.combined.q_lower95()
     );
-    Ok(())
 }
 
 fn group_name(group: Group) -> &'static str {
@@ -266,57 +283,17 @@ fn group_name(group: Group) -> &'static str {
     }
 }
 
-fn quality_json(q: SuccessRate) -> serde_json::Value {
-    json!({"successes": q.successes, "trials": q.trials, "q": q.q(), "q_lower95": q.q_lower95()})
-}
-
-#[allow(clippy::too_many_arguments)]
-fn report_json(
-    part: &Part,
-    probe: &ToleranceProbe,
-    args: &ToleranceArgs,
-    bounds: &[Bound],
-    combined: SuccessRate,
-    scales: &[f64],
-    near: &[SuccessRate],
-    other: &[SuccessRate],
-) -> serde_json::Value {
-    let r_max = part.r_max();
-    // Vertex indices as in the file.
-    let near_edge_vertices: Vec<usize> = probe
-        .near_edge()
-        .iter()
-        .enumerate()
-        .filter(|(_, near)| **near)
-        .map(|(i, _)| part.source_index()[i])
-        .collect();
-    json!({
-        "part": part.name(),
-        "units": part.units(),
-        "grasp": probe.grasp(),
-        "threshold": args.threshold,
-        "perturbations": args.perturbations,
-        "seed": args.model.seed,
-        "com_model": match args.com { ComChoice::Centroid => "centroid", ComChoice::Gaussian => "gaussian" },
-        "near_edge_vertices": near_edge_vertices,
-        "base_sigma": {
-            "vertex": probe.base_sigma(Group::NearEdge),
-            "com": probe.base_sigma(Group::Com),
-        },
-        "bounds": bounds.iter().map(|b| json!({
-            "group": b.group,
-            "kind": b.kind,
-            "scale": b.scale,
-            "sigma": b.sigma,
-            "sigma_fraction_of_r_max": b.sigma / r_max,
-            "quality": quality_json(b.quality),
-            "failing_scale": b.failing.map(|(s, _)| s),
-            "failing_quality": b.failing.map(|(_, q)| quality_json(q)),
-            "evaluations": b.evaluations,
-        })).collect::<Vec<_>>(),
-        "all_at_bounds": quality_json(combined),
-        "sweep": scales.iter().zip(near).zip(other).map(|((s, n), o)| json!({
-            "scale": s, "near_edge": quality_json(*n), "other": quality_json(*o),
-        })).collect::<Vec<_>>(),
-    })
+/// One row of sweep.csv: Q of the grasp with one group's tolerance scaled.
+#[derive(serde::Serialize)]
+struct SweepRow {
+    #[serde(serialize_with = "fixed::<6, _>")]
+    scale: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
+    near_edge_q: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
+    near_edge_q_lower95: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
+    other_q: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
+    other_q_lower95: f64,
 }

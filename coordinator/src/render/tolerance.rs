@@ -6,7 +6,11 @@ use grasp_core::part::Part;
 use grasp_core::sampling::PerturbedPart;
 use grasp_core::tolerance_bounding::{Group, Scales, ToleranceProbe};
 
+use grasp_core::plan::SuccessRate;
+
+use super::chart::{Chart, PALETTE, Series};
 use super::svg::{Style, Svg, draw_over_perturbations, part_bounds};
+use crate::report::tolerance::Sweep;
 
 /// The paper's Fig. 11: the part, 100 perturbations at the found tolerances, two-sigma circles
 /// (red near-edge, blue other vertices, and the COM's when it has its own), and the grasp.
@@ -73,4 +77,34 @@ pub fn tolerance_figure(
         ),
     );
     svg.finish(900.0)
+}
+
+/// Fig. 12: Q against each vertex group's tolerance (as a multiple of the base), with the
+/// threshold.
+pub fn sweep_chart(title: &str, sweep: &Sweep, threshold: f64) -> String {
+    let mut chart = Chart::new(title, "tolerance / base tolerance", "Q");
+    chart.y_range = Some((0.0, 1.0));
+    let curve = |qs: &[SuccessRate]| -> Vec<(f64, f64)> {
+        sweep
+            .scales
+            .iter()
+            .zip(qs)
+            .map(|(s, q)| (*s, q.q()))
+            .collect()
+    };
+    chart.series.push(Series::line(
+        "near-edge vertices",
+        PALETTE[0],
+        curve(&sweep.near),
+    ));
+    chart
+        .series
+        .push(Series::line("other vertices", PALETTE[1], curve(&sweep.other)).dashed());
+    let end = sweep.scales.last().copied().unwrap_or(1.0);
+    chart.series.push(Series::line(
+        format!("threshold {threshold}"),
+        "#777777",
+        vec![(0.0, threshold), (end, threshold)],
+    ));
+    chart.to_svg()
 }

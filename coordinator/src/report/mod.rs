@@ -12,6 +12,8 @@ use serde_json::{Value, json};
 use crate::scheduler::{AsyncReport, WorkerReport};
 
 mod result;
+pub mod table;
+pub mod tolerance;
 
 pub use result::{
     AsyncEntry, BestGrasp, CountsEntry, DistributedEntry, GraspEntry, NominalEntry,
@@ -44,8 +46,62 @@ pub fn result_file(
     evaluation: Duration,
     total: Duration,
 ) -> ResultFile {
-    let sigmas = part.tolerance().resolve(part.r_max());
-    let grasps = result
+    let best = result.best.map(|b| {
+        let r = &result.grasps[b];
+        BestGrasp {
+            id: b,
+            q: r.q(),
+            q_lower95: r.q_lower95(),
+            successes: r.successes,
+            trials: r.trials,
+        }
+    });
+    ResultFile {
+        best,
+        eta: result.eta,
+        eta_hat: result.eta_hat,
+        format: RESULT_FORMAT_NAME.to_owned(),
+        grasps: grasp_entries(result),
+        nominal_baseline: NominalEntry {
+            among_best: result.nominal.among_best,
+            mean_q_relative: result.nominal.mean_q_relative,
+            successful: result.nominal.successful,
+        },
+        parameters: parameters_entry(part, config, result),
+        part: sorted(&part.to_spec()),
+        perturbation_counts: CountsEntry {
+            redraws: result.perturbations.redraws,
+            requested: result.perturbations.requested,
+            used: result.perturbations.used,
+            valid: result.perturbations.valid,
+        },
+        push_cases: push_case_names()
+            .iter()
+            .zip(result.push_cases)
+            .map(|(name, count)| ((*name).to_owned(), count))
+            .collect(),
+        q_star: result.q_star,
+        rounds: result
+            .rounds
+            .iter()
+            .map(|r| RoundEntry {
+                active_grasps: r.active_grasps,
+                first_index: r.first_index,
+                perturbations: r.perturbations,
+            })
+            .collect(),
+        run: run_entry(config, distributed, evaluation, total),
+        scale: ScaleEntry {
+            d_max: part.d_max(),
+            r_max: part.r_max(),
+        },
+        version: RESULT_FORMAT_VERSION,
+    }
+}
+
+/// Every candidate with its counts, in id order.
+fn grasp_entries(result: &PlanResult) -> Vec<GraspEntry> {
+    result
         .candidates
         .grasps
         .iter()
@@ -72,103 +128,68 @@ pub fn result_file(
                 .collect(),
             trials: r.trials,
         })
-        .collect();
-    let best = result.best.map(|b| {
-        let r = &result.grasps[b];
-        BestGrasp {
-            id: b,
-            q: r.q(),
-            q_lower95: r.q_lower95(),
-            successes: r.successes,
-            trials: r.trials,
-        }
-    });
+        .collect()
+}
+
+/// The parameters as the job used them (sigmas and jaw width resolved against the part).
+fn parameters_entry(part: &Part, config: &PlanConfig, result: &PlanResult) -> ParametersEntry {
+    let sigmas = part.tolerance().resolve(part.r_max());
     let jaw_width_spec = match config.gripper.jaw_width {
         JawWidth::FractionOfDMax(f) => json!({"fraction_of_d_max": f}),
         JawWidth::Absolute(a) => json!({"absolute": a}),
     };
-    ResultFile {
-        best,
-        eta: result.eta,
-        eta_hat: result.eta_hat,
-        format: RESULT_FORMAT_NAME.to_owned(),
-        grasps,
-        nominal_baseline: NominalEntry {
-            among_best: result.nominal.among_best,
-            mean_q_relative: result.nominal.mean_q_relative,
-            successful: result.nominal.successful,
-        },
-        parameters: ParametersEntry {
-            angles_deg: config.candidates.angles_deg.clone(),
-            closure: sorted(&config.closure),
-            com_sigma: sigmas.com,
-            dc: config.candidates.filter_distance,
-            elimination: config.elimination,
-            jaw_width: result.model.jaw_width,
-            jaw_width_spec,
-            margins: sorted(&config.margins),
-            max_attempts: config.sampler.max_attempts,
-            mu: config.gripper.friction,
-            perturbations: config.perturbations(),
-            rho: config.candidates.density,
-            schedule: config.schedule.clone(),
-            seed: config.seed,
-            vertex_sigma: sigmas.vertex,
-        },
-        part: sorted(&part.to_spec()),
-        perturbation_counts: CountsEntry {
-            redraws: result.perturbations.redraws,
-            requested: result.perturbations.requested,
-            used: result.perturbations.used,
-            valid: result.perturbations.valid,
-        },
-        push_cases: push_case_names()
-            .iter()
-            .zip(result.push_cases)
-            .map(|(name, count)| ((*name).to_owned(), count))
-            .collect(),
-        q_star: result.q_star,
-        rounds: result
-            .rounds
-            .iter()
-            .map(|r| RoundEntry {
-                active_grasps: r.active_grasps,
-                first_index: r.first_index,
-                perturbations: r.perturbations,
-            })
-            .collect(),
-        run: RunEntry {
-            distributed: distributed.map(|d| DistributedEntry {
-                r#async: d.async_report.map(|a| AsyncEntry {
-                    runtime_success_correlation: a.runtime_success_correlation,
-                    used: a.used.iter().map(|&(lo, hi)| [lo, hi]).collect(),
-                }),
-                mode: d.mode.to_owned(),
-                shard_size: d.shard_size,
-                workers: d
-                    .workers
-                    .iter()
-                    .map(|w| WorkerEntry {
-                        address: w.address.clone(),
-                        busy: w.busy,
-                        cancelled: w.cancelled,
-                        down: w.down,
-                        failures: w.failures,
-                        gave_up: w.gave_up,
-                        shards: w.shards,
-                    })
-                    .collect(),
+    ParametersEntry {
+        angles_deg: config.candidates.angles_deg.clone(),
+        closure: sorted(&config.closure),
+        com_sigma: sigmas.com,
+        dc: config.candidates.filter_distance,
+        elimination: config.elimination,
+        jaw_width: result.model.jaw_width,
+        jaw_width_spec,
+        margins: sorted(&config.margins),
+        max_attempts: config.sampler.max_attempts,
+        mu: config.gripper.friction,
+        perturbations: config.perturbations(),
+        rho: config.candidates.density,
+        schedule: config.schedule.clone(),
+        seed: config.seed,
+        vertex_sigma: sigmas.vertex,
+    }
+}
+
+/// How this run went: not reproducible.
+fn run_entry(
+    config: &PlanConfig,
+    distributed: Option<&Distributed>,
+    evaluation: Duration,
+    total: Duration,
+) -> RunEntry {
+    RunEntry {
+        distributed: distributed.map(|d| DistributedEntry {
+            r#async: d.async_report.map(|a| AsyncEntry {
+                runtime_success_correlation: a.runtime_success_correlation,
+                used: a.used.iter().map(|&(lo, hi)| [lo, hi]).collect(),
             }),
-            evaluation_ms: evaluation.as_secs_f64() * 1e3,
-            peak_rss_kib: peak_rss_kib(),
-            threads: config.threads,
-            total_ms: total.as_secs_f64() * 1e3,
-        },
-        scale: ScaleEntry {
-            d_max: part.d_max(),
-            r_max: part.r_max(),
-        },
-        version: RESULT_FORMAT_VERSION,
+            mode: d.mode.to_owned(),
+            shard_size: d.shard_size,
+            workers: d
+                .workers
+                .iter()
+                .map(|w| WorkerEntry {
+                    address: w.address.clone(),
+                    busy: w.busy,
+                    cancelled: w.cancelled,
+                    down: w.down,
+                    failures: w.failures,
+                    gave_up: w.gave_up,
+                    shards: w.shards,
+                })
+                .collect(),
+        }),
+        evaluation_ms: evaluation.as_secs_f64() * 1e3,
+        peak_rss_kib: peak_rss_kib(),
+        threads: config.threads,
+        total_ms: total.as_secs_f64() * 1e3,
     }
 }
 

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use grasp_core::plan::{Planner, ShardResult};
 use grasp_proto::convert::shard_from_wire;
 use grasp_proto::v1;
-use tokio::sync::{Notify, watch};
+use tokio::sync::{Notify, OwnedSemaphorePermit, watch};
 use tokio_util::sync::CancellationToken;
 
 use super::pool::{PooledWorker, describe};
@@ -157,7 +157,7 @@ pub async fn dispatch(
     worker: Arc<PooledWorker>,
     joined: Option<WorkerId>,
 ) -> WorkerReport {
-    let mut report = WorkerReport {
+    let report = WorkerReport {
         address: worker.address.clone(),
         ..WorkerReport::default()
     };
@@ -171,96 +171,152 @@ pub async fn dispatch(
             round.lock().round.join()
         }
     };
-    let mut consecutive_failures = 0u32;
-    loop {
-        // A slot on the worker first, shared first come, first served with every other job.
-        let permit = tokio::select! {
-            permit = worker.slots.clone().acquire_owned() => permit,
-            _ = round.ended.cancelled() => break,
-        };
-        let Ok(permit) = permit else { break };
-        let (take, changed) = {
-            let mut job = round.lock();
-            // Registered before deciding, so a change between the decision and the wait is
-            // not missed.
-            let changed = round.changed.notified();
-            (job.round.take(id, Instant::now()), changed)
-        };
-        let work = match take {
-            Take::Exit => break,
-            Take::Wait => {
-                drop(permit);
-                tokio::select! {
-                    _ = changed => {}
-                    _ = round.ended.cancelled() => break,
-                    // A safety net in case a wake-up is ever missed.
-                    _ = tokio::time::sleep(Duration::from_millis(200)) => {}
-                }
-                continue;
-            }
-            Take::Work(work) => work,
-        };
+    let mut loop_state = Dispatcher {
+        round,
+        worker,
+        id,
+        report,
+        consecutive_failures: 0,
+    };
+    while let Some((permit, work)) = loop_state.next_work().await {
         let started = Instant::now();
         let answer = tokio::select! {
-            answer = round.call(&worker, &work) => Some(answer),
+            answer = loop_state.round.call(&loop_state.worker, &work) => Some(answer),
             _ = work.cancel.cancelled() => None,
         };
         drop(permit);
-        let mut pause = None;
-        let mut down = false;
-        {
-            let mut job = round.lock();
-            match answer {
-                None => {
-                    job.round.forget(work.ticket);
-                    report.cancelled += 1;
-                }
-                Some(Ok(result)) => {
-                    consecutive_failures = 0;
-                    match job.round.complete(work.ticket, result, started.elapsed()) {
-                        Completion::Accepted(ready) => {
-                            report.shards += 1;
-                            job.fold(ready);
-                        }
-                        Completion::Late => report.cancelled += 1,
-                    }
-                }
-                Some(Err(failure)) if failure.is_back_pressure() => {
-                    job.round.fail(work.ticket, &worker.address, failure);
-                    report.busy += 1;
-                    pause = Some(BUSY_PAUSE);
-                }
-                Some(Err(failure)) => {
-                    tracing::warn!(address = %worker.address, %failure, first = work.first, "shard failed; retrying elsewhere");
-                    job.round.fail(work.ticket, &worker.address, failure);
-                    report.failures += 1;
-                    consecutive_failures += 1;
-                    if consecutive_failures >= round.max_consecutive_failures {
-                        job.round.worker_down(id);
-                        down = true;
-                    } else {
-                        pause = Some(Duration::from_millis(50 * u64::from(consecutive_failures)));
-                    }
+        match loop_state.record(&work, answer, started.elapsed()) {
+            Next::Go => {}
+            Next::Pause(pause) => {
+                tokio::select! {
+                    _ = tokio::time::sleep(pause) => {}
+                    _ = loop_state.round.ended.cancelled() => {}
                 }
             }
-            round.changed_state(&job);
-        }
-        if down {
-            report.down += 1;
-            tracing::warn!(address = %worker.address, "worker failing: waiting until it is healthy again");
-            if !round.until_healthy(&worker).await {
-                report.gave_up = true;
-                break;
-            }
-            tracing::info!(address = %worker.address, "worker healthy again: back in the round");
-            round.lock().round.worker_up(id);
-            consecutive_failures = 0;
-        } else if let Some(pause) = pause {
-            tokio::select! {
-                _ = tokio::time::sleep(pause) => {}
-                _ = round.ended.cancelled() => {}
+            Next::Down => {
+                if !loop_state.recover().await {
+                    break;
+                }
             }
         }
     }
-    report
+    loop_state.report
+}
+
+/// What a dispatch loop does after recording an answer.
+enum Next {
+    Go,
+    Pause(Duration),
+    /// The worker failed too often in a row: health-check it until it serves again.
+    Down,
+}
+
+/// One worker's loop state within a round.
+struct Dispatcher {
+    round: Arc<RoundShared>,
+    worker: Arc<PooledWorker>,
+    id: WorkerId,
+    report: WorkerReport,
+    consecutive_failures: u32,
+}
+
+impl Dispatcher {
+    /// A slot on the worker (shared first come, first served with every other job) and a shard
+    /// to send with it; `None` when the round is over.
+    async fn next_work(&self) -> Option<(OwnedSemaphorePermit, Assignment)> {
+        let round = &self.round;
+        loop {
+            let permit = tokio::select! {
+                permit = self.worker.slots.clone().acquire_owned() => permit.ok()?,
+                _ = round.ended.cancelled() => return None,
+            };
+            let (take, changed) = {
+                let mut job = round.lock();
+                // Registered before deciding, so a change between the decision and the wait
+                // is not missed.
+                let changed = round.changed.notified();
+                (job.round.take(self.id, Instant::now()), changed)
+            };
+            match take {
+                Take::Exit => return None,
+                Take::Work(work) => return Some((permit, work)),
+                Take::Wait => {
+                    drop(permit);
+                    tokio::select! {
+                        _ = changed => {}
+                        _ = round.ended.cancelled() => return None,
+                        // A safety net in case a wake-up is ever missed.
+                        _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+                    }
+                }
+            }
+        }
+    }
+
+    /// Tell the round what became of `work` (`None`: cancelled here) and fold what that made
+    /// foldable.
+    fn record(
+        &mut self,
+        work: &Assignment,
+        answer: Option<Result<ShardResult, ShardFailure>>,
+        elapsed: Duration,
+    ) -> Next {
+        let round = self.round.clone();
+        let mut job = round.lock();
+        let report = &mut self.report;
+        let next = match answer {
+            None => {
+                job.round.forget(work.ticket);
+                report.cancelled += 1;
+                Next::Go
+            }
+            Some(Ok(result)) => {
+                self.consecutive_failures = 0;
+                match job.round.complete(work.ticket, result, elapsed) {
+                    Completion::Accepted(ready) => {
+                        report.shards += 1;
+                        job.fold(ready);
+                    }
+                    Completion::Late => report.cancelled += 1,
+                }
+                Next::Go
+            }
+            Some(Err(failure)) if failure.is_back_pressure() => {
+                job.round.fail(work.ticket, &self.worker.address, failure);
+                report.busy += 1;
+                Next::Pause(BUSY_PAUSE)
+            }
+            Some(Err(failure)) => {
+                tracing::warn!(address = %self.worker.address, %failure, first = work.first, "shard failed; retrying elsewhere");
+                job.round.fail(work.ticket, &self.worker.address, failure);
+                report.failures += 1;
+                self.consecutive_failures += 1;
+                if self.consecutive_failures >= round.max_consecutive_failures {
+                    job.round.worker_down(self.id);
+                    Next::Down
+                } else {
+                    Next::Pause(Duration::from_millis(
+                        50 * u64::from(self.consecutive_failures),
+                    ))
+                }
+            }
+        };
+        round.changed_state(&job);
+        next
+    }
+
+    /// Health-check a failing worker until it serves again; `false` if the round ended first.
+    async fn recover(&mut self) -> bool {
+        let address = &self.worker.address;
+        self.report.down += 1;
+        tracing::warn!(%address, "worker failing: waiting until it is healthy again");
+        if !self.round.until_healthy(&self.worker).await {
+            self.report.gave_up = true;
+            return false;
+        }
+        tracing::info!(%address, "worker healthy again: back in the round");
+        self.round.lock().round.worker_up(self.id);
+        self.consecutive_failures = 0;
+        true
+    }
 }

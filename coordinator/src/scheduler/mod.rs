@@ -198,9 +198,15 @@ impl Scheduler {
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<ClusterOutcome, ClusterError> {
         let planner = Planner::new(part, config, outputs)?;
-        let wire_part = part_to_wire(part);
-        let wire_parameters = parameters_to_wire(config);
-        let candidate_count = planner.context().candidates.grasps.len() as u64;
+        // Every shard request of the job, but for its active grasps and index range.
+        let template = v1::EvaluateShardRequest {
+            part: Some(part_to_wire(part)),
+            parameters: Some(parameters_to_wire(config)),
+            candidate_count: planner.context().candidates.grasps.len() as u64,
+            active: Vec::new(),
+            first_index: 0,
+            end_index: 0,
+        };
         let total = config.perturbations();
         let placeholder = RoundState::new(0, 0, self.round_config(shape, 0, 0));
         let job = Arc::new(Mutex::new(JobRun {
@@ -235,49 +241,21 @@ impl Scheduler {
                     self.round_config(shape, workers, work.active.len()),
                 );
             }
-            let round = Arc::new(RoundShared {
-                job: job.clone(),
-                template: v1::EvaluateShardRequest {
-                    part: Some(wire_part.clone()),
-                    parameters: Some(wire_parameters.clone()),
-                    candidate_count,
-                    active: work.active.iter().map(|&a| a as u32).collect(),
-                    first_index: 0,
-                    end_index: 0,
-                },
-                active_count: work.active.len(),
-                shard_deadline: self.config().shard_deadline,
-                max_consecutive_failures: self.config().max_consecutive_failures.max(1),
-                changed: Notify::new(),
-                ended: CancellationToken::new(),
-                progress: progress_sender.clone(),
-            });
+            let template = v1::EvaluateShardRequest {
+                active: work.active.iter().map(|&a| a as u32).collect(),
+                ..template.clone()
+            };
+            let round = Arc::new(self.round_shared(&job, template, &progress_sender));
             self.run_round(&round, healthy, waiting, &mut reports, &mut sink)
                 .await;
             let mut run = lock(&job);
-            if let Some(error) = run.fold_error.take() {
-                return Err(ClusterError::Internal(error));
-            }
-            if let Some(last_error) = run.round.error() {
-                return Err(ClusterError::ShardsFailed {
-                    shards: run.round.missing(),
-                    last_error,
-                });
-            }
-            if !run.round.finished() {
-                return Err(ClusterError::Internal(
-                    "a round ended with work missing".to_owned(),
-                ));
-            }
+            let used = close_round(&mut run)?;
             if let Reduction::Async { .. } = shape.reduction {
                 async_report = Some(AsyncReport {
-                    used: run.round.used().to_vec(),
+                    used,
                     runtime_success_correlation: pearson(&run.samples),
                 });
             }
-            tracing::debug!(backups = run.round.backups(), "round done");
-            run.rows_before += run.round.rows_completed();
-            run.planner.end_round();
         }
         let run = Arc::into_inner(job)
             .ok_or_else(|| ClusterError::Internal("a dispatch loop outlived its job".to_owned()))?
@@ -288,6 +266,25 @@ impl Scheduler {
             workers: reports.into_values().collect(),
             async_report,
         })
+    }
+
+    /// What every dispatch loop of one round shares.
+    fn round_shared(
+        &self,
+        job: &Arc<Mutex<JobRun>>,
+        template: v1::EvaluateShardRequest,
+        progress: &watch::Sender<u64>,
+    ) -> RoundShared {
+        RoundShared {
+            job: job.clone(),
+            active_count: template.active.len(),
+            template,
+            shard_deadline: self.config().shard_deadline,
+            max_consecutive_failures: self.config().max_consecutive_failures.max(1),
+            changed: Notify::new(),
+            ended: CancellationToken::new(),
+            progress: progress.clone(),
+        }
     }
 
     /// The most bytes of finished answers one round of a job may hold while it waits for a
@@ -411,6 +408,29 @@ impl ProgressSink<'_> {
             total: self.total,
         });
     }
+}
+
+/// After a round's loops have ended: the error that ended it, if one did; else close it in the
+/// planner (elimination for the next round) and return the index ranges it used.
+fn close_round(run: &mut JobRun) -> Result<Vec<(u64, u64)>, ClusterError> {
+    if let Some(error) = run.fold_error.take() {
+        return Err(ClusterError::Internal(error));
+    }
+    if let Some(last_error) = run.round.error() {
+        return Err(ClusterError::ShardsFailed {
+            shards: run.round.missing(),
+            last_error,
+        });
+    }
+    if !run.round.finished() {
+        return Err(ClusterError::Internal(
+            "a round ended with work missing".to_owned(),
+        ));
+    }
+    tracing::debug!(backups = run.round.backups(), "round done");
+    run.rows_before += run.round.rows_completed();
+    run.planner.end_round();
+    Ok(run.round.used().to_vec())
 }
 
 /// Run a planning job through the workers in `cluster`, with a scheduler of its own.

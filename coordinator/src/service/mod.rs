@@ -186,43 +186,16 @@ impl Coordinator for CoordinatorService {
                 },
             );
         }
-        let scheduler = self.scheduler.clone();
-        let max_message = self.scheduler.config().max_message_bytes;
-        let task = tokio::spawn(async move {
-            let started = Instant::now();
-            let progress = |p: Progress| {
-                view.send_modify(|v| {
-                    v.progress = v1::JobProgress {
-                        evaluated: p.evaluated,
-                        total: p.total,
-                    };
-                });
-            };
-            let outcome = scheduler
-                .plan(&part, &config, PlanOutputs { matrix }, shape, &progress)
-                .await;
-            let ended = match outcome {
-                Ok(outcome) => job_result(&part, &config, shape, &outcome, started.elapsed())
-                    .and_then(|result| fits(&result, max_message).map(|()| Arc::new(result))),
-                Err(e) => Err(e.to_string()),
-            };
-            view.send_modify(|v| {
-                // A cancellation that raced the end stands.
-                if v.state != v1::JobState::Running {
-                    return;
-                }
-                match ended {
-                    Ok(result) => {
-                        v.state = v1::JobState::Done;
-                        v.result = Some(result);
-                    }
-                    Err(error) => {
-                        v.state = v1::JobState::Failed;
-                        v.error = error;
-                    }
-                }
-            });
-        });
+        let task = tokio::spawn(run_job(
+            self.scheduler.clone(),
+            JobSpec {
+                part,
+                config,
+                shape,
+                matrix,
+            },
+            view,
+        ));
         let (sender, receiver) = mpsc::channel(4);
         {
             let mut jobs = lock(&self.jobs);
@@ -293,6 +266,58 @@ impl Coordinator for CoordinatorService {
         });
         Ok(Response::new(v1::CancelJobResponse { cancelled: true }))
     }
+}
+
+/// What a submitted job runs.
+struct JobSpec {
+    part: Part,
+    config: PlanConfig,
+    shape: JobShape,
+    matrix: bool,
+}
+
+/// Run one job through the scheduler, publishing its progress and then its end on `view`.
+async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<JobView>) {
+    let JobSpec {
+        part,
+        config,
+        shape,
+        matrix,
+    } = job;
+    let started = Instant::now();
+    let max_message = scheduler.config().max_message_bytes;
+    let progress = |p: Progress| {
+        view.send_modify(|v| {
+            v.progress = v1::JobProgress {
+                evaluated: p.evaluated,
+                total: p.total,
+            };
+        });
+    };
+    let outcome = scheduler
+        .plan(&part, &config, PlanOutputs { matrix }, shape, &progress)
+        .await;
+    let ended = match outcome {
+        Ok(outcome) => job_result(&part, &config, shape, &outcome, started.elapsed())
+            .and_then(|result| fits(&result, max_message).map(|()| Arc::new(result))),
+        Err(e) => Err(e.to_string()),
+    };
+    view.send_modify(|v| {
+        // A cancellation that raced the end stands.
+        if v.state != v1::JobState::Running {
+            return;
+        }
+        match ended {
+            Ok(result) => {
+                v.state = v1::JobState::Done;
+                v.result = Some(result);
+            }
+            Err(error) => {
+                v.state = v1::JobState::Failed;
+                v.error = error;
+            }
+        }
+    });
 }
 
 /// The result message of a finished job, or why it cannot be sent.

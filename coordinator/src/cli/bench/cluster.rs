@@ -31,6 +31,7 @@ use crate::cli::CliError;
 use crate::cli::args::PartArg;
 use crate::cli::io::{ensure_dir, write_atomically};
 use crate::render::bench::{SpeedupRun, speedup_chart};
+use crate::report::table::{csv_text, fixed, fixed_or_empty};
 use crate::scheduler::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
 
 #[derive(Debug, Args)]
@@ -89,6 +90,25 @@ struct Row {
     /// Emulated runs: speedup of the nodes' computation alone, on average and for the slowest
     /// node (the paper's Figs. 16 and 17, without start-up).
     compute_speedup: Option<(f64, f64)>,
+    identical: bool,
+}
+
+/// One row of bench.csv.
+#[derive(serde::Serialize)]
+struct BenchRow {
+    kind: &'static str,
+    nodes: usize,
+    mode: &'static str,
+    #[serde(serialize_with = "fixed::<6, _>")]
+    seconds: f64,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    speedup: f64,
+    #[serde(serialize_with = "fixed_or_empty::<4, _>")]
+    overhead_ms_per_shard: Option<f64>,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    compute_speedup_mean: Option<f64>,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    compute_speedup_worst: Option<f64>,
     identical: bool,
 }
 
@@ -266,26 +286,22 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
         );
     }
     ensure_dir(&args.out).map_err(CliError::Runtime)?;
-    let mut csv = String::from(
-        "kind,nodes,mode,seconds,speedup,overhead_ms_per_shard,compute_speedup_mean,compute_speedup_worst,identical\n",
-    );
+    let table: Vec<BenchRow> = rows
+        .iter()
+        .map(|r| BenchRow {
+            kind: r.kind,
+            nodes: r.nodes,
+            mode: r.mode,
+            seconds: r.seconds,
+            speedup: r.speedup,
+            overhead_ms_per_shard: r.overhead_ms_per_shard,
+            compute_speedup_mean: r.compute_speedup.map(|(mean, _)| mean),
+            compute_speedup_worst: r.compute_speedup.map(|(_, worst)| worst),
+            identical: r.identical,
+        })
+        .collect();
+    let csv = csv_text(&table).map_err(|e| CliError::Runtime(e.into()))?;
     for r in &rows {
-        let (mean, worst) = r
-            .compute_speedup
-            .map_or((String::new(), String::new()), |(m, w)| {
-                (format!("{m:.3}"), format!("{w:.3}"))
-            });
-        csv.push_str(&format!(
-            "{},{},{},{:.6},{:.4},{},{mean},{worst},{}\n",
-            r.kind,
-            r.nodes,
-            r.mode,
-            r.seconds,
-            r.speedup,
-            r.overhead_ms_per_shard
-                .map_or(String::new(), |o| format!("{o:.4}")),
-            r.identical
-        ));
         println!(
             "{:<9} {:>4} nodes  {:<7} {:>9.3} s  speedup {:>7.2}{}  {}",
             r.kind,

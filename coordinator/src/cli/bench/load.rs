@@ -21,6 +21,7 @@ use crate::cli::CliError;
 use crate::cli::args::PartArg;
 use crate::cli::bench::cluster::start_local_worker;
 use crate::cli::io::{check_output_dir, write_all_or_nothing};
+use crate::report::table::{csv_text, fixed};
 use crate::scheduler::{ClusterConfig, WorkerSource};
 use crate::service::{ServiceLimits, run};
 
@@ -52,6 +53,14 @@ pub struct BenchLoadArgs {
     /// Output folder for latencies.csv.
     #[arg(long, default_value = "grasp-out/bench-load")]
     pub out: PathBuf,
+}
+
+/// One row of latencies.csv: a job (by seed) and its submit-to-result time.
+#[derive(serde::Serialize)]
+struct LatencyRow {
+    job: usize,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    latency_ms: f64,
 }
 
 /// What the load run measured.
@@ -124,10 +133,16 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
         percentile(&sorted, 99.0) * 1e3,
         sorted.last().copied().unwrap_or(0.0) * 1e3,
     );
-    let mut csv = String::from("job,latency_ms\n");
-    for (i, latency) in summary.latencies.iter().enumerate() {
-        csv.push_str(&format!("{i},{:.3}\n", latency * 1e3));
-    }
+    let rows: Vec<LatencyRow> = summary
+        .latencies
+        .iter()
+        .enumerate()
+        .map(|(job, latency)| LatencyRow {
+            job,
+            latency_ms: latency * 1e3,
+        })
+        .collect();
+    let csv = csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?;
     let path = args.out.join("latencies.csv");
     write_all_or_nothing(&[(&path, csv.as_bytes())]).map_err(CliError::Runtime)?;
     println!("wrote         {}", path.display());

@@ -12,8 +12,7 @@ use clap::Args;
 use grasp_core::model::{ClosureOptions, Margins};
 use grasp_core::part::Part;
 use grasp_core::plan::{
-    InvalidReduction, PlanConfig, PlanError, PlanOutputs, PlanResult, Progress, Reduction,
-    ReductionKind, plan,
+    InvalidReduction, PlanConfig, PlanOutputs, PlanResult, Progress, Reduction, ReductionKind, plan,
 };
 use grasp_core::sampling::SamplerConfig;
 
@@ -23,7 +22,7 @@ use crate::cli::io::{check_output_dir, check_output_file, safe_folder_name, writ
 use crate::cli::{CliError, load_part_with_tolerance};
 use crate::render::whisker::whisker;
 use crate::report::{Distributed, matrix_bytes, result_file};
-use crate::scheduler::{ClusterError, plan_on_cluster};
+use crate::scheduler::{AsyncReport, ClusterConfig, WorkerReport, plan_on_cluster};
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -155,20 +154,8 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let started = Instant::now();
     let part = load_part_with_tolerance(&args.part, &args.model)?;
     let config = args.config();
-    if let (Some(schedule), Some(n)) = (&args.schedule, args.perturbations) {
-        let total = schedule.iter().try_fold(0u64, |sum, &m| sum.checked_add(m));
-        if total != Some(n) {
-            return Err(CliError::Input(anyhow::anyhow!(
-                "--perturbations {n} disagrees with --schedule {}, whose sum is N",
-                schedule
-                    .iter()
-                    .map(u64::to_string)
-                    .collect::<Vec<_>>()
-                    .join(",")
-            )));
-        }
-    }
-    config.validate().map_err(|e| CliError::Input(e.into()))?;
+    check_schedule(&args)?;
+    config.validate()?;
     let out_dir = args
         .out
         .clone()
@@ -178,8 +165,81 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     if let Some(path) = &args.matrix {
         check_output_file(path).map_err(CliError::Input)?;
     }
+    let cluster = args.cluster.config()?;
+    if cluster.is_none()
+        && args.coordinator.is_none()
+        && (args.mode != ReductionKind::Sync || args.first.is_some())
+    {
+        return Err(CliError::input(
+            "--mode and --first need --workers (an in-process run is always complete)",
+        ));
+    }
+    if let Some(url) = &args.coordinator {
+        return remote::plan_remotely(url, &args, &part, &config, &out_dir);
+    }
+    let evaluation_start = Instant::now();
+    let (result, workers) = evaluate(&args, &part, &config, cluster)?;
+    let evaluation = evaluation_start.elapsed();
+    let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
+        mode: args.mode.name(),
+        shard_size: args.cluster.shard_size,
+        workers: reports,
+        async_report: async_report.as_ref(),
+    });
+    let file = result_file(
+        &part,
+        &config,
+        &result,
+        distributed.as_ref(),
+        evaluation,
+        started.elapsed(),
+    );
+    let text = serde_json::to_string_pretty(&file)
+        .context("cannot format the result")
+        .map_err(CliError::Runtime)?;
+    let matrix = result.matrix.as_ref().map(matrix_bytes);
+    write_plan_outputs(
+        &out_dir,
+        text.as_bytes(),
+        whisker(&part, &result).as_bytes(),
+        args.matrix.as_deref().zip(matrix.as_deref()),
+    )
+    .map_err(CliError::Runtime)?;
+    if !args.quiet {
+        print_summary(&part, &result, evaluation, &out_dir);
+    }
+    Ok(())
+}
 
-    let bar = progress_bar(&args, &part, &config);
+/// `-n` and `--schedule` together must agree.
+fn check_schedule(args: &PlanArgs) -> Result<(), CliError> {
+    let (Some(schedule), Some(n)) = (&args.schedule, args.perturbations) else {
+        return Ok(());
+    };
+    let total = schedule.iter().try_fold(0u64, |sum, &m| sum.checked_add(m));
+    if total == Some(n) {
+        return Ok(());
+    }
+    let listed: Vec<String> = schedule.iter().map(u64::to_string).collect();
+    Err(CliError::input(format!(
+        "--perturbations {n} disagrees with --schedule {}, whose sum is N",
+        listed.join(",")
+    )))
+}
+
+/// What a run through workers adds to its result: each worker's report and, for async, the
+/// ranges used.
+type RunReports = Option<(Vec<WorkerReport>, Option<AsyncReport>)>;
+
+/// Evaluate the plan in-process, or through the workers when there are any, with a progress
+/// bar on a terminal for long runs.
+fn evaluate(
+    args: &PlanArgs,
+    part: &Part,
+    config: &PlanConfig,
+    cluster: Option<ClusterConfig>,
+) -> Result<(PlanResult, RunReports), CliError> {
+    let bar = progress_bar(args, part, config);
     let report = |p: Progress| {
         if let Some(bar) = &bar {
             bar.set_position(p.evaluated);
@@ -188,86 +248,23 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let outputs = PlanOutputs {
         matrix: args.matrix.is_some(),
     };
-    let evaluation_start = Instant::now();
-    let cluster = args.cluster.config()?;
-    if cluster.is_none()
-        && args.coordinator.is_none()
-        && (args.mode != ReductionKind::Sync || args.first.is_some())
-    {
-        return Err(CliError::Input(anyhow::anyhow!(
-            "--mode and --first need --workers (an in-process run is always complete)"
-        )));
-    }
-    if let Some(url) = &args.coordinator {
-        return remote::plan_remotely(url, &args, &part, &config, &out_dir);
-    }
-    let (result, workers) = match cluster {
-        None => (
-            plan(&part, &config, outputs, &report).map_err(|e| match e {
-                PlanError::Parameter(p) => CliError::Input(p.into()),
-                other => CliError::Runtime(other.into()),
-            })?,
-            None,
-        ),
+    let evaluated = match cluster {
+        None => (plan(part, config, outputs, &report)?, None),
         Some(cluster) => {
-            let runtime = tokio::runtime::Builder::new_multi_thread()
-                .enable_all()
-                .build()
-                .context("cannot start the async runtime")
-                .map_err(CliError::Runtime)?;
-            let reduction = reduction(&args, &config)?;
-            let outcome = runtime
-                .block_on(plan_on_cluster(
-                    &part, &config, outputs, &cluster, reduction, &report,
-                ))
-                .map_err(|e| match e {
-                    ClusterError::Plan(PlanError::Parameter(p)) => CliError::Input(p.into()),
-                    ClusterError::BadAddress { .. }
-                    | ClusterError::NoWorkers
-                    | ClusterError::Unresolved { .. } => CliError::Input(e.into()),
-                    other => CliError::Runtime(other.into()),
-                })?;
+            let reduction = reduction(args, config)?;
+            let outcome = crate::cli::runtime()?.block_on(plan_on_cluster(
+                part, config, outputs, &cluster, reduction, &report,
+            ))?;
             (
                 outcome.result,
                 Some((outcome.workers, outcome.async_report)),
             )
         }
     };
-    let evaluation = evaluation_start.elapsed();
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-
-    let whisker = whisker(&part, &result);
-    let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
-        mode: args.mode.name(),
-        shard_size: args.cluster.shard_size,
-        workers: reports,
-        async_report: async_report.as_ref(),
-    });
-    let json = result_file(
-        &part,
-        &config,
-        &result,
-        distributed.as_ref(),
-        evaluation,
-        started.elapsed(),
-    );
-    let text = serde_json::to_string_pretty(&json)
-        .context("cannot format the result")
-        .map_err(CliError::Runtime)?;
-    let matrix = result.matrix.as_ref().map(matrix_bytes);
-    write_plan_outputs(
-        &out_dir,
-        text.as_bytes(),
-        whisker.as_bytes(),
-        args.matrix.as_deref().zip(matrix.as_deref()),
-    )
-    .map_err(CliError::Runtime)?;
-    if !args.quiet {
-        print_summary(&part, &result, evaluation, &out_dir);
-    }
-    Ok(())
+    Ok(evaluated)
 }
 
 /// Write `result.json`, `whisker.svg` and the matrix file, if any, all or nothing.
@@ -286,8 +283,11 @@ pub fn write_plan_outputs(
 }
 
 pub fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
-    Reduction::new(args.mode, args.first, config.schedule.len())
-        .map_err(|e| CliError::Input(e.into()))
+    Ok(Reduction::new(
+        args.mode,
+        args.first,
+        config.schedule.len(),
+    )?)
 }
 
 fn progress_bar(

@@ -8,7 +8,10 @@ use crate::cli::CliError;
 use crate::render::chart::{Chart, PALETTE, Series};
 use crate::render::svg::{Style, Svg};
 
+use serde::Serialize;
+
 use super::*;
+use crate::report::table::{csv_text, fixed, plain};
 
 #[derive(Debug, Args)]
 pub struct AdaptiveArgs {
@@ -73,7 +76,6 @@ pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
     runner.finish();
     let n = args.perturbations;
     let counts: Vec<SuccessCounts> = matrices.iter().map(SuccessCounts::new).collect();
-    let mut csv = String::from("m1,r,eta_hat,expected,worst,expected_min,worst_min\n");
     let mut cells = Vec::new();
     for m1 in 1..n {
         let early: Vec<Vec<u64>> = counts.iter().map(|c| c.prefix(m1)).collect();
@@ -101,16 +103,6 @@ pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
                 expected_min: min(|o| o.expected),
                 worst_min: min(|o| o.worst),
             };
-            csv.push_str(&format!(
-                "{},{},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
-                cell.m1,
-                cell.r,
-                cell.eta_hat,
-                cell.expected,
-                cell.worst,
-                cell.expected_min,
-                cell.worst_min
-            ));
             cells.push(cell);
         }
     }
@@ -166,7 +158,10 @@ pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
     write_all(
         &out,
         &[
-            ("adaptive.csv", csv),
+            (
+                "adaptive.csv",
+                csv_text(&cells).map_err(|e| CliError::Runtime(e.into()))?,
+            ),
             ("summary.md", summary),
             ("pareto.svg", pareto.to_svg()),
             ("map.svg", map),
@@ -238,12 +233,19 @@ fn parameter_map(cells: &[AdaptiveCell], m1_end: u64) -> String {
 }
 
 /// One (M_1, R) of the adaptive study, averaged over every part and perturbation set.
+#[derive(Serialize)]
 struct AdaptiveCell {
     m1: u64,
+    #[serde(serialize_with = "plain")]
     r: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
     eta_hat: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
     expected: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
     worst: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
     expected_min: f64,
+    #[serde(serialize_with = "fixed::<6, _>")]
     worst_min: f64,
 }

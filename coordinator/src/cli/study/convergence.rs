@@ -7,7 +7,10 @@ use grasp_core::studies::{best_settles_at, prefix_q_star, stopping_point};
 use crate::cli::CliError;
 use crate::render::chart::{Chart, PALETTE, Series};
 
+use serde::Serialize;
+
 use super::*;
+use crate::report::table::{csv_text, fixed};
 
 #[derive(Debug, Args)]
 pub struct ConvergenceArgs {
@@ -38,7 +41,7 @@ pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
     let out = out_dir(&args.common, "convergence")?;
     let runner = Runner::new(&args.common, parts.len() as u64)?;
     let config = base_config(args.common.seed, args.perturbations);
-    let mut csv = String::from("part,n,q_star,best\n");
+    let mut rows = Vec::new();
     let mut summary = String::from(
         "| part | Q* at N | g* settles at | rule stops at | Q* there | gap to Q* at N | gap at 100 |\n|---|---|---|---|---|---|---|\n",
     );
@@ -57,15 +60,12 @@ pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
             )));
         };
         let points = prefix_q_star(matrix);
-        for point in &points {
-            csv.push_str(&format!(
-                "{},{},{:.6},{}\n",
-                part.name(),
-                point.n,
-                point.q_star,
-                point.best
-            ));
-        }
+        rows.extend(points.iter().map(|point| ConvergenceRow {
+            part: part.name().to_owned(),
+            n: point.n,
+            q_star: point.q_star,
+            best: point.best,
+        }));
         let last = points.last().map_or(0.0, |p| p.q_star);
         let settles = best_settles_at(&points);
         let stop = stopping_point(&points, args.window, args.change);
@@ -97,9 +97,22 @@ pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
     write_all(
         &out,
         &[
-            ("convergence.csv", csv),
+            (
+                "convergence.csv",
+                csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?,
+            ),
             ("summary.md", summary),
             ("convergence.svg", chart.to_svg()),
         ],
     )
+}
+
+/// One row of convergence.csv: Q* and g* after the first `n` perturbations.
+#[derive(Serialize)]
+struct ConvergenceRow {
+    part: String,
+    n: u64,
+    #[serde(serialize_with = "fixed::<6, _>")]
+    q_star: f64,
+    best: usize,
 }

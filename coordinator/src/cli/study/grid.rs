@@ -8,7 +8,10 @@ use grasp_core::part::Part;
 use crate::cli::CliError;
 use crate::render::chart::{Chart, PALETTE, Series};
 
+use serde::Serialize;
+
 use super::*;
+use crate::report::table::{csv_text, fixed, plain};
 
 #[derive(Debug, Args)]
 pub struct GridArgs {
@@ -52,22 +55,38 @@ struct GridRun {
     nominal_mean_q_relative: f64,
 }
 
-/// The columns every grid study's CSV starts with.
-const GRID_COLUMNS: &str = "part,dc,rho,angles,grasps,q_star";
+/// One row of sensitivity.csv.
+#[derive(Serialize)]
+struct SensitivityRow<'a> {
+    part: &'a str,
+    #[serde(serialize_with = "plain")]
+    dc: f64,
+    #[serde(serialize_with = "plain")]
+    rho: f64,
+    angles: usize,
+    grasps: usize,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    q_star: f64,
+    #[serde(serialize_with = "fixed::<3, _>")]
+    runtime_ms: f64,
+}
 
-impl GridRun {
-    /// The values of [`GRID_COLUMNS`].
-    fn fields(&self, parts: &[Part]) -> String {
-        format!(
-            "{},{},{},{},{},{:.4}",
-            parts[self.part].name(),
-            self.dc,
-            self.rho,
-            self.angles,
-            self.grasps,
-            self.q_star
-        )
-    }
+/// One row of nominal.csv: the grid's columns, then how the nominally successful grasps fared.
+#[derive(Serialize)]
+struct NominalRow<'a> {
+    part: &'a str,
+    #[serde(serialize_with = "plain")]
+    dc: f64,
+    #[serde(serialize_with = "plain")]
+    rho: f64,
+    angles: usize,
+    grasps: usize,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    q_star: f64,
+    nominal_successful: usize,
+    among_best: usize,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    mean_q_relative: f64,
 }
 
 pub(super) fn run(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
@@ -130,10 +149,19 @@ pub(super) fn run(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
 }
 
 fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), CliError> {
-    let mut csv = format!("{GRID_COLUMNS},runtime_ms\n");
-    for r in runs {
-        csv.push_str(&format!("{},{:.3}\n", r.fields(parts), r.ms));
-    }
+    let rows: Vec<SensitivityRow> = runs
+        .iter()
+        .map(|r| SensitivityRow {
+            part: parts[r.part].name(),
+            dc: r.dc,
+            rho: r.rho,
+            angles: r.angles,
+            grasps: r.grasps,
+            q_star: r.q_star,
+            runtime_ms: r.ms,
+        })
+        .collect();
+    let csv = csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?;
     // Table I: per part, the runs no other run beats on both Q* and runtime.
     let mut table = String::from(
         "| part | Q* (%) | runtime (ms) | grasps | d_C | rho | angles |\n|---|---|---|---|---|---|---|\n",
@@ -184,16 +212,21 @@ fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(),
 }
 
 fn write_nominal(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), CliError> {
-    let mut csv = format!("{GRID_COLUMNS},nominal_successful,among_best,mean_q_relative\n");
-    for r in runs {
-        csv.push_str(&format!(
-            "{},{},{},{:.4}\n",
-            r.fields(parts),
-            r.nominal_successful,
-            r.nominal_among_best,
-            r.nominal_mean_q_relative
-        ));
-    }
+    let rows: Vec<NominalRow> = runs
+        .iter()
+        .map(|r| NominalRow {
+            part: parts[r.part].name(),
+            dc: r.dc,
+            rho: r.rho,
+            angles: r.angles,
+            grasps: r.grasps,
+            q_star: r.q_star,
+            nominal_successful: r.nominal_successful,
+            among_best: r.nominal_among_best,
+            mean_q_relative: r.nominal_mean_q_relative,
+        })
+        .collect();
+    let csv = csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?;
     let with_successes: Vec<&GridRun> = runs.iter().filter(|r| r.nominal_successful > 0).collect();
     // The paper's two numbers, as averages over runs.
     let share = with_successes

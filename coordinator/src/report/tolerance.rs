@@ -1,0 +1,88 @@
+//! `tolerance.json` of `grasp tolerance` (the paper's Section V-E bounds, Fig. 12's sweep).
+
+use grasp_core::part::Part;
+use grasp_core::plan::SuccessRate;
+use grasp_core::tolerance_bounding::{Bound, Group, ToleranceProbe};
+use serde_json::json;
+
+/// What was asked.
+pub struct ToleranceRequest {
+    pub threshold: f64,
+    pub perturbations: u64,
+    pub seed: u64,
+    /// `centroid` or `gaussian`.
+    pub com_model: &'static str,
+}
+
+/// Q of the grasp at every sweep scale, for each vertex group.
+pub struct Sweep {
+    pub scales: Vec<f64>,
+    pub near: Vec<SuccessRate>,
+    pub other: Vec<SuccessRate>,
+}
+
+/// What the search found.
+pub struct ToleranceFindings {
+    pub bounds: Vec<Bound>,
+    /// Q with every group at its bound at once.
+    pub combined: SuccessRate,
+    pub sweep: Sweep,
+}
+
+fn quality_json(q: SuccessRate) -> serde_json::Value {
+    json!({"successes": q.successes, "trials": q.trials, "q": q.q(), "q_lower95": q.q_lower95()})
+}
+
+/// `tolerance.json`: the request, the bounds found, Q with every group at its bound, and the
+/// sweep.
+pub fn tolerance_json(
+    part: &Part,
+    probe: &ToleranceProbe,
+    request: &ToleranceRequest,
+    found: &ToleranceFindings,
+) -> serde_json::Value {
+    let ToleranceFindings {
+        bounds,
+        combined,
+        sweep,
+    } = found;
+    let (scales, near, other) = (&sweep.scales, &sweep.near, &sweep.other);
+    let r_max = part.r_max();
+    // Vertex indices as in the file.
+    let near_edge_vertices: Vec<usize> = probe
+        .near_edge()
+        .iter()
+        .enumerate()
+        .filter(|(_, near)| **near)
+        .map(|(i, _)| part.source_index()[i])
+        .collect();
+    json!({
+        "part": part.name(),
+        "units": part.units(),
+        "grasp": probe.grasp(),
+        "threshold": request.threshold,
+        "perturbations": request.perturbations,
+        "seed": request.seed,
+        "com_model": request.com_model,
+        "near_edge_vertices": near_edge_vertices,
+        "base_sigma": {
+            "vertex": probe.base_sigma(Group::NearEdge),
+            "com": probe.base_sigma(Group::Com),
+        },
+        "bounds": bounds.iter().map(|b| json!({
+            "group": b.group,
+            "kind": b.kind,
+            "scale": b.scale,
+            "sigma": b.sigma,
+            "sigma_fraction_of_r_max": b.sigma / r_max,
+            "quality": quality_json(b.quality),
+            "failing_scale": b.failing.map(|(s, _)| s),
+            "failing_quality": b.failing.map(|(_, q)| quality_json(q)),
+            "evaluations": b.evaluations,
+        })).collect::<Vec<_>>(),
+        "all_at_bounds": quality_json(*combined),
+        "sweep": scales.iter().zip(near).zip(other).map(|((s, n), o)| json!({
+            "scale": s, "near_edge": quality_json(*n), "other": quality_json(*o),
+        })).collect::<Vec<_>>(),
+    })
+}
