@@ -13,7 +13,7 @@ use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 use serde::Serialize;
 
 use crate::cli::args::{ModelArgs, PartArg};
-use crate::cli::io::{ensure_dir, safe_folder_name, write_atomically};
+use crate::cli::io::{check_output_dir, ensure_dir, safe_folder_name, write_atomically};
 use crate::cli::{CliError, load_part_with_tolerance};
 use crate::render::part::part_figure;
 
@@ -130,29 +130,16 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         generate_candidates(&part, &candidate_config).map_err(|e| CliError::Input(e.into()))?;
     let jaw_width = gripper.jaw_width.resolve(part.d_max());
     let tolerance = LENGTH_TOLERANCE_FRACTION * part.r_max();
-    let sampler = PerturbationSampler::new(&part, args.model.seed, SamplerConfig::default());
-
-    let mut perturbations = Vec::with_capacity(PICTURE_PERTURBATIONS as usize);
-    let mut first_contacts = ContactCounts::default();
-    let mut redraws = 0u64;
-    for k in 0..PICTURE_PERTURBATIONS {
-        let mut perturbed = PerturbedPart::default();
-        let draw = sampler.draw_into(k, &mut perturbed);
-        redraws += u64::from(draw.redraws());
-        if draw.is_valid() {
-            for grasp in &candidates.grasps {
-                let contact =
-                    first_contact(&perturbed.vertices, &Jaw::new(grasp, jaw_width), tolerance);
-                first_contacts.add(contact.map(|c| c.kind));
-            }
-            perturbations.push(perturbed);
-        }
-    }
-    let nominal_contacts = nominal_contacts(&part, &candidates, jaw_width, tolerance);
-
     let out_dir = args
         .out
+        .clone()
         .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
+    check_output_dir(&out_dir).map_err(CliError::Input)?;
+    let sampler = PerturbationSampler::new(&part, args.model.seed, SamplerConfig::default());
+    let (perturbations, first_contacts, redraws) =
+        sample_first_contacts(&sampler, &candidates, jaw_width, tolerance);
+    let nominal_contacts = nominal_contacts(&part, &candidates, jaw_width, tolerance);
+
     let svg_path = out_dir.join("part.svg");
     let svg = part_figure(&part, &candidates, &perturbations, jaw_width);
     ensure_dir(&out_dir).map_err(CliError::Runtime)?;
@@ -201,6 +188,33 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         print_summary(&summary);
     }
     Ok(())
+}
+
+/// The picture's perturbations (valid ones), how the first jaw touches each for every
+/// candidate, and the redraws it took.
+fn sample_first_contacts(
+    sampler: &PerturbationSampler,
+    candidates: &CandidateSet,
+    jaw_width: f64,
+    tolerance: f64,
+) -> (Vec<PerturbedPart>, ContactCounts, u64) {
+    let mut perturbations = Vec::with_capacity(PICTURE_PERTURBATIONS as usize);
+    let mut first_contacts = ContactCounts::default();
+    let mut redraws = 0u64;
+    for k in 0..PICTURE_PERTURBATIONS {
+        let mut perturbed = PerturbedPart::default();
+        let draw = sampler.draw_into(k, &mut perturbed);
+        redraws += u64::from(draw.redraws());
+        if draw.is_valid() {
+            for grasp in &candidates.grasps {
+                let contact =
+                    first_contact(&perturbed.vertices, &Jaw::new(grasp, jaw_width), tolerance);
+                first_contacts.add(contact.map(|c| c.kind));
+            }
+            perturbations.push(perturbed);
+        }
+    }
+    (perturbations, first_contacts, redraws)
 }
 
 fn nominal_contacts(

@@ -12,7 +12,7 @@ use grasp_core::tolerance_bounding::{
 };
 
 use crate::cli::args::{ModelArgs, PartArg};
-use crate::cli::io::{ensure_dir, safe_folder_name, write_files};
+use crate::cli::io::{check_output_dir, ensure_dir, safe_folder_name, write_files};
 use crate::cli::{CliError, load_part_with_tolerance};
 use crate::render::tolerance::{sweep_chart, tolerance_figure};
 use crate::report::table::{csv_text, fixed};
@@ -95,8 +95,13 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         max_scale: args.max_scale,
         ..BoundConfig::default()
     };
-    // Check the request before the (possibly long) plan that picks the grasp.
+    // Check the request and the output folder before the (possibly long) plan that picks the
+    // grasp.
     config.validate().map_err(bad_bound)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        Path::new("grasp-out").join(format!("{}-tolerance", safe_folder_name(part.name())))
+    });
+    check_output_dir(&out).map_err(CliError::Input)?;
     let grasp = choose_grasp(&args, &part, &context, &plan_config)?;
     let com_model = match args.com {
         ComChoice::Centroid => ComModel::Centroid,
@@ -107,20 +112,8 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)
         .map_err(bad_bound)?;
     let findings = find_bounds(&args, &probe, &config)?;
-    let out = args.out.clone().unwrap_or_else(|| {
-        Path::new("grasp-out").join(format!("{}-tolerance", safe_folder_name(part.name())))
-    });
     ensure_dir(&out).map_err(CliError::Runtime)?;
-    let request = ToleranceRequest {
-        threshold: args.threshold,
-        perturbations: args.perturbations,
-        seed: args.model.seed,
-        com_model: match args.com {
-            ComChoice::Centroid => "centroid",
-            ComChoice::Gaussian => "gaussian",
-        },
-    };
-    let report = tolerance_json(&part, &probe, &request, &findings);
+    let report = tolerance_json(&part, &probe, &request_of(&args), &findings);
     let found = findings_scales(&findings.bounds);
     let title = format!(
         "{}: Q of grasp #{grasp} against tolerance (Fig. 12)",
@@ -150,6 +143,19 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     write_files(&out, &files).map_err(CliError::Runtime)?;
     print_bounds(&part, grasp, args.threshold, &findings);
     Ok(())
+}
+
+/// What `tolerance.json` records of the request.
+fn request_of(args: &ToleranceArgs) -> ToleranceRequest {
+    ToleranceRequest {
+        threshold: args.threshold,
+        perturbations: args.perturbations,
+        seed: args.model.seed,
+        com_model: match args.com {
+            ComChoice::Centroid => "centroid",
+            ComChoice::Gaussian => "gaussian",
+        },
+    }
 }
 
 fn bad_bound(error: InvalidBound) -> CliError {

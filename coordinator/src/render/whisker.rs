@@ -1,5 +1,6 @@
 //! The paper's whisker diagram of a plan.
 
+use grasp_core::candidates::Grasp;
 use grasp_core::contact::{Jaw, first_contact};
 use grasp_core::geometry::{Point, Vector};
 use grasp_core::part::Part;
@@ -39,28 +40,7 @@ pub fn whisker(part: &Part, result: &PlanResult) -> String {
     }
     if let Some(best) = result.best {
         let g = &result.candidates.grasps[best];
-        let w = result.model.jaw_width;
-        let jaw = Jaw::new(g, w);
-        let tau = g.jaw_direction();
-        // Jaw 1 where it first touches the nominal part, jaw 2 where it would close.
-        let travel1 = first_contact(part.vertices(), &jaw, result.model.length_tolerance)
-            .map_or(0.0, |c| c.travel);
-        let opposite = Jaw {
-            approach: -jaw.approach,
-            ..jaw
-        };
-        let travel2 = first_contact(part.vertices(), &opposite, result.model.length_tolerance)
-            .map_or(2.0 * r, |c| -c.travel);
-        let thickness = 0.04 * r;
-        for (travel, outward) in [(travel1, -1.0), (travel2, 1.0)] {
-            let a = jaw.point_at(0.0, travel);
-            let b = a + tau * w;
-            let back = g.approach * (outward * thickness);
-            svg.polygon(
-                &[a, b, b + back, a + back],
-                Style::stroke("#222222", line).with_fill("#f2b134"),
-            );
-        }
+        draw_jaws(&mut svg, part, result, g, line);
         let tip = g.contact - g.approach * (longest * result.grasps[best].q());
         svg.line(g.contact, tip, Style::stroke("#000000", 3.0 * line));
         let label = 0.07 * r;
@@ -90,4 +70,31 @@ pub fn whisker(part: &Part, result: &PlanResult) -> String {
         ),
     );
     svg.finish(900.0)
+}
+
+/// Both jaws of the best grasp `g`: jaw 1 where it first touches the nominal part, jaw 2 where
+/// it would close.
+fn draw_jaws(svg: &mut Svg, part: &Part, result: &PlanResult, g: &Grasp, line: f64) {
+    let r = part.r_max();
+    let w = result.model.jaw_width;
+    let jaw = Jaw::new(g, w);
+    let tau = g.jaw_direction();
+    let travel1 = first_contact(part.vertices(), &jaw, result.model.length_tolerance)
+        .map_or(0.0, |c| c.travel);
+    let opposite = Jaw {
+        approach: -jaw.approach,
+        ..jaw
+    };
+    let travel2 = first_contact(part.vertices(), &opposite, result.model.length_tolerance)
+        .map_or(2.0 * r, |c| -c.travel);
+    let thickness = 0.04 * r;
+    for (travel, outward) in [(travel1, -1.0), (travel2, 1.0)] {
+        let a = jaw.point_at(0.0, travel);
+        let b = a + tau * w;
+        let back = g.approach * (outward * thickness);
+        svg.polygon(
+            &[a, b, b + back, a + back],
+            Style::stroke("#222222", line).with_fill("#f2b134"),
+        );
+    }
 }

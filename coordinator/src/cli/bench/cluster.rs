@@ -12,24 +12,16 @@
 //! the in-process run (async runs against a recomputation of the shards they used).
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
-use grasp_proto::v1;
-use grasp_proto::v1::worker_server::{Worker, WorkerServer};
-use grasp_worker::WorkerService;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Gamma, LogNormal};
-use tonic::{Request, Response, Status};
 
 use crate::cli::CliError;
 use crate::cli::args::PartArg;
-use crate::cli::io::{ensure_dir, write_atomically};
+use crate::cli::io::{check_output_dir, write_all_or_nothing};
 use crate::render::bench::{SpeedupRun, speedup_chart};
 use crate::report::table::{csv_text, fixed, fixed_or_empty};
 use crate::scheduler::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
@@ -80,17 +72,17 @@ pub struct BenchClusterArgs {
 
 /// One measured run.
 #[derive(Debug, Clone)]
-struct Row {
-    kind: &'static str,
-    nodes: usize,
-    mode: &'static str,
-    seconds: f64,
-    speedup: f64,
-    overhead_ms_per_shard: Option<f64>,
+pub(super) struct Row {
+    pub(super) kind: &'static str,
+    pub(super) nodes: usize,
+    pub(super) mode: &'static str,
+    pub(super) seconds: f64,
+    pub(super) speedup: f64,
+    pub(super) overhead_ms_per_shard: Option<f64>,
     /// Emulated runs: speedup of the nodes' computation alone, on average and for the slowest
     /// node (the paper's Figs. 16 and 17, without start-up).
-    compute_speedup: Option<(f64, f64)>,
-    identical: bool,
+    pub(super) compute_speedup: Option<(f64, f64)>,
+    pub(super) identical: bool,
 }
 
 /// One row of bench.csv.
@@ -112,63 +104,6 @@ struct BenchRow {
     identical: bool,
 }
 
-/// The emulated cloud delays, in seconds before scaling.
-#[derive(Debug, Clone, Copy)]
-struct DelayModel {
-    nodes: usize,
-}
-
-impl DelayModel {
-    /// Per-node start-up: at least 41.6 s (the paper's smallest overhead), plus a gamma
-    /// distributed excess of mean 20 s (Table II: node runtimes exceed the computation by 58 to
-    /// 67 s on average) whose standard deviation grows from 5 s at 10 nodes to 10 s at 500,
-    /// capped at the 133 s the paper saw at worst.
-    fn startup(&self, rng: &mut ChaCha8Rng) -> f64 {
-        let mean: f64 = 20.0;
-        let sd = 5.0 + 5.0 * self.growth();
-        let excess = Gamma::new(mean * mean / (sd * sd), sd * sd / mean)
-            .map(|d| d.sample(rng))
-            .unwrap_or(mean);
-        (41.6 + excess).min(133.0)
-    }
-
-    /// 0 at 10 nodes, 1 at 500, logarithmically.
-    fn growth(&self) -> f64 {
-        (((self.nodes as f64).ln() - 10f64.ln()) / (500f64.ln() - 10f64.ln())).clamp(0.0, 1.0)
-    }
-
-    /// Multiplicative per-shard runtime jitter: coefficient of variation from 7.9% at 10
-    /// nodes to 20.3% at 500 (Table II).
-    fn jitter(&self, rng: &mut ChaCha8Rng) -> f64 {
-        let cv = 0.079 + (0.203 - 0.079) * self.growth();
-        let sigma = (1.0 + cv * cv).ln().sqrt();
-        LogNormal::new(-sigma * sigma / 2.0, sigma)
-            .map(|d| d.sample(rng))
-            .unwrap_or(1.0)
-    }
-}
-
-/// A Worker server that computes real shards and adds a node's emulated delays.
-struct EmulatedNode {
-    inner: WorkerService,
-    ready_at: Instant,
-    /// Extra time per shard: the emulated runtime of the shard beyond its real compute.
-    per_shard: Duration,
-}
-
-#[tonic::async_trait]
-impl Worker for EmulatedNode {
-    async fn evaluate_shard(
-        &self,
-        request: Request<v1::EvaluateShardRequest>,
-    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
-        tokio::time::sleep_until(self.ready_at.into()).await;
-        let answer = self.inner.evaluate_shard(request).await;
-        tokio::time::sleep(self.per_shard).await;
-        answer
-    }
-}
-
 fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot find this program")?;
     let path = exe
@@ -186,7 +121,7 @@ fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
 /// Whether a distributed result has the in-process numbers: all of them for sync and backup;
 /// for async, per grasp exactly the successes the in-process success matrix (`reference` must
 /// carry it) holds on the index ranges the run recorded, and those ranges as trials.
-fn matches_reference(
+pub(super) fn matches_reference(
     result: &PlanResult,
     async_report: Option<&AsyncReport>,
     reference: &PlanResult,
@@ -213,7 +148,7 @@ fn matches_reference(
 }
 
 /// One job through the workers at `addresses`: its result, async report and wall time.
-async fn run_job(
+pub(super) async fn run_job(
     part: &Part,
     config: &PlanConfig,
     addresses: Vec<String>,
@@ -243,33 +178,10 @@ async fn run_job(
 }
 
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
-    args.local_workers.retain(|&n| n > 0);
-    if args.shard_size == 0 {
-        return Err(CliError::Input(anyhow::anyhow!(
-            "invalid shard-size = 0: at least one row per shard"
-        )));
-    }
-    if let Some(workers) = &args.workers {
-        let most = args.local_workers.iter().copied().max().unwrap_or(0);
-        if workers.iter().any(|w| w.trim().is_empty()) || workers.len() < most {
-            return Err(CliError::Input(anyhow::anyhow!(
-                "--workers lists {} workers; --local-workers needs {most}",
-                workers.len()
-            )));
-        }
-    }
-    args.emulate_nodes.retain(|&n| n > 0);
-    if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1.0) {
-        return Err(CliError::Input(anyhow::anyhow!(
-            "invalid time-scale = {}: a factor in (0, 1]",
-            args.time_scale
-        )));
-    }
+    check_args(&mut args)?;
     let part = crate::cli::load_part(&args.part.part)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Runtime(e.into()))?;
+    check_output_dir(&args.out).map_err(CliError::Input)?;
+    let runtime = crate::cli::runtime()?;
     let mut rows = Vec::new();
     if !args.local_workers.is_empty() {
         rows.extend(
@@ -281,26 +193,10 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     if !args.emulate_nodes.is_empty() {
         rows.extend(
             runtime
-                .block_on(emulated_runs(&args, &part))
+                .block_on(super::emulated::emulated_runs(&args, &part))
                 .map_err(CliError::Runtime)?,
         );
     }
-    ensure_dir(&args.out).map_err(CliError::Runtime)?;
-    let table: Vec<BenchRow> = rows
-        .iter()
-        .map(|r| BenchRow {
-            kind: r.kind,
-            nodes: r.nodes,
-            mode: r.mode,
-            seconds: r.seconds,
-            speedup: r.speedup,
-            overhead_ms_per_shard: r.overhead_ms_per_shard,
-            compute_speedup_mean: r.compute_speedup.map(|(mean, _)| mean),
-            compute_speedup_worst: r.compute_speedup.map(|(_, worst)| worst),
-            identical: r.identical,
-        })
-        .collect();
-    let csv = csv_text(&table).map_err(|e| CliError::Runtime(e.into()))?;
     for r in &rows {
         println!(
             "{:<9} {:>4} nodes  {:<7} {:>9.3} s  speedup {:>7.2}{}  {}",
@@ -318,17 +214,15 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
             }
         );
     }
-    write_atomically(&args.out.join("bench.csv"), csv.as_bytes()).map_err(CliError::Runtime)?;
-    write_atomically(
-        &args.out.join("speedup.svg"),
-        speedup_plot(&rows).as_bytes(),
-    )
+    let csv_path = args.out.join("bench.csv");
+    let plot_path = args.out.join("speedup.svg");
+    let csv = bench_table(&rows)?;
+    write_all_or_nothing(&[
+        (&csv_path, csv.as_bytes()),
+        (&plot_path, speedup_plot(&rows).as_bytes()),
+    ])
     .map_err(CliError::Runtime)?;
-    println!(
-        "wrote {} and {}",
-        args.out.join("bench.csv").display(),
-        args.out.join("speedup.svg").display()
-    );
+    println!("wrote {} and {}", csv_path.display(), plot_path.display());
     if rows.iter().any(|r| !r.identical) {
         return Err(CliError::Runtime(anyhow::anyhow!(
             "a distributed result differed from the in-process one"
@@ -337,7 +231,52 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn config(n: u64, seed: u64) -> PlanConfig {
+/// The flags, checked (and the zero counts dropped) before any work.
+fn check_args(args: &mut BenchClusterArgs) -> Result<(), CliError> {
+    args.local_workers.retain(|&n| n > 0);
+    args.emulate_nodes.retain(|&n| n > 0);
+    if args.shard_size == 0 {
+        return Err(CliError::input(
+            "invalid shard-size = 0: at least one row per shard",
+        ));
+    }
+    if let Some(workers) = &args.workers {
+        let most = args.local_workers.iter().copied().max().unwrap_or(0);
+        if workers.iter().any(|w| w.trim().is_empty()) || workers.len() < most {
+            return Err(CliError::input(format!(
+                "--workers lists {} workers; --local-workers needs {most}",
+                workers.len()
+            )));
+        }
+    }
+    if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1.0) {
+        return Err(CliError::input(format!(
+            "invalid time-scale = {}: a factor in (0, 1]",
+            args.time_scale
+        )));
+    }
+    Ok(())
+}
+
+fn bench_table(rows: &[Row]) -> Result<String, CliError> {
+    let table: Vec<BenchRow> = rows
+        .iter()
+        .map(|r| BenchRow {
+            kind: r.kind,
+            nodes: r.nodes,
+            mode: r.mode,
+            seconds: r.seconds,
+            speedup: r.speedup,
+            overhead_ms_per_shard: r.overhead_ms_per_shard,
+            compute_speedup_mean: r.compute_speedup.map(|(mean, _)| mean),
+            compute_speedup_worst: r.compute_speedup.map(|(_, worst)| worst),
+            identical: r.identical,
+        })
+        .collect();
+    csv_text(&table).map_err(|e| CliError::Runtime(e.into()))
+}
+
+pub(super) fn config(n: u64, seed: u64) -> PlanConfig {
     PlanConfig {
         schedule: vec![n],
         seed,
@@ -437,98 +376,6 @@ pub async fn start_local_worker() -> anyhow::Result<(tokio::process::Child, Stri
         .context("unexpected worker output")?
         .to_owned();
     Ok((child, address))
-}
-
-async fn emulated_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {
-    let n = args.perturbations;
-    let config = config(n, args.seed);
-    let reference = plan(part, &config, PlanOutputs { matrix: true }, &|_| {})?;
-    // The paper's baseline: one node doing all the work, with its start-up.
-    let started = Instant::now();
-    let _ = plan(part, &config, PlanOutputs::default(), &|_| {})?;
-    let compute_all = started.elapsed().as_secs_f64();
-    let mut rows = Vec::new();
-    // One thread pool computes for every emulated node.
-    let pool = Arc::new(rayon::ThreadPoolBuilder::new().build()?);
-    for &nodes in &args.emulate_nodes {
-        let model = DelayModel { nodes };
-        let shard_size = n.div_ceil(nodes as u64).max(1);
-        let shards = n.div_ceil(shard_size) as usize;
-        let scale = args.time_scale;
-        // The per-node emulated runtime of one shard: the paper's MATLAB speed, scaled.
-        let serial_seconds = 72.6 * 10.0; // Table II, configuration 1: 10 nodes took 72.6 s each
-        let per_shard_nominal = serial_seconds / shards as f64;
-        // Speedup against one node doing all the emulated work after its start-up.
-        let one_node = (41.6 + serial_seconds) * scale + compute_all;
-        for (mode, reduction) in [
-            ("sync", Reduction::Sync),
-            (
-                "async",
-                Reduction::Async {
-                    shards: shards.div_ceil(5),
-                },
-            ),
-            ("backup", Reduction::Backup),
-        ] {
-            let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ nodes as u64);
-            let start = Instant::now();
-            let mut addresses = Vec::with_capacity(nodes);
-            let mut servers = Vec::with_capacity(nodes);
-            let mut compute_times = Vec::with_capacity(nodes);
-            for _ in 0..nodes {
-                let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-                addresses.push(listener.local_addr()?.to_string());
-                let ready_at = start + Duration::from_secs_f64(model.startup(&mut rng) * scale);
-                let compute = per_shard_nominal * model.jitter(&mut rng);
-                compute_times.push(compute);
-                let node = EmulatedNode {
-                    inner: WorkerService::with_pool(pool.clone(), usize::MAX >> 4),
-                    ready_at,
-                    per_shard: Duration::from_secs_f64(compute * scale),
-                };
-                let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-                // Up at once (health SERVING); the start-up delay is in the first answer.
-                let (_, health) = tonic_health::server::health_reporter();
-                let server = tokio::spawn(
-                    tonic::transport::Server::builder()
-                        .add_service(health)
-                        .add_service(WorkerServer::new(node))
-                        .serve_with_incoming_shutdown(
-                            tonic::transport::server::TcpIncoming::from(listener)
-                                .with_nodelay(Some(true)),
-                            async {
-                                let _ = stopped.await;
-                            },
-                        ),
-                );
-                servers.push((stop, server));
-            }
-            let (result, async_report, _) =
-                run_job(part, &config, addresses, shard_size, reduction).await?;
-            // Measured from before the nodes were created: their start-up counts.
-            let seconds = start.elapsed().as_secs_f64();
-            for (stop, server) in servers {
-                let _ = stop.send(());
-                server.abort();
-            }
-            let same = matches_reference(&result, async_report.as_ref(), &reference);
-            rows.push(Row {
-                kind: "emulated",
-                nodes,
-                mode,
-                seconds,
-                speedup: one_node / seconds,
-                overhead_ms_per_shard: None,
-                compute_speedup: {
-                    let mean = compute_times.iter().sum::<f64>() / compute_times.len() as f64;
-                    let worst = compute_times.iter().copied().fold(0.0, f64::max);
-                    Some((serial_seconds / mean, serial_seconds / worst))
-                },
-                identical: same,
-            });
-        }
-    }
-    Ok(rows)
 }
 
 /// Speedup against nodes, one line per (kind, mode).

@@ -1,4 +1,5 @@
 //! `grasp bench ...`: the benchmarks that need running servers.
 
 pub mod cluster;
+mod emulated;
 pub mod load;

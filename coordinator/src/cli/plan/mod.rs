@@ -267,6 +267,34 @@ fn evaluate(
     Ok(evaluated)
 }
 
+/// What slip closure added to the plan (it is only tried where friction and vertex closure
+/// failed, so its successes are exactly what it adds).
+fn print_slip_closure(result: &PlanResult) {
+    // Slip closure is only tried where friction and vertex closure failed, so its
+    // successes are exactly what it adds.
+    let added: u64 = result
+        .grasps
+        .iter()
+        .map(|g| g.successes_by(grasp_core::outcome::ClosureMode::Slip))
+        .sum();
+    let grasps_changed = result
+        .grasps
+        .iter()
+        .filter(|g| g.successes_by(grasp_core::outcome::ClosureMode::Slip) > 0)
+        .count();
+    println!(
+        "slip closure  added {added} successes over {grasps_changed} grasps (Q up by at most {:.3})",
+        result
+            .grasps
+            .iter()
+            .map(
+                |g| g.successes_by(grasp_core::outcome::ClosureMode::Slip) as f64
+                    / g.trials.max(1) as f64
+            )
+            .fold(0.0, f64::max)
+    );
+}
+
 /// Write `result.json`, `whisker.svg` and the matrix file, if any, all or nothing.
 pub fn write_plan_outputs(
     out_dir: &Path,
@@ -358,29 +386,7 @@ fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Durati
         100.0 * result.nominal.mean_q_relative
     );
     if result.model.closure.slip {
-        // Slip closure is only tried where friction and vertex closure failed, so its
-        // successes are exactly what it adds.
-        let added: u64 = result
-            .grasps
-            .iter()
-            .map(|g| g.successes_by(grasp_core::outcome::ClosureMode::Slip))
-            .sum();
-        let grasps_changed = result
-            .grasps
-            .iter()
-            .filter(|g| g.successes_by(grasp_core::outcome::ClosureMode::Slip) > 0)
-            .count();
-        println!(
-            "slip closure  added {added} successes over {grasps_changed} grasps (Q up by at most {:.3})",
-            result
-                .grasps
-                .iter()
-                .map(
-                    |g| g.successes_by(grasp_core::outcome::ClosureMode::Slip) as f64
-                        / g.trials.max(1) as f64
-                )
-                .fold(0.0, f64::max)
-        );
+        print_slip_closure(result);
     }
     let seconds = evaluation.as_secs_f64();
     println!(

@@ -38,52 +38,20 @@ pub fn plan_remotely(
         grasp_proto::serve::endpoint(url, args.cluster.tls()?.as_ref(), Duration::from_secs(10))
             .map_err(|e| input(e.into()))?;
     let token = AddToken::new(args.cluster.token()?.as_deref()).map_err(|e| input(e.into()))?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")
-        .map_err(CliError::Runtime)?;
     let show_progress = !args.quiet && std::io::stderr().is_terminal();
-    let result = runtime.block_on(async {
+    let bar = show_progress.then(|| indicatif::ProgressBar::new(config.perturbations()));
+    let result = crate::cli::runtime()?.block_on(async {
         let channel = endpoint
             .connect()
             .await
             .with_context(|| format!("cannot reach the coordinator at {url}"))?;
-        let mut client = CoordinatorClient::with_interceptor(channel, token)
+        let client = CoordinatorClient::with_interceptor(channel, token)
             .max_decoding_message_size(256 * 1024 * 1024);
-        let mut stream = client
-            .submit_job(request)
-            .await
-            .map_err(|s| anyhow::anyhow!("the coordinator refused the job: {}", s.message()))?
-            .into_inner();
-        let bar = show_progress.then(|| indicatif::ProgressBar::new(config.perturbations()));
-        let mut job_id = String::new();
-        while let Some(message) = stream
-            .message()
-            .await
-            .map_err(|s| anyhow::anyhow!("lost the job stream: {}", s.message()))?
-        {
-            job_id = message.job_id.clone();
-            match message.event {
-                Some(v1::job_event::Event::Progress(p)) => {
-                    if let Some(bar) = &bar {
-                        bar.set_position(p.evaluated);
-                    }
-                }
-                Some(v1::job_event::Event::Result(result)) => {
-                    if let Some(bar) = &bar {
-                        bar.finish_and_clear();
-                    }
-                    return Ok((job_id, result));
-                }
-                Some(v1::job_event::Event::Error(error)) => {
-                    anyhow::bail!("job {job_id} failed: {error}");
-                }
-                None => {}
-            }
-        }
-        anyhow::bail!("the coordinator closed job {job_id} without a result")
+        follow_job(client, request, bar.as_ref()).await
     });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
     let (job_id, result) = result.map_err(CliError::Runtime)?;
     // Read back before anything is written: a result that is not a result file is an error.
     let parsed: ResultFile = serde_json::from_str(&result.result_json)
@@ -99,19 +67,59 @@ pub fn plan_remotely(
     )
     .map_err(CliError::Runtime)?;
     if !args.quiet {
-        println!("job           {job_id} on {url}");
-        match parsed.best {
-            Some(best) => println!(
-                "best grasp    #{} with Q* = {:.3} (95% lower bound {:.3})",
-                best.id, parsed.q_star, best.q_lower95
-            ),
-            None => println!("best grasp    none"),
-        }
-        println!(
-            "wrote         {} and {}",
-            out_dir.join("result.json").display(),
-            out_dir.join("whisker.svg").display()
-        );
+        print_summary(&job_id, url, &parsed, out_dir);
     }
     Ok(())
+}
+
+/// Submit the job and follow its stream to the result, moving `bar` with its progress.
+async fn follow_job(
+    mut client: CoordinatorClient<
+        tonic::service::interceptor::InterceptedService<tonic::transport::Channel, AddToken>,
+    >,
+    request: v1::SubmitJobRequest,
+    bar: Option<&indicatif::ProgressBar>,
+) -> anyhow::Result<(String, v1::JobResult)> {
+    let mut stream = client
+        .submit_job(request)
+        .await
+        .map_err(|s| anyhow::anyhow!("the coordinator refused the job: {}", s.message()))?
+        .into_inner();
+    let mut job_id = String::new();
+    while let Some(message) = stream
+        .message()
+        .await
+        .map_err(|s| anyhow::anyhow!("lost the job stream: {}", s.message()))?
+    {
+        job_id = message.job_id.clone();
+        match message.event {
+            Some(v1::job_event::Event::Progress(p)) => {
+                if let Some(bar) = bar {
+                    bar.set_position(p.evaluated);
+                }
+            }
+            Some(v1::job_event::Event::Result(result)) => return Ok((job_id, result)),
+            Some(v1::job_event::Event::Error(error)) => {
+                anyhow::bail!("job {job_id} failed: {error}");
+            }
+            None => {}
+        }
+    }
+    anyhow::bail!("the coordinator closed job {job_id} without a result")
+}
+
+fn print_summary(job_id: &str, url: &str, result: &ResultFile, out_dir: &Path) {
+    println!("job           {job_id} on {url}");
+    match result.best {
+        Some(best) => println!(
+            "best grasp    #{} with Q* = {:.3} (95% lower bound {:.3})",
+            best.id, result.q_star, best.q_lower95
+        ),
+        None => println!("best grasp    none"),
+    }
+    println!(
+        "wrote         {} and {}",
+        out_dir.join("result.json").display(),
+        out_dir.join("whisker.svg").display()
+    );
 }

@@ -76,63 +76,8 @@ pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
     runner.finish();
     let n = args.perturbations;
     let counts: Vec<SuccessCounts> = matrices.iter().map(SuccessCounts::new).collect();
-    let mut cells = Vec::new();
-    for m1 in 1..n {
-        let early: Vec<Vec<u64>> = counts.iter().map(|c| c.prefix(m1)).collect();
-        for &r in &args.elimination {
-            let outcomes: Vec<_> = counts
-                .iter()
-                .zip(&early)
-                .map(|(c, early)| {
-                    let grasps = c.total.len();
-                    let removed = (r * grasps as f64).floor() as usize;
-                    simulate_elimination_with(early, &c.total, n, m1, (grasps - removed).max(1))
-                })
-                .collect();
-            let count = outcomes.len() as f64;
-            let mean =
-                |f: fn(&EliminationOutcome) -> f64| outcomes.iter().map(f).sum::<f64>() / count;
-            let min =
-                |f: fn(&EliminationOutcome) -> f64| outcomes.iter().map(f).fold(1.0, f64::min);
-            let cell = AdaptiveCell {
-                m1,
-                r,
-                eta_hat: mean(|o| o.eta_hat),
-                expected: mean(|o| o.expected),
-                worst: mean(|o| o.worst),
-                expected_min: min(|o| o.expected),
-                worst_min: min(|o| o.worst),
-            };
-            cells.push(cell);
-        }
-    }
-    // Pareto fronts (Fig. 14): for each eta_hat, the best quality no cheaper cell beats.
-    let front = |quality: fn(&AdaptiveCell) -> f64| {
-        let mut sorted: Vec<&AdaptiveCell> = cells.iter().collect();
-        sorted.sort_by(|a, b| a.eta_hat.total_cmp(&b.eta_hat));
-        let mut best = f64::NEG_INFINITY;
-        let mut points = Vec::new();
-        for c in sorted {
-            if quality(c) > best {
-                best = quality(c);
-                points.push((100.0 * c.eta_hat, best));
-            }
-        }
-        points
-    };
-    let mut pareto = Chart::new(
-        "Normalised Q* against grasp evaluations, Pareto fronts over M_1 and R (Fig. 14)",
-        "evaluations (% of non-adaptive)",
-        "normalised Q*",
-    );
-    pareto.series.push(Series::line(
-        "expected, mean over parts and sets",
-        PALETTE[3],
-        front(|c| c.expected),
-    ));
-    pareto
-        .series
-        .push(Series::line("worst case, mean", "#000000", front(|c| c.worst)).dashed());
+    let cells = simulate_cells(&counts, n, &args.elimination);
+    let pareto = pareto_chart(&cells);
     let cheapest = cells
         .iter()
         .filter(|c| c.worst >= args.worst_at_least)
@@ -163,10 +108,77 @@ pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
                 csv_text(&cells).map_err(|e| CliError::Runtime(e.into()))?,
             ),
             ("summary.md", summary),
-            ("pareto.svg", pareto.to_svg()),
+            ("pareto.svg", pareto),
             ("map.svg", map),
         ],
     )
+}
+
+/// Every (M_1, R) cell: one elimination step simulated exactly on every part and set.
+fn simulate_cells(counts: &[SuccessCounts], n: u64, eliminations: &[f64]) -> Vec<AdaptiveCell> {
+    let mut cells = Vec::new();
+    for m1 in 1..n {
+        let early: Vec<Vec<u64>> = counts.iter().map(|c| c.prefix(m1)).collect();
+        for &r in eliminations {
+            let outcomes: Vec<_> = counts
+                .iter()
+                .zip(&early)
+                .map(|(c, early)| {
+                    let grasps = c.total.len();
+                    let removed = (r * grasps as f64).floor() as usize;
+                    simulate_elimination_with(early, &c.total, n, m1, (grasps - removed).max(1))
+                })
+                .collect();
+            let count = outcomes.len() as f64;
+            let mean =
+                |f: fn(&EliminationOutcome) -> f64| outcomes.iter().map(f).sum::<f64>() / count;
+            let min =
+                |f: fn(&EliminationOutcome) -> f64| outcomes.iter().map(f).fold(1.0, f64::min);
+            let cell = AdaptiveCell {
+                m1,
+                r,
+                eta_hat: mean(|o| o.eta_hat),
+                expected: mean(|o| o.expected),
+                worst: mean(|o| o.worst),
+                expected_min: min(|o| o.expected),
+                worst_min: min(|o| o.worst),
+            };
+            cells.push(cell);
+        }
+    }
+    cells
+}
+
+/// Fig. 14: normalised Q* against evaluations, the Pareto fronts over every cell.
+fn pareto_chart(cells: &[AdaptiveCell]) -> String {
+    // Pareto fronts (Fig. 14): for each eta_hat, the best quality no cheaper cell beats.
+    let front = |quality: fn(&AdaptiveCell) -> f64| {
+        let mut sorted: Vec<&AdaptiveCell> = cells.iter().collect();
+        sorted.sort_by(|a, b| a.eta_hat.total_cmp(&b.eta_hat));
+        let mut best = f64::NEG_INFINITY;
+        let mut points = Vec::new();
+        for c in sorted {
+            if quality(c) > best {
+                best = quality(c);
+                points.push((100.0 * c.eta_hat, best));
+            }
+        }
+        points
+    };
+    let mut pareto = Chart::new(
+        "Normalised Q* against grasp evaluations, Pareto fronts over M_1 and R (Fig. 14)",
+        "evaluations (% of non-adaptive)",
+        "normalised Q*",
+    );
+    pareto.series.push(Series::line(
+        "expected, mean over parts and sets",
+        PALETTE[3],
+        front(|c| c.expected),
+    ));
+    pareto
+        .series
+        .push(Series::line("worst case, mean", "#000000", front(|c| c.worst)).dashed());
+    pareto.to_svg()
 }
 
 /// Fig. 15: mean worst-case normalised Q* for M_1 in 1..m1_end and R >= 0.85, as coloured

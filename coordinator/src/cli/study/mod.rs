@@ -13,7 +13,7 @@ use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
 
 use crate::cli::args::ClusterArgs;
-use crate::cli::io::{ensure_dir, write_files};
+use crate::cli::io::{check_output_dir, ensure_dir, write_files};
 use crate::cli::{CliError, load_part};
 use crate::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
 
@@ -111,6 +111,8 @@ fn out_dir(common: &CommonArgs, name: &str) -> Result<PathBuf, CliError> {
         .out
         .clone()
         .unwrap_or_else(|| Path::new("grasp-out").join(format!("study-{name}")));
+    // A folder that cannot be written is the user's to fix, and is found before any work.
+    check_output_dir(&out).map_err(CliError::Input)?;
     ensure_dir(&out).map_err(CliError::Runtime)?;
     Ok(out)
 }

@@ -486,14 +486,7 @@ impl RoundState {
             return;
         };
         if failure.is_back_pressure() {
-            self.shards.insert(
-                ticket.shard,
-                Shard::Queued {
-                    attempts,
-                    last_failed_on: None,
-                },
-            );
-            self.queue.push_front(ticket.shard);
+            self.requeue_first(ticket.shard, attempts);
             return;
         }
         let attempts = attempts + 1;
@@ -524,15 +517,20 @@ impl RoundState {
     /// is used; a shard left with no copy and no answer is queued again.
     pub fn forget(&mut self, ticket: Ticket) {
         if let Some(Some(attempts)) = self.remove_copy(ticket) {
-            self.shards.insert(
-                ticket.shard,
-                Shard::Queued {
-                    attempts,
-                    last_failed_on: None,
-                },
-            );
-            self.queue.push_front(ticket.shard);
+            self.requeue_first(ticket.shard, attempts);
         }
+    }
+
+    /// Queue `shard` again at the front, for anyone, with the attempts it has used.
+    fn requeue_first(&mut self, shard: usize, attempts: u32) {
+        self.shards.insert(
+            shard,
+            Shard::Queued {
+                attempts,
+                last_failed_on: None,
+            },
+        );
+        self.queue.push_front(shard);
     }
 
     /// The shard's failure for good, if it failed for good (tests and messages).
