@@ -246,7 +246,8 @@ fn missing_file_and_unwritable_output() {
     let output = grasp(&["inspect", "no-such-part.json"], dir.path());
     assert_eq!(output.status.code(), Some(2));
     assert!(stderr(&output).contains("cannot open no-such-part.json"));
-    // The output "folder" is an existing file: a runtime failure, status 1, the file untouched.
+    // The output "folder" is an existing file: bad input, found before any work (status 2),
+    // the file untouched.
     let part = dir.path().join("sq.json");
     fs::write(&part, SQUARE).expect("write");
     let blocker = dir.path().join("blocker");
@@ -260,7 +261,12 @@ fn missing_file_and_unwritable_output() {
         ],
         dir.path(),
     );
-    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("is not a folder"),
+        "{}",
+        stderr(&output)
+    );
     assert_eq!(fs::read_to_string(&blocker).expect("read"), "keep me");
 }
 
