@@ -220,8 +220,7 @@ pub struct ClusterArgs {
 impl ClusterArgs {
     /// The bearer token from --token-file or GRASP_TOKEN.
     pub fn token(&self) -> Result<Option<String>, CliError> {
-        grasp_proto::auth::read_token(self.token_file.as_deref())
-            .map_err(|e| CliError::Input(e.into()))
+        Ok(grasp_proto::auth::read_token(self.token_file.as_deref())?)
     }
 
     /// What clients trust with --tls-ca and --tls-domain, read.

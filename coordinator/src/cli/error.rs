@@ -6,6 +6,9 @@ use grasp_core::params::InvalidParameter;
 use grasp_core::part::InvalidPart;
 use grasp_core::plan::{InvalidReduction, PlanError};
 
+use grasp_core::tolerance_bounding::InvalidBound;
+
+use super::io::{BadInput, WriteFailed};
 use crate::scheduler::ClusterError;
 
 /// An error and the exit status it deserves.
@@ -75,5 +78,54 @@ impl From<ClusterError> for CliError {
             | ClusterError::Unresolved { .. } => CliError::Input(error.into()),
             other => CliError::Runtime(other.into()),
         }
+    }
+}
+
+impl From<InvalidBound> for CliError {
+    fn from(error: InvalidBound) -> Self {
+        CliError::Input(error.into())
+    }
+}
+
+impl From<BadInput> for CliError {
+    fn from(error: BadInput) -> Self {
+        CliError::Input(error.0)
+    }
+}
+
+impl From<WriteFailed> for CliError {
+    fn from(error: WriteFailed) -> Self {
+        CliError::Runtime(error.0)
+    }
+}
+
+/// Formatting a table or a JSON file can only fail on a bug: not the user's input.
+impl From<csv::Error> for CliError {
+    fn from(error: csv::Error) -> Self {
+        CliError::Runtime(error.into())
+    }
+}
+
+impl From<serde_json::Error> for CliError {
+    fn from(error: serde_json::Error) -> Self {
+        CliError::Runtime(error.into())
+    }
+}
+
+impl From<grasp_proto::auth::TokenError> for CliError {
+    fn from(error: grasp_proto::auth::TokenError) -> Self {
+        CliError::Input(error.into())
+    }
+}
+
+impl From<grasp_proto::serve::BadAddress> for CliError {
+    fn from(error: grasp_proto::serve::BadAddress) -> Self {
+        CliError::Input(error.into())
+    }
+}
+
+impl From<grasp_proto::auth::BadToken> for CliError {
+    fn from(error: grasp_proto::auth::BadToken) -> Self {
+        CliError::Input(error.into())
     }
 }

@@ -25,9 +25,8 @@ pub struct HealthArgs {
 pub fn run(args: HealthArgs) -> Result<(), CliError> {
     let timeout = std::time::Duration::from_secs_f64(args.timeout.clamp(0.1, 600.0));
     let tls = read_client_tls(args.tls_ca.as_deref(), args.tls_domain.as_deref())?;
-    let endpoint = grasp_proto::serve::endpoint(&args.address, tls.as_ref(), timeout)
-        .map_err(|e| CliError::Input(e.into()))?
-        .timeout(timeout);
+    let endpoint =
+        grasp_proto::serve::endpoint(&args.address, tls.as_ref(), timeout)?.timeout(timeout);
     let url = endpoint.uri().to_string();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -125,16 +125,15 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
     let part = load_part_with_tolerance(&args.part, &args.model)?;
     let candidate_config = args.model.candidate_config();
     let gripper = args.model.gripper();
-    gripper.validate().map_err(|e| CliError::Input(e.into()))?;
-    let candidates =
-        generate_candidates(&part, &candidate_config).map_err(|e| CliError::Input(e.into()))?;
+    gripper.validate()?;
+    let candidates = generate_candidates(&part, &candidate_config)?;
     let jaw_width = gripper.jaw_width.resolve(part.d_max());
     let tolerance = LENGTH_TOLERANCE_FRACTION * part.r_max();
     let out_dir = args
         .out
         .clone()
         .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
-    check_output_dir(&out_dir).map_err(CliError::Input)?;
+    check_output_dir(&out_dir)?;
     let sampler = PerturbationSampler::new(&part, args.model.seed, SamplerConfig::default());
     let (perturbations, first_contacts, redraws) =
         sample_first_contacts(&sampler, &candidates, jaw_width, tolerance);
@@ -142,8 +141,8 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
 
     let svg_path = out_dir.join("part.svg");
     let svg = part_figure(&part, &candidates, &perturbations, jaw_width);
-    ensure_dir(&out_dir).map_err(CliError::Runtime)?;
-    write_atomically(&svg_path, svg.as_bytes()).map_err(CliError::Runtime)?;
+    ensure_dir(&out_dir)?;
+    write_atomically(&svg_path, svg.as_bytes())?;
 
     let sigmas = part.tolerance().resolve(part.r_max());
     let summary = InspectSummary {

@@ -7,13 +7,29 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
+/// Something the user must fix, found before any work (exit 2): an input that cannot be read,
+/// an output that cannot be written.
+#[derive(Debug, thiserror::Error)]
+#[error("{0:#}")]
+pub struct BadInput(pub anyhow::Error);
+
+/// Writing an output failed after the work was done (exit 1): a full disk, a vanished folder.
+#[derive(Debug, thiserror::Error)]
+#[error("{0:#}")]
+pub struct WriteFailed(pub anyhow::Error);
+
 /// Part files larger than this are refused before parsing. A part at the vertex cap is well under
 /// 1 MiB; the limit is high enough that an oversized outline (say a million vertices) is still
 /// parsed and refused with its vertex count, which says more than its byte count.
 pub const MAX_PART_FILE_BYTES: u64 = 64 * 1024 * 1024;
 
 /// Read a UTF-8 text file of at most `limit` bytes.
-pub fn read_bounded_text(path: &Path, limit: u64) -> anyhow::Result<String> {
+pub fn read_bounded_text(path: &Path, limit: u64) -> Result<String, BadInput> {
+    read_bounded_text_inner(path, limit).map_err(BadInput)
+}
+
+/// Read a UTF-8 text file of at most `limit` bytes.
+fn read_bounded_text_inner(path: &Path, limit: u64) -> anyhow::Result<String> {
     let file = fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     let mut bytes = Vec::new();
     file.take(limit + 1)
@@ -31,7 +47,13 @@ pub fn read_bounded_text(path: &Path, limit: u64) -> anyhow::Result<String> {
 
 /// Write `contents` to `path` through a temporary file in the same folder and a rename, so that
 /// readers (and a crash) see either the old file or the whole new one.
-pub fn write_atomically(path: &Path, contents: &[u8]) -> anyhow::Result<()> {
+pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), WriteFailed> {
+    write_atomically_inner(path, contents).map_err(WriteFailed)
+}
+
+/// Write `contents` to `path` through a temporary file in the same folder and a rename, so that
+/// readers (and a crash) see either the old file or the whole new one.
+fn write_atomically_inner(path: &Path, contents: &[u8]) -> anyhow::Result<()> {
     let temp = temp_path(path)?;
     let result = (|| {
         let mut file =
@@ -54,7 +76,15 @@ const MAX_NAME_BYTES: usize = 255;
 /// too long, and `dir` (or, if it does not exist yet, the nearest folder above it that does)
 /// is a folder this process can create files in. Creates nothing that stays: a probe file is
 /// made and removed, and missing folders are made only when the results are written.
-pub fn check_output_dir(dir: &Path) -> anyhow::Result<()> {
+pub fn check_output_dir(dir: &Path) -> Result<(), BadInput> {
+    check_output_dir_inner(dir).map_err(BadInput)
+}
+
+/// Check, before any work, that files can later be created in `dir`: no name on the path is
+/// too long, and `dir` (or, if it does not exist yet, the nearest folder above it that does)
+/// is a folder this process can create files in. Creates nothing that stays: a probe file is
+/// made and removed, and missing folders are made only when the results are written.
+fn check_output_dir_inner(dir: &Path) -> anyhow::Result<()> {
     check_names(dir)?;
     let existing = dir
         .ancestors()
@@ -79,7 +109,12 @@ pub fn check_output_dir(dir: &Path) -> anyhow::Result<()> {
 }
 
 /// [`check_output_dir`] for a file's folder, and the file must not be a folder itself.
-pub fn check_output_file(file: &Path) -> anyhow::Result<()> {
+pub fn check_output_file(file: &Path) -> Result<(), BadInput> {
+    check_output_file_inner(file).map_err(BadInput)
+}
+
+/// [`check_output_dir`] for a file's folder, and the file must not be a folder itself.
+fn check_output_file_inner(file: &Path) -> anyhow::Result<()> {
     if file.is_dir() {
         bail!("cannot write {}: it is a folder", file.display());
     }
@@ -91,7 +126,7 @@ pub fn check_output_file(file: &Path) -> anyhow::Result<()> {
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     check_names(file)?;
-    check_output_dir(dir)
+    check_output_dir_inner(dir)
 }
 
 fn check_names(path: &Path) -> anyhow::Result<()> {
@@ -111,7 +146,14 @@ fn check_names(path: &Path) -> anyhow::Result<()> {
 /// Write a set of files all or nothing: each into a temporary file beside it first, and only
 /// when every one is written are they renamed into place (a rename within a folder does not
 /// fail for want of space). Creates the folders they need.
-pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
+pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> Result<(), WriteFailed> {
+    write_all_or_nothing_inner(files).map_err(WriteFailed)
+}
+
+/// Write a set of files all or nothing: each into a temporary file beside it first, and only
+/// when every one is written are they renamed into place (a rename within a folder does not
+/// fail for want of space). Creates the folders they need.
+fn write_all_or_nothing_inner(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
     // The one way a rename into place fails when the temporary files could be written.
     if let Some((folder, _)) = files.iter().find(|(path, _)| path.is_dir()) {
         bail!("cannot write {}: it is a folder", folder.display());
@@ -123,7 +165,7 @@ pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
                 .parent()
                 .filter(|p| !p.as_os_str().is_empty())
                 .unwrap_or(Path::new("."));
-            ensure_dir(dir)?;
+            ensure_dir_inner(dir)?;
             let temp = temp_path(path)?;
             written.push((temp.clone(), path));
             let mut file = fs::File::create(&temp)
@@ -161,7 +203,12 @@ fn temp_path(path: &Path) -> anyhow::Result<PathBuf> {
 }
 
 /// Create the output folder (and its parents).
-pub fn ensure_dir(dir: &Path) -> anyhow::Result<()> {
+pub fn ensure_dir(dir: &Path) -> Result<(), WriteFailed> {
+    ensure_dir_inner(dir).map_err(WriteFailed)
+}
+
+/// Create the output folder (and its parents).
+fn ensure_dir_inner(dir: &Path) -> anyhow::Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create folder {}", dir.display()))
 }
 
@@ -192,9 +239,14 @@ pub fn safe_folder_name(name: &str) -> String {
 }
 
 /// Write each `(name, contents)` into `folder` atomically, then say which files were written.
-pub fn write_files(folder: &Path, files: &[(&str, String)]) -> anyhow::Result<()> {
+pub fn write_files(folder: &Path, files: &[(&str, String)]) -> Result<(), WriteFailed> {
+    write_files_inner(folder, files).map_err(WriteFailed)
+}
+
+/// Write each `(name, contents)` into `folder` atomically, then say which files were written.
+fn write_files_inner(folder: &Path, files: &[(&str, String)]) -> anyhow::Result<()> {
     for (name, text) in files {
-        write_atomically(&folder.join(name), text.as_bytes())?;
+        write_atomically_inner(&folder.join(name), text.as_bytes())?;
     }
     println!(
         "wrote {}",

@@ -74,7 +74,7 @@ pub fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
 
 /// Read and validate a part file; every failure is the user's input.
 pub fn load_part(path: &Path) -> Result<Part, CliError> {
-    let text = io::read_bounded_text(path, io::MAX_PART_FILE_BYTES).map_err(CliError::Input)?;
+    let text = io::read_bounded_text(path, io::MAX_PART_FILE_BYTES)?;
     Part::from_json_str(&text).map_err(|e| {
         CliError::Input(
             anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())),
@@ -89,9 +89,7 @@ pub fn load_part_with_tolerance(
 ) -> Result<Part, CliError> {
     let loaded = load_part(&part.part)?;
     let tolerance = model.tolerance(loaded.tolerance());
-    loaded
-        .with_tolerance(tolerance)
-        .map_err(|e| CliError::Input(e.into()))
+    Ok(loaded.with_tolerance(tolerance)?)
 }
 
 /// Run the command line: parse, dispatch, report the error with its exit status.

@@ -8,7 +8,7 @@ use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, plan};
 use grasp_core::tolerance_bounding::{
-    Bound, BoundConfig, BoundKind, ComModel, Group, InvalidBound, Scales, ToleranceProbe,
+    Bound, BoundConfig, BoundKind, ComModel, Group, Scales, ToleranceProbe,
 };
 
 use crate::cli::args::{ModelArgs, PartArg};
@@ -97,11 +97,11 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     };
     // Check the request and the output folder before the (possibly long) plan that picks the
     // grasp.
-    config.validate().map_err(bad_bound)?;
+    config.validate()?;
     let out = args.out.clone().unwrap_or_else(|| {
         Path::new("grasp-out").join(format!("{}-tolerance", safe_folder_name(part.name())))
     });
-    check_output_dir(&out).map_err(CliError::Input)?;
+    check_output_dir(&out)?;
     let grasp = choose_grasp(&args, &part, &context, &plan_config)?;
     let com_model = match args.com {
         ComChoice::Centroid => ComModel::Centroid,
@@ -109,10 +109,9 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
             sigma: part.tolerance().resolve(part.r_max()).com,
         },
     };
-    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)
-        .map_err(bad_bound)?;
+    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)?;
     let findings = find_bounds(&args, &probe, &config)?;
-    ensure_dir(&out).map_err(CliError::Runtime)?;
+    ensure_dir(&out)?;
     let report = tolerance_json(&part, &probe, &request_of(&args), &findings);
     let found = findings_scales(&findings.bounds);
     let title = format!(
@@ -122,7 +121,7 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     let files = [
         (
             "tolerance.json",
-            serde_json::to_string_pretty(&report).map_err(|e| CliError::Runtime(e.into()))? + "\n",
+            serde_json::to_string_pretty(&report)? + "\n",
         ),
         (
             "tolerance.svg",
@@ -140,7 +139,7 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
             sweep_chart(&title, &findings.sweep, args.threshold),
         ),
     ];
-    write_files(&out, &files).map_err(CliError::Runtime)?;
+    write_files(&out, &files)?;
     print_bounds(&part, grasp, args.threshold, &findings);
     Ok(())
 }
@@ -158,10 +157,6 @@ fn request_of(args: &ToleranceArgs) -> ToleranceRequest {
     }
 }
 
-fn bad_bound(error: InvalidBound) -> CliError {
-    CliError::Input(error.into())
-}
-
 /// The grasp asked for (checked), or the best of a plan.
 fn choose_grasp(
     args: &ToleranceArgs,
@@ -170,11 +165,10 @@ fn choose_grasp(
     plan_config: &PlanConfig,
 ) -> Result<usize, CliError> {
     if let Some(id) = args.grasp {
-        ToleranceProbe::new(part, context, id, ComModel::Centroid, 0).map_err(bad_bound)?;
+        ToleranceProbe::new(part, context, id, ComModel::Centroid, 0)?;
         return Ok(id);
     }
-    plan(part, plan_config, PlanOutputs::default(), &|_| {})
-        .map_err(|e| CliError::Runtime(e.into()))?
+    plan(part, plan_config, PlanOutputs::default(), &|_| {})?
         .best
         .ok_or_else(|| {
             CliError::input("no candidate grasp succeeds on any perturbation: give --grasp")
@@ -195,8 +189,7 @@ fn find_bounds(
     let bounds: Vec<Bound> = groups
         .iter()
         .map(|&g| probe.bound(g, config))
-        .collect::<Result<_, _>>()
-        .map_err(bad_bound)?;
+        .collect::<Result<_, _>>()?;
     let combined = probe.quality(
         findings_scales(&bounds),
         config.perturbations,
@@ -253,7 +246,7 @@ fn sweep_table(sweep: &Sweep) -> Result<String, CliError> {
             other_q_lower95: other.q_lower95(),
         })
         .collect();
-    csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))
+    Ok(csv_text(&rows)?)
 }
 
 fn print_bounds(part: &Part, grasp: usize, threshold: f64, findings: &ToleranceFindings) {

@@ -180,7 +180,7 @@ pub(super) async fn run_job(
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     check_args(&mut args)?;
     let part = crate::cli::load_part(&args.part.part)?;
-    check_output_dir(&args.out).map_err(CliError::Input)?;
+    check_output_dir(&args.out)?;
     let runtime = crate::cli::runtime()?;
     let mut rows = Vec::new();
     if !args.local_workers.is_empty() {
@@ -220,8 +220,7 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     write_all_or_nothing(&[
         (&csv_path, csv.as_bytes()),
         (&plot_path, speedup_plot(&rows).as_bytes()),
-    ])
-    .map_err(CliError::Runtime)?;
+    ])?;
     println!("wrote {} and {}", csv_path.display(), plot_path.display());
     if rows.iter().any(|r| !r.identical) {
         return Err(CliError::Runtime(anyhow::anyhow!(
@@ -273,7 +272,7 @@ fn bench_table(rows: &[Row]) -> Result<String, CliError> {
             identical: r.identical,
         })
         .collect();
-    csv_text(&table).map_err(|e| CliError::Runtime(e.into()))
+    Ok(csv_text(&table)?)
 }
 
 pub(super) fn config(n: u64, seed: u64) -> PlanConfig {

@@ -108,14 +108,9 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
         seed,
         ..PlanConfig::default()
     };
-    config(1)
-        .validate()
-        .map_err(|e| CliError::Input(e.into()))?;
-    check_output_dir(&args.out).map_err(CliError::Input)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Runtime(e.into()))?;
+    config(1).validate()?;
+    check_output_dir(&args.out)?;
+    let runtime = crate::cli::runtime()?;
     let summary = runtime
         .block_on(load(&args, &part, &config))
         .map_err(CliError::Runtime)?;
@@ -142,9 +137,9 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
             latency_ms: latency * 1e3,
         })
         .collect();
-    let csv = csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?;
+    let csv = csv_text(&rows)?;
     let path = args.out.join("latencies.csv");
-    write_all_or_nothing(&[(&path, csv.as_bytes())]).map_err(CliError::Runtime)?;
+    write_all_or_nothing(&[(&path, csv.as_bytes())])?;
     println!("wrote         {}", path.display());
     Ok(())
 }

@@ -18,7 +18,9 @@ use grasp_core::sampling::SamplerConfig;
 
 use crate::cli::args::ClusterArgs;
 use crate::cli::args::{ModelArgs, PartArg};
-use crate::cli::io::{check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing};
+use crate::cli::io::{
+    WriteFailed, check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing,
+};
 use crate::cli::{CliError, load_part_with_tolerance};
 use crate::render::whisker::whisker;
 use crate::report::{Distributed, matrix_bytes, result_file};
@@ -161,9 +163,9 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         .clone()
         .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(part.name())));
     // Every output must be writable before any work is done.
-    check_output_dir(&out_dir).map_err(CliError::Input)?;
+    check_output_dir(&out_dir)?;
     if let Some(path) = &args.matrix {
-        check_output_file(path).map_err(CliError::Input)?;
+        check_output_file(path)?;
     }
     let cluster = args.cluster.config()?;
     if cluster.is_none()
@@ -203,8 +205,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         text.as_bytes(),
         whisker(&part, &result).as_bytes(),
         args.matrix.as_deref().zip(matrix.as_deref()),
-    )
-    .map_err(CliError::Runtime)?;
+    )?;
     if !args.quiet {
         print_summary(&part, &result, evaluation, &out_dir);
     }
@@ -301,7 +302,7 @@ pub fn write_plan_outputs(
     result_json: &[u8],
     whisker: &[u8],
     matrix: Option<(&Path, &[u8])>,
-) -> anyhow::Result<()> {
+) -> Result<(), WriteFailed> {
     let result_path = out_dir.join("result.json");
     let whisker_path = out_dir.join("whisker.svg");
     let mut files: Vec<(&Path, &[u8])> =

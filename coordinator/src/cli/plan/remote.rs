@@ -24,7 +24,6 @@ pub fn plan_remotely(
     config: &PlanConfig,
     out_dir: &Path,
 ) -> Result<(), CliError> {
-    let input = |e: anyhow::Error| CliError::Input(e);
     let (mode, first_shards) = reduction_to_wire(crate::cli::plan::reduction(args, config)?);
     let request = v1::SubmitJobRequest {
         part: Some(part_to_wire(part)),
@@ -35,9 +34,8 @@ pub fn plan_remotely(
         matrix: args.matrix.is_some(),
     };
     let endpoint =
-        grasp_proto::serve::endpoint(url, args.cluster.tls()?.as_ref(), Duration::from_secs(10))
-            .map_err(|e| input(e.into()))?;
-    let token = AddToken::new(args.cluster.token()?.as_deref()).map_err(|e| input(e.into()))?;
+        grasp_proto::serve::endpoint(url, args.cluster.tls()?.as_ref(), Duration::from_secs(10))?;
+    let token = AddToken::new(args.cluster.token()?.as_deref())?;
     let show_progress = !args.quiet && std::io::stderr().is_terminal();
     let bar = show_progress.then(|| indicatif::ProgressBar::new(config.perturbations()));
     let result = crate::cli::runtime()?.block_on(async {
@@ -64,8 +62,7 @@ pub fn plan_remotely(
         args.matrix
             .as_deref()
             .map(|path| (path, result.matrix.as_slice())),
-    )
-    .map_err(CliError::Runtime)?;
+    )?;
     if !args.quiet {
         print_summary(&job_id, url, &parsed, out_dir);
     }

@@ -103,10 +103,7 @@ pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
     write_all(
         &out,
         &[
-            (
-                "adaptive.csv",
-                csv_text(&cells).map_err(|e| CliError::Runtime(e.into()))?,
-            ),
+            ("adaptive.csv", csv_text(&cells)?),
             ("summary.md", summary),
             ("pareto.svg", pareto),
             ("map.svg", map),

@@ -97,10 +97,7 @@ pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
     write_all(
         &out,
         &[
-            (
-                "convergence.csv",
-                csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?,
-            ),
+            ("convergence.csv", csv_text(&rows)?),
             ("summary.md", summary),
             ("convergence.svg", chart.to_svg()),
         ],

@@ -103,9 +103,7 @@ pub(super) fn run(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
     for &dc in &args.filter_distances {
         for &rho in &args.rho {
             for &angles in &args.angles {
-                with_grid(&base, dc, rho, angles)
-                    .validate()
-                    .map_err(|e| CliError::Input(e.into()))?;
+                with_grid(&base, dc, rho, angles).validate()?;
             }
         }
     }
@@ -161,7 +159,7 @@ fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(),
             runtime_ms: r.ms,
         })
         .collect();
-    let csv = csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?;
+    let csv = csv_text(&rows)?;
     // Table I: per part, the runs no other run beats on both Q* and runtime.
     let mut table = String::from(
         "| part | Q* (%) | runtime (ms) | grasps | d_C | rho | angles |\n|---|---|---|---|---|---|---|\n",
@@ -226,7 +224,7 @@ fn write_nominal(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), Cli
             mean_q_relative: r.nominal_mean_q_relative,
         })
         .collect();
-    let csv = csv_text(&rows).map_err(|e| CliError::Runtime(e.into()))?;
+    let csv = csv_text(&rows)?;
     let with_successes: Vec<&GridRun> = runs.iter().filter(|r| r.nominal_successful > 0).collect();
     // The paper's two numbers, as averages over runs.
     let share = with_successes

@@ -112,8 +112,8 @@ fn out_dir(common: &CommonArgs, name: &str) -> Result<PathBuf, CliError> {
         .clone()
         .unwrap_or_else(|| Path::new("grasp-out").join(format!("study-{name}")));
     // A folder that cannot be written is the user's to fix, and is found before any work.
-    check_output_dir(&out).map_err(CliError::Input)?;
-    ensure_dir(&out).map_err(CliError::Runtime)?;
+    check_output_dir(&out)?;
+    ensure_dir(&out)?;
     Ok(out)
 }
 
@@ -128,12 +128,7 @@ impl Runner {
     fn new(common: &CommonArgs, runs: u64) -> Result<Runner, CliError> {
         let cluster = common.cluster.config()?;
         let runtime = match cluster {
-            Some(_) => Some(
-                tokio::runtime::Builder::new_multi_thread()
-                    .enable_all()
-                    .build()
-                    .map_err(|e| CliError::Runtime(e.into()))?,
-            ),
+            Some(_) => Some(crate::cli::runtime()?),
             None => None,
         };
         let bar = (!common.quiet && std::io::stderr().is_terminal()).then(|| {
@@ -159,7 +154,7 @@ impl Runner {
         config: &PlanConfig,
         matrix: bool,
     ) -> Result<(PlanResult, f64), CliError> {
-        config.validate().map_err(|e| CliError::Input(e.into()))?;
+        config.validate()?;
         let outputs = PlanOutputs { matrix };
         let started = Instant::now();
         let result = match (&self.cluster, &self.runtime) {
@@ -172,9 +167,8 @@ impl Runner {
                     Reduction::Sync,
                     &|_| {},
                 ))
-                .map(|outcome| outcome.result)
-                .map_err(|e| CliError::Runtime(e.into()))?,
-            _ => plan(part, config, outputs, &|_| {}).map_err(|e| CliError::Runtime(e.into()))?,
+                .map(|outcome| outcome.result)?,
+            _ => plan(part, config, outputs, &|_| {})?,
         };
         let ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some(bar) = &self.bar {
@@ -210,5 +204,5 @@ fn with_grid(config: &PlanConfig, dc: f64, rho: f64, angles: usize) -> PlanConfi
 }
 
 fn write_all(out: &Path, files: &[(&str, String)]) -> Result<(), CliError> {
-    write_files(out, files).map_err(CliError::Runtime)
+    Ok(write_files(out, files)?)
 }
