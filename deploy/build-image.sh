@@ -27,16 +27,11 @@ printf 'hosts: files dns\n' > "$root/etc/nsswitch.conf"
 printf 'root:x:0:0:root:/:/sbin/nologin\ngrasp:x:10001:10001:grasp:/work:/sbin/nologin\n' > "$root/etc/passwd"
 printf 'root:x:0:\ngrasp:x:10001:\n' > "$root/etc/group"
 cp -r examples "$context/work/examples"
-cat > "$context/Dockerfile" <<'DOCKERFILE'
-FROM scratch
-COPY rootfs/ /
-COPY --chown=10001:10001 work/ /work/
-USER 10001:10001
-WORKDIR /work
-EXPOSE 50050 50051
-HEALTHCHECK --interval=5s --timeout=3s --retries=3 CMD ["/usr/local/bin/grasp", "health", "127.0.0.1:50051"]
-ENTRYPOINT ["/usr/local/bin/grasp-worker"]
-CMD ["--listen", "0.0.0.0:50051"]
-DOCKERFILE
+# The runtime settings (user, working folder, ports, health check, entry point) are the final
+# stage of deploy/Dockerfile from its USER line on, so the two builds cannot drift apart.
+{
+  printf 'FROM scratch\nCOPY rootfs/ /\nCOPY --chown=10001:10001 work/ /work/\n'
+  sed -n '/^USER /,$p' deploy/Dockerfile
+} > "$context/Dockerfile"
 docker build --quiet -t "$tag" "$context" >/dev/null
 echo "built $tag"

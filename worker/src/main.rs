@@ -51,13 +51,7 @@ struct Args {
 
 #[tokio::main]
 async fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    grasp_proto::serve::init_logging("info");
     let args = Args::parse();
     let result = async {
         grasp_core::params::check_threads(args.threads)?;

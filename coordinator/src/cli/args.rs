@@ -12,7 +12,8 @@ use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
 use grasp_proto::serve::ClientTls;
 
-use crate::cli::CliError;
+use crate::cli::io::BadInput;
+use crate::cli::{BadFlags, CliError};
 use crate::scheduler::{ClusterConfig, WorkerSource};
 
 /// The part file argument.
@@ -231,64 +232,67 @@ impl ClusterArgs {
     /// The cluster configuration, or `None` when no workers are named. The shard flags are
     /// checked either way: a bad value is an error even where it would not be used.
     pub fn config(&self) -> Result<Option<ClusterConfig>, CliError> {
-        let input = |message: String| CliError::Input(anyhow::anyhow!(message));
-        if self.shard_size == 0 {
-            return Err(input(
-                "invalid shard-size = 0: at least one row per shard".to_owned(),
-            ));
-        }
-        if self.shard_size > grasp_worker::MAX_SHARD_ROWS {
-            return Err(input(format!(
-                "invalid shard-size = {}: at most {} rows per shard",
-                self.shard_size,
-                grasp_worker::MAX_SHARD_ROWS
-            )));
-        }
+        check_shard_size(self.shard_size)?;
         if !(self.shard_deadline.is_finite()
             && self.shard_deadline > 0.0
             && self.shard_deadline <= 86_400.0)
         {
-            return Err(input(format!(
-                "invalid shard-deadline = {}: seconds, more than 0 and at most 86400",
-                self.shard_deadline
-            )));
+            return Err(BadFlags::out_of_range(
+                "shard-deadline",
+                self.shard_deadline,
+                "seconds, more than 0 and at most 86400",
+            )
+            .into());
         }
-        if self.shard_attempts == 0 || self.shard_attempts > 100 {
-            return Err(input(format!(
-                "invalid shard-attempts = {}: from 1 to 100 attempts",
-                self.shard_attempts
-            )));
+        if !(1..=100).contains(&self.shard_attempts) {
+            return Err(BadFlags::out_of_range(
+                "shard-attempts",
+                self.shard_attempts,
+                "from 1 to 100 attempts",
+            )
+            .into());
         }
-        if self.worker_slots == 0 || self.worker_slots > 1024 {
-            return Err(input(format!(
-                "invalid worker-slots = {}: from 1 to 1024 calls per worker",
-                self.worker_slots
-            )));
+        if !(1..=1024).contains(&self.worker_slots) {
+            return Err(BadFlags::out_of_range(
+                "worker-slots",
+                self.worker_slots,
+                "from 1 to 1024 calls per worker",
+            )
+            .into());
         }
         if !(self.resolve_timeout.is_finite() && (0.0..=86_400.0).contains(&self.resolve_timeout)) {
-            return Err(input(format!(
-                "invalid resolve-timeout = {}: seconds from 0 to 86400",
-                self.resolve_timeout
-            )));
+            return Err(BadFlags::out_of_range(
+                "resolve-timeout",
+                self.resolve_timeout,
+                "seconds from 0 to 86400",
+            )
+            .into());
         }
         if !(1024..=1 << 31).contains(&self.max_message_bytes) {
-            return Err(input(format!(
-                "invalid max-message-bytes = {}: from 1024 to 2147483648",
-                self.max_message_bytes
-            )));
+            return Err(BadFlags::out_of_range(
+                "max-message-bytes",
+                self.max_message_bytes,
+                "from 1024 to 2147483648",
+            )
+            .into());
         }
         let source = match (&self.workers, &self.workers_dns) {
             (Some(list), _) => {
                 if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
-                    return Err(input("--workers needs at least one host:port".to_owned()));
+                    return Err(BadFlags::Empty {
+                        flag: "--workers",
+                        needs: "at least one host:port",
+                    }
+                    .into());
                 }
                 WorkerSource::List(list.iter().map(|w| w.trim().to_owned()).collect())
             }
             (None, Some(name)) => {
                 if !name.contains(':') {
-                    return Err(input(format!(
+                    return Err(BadFlags::combination(format!(
                         "--workers-dns {name:?} needs a port: name:port"
-                    )));
+                    ))
+                    .into());
                 }
                 WorkerSource::Dns(name.clone())
             }
@@ -317,11 +321,23 @@ pub fn read_client_tls(
     ca.map(|path| {
         let ca_pem = std::fs::read(path)
             .with_context(|| format!("cannot read CA certificate {}", path.display()))
-            .map_err(CliError::Input)?;
+            .map_err(BadInput)?;
         Ok(ClientTls {
             ca_pem,
             domain: domain.map(str::to_owned),
         })
     })
     .transpose()
+}
+
+/// `--shard-size`, checked: one row at least, and no more than a worker takes.
+pub fn check_shard_size(size: u64) -> Result<(), BadFlags> {
+    let accepts = if size == 0 {
+        "at least one row per shard".to_owned()
+    } else if size > grasp_worker::MAX_SHARD_ROWS {
+        format!("at most {} rows per shard", grasp_worker::MAX_SHARD_ROWS)
+    } else {
+        return Ok(());
+    };
+    Err(BadFlags::out_of_range("shard-size", size, accepts))
 }

@@ -1,6 +1,8 @@
 //! The command line's one error type: what went wrong and the exit status it deserves. The
 //! `From` impls say once which errors are the user's input (exit 2) and which are not (exit
-//! 1), so `?` picks the status.
+//! 1), so `?` picks the status. An error without a type of its own (an `anyhow::Error` from a
+//! bench harness, say) is not the user's input: everything the user can get wrong has a type
+//! here or in the crate that checks it ([`BadFlags`], [`BadInput`], `InvalidPart`, ...).
 
 use grasp_core::params::InvalidParameter;
 use grasp_core::part::InvalidPart;
@@ -27,11 +29,76 @@ impl CliError {
             CliError::Runtime(_) => 1,
         }
     }
+}
 
-    /// Bad input with this message.
-    pub fn input(message: impl std::fmt::Display) -> CliError {
-        CliError::Input(anyhow::anyhow!("{message}"))
+/// Flags the command cannot run with, found before any work: exit status 2. One message
+/// shape per kind, so every command words the same mistake the same way.
+#[derive(Debug, thiserror::Error)]
+pub enum BadFlags {
+    /// One flag's value is outside what it accepts.
+    #[error("invalid {flag} = {value}: {accepts}")]
+    OutOfRange {
+        /// The flag's name without dashes, as in `shard-size`.
+        flag: &'static str,
+        value: String,
+        /// What it accepts, as in `from 1 to 100 attempts`.
+        accepts: String,
+    },
+    /// A list flag given with nothing usable in it.
+    #[error("{flag} needs {needs}")]
+    Empty {
+        flag: &'static str,
+        needs: &'static str,
+    },
+    /// Flags that do not go together, or a grid with nothing in it; the message names them.
+    #[error("{0}")]
+    Combination(String),
+    /// The address given to listen on cannot be bound.
+    #[error("cannot listen on {address}")]
+    CannotListen {
+        address: std::net::SocketAddr,
+        source: std::io::Error,
+    },
+}
+
+impl BadFlags {
+    /// `flag`'s `value` is outside what it `accepts`.
+    pub fn out_of_range(
+        flag: &'static str,
+        value: impl std::fmt::Display,
+        accepts: impl Into<String>,
+    ) -> BadFlags {
+        BadFlags::OutOfRange {
+            flag,
+            value: value.to_string(),
+            accepts: accepts.into(),
+        }
     }
+
+    /// Flags that do not go together: the message names them.
+    pub fn combination(message: impl Into<String>) -> BadFlags {
+        BadFlags::Combination(message.into())
+    }
+}
+
+/// A server the command talks to cannot be reached or does not do its part: exit status 1
+/// (the address was well formed; whether a server answers there is not the user's input).
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error("cannot reach {url}")]
+    Unreachable {
+        url: String,
+        source: tonic::transport::Error,
+    },
+    /// The server answered the call with an error status.
+    #[error("{what}: {}", status.message())]
+    Status { what: String, status: tonic::Status },
+    /// A health check answered, but not SERVING.
+    #[error("{url}: not serving ({status})")]
+    NotServing { url: String, status: i32 },
+    /// A job the server took ended without a result.
+    #[error("{0}")]
+    JobFailed(String),
 }
 
 impl std::fmt::Display for CliError {
@@ -39,6 +106,25 @@ impl std::fmt::Display for CliError {
         match self {
             CliError::Input(e) | CliError::Runtime(e) => write!(f, "{e:#}"),
         }
+    }
+}
+
+impl From<BadFlags> for CliError {
+    fn from(error: BadFlags) -> Self {
+        CliError::Input(error.into())
+    }
+}
+
+impl From<ServerError> for CliError {
+    fn from(error: ServerError) -> Self {
+        CliError::Runtime(error.into())
+    }
+}
+
+/// An error without a type of its own is not the user's input (see the module doc).
+impl From<anyhow::Error> for CliError {
+    fn from(error: anyhow::Error) -> Self {
+        CliError::Runtime(error)
     }
 }
 
@@ -106,6 +192,8 @@ impl From<csv::Error> for CliError {
     }
 }
 
+/// Formatting JSON can only fail on a bug, and JSON the project reads from a file goes
+/// through [`BadInput`]: not the user's input.
 impl From<serde_json::Error> for CliError {
     fn from(error: serde_json::Error) -> Self {
         CliError::Runtime(error.into())

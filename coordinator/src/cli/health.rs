@@ -1,8 +1,8 @@
 //! `grasp health ADDRESS`: ask a worker or coordinator for its gRPC health (exit 0 when
 //! SERVING), for container health checks.
 
-use super::CliError;
 use super::args::read_client_tls;
+use super::{CliError, ServerError};
 
 #[derive(Debug, clap::Args)]
 pub struct HealthArgs {
@@ -28,28 +28,28 @@ pub fn run(args: HealthArgs) -> Result<(), CliError> {
     let endpoint =
         grasp_proto::serve::endpoint(&args.address, tls.as_ref(), timeout)?.timeout(timeout);
     let url = endpoint.uri().to_string();
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Runtime(e.into()))?;
-    runtime.block_on(async {
+    super::runtime()?.block_on(async {
         let channel = endpoint
             .connect()
             .await
-            .map_err(|e| CliError::Runtime(anyhow::anyhow!("cannot reach {url}: {e}")))?;
+            .map_err(|source| ServerError::Unreachable {
+                url: url.clone(),
+                source,
+            })?;
         let status = tonic_health::pb::health_client::HealthClient::new(channel)
             .check(tonic_health::pb::HealthCheckRequest::default())
             .await
-            .map_err(|s| CliError::Runtime(anyhow::anyhow!("{url}: {}", s.message())))?
+            .map_err(|status| ServerError::Status {
+                what: url.clone(),
+                status,
+            })?
             .into_inner()
             .status;
         if status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32 {
             println!("{url}: serving");
             Ok(())
         } else {
-            Err(CliError::Runtime(anyhow::anyhow!(
-                "{url}: not serving ({status})"
-            )))
+            Err(ServerError::NotServing { url, status }.into())
         }
     })
 }

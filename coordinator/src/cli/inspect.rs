@@ -179,9 +179,7 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         svg: svg_path,
     };
     if args.json {
-        let text = serde_json::to_string_pretty(&summary)
-            .context("cannot format the summary")
-            .map_err(CliError::Runtime)?;
+        let text = serde_json::to_string_pretty(&summary).context("cannot format the summary")?;
         println!("{text}");
     } else {
         print_summary(&summary);

@@ -21,7 +21,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use grasp_core::part::Part;
 
-pub use error::CliError;
+pub use error::{BadFlags, CliError, ServerError};
 
 /// Grasp analysis and planning for toleranced parts with parallel-jaw grippers.
 #[derive(Debug, Parser)]
@@ -68,7 +68,9 @@ pub fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
         .enable_all()
         .build()
         .map_err(|e| {
-            CliError::Runtime(anyhow::Error::new(e).context("cannot start the async runtime"))
+            anyhow::Error::new(e)
+                .context("cannot start the async runtime")
+                .into()
         })
 }
 
@@ -76,9 +78,10 @@ pub fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
 pub fn load_part(path: &Path) -> Result<Part, CliError> {
     let text = io::read_bounded_text(path, io::MAX_PART_FILE_BYTES)?;
     Part::from_json_str(&text).map_err(|e| {
-        CliError::Input(
+        io::BadInput(
             anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())),
         )
+        .into()
     })
 }
 
@@ -94,13 +97,7 @@ pub fn load_part_with_tolerance(
 
 /// Run the command line: parse, dispatch, report the error with its exit status.
 pub fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    grasp_proto::serve::init_logging("warn");
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(*args),
@@ -114,13 +111,9 @@ pub fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(CliError::Input(e)) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-        Err(CliError::Runtime(e)) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
+        Err(error) => {
+            eprintln!("error: {error}");
+            ExitCode::from(error.exit_status())
         }
     }
 }

@@ -1,8 +1,10 @@
 //! `grasp coordinator`: serve the Coordinator API; clients submit jobs that run through the
 //! workers (see [`crate::service`]).
 
-use super::CliError;
+use anyhow::Context;
+
 use super::args::ClusterArgs;
+use super::{BadFlags, CliError};
 use crate::service::{self, ServiceLimits};
 
 #[derive(Debug, clap::Args)]
@@ -41,16 +43,17 @@ impl CoordinatorArgs {
     fn limits(&self) -> Result<ServiceLimits, CliError> {
         const MIB: u64 = 1024 * 1024;
         if self.max_jobs == 0 || self.max_job_memory == 0 || self.max_memory == 0 {
-            return Err(CliError::Input(anyhow::anyhow!(
-                "--max-jobs, --max-job-memory and --max-memory must be at least 1"
-            )));
+            return Err(BadFlags::combination(
+                "--max-jobs, --max-job-memory and --max-memory must be at least 1",
+            )
+            .into());
         }
         if self.max_job_memory > self.max_memory {
-            return Err(CliError::Input(anyhow::anyhow!(
+            return Err(BadFlags::combination(format!(
                 "--max-job-memory {} is more than --max-memory {}",
-                self.max_job_memory,
-                self.max_memory
-            )));
+                self.max_job_memory, self.max_memory
+            ))
+            .into());
         }
         Ok(ServiceLimits {
             max_jobs: self.max_jobs,
@@ -63,23 +66,20 @@ impl CoordinatorArgs {
 pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
     let limits = args.limits()?;
     let cluster = args.cluster.config()?.ok_or_else(|| {
-        CliError::Input(anyhow::anyhow!(
-            "the coordinator needs workers: --workers host:port,... or --workers-dns name:port"
-        ))
+        BadFlags::combination(
+            "the coordinator needs workers: --workers host:port,... or --workers-dns name:port",
+        )
     })?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Runtime(e.into()))?;
-    runtime.block_on(async {
+    crate::cli::runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
-            .map_err(|e| {
-                CliError::Input(anyhow::anyhow!("cannot listen on {}: {e}", args.listen))
+            .map_err(|source| BadFlags::CannotListen {
+                address: args.listen,
+                source,
             })?;
         let address = listener
             .local_addr()
-            .map_err(|e| CliError::Runtime(e.into()))?;
+            .context("the listener has no address")?;
         println!("listening on {address}");
         tracing::info!(%address, "coordinator serving");
         let tls = args.tls_cert.clone().zip(args.tls_key.clone());
@@ -90,7 +90,7 @@ pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
             tls,
             grasp_proto::serve::shutdown_signal(),
         )
-        .await
-        .map_err(CliError::Runtime)
+        .await?;
+        Ok(())
     })
 }

@@ -13,7 +13,7 @@ use grasp_core::tolerance_bounding::{
 
 use crate::cli::args::{ModelArgs, PartArg};
 use crate::cli::io::{check_output_dir, ensure_dir, safe_folder_name, write_files};
-use crate::cli::{CliError, load_part_with_tolerance};
+use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
 use crate::render::tolerance::{sweep_chart, tolerance_figure};
 use crate::report::table::{csv_text, fixed};
 use crate::report::tolerance::{Sweep, ToleranceFindings, ToleranceRequest, tolerance_json};
@@ -75,10 +75,11 @@ pub struct ToleranceArgs {
 pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     let part = load_part_with_tolerance(&args.part, &args.model)?;
     if args.sweep_max.is_some_and(|m| !(m.is_finite() && m > 0.0)) || args.sweep_steps == 0 {
-        return Err(CliError::input(format!(
+        return Err(BadFlags::combination(format!(
             "invalid sweep: --sweep-max {:?} must be > 0 and --sweep-steps {} at least 1",
             args.sweep_max, args.sweep_steps
-        )));
+        ))
+        .into());
     }
     let plan_config = PlanConfig {
         candidates: args.model.candidate_config(),
@@ -171,7 +172,8 @@ fn choose_grasp(
     plan(part, plan_config, PlanOutputs::default(), &|_| {})?
         .best
         .ok_or_else(|| {
-            CliError::input("no candidate grasp succeeds on any perturbation: give --grasp")
+            BadFlags::combination("no candidate grasp succeeds on any perturbation: give --grasp")
+                .into()
         })
 }
 

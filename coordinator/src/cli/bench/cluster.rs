@@ -19,9 +19,9 @@ use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
 
-use crate::cli::CliError;
-use crate::cli::args::PartArg;
+use crate::cli::args::{PartArg, check_shard_size};
 use crate::cli::io::{check_output_dir, write_all_or_nothing};
+use crate::cli::{BadFlags, CliError};
 use crate::render::bench::{SpeedupRun, speedup_chart};
 use crate::report::table::{csv_text, fixed, fixed_or_empty};
 use crate::scheduler::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
@@ -70,38 +70,25 @@ pub struct BenchClusterArgs {
     pub out: PathBuf,
 }
 
-/// One measured run.
-#[derive(Debug, Clone)]
+/// One measured run: a row of bench.csv.
+#[derive(Debug, Clone, serde::Serialize)]
 pub(super) struct Row {
     pub(super) kind: &'static str,
     pub(super) nodes: usize,
     pub(super) mode: &'static str,
+    #[serde(serialize_with = "fixed::<6, _>")]
     pub(super) seconds: f64,
+    #[serde(serialize_with = "fixed::<4, _>")]
     pub(super) speedup: f64,
+    #[serde(serialize_with = "fixed_or_empty::<4, _>")]
     pub(super) overhead_ms_per_shard: Option<f64>,
     /// Emulated runs: speedup of the nodes' computation alone, on average and for the slowest
     /// node (the paper's Figs. 16 and 17, without start-up).
-    pub(super) compute_speedup: Option<(f64, f64)>,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    pub(super) compute_speedup_mean: Option<f64>,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    pub(super) compute_speedup_worst: Option<f64>,
     pub(super) identical: bool,
-}
-
-/// One row of bench.csv.
-#[derive(serde::Serialize)]
-struct BenchRow {
-    kind: &'static str,
-    nodes: usize,
-    mode: &'static str,
-    #[serde(serialize_with = "fixed::<6, _>")]
-    seconds: f64,
-    #[serde(serialize_with = "fixed::<4, _>")]
-    speedup: f64,
-    #[serde(serialize_with = "fixed_or_empty::<4, _>")]
-    overhead_ms_per_shard: Option<f64>,
-    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
-    compute_speedup_mean: Option<f64>,
-    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
-    compute_speedup_worst: Option<f64>,
-    identical: bool,
 }
 
 fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
@@ -184,18 +171,10 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     let runtime = crate::cli::runtime()?;
     let mut rows = Vec::new();
     if !args.local_workers.is_empty() {
-        rows.extend(
-            runtime
-                .block_on(local_runs(&args, &part))
-                .map_err(CliError::Runtime)?,
-        );
+        rows.extend(runtime.block_on(local_runs(&args, &part))?);
     }
     if !args.emulate_nodes.is_empty() {
-        rows.extend(
-            runtime
-                .block_on(super::emulated::emulated_runs(&args, &part))
-                .map_err(CliError::Runtime)?,
-        );
+        rows.extend(runtime.block_on(super::emulated::emulated_runs(&args, &part))?);
     }
     for r in &rows {
         println!(
@@ -216,16 +195,16 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     }
     let csv_path = args.out.join("bench.csv");
     let plot_path = args.out.join("speedup.svg");
-    let csv = bench_table(&rows)?;
+    let csv = csv_text(&rows)?;
     write_all_or_nothing(&[
         (&csv_path, csv.as_bytes()),
         (&plot_path, speedup_plot(&rows).as_bytes()),
     ])?;
     println!("wrote {} and {}", csv_path.display(), plot_path.display());
     if rows.iter().any(|r| !r.identical) {
-        return Err(CliError::Runtime(anyhow::anyhow!(
-            "a distributed result differed from the in-process one"
-        )));
+        return Err(
+            anyhow::anyhow!("a distributed result differed from the in-process one").into(),
+        );
     }
     Ok(())
 }
@@ -234,45 +213,23 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
 fn check_args(args: &mut BenchClusterArgs) -> Result<(), CliError> {
     args.local_workers.retain(|&n| n > 0);
     args.emulate_nodes.retain(|&n| n > 0);
-    if args.shard_size == 0 {
-        return Err(CliError::input(
-            "invalid shard-size = 0: at least one row per shard",
-        ));
-    }
+    check_shard_size(args.shard_size)?;
     if let Some(workers) = &args.workers {
         let most = args.local_workers.iter().copied().max().unwrap_or(0);
         if workers.iter().any(|w| w.trim().is_empty()) || workers.len() < most {
-            return Err(CliError::input(format!(
+            return Err(BadFlags::combination(format!(
                 "--workers lists {} workers; --local-workers needs {most}",
                 workers.len()
-            )));
+            ))
+            .into());
         }
     }
     if !(args.time_scale.is_finite() && args.time_scale > 0.0 && args.time_scale <= 1.0) {
-        return Err(CliError::input(format!(
-            "invalid time-scale = {}: a factor in (0, 1]",
-            args.time_scale
-        )));
+        return Err(
+            BadFlags::out_of_range("time-scale", args.time_scale, "a factor in (0, 1]").into(),
+        );
     }
     Ok(())
-}
-
-fn bench_table(rows: &[Row]) -> Result<String, CliError> {
-    let table: Vec<BenchRow> = rows
-        .iter()
-        .map(|r| BenchRow {
-            kind: r.kind,
-            nodes: r.nodes,
-            mode: r.mode,
-            seconds: r.seconds,
-            speedup: r.speedup,
-            overhead_ms_per_shard: r.overhead_ms_per_shard,
-            compute_speedup_mean: r.compute_speedup.map(|(mean, _)| mean),
-            compute_speedup_worst: r.compute_speedup.map(|(_, worst)| worst),
-            identical: r.identical,
-        })
-        .collect();
-    Ok(csv_text(&table)?)
 }
 
 pub(super) fn config(n: u64, seed: u64) -> PlanConfig {
@@ -343,7 +300,8 @@ async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<
                 } else {
                     1.0
                 },
-                compute_speedup: None,
+                compute_speedup_mean: None,
+                compute_speedup_worst: None,
                 overhead_ms_per_shard: (count == 1 && m == 0)
                     .then(|| (seconds - in_process) / shards * 1e3),
                 identical: same,

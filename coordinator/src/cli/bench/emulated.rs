@@ -206,6 +206,8 @@ pub(super) async fn emulated_runs(
             let seconds = start.elapsed().as_secs_f64();
             let compute_times = running.stop();
             let same = matches_reference(&result, async_report.as_ref(), &reference);
+            let mean = compute_times.iter().sum::<f64>() / compute_times.len() as f64;
+            let worst = compute_times.iter().copied().fold(0.0, f64::max);
             rows.push(Row {
                 kind: "emulated",
                 nodes,
@@ -213,11 +215,8 @@ pub(super) async fn emulated_runs(
                 seconds,
                 speedup: one_node / seconds,
                 overhead_ms_per_shard: None,
-                compute_speedup: {
-                    let mean = compute_times.iter().sum::<f64>() / compute_times.len() as f64;
-                    let worst = compute_times.iter().copied().fold(0.0, f64::max);
-                    Some((serial_seconds / mean, serial_seconds / worst))
-                },
+                compute_speedup_mean: Some(serial_seconds / mean),
+                compute_speedup_worst: Some(serial_seconds / worst),
                 identical: same,
             });
         }

@@ -17,10 +17,10 @@ use grasp_proto::v1;
 use grasp_proto::v1::coordinator_client::CoordinatorClient;
 use tokio::sync::Semaphore;
 
-use crate::cli::CliError;
-use crate::cli::args::PartArg;
+use crate::cli::args::{PartArg, check_shard_size};
 use crate::cli::bench::cluster::start_local_worker;
 use crate::cli::io::{check_output_dir, write_all_or_nothing};
+use crate::cli::{BadFlags, CliError};
 use crate::report::table::{csv_text, fixed};
 use crate::scheduler::{ClusterConfig, WorkerSource};
 use crate::service::{ServiceLimits, run};
@@ -78,30 +78,18 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
-    let input = |m: String| CliError::Input(anyhow::anyhow!(m));
     if !(1..=100_000).contains(&args.jobs) {
-        return Err(input(format!(
-            "invalid jobs = {}: from 1 to 100000",
-            args.jobs
-        )));
+        return Err(BadFlags::out_of_range("jobs", args.jobs, "from 1 to 100000").into());
     }
     if !(1..=1_000).contains(&args.concurrency) {
-        return Err(input(format!(
-            "invalid concurrency = {}: from 1 to 1000",
-            args.concurrency
-        )));
+        return Err(
+            BadFlags::out_of_range("concurrency", args.concurrency, "from 1 to 1000").into(),
+        );
     }
     if !(1..=64).contains(&args.workers) {
-        return Err(input(format!(
-            "invalid workers = {}: from 1 to 64",
-            args.workers
-        )));
+        return Err(BadFlags::out_of_range("workers", args.workers, "from 1 to 64").into());
     }
-    if args.shard_size == 0 {
-        return Err(input(
-            "invalid shard-size = 0: at least one row per shard".into(),
-        ));
-    }
+    check_shard_size(args.shard_size)?;
     let part = crate::cli::load_part(&args.part.part)?;
     let config = |seed: u64| PlanConfig {
         schedule: vec![args.perturbations],
@@ -111,9 +99,7 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
     config(1).validate()?;
     check_output_dir(&args.out)?;
     let runtime = crate::cli::runtime()?;
-    let summary = runtime
-        .block_on(load(&args, &part, &config))
-        .map_err(CliError::Runtime)?;
+    let summary = runtime.block_on(load(&args, &part, &config))?;
     let mut sorted = summary.latencies.clone();
     sorted.sort_by(f64::total_cmp);
     let jobs_per_second = args.jobs as f64 / summary.seconds;

@@ -21,7 +21,7 @@ use crate::cli::args::{ModelArgs, PartArg};
 use crate::cli::io::{
     WriteFailed, check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing,
 };
-use crate::cli::{CliError, load_part_with_tolerance};
+use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
 use crate::render::whisker::whisker;
 use crate::report::{Distributed, matrix_bytes, result_file};
 use crate::scheduler::{AsyncReport, ClusterConfig, WorkerReport, plan_on_cluster};
@@ -172,9 +172,10 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         && args.coordinator.is_none()
         && (args.mode != ReductionKind::Sync || args.first.is_some())
     {
-        return Err(CliError::input(
+        return Err(BadFlags::combination(
             "--mode and --first need --workers (an in-process run is always complete)",
-        ));
+        )
+        .into());
     }
     if let Some(url) = &args.coordinator {
         return remote::plan_remotely(url, &args, &part, &config, &out_dir);
@@ -196,9 +197,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         evaluation,
         started.elapsed(),
     );
-    let text = serde_json::to_string_pretty(&file)
-        .context("cannot format the result")
-        .map_err(CliError::Runtime)?;
+    let text = serde_json::to_string_pretty(&file).context("cannot format the result")?;
     let matrix = result.matrix.as_ref().map(matrix_bytes);
     write_plan_outputs(
         &out_dir,
@@ -222,10 +221,11 @@ fn check_schedule(args: &PlanArgs) -> Result<(), CliError> {
         return Ok(());
     }
     let listed: Vec<String> = schedule.iter().map(u64::to_string).collect();
-    Err(CliError::input(format!(
+    Err(BadFlags::combination(format!(
         "--perturbations {n} disagrees with --schedule {}, whose sum is N",
         listed.join(",")
-    )))
+    ))
+    .into())
 }
 
 /// What a run through workers adds to its result: each worker's report and, for async, the

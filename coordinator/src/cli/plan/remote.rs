@@ -13,8 +13,8 @@ use grasp_proto::convert::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_client::CoordinatorClient;
 
-use crate::cli::CliError;
 use crate::cli::plan::{PlanArgs, write_plan_outputs};
+use crate::cli::{CliError, ServerError};
 use crate::report::ResultFile;
 
 pub fn plan_remotely(
@@ -42,7 +42,10 @@ pub fn plan_remotely(
         let channel = endpoint
             .connect()
             .await
-            .with_context(|| format!("cannot reach the coordinator at {url}"))?;
+            .map_err(|source| ServerError::Unreachable {
+                url: format!("the coordinator at {url}"),
+                source,
+            })?;
         let client = CoordinatorClient::with_interceptor(channel, token)
             .max_decoding_message_size(256 * 1024 * 1024);
         follow_job(client, request, bar.as_ref()).await
@@ -50,11 +53,10 @@ pub fn plan_remotely(
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    let (job_id, result) = result.map_err(CliError::Runtime)?;
+    let (job_id, result) = result?;
     // Read back before anything is written: a result that is not a result file is an error.
     let parsed: ResultFile = serde_json::from_str(&result.result_json)
-        .context("the coordinator's result is not a result file (docs/result-format.md)")
-        .map_err(CliError::Runtime)?;
+        .context("the coordinator's result is not a result file (docs/result-format.md)")?;
     write_plan_outputs(
         out_dir,
         result.result_json.as_bytes(),
@@ -76,17 +78,23 @@ async fn follow_job(
     >,
     request: v1::SubmitJobRequest,
     bar: Option<&indicatif::ProgressBar>,
-) -> anyhow::Result<(String, v1::JobResult)> {
+) -> Result<(String, v1::JobResult), ServerError> {
     let mut stream = client
         .submit_job(request)
         .await
-        .map_err(|s| anyhow::anyhow!("the coordinator refused the job: {}", s.message()))?
+        .map_err(|status| ServerError::Status {
+            what: "the coordinator refused the job".to_owned(),
+            status,
+        })?
         .into_inner();
     let mut job_id = String::new();
     while let Some(message) = stream
         .message()
         .await
-        .map_err(|s| anyhow::anyhow!("lost the job stream: {}", s.message()))?
+        .map_err(|status| ServerError::Status {
+            what: "lost the job stream".to_owned(),
+            status,
+        })?
     {
         job_id = message.job_id.clone();
         match message.event {
@@ -97,12 +105,16 @@ async fn follow_job(
             }
             Some(v1::job_event::Event::Result(result)) => return Ok((job_id, result)),
             Some(v1::job_event::Event::Error(error)) => {
-                anyhow::bail!("job {job_id} failed: {error}");
+                return Err(ServerError::JobFailed(format!(
+                    "job {job_id} failed: {error}"
+                )));
             }
             None => {}
         }
     }
-    anyhow::bail!("the coordinator closed job {job_id} without a result")
+    Err(ServerError::JobFailed(format!(
+        "the coordinator closed job {job_id} without a result"
+    )))
 }
 
 fn print_summary(job_id: &str, url: &str, result: &ResultFile, out_dir: &Path) {

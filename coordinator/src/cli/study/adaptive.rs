@@ -42,16 +42,17 @@ pub struct AdaptiveArgs {
 pub(super) fn run(args: &AdaptiveArgs) -> Result<(), CliError> {
     let parts = parts(&args.common)?;
     if args.sets == 0 || args.perturbations < 2 || args.elimination.is_empty() {
-        return Err(input(
-            "empty grid: --sets at least 1, --perturbations at least 2, --elimination at least one R".to_owned(),
-        ));
+        return Err(BadFlags::combination(
+            "empty grid: --sets at least 1, --perturbations at least 2, --elimination at least one R",
+        )
+        .into());
     }
     if let Some(r) = args
         .elimination
         .iter()
         .find(|r| !(r.is_finite() && (0.0..1.0).contains(*r)))
     {
-        return Err(input(format!("invalid elimination R = {r}: in [0, 1)")));
+        return Err(BadFlags::out_of_range("elimination R", r, "in [0, 1)").into());
     }
     let out = out_dir(&args.common, "adaptive")?;
     let runner = Runner::new(&args.common, parts.len() as u64 * args.sets)?;

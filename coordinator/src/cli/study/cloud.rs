@@ -31,9 +31,9 @@ pub struct CloudArgs {
 
 pub(super) fn run(args: CloudArgs) -> Result<(), CliError> {
     if args.nodes.is_empty() || args.nodes.contains(&0) {
-        return Err(input(
-            "empty grid: --nodes needs node counts of at least 1".to_owned(),
-        ));
+        return Err(
+            BadFlags::combination("empty grid: --nodes needs node counts of at least 1").into(),
+        );
     }
     let part = args
         .part

@@ -33,10 +33,11 @@ pub struct ConvergenceArgs {
 pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
     let parts = parts(&args.common)?;
     if !(args.change > 0.0 && args.change < 1.0) || args.window == 0 {
-        return Err(input(format!(
+        return Err(BadFlags::combination(format!(
             "invalid stopping rule: --change {} must be in (0, 1) and --window {} at least 1",
             args.change, args.window
-        )));
+        ))
+        .into());
     }
     let out = out_dir(&args.common, "convergence")?;
     let runner = Runner::new(&args.common, parts.len() as u64)?;
@@ -55,9 +56,7 @@ pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
     for (p, part) in parts.iter().enumerate() {
         let (result, _) = runner.plan(part, &config, true)?;
         let Some(matrix) = &result.matrix else {
-            return Err(CliError::Runtime(anyhow::anyhow!(
-                "the run kept no success matrix"
-            )));
+            return Err(anyhow::anyhow!("the run kept no success matrix").into());
         };
         let points = prefix_q_star(matrix);
         rows.extend(points.iter().map(|point| ConvergenceRow {

@@ -55,9 +55,11 @@ struct GridRun {
     nominal_mean_q_relative: f64,
 }
 
-/// One row of sensitivity.csv.
+/// The columns a grid point has in both sensitivity.csv and nominal.csv, first in each row
+/// (a row is this and the file's own columns: the csv crate writes a tuple of structs as one
+/// row, headers included).
 #[derive(Serialize)]
-struct SensitivityRow<'a> {
+struct GridColumns<'a> {
     part: &'a str,
     #[serde(serialize_with = "plain")]
     dc: f64,
@@ -67,34 +69,44 @@ struct SensitivityRow<'a> {
     grasps: usize,
     #[serde(serialize_with = "fixed::<4, _>")]
     q_star: f64,
+}
+
+/// sensitivity.csv's own column.
+#[derive(Serialize)]
+struct SensitivityColumns {
     #[serde(serialize_with = "fixed::<3, _>")]
     runtime_ms: f64,
 }
 
-/// One row of nominal.csv: the grid's columns, then how the nominally successful grasps fared.
+/// nominal.csv's own columns: how the nominally successful grasps fared.
 #[derive(Serialize)]
-struct NominalRow<'a> {
-    part: &'a str,
-    #[serde(serialize_with = "plain")]
-    dc: f64,
-    #[serde(serialize_with = "plain")]
-    rho: f64,
-    angles: usize,
-    grasps: usize,
-    #[serde(serialize_with = "fixed::<4, _>")]
-    q_star: f64,
+struct NominalColumns {
     nominal_successful: usize,
     among_best: usize,
     #[serde(serialize_with = "fixed::<4, _>")]
     mean_q_relative: f64,
 }
 
+impl GridRun {
+    fn columns<'a>(&self, parts: &'a [Part]) -> GridColumns<'a> {
+        GridColumns {
+            part: parts[self.part].name(),
+            dc: self.dc,
+            rho: self.rho,
+            angles: self.angles,
+            grasps: self.grasps,
+            q_star: self.q_star,
+        }
+    }
+}
+
 pub(super) fn run(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
     let parts = parts(&args.common)?;
     if args.filter_distances.is_empty() || args.rho.is_empty() || args.angles.is_empty() {
-        return Err(input(
-            "empty grid: --dc, --rho and --angles each need at least one value".to_owned(),
-        ));
+        return Err(BadFlags::combination(
+            "empty grid: --dc, --rho and --angles each need at least one value",
+        )
+        .into());
     }
     let runs =
         (parts.len() * args.filter_distances.len() * args.rho.len() * args.angles.len()) as u64;
@@ -147,17 +159,9 @@ pub(super) fn run(args: &GridArgs, study: GridStudy) -> Result<(), CliError> {
 }
 
 fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), CliError> {
-    let rows: Vec<SensitivityRow> = runs
+    let rows: Vec<_> = runs
         .iter()
-        .map(|r| SensitivityRow {
-            part: parts[r.part].name(),
-            dc: r.dc,
-            rho: r.rho,
-            angles: r.angles,
-            grasps: r.grasps,
-            q_star: r.q_star,
-            runtime_ms: r.ms,
-        })
+        .map(|r| (r.columns(parts), SensitivityColumns { runtime_ms: r.ms }))
         .collect();
     let csv = csv_text(&rows)?;
     // Table I: per part, the runs no other run beats on both Q* and runtime.
@@ -210,18 +214,15 @@ fn write_sensitivity(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(),
 }
 
 fn write_nominal(out: &Path, parts: &[Part], runs: &[GridRun]) -> Result<(), CliError> {
-    let rows: Vec<NominalRow> = runs
+    let rows: Vec<_> = runs
         .iter()
-        .map(|r| NominalRow {
-            part: parts[r.part].name(),
-            dc: r.dc,
-            rho: r.rho,
-            angles: r.angles,
-            grasps: r.grasps,
-            q_star: r.q_star,
-            nominal_successful: r.nominal_successful,
-            among_best: r.nominal_among_best,
-            mean_q_relative: r.nominal_mean_q_relative,
+        .map(|r| {
+            let nominal = NominalColumns {
+                nominal_successful: r.nominal_successful,
+                among_best: r.nominal_among_best,
+                mean_q_relative: r.nominal_mean_q_relative,
+            };
+            (r.columns(parts), nominal)
         })
         .collect();
     let csv = csv_text(&rows)?;

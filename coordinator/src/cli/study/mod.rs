@@ -14,7 +14,7 @@ use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
 
 use crate::cli::args::ClusterArgs;
 use crate::cli::io::{check_output_dir, ensure_dir, write_files};
-use crate::cli::{CliError, load_part};
+use crate::cli::{BadFlags, CliError, load_part};
 use crate::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
 
 mod adaptive;
@@ -76,22 +76,22 @@ pub fn run(command: StudyCommand) -> Result<(), CliError> {
     }
 }
 
-fn input(message: String) -> CliError {
-    CliError::Input(anyhow::anyhow!(message))
-}
-
 /// The study's parts, loaded (all of them checked before any work starts).
 fn parts(common: &CommonArgs) -> Result<Vec<Part>, CliError> {
     let files = match &common.parts {
         Some(list) if list.is_empty() || list.iter().any(|p| p.as_os_str().is_empty()) => {
-            return Err(input("--parts needs at least one file".to_owned()));
+            return Err(BadFlags::Empty {
+                flag: "--parts",
+                needs: "at least one file",
+            }
+            .into());
         }
         Some(list) => list.clone(),
         None => {
             let folder = Path::new("examples/parts");
             let mut found: Vec<PathBuf> = std::fs::read_dir(folder)
                 .map_err(|e| {
-                    input(format!(
+                    BadFlags::combination(format!(
                         "no --parts given and {} cannot be read: {e}",
                         folder.display()
                     ))

@@ -33,30 +33,14 @@ use tokio_util::sync::CancellationToken;
 use super::Reduction;
 
 mod failure;
+mod shard;
 
 pub use failure::{FailureOn, ShardFailure};
+pub use shard::{Assignment, Foldable, Ticket};
+use shard::{RunningCopy, Shard};
 
 /// A worker's number within one round.
 pub type WorkerId = usize;
-
-/// One copy of one shard handed to one worker: what [`RoundState::complete`],
-/// [`RoundState::fail`] and [`RoundState::forget`] are told about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Ticket {
-    pub shard: usize,
-    pub worker: WorkerId,
-    copy: u64,
-}
-
-/// Work handed to a worker.
-#[derive(Debug, Clone)]
-pub struct Assignment {
-    pub ticket: Ticket,
-    pub first: u64,
-    pub end: u64,
-    /// Cancelled when another copy wins or the round ends without this one.
-    pub cancel: CancellationToken,
-}
 
 /// What [`RoundState::take`] has for a worker.
 #[derive(Debug)]
@@ -66,33 +50,6 @@ pub enum Take {
     Wait,
     /// The round is over for everyone.
     Exit,
-}
-
-#[derive(Debug)]
-struct RunningCopy {
-    copy: u64,
-    worker: WorkerId,
-    started: Instant,
-    cancel: CancellationToken,
-}
-
-#[derive(Debug)]
-enum Shard {
-    Queued {
-        attempts: u32,
-        last_failed_on: Option<WorkerId>,
-    },
-    Running {
-        attempts: u32,
-        copies: Vec<RunningCopy>,
-    },
-    /// Finished, waiting for the shards before it (synchronous and backup rounds).
-    Done {
-        result: ShardResult,
-    },
-    Failed {
-        error: FailureOn,
-    },
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -113,14 +70,6 @@ pub struct RoundConfig {
     /// Shards that may be issued past the first unfolded one (synchronous and backup rounds):
     /// the bound on finished answers held while a straggler runs.
     pub window: usize,
-}
-
-/// A shard that finished and can be folded now, in the order given.
-#[derive(Debug)]
-pub struct Foldable {
-    pub result: ShardResult,
-    /// How long its winning copy took (for the asynchronous runtime/success correlation).
-    pub elapsed: Duration,
 }
 
 /// What [`RoundState::complete`] made of an answer.
