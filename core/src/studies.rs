@@ -188,8 +188,60 @@ pub fn simulate_elimination_with(
     }
 }
 
+/// Spearman's rank correlation of paired samples (ties get their average rank); `None` for
+/// fewer than two pairs or when either side is constant.
+pub fn spearman(pairs: &[(f64, f64)]) -> Option<f64> {
+    if pairs.len() < 2 {
+        return None;
+    }
+    let xs = average_ranks(&pairs.iter().map(|p| p.0).collect::<Vec<_>>());
+    let ys = average_ranks(&pairs.iter().map(|p| p.1).collect::<Vec<_>>());
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in xs.iter().zip(&ys) {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// 1-based ranks, ties sharing their average rank.
+fn average_ranks(values: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..values.len()).collect();
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    let mut ranks = vec![0.0; values.len()];
+    let mut start = 0;
+    while start < order.len() {
+        let mut end = start + 1;
+        while end < order.len() && values[order[end]] == values[order[start]] {
+            end += 1;
+        }
+        let rank = (start + end + 1) as f64 / 2.0;
+        for &i in &order[start..end] {
+            ranks[i] = rank;
+        }
+        start = end;
+    }
+    ranks
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn spearman_of_known_samples() {
+        let monotone = [(1.0, 10.0), (2.0, 20.0), (3.0, 25.0), (4.0, 100.0)];
+        assert_eq!(spearman(&monotone), Some(1.0));
+        let reversed: Vec<(f64, f64)> = monotone.iter().map(|&(x, y)| (x, -y)).collect();
+        assert_eq!(spearman(&reversed), Some(-1.0));
+        // Ties: ranks (1, 2.5, 2.5, 4) against (1, 2, 3, 4): 0.9487 (= 3 / sqrt(10)).
+        let tied = [(1.0, 1.0), (2.0, 2.0), (2.0, 3.0), (3.0, 4.0)];
+        assert!((spearman(&tied).unwrap() - 3.0 / 10f64.sqrt()).abs() < 1e-12);
+        assert_eq!(spearman(&[(1.0, 1.0), (1.0, 2.0)]), None);
+        assert_eq!(spearman(&[(1.0, 1.0)]), None);
+    }
+
     use super::*;
 
     /// A matrix from rows of '1'/'0' per grasp.

@@ -304,6 +304,63 @@ fn the_cloud_study_runs_small() {
 }
 
 #[test]
+fn the_fidelity_study_counts_every_pair_once_and_is_deterministic() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let parts = format!("{},{}", part("rectangle"), part("l-bracket"));
+    let run = |name: &str, threads: &str| {
+        let out = dir.path().join(name);
+        let output = grasp(
+            &[
+                "study",
+                "fidelity",
+                "--parts",
+                &parts,
+                "-n",
+                "8",
+                "--sim-perturbations",
+                "3",
+                "--top",
+                "2",
+                "--sample",
+                "2",
+                "--threads",
+                threads,
+                "--out",
+                out.to_str().expect("utf-8"),
+                "-q",
+            ],
+            dir.path(),
+        );
+        assert!(output.status.success(), "{}", stderr(&output));
+        assert!(stdout(&output).contains("Spearman"), "{}", stdout(&output));
+        out
+    };
+    let (one, two) = (run("one", "1"), run("two", "2"));
+    for file in [
+        "fidelity.csv",
+        "broken-bounds.csv",
+        "q-against-physics.csv",
+        "fidelity.md",
+    ] {
+        assert_eq!(read(&one.join(file)), read(&two.join(file)), "{file}");
+    }
+    let table = rows(&read(&one.join("fidelity.csv")));
+    assert_eq!(table.len(), 2);
+    // rectangle: 30 candidates on the nominal part; 4 grasps x 3 perturbations toleranced.
+    let number = |r: &[String], i: usize| r[i].parse::<u64>().expect("count");
+    let rectangle = &table[0];
+    assert_eq!(rectangle[0], "rectangle");
+    assert_eq!(number(rectangle, 1), 30);
+    assert_eq!((2..=5).map(|i| number(rectangle, i)).sum::<u64>(), 30);
+    assert_eq!(number(rectangle, 7), 12);
+    assert_eq!((8..=11).map(|i| number(rectangle, i)).sum::<u64>(), 12);
+    // Every broken bound listed is counted as model-only.
+    let broken = rows(&read(&one.join("broken-bounds.csv"))).len() as u64;
+    let model_only: u64 = table.iter().map(|r| number(r, 3) + number(r, 9)).sum();
+    assert_eq!(broken, model_only);
+}
+
+#[test]
 fn studies_refuse_bad_input_with_status_2() {
     let dir = tempfile::tempdir().expect("tempdir");
     let rectangle = part("rectangle");
@@ -337,6 +394,19 @@ fn studies_refuse_bad_input_with_status_2() {
             "0",
         ],
         vec!["study", "cloud", "--nodes", "0"],
+        vec![
+            "study",
+            "fidelity",
+            "--parts",
+            &rectangle,
+            "-n",
+            "5",
+            "--sim-perturbations",
+            "6",
+        ],
+        vec![
+            "study", "fidelity", "--parts", &rectangle, "--top", "0", "--sample", "0",
+        ],
     ] {
         let output = grasp(&args, dir.path());
         assert_eq!(

@@ -128,6 +128,13 @@ impl From<anyhow::Error> for CliError {
     }
 }
 
+/// A cancelled simulation: only a caller that cancels it sees this, never the user's input.
+impl From<grasp_sim::batch::Cancelled> for CliError {
+    fn from(error: grasp_sim::batch::Cancelled) -> Self {
+        CliError::Runtime(error.into())
+    }
+}
+
 impl From<InvalidParameter> for CliError {
     fn from(error: InvalidParameter) -> Self {
         CliError::Input(error.into())

@@ -12,6 +12,7 @@ pub mod inspect;
 pub mod io;
 pub mod plan;
 pub mod serve;
+pub mod simulate;
 pub mod study;
 pub mod tolerance;
 
@@ -41,6 +42,9 @@ enum Command {
     /// Bound part tolerances for a grasp: the largest near-edge, other-vertex (and COM)
     /// tolerances keeping its Q at or above a threshold, with the sweep of Q against them.
     Tolerance(Box<tolerance::ToleranceArgs>),
+    /// Simulate grasps in rigid-body physics on the same perturbed parts as `plan`: the
+    /// physics success rate with its 95% interval and failure phases, beside the model's Q.
+    Simulate(Box<simulate::SimulateArgs>),
     /// The paper's experiments: sensitivity, convergence, nominal, adaptive, cloud.
     #[command(subcommand)]
     Study(Box<study::StudyCommand>),
@@ -103,6 +107,7 @@ pub fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
         Command::Tolerance(args) => tolerance::run(*args),
+        Command::Simulate(args) => simulate::run(*args),
         Command::Study(command) => study::run(*command),
         Command::Coordinator(args) => serve::run(*args),
         Command::Bench(BenchCommand::Cluster(args)) => bench::cluster::run(*args),

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod chart;
+pub mod motion;
 pub mod part;
 pub mod svg;
 pub mod tolerance;

@@ -112,6 +112,35 @@ impl Svg {
         );
     }
 
+    /// A polygon that moves through `frames` (the same number of vertices in each) over
+    /// `seconds`, looping (SMIL, played by browsers); hidden in the frames where `visible` is
+    /// false.
+    pub fn animated_polygon(
+        &mut self,
+        frames: &[Vec<Point>],
+        visible: &[bool],
+        seconds: f64,
+        style: Style,
+    ) {
+        let Some(first) = frames.first() else { return };
+        let first = self.points_attribute(first);
+        let values: Vec<String> = frames.iter().map(|f| self.points_attribute(f)).collect();
+        let opacity: Vec<&str> = visible
+            .iter()
+            .map(|&shown| if shown { "1" } else { "0" })
+            .collect();
+        let _ = writeln!(
+            self.body,
+            r#"<polygon points="{first}" {}>
+<animate attributeName="points" dur="{seconds:.2}s" repeatCount="indefinite" values="{}"/>
+<animate attributeName="opacity" dur="{seconds:.2}s" repeatCount="indefinite" calcMode="discrete" values="{}"/>
+</polygon>"#,
+            style.attributes(),
+            values.join(";"),
+            opacity.join(";")
+        );
+    }
+
     pub fn line(&mut self, a: Point, b: Point, style: Style) {
         self.polyline(&[a, b], style);
     }

@@ -12,6 +12,7 @@ use serde_json::{Value, json};
 use crate::scheduler::{AsyncReport, WorkerReport};
 
 mod result;
+pub mod simulation;
 pub mod table;
 pub mod tolerance;
 

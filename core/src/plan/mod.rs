@@ -24,7 +24,7 @@ pub use config::{
 pub use reduction::{InvalidReduction, Reduction, ReductionKind};
 pub use result::{
     GraspResult, NominalBaseline, PerturbationCounts, PlanResult, Round, SuccessMatrix,
-    SuccessRate, wilson_lower_95,
+    SuccessRate, wilson_interval_95, wilson_lower_95,
 };
 pub use shard::{InvalidShard, JobContext, ShardResult};
 
@@ -567,6 +567,15 @@ mod tests {
 
     #[test]
     fn wilson_bounds() {
+        // The textbook example: 8 of 10 gives (0.490, 0.943).
+        let (lo, hi) = wilson_interval_95(8, 10);
+        assert!(
+            (lo - 0.4902).abs() < 1e-4 && (hi - 0.9433).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        assert_eq!(wilson_interval_95(0, 0), (0.0, 1.0));
+        assert_eq!(wilson_interval_95(0, 50).0, 0.0);
+        assert_eq!(wilson_interval_95(50, 50).1, 1.0);
         assert_eq!(wilson_lower_95(0, 100), 0.0);
         let all = wilson_lower_95(100, 100);
         assert!(all > 0.97 && all < 0.975, "{all}");

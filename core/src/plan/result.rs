@@ -23,6 +23,33 @@ pub fn wilson_lower_95(successes: u64, trials: u64) -> f64 {
     ((centre - spread) / (1.0 + z2 / n)).max(0.0)
 }
 
+/// The two-sided z for 95%.
+const Z_95_TWO_SIDED: f64 = 1.959_963_984_540_054;
+
+/// A two-sided 95% confidence interval on a proportion (Wilson score): `(0, 1)` without trials.
+pub fn wilson_interval_95(successes: u64, trials: u64) -> (f64, f64) {
+    if trials == 0 {
+        return (0.0, 1.0);
+    }
+    let n = trials as f64;
+    let p = successes as f64 / n;
+    let z2 = Z_95_TWO_SIDED * Z_95_TWO_SIDED;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let spread = Z_95_TWO_SIDED * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
+    // The ends are exact where the arithmetic only nearly is: 0 successes, or all.
+    let lower = if successes == 0 {
+        0.0
+    } else {
+        (centre - spread).max(0.0)
+    };
+    let upper = if successes >= trials {
+        1.0
+    } else {
+        (centre + spread).min(1.0)
+    };
+    (lower, upper)
+}
+
 /// Per-grasp results.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraspResult {
@@ -57,6 +84,11 @@ impl SuccessRate {
     /// One-sided 95% Wilson lower bound on Q.
     pub fn q_lower95(&self) -> f64 {
         wilson_lower_95(self.successes, self.trials)
+    }
+
+    /// Two-sided 95% Wilson interval on the rate.
+    pub fn interval95(&self) -> (f64, f64) {
+        wilson_interval_95(self.successes, self.trials)
     }
 }
 

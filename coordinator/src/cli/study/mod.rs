@@ -1,7 +1,7 @@
-//! `grasp study ...`: the paper's experiments as commands. Each study writes CSV files, SVG
-//! plots and a short Markdown summary into its output folder, shows progress on a terminal,
-//! runs in-process or through workers (`--workers`, `--workers-dns`), and is deterministic for
-//! a seed (apart from the runtime columns).
+//! `grasp study ...`: the paper's experiments, and the model against physics, as commands.
+//! Each study writes CSV files, SVG plots or a short Markdown summary into its output folder,
+//! shows progress on a terminal, runs its plans in-process or through workers (`--workers`,
+//! `--workers-dns`), and is deterministic for a seed (apart from the runtime columns).
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -20,11 +20,13 @@ use crate::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
 mod adaptive;
 mod cloud;
 mod convergence;
+mod fidelity;
 mod grid;
 
 pub use adaptive::AdaptiveArgs;
 pub use cloud::CloudArgs;
 pub use convergence::ConvergenceArgs;
+pub use fidelity::FidelityArgs;
 pub use grid::GridArgs;
 use grid::GridStudy;
 
@@ -42,6 +44,9 @@ pub enum StudyCommand {
     Adaptive(AdaptiveArgs),
     /// Section VI: sync / async / backup on emulated cloud nodes (Figs. 16-18, Table II).
     Cloud(CloudArgs),
+    /// The model against rigid-body physics: agreement, broken lower bounds, where the model
+    /// is too conservative, recall, and the rank correlation of Q with the physics.
+    Fidelity(FidelityArgs),
 }
 
 /// What every study takes.
@@ -73,6 +78,7 @@ pub fn run(command: StudyCommand) -> Result<(), CliError> {
         StudyCommand::Convergence(args) => convergence::run(&args),
         StudyCommand::Adaptive(args) => adaptive::run(&args),
         StudyCommand::Cloud(args) => cloud::run(args),
+        StudyCommand::Fidelity(args) => fidelity::run(&args),
     }
 }
 

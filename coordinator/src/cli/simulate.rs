@@ -1,0 +1,477 @@
+//! `grasp simulate`: the same candidates on the same perturbed parts as `grasp plan`, in
+//! rigid-body physics (grasp-sim), with each grasp's physics success rate, its 95% interval and
+//! its failure phases; with `--from-plan`, the model's Q beside it.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{ArgGroup, Args};
+use grasp_core::candidates::{CandidateConfig, Grasp, generate_candidates};
+use grasp_core::gripper::{GripperConfig, JawWidth};
+use grasp_core::params::check_threads;
+use grasp_core::part::{Part, PartSpec};
+use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS};
+use grasp_core::sampling::SamplerConfig;
+use grasp_core::tolerance::{Sigma, ToleranceSpec};
+use grasp_sim::batch::{GraspTally, SimulationJob};
+use grasp_sim::config::SimConfig;
+use grasp_sim::simulate::Trace;
+
+use crate::cli::args::{ModelArgs, PartArg};
+use crate::cli::io::{
+    BadInput, MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text, safe_folder_name,
+    write_all_or_nothing,
+};
+use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
+use crate::render::motion::{MotionScale, motion_animation, motion_figure};
+use crate::report::ResultFile;
+use crate::report::simulation::{
+    ModelAnswer, SIMULATION_FORMAT, SIMULATION_VERSION, SimulatedGrasp, SimulationFile,
+    SimulationParameters, SimulationRun,
+};
+
+/// The most simulated grasps one run may ask for (grasps x perturbations): about a day on one
+/// core at a few milliseconds each.
+pub const MAX_SIMULATIONS: u64 = 20_000_000;
+
+#[derive(Debug, Args)]
+#[command(group(
+    ArgGroup::new("selection")
+        .required(true)
+        .multiple(true)
+        .args(["grasp", "all", "from_plan"])
+))]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub part: PartArg,
+
+    #[command(flatten)]
+    pub model: ModelArgs,
+
+    /// Simulate these candidate grasps (ids as `grasp plan` numbers them; with --from-plan,
+    /// these grasps of the plan).
+    #[arg(long, value_name = "ID,...", value_delimiter = ',')]
+    pub grasp: Option<Vec<usize>>,
+
+    /// Simulate every candidate grasp (with --from-plan: every grasp of the plan).
+    #[arg(long, conflicts_with = "grasp")]
+    pub all: bool,
+
+    /// Simulate the grasps of this plan (result.json), with its candidate, gripper, tolerance
+    /// and seed parameters, and write the model's Q beside the physics.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with_all = [
+            "filter_distance", "rho", "angles", "max_angle", "angle_list", "jaw_width",
+            "jaw_width_abs", "mu", "vertex_sigma", "vertex_sigma_abs", "com_sigma",
+            "com_sigma_abs", "seed",
+        ]
+    )]
+    pub from_plan: Option<PathBuf>,
+
+    /// Perturbations per grasp (the plan's first N, drawn from the same streams).
+    #[arg(long, short = 'n', value_name = "N", default_value_t = 20)]
+    pub perturbations: u64,
+
+    /// Draws tried per perturbation index before it counts as invalid.
+    #[arg(long, value_name = "COUNT", default_value_t = 32)]
+    pub max_attempts: u32,
+
+    /// Threads (0: all cores). Results do not depend on it.
+    #[arg(long, value_name = "T", default_value_t = 0)]
+    pub threads: usize,
+
+    /// The simulation's constants as JSON (any fields of docs/model.md's table; the rest keep
+    /// their defaults).
+    #[arg(long, value_name = "FILE")]
+    pub sim_config: Option<PathBuf>,
+
+    /// The simulation's time step in seconds (overrides --sim-config's).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub time_step: Option<f64>,
+
+    /// Output folder (default: grasp-out/<part name>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Print nothing but errors.
+    #[arg(long, short = 'q')]
+    pub quiet: bool,
+}
+
+/// What the run simulates, resolved from the flags or the plan.
+struct Selection {
+    part: Part,
+    candidates: CandidateConfig,
+    gripper: GripperConfig,
+    seed: u64,
+    grasps: Vec<Grasp>,
+    /// The plan's answer per selected grasp, with `--from-plan`.
+    model: Option<Vec<ModelAnswer>>,
+}
+
+pub fn run(args: SimulateArgs) -> Result<(), CliError> {
+    let started = Instant::now();
+    let config = sim_config(&args)?;
+    if !(1..=MAX_PERTURBATIONS).contains(&args.perturbations) {
+        return Err(BadFlags::out_of_range(
+            "perturbations",
+            args.perturbations,
+            format!("from 1 to {MAX_PERTURBATIONS}"),
+        )
+        .into());
+    }
+    if !(1..=MAX_DRAW_ATTEMPTS).contains(&args.max_attempts) {
+        return Err(BadFlags::out_of_range(
+            "max-attempts",
+            args.max_attempts,
+            format!("from 1 to {MAX_DRAW_ATTEMPTS}"),
+        )
+        .into());
+    }
+    check_threads(args.threads)?;
+    let selection = select(&args)?;
+    let simulations = (selection.grasps.len() as u64).saturating_mul(args.perturbations + 1);
+    if simulations > MAX_SIMULATIONS {
+        return Err(BadFlags::combination(format!(
+            "{} grasps x {} perturbations is more than {MAX_SIMULATIONS} simulations: \
+             choose fewer grasps or a smaller -n",
+            selection.grasps.len(),
+            args.perturbations
+        ))
+        .into());
+    }
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("grasp-out").join(safe_folder_name(selection.part.name())));
+    check_output_dir(&out_dir)?;
+    let job = SimulationJob::new(
+        &selection.part,
+        selection.grasps.clone(),
+        &selection.gripper,
+        selection.seed,
+        SamplerConfig {
+            max_attempts: args.max_attempts,
+        },
+        config,
+    )?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .context("cannot start the simulation threads")?;
+    let threads = pool.current_num_threads();
+    let (nominal, tallies) = pool.install(|| simulate_all(&job, &args))?;
+    let elapsed = started.elapsed();
+    let steps: u64 =
+        tallies.iter().map(|t| t.steps).sum::<u64>() + nominal.iter().map(|o| o.steps).sum::<u64>();
+    let file = SimulationFile {
+        config,
+        format: SIMULATION_FORMAT.to_owned(),
+        grasps: job
+            .grasps()
+            .iter()
+            .enumerate()
+            .map(|(i, grasp)| {
+                let model = selection.model.as_ref().map(|answers| answers[i]);
+                SimulatedGrasp::new(grasp, &nominal[i], &tallies[i], model)
+            })
+            .collect(),
+        parameters: parameters(&args, &selection),
+        part: selection.part.name().to_owned(),
+        run: SimulationRun {
+            ms_per_simulation: elapsed.as_secs_f64() * 1e3 * threads as f64
+                / simulations.max(1) as f64,
+            simulations,
+            steps,
+            threads,
+            total_ms: elapsed.as_secs_f64() * 1e3,
+        },
+        version: SIMULATION_VERSION,
+    };
+    let json = serde_json::to_string_pretty(&file).context("cannot format the simulation")?;
+    let pictures = motion_pictures(&job, &selection)?;
+    let json_path = out_dir.join("simulation.json");
+    let still_path = out_dir.join("motion.svg");
+    let animation_path = out_dir.join("motion-animated.svg");
+    let mut files: Vec<(&Path, &[u8])> = vec![(&json_path, json.as_bytes())];
+    if let Some((still, animation)) = &pictures {
+        files.push((&still_path, still.as_bytes()));
+        files.push((&animation_path, animation.as_bytes()));
+    }
+    write_all_or_nothing(&files)?;
+    if !args.quiet {
+        print_summary(&file, &out_dir, pictures.is_some());
+    }
+    Ok(())
+}
+
+/// The simulation's constants: defaults, then `--sim-config`, then `--time-step`; checked.
+fn sim_config(args: &SimulateArgs) -> Result<SimConfig, CliError> {
+    let mut config = match &args.sim_config {
+        None => SimConfig::default(),
+        Some(path) => {
+            let text = read_bounded_text(path, 1024 * 1024)?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a simulation configuration", path.display()))
+                .map_err(BadInput)?
+        }
+    };
+    if let Some(step) = args.time_step {
+        config.time_step = step;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// The part, candidates and grasps to simulate: from the flags, or from the plan.
+fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
+    let Some(plan_path) = &args.from_plan else {
+        let part = load_part_with_tolerance(&args.part, &args.model)?;
+        let candidates = args.model.candidate_config();
+        let all = generate_candidates(&part, &candidates)?.grasps;
+        let grasps = match &args.grasp {
+            Some(ids) => pick(&all, ids)?,
+            None => all,
+        };
+        return Ok(Selection {
+            part,
+            candidates,
+            gripper: args.model.gripper(),
+            seed: args.model.seed,
+            grasps,
+            model: None,
+        });
+    };
+    let plan = read_plan(plan_path)?;
+    let loaded = crate::cli::load_part(&args.part.part)?;
+    let planned: PartSpec = serde_json::from_value(plan.part.clone())
+        .with_context(|| format!("{}: its part is not a part", plan_path.display()))
+        .map_err(BadInput)?;
+    let planned = Part::from_spec(planned)?;
+    if planned.vertices() != loaded.vertices() || planned.com() != loaded.com() {
+        return Err(BadInput(anyhow::anyhow!(
+            "{} was planned for part {:?} with another outline or COM than {}",
+            plan_path.display(),
+            planned.name(),
+            args.part.part.display()
+        ))
+        .into());
+    }
+    let parameters = &plan.parameters;
+    let part = loaded.with_tolerance(ToleranceSpec {
+        vertex_sigma: Sigma::Absolute(parameters.vertex_sigma),
+        com_sigma: Sigma::Absolute(parameters.com_sigma),
+    })?;
+    let candidates = CandidateConfig {
+        filter_distance: parameters.dc,
+        density: parameters.rho,
+        angles_deg: parameters.angles_deg.clone(),
+    };
+    let jaw_width: JawWidth = serde_json::from_value(parameters.jaw_width_spec.clone())
+        .with_context(|| format!("{}: its jaw width is not a jaw width", plan_path.display()))
+        .map_err(BadInput)?;
+    let all = generate_candidates(&part, &candidates)?.grasps;
+    let matches = all.len() == plan.grasps.len()
+        && all.iter().zip(&plan.grasps).all(|(mine, theirs)| {
+            mine.id == theirs.id
+                && (mine.contact.x - theirs.contact[0]).abs() <= 1e-9 * part.r_max()
+                && (mine.contact.y - theirs.contact[1]).abs() <= 1e-9 * part.r_max()
+        });
+    if !matches {
+        return Err(BadInput(anyhow::anyhow!(
+            "{}: its candidate grasps are not this part's under its own parameters",
+            plan_path.display()
+        ))
+        .into());
+    }
+    let ids: Vec<usize> = match &args.grasp {
+        Some(ids) => ids.clone(),
+        None => plan.grasps.iter().map(|g| g.id).collect(),
+    };
+    let grasps = pick(&all, &ids)?;
+    let model = grasps
+        .iter()
+        .map(|g| {
+            let entry = &plan.grasps[g.id];
+            ModelAnswer {
+                nominal_success: entry.nominal_success,
+                q: entry.q,
+                q_lower95: entry.q_lower95,
+            }
+        })
+        .collect();
+    Ok(Selection {
+        part,
+        candidates,
+        gripper: GripperConfig {
+            jaw_width,
+            friction: parameters.mu,
+        },
+        seed: parameters.seed,
+        grasps,
+        model: Some(model),
+    })
+}
+
+fn read_plan(path: &Path) -> Result<ResultFile, CliError> {
+    let text = read_bounded_text(path, MAX_PART_FILE_BYTES)?;
+    Ok(serde_json::from_str(&text)
+        .with_context(|| {
+            format!(
+                "{} is not a plan's result file (docs/result-format.md)",
+                path.display()
+            )
+        })
+        .map_err(BadInput)?)
+}
+
+/// The grasps with these ids, each once, in the order given.
+fn pick(all: &[Grasp], ids: &[usize]) -> Result<Vec<Grasp>, BadFlags> {
+    let mut picked: Vec<Grasp> = Vec::with_capacity(ids.len());
+    for &id in ids {
+        let grasp = all.get(id).ok_or_else(|| {
+            BadFlags::out_of_range(
+                "grasp",
+                id,
+                format!(
+                    "ids from 0 to {} (the part's candidates)",
+                    all.len().saturating_sub(1)
+                ),
+            )
+        })?;
+        if !picked.iter().any(|g| g.id == id) {
+            picked.push(*grasp);
+        }
+    }
+    if picked.is_empty() {
+        return Err(BadFlags::Empty {
+            flag: "--grasp",
+            needs: "at least one candidate id",
+        });
+    }
+    Ok(picked)
+}
+
+type NominalAndTallies = (Vec<grasp_sim::outcome::SimOutcome>, Vec<GraspTally>);
+
+/// Every grasp on the nominal part, then on the perturbations in chunks (for the progress
+/// bar; tallies add up the same however the range is cut).
+fn simulate_all(job: &SimulationJob, args: &SimulateArgs) -> Result<NominalAndTallies, CliError> {
+    use rayon::prelude::*;
+    let nominal: Vec<_> = (0..job.grasps().len())
+        .into_par_iter()
+        .map(|i| job.simulate_nominal(i, None))
+        .collect();
+    let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
+        let bar = indicatif::ProgressBar::new(args.perturbations);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} perturbations ({eta} left)",
+        ) {
+            bar.set_style(style);
+        }
+        bar
+    });
+    let chunk = (2 * rayon::current_num_threads()) as u64;
+    let mut tallies = vec![GraspTally::default(); job.grasps().len()];
+    let mut first = 0;
+    while first < args.perturbations {
+        let end = (first + chunk).min(args.perturbations);
+        let part = job.simulate_range(first, end, &|| false)?;
+        for (mine, theirs) in tallies.iter_mut().zip(&part) {
+            mine.merge(theirs);
+        }
+        if let Some(bar) = &bar {
+            bar.set_position(end);
+        }
+        first = end;
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    Ok((nominal, tallies))
+}
+
+/// For a single grasp: its motion on the nominal part, as a still and an animation.
+fn motion_pictures(
+    job: &SimulationJob,
+    selection: &Selection,
+) -> Result<Option<(String, String)>, CliError> {
+    let [grasp] = job.grasps() else {
+        return Ok(None);
+    };
+    let mut trace = Trace::default();
+    let outcome = job.simulate_nominal(0, Some(&mut trace));
+    let title = format!(
+        "{}: grasp {} on the nominal part: {}",
+        selection.part.name(),
+        grasp.id,
+        outcome
+            .failure
+            .map_or("held", grasp_sim::outcome::FailurePhase::name)
+    );
+    let scale = MotionScale {
+        r_max: selection.part.r_max(),
+        jaw_width: job.setup(grasp).jaw_width,
+    };
+    Ok(motion_figure(&trace, scale, &title).zip(motion_animation(&trace, scale, &title)))
+}
+
+fn parameters(args: &SimulateArgs, selection: &Selection) -> SimulationParameters {
+    let sigmas = selection.part.tolerance().resolve(selection.part.r_max());
+    SimulationParameters {
+        angles_deg: selection.candidates.angles_deg.clone(),
+        com_sigma: sigmas.com,
+        dc: selection.candidates.filter_distance,
+        from_plan: args.from_plan.as_ref().map(|p| p.display().to_string()),
+        jaw_width: selection.gripper.jaw_width.resolve(selection.part.d_max()),
+        max_attempts: args.max_attempts,
+        mu: selection.gripper.friction,
+        perturbations: args.perturbations,
+        rho: selection.candidates.density,
+        seed: selection.seed,
+        vertex_sigma: sigmas.vertex,
+    }
+}
+
+fn print_summary(file: &SimulationFile, out: &Path, pictures: bool) {
+    println!(
+        "simulated     {} grasps x ({} perturbations + nominal) of {} in {:.1} s ({:.2} ms per grasp, {} threads)",
+        file.grasps.len(),
+        file.parameters.perturbations,
+        file.part,
+        file.run.total_ms / 1e3,
+        file.run.ms_per_simulation,
+        file.run.threads
+    );
+    let shown = 10.min(file.grasps.len());
+    let mut best: Vec<&SimulatedGrasp> = file.grasps.iter().collect();
+    best.sort_by(|a, b| b.rate.total_cmp(&a.rate).then(a.id.cmp(&b.id)));
+    for g in &best[..shown] {
+        let model = g
+            .model
+            .map_or(String::new(), |m| format!("  model Q {:.3}", m.q));
+        println!(
+            "grasp {:>5}   physics {:.3} [{:.3}, {:.3}]  nominal {}{model}",
+            g.id,
+            g.rate,
+            g.interval95[0],
+            g.interval95[1],
+            g.nominal_failure.map_or("held", |p| p.name()),
+        );
+    }
+    if file.grasps.len() > shown {
+        println!("(and {} more)", file.grasps.len() - shown);
+    }
+    println!("wrote         {}", out.join("simulation.json").display());
+    if pictures {
+        println!(
+            "              {} and {}",
+            out.join("motion.svg").display(),
+            out.join("motion-animated.svg").display()
+        );
+    }
+}

@@ -1,0 +1,496 @@
+//! `grasp study fidelity`: the model against the physics yardstick. On every part: all
+//! candidates on the nominal part, and the grasps with the highest Q plus a seeded random
+//! sample of the others under the tolerance (each on the first perturbations of the plan's
+//! streams). Counted per (grasp, part) pair: both successful; model success / physics failure
+//! (a broken lower bound, each listed with its physics phase and the model's push case); model
+//! failure / physics success by the model's failure reason (where the model is more
+//! conservative than it needs to be); recall; and Spearman's rank correlation of Q against the
+//! physics success rate.
+
+use std::collections::BTreeMap;
+
+use clap::Args;
+use grasp_core::candidates::Grasp;
+use grasp_core::contact::{Jaw, first_contact};
+use grasp_core::evaluate::{Evaluator, Scratch};
+use grasp_core::geometry::Point;
+use grasp_core::model::ModelConfig;
+use grasp_core::outcome::Outcome;
+use grasp_core::plan::PlanConfig;
+use grasp_core::push::{Push, analyze_push};
+use grasp_core::sampling::PerturbationSampler;
+use grasp_core::studies::spearman;
+use grasp_sim::batch::SimulationJob;
+use grasp_sim::config::SimConfig;
+use grasp_sim::outcome::SimOutcome;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::*;
+use crate::report::table::{csv_text, fixed, fixed_or_empty};
+
+#[derive(Debug, Args)]
+pub struct FidelityArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+
+    /// Perturbations for the model's Q.
+    #[arg(long, short = 'n', default_value_t = 100)]
+    pub perturbations: u64,
+
+    /// Perturbations each selected grasp is simulated on (the plan's first ones).
+    #[arg(long, default_value_t = 20)]
+    pub sim_perturbations: u64,
+
+    /// Grasps with the highest Q simulated under the tolerance.
+    #[arg(long, default_value_t = 5)]
+    pub top: usize,
+
+    /// Further grasps drawn at random (from the seed) among the rest.
+    #[arg(long, default_value_t = 10)]
+    pub sample: usize,
+
+    /// Threads for the physics (0: all cores). Results do not depend on it.
+    #[arg(long, value_name = "T", default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// The four ways model and physics can answer one (grasp, part) pair.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Agreement {
+    both: u64,
+    /// Model success, physics failure: the lower bound broken.
+    model_only: u64,
+    /// Model failure, physics success, by the model's failure reason.
+    physics_only: BTreeMap<&'static str, u64>,
+    neither: u64,
+}
+
+impl Agreement {
+    fn add(&mut self, model: Outcome, physics: &SimOutcome) {
+        match (model, physics.is_success()) {
+            (Outcome::Success(_), true) => self.both += 1,
+            (Outcome::Success(_), false) => self.model_only += 1,
+            (Outcome::Failure(reason), true) => {
+                *self.physics_only.entry(reason.name()).or_default() += 1
+            }
+            (Outcome::Failure(_), false) => self.neither += 1,
+        }
+    }
+
+    fn physics_only_total(&self) -> u64 {
+        self.physics_only.values().sum()
+    }
+
+    fn pairs(&self) -> u64 {
+        self.both + self.model_only + self.physics_only_total() + self.neither
+    }
+
+    /// Model successes among physics successes.
+    fn recall(&self) -> Option<f64> {
+        let physics = self.both + self.physics_only_total();
+        (physics > 0).then(|| self.both as f64 / physics as f64)
+    }
+
+    fn merge(&mut self, other: &Agreement) {
+        self.both += other.both;
+        self.model_only += other.model_only;
+        self.neither += other.neither;
+        for (reason, count) in &other.physics_only {
+            *self.physics_only.entry(reason).or_default() += count;
+        }
+    }
+}
+
+/// One row of fidelity.csv.
+#[derive(Serialize)]
+struct FidelityRow<'a> {
+    part: &'a str,
+    nominal_grasps: u64,
+    nominal_both: u64,
+    nominal_model_only: u64,
+    nominal_physics_only: u64,
+    nominal_neither: u64,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    nominal_recall: Option<f64>,
+    toleranced_pairs: u64,
+    toleranced_both: u64,
+    toleranced_model_only: u64,
+    toleranced_physics_only: u64,
+    toleranced_neither: u64,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    toleranced_recall: Option<f64>,
+    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
+    spearman_q_physics: Option<f64>,
+}
+
+/// One row of broken-bounds.csv: a pair the model calls successful and the physics does not.
+#[derive(Serialize)]
+struct BrokenBound<'a> {
+    part: &'a str,
+    grasp: usize,
+    /// `nominal`, or the perturbation index.
+    perturbation: String,
+    physics_phase: &'static str,
+    model_push_case: &'static str,
+    model_closure: &'static str,
+}
+
+/// One row of q-against-physics.csv.
+#[derive(Serialize)]
+struct RateRow<'a> {
+    part: &'a str,
+    grasp: usize,
+    selected_as: &'static str,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    q: f64,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    physics_rate: f64,
+}
+
+struct PartFindings<'a> {
+    row: FidelityRow<'a>,
+    nominal: Agreement,
+    toleranced: Agreement,
+    broken: Vec<BrokenBound<'a>>,
+    rates: Vec<RateRow<'a>>,
+}
+
+pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
+    let parts = parts(&args.common)?;
+    if args.perturbations == 0 || args.sim_perturbations == 0 || args.top + args.sample == 0 {
+        return Err(BadFlags::combination(
+            "empty study: -n and --sim-perturbations at least 1, --top + --sample at least 1",
+        )
+        .into());
+    }
+    if args.sim_perturbations > args.perturbations {
+        return Err(BadFlags::combination(format!(
+            "--sim-perturbations {} is more than -n {}: the physics runs on the plan's perturbations",
+            args.sim_perturbations, args.perturbations
+        ))
+        .into());
+    }
+    grasp_core::params::check_threads(args.threads)?;
+    let out = out_dir(&args.common, "fidelity")?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the simulation threads: {e}"))?;
+    let runner = Runner::new(&args.common, parts.len() as u64)?;
+    let mut findings = Vec::new();
+    for part in &parts {
+        let config = base_config(args.common.seed, args.perturbations);
+        let (result, _) = runner.plan(part, &config, true)?;
+        findings.push(pool.install(|| part_findings(part, &config, &result, args))?);
+    }
+    runner.finish();
+    write_findings(&out, &findings)
+}
+
+fn part_findings<'a>(
+    part: &'a Part,
+    config: &PlanConfig,
+    result: &PlanResult,
+    args: &FidelityArgs,
+) -> Result<PartFindings<'a>, CliError> {
+    let grasps = grasp_core::candidates::generate_candidates(part, &config.candidates)?.grasps;
+    let model = ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?;
+    let job = SimulationJob::new(
+        part,
+        grasps.clone(),
+        &config.gripper,
+        config.seed,
+        config.sampler,
+        SimConfig::default(),
+    )?;
+    let matrix = result
+        .matrix
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("the plan kept no success matrix"))?;
+    let name = part.name();
+    let mut broken = Vec::new();
+
+    // The nominal part: every candidate.
+    let evaluator = Evaluator::new(&grasps, model);
+    let all: Vec<usize> = (0..grasps.len()).collect();
+    let mut model_nominal = Vec::new();
+    evaluator.evaluate(
+        part.vertices(),
+        part.com(),
+        &all,
+        &mut Scratch::default(),
+        &mut model_nominal,
+    );
+    let physics_nominal: Vec<SimOutcome> = all
+        .par_iter()
+        .map(|&i| job.simulate_nominal(i, None))
+        .collect();
+    let mut nominal = Agreement::default();
+    for (i, (model_outcome, physics)) in model_nominal.iter().zip(&physics_nominal).enumerate() {
+        nominal.add(*model_outcome, physics);
+        if model_outcome.is_success() && !physics.is_success() {
+            broken.push(broken_bound(
+                name,
+                &grasps[i],
+                "nominal".to_owned(),
+                physics,
+                *model_outcome,
+                (part.vertices(), part.com()),
+                &model,
+            ));
+        }
+    }
+
+    // Under the tolerance: the top grasps by Q and a seeded sample of the rest.
+    let selected = select_grasps(result, args, config.seed);
+    let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
+    let pairs: Vec<(usize, u64)> = selected
+        .iter()
+        .flat_map(|&(g, _)| (0..args.sim_perturbations).map(move |k| (g, k)))
+        .collect();
+    let physics: Vec<SimOutcome> = pairs
+        .par_iter()
+        .map(|&(g, k)| job.simulate_perturbation(g, k))
+        .collect();
+    let mut toleranced = Agreement::default();
+    let mut successes = vec![0u64; grasps.len()];
+    let mut scratch = Scratch::default();
+    let mut outcome = Vec::new();
+    for (&(g, k), physics) in pairs.iter().zip(&physics) {
+        let (perturbed, draw) = sampler.draw(k);
+        // The matrix says whether the model proved success; evaluate again for the reason.
+        outcome.clear();
+        evaluator.evaluate(
+            &perturbed.vertices,
+            perturbed.com,
+            &[g],
+            &mut scratch,
+            &mut outcome,
+        );
+        let model_outcome = outcome[0];
+        debug_assert_eq!(
+            model_outcome.is_success() && draw.is_valid(),
+            matrix.bits.get(k, g)
+        );
+        toleranced.add(model_outcome, physics);
+        successes[g] += u64::from(physics.is_success());
+        if model_outcome.is_success() && !physics.is_success() {
+            broken.push(broken_bound(
+                name,
+                &grasps[g],
+                k.to_string(),
+                physics,
+                model_outcome,
+                (&perturbed.vertices, perturbed.com),
+                &model,
+            ));
+        }
+    }
+    let rates: Vec<RateRow> = selected
+        .iter()
+        .map(|&(g, selected_as)| RateRow {
+            part: name,
+            grasp: g,
+            selected_as,
+            q: result.grasps[g].rate().q(),
+            physics_rate: successes[g] as f64 / args.sim_perturbations as f64,
+        })
+        .collect();
+    let correlation = spearman(
+        &rates
+            .iter()
+            .map(|r| (r.q, r.physics_rate))
+            .collect::<Vec<_>>(),
+    );
+    Ok(PartFindings {
+        row: FidelityRow {
+            part: name,
+            nominal_grasps: nominal.pairs(),
+            nominal_both: nominal.both,
+            nominal_model_only: nominal.model_only,
+            nominal_physics_only: nominal.physics_only_total(),
+            nominal_neither: nominal.neither,
+            nominal_recall: nominal.recall(),
+            toleranced_pairs: toleranced.pairs(),
+            toleranced_both: toleranced.both,
+            toleranced_model_only: toleranced.model_only,
+            toleranced_physics_only: toleranced.physics_only_total(),
+            toleranced_neither: toleranced.neither,
+            toleranced_recall: toleranced.recall(),
+            spearman_q_physics: correlation,
+        },
+        nominal,
+        toleranced,
+        broken,
+        rates,
+    })
+}
+
+/// The `top` grasps by Q (ties by id), then `sample` drawn at random from the rest.
+fn select_grasps(
+    result: &PlanResult,
+    args: &FidelityArgs,
+    seed: u64,
+) -> Vec<(usize, &'static str)> {
+    let mut by_q: Vec<usize> = (0..result.grasps.len()).collect();
+    by_q.sort_by(|&a, &b| {
+        result.grasps[b]
+            .rate()
+            .q()
+            .total_cmp(&result.grasps[a].rate().q())
+            .then(a.cmp(&b))
+    });
+    let top = args.top.min(by_q.len());
+    let mut rest = by_q.split_off(top);
+    rest.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+    rest.truncate(args.sample);
+    rest.sort_unstable();
+    by_q.iter()
+        .map(|&g| (g, "top"))
+        .chain(rest.iter().map(|&g| (g, "sample")))
+        .collect()
+}
+
+fn broken_bound<'a>(
+    part: &'a str,
+    grasp: &Grasp,
+    perturbation: String,
+    physics: &SimOutcome,
+    model: Outcome,
+    (vertices, com): (&[Point], Point),
+    config: &ModelConfig,
+) -> BrokenBound<'a> {
+    let jaw = Jaw::new(grasp, config.jaw_width);
+    let push_case =
+        first_contact(vertices, &jaw, config.length_tolerance).map_or("no_contact", |contact| {
+            match analyze_push(vertices, com, &jaw, &contact, config) {
+                Push::Aligned(aligned) => aligned.case.name(),
+                Push::TwoPoint(_) => "two_point",
+                Push::Failed(reason) => reason.name(),
+            }
+        });
+    BrokenBound {
+        part,
+        grasp: grasp.id,
+        perturbation,
+        physics_phase: physics.failure.map_or("held", |p| p.name()),
+        model_push_case: push_case,
+        model_closure: match model {
+            Outcome::Success(mode) => mode.name(),
+            Outcome::Failure(reason) => reason.name(),
+        },
+    }
+}
+
+fn write_findings(out: &Path, findings: &[PartFindings]) -> Result<(), CliError> {
+    let rows: Vec<&FidelityRow> = findings.iter().map(|f| &f.row).collect();
+    let broken: Vec<&BrokenBound> = findings.iter().flat_map(|f| &f.broken).collect();
+    let rates: Vec<&RateRow> = findings.iter().flat_map(|f| &f.rates).collect();
+    let (mut nominal, mut toleranced) = (Agreement::default(), Agreement::default());
+    for f in findings {
+        nominal.merge(&f.nominal);
+        toleranced.merge(&f.toleranced);
+    }
+    let all_rates: Vec<(f64, f64)> = rates.iter().map(|r| (r.q, r.physics_rate)).collect();
+    let summary = summary_markdown(findings, &nominal, &toleranced, spearman(&all_rates));
+    print!("{summary}");
+    write_all(
+        out,
+        &[
+            ("fidelity.csv", csv_text(&rows)?),
+            ("broken-bounds.csv", csv_text(&broken)?),
+            ("q-against-physics.csv", csv_text(&rates)?),
+            ("fidelity.md", summary),
+        ],
+    )
+}
+
+fn summary_markdown(
+    findings: &[PartFindings],
+    nominal: &Agreement,
+    toleranced: &Agreement,
+    correlation: Option<f64>,
+) -> String {
+    let number = |x: Option<f64>| x.map_or("-".to_owned(), |x| format!("{x:.2}"));
+    let mut text = String::from(
+        "| part | nominal: both | model only (broken) | physics only | neither | recall | toleranced pairs: both | model only (broken) | physics only | neither | recall | Spearman(Q, physics) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for f in findings {
+        let r = &f.row;
+        text.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.part,
+            r.nominal_both,
+            r.nominal_model_only,
+            r.nominal_physics_only,
+            r.nominal_neither,
+            number(r.nominal_recall),
+            r.toleranced_both,
+            r.toleranced_model_only,
+            r.toleranced_physics_only,
+            r.toleranced_neither,
+            number(r.toleranced_recall),
+            number(r.spearman_q_physics),
+        ));
+    }
+    text.push_str(&format!(
+        "| **all** | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n\n",
+        nominal.both,
+        nominal.model_only,
+        nominal.physics_only_total(),
+        nominal.neither,
+        number(nominal.recall()),
+        toleranced.both,
+        toleranced.model_only,
+        toleranced.physics_only_total(),
+        toleranced.neither,
+        number(toleranced.recall()),
+        number(correlation),
+    ));
+    let mut reasons = nominal.clone();
+    reasons.merge(toleranced);
+    text.push_str("Model failure / physics success, by the model's failure reason (nominal and toleranced pairs):\n\n| model failure reason | pairs |\n|---|---|\n");
+    let mut by_count: Vec<(&&str, &u64)> = reasons.physics_only.iter().collect();
+    by_count.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+    for (reason, count) in by_count {
+        text.push_str(&format!("| {reason} | {count} |\n"));
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn agreement_counts_every_combination_and_recall_is_model_among_physics() {
+        let held = SimOutcome {
+            failure: None,
+            steps: 1,
+            push_travel: 0.0,
+        };
+        let dropped = SimOutcome {
+            failure: Some(grasp_sim::outcome::FailurePhase::NotHeld),
+            ..held
+        };
+        let yes = Outcome::Success(grasp_core::outcome::ClosureMode::Friction);
+        let no = Outcome::Failure(grasp_core::outcome::FailureReason::RotationAway);
+        let mut a = Agreement::default();
+        a.add(yes, &held);
+        a.add(yes, &dropped);
+        a.add(no, &held);
+        a.add(no, &held);
+        a.add(no, &dropped);
+        assert_eq!(
+            (a.both, a.model_only, a.physics_only_total(), a.neither),
+            (1, 1, 2, 1)
+        );
+        assert_eq!(a.pairs(), 5);
+        assert_eq!(a.recall(), Some(1.0 / 3.0));
+        assert_eq!(a.physics_only.get("rotation_away"), Some(&2));
+    }
+}

@@ -1,0 +1,283 @@
+//! Many simulated grasps: the selected candidates on every perturbation of an index range,
+//! drawn from the planner's own streams (the same seed and tolerance give the same perturbed
+//! parts as `grasp plan`), tallied per grasp.
+//!
+//! A tally is a sum of counts, so a range's tallies are the same however the range is cut into
+//! shards and however many threads share a shard: [`SimulationJob::simulate_range`] on
+//! `[0, n)` equals the merge of any partition of it.
+//!
+//! ```
+//! use grasp_core::candidates::{CandidateConfig, generate_candidates};
+//! use grasp_core::gripper::GripperConfig;
+//! use grasp_core::part::Part;
+//! use grasp_core::sampling::SamplerConfig;
+//! use grasp_sim::batch::SimulationJob;
+//! use grasp_sim::config::SimConfig;
+//! let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#).unwrap();
+//! let grasps = generate_candidates(&part, &CandidateConfig::default()).unwrap().grasps;
+//! let job = SimulationJob::new(&part, grasps[..2].to_vec(), &GripperConfig::default(), 7,
+//!                              SamplerConfig::default(), SimConfig::default()).unwrap();
+//! let whole = job.simulate_range(0, 4, &|| false).unwrap();
+//! let mut halves = job.simulate_range(0, 1, &|| false).unwrap();
+//! for (a, b) in halves.iter_mut().zip(job.simulate_range(1, 4, &|| false).unwrap()) {
+//!     a.merge(&b);
+//! }
+//! assert_eq!(whole, halves);
+//! ```
+
+use grasp_core::candidates::Grasp;
+use grasp_core::geometry::Point;
+use grasp_core::gripper::GripperConfig;
+use grasp_core::params::InvalidParameter;
+use grasp_core::part::Part;
+use grasp_core::plan::SuccessRate;
+use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::SimConfig;
+use crate::outcome::{FailurePhase, SimOutcome};
+use crate::simulate::{GraspSetup, Trace, simulate};
+
+/// One grasp's simulated outcomes over a set of perturbations.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GraspTally {
+    pub trials: u64,
+    pub successes: u64,
+    /// Failures by phase, indexed like [`FailurePhase::ALL`].
+    pub failures: [u64; FailurePhase::ALL.len()],
+    /// Engine steps spent.
+    pub steps: u64,
+}
+
+impl GraspTally {
+    pub fn add(&mut self, outcome: &SimOutcome) {
+        self.trials += 1;
+        self.steps += outcome.steps;
+        match outcome.failure {
+            None => self.successes += 1,
+            Some(phase) => self.failures[phase.index()] += 1,
+        }
+    }
+
+    pub fn merge(&mut self, other: &GraspTally) {
+        self.trials += other.trials;
+        self.successes += other.successes;
+        self.steps += other.steps;
+        for (mine, theirs) in self.failures.iter_mut().zip(&other.failures) {
+            *mine += theirs;
+        }
+    }
+
+    pub fn rate(&self) -> SuccessRate {
+        SuccessRate {
+            successes: self.successes,
+            trials: self.trials,
+        }
+    }
+}
+
+/// The outcome of every grasp on a perturbation index that yields no valid part.
+const INVALID_PART: SimOutcome = SimOutcome {
+    failure: Some(FailurePhase::InvalidPart),
+    steps: 0,
+    push_travel: 0.0,
+};
+
+/// A range stopped before its end because the caller cancelled it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the simulation was cancelled")]
+pub struct Cancelled;
+
+/// The grasps to simulate on one part, and how.
+#[derive(Debug, Clone)]
+pub struct SimulationJob {
+    grasps: Vec<Grasp>,
+    nominal: PerturbedPart,
+    jaw_width: f64,
+    friction: f64,
+    r_max: f64,
+    sampler: PerturbationSampler,
+    config: SimConfig,
+}
+
+impl SimulationJob {
+    /// Simulate `grasps` (candidates of `part`) with `gripper`, on perturbations drawn with
+    /// `seed` and `sampler` from the part's tolerance, under `config`.
+    pub fn new(
+        part: &Part,
+        grasps: Vec<Grasp>,
+        gripper: &GripperConfig,
+        seed: u64,
+        sampler: SamplerConfig,
+        config: SimConfig,
+    ) -> Result<SimulationJob, InvalidParameter> {
+        gripper.validate()?;
+        config.validate()?;
+        Ok(SimulationJob {
+            grasps,
+            nominal: PerturbedPart {
+                vertices: part.vertices().to_vec(),
+                com: part.com(),
+            },
+            jaw_width: gripper.jaw_width.resolve(part.d_max()),
+            friction: gripper.friction,
+            r_max: part.r_max(),
+            sampler: PerturbationSampler::new(part, seed, sampler),
+            config,
+        })
+    }
+
+    pub fn grasps(&self) -> &[Grasp] {
+        &self.grasps
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The simulation's view of grasp `grasp`.
+    pub fn setup(&self, grasp: &Grasp) -> GraspSetup {
+        GraspSetup::new(
+            grasp.contact,
+            grasp.approach,
+            grasp.jaw_direction(),
+            self.jaw_width,
+            self.friction,
+            self.r_max,
+        )
+    }
+
+    /// Grasp `i` of the job on the nominal part, recording its motion into `trace` if given.
+    pub fn simulate_nominal(&self, i: usize, trace: Option<&mut Trace>) -> SimOutcome {
+        self.simulate_on(i, &self.nominal.vertices, self.nominal.com, trace)
+    }
+
+    /// Grasp `i` of the job on perturbation `index` (an invalid draw fails as
+    /// [`FailurePhase::InvalidPart`]).
+    pub fn simulate_perturbation(&self, i: usize, index: u64) -> SimOutcome {
+        let mut part = PerturbedPart::default();
+        if self.sampler.draw_into(index, &mut part).is_valid() {
+            self.simulate_on(i, &part.vertices, part.com, None)
+        } else {
+            INVALID_PART
+        }
+    }
+
+    fn simulate_on(
+        &self,
+        i: usize,
+        vertices: &[Point],
+        com: Point,
+        trace: Option<&mut Trace>,
+    ) -> SimOutcome {
+        simulate(
+            &self.setup(&self.grasps[i]),
+            vertices,
+            com,
+            &self.config,
+            trace,
+        )
+    }
+
+    /// Every grasp on every perturbation in `[first, end)`, on the current rayon pool, tallied
+    /// per grasp in the job's order. `cancelled` is asked before each perturbation.
+    pub fn simulate_range(
+        &self,
+        first: u64,
+        end: u64,
+        cancelled: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<GraspTally>, Cancelled> {
+        let empty = || vec![GraspTally::default(); self.grasps.len()];
+        (first..end.max(first))
+            .into_par_iter()
+            .try_fold(
+                || (empty(), PerturbedPart::default()),
+                |(mut tallies, mut part), index| {
+                    if cancelled() {
+                        return Err(Cancelled);
+                    }
+                    let valid = self.sampler.draw_into(index, &mut part).is_valid();
+                    for (i, tally) in tallies.iter_mut().enumerate() {
+                        let outcome = if valid {
+                            self.simulate_on(i, &part.vertices, part.com, None)
+                        } else {
+                            INVALID_PART
+                        };
+                        tally.add(&outcome);
+                    }
+                    Ok((tallies, part))
+                },
+            )
+            .map(|folded| folded.map(|(tallies, _)| tallies))
+            .try_reduce(empty, |mut a, b| {
+                for (mine, theirs) in a.iter_mut().zip(&b) {
+                    mine.merge(theirs);
+                }
+                Ok(a)
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use grasp_core::candidates::{CandidateConfig, generate_candidates};
+
+    fn job(seed: u64) -> SimulationJob {
+        let part = Part::from_json_str(
+            r#"{"name":"l","vertices":[[0,0],[60,0],[60,12],[12,12],[12,40],[0,40]]}"#,
+        )
+        .unwrap();
+        let grasps = generate_candidates(&part, &CandidateConfig::default())
+            .unwrap()
+            .grasps;
+        SimulationJob::new(
+            &part,
+            grasps.into_iter().step_by(7).collect(),
+            &GripperConfig::default(),
+            seed,
+            SamplerConfig::default(),
+            SimConfig::default(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn tallies_do_not_depend_on_the_thread_count() {
+        let job = job(3);
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| job.simulate_range(0, 6, &|| false).unwrap())
+        };
+        let one = on(1);
+        assert_eq!(one, on(3));
+        assert_eq!(
+            one.iter().map(|t| t.trials).sum::<u64>(),
+            6 * one.len() as u64
+        );
+    }
+
+    #[test]
+    fn a_cancelled_range_stops() {
+        assert_eq!(job(1).simulate_range(0, 100, &|| true), Err(Cancelled));
+    }
+
+    #[test]
+    fn the_seed_picks_the_perturbations() {
+        // Same seed, same answer on every run; the steps taken show the parts differ by seed.
+        let steps = |seed| -> Vec<u64> {
+            job(seed)
+                .simulate_range(0, 4, &|| false)
+                .unwrap()
+                .iter()
+                .map(|t| t.steps)
+                .collect()
+        };
+        assert_eq!(steps(5), steps(5));
+        assert_ne!(steps(5), steps(6));
+    }
+}

@@ -1,0 +1,219 @@
+//! `grasp simulate` end to end: the file and pictures it writes, the model beside the physics
+//! with `--from-plan`, the same answer on any thread count, and every bad-input path (exit 2,
+//! nothing written).
+
+use std::fs;
+use std::path::Path;
+
+use grasp_tests::{example_part, grasp, stderr, stdout};
+use serde_json::Value;
+
+fn simulate(part: &Path, out: &Path, extra: &[&str]) -> Value {
+    let mut args = vec![
+        "simulate",
+        part.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    args.extend_from_slice(extra);
+    let output = grasp(&args, out.parent().expect("parent"));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = fs::read_to_string(out.join("simulation.json")).expect("simulation.json written");
+    serde_json::from_str(&text).expect("simulation.json is JSON")
+}
+
+fn without_run(mut value: Value) -> Value {
+    value.as_object_mut().expect("object").remove("run");
+    value
+}
+
+#[test]
+fn every_grasp_gets_a_rate_an_interval_and_its_failure_phases() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("all");
+    let file = simulate(&example_part("rectangle"), &out, &["--all", "-n", "4"]);
+    assert_eq!(file["format"], "grasp-simulation");
+    let grasps = file["grasps"].as_array().expect("grasps");
+    assert_eq!(grasps.len(), 30);
+    for g in grasps {
+        let (successes, trials) = (
+            g["successes"].as_u64().unwrap(),
+            g["trials"].as_u64().unwrap(),
+        );
+        assert_eq!(trials, 4);
+        let failed: u64 = g["failures"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(successes + failed, trials, "{g}");
+        let (lo, hi) = (
+            g["interval95"][0].as_f64().unwrap(),
+            g["interval95"][1].as_f64().unwrap(),
+        );
+        let rate = g["rate"].as_f64().unwrap();
+        assert!(lo <= rate && rate <= hi, "{g}");
+        assert!(g["model"].is_null());
+    }
+    // A rectangle has grasps that hold, and grasps that do not.
+    assert!(grasps.iter().any(|g| g["nominal_failure"].is_null()));
+    assert!(grasps.iter().any(|g| !g["nominal_failure"].is_null()));
+    // Many grasps: no motion pictures.
+    assert!(!out.join("motion.svg").exists());
+}
+
+#[test]
+fn one_grasp_draws_its_motion_still_and_animated() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("one");
+    let file = simulate(
+        &example_part("l-bracket"),
+        &out,
+        &["--grasp", "7", "-n", "2"],
+    );
+    assert_eq!(file["grasps"].as_array().unwrap().len(), 1);
+    let still = fs::read_to_string(out.join("motion.svg")).expect("motion.svg");
+    assert!(still.contains("<polyline"), "the COM path is drawn");
+    let animated = fs::read_to_string(out.join("motion-animated.svg")).expect("animated");
+    assert!(animated.contains(r#"<animate attributeName="points""#));
+}
+
+#[test]
+fn the_answer_does_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("u-channel");
+    let grasps = ["--grasp", "0,5,10,15,20,25", "-n", "6"];
+    let one = simulate(
+        &part,
+        &dir.path().join("t1"),
+        &[&grasps[..], &["--threads", "1"]].concat(),
+    );
+    let two = simulate(
+        &part,
+        &dir.path().join("t2"),
+        &[&grasps[..], &["--threads", "2"]].concat(),
+    );
+    assert_eq!(without_run(one), without_run(two));
+}
+
+#[test]
+fn from_a_plan_the_model_q_stands_beside_the_physics() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let plan_out = dir.path().join("plan");
+    let output = grasp(
+        &[
+            "plan",
+            part.to_str().unwrap(),
+            "-n",
+            "30",
+            "--seed",
+            "9",
+            "--out",
+            plan_out.to_str().unwrap(),
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let plan: Value =
+        serde_json::from_str(&fs::read_to_string(plan_out.join("result.json")).unwrap()).unwrap();
+    let out = dir.path().join("sim");
+    let plan_file = plan_out.join("result.json");
+    let file = simulate(
+        &part,
+        &out,
+        &[
+            "--from-plan",
+            plan_file.to_str().unwrap(),
+            "--grasp",
+            "3,7",
+            "-n",
+            "3",
+        ],
+    );
+    assert_eq!(file["parameters"]["seed"], 9, "the plan's seed is used");
+    for g in file["grasps"].as_array().unwrap() {
+        let id = g["id"].as_u64().unwrap() as usize;
+        assert_eq!(g["model"]["q"], plan["grasps"][id]["q"]);
+        assert_eq!(g["contact"], plan["grasps"][id]["contact"]);
+    }
+    // The plan's parameters may not be overridden.
+    let output = grasp(
+        &[
+            "simulate",
+            part.to_str().unwrap(),
+            "--from-plan",
+            plan_file.to_str().unwrap(),
+            "--mu",
+            "0.3",
+        ],
+        dir.path(),
+    );
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+}
+
+#[test]
+fn bad_input_is_refused_with_exit_2_and_nothing_written() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let other = example_part("rectangle");
+    let plan_out = dir.path().join("plan");
+    let output = grasp(
+        &[
+            "plan",
+            other.to_str().unwrap(),
+            "-n",
+            "5",
+            "--out",
+            plan_out.to_str().unwrap(),
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let foreign_plan = plan_out.join("result.json");
+    let config = dir.path().join("sim.json");
+    fs::write(&config, r#"{"time_step": 0.005, "warp_speed": 9}"#).unwrap();
+    let bad_config = config.to_str().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--grasp", "999"], "invalid grasp = 999"),
+        (vec!["--all", "-n", "0"], "invalid perturbations = 0"),
+        (vec!["--all", "--time-step", "NaN"], "sim-time-step"),
+        (vec!["--all", "--time-step", "1"], "sim-time-step"),
+        (
+            vec!["--all", "--sim-config", bad_config],
+            "not a simulation configuration",
+        ),
+        (
+            vec!["--from-plan", foreign_plan.to_str().unwrap()],
+            "was planned for part",
+        ),
+        (vec!["-n", "3"], "required"),
+    ];
+    for (extra, expected) in cases {
+        let out = dir.path().join("never");
+        let mut args = vec![
+            "simulate",
+            part.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra.iter().copied());
+        let output = grasp(&args, dir.path());
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{extra:?}: {}",
+            stderr(&output)
+        );
+        assert!(
+            stderr(&output).contains(expected),
+            "{extra:?}: {}",
+            stderr(&output)
+        );
+        assert!(!out.exists(), "{extra:?} wrote {}", out.display());
+        assert!(stdout(&output).is_empty() || !stdout(&output).contains("wrote"));
+    }
+}
