@@ -12,6 +12,9 @@ use grasp_core::plan::{PlanConfig, Reduction, ReductionKind, ShardResult};
 use grasp_core::push::PUSH_CASES;
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
+use grasp_sim::batch::GraspTally;
+use grasp_sim::config::SimConfig;
+use grasp_sim::outcome::FailurePhase;
 
 use crate::v1;
 
@@ -286,6 +289,105 @@ pub fn shard_from_wire(r: &v1::EvaluateShardResponse) -> Result<ShardResult, Inv
     })
 }
 
+/// The simulation's constants on the wire: every field, always.
+pub fn sim_config_to_wire(c: &SimConfig) -> v1::SimConfig {
+    let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+    v1::SimConfig {
+        time_step: c.time_step,
+        solver_iterations: count(c.solver_iterations),
+        support_points: count(c.support_points),
+        table_friction: c.table_friction,
+        friction_smoothing: c.friction_smoothing,
+        approach_gap: c.approach_gap,
+        settle_travel: c.settle_travel,
+        settle_rotation: c.settle_rotation,
+        settle_slip: c.settle_slip,
+        max_push_travel: c.max_push_travel,
+        grip_force: c.grip_force,
+        close_speed: c.close_speed,
+        max_squeeze_time: c.max_squeeze_time,
+        disturbance: c.disturbance,
+        min_disturbance: c.min_disturbance,
+        disturbance_arm: c.disturbance_arm,
+        disturbance_directions: count(c.disturbance_directions),
+        disturbance_time: c.disturbance_time,
+        hold_position_tolerance: c.hold_position_tolerance,
+        hold_angle_tolerance_deg: c.hold_angle_tolerance_deg,
+    }
+}
+
+/// The simulation's constants from the wire, checked (the error names the field).
+pub fn sim_config_from_wire(c: &v1::SimConfig) -> Result<SimConfig, InvalidMessage> {
+    let config = SimConfig {
+        time_step: c.time_step,
+        solver_iterations: c.solver_iterations as usize,
+        support_points: c.support_points as usize,
+        table_friction: c.table_friction,
+        friction_smoothing: c.friction_smoothing,
+        approach_gap: c.approach_gap,
+        settle_travel: c.settle_travel,
+        settle_rotation: c.settle_rotation,
+        settle_slip: c.settle_slip,
+        max_push_travel: c.max_push_travel,
+        grip_force: c.grip_force,
+        close_speed: c.close_speed,
+        max_squeeze_time: c.max_squeeze_time,
+        disturbance: c.disturbance,
+        min_disturbance: c.min_disturbance,
+        disturbance_arm: c.disturbance_arm,
+        disturbance_directions: c.disturbance_directions as usize,
+        disturbance_time: c.disturbance_time,
+        hold_position_tolerance: c.hold_position_tolerance,
+        hold_angle_tolerance_deg: c.hold_angle_tolerance_deg,
+    };
+    config.validate().map_err(|e| invalid("config", e))?;
+    Ok(config)
+}
+
+pub fn tallies_to_wire(
+    first: u64,
+    end: u64,
+    tallies: &[GraspTally],
+    compute_micros: u64,
+) -> v1::SimulateShardResponse {
+    v1::SimulateShardResponse {
+        first_index: first,
+        end_index: end,
+        tallies: tallies
+            .iter()
+            .map(|t| v1::GraspTally {
+                trials: t.trials,
+                successes: t.successes,
+                failures: t.failures.to_vec(),
+                steps: t.steps,
+            })
+            .collect(),
+        compute_micros,
+    }
+}
+
+/// A simulation shard's answer from the wire. Only the shapes are checked here;
+/// [`grasp_sim::batch::check_tallies`] checks it against the shard it answers.
+pub fn tallies_from_wire(r: &v1::SimulateShardResponse) -> Result<Vec<GraspTally>, InvalidMessage> {
+    r.tallies
+        .iter()
+        .map(|t| {
+            let failures = t.failures.as_slice().try_into().map_err(|_| {
+                invalid(
+                    "tallies.failures",
+                    format!("needs {} counts", FailurePhase::ALL.len()),
+                )
+            })?;
+            Ok(GraspTally {
+                trials: t.trials,
+                successes: t.successes,
+                failures,
+                steps: t.steps,
+            })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -353,5 +455,35 @@ mod tests {
         let mut response = shard_to_wire(&grasp_core::plan::ShardResult::empty(0, 3), 0);
         response.push_cases.pop();
         assert!(shard_from_wire(&response).is_err());
+    }
+
+    #[test]
+    fn simulation_config_and_tallies_survive_the_wire() {
+        let config = grasp_sim::config::SimConfig {
+            time_step: 0.0025,
+            support_points: 40,
+            ..grasp_sim::config::SimConfig::default()
+        };
+        assert_eq!(
+            sim_config_from_wire(&sim_config_to_wire(&config)),
+            Ok(config)
+        );
+        let zeroed = v1::SimConfig::default();
+        let error = sim_config_from_wire(&zeroed).unwrap_err().to_string();
+        assert!(
+            error.contains("config") && error.contains("sim-time-step"),
+            "{error}"
+        );
+        let tally = grasp_sim::batch::GraspTally {
+            trials: 3,
+            successes: 1,
+            failures: [0, 1, 1, 0, 0, 0, 0],
+            steps: 900,
+        };
+        let wire = tallies_to_wire(4, 7, std::slice::from_ref(&tally), 12);
+        assert_eq!(tallies_from_wire(&wire), Ok(vec![tally]));
+        let mut short = wire;
+        short.tallies[0].failures.pop();
+        assert!(tallies_from_wire(&short).is_err());
     }
 }

@@ -89,6 +89,53 @@ const INVALID_PART: SimOutcome = SimOutcome {
 #[error("the simulation was cancelled")]
 pub struct Cancelled;
 
+/// A shard's tallies that cannot be the answer to the shard asked for.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InvalidTallies {
+    #[error("{got} tallies for {expected} grasps")]
+    WrongCount { got: usize, expected: usize },
+    #[error("grasp {grasp}: {trials} trials for a shard of {rows} perturbations")]
+    WrongTrials {
+        grasp: usize,
+        trials: u64,
+        rows: u64,
+    },
+    #[error("grasp {grasp}: successes and failures do not add up to its trials")]
+    Inconsistent { grasp: usize },
+}
+
+/// Check a worker's tallies for a shard of `rows` perturbations on `grasps` grasps before they
+/// count.
+pub fn check_tallies(
+    tallies: &[GraspTally],
+    grasps: usize,
+    rows: u64,
+) -> Result<(), InvalidTallies> {
+    if tallies.len() != grasps {
+        return Err(InvalidTallies::WrongCount {
+            got: tallies.len(),
+            expected: grasps,
+        });
+    }
+    for (grasp, tally) in tallies.iter().enumerate() {
+        if tally.trials != rows {
+            return Err(InvalidTallies::WrongTrials {
+                grasp,
+                trials: tally.trials,
+                rows,
+            });
+        }
+        let counted = tally
+            .failures
+            .iter()
+            .try_fold(tally.successes, |sum, &f| sum.checked_add(f));
+        if counted != Some(rows) {
+            return Err(InvalidTallies::Inconsistent { grasp });
+        }
+    }
+    Ok(())
+}
+
 /// The grasps to simulate on one part, and how.
 #[derive(Debug, Clone)]
 pub struct SimulationJob {
@@ -258,6 +305,29 @@ mod tests {
         assert_eq!(
             one.iter().map(|t| t.trials).sum::<u64>(),
             6 * one.len() as u64
+        );
+    }
+
+    #[test]
+    fn tallies_are_checked_against_their_shard() {
+        let job = job(2);
+        let tallies = job.simulate_range(0, 2, &|| false).unwrap();
+        let grasps = job.grasps().len();
+        assert_eq!(check_tallies(&tallies, grasps, 2), Ok(()));
+        assert!(matches!(
+            check_tallies(&tallies, grasps + 1, 2),
+            Err(InvalidTallies::WrongCount { .. })
+        ));
+        assert!(matches!(
+            check_tallies(&tallies, grasps, 3),
+            Err(InvalidTallies::WrongTrials { .. })
+        ));
+        let mut lying = tallies.clone();
+        lying[0].successes += 1;
+        lying[0].trials += 0;
+        assert_eq!(
+            check_tallies(&lying, grasps, 2),
+            Err(InvalidTallies::Inconsistent { grasp: 0 })
         );
     }
 

@@ -238,7 +238,8 @@ fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
     });
 }
 
-/// A worker that answers every shard with a bitmap one byte short.
+/// A worker that answers every shard with a bitmap one byte short, and every simulation with a
+/// trial missing.
 struct Liar;
 
 #[tonic::async_trait]
@@ -259,6 +260,27 @@ impl Worker for Liar {
             outcome_counts: vec![0; active * 12],
             push_cases: vec![0; 6],
             redraws: 0,
+            compute_micros: 0,
+        }))
+    }
+
+    /// Claims every grasp held on one trial fewer than the shard has.
+    async fn simulate_shard(
+        &self,
+        request: Request<v1::SimulateShardRequest>,
+    ) -> Result<Response<v1::SimulateShardResponse>, Status> {
+        let r = request.into_inner();
+        let rows = r.end_index - r.first_index;
+        let tally = v1::GraspTally {
+            trials: rows.saturating_sub(1),
+            successes: rows.saturating_sub(1),
+            failures: vec![0; 7],
+            steps: 1,
+        };
+        Ok(Response::new(v1::SimulateShardResponse {
+            first_index: r.first_index,
+            end_index: r.end_index,
+            tallies: vec![tally; r.grasps.len()],
             compute_micros: 0,
         }))
     }
@@ -340,4 +362,127 @@ fn grasp_health_is_the_container_health_check() {
         "{}",
         stderr(&output)
     );
+}
+
+/// Simulation shards go through the same round machinery: a lying worker's tallies are
+/// refused and its shards retried on the honest one, and the result is the in-process one.
+#[test]
+fn a_lying_simulation_answer_is_rejected_and_the_result_is_the_local_one() {
+    let runtime = runtime();
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .expect("bind");
+    let liar = listener.local_addr().expect("address").to_string();
+    runtime.spawn(async move {
+        let (_, health) = tonic_health::server::health_reporter();
+        let _ = tonic::transport::Server::builder()
+            .add_service(health)
+            .add_service(WorkerServer::new(Liar))
+            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener))
+            .await;
+    });
+    let honest = WorkerProcess::start(&["--threads", "1"]);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let simulate = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "simulate",
+            part.to_str().expect("utf-8"),
+            "--grasp",
+            "0,3,7,12",
+            "-n",
+            "6",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let output = grasp(&args, dir.path());
+        assert!(output.status.success(), "{name}: {}", stderr(&output));
+        let mut file: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("simulation.json")).expect("written"),
+        )
+        .expect("JSON");
+        let run = file.as_object_mut().expect("object").remove("run");
+        let answered = run.and_then(|r| r["workers"].as_u64());
+        assert_eq!(
+            answered,
+            Some(if extra.is_empty() { 0 } else { 1 }),
+            "{name}"
+        );
+        file
+    };
+    let local = simulate("local", &[]);
+    let list = format!("{liar},{}", honest.address);
+    for shard_size in ["1", "4"] {
+        let mixed = simulate(
+            &format!("mixed-{shard_size}"),
+            &["--workers", &list, "--shard-size", shard_size],
+        );
+        assert_eq!(mixed, local, "shard size {shard_size}");
+    }
+}
+
+#[test]
+fn bad_simulation_requests_are_refused_naming_the_field() {
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let part = load("rectangle");
+    let config = PlanConfig {
+        schedule: vec![10],
+        ..PlanConfig::default()
+    };
+    let g = JobContext::new(&part, &config)
+        .expect("valid job")
+        .candidates
+        .grasps
+        .len();
+    let good = v1::SimulateShardRequest {
+        part: Some(part_to_wire(&part)),
+        parameters: Some(parameters_to_wire(&config)),
+        candidate_count: g as u64,
+        grasps: vec![0, 5],
+        config: Some(grasp_proto::convert::sim_config_to_wire(
+            &grasp_sim::config::SimConfig::default(),
+        )),
+        first_index: 0,
+        end_index: 2,
+    };
+    runtime().block_on(async {
+        let mut client = connect(&worker.address).await;
+        let answer = client
+            .simulate_shard(good.clone())
+            .await
+            .expect("valid")
+            .into_inner();
+        assert_eq!(answer.tallies.len(), 2);
+        assert!(answer.tallies.iter().all(|t| t.trials == 2));
+        let bad = |change: &dyn Fn(&mut v1::SimulateShardRequest)| {
+            let mut request = good.clone();
+            change(&mut request);
+            request
+        };
+        let cases: Vec<(v1::SimulateShardRequest, &str)> = vec![
+            (bad(&|r| r.grasps = vec![0, 0]), "grasps[1]"),
+            (bad(&|r| r.grasps = vec![g as u32]), "grasps[0]"),
+            (bad(&|r| r.grasps.clear()), "grasps"),
+            (bad(&|r| r.config = None), "config"),
+            (
+                bad(&|r| r.config.as_mut().unwrap().time_step = f64::NAN),
+                "sim-time-step",
+            ),
+            (bad(&|r| r.candidate_count += 1), "candidate_count"),
+            (bad(&|r| r.end_index = 11), "end_index"),
+            (bad(&|r| r.first_index = 2), "first_index"),
+        ];
+        for (request, field) in cases {
+            let status = client.simulate_shard(request).await.expect_err(field);
+            assert_eq!(status.code(), Code::InvalidArgument, "{field}: {status:?}");
+            assert!(
+                status.message().contains(field),
+                "{field}: {}",
+                status.message()
+            );
+        }
+    });
 }

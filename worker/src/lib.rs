@@ -1,5 +1,5 @@
-//! The stateless worker: serves `grasp.v1.Worker/EvaluateShard`, plus gRPC health and server
-//! reflection.
+//! The stateless worker: serves `grasp.v1.Worker/EvaluateShard` (the model) and
+//! `SimulateShard` (the physics, [`simulation`]), plus gRPC health and server reflection.
 //!
 //! Every request carries the part, the parameters, the candidate count and the active grasps;
 //! the worker rebuilds the job context from them (a few microseconds), evaluates the shard's
@@ -24,12 +24,16 @@ use std::time::{Duration, Instant};
 
 use grasp_core::plan::{JobContext, ShardResult};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::{job_from_wire, shard_to_wire};
+use grasp_proto::convert::{job_from_wire, shard_to_wire, tallies_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
+
+mod simulation;
+
+pub use simulation::MAX_SHARD_SIMULATIONS;
 use tokio::net::TcpListener;
-use tokio::sync::Semaphore;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::{Request, Response, Status};
 
 /// Largest shard one request may ask for (rows).
@@ -163,27 +167,17 @@ impl Worker for WorkerService {
         &self,
         request: Request<v1::EvaluateShardRequest>,
     ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
-        let permit = self.permits.clone().try_acquire_owned().map_err(|_| {
-            Status::resource_exhausted("the worker is already evaluating its maximum of shards")
-        })?;
+        let permit = self.permit()?;
         let request = request.into_inner();
         let (context, active) = prepare(&request, self.max_message_bytes)?;
         let (first, end) = (request.first_index, request.end_index);
-        let pool = self.pool.clone();
         let started = Instant::now();
-        // If the caller goes away (a backup copy won, the job was cancelled), this handler's
-        // future is dropped: the guard flags it and the remaining chunks are skipped.
-        let abandoned = Arc::new(AtomicBool::new(false));
-        let _guard = AbandonOnDrop(abandoned.clone());
-        let halted = self.halted.clone();
-        let shard = tokio::task::spawn_blocking(move || {
-            let _permit = permit;
-            pool.install(|| {
+        let shard = self
+            .run_until_abandoned(permit, move |stop| {
                 let chunks: Vec<(u64, u64)> = (first..end)
                     .step_by(CHUNK as usize)
                     .map(|lo| (lo, (lo + CHUNK).min(end)))
                     .collect();
-                let stop = || abandoned.load(Ordering::Relaxed) || halted.load(Ordering::Relaxed);
                 let parts: Vec<Option<ShardResult>> = chunks
                     .par_iter()
                     .map(|&(lo, hi)| context.evaluate_shard_unless(lo, hi, &active, stop))
@@ -194,6 +188,58 @@ impl Worker for WorkerService {
                 }
                 Some(whole)
             })
+            .await?;
+        let micros = started.elapsed().as_micros() as u64;
+        tracing::debug!(first, end, micros, "evaluated shard");
+        Ok(Response::new(shard_to_wire(&shard, micros)))
+    }
+
+    async fn simulate_shard(
+        &self,
+        request: Request<v1::SimulateShardRequest>,
+    ) -> Result<Response<v1::SimulateShardResponse>, Status> {
+        let permit = self.permit()?;
+        let request = request.into_inner();
+        let job = simulation::prepare(&request)?;
+        let (first, end) = (request.first_index, request.end_index);
+        let started = Instant::now();
+        let tallies = self
+            .run_until_abandoned(permit, move |stop| {
+                job.simulate_range(first, end, &stop).ok()
+            })
+            .await?;
+        let micros = started.elapsed().as_micros() as u64;
+        tracing::debug!(first, end, micros, "simulated shard");
+        Ok(Response::new(tallies_to_wire(first, end, &tallies, micros)))
+    }
+}
+
+impl WorkerService {
+    /// A slot for one shard, or RESOURCE_EXHAUSTED (back-pressure: the caller retries).
+    fn permit(&self) -> Result<OwnedSemaphorePermit, Status> {
+        self.permits.clone().try_acquire_owned().map_err(|_| {
+            Status::resource_exhausted("the worker is already evaluating its maximum of shards")
+        })
+    }
+
+    /// Run `work` on the pool, holding `permit`; `work` is given the stop check it must ask
+    /// before each perturbation and returns `None` if it stopped. If the caller goes away (a
+    /// backup copy won, the job was cancelled), this future is dropped: the guard raises the
+    /// stop flag and the work ends within a perturbation (CANCELLED); after shutdown's grace
+    /// it ends the same way (UNAVAILABLE, retried elsewhere).
+    async fn run_until_abandoned<T: Send + 'static>(
+        &self,
+        permit: OwnedSemaphorePermit,
+        work: impl FnOnce(&(dyn Fn() -> bool + Sync)) -> Option<T> + Send + 'static,
+    ) -> Result<T, Status> {
+        let pool = self.pool.clone();
+        let abandoned = Arc::new(AtomicBool::new(false));
+        let _guard = AbandonOnDrop(abandoned.clone());
+        let halted = self.halted.clone();
+        tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            let stop = move || abandoned.load(Ordering::Relaxed) || halted.load(Ordering::Relaxed);
+            pool.install(|| work(&stop))
         })
         .await
         .map_err(|e| Status::internal(format!("shard evaluation failed: {e}")))?
@@ -203,10 +249,7 @@ impl Worker for WorkerService {
             } else {
                 Status::cancelled("the shard was abandoned")
             }
-        })?;
-        let micros = started.elapsed().as_micros() as u64;
-        tracing::debug!(first, end, micros, "evaluated shard");
-        Ok(Response::new(shard_to_wire(&shard, micros)))
+        })
     }
 }
 

@@ -12,14 +12,15 @@ use grasp_core::candidates::{CandidateConfig, Grasp, generate_candidates};
 use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::params::check_threads;
 use grasp_core::part::{Part, PartSpec};
-use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS};
+use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS, PlanConfig, Progress, Reduction};
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_sim::batch::{GraspTally, SimulationJob};
 use grasp_sim::config::SimConfig;
+use grasp_sim::outcome::SimOutcome;
 use grasp_sim::simulate::Trace;
 
-use crate::cli::args::{ModelArgs, PartArg};
+use crate::cli::args::{ClusterArgs, ModelArgs, PartArg};
 use crate::cli::io::{
     BadInput, MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text, safe_folder_name,
     write_all_or_nothing,
@@ -31,6 +32,7 @@ use crate::report::simulation::{
     ModelAnswer, SIMULATION_FORMAT, SIMULATION_VERSION, SimulatedGrasp, SimulationFile,
     SimulationParameters, SimulationRun,
 };
+use crate::scheduler::{ClusterConfig, JobShape, Scheduler, SimulationRequest};
 
 /// The most simulated grasps one run may ask for (grasps x perturbations): about a day on one
 /// core at a few milliseconds each.
@@ -100,6 +102,13 @@ pub struct SimulateArgs {
     /// Print nothing but errors.
     #[arg(long, short = 'q')]
     pub quiet: bool,
+
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+
+    /// With --workers: send speculative copies of straggling shards to idle workers.
+    #[arg(long)]
+    pub backup: bool,
 }
 
 /// What the run simulates, resolved from the flags or the plan.
@@ -108,6 +117,8 @@ struct Selection {
     candidates: CandidateConfig,
     gripper: GripperConfig,
     seed: u64,
+    /// How many candidates the part has under these parameters (workers check it).
+    candidate_count: usize,
     grasps: Vec<Grasp>,
     /// The plan's answer per selected grasp, with `--from-plan`.
     model: Option<Vec<ModelAnswer>>,
@@ -133,6 +144,10 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         .into());
     }
     check_threads(args.threads)?;
+    let cluster = args.cluster.config()?;
+    if args.backup && cluster.is_none() {
+        return Err(BadFlags::combination("--backup needs --workers or --workers-dns").into());
+    }
     let selection = select(&args)?;
     let simulations = (selection.grasps.len() as u64).saturating_mul(args.perturbations + 1);
     if simulations > MAX_SIMULATIONS {
@@ -164,7 +179,11 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         .build()
         .context("cannot start the simulation threads")?;
     let threads = pool.current_num_threads();
-    let (nominal, tallies) = pool.install(|| simulate_all(&job, &args))?;
+    let nominal = pool.install(|| simulate_nominal(&job));
+    let (tallies, workers) = match cluster {
+        None => (pool.install(|| simulate_here(&job, &args))?, 0),
+        Some(cluster) => simulate_on_workers(&job, &selection, &args, cluster)?,
+    };
     let elapsed = started.elapsed();
     let steps: u64 =
         tallies.iter().map(|t| t.steps).sum::<u64>() + nominal.iter().map(|o| o.steps).sum::<u64>();
@@ -189,6 +208,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
             steps,
             threads,
             total_ms: elapsed.as_secs_f64() * 1e3,
+            workers,
         },
         version: SIMULATION_VERSION,
     };
@@ -235,13 +255,14 @@ fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
         let all = generate_candidates(&part, &candidates)?.grasps;
         let grasps = match &args.grasp {
             Some(ids) => pick(&all, ids)?,
-            None => all,
+            None => all.clone(),
         };
         return Ok(Selection {
             part,
             candidates,
             gripper: args.model.gripper(),
             seed: args.model.seed,
+            candidate_count: all.len(),
             grasps,
             model: None,
         });
@@ -312,6 +333,7 @@ fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
             friction: parameters.mu,
         },
         seed: parameters.seed,
+        candidate_count: all.len(),
         grasps,
         model: Some(model),
     })
@@ -356,17 +378,17 @@ fn pick(all: &[Grasp], ids: &[usize]) -> Result<Vec<Grasp>, BadFlags> {
     Ok(picked)
 }
 
-type NominalAndTallies = (Vec<grasp_sim::outcome::SimOutcome>, Vec<GraspTally>);
-
-/// Every grasp on the nominal part, then on the perturbations in chunks (for the progress
-/// bar; tallies add up the same however the range is cut).
-fn simulate_all(job: &SimulationJob, args: &SimulateArgs) -> Result<NominalAndTallies, CliError> {
+/// Every grasp on the nominal part, on this machine's threads.
+fn simulate_nominal(job: &SimulationJob) -> Vec<SimOutcome> {
     use rayon::prelude::*;
-    let nominal: Vec<_> = (0..job.grasps().len())
+    (0..job.grasps().len())
         .into_par_iter()
         .map(|i| job.simulate_nominal(i, None))
-        .collect();
-    let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
+        .collect()
+}
+
+fn progress_bar(args: &SimulateArgs) -> Option<indicatif::ProgressBar> {
+    (!args.quiet && std::io::stderr().is_terminal()).then(|| {
         let bar = indicatif::ProgressBar::new(args.perturbations);
         if let Ok(style) = indicatif::ProgressStyle::with_template(
             "{elapsed_precise} [{bar:40}] {pos}/{len} perturbations ({eta} left)",
@@ -374,7 +396,13 @@ fn simulate_all(job: &SimulationJob, args: &SimulateArgs) -> Result<NominalAndTa
             bar.set_style(style);
         }
         bar
-    });
+    })
+}
+
+/// Every grasp on the perturbations, on this machine's threads, in chunks (for the progress
+/// bar; tallies add up the same however the range is cut).
+fn simulate_here(job: &SimulationJob, args: &SimulateArgs) -> Result<Vec<GraspTally>, CliError> {
+    let bar = progress_bar(args);
     let chunk = (2 * rayon::current_num_threads()) as u64;
     let mut tallies = vec![GraspTally::default(); job.grasps().len()];
     let mut first = 0;
@@ -392,7 +420,56 @@ fn simulate_all(job: &SimulationJob, args: &SimulateArgs) -> Result<NominalAndTa
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    Ok((nominal, tallies))
+    Ok(tallies)
+}
+
+/// Every grasp on the perturbations, sharded over the workers: the same tallies as here
+/// (sums of the same per-perturbation outcomes), and how many workers answered.
+fn simulate_on_workers(
+    job: &SimulationJob,
+    selection: &Selection,
+    args: &SimulateArgs,
+    cluster: ClusterConfig,
+) -> Result<(Vec<GraspTally>, u64), CliError> {
+    let config = PlanConfig {
+        candidates: selection.candidates.clone(),
+        gripper: selection.gripper,
+        schedule: vec![args.perturbations],
+        seed: selection.seed,
+        sampler: SamplerConfig {
+            max_attempts: args.max_attempts,
+        },
+        ..PlanConfig::default()
+    };
+    let ids: Vec<usize> = selection.grasps.iter().map(|g| g.id).collect();
+    let shape = JobShape {
+        reduction: if args.backup {
+            Reduction::Backup
+        } else {
+            Reduction::Sync
+        },
+        shard_size: cluster.shard_size,
+    };
+    let bar = progress_bar(args);
+    let report = |p: Progress| {
+        if let Some(bar) = &bar {
+            bar.set_position(p.evaluated);
+        }
+    };
+    let request = SimulationRequest {
+        part: &selection.part,
+        config: &config,
+        candidate_count: selection.candidate_count,
+        grasps: &ids,
+        sim: job.config(),
+    };
+    let outcome = crate::cli::runtime()?
+        .block_on(Scheduler::new(cluster).simulate(request, shape, &report))?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let answered = outcome.workers.iter().filter(|w| w.shards > 0).count() as u64;
+    Ok((outcome.tallies, answered))
 }
 
 /// For a single grasp: its motion on the nominal part, as a still and an animation.

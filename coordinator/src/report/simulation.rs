@@ -88,6 +88,8 @@ pub struct SimulationRun {
     pub steps: u64,
     pub threads: usize,
     pub total_ms: f64,
+    /// Workers that answered shards (0: every perturbation simulated here).
+    pub workers: u64,
 }
 
 impl SimulatedGrasp {

@@ -6,64 +6,56 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use grasp_core::plan::{Planner, ShardResult};
-use grasp_proto::convert::shard_from_wire;
-use grasp_proto::v1;
 use tokio::sync::{Notify, OwnedSemaphorePermit, watch};
 use tokio_util::sync::CancellationToken;
 
-use super::pool::{PooledWorker, describe};
+use super::WorkerReport;
+use super::pool::PooledWorker;
 use super::round::{Assignment, Completion, Foldable, RoundState, ShardFailure, Take, WorkerId};
-use super::{Reduction, WorkerReport};
+use super::work::ShardWork;
+use grasp_core::plan::Reduction;
 
-/// A job's state across its rounds: the planner that folds, and the round being run.
+/// A job's state across its rounds: what its answers fold into, and the round being run.
 #[derive(Debug)]
-pub struct JobRun {
-    pub planner: Planner,
-    pub round: RoundState,
+pub struct JobRun<W: ShardWork> {
+    pub fold: W::Fold,
+    pub round: RoundState<W::Answer>,
     pub reduction: Reduction,
     /// Rows of earlier rounds (for progress).
     pub rows_before: u64,
-    /// Asynchronous rounds: (runtime in seconds, success rate) of every shard used.
-    pub samples: Vec<(f64, f64)>,
-    /// A finished shard the planner refused (a bug, never a worker's fault: answers are
-    /// checked before they count).
+    /// A finished shard the job refused (a bug, never a worker's fault: answers are checked
+    /// before they count).
     pub fold_error: Option<String>,
 }
 
-impl JobRun {
-    fn fold(&mut self, ready: Vec<Foldable>) {
-        for Foldable { result, elapsed } in ready {
-            let folded = match self.reduction {
-                Reduction::Async { .. } => {
-                    self.samples
-                        .push((elapsed.as_secs_f64(), success_rate(&result)));
-                    self.planner.absorb_unordered(&result)
-                }
-                Reduction::Sync | Reduction::Backup => self.planner.absorb(&result),
-            };
-            if let Err(error) = folded {
-                self.fold_error
-                    .get_or_insert_with(|| format!("[{}, {}): {error}", result.first, result.end));
+impl<W: ShardWork> JobRun<W> {
+    pub fn new(fold: W::Fold, reduction: Reduction) -> JobRun<W> {
+        JobRun {
+            fold,
+            // Replaced by each round the job runs.
+            round: RoundState::empty(),
+            reduction,
+            rows_before: 0,
+            fold_error: None,
+        }
+    }
+
+    fn fold(&mut self, work: &W, ready: Vec<Foldable<W::Answer>>) {
+        for shard in ready {
+            if let Err(error) = work.fold(&mut self.fold, shard, self.reduction) {
                 self.round
                     .abandon(format!("internal error folding a shard: {error}"));
+                self.fold_error.get_or_insert(error);
             }
         }
     }
 }
 
-fn success_rate(result: &ShardResult) -> f64 {
-    let cells = (result.rows() as usize * result.active_count).max(1);
-    let successes: u64 = result.outcome_counts.iter().map(|c| c.successes()).sum();
-    successes as f64 / cells as f64
-}
-
 /// What every dispatch loop of one round shares.
-pub struct RoundShared {
-    pub job: Arc<Mutex<JobRun>>,
-    /// The request without its index range.
-    pub template: v1::EvaluateShardRequest,
-    pub active_count: usize,
+pub struct RoundShared<W: ShardWork> {
+    /// How a shard is asked of a worker and folded.
+    pub work: W,
+    pub job: Arc<Mutex<JobRun<W>>>,
     pub shard_deadline: Duration,
     pub max_consecutive_failures: u32,
     /// Wakes waiting loops when work may have appeared (a shard requeued, the window moved).
@@ -74,8 +66,8 @@ pub struct RoundShared {
     pub progress: watch::Sender<u64>,
 }
 
-impl RoundShared {
-    pub fn lock(&self) -> MutexGuard<'_, JobRun> {
+impl<W: ShardWork> RoundShared<W> {
+    pub fn lock(&self) -> MutexGuard<'_, JobRun<W>> {
         // A panic while holding the lock leaves the state consistent between statements; the
         // round then fails cleanly if work is missing.
         self.job
@@ -84,7 +76,7 @@ impl RoundShared {
     }
 
     /// After a transition: wake waiting loops, publish progress, end the round if it is over.
-    fn changed_state(&self, job: &JobRun) {
+    fn changed_state(&self, job: &JobRun<W>) {
         self.progress
             .send_replace(job.rows_before + job.round.rows_completed());
         if job.round.over() {
@@ -110,40 +102,6 @@ impl RoundShared {
             pause = (pause * 2).min(Duration::from_secs(2));
         }
     }
-
-    /// One call of the worker for one assignment.
-    async fn call(
-        &self,
-        worker: &PooledWorker,
-        work: &Assignment,
-    ) -> Result<ShardResult, ShardFailure> {
-        let mut request = tonic::Request::new(v1::EvaluateShardRequest {
-            first_index: work.first,
-            end_index: work.end,
-            ..self.template.clone()
-        });
-        request.set_timeout(self.shard_deadline);
-        let mut client = worker.client.clone();
-        let call = client.evaluate_shard(request);
-        match tokio::time::timeout(self.shard_deadline + Duration::from_secs(1), call).await {
-            Err(_) => Err(ShardFailure::Deadline),
-            Ok(Err(status)) if status.code() == tonic::Code::DeadlineExceeded => {
-                Err(ShardFailure::Deadline)
-            }
-            Ok(Err(status)) => Err(ShardFailure::Status {
-                code: status.code(),
-                message: describe(&status),
-            }),
-            Ok(Ok(response)) => {
-                let shard = shard_from_wire(response.get_ref())
-                    .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
-                shard
-                    .check(work.first, work.end, self.active_count)
-                    .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
-                Ok(shard)
-            }
-        }
-    }
 }
 
 /// Pause after a busy answer before asking the same worker again.
@@ -152,8 +110,8 @@ const BUSY_PAUSE: Duration = Duration::from_millis(25);
 /// Run `worker`'s share of the round until the round is over. `joined` is the worker's id if
 /// it was healthy when the round began; otherwise it joins once its health check passes (and
 /// reports nothing if the round ends first).
-pub async fn dispatch(
-    round: Arc<RoundShared>,
+pub async fn dispatch<W: ShardWork>(
+    round: Arc<RoundShared<W>>,
     worker: Arc<PooledWorker>,
     joined: Option<WorkerId>,
 ) -> WorkerReport {
@@ -181,7 +139,12 @@ pub async fn dispatch(
     while let Some((permit, work)) = loop_state.next_work().await {
         let started = Instant::now();
         let answer = tokio::select! {
-            answer = loop_state.round.call(&loop_state.worker, &work) => Some(answer),
+            answer = loop_state.round.work.call(
+                &loop_state.worker,
+                work.first,
+                work.end,
+                loop_state.round.shard_deadline,
+            ) => Some(answer),
             _ = work.cancel.cancelled() => None,
         };
         drop(permit);
@@ -212,15 +175,15 @@ enum Next {
 }
 
 /// One worker's loop state within a round.
-struct Dispatcher {
-    round: Arc<RoundShared>,
+struct Dispatcher<W: ShardWork> {
+    round: Arc<RoundShared<W>>,
     worker: Arc<PooledWorker>,
     id: WorkerId,
     report: WorkerReport,
     consecutive_failures: u32,
 }
 
-impl Dispatcher {
+impl<W: ShardWork> Dispatcher<W> {
     /// A slot on the worker (shared first come, first served with every other job) and a shard
     /// to send with it; `None` when the round is over.
     async fn next_work(&self) -> Option<(OwnedSemaphorePermit, Assignment)> {
@@ -258,7 +221,7 @@ impl Dispatcher {
     fn record(
         &mut self,
         work: &Assignment,
-        answer: Option<Result<ShardResult, ShardFailure>>,
+        answer: Option<Result<W::Answer, ShardFailure>>,
         elapsed: Duration,
     ) -> Next {
         let round = self.round.clone();
@@ -275,7 +238,7 @@ impl Dispatcher {
                 match job.round.complete(work.ticket, result, elapsed) {
                     Completion::Accepted(ready) => {
                         report.shards += 1;
-                        job.fold(ready);
+                        job.fold(&round.work, ready);
                     }
                     Completion::Late => report.cancelled += 1,
                 }

@@ -10,6 +10,11 @@
 //!  Planner::end_round ◄── round over ◄──── slot ─► call ─► fold the finished prefix
 //! ```
 //!
+//! The same rounds run simulation jobs ([`Scheduler::simulate`], `simulation.rs`): what a
+//! shard is (how it is asked of a worker, checked and folded) is a [`work::ShardWork`], the
+//! model's `PlanWork` or the physics' `SimulationWork`; the state machine (`round/`) and the
+//! dispatch loops (`dispatch.rs`) are the same for both.
+//!
 //! - Shards are created lazily and folded in index order as soon as the finished prefix grows
 //!   (in any order, up to the first K, for async), so a job's memory is bounded by the shards
 //!   in flight, not by N; the result is bit-identical to the in-process run whatever the shard
@@ -27,6 +32,8 @@
 mod dispatch;
 mod pool;
 mod round;
+mod simulation;
+mod work;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
@@ -45,6 +52,8 @@ use dispatch::{JobRun, RoundShared, dispatch};
 pub use pool::WorkerSource;
 use pool::{PooledWorker, WorkerPool};
 use round::{RoundConfig, RoundState};
+pub use simulation::{SimulationOutcome, SimulationRequest};
+use work::{PlanFold, PlanWork, ShardWork};
 
 /// How a scheduler reaches its workers and treats their failures.
 #[derive(Debug, Clone)]
@@ -207,78 +216,74 @@ impl Scheduler {
             first_index: 0,
             end_index: 0,
         };
-        let total = config.perturbations();
-        let placeholder = RoundState::new(0, 0, self.round_config(shape, 0, 0));
-        let job = Arc::new(Mutex::new(JobRun {
+        let fold = PlanFold {
             planner,
-            round: placeholder,
-            reduction: shape.reduction,
-            rows_before: 0,
             samples: Vec::new(),
-            fold_error: None,
-        }));
-        let (progress_sender, receiver) = watch::channel(0u64);
-        let mut sink = ProgressSink {
-            receiver,
-            report: progress,
-            total,
         };
-        let mut reports: BTreeMap<String, WorkerReport> = BTreeMap::new();
+        let job = Arc::new(Mutex::new(JobRun::<PlanWork>::new(fold, shape.reduction)));
+        let mut reporting = Reporting::new(progress, config.perturbations());
         let mut async_report = None;
         loop {
-            let Some(work) = lock(&job).planner.next_round() else {
+            let Some(work) = lock(&job).fold.planner.next_round() else {
                 break;
             };
-            // The pool as it is now: a name may resolve to more or fewer workers than last
-            // round, and a worker that was down may be back.
-            let (healthy, waiting) = self.pool.first_healthy().await?;
-            let workers = healthy.len() + waiting.len();
-            {
-                let mut run = lock(&job);
-                run.round = RoundState::new(
-                    work.first,
-                    work.end,
-                    self.round_config(shape, workers, work.active.len()),
-                );
-            }
-            let template = v1::EvaluateShardRequest {
-                active: work.active.iter().map(|&a| a as u32).collect(),
-                ..template.clone()
+            let work_of_round = PlanWork {
+                template: v1::EvaluateShardRequest {
+                    active: work.active.iter().map(|&a| a as u32).collect(),
+                    ..template.clone()
+                },
             };
-            let round = Arc::new(self.round_shared(&job, template, &progress_sender));
-            self.run_round(&round, healthy, waiting, &mut reports, &mut sink)
-                .await;
+            let range = (work.first, work.end);
+            self.run_job_round(&job, work_of_round, range, shape, &mut reporting)
+                .await?;
             let mut run = lock(&job);
             let used = close_round(&mut run)?;
+            run.fold.planner.end_round();
             if let Reduction::Async { .. } = shape.reduction {
                 async_report = Some(AsyncReport {
                     used,
-                    runtime_success_correlation: pearson(&run.samples),
+                    runtime_success_correlation: pearson(&run.fold.samples),
                 });
             }
         }
-        let run = Arc::into_inner(job)
-            .ok_or_else(|| ClusterError::Internal("a dispatch loop outlived its job".to_owned()))?
-            .into_inner()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let run = into_run(job)?;
         Ok(ClusterOutcome {
-            result: run.planner.finish(part),
-            workers: reports.into_values().collect(),
+            result: run.fold.planner.finish(part),
+            workers: reporting.workers.into_values().collect(),
             async_report,
         })
     }
 
-    /// What every dispatch loop of one round shares.
-    fn round_shared(
+    /// Run one round of `job` over `range` with `work`: the pool as it is now (a name may
+    /// resolve to more or fewer workers than last round, a worker that was down may be back),
+    /// one dispatch loop per worker.
+    async fn run_job_round<W: ShardWork>(
         &self,
-        job: &Arc<Mutex<JobRun>>,
-        template: v1::EvaluateShardRequest,
+        job: &Arc<Mutex<JobRun<W>>>,
+        work: W,
+        (first, end): (u64, u64),
+        shape: JobShape,
+        reporting: &mut Reporting<'_>,
+    ) -> Result<(), ClusterError> {
+        let (healthy, waiting) = self.pool.first_healthy().await?;
+        let workers = healthy.len() + waiting.len();
+        let grasps = work.grasps();
+        lock(job).round = RoundState::new(first, end, self.round_config(shape, workers, grasps));
+        let round = Arc::new(self.round_shared(job, work, &reporting.sender));
+        self.run_round(&round, healthy, waiting, reporting).await;
+        Ok(())
+    }
+
+    /// What every dispatch loop of one round shares.
+    fn round_shared<W: ShardWork>(
+        &self,
+        job: &Arc<Mutex<JobRun<W>>>,
+        work: W,
         progress: &watch::Sender<u64>,
-    ) -> RoundShared {
+    ) -> RoundShared<W> {
         RoundShared {
+            work,
             job: job.clone(),
-            active_count: template.active.len(),
-            template,
             shard_deadline: self.config().shard_deadline,
             max_consecutive_failures: self.config().max_consecutive_failures.max(1),
             changed: Notify::new(),
@@ -313,13 +318,12 @@ impl Scheduler {
     /// Run the dispatch loops of one round until every one has ended: refresh the pool every
     /// second (new workers join), publish progress as shards finish, and give the round up
     /// when no worker has been healthy for the patience.
-    async fn run_round(
+    async fn run_round<W: ShardWork>(
         &self,
-        round: &Arc<RoundShared>,
+        round: &Arc<RoundShared<W>>,
         healthy: Vec<Arc<PooledWorker>>,
         waiting: Vec<Arc<PooledWorker>>,
-        reports: &mut BTreeMap<String, WorkerReport>,
-        sink: &mut ProgressSink<'_>,
+        reporting: &mut Reporting<'_>,
     ) {
         let mut tasks = JoinSet::new();
         let mut in_round = BTreeSet::new();
@@ -343,7 +347,8 @@ impl Scheduler {
                         if report.shards + report.failures + report.cancelled + report.busy > 0
                             || report.gave_up
                         {
-                            reports
+                            reporting
+                                .workers
                                 .entry(report.address.clone())
                                 .or_insert_with(|| WorkerReport {
                                     address: report.address.clone(),
@@ -354,7 +359,7 @@ impl Scheduler {
                     }
                     Some(Err(error)) => tracing::error!(%error, "a dispatch loop failed"),
                 },
-                Ok(()) = sink.receiver.changed() => sink.publish(),
+                Ok(()) = reporting.sink.receiver.changed() => reporting.sink.publish(),
                 _ = refresh.tick() => {
                     if round.ended.is_cancelled() {
                         continue;
@@ -388,7 +393,30 @@ impl Scheduler {
             }
         }
         // The last shard's progress, if the loop ended before it was read.
-        sink.publish();
+        reporting.sink.publish();
+    }
+}
+
+/// What a job reports while it runs: progress (published by the dispatch loops through
+/// `sender`, handed to the caller from the job's own task by `sink`) and each worker's share.
+struct Reporting<'a> {
+    sender: watch::Sender<u64>,
+    sink: ProgressSink<'a>,
+    workers: BTreeMap<String, WorkerReport>,
+}
+
+impl<'a> Reporting<'a> {
+    fn new(report: &'a (dyn Fn(Progress) + Sync), total: u64) -> Reporting<'a> {
+        let (sender, receiver) = watch::channel(0u64);
+        Reporting {
+            sender,
+            sink: ProgressSink {
+                receiver,
+                report,
+                total,
+            },
+            workers: BTreeMap::new(),
+        }
     }
 }
 
@@ -410,9 +438,9 @@ impl ProgressSink<'_> {
     }
 }
 
-/// After a round's loops have ended: the error that ended it, if one did; else close it in the
-/// planner (elimination for the next round) and return the index ranges it used.
-fn close_round(run: &mut JobRun) -> Result<Vec<(u64, u64)>, ClusterError> {
+/// After a round's loops have ended: the error that ended it, if one did; else the index ranges
+/// it used (the caller closes the round in its fold: elimination for a plan's next round).
+fn close_round<W: ShardWork>(run: &mut JobRun<W>) -> Result<Vec<(u64, u64)>, ClusterError> {
     if let Some(error) = run.fold_error.take() {
         return Err(ClusterError::Internal(error));
     }
@@ -429,8 +457,15 @@ fn close_round(run: &mut JobRun) -> Result<Vec<(u64, u64)>, ClusterError> {
     }
     tracing::debug!(backups = run.round.backups(), "round done");
     run.rows_before += run.round.rows_completed();
-    run.planner.end_round();
     Ok(run.round.used().to_vec())
+}
+
+/// The job's state once every dispatch loop has let go of it.
+fn into_run<W: ShardWork>(job: Arc<Mutex<JobRun<W>>>) -> Result<JobRun<W>, ClusterError> {
+    Ok(Arc::into_inner(job)
+        .ok_or_else(|| ClusterError::Internal("a dispatch loop outlived its job".to_owned()))?
+        .into_inner()
+        .unwrap_or_else(|poisoned| poisoned.into_inner()))
 }
 
 /// Run a planning job through the workers in `cluster`, with a scheduler of its own.
@@ -451,7 +486,7 @@ pub async fn plan_on_cluster(
         .await
 }
 
-fn lock(job: &Mutex<JobRun>) -> std::sync::MutexGuard<'_, JobRun> {
+fn lock<W: ShardWork>(job: &Mutex<JobRun<W>>) -> std::sync::MutexGuard<'_, JobRun<W>> {
     job.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 

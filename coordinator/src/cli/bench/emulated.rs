@@ -74,6 +74,16 @@ impl Worker for EmulatedNode {
         tokio::time::sleep(self.per_shard).await;
         answer
     }
+
+    async fn simulate_shard(
+        &self,
+        request: Request<v1::SimulateShardRequest>,
+    ) -> Result<Response<v1::SimulateShardResponse>, Status> {
+        tokio::time::sleep_until(self.ready_at.into()).await;
+        let answer = self.inner.simulate_shard(request).await;
+        tokio::time::sleep(self.per_shard).await;
+        answer
+    }
 }
 
 /// The emulated nodes of one run: how they are made.

@@ -27,7 +27,6 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
-use grasp_core::plan::ShardResult;
 use tokio_util::sync::CancellationToken;
 
 use super::Reduction;
@@ -74,17 +73,17 @@ pub struct RoundConfig {
 
 /// What [`RoundState::complete`] made of an answer.
 #[derive(Debug)]
-pub enum Completion {
+pub enum Completion<A> {
     /// The first answer for its shard: fold these (possibly none yet, if earlier shards are
     /// still out), in order.
-    Accepted(Vec<Foldable>),
+    Accepted(Vec<Foldable<A>>),
     /// Another copy answered first, or the round no longer needs it.
     Late,
 }
 
 /// The state of one round.
 #[derive(Debug)]
-pub struct RoundState {
+pub struct RoundState<A> {
     first: u64,
     end: u64,
     count: usize,
@@ -92,7 +91,7 @@ pub struct RoundState {
     /// Shards `[fresh, count)` have never been issued.
     fresh: usize,
     /// Issued shards that are not folded yet (or, async, not finished yet).
-    shards: BTreeMap<usize, Shard>,
+    shards: BTreeMap<usize, Shard<A>>,
     /// Queued shards, in the order they should be retried.
     queue: VecDeque<usize>,
     /// Synchronous/backup: shards below this are folded.
@@ -110,8 +109,8 @@ pub struct RoundState {
     used: Vec<(u64, u64)>,
 }
 
-impl RoundState {
-    pub fn new(first: u64, end: u64, config: RoundConfig) -> RoundState {
+impl<A> RoundState<A> {
+    pub fn new(first: u64, end: u64, config: RoundConfig) -> RoundState<A> {
         let shard_size = config.shard_size.max(1);
         let count = (end - first).div_ceil(shard_size) as usize;
         let target = match config.reduction {
@@ -143,6 +142,20 @@ impl RoundState {
             rows_completed: 0,
             used: Vec::new(),
         }
+    }
+
+    /// A round with nothing to do: the placeholder a job holds between rounds.
+    pub fn empty() -> RoundState<A> {
+        RoundState::new(
+            0,
+            0,
+            RoundConfig {
+                shard_size: 1,
+                reduction: Reduction::Sync,
+                max_attempts: 1,
+                window: 1,
+            },
+        )
     }
 
     /// The index range of shard `i`.
@@ -367,12 +380,7 @@ impl RoundState {
     }
 
     /// A valid answer for `ticket` (the caller has checked it against the shard's range).
-    pub fn complete(
-        &mut self,
-        ticket: Ticket,
-        result: ShardResult,
-        elapsed: Duration,
-    ) -> Completion {
+    pub fn complete(&mut self, ticket: Ticket, result: A, elapsed: Duration) -> Completion<A> {
         if self.finished() || self.abandoned.is_some() {
             return Completion::Late;
         }
@@ -390,11 +398,12 @@ impl RoundState {
         }
         self.workers[ticket.worker].answered = true;
         self.completed += 1;
-        self.rows_completed += result.rows();
+        let (first, end) = self.range(ticket.shard);
+        self.rows_completed += end - first;
         let foldable = match self.config.reduction {
             Reduction::Async { .. } => {
                 self.shards.remove(&ticket.shard);
-                self.used.push((result.first, result.end));
+                self.used.push((first, end));
                 if self.finished() {
                     self.cancel_running();
                 }
@@ -409,7 +418,7 @@ impl RoundState {
     }
 
     /// The finished shards that now continue the folded prefix, removed from the state.
-    fn fold_prefix(&mut self) -> Vec<Foldable> {
+    fn fold_prefix(&mut self) -> Vec<Foldable<A>> {
         let mut ready = Vec::new();
         while let Some(Shard::Done { .. }) = self.shards.get(&self.folded) {
             if let Some(Shard::Done { result }) = self.shards.remove(&self.folded) {

@@ -3,7 +3,6 @@
 
 use std::time::{Duration, Instant};
 
-use grasp_core::plan::ShardResult;
 use tokio_util::sync::CancellationToken;
 
 use super::{FailureOn, WorkerId};
@@ -39,7 +38,7 @@ pub(super) struct RunningCopy {
 /// One issued shard's state (the diagram in the module doc); a shard never issued has none,
 /// and a folded one has left the map.
 #[derive(Debug)]
-pub(super) enum Shard {
+pub(super) enum Shard<A> {
     Queued {
         attempts: u32,
         last_failed_on: Option<WorkerId>,
@@ -50,7 +49,7 @@ pub(super) enum Shard {
     },
     /// Finished, waiting for the shards before it (synchronous and backup rounds).
     Done {
-        result: ShardResult,
+        result: A,
     },
     Failed {
         error: FailureOn,
@@ -59,8 +58,8 @@ pub(super) enum Shard {
 
 /// A shard that finished and can be folded now, in the order given.
 #[derive(Debug)]
-pub struct Foldable {
-    pub result: ShardResult,
+pub struct Foldable<A> {
+    pub result: A,
     /// How long its winning copy took (for the asynchronous runtime/success correlation).
     pub elapsed: Duration,
 }

@@ -2,6 +2,10 @@
 //! rounds, windows and the messages that name what is missing.
 
 use super::*;
+use grasp_core::plan::ShardResult;
+
+/// The rounds of these tests carry plan shards; the machine is the same for any answer.
+type Round = RoundState<ShardResult>;
 
 fn result(first: u64, end: u64) -> ShardResult {
     let mut shard = ShardResult::empty(first, 1);
@@ -25,7 +29,7 @@ fn work(take: Take) -> Assignment {
     }
 }
 
-fn answer(round: &mut RoundState, a: &Assignment) -> Vec<(u64, u64)> {
+fn answer(round: &mut Round, a: &Assignment) -> Vec<(u64, u64)> {
     match round.complete(a.ticket, result(a.first, a.end), Duration::ZERO) {
         Completion::Accepted(ready) => ready
             .iter()
@@ -45,7 +49,7 @@ fn busy() -> ShardFailure {
 #[test]
 fn shards_cover_the_round_and_fold_in_index_order() {
     let now = Instant::now();
-    let mut round = RoundState::new(100, 135, config(Reduction::Sync));
+    let mut round = Round::new(100, 135, config(Reduction::Sync));
     let w = round.join();
     let a = work(round.take(w, now));
     let b = work(round.take(w, now));
@@ -79,7 +83,7 @@ fn shards_cover_the_round_and_fold_in_index_order() {
 #[test]
 fn the_window_bounds_what_a_straggler_holds_back() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 1_000_000, config(Reduction::Sync));
+    let mut round = Round::new(0, 1_000_000, config(Reduction::Sync));
     let slow = round.join();
     let fast = round.join();
     let straggler = work(round.take(slow, now));
@@ -97,7 +101,7 @@ fn the_window_bounds_what_a_straggler_holds_back() {
 #[test]
 fn a_failed_shard_is_retried_elsewhere_and_fails_the_round_when_out_of_attempts() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+    let mut round = Round::new(0, 10, config(Reduction::Sync));
     let w0 = round.join();
     let w1 = round.join();
     let a = work(round.take(w0, now));
@@ -125,7 +129,7 @@ fn a_failed_shard_is_retried_elsewhere_and_fails_the_round_when_out_of_attempts(
 #[test]
 fn the_only_worker_may_retry_its_own_failure() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+    let mut round = Round::new(0, 10, config(Reduction::Sync));
     let w = round.join();
     let other = round.join();
     round.worker_down(other);
@@ -137,7 +141,7 @@ fn the_only_worker_may_retry_its_own_failure() {
 #[test]
 fn back_pressure_uses_no_attempt() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+    let mut round = Round::new(0, 10, config(Reduction::Sync));
     let w = round.join();
     for _ in 0..50 {
         let a = work(round.take(w, now));
@@ -152,7 +156,7 @@ fn back_pressure_uses_no_attempt() {
 #[test]
 fn a_lying_worker_is_a_counted_failure() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 20, config(Reduction::Sync));
+    let mut round = Round::new(0, 20, config(Reduction::Sync));
     let liar = round.join();
     let honest = round.join();
     let a = work(round.take(liar, now));
@@ -172,7 +176,7 @@ fn a_lying_worker_is_a_counted_failure() {
 #[test]
 fn backup_copies_go_to_idle_proven_workers_and_the_first_answer_wins() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 20, config(Reduction::Backup));
+    let mut round = Round::new(0, 20, config(Reduction::Backup));
     let slow = round.join();
     let fast = round.join();
     let straggler = work(round.take(slow, now));
@@ -198,7 +202,7 @@ fn backup_copies_go_to_idle_proven_workers_and_the_first_answer_wins() {
 #[test]
 fn a_cancelled_copy_requeues_its_shard_when_no_other_copy_runs() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 10, config(Reduction::Sync));
+    let mut round = Round::new(0, 10, config(Reduction::Sync));
     let w = round.join();
     let a = work(round.take(w, now));
     round.forget(a.ticket);
@@ -209,7 +213,7 @@ fn a_cancelled_copy_requeues_its_shard_when_no_other_copy_runs() {
 #[test]
 fn async_rounds_use_the_first_k_shards_to_finish() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 40, config(Reduction::Async { shards: 2 }));
+    let mut round = Round::new(0, 40, config(Reduction::Async { shards: 2 }));
     let w = round.join();
     let a = work(round.take(w, now));
     let b = work(round.take(w, now));
@@ -225,7 +229,7 @@ fn async_rounds_use_the_first_k_shards_to_finish() {
 #[test]
 fn async_rounds_fail_only_when_too_few_shards_can_finish() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 30, config(Reduction::Async { shards: 2 }));
+    let mut round = Round::new(0, 30, config(Reduction::Async { shards: 2 }));
     let w = round.join();
     let a = work(round.take(w, now));
     round.fail(a.ticket, "w", ShardFailure::Deadline);
@@ -242,7 +246,7 @@ fn async_rounds_fail_only_when_too_few_shards_can_finish() {
 #[test]
 fn every_shard_failed_names_the_missing_ranges() {
     let now = Instant::now();
-    let mut round = RoundState::new(0, 1000, config(Reduction::Sync));
+    let mut round = Round::new(0, 1000, config(Reduction::Sync));
     let w = round.join();
     round.abandon("every worker is gone".into());
     assert_eq!(round.error().as_deref(), Some("every worker is gone"));

@@ -1,0 +1,97 @@
+//! Simulation jobs through the workers: the chosen grasps in physics on `[0, N)`, in one
+//! synchronous or backup round of the same state machine and dispatch loops as a plan's
+//! rounds ([`super::work::SimulationWork`] says how a shard is asked and folded).
+
+use std::sync::{Arc, Mutex};
+
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, Progress, Reduction};
+use grasp_proto::convert::{parameters_to_wire, part_to_wire, sim_config_to_wire};
+use grasp_proto::v1;
+
+use super::dispatch::JobRun;
+use super::work::SimulationWork;
+use super::{
+    ClusterError, JobShape, Reporting, Scheduler, WorkerReport, close_round, into_run, lock,
+};
+
+/// A simulation job for [`Scheduler::simulate`].
+#[derive(Debug, Clone, Copy)]
+pub struct SimulationRequest<'a> {
+    pub part: &'a Part,
+    /// Candidates, gripper, seed, draws per perturbation and N (`schedule`, one round).
+    pub config: &'a PlanConfig,
+    /// The candidate count the part and parameters give (the workers check it).
+    pub candidate_count: usize,
+    /// Candidate ids to simulate, distinct.
+    pub grasps: &'a [usize],
+    pub sim: &'a grasp_sim::config::SimConfig,
+}
+
+/// What a finished simulation job produced.
+#[derive(Debug)]
+pub struct SimulationOutcome {
+    /// One per requested grasp, in order.
+    pub tallies: Vec<grasp_sim::batch::GraspTally>,
+    pub workers: Vec<WorkerReport>,
+}
+
+impl Scheduler {
+    /// Run one simulation job: the grasps with candidate ids `grasps` in physics on the
+    /// perturbations `[0, config.perturbations())`, in one round (sync or backup; the tallies
+    /// are sums, so any cut of the range gives the same result); `progress` is called whenever
+    /// a shard finishes.
+    pub async fn simulate(
+        &self,
+        request: SimulationRequest<'_>,
+        shape: JobShape,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<SimulationOutcome, ClusterError> {
+        let SimulationRequest {
+            part,
+            config,
+            candidate_count,
+            grasps,
+            sim,
+        } = request;
+        if matches!(shape.reduction, Reduction::Async { .. }) {
+            return Err(ClusterError::Internal(
+                "a simulation has no asynchronous reduction".to_owned(),
+            ));
+        }
+        config
+            .validate()
+            .map_err(|e| ClusterError::Plan(e.into()))?;
+        // A worker takes at most MAX_SHARD_SIMULATIONS per shard.
+        let most_rows = (grasp_worker::MAX_SHARD_SIMULATIONS / grasps.len().max(1) as u64).max(1);
+        let shape = JobShape {
+            shard_size: shape.shard_size.clamp(1, most_rows),
+            ..shape
+        };
+        let work = SimulationWork {
+            template: v1::SimulateShardRequest {
+                part: Some(part_to_wire(part)),
+                parameters: Some(parameters_to_wire(config)),
+                candidate_count: candidate_count as u64,
+                grasps: grasps.iter().map(|&g| g as u32).collect(),
+                config: Some(sim_config_to_wire(sim)),
+                first_index: 0,
+                end_index: 0,
+            },
+        };
+        let fold = vec![grasp_sim::batch::GraspTally::default(); grasps.len()];
+        let job = Arc::new(Mutex::new(JobRun::<SimulationWork>::new(
+            fold,
+            shape.reduction,
+        )));
+        let total = config.perturbations();
+        let mut reporting = Reporting::new(progress, total);
+        self.run_job_round(&job, work, (0, total), shape, &mut reporting)
+            .await?;
+        close_round(&mut lock(&job))?;
+        Ok(SimulationOutcome {
+            tallies: into_run(job)?.fold,
+            workers: reporting.workers.into_values().collect(),
+        })
+    }
+}

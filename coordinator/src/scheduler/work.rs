@@ -1,0 +1,208 @@
+//! What a job's shards compute: the model's evaluation ([`PlanWork`]) or the physics
+//! ([`SimulationWork`]). The round state machine and the dispatch loops are the same for both;
+//! a work says how one shard is asked of a worker, how its answer is checked before it counts,
+//! and how answers fold into the job.
+
+use std::future::Future;
+use std::time::Duration;
+
+use grasp_core::plan::{Planner, Reduction, ShardResult};
+use grasp_proto::convert::{shard_from_wire, tallies_from_wire};
+use grasp_proto::v1;
+use grasp_sim::batch::{GraspTally, check_tallies};
+
+use super::pool::{PooledWorker, describe};
+use super::round::{Foldable, ShardFailure};
+
+/// One kind of shard.
+pub trait ShardWork: Send + Sync + 'static {
+    /// One shard's answer, checked against the shard.
+    type Answer: Send + std::fmt::Debug + 'static;
+    /// What the answers fold into.
+    type Fold: Send + std::fmt::Debug + 'static;
+
+    /// Grasps per answer (for the bytes a round's window may hold).
+    fn grasps(&self) -> usize;
+
+    /// Ask `worker` for perturbations `[first, end)`, giving up after `deadline`.
+    fn call(
+        &self,
+        worker: &PooledWorker,
+        first: u64,
+        end: u64,
+        deadline: Duration,
+    ) -> impl Future<Output = Result<Self::Answer, ShardFailure>> + Send;
+
+    /// Fold one finished shard: in index order in synchronous and backup rounds, as they
+    /// finish in asynchronous ones. An error is a bug (answers are checked first).
+    fn fold(
+        &self,
+        into: &mut Self::Fold,
+        shard: Foldable<Self::Answer>,
+        reduction: Reduction,
+    ) -> Result<(), String>;
+}
+
+/// A call's outcome as the round counts it: the answer, or why it failed.
+async fn answer_within<R>(
+    deadline: Duration,
+    call: impl Future<Output = Result<tonic::Response<R>, tonic::Status>>,
+) -> Result<R, ShardFailure> {
+    match tokio::time::timeout(deadline + Duration::from_secs(1), call).await {
+        Err(_) => Err(ShardFailure::Deadline),
+        Ok(Err(status)) if status.code() == tonic::Code::DeadlineExceeded => {
+            Err(ShardFailure::Deadline)
+        }
+        Ok(Err(status)) => Err(ShardFailure::Status {
+            code: status.code(),
+            message: describe(&status),
+        }),
+        Ok(Ok(response)) => Ok(response.into_inner()),
+    }
+}
+
+fn with_deadline<T>(message: T, deadline: Duration) -> tonic::Request<T> {
+    let mut request = tonic::Request::new(message);
+    request.set_timeout(deadline);
+    request
+}
+
+/// One round of a planning job: the active grasps on a range of perturbations.
+#[derive(Debug, Clone)]
+pub struct PlanWork {
+    /// Every request of the round, but for its index range.
+    pub template: v1::EvaluateShardRequest,
+}
+
+/// A planning job's fold: the planner, and (asynchronous rounds) each used shard's runtime
+/// and success rate.
+#[derive(Debug)]
+pub struct PlanFold {
+    pub planner: Planner,
+    pub samples: Vec<(f64, f64)>,
+}
+
+impl ShardWork for PlanWork {
+    type Answer = ShardResult;
+    type Fold = PlanFold;
+
+    fn grasps(&self) -> usize {
+        self.template.active.len()
+    }
+
+    async fn call(
+        &self,
+        worker: &PooledWorker,
+        first: u64,
+        end: u64,
+        deadline: Duration,
+    ) -> Result<ShardResult, ShardFailure> {
+        let request = v1::EvaluateShardRequest {
+            first_index: first,
+            end_index: end,
+            ..self.template.clone()
+        };
+        let mut client = worker.client.clone();
+        let response = answer_within(
+            deadline,
+            client.evaluate_shard(with_deadline(request, deadline)),
+        )
+        .await?;
+        let shard =
+            shard_from_wire(&response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        shard
+            .check(first, end, self.template.active.len())
+            .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
+        Ok(shard)
+    }
+
+    fn fold(
+        &self,
+        into: &mut PlanFold,
+        Foldable { result, elapsed }: Foldable<ShardResult>,
+        reduction: Reduction,
+    ) -> Result<(), String> {
+        let folded = match reduction {
+            Reduction::Async { .. } => {
+                into.samples
+                    .push((elapsed.as_secs_f64(), success_rate(&result)));
+                into.planner.absorb_unordered(&result)
+            }
+            Reduction::Sync | Reduction::Backup => into.planner.absorb(&result),
+        };
+        folded.map_err(|error| format!("[{}, {}): {error}", result.first, result.end))
+    }
+}
+
+fn success_rate(result: &ShardResult) -> f64 {
+    let cells = (result.rows() as usize * result.active_count).max(1);
+    let successes: u64 = result.outcome_counts.iter().map(|c| c.successes()).sum();
+    successes as f64 / cells as f64
+}
+
+/// A simulation job: the chosen grasps in physics on every perturbation of one range.
+#[derive(Debug, Clone)]
+pub struct SimulationWork {
+    /// Every request of the job, but for its index range.
+    pub template: v1::SimulateShardRequest,
+}
+
+impl ShardWork for SimulationWork {
+    type Answer = Vec<GraspTally>;
+    /// One tally per grasp: sums, so the fold order cannot change them.
+    type Fold = Vec<GraspTally>;
+
+    fn grasps(&self) -> usize {
+        self.template.grasps.len()
+    }
+
+    async fn call(
+        &self,
+        worker: &PooledWorker,
+        first: u64,
+        end: u64,
+        deadline: Duration,
+    ) -> Result<Vec<GraspTally>, ShardFailure> {
+        let request = v1::SimulateShardRequest {
+            first_index: first,
+            end_index: end,
+            ..self.template.clone()
+        };
+        let mut client = worker.client.clone();
+        let response = answer_within(
+            deadline,
+            client.simulate_shard(with_deadline(request, deadline)),
+        )
+        .await?;
+        if (response.first_index, response.end_index) != (first, end) {
+            return Err(ShardFailure::Mismatch(format!(
+                "answered [{}, {}) for [{first}, {end})",
+                response.first_index, response.end_index
+            )));
+        }
+        let tallies =
+            tallies_from_wire(&response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        check_tallies(&tallies, self.template.grasps.len(), end - first)
+            .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
+        Ok(tallies)
+    }
+
+    fn fold(
+        &self,
+        into: &mut Vec<GraspTally>,
+        shard: Foldable<Vec<GraspTally>>,
+        _reduction: Reduction,
+    ) -> Result<(), String> {
+        if shard.result.len() != into.len() {
+            return Err(format!(
+                "{} tallies for {} grasps",
+                shard.result.len(),
+                into.len()
+            ));
+        }
+        for (mine, theirs) in into.iter_mut().zip(&shard.result) {
+            mine.merge(theirs);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,79 @@
+//! `SimulateShard`: the chosen grasps in physics on a shard's perturbations. The request is
+//! checked whole before any work: the part and parameters, the candidate count, the grasp ids,
+//! the simulation's constants, the range, and the work it asks for.
+
+use grasp_core::candidates::generate_candidates;
+use grasp_proto::convert::{job_from_wire, sim_config_from_wire};
+use grasp_proto::v1;
+use grasp_sim::batch::SimulationJob;
+use tonic::Status;
+
+use crate::{MAX_SHARD_ROWS, invalid_argument};
+
+/// The most simulated grasps (grasps x perturbations) one shard may ask for: a few minutes of
+/// one core, so no request holds a slot for long (the caller's deadline and abandonment stop
+/// it sooner).
+pub const MAX_SHARD_SIMULATIONS: u64 = 100_000;
+
+/// Validate a request into the simulation job it names.
+pub(crate) fn prepare(request: &v1::SimulateShardRequest) -> Result<SimulationJob, Status> {
+    let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
+        .map_err(invalid_argument)?;
+    let sim_config = sim_config_from_wire(request.config.as_ref().ok_or_else(|| {
+        invalid_argument("config: missing: the simulation's constants are required")
+    })?)
+    .map_err(invalid_argument)?;
+    let candidates = generate_candidates(&part, &config.candidates)
+        .map_err(invalid_argument)?
+        .grasps;
+    let g = candidates.len();
+    if request.candidate_count != g as u64 {
+        return Err(invalid_argument(format!(
+            "candidate_count is {}, but the part and parameters give {g} candidates",
+            request.candidate_count
+        )));
+    }
+    let mut seen = vec![false; g];
+    let mut grasps = Vec::with_capacity(request.grasps.len());
+    for (i, &id) in request.grasps.iter().enumerate() {
+        let id = id as usize;
+        if id >= g || std::mem::replace(&mut seen[id], true) {
+            return Err(invalid_argument(format!(
+                "grasps[{i}] = {id}: grasp ids must be distinct candidates below {g}"
+            )));
+        }
+        grasps.push(candidates[id]);
+    }
+    if grasps.is_empty() {
+        return Err(invalid_argument("grasps: at least one grasp to simulate"));
+    }
+    let (first, end) = (request.first_index, request.end_index);
+    if first >= end {
+        return Err(invalid_argument(format!(
+            "first_index {first} must be below end_index {end}"
+        )));
+    }
+    if end - first > MAX_SHARD_ROWS || end > config.perturbations() {
+        return Err(invalid_argument(format!(
+            "end_index {end}: a shard holds at most {MAX_SHARD_ROWS} rows within the job's {} perturbations",
+            config.perturbations()
+        )));
+    }
+    let simulations = (end - first).saturating_mul(grasps.len() as u64);
+    if simulations > MAX_SHARD_SIMULATIONS {
+        return Err(invalid_argument(format!(
+            "end_index {end}: {} grasps on {} perturbations is more than {MAX_SHARD_SIMULATIONS} simulations per shard; use smaller shards",
+            grasps.len(),
+            end - first
+        )));
+    }
+    SimulationJob::new(
+        &part,
+        grasps,
+        &config.gripper,
+        config.seed,
+        config.sampler,
+        sim_config,
+    )
+    .map_err(invalid_argument)
+}
