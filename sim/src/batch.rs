@@ -84,6 +84,10 @@ const INVALID_PART: SimOutcome = SimOutcome {
     push_travel: 0.0,
 };
 
+/// The most simulated grasps (grasps x (perturbations + the nominal part)) one job may ask
+/// for: about a day of one core at a few milliseconds each.
+pub const MAX_SIMULATIONS: u64 = 20_000_000;
+
 /// A range stopped before its end because the caller cancelled it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("the simulation was cancelled")]

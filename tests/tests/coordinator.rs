@@ -198,3 +198,119 @@ fn a_coordinator_needs_workers() {
     assert_eq!(output.status.code(), Some(2));
     assert!(stderr(&output).contains("the coordinator needs workers"));
 }
+
+/// `grasp simulate --coordinator`: the same simulation.json as in-process (with the plan's
+/// model answers added on the client), the pictures of a single grasp, and a refused request
+/// named by the coordinator.
+#[test]
+fn a_simulation_through_the_coordinator_equals_the_in_process_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let coordinator = WorkerProcess::coordinator(&["--workers", &worker.address]);
+    let url = format!("http://{}", coordinator.address);
+    let part = example_part("l-bracket");
+    let part_arg = part.to_str().expect("utf-8");
+    let plan_out = dir.path().join("plan");
+    let output = grasp(
+        &[
+            "plan",
+            part_arg,
+            "-n",
+            "12",
+            "--out",
+            plan_out.to_str().unwrap(),
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let plan_file = plan_out.join("result.json");
+    let simulate = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "simulate",
+            part_arg,
+            "--from-plan",
+            plan_file.to_str().unwrap(),
+            "--grasp",
+            "3,7",
+            "-n",
+            "5",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let output = grasp(&args, dir.path());
+        assert!(output.status.success(), "{name}: {}", stderr(&output));
+        let mut file: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("simulation.json")).unwrap())
+                .unwrap();
+        file.as_object_mut().unwrap().remove("run");
+        file
+    };
+    let remote = simulate("remote", &["--coordinator", &url, "--shard-size", "2"]);
+    let local = simulate("local", &[]);
+    assert_eq!(remote, local);
+    assert!(
+        remote["grasps"][0]["model"]["q"].is_number(),
+        "the model's Q is kept"
+    );
+    // One grasp: the coordinator draws its motion.
+    let one = dir.path().join("one");
+    let output = grasp(
+        &[
+            "simulate",
+            part_arg,
+            "--grasp",
+            "7",
+            "-n",
+            "2",
+            "--coordinator",
+            &url,
+            "--out",
+            one.to_str().unwrap(),
+            "-q",
+        ],
+        dir.path(),
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(one.join("motion-animated.svg").exists());
+    // A request the coordinator refuses: its reason reaches the user, nothing is written.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    runtime.block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(url.clone())
+            .expect("uri")
+            .connect()
+            .await
+            .expect("connects");
+        let mut client = CoordinatorClient::new(channel);
+        let part = Part::from_json_str(&std::fs::read_to_string(&part).unwrap()).unwrap();
+        let request = v1::SubmitSimulationRequest {
+            part: Some(part_to_wire(&part)),
+            parameters: Some(parameters_to_wire(&PlanConfig {
+                schedule: vec![2, 2],
+                ..PlanConfig::default()
+            })),
+            grasps: vec![0],
+            config: Some(grasp_proto::convert::sim_config_to_wire(
+                &grasp_sim::config::SimConfig::default(),
+            )),
+            backup: false,
+            shard_size: 0,
+        };
+        let status = client
+            .submit_simulation(request)
+            .await
+            .expect_err("two rounds");
+        assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+        assert!(
+            status.message().contains("schedule"),
+            "{}",
+            status.message()
+        );
+    });
+}

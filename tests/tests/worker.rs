@@ -286,15 +286,14 @@ impl Worker for Liar {
     }
 }
 
-#[test]
-fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
-    let runtime = runtime();
+/// A [`Liar`] serving on loopback, healthy by its own account (so coordinators admit it, then
+/// catch the lie); its address.
+fn start_liar(runtime: &tokio::runtime::Runtime) -> String {
     let listener = runtime
         .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
         .expect("bind");
     let liar = listener.local_addr().expect("address").to_string();
     runtime.spawn(async move {
-        // Healthy by its own account: the coordinator admits it, then catches the lie.
         let (_, health) = tonic_health::server::health_reporter();
         let _ = tonic::transport::Server::builder()
             .add_service(health)
@@ -302,6 +301,13 @@ fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
             .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener))
             .await;
     });
+    liar
+}
+
+#[test]
+fn a_wrong_sized_answer_is_rejected_and_the_shard_retried() {
+    let runtime = runtime();
+    let liar = start_liar(&runtime);
     let honest = WorkerProcess::start(&["--threads", "1"]);
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("l-bracket");
@@ -369,18 +375,7 @@ fn grasp_health_is_the_container_health_check() {
 #[test]
 fn a_lying_simulation_answer_is_rejected_and_the_result_is_the_local_one() {
     let runtime = runtime();
-    let listener = runtime
-        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-        .expect("bind");
-    let liar = listener.local_addr().expect("address").to_string();
-    runtime.spawn(async move {
-        let (_, health) = tonic_health::server::health_reporter();
-        let _ = tonic::transport::Server::builder()
-            .add_service(health)
-            .add_service(WorkerServer::new(Liar))
-            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener))
-            .await;
-    });
+    let liar = start_liar(&runtime);
     let honest = WorkerProcess::start(&["--threads", "1"]);
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("rectangle");

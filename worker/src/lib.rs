@@ -111,6 +111,22 @@ fn invalid_argument(message: impl std::fmt::Display) -> Status {
     Status::invalid_argument(message.to_string())
 }
 
+/// A shard's range `[first, end)`: not empty, at most [`MAX_SHARD_ROWS`] rows, within the job's
+/// `perturbations`.
+fn check_range(first: u64, end: u64, perturbations: u64) -> Result<(), Status> {
+    if first >= end {
+        return Err(invalid_argument(format!(
+            "first_index {first} must be below end_index {end}"
+        )));
+    }
+    if end - first > MAX_SHARD_ROWS || end > perturbations {
+        return Err(invalid_argument(format!(
+            "end_index {end}: a shard holds at most {MAX_SHARD_ROWS} rows within the job's {perturbations} perturbations"
+        )));
+    }
+    Ok(())
+}
+
 /// Validate a request into the job context and the shard it names.
 fn prepare(
     request: &v1::EvaluateShardRequest,
@@ -137,17 +153,7 @@ fn prepare(
         active.push(a);
     }
     let (first, end) = (request.first_index, request.end_index);
-    if first >= end {
-        return Err(invalid_argument(format!(
-            "first_index {first} must be below end_index {end}"
-        )));
-    }
-    if end - first > MAX_SHARD_ROWS || end > config.perturbations() {
-        return Err(invalid_argument(format!(
-            "end_index {end}: a shard holds at most {MAX_SHARD_ROWS} rows within the job's {} perturbations",
-            config.perturbations()
-        )));
-    }
+    check_range(first, end, config.perturbations())?;
     // The answer carries a bitmap row per index and 12 counts per grasp: refuse what could
     // not be sent back instead of computing it.
     let answer_bytes =

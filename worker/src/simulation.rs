@@ -8,7 +8,7 @@ use grasp_proto::v1;
 use grasp_sim::batch::SimulationJob;
 use tonic::Status;
 
-use crate::{MAX_SHARD_ROWS, invalid_argument};
+use crate::{check_range, invalid_argument};
 
 /// The most simulated grasps (grasps x perturbations) one shard may ask for: a few minutes of
 /// one core, so no request holds a slot for long (the caller's deadline and abandonment stop
@@ -48,17 +48,7 @@ pub(crate) fn prepare(request: &v1::SimulateShardRequest) -> Result<SimulationJo
         return Err(invalid_argument("grasps: at least one grasp to simulate"));
     }
     let (first, end) = (request.first_index, request.end_index);
-    if first >= end {
-        return Err(invalid_argument(format!(
-            "first_index {first} must be below end_index {end}"
-        )));
-    }
-    if end - first > MAX_SHARD_ROWS || end > config.perturbations() {
-        return Err(invalid_argument(format!(
-            "end_index {end}: a shard holds at most {MAX_SHARD_ROWS} rows within the job's {} perturbations",
-            config.perturbations()
-        )));
-    }
+    check_range(first, end, config.perturbations())?;
     let simulations = (end - first).saturating_mul(grasps.len() as u64);
     if simulations > MAX_SHARD_SIMULATIONS {
         return Err(invalid_argument(format!(

@@ -15,28 +15,23 @@ use grasp_core::part::{Part, PartSpec};
 use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS, PlanConfig, Progress, Reduction};
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
-use grasp_sim::batch::{GraspTally, SimulationJob};
+use grasp_proto::convert::{parameters_to_wire, part_to_wire, sim_config_to_wire};
+use grasp_proto::v1;
+use grasp_sim::batch::{GraspTally, MAX_SIMULATIONS, SimulationJob};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::SimOutcome;
-use grasp_sim::simulate::Trace;
 
 use crate::cli::args::{ClusterArgs, ModelArgs, PartArg};
 use crate::cli::io::{
     BadInput, MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text, safe_folder_name,
     write_all_or_nothing,
 };
+use crate::cli::plan::remote::{Submission, submit_and_follow};
 use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
-use crate::render::motion::{MotionScale, motion_animation, motion_figure};
+use crate::render::motion::motion_pictures;
 use crate::report::ResultFile;
-use crate::report::simulation::{
-    ModelAnswer, SIMULATION_FORMAT, SIMULATION_VERSION, SimulatedGrasp, SimulationFile,
-    SimulationParameters, SimulationRun,
-};
+use crate::report::simulation::{ModelAnswer, SimulatedGrasp, SimulationFile, SimulationReport};
 use crate::scheduler::{ClusterConfig, JobShape, Scheduler, SimulationRequest};
-
-/// The most simulated grasps one run may ask for (grasps x perturbations): about a day on one
-/// core at a few milliseconds each.
-pub const MAX_SIMULATIONS: u64 = 20_000_000;
 
 #[derive(Debug, Args)]
 #[command(group(
@@ -109,6 +104,10 @@ pub struct SimulateArgs {
     /// With --workers: send speculative copies of straggling shards to idle workers.
     #[arg(long)]
     pub backup: bool,
+
+    /// Submit the simulation to a running `grasp coordinator` (`http://host:port`) instead.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["workers", "workers_dns"])]
+    pub coordinator: Option<String>,
 }
 
 /// What the run simulates, resolved from the flags or the plan.
@@ -145,8 +144,11 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
     }
     check_threads(args.threads)?;
     let cluster = args.cluster.config()?;
-    if args.backup && cluster.is_none() {
-        return Err(BadFlags::combination("--backup needs --workers or --workers-dns").into());
+    if args.backup && cluster.is_none() && args.coordinator.is_none() {
+        return Err(BadFlags::combination(
+            "--backup needs --workers, --workers-dns or --coordinator",
+        )
+        .into());
     }
     let selection = select(&args)?;
     let simulations = (selection.grasps.len() as u64).saturating_mul(args.perturbations + 1);
@@ -174,46 +176,11 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         },
         config,
     )?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .build()
-        .context("cannot start the simulation threads")?;
-    let threads = pool.current_num_threads();
-    let nominal = pool.install(|| simulate_nominal(&job));
-    let (tallies, workers) = match cluster {
-        None => (pool.install(|| simulate_here(&job, &args))?, 0),
-        Some(cluster) => simulate_on_workers(&job, &selection, &args, cluster)?,
-    };
-    let elapsed = started.elapsed();
-    let steps: u64 =
-        tallies.iter().map(|t| t.steps).sum::<u64>() + nominal.iter().map(|o| o.steps).sum::<u64>();
-    let file = SimulationFile {
-        config,
-        format: SIMULATION_FORMAT.to_owned(),
-        grasps: job
-            .grasps()
-            .iter()
-            .enumerate()
-            .map(|(i, grasp)| {
-                let model = selection.model.as_ref().map(|answers| answers[i]);
-                SimulatedGrasp::new(grasp, &nominal[i], &tallies[i], model)
-            })
-            .collect(),
-        parameters: parameters(&args, &selection),
-        part: selection.part.name().to_owned(),
-        run: SimulationRun {
-            ms_per_simulation: elapsed.as_secs_f64() * 1e3 * threads as f64
-                / simulations.max(1) as f64,
-            simulations,
-            steps,
-            threads,
-            total_ms: elapsed.as_secs_f64() * 1e3,
-            workers,
-        },
-        version: SIMULATION_VERSION,
+    let (file, pictures) = match &args.coordinator {
+        Some(url) => simulate_remotely(url, &args, &selection, &job)?,
+        None => simulate_here_or_on_workers(&args, &selection, &job, cluster, started)?,
     };
     let json = serde_json::to_string_pretty(&file).context("cannot format the simulation")?;
-    let pictures = motion_pictures(&job, &selection)?;
     let json_path = out_dir.join("simulation.json");
     let still_path = out_dir.join("motion.svg");
     let animation_path = out_dir.join("motion-animated.svg");
@@ -227,6 +194,105 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         print_summary(&file, &out_dir, pictures.is_some());
     }
     Ok(())
+}
+
+/// The file and pictures of a run in this process, its perturbations here or on the workers.
+fn simulate_here_or_on_workers(
+    args: &SimulateArgs,
+    selection: &Selection,
+    job: &SimulationJob,
+    cluster: Option<ClusterConfig>,
+    started: Instant,
+) -> Result<(SimulationFile, Option<(String, String)>), CliError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .context("cannot start the simulation threads")?;
+    let threads = pool.current_num_threads();
+    let nominal = pool.install(|| simulate_nominal(job));
+    let (tallies, workers) = match cluster {
+        None => (pool.install(|| simulate_here(job, args))?, 0),
+        Some(cluster) => simulate_on_workers(job, selection, args, cluster)?,
+    };
+    let from_plan = args.from_plan.as_ref().map(|p| p.display().to_string());
+    let file = SimulationReport {
+        part: &selection.part,
+        job,
+        candidates: &selection.candidates,
+        gripper: &selection.gripper,
+        seed: selection.seed,
+        max_attempts: args.max_attempts,
+        perturbations: args.perturbations,
+        from_plan: from_plan.as_deref(),
+        nominal: &nominal,
+        tallies: &tallies,
+        model: selection.model.as_deref(),
+        threads,
+        elapsed: started.elapsed(),
+        workers,
+    }
+    .file();
+    Ok((file, motion_pictures(job, &selection.part)))
+}
+
+/// Submit the simulation to a coordinator and take its file (the model's answers and the
+/// plan's name added here: only this side has the plan) and pictures.
+fn simulate_remotely(
+    url: &str,
+    args: &SimulateArgs,
+    selection: &Selection,
+    job: &SimulationJob,
+) -> Result<(SimulationFile, Option<(String, String)>), CliError> {
+    let request = v1::SubmitSimulationRequest {
+        part: Some(part_to_wire(&selection.part)),
+        parameters: Some(parameters_to_wire(&plan_config(selection, args))),
+        grasps: selection.grasps.iter().map(|g| g.id as u32).collect(),
+        config: Some(sim_config_to_wire(job.config())),
+        backup: args.backup,
+        shard_size: args.cluster.shard_size,
+    };
+    let (_, result) = submit_and_follow(
+        url,
+        &args.cluster,
+        args.quiet,
+        args.perturbations,
+        Submission::Simulation(request),
+    )?;
+    // Read back before anything is written: a result that is not a simulation file is an error.
+    let mut file: SimulationFile = serde_json::from_str(&result.result_json)
+        .context("the coordinator's result is not a simulation file (docs/result-format.md)")?;
+    if file.grasps.len() != selection.grasps.len() {
+        return Err(anyhow::anyhow!(
+            "the coordinator simulated {} grasps, not the {} asked for",
+            file.grasps.len(),
+            selection.grasps.len()
+        )
+        .into());
+    }
+    if let Some(answers) = &selection.model {
+        for (entry, answer) in file.grasps.iter_mut().zip(answers) {
+            entry.model = Some(*answer);
+        }
+    }
+    file.parameters.from_plan = args.from_plan.as_ref().map(|p| p.display().to_string());
+    let pictures =
+        (!result.motion_svg.is_empty()).then_some((result.motion_svg, result.motion_animated_svg));
+    Ok((file, pictures))
+}
+
+/// The planning configuration a simulation's perturbations come from: candidates, gripper,
+/// seed, draws, and N in one round.
+fn plan_config(selection: &Selection, args: &SimulateArgs) -> PlanConfig {
+    PlanConfig {
+        candidates: selection.candidates.clone(),
+        gripper: selection.gripper,
+        schedule: vec![args.perturbations],
+        seed: selection.seed,
+        sampler: SamplerConfig {
+            max_attempts: args.max_attempts,
+        },
+        ..PlanConfig::default()
+    }
 }
 
 /// The simulation's constants: defaults, then `--sim-config`, then `--time-step`; checked.
@@ -431,16 +497,7 @@ fn simulate_on_workers(
     args: &SimulateArgs,
     cluster: ClusterConfig,
 ) -> Result<(Vec<GraspTally>, u64), CliError> {
-    let config = PlanConfig {
-        candidates: selection.candidates.clone(),
-        gripper: selection.gripper,
-        schedule: vec![args.perturbations],
-        seed: selection.seed,
-        sampler: SamplerConfig {
-            max_attempts: args.max_attempts,
-        },
-        ..PlanConfig::default()
-    };
+    let config = plan_config(selection, args);
     let ids: Vec<usize> = selection.grasps.iter().map(|g| g.id).collect();
     let shape = JobShape {
         reduction: if args.backup {
@@ -470,48 +527,6 @@ fn simulate_on_workers(
     }
     let answered = outcome.workers.iter().filter(|w| w.shards > 0).count() as u64;
     Ok((outcome.tallies, answered))
-}
-
-/// For a single grasp: its motion on the nominal part, as a still and an animation.
-fn motion_pictures(
-    job: &SimulationJob,
-    selection: &Selection,
-) -> Result<Option<(String, String)>, CliError> {
-    let [grasp] = job.grasps() else {
-        return Ok(None);
-    };
-    let mut trace = Trace::default();
-    let outcome = job.simulate_nominal(0, Some(&mut trace));
-    let title = format!(
-        "{}: grasp {} on the nominal part: {}",
-        selection.part.name(),
-        grasp.id,
-        outcome
-            .failure
-            .map_or("held", grasp_sim::outcome::FailurePhase::name)
-    );
-    let scale = MotionScale {
-        r_max: selection.part.r_max(),
-        jaw_width: job.setup(grasp).jaw_width,
-    };
-    Ok(motion_figure(&trace, scale, &title).zip(motion_animation(&trace, scale, &title)))
-}
-
-fn parameters(args: &SimulateArgs, selection: &Selection) -> SimulationParameters {
-    let sigmas = selection.part.tolerance().resolve(selection.part.r_max());
-    SimulationParameters {
-        angles_deg: selection.candidates.angles_deg.clone(),
-        com_sigma: sigmas.com,
-        dc: selection.candidates.filter_distance,
-        from_plan: args.from_plan.as_ref().map(|p| p.display().to_string()),
-        jaw_width: selection.gripper.jaw_width.resolve(selection.part.d_max()),
-        max_attempts: args.max_attempts,
-        mu: selection.gripper.friction,
-        perturbations: args.perturbations,
-        rho: selection.candidates.density,
-        seed: selection.seed,
-        vertex_sigma: sigmas.vertex,
-    }
 }
 
 fn print_summary(file: &SimulationFile, out: &Path, pictures: bool) {

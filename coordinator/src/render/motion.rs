@@ -3,12 +3,36 @@
 //! squeeze.
 
 use grasp_core::geometry::{Point, Vector, rotate};
+use grasp_core::part::Part;
+use grasp_sim::batch::SimulationJob;
+use grasp_sim::outcome::FailurePhase;
 use grasp_sim::simulate::{JAW_THICKNESS, Phase, Trace, TraceFrame};
 
 use super::svg::{Style, Svg, part_bounds};
 
 /// Frames an animation keeps at most (evenly spaced over the motion).
 const MAX_ANIMATION_FRAMES: usize = 150;
+
+/// For a job of a single grasp: its motion on the nominal part, still and animated (`None`
+/// for more grasps, or a grasp that failed before any step).
+pub fn motion_pictures(job: &SimulationJob, part: &Part) -> Option<(String, String)> {
+    let [grasp] = job.grasps() else {
+        return None;
+    };
+    let mut trace = Trace::default();
+    let outcome = job.simulate_nominal(0, Some(&mut trace));
+    let title = format!(
+        "{}: grasp {} on the nominal part: {}",
+        part.name(),
+        grasp.id,
+        outcome.failure.map_or("held", FailurePhase::name)
+    );
+    let scale = MotionScale {
+        r_max: part.r_max(),
+        jaw_width: job.setup(grasp).jaw_width,
+    };
+    motion_figure(&trace, scale, &title).zip(motion_animation(&trace, scale, &title))
+}
 
 /// What the drawings need besides the trace.
 #[derive(Debug, Clone, Copy)]

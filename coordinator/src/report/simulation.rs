@@ -2,9 +2,12 @@
 //! writes. Fields are declared in alphabetical order, as in `result.json`.
 
 use std::collections::BTreeMap;
+use std::time::Duration;
 
-use grasp_core::candidates::{Grasp, JawSide};
-use grasp_sim::batch::GraspTally;
+use grasp_core::candidates::{CandidateConfig, Grasp, JawSide};
+use grasp_core::gripper::GripperConfig;
+use grasp_core::part::Part;
+use grasp_sim::batch::{GraspTally, SimulationJob};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::{FailurePhase, SimOutcome};
 use serde::{Deserialize, Serialize};
@@ -119,6 +122,75 @@ impl SimulatedGrasp {
             rate: rate.q(),
             successes: tally.successes,
             trials: tally.trials,
+        }
+    }
+}
+
+/// Everything `simulation.json` says, gathered by whoever ran the job (the CLI, in-process or
+/// through workers, or the Coordinator service).
+#[derive(Debug, Clone, Copy)]
+pub struct SimulationReport<'a> {
+    pub part: &'a Part,
+    pub job: &'a SimulationJob,
+    pub candidates: &'a CandidateConfig,
+    pub gripper: &'a GripperConfig,
+    pub seed: u64,
+    pub max_attempts: u32,
+    pub perturbations: u64,
+    pub from_plan: Option<&'a str>,
+    /// Per grasp of the job, in its order: the nominal outcome and the tally.
+    pub nominal: &'a [SimOutcome],
+    pub tallies: &'a [GraspTally],
+    pub model: Option<&'a [ModelAnswer]>,
+    pub threads: usize,
+    pub elapsed: Duration,
+    /// Workers that answered shards (0 in-process).
+    pub workers: u64,
+}
+
+impl SimulationReport<'_> {
+    pub fn file(&self) -> SimulationFile {
+        let simulations = (self.job.grasps().len() as u64).saturating_mul(self.perturbations + 1);
+        let steps = self.tallies.iter().map(|t| t.steps).sum::<u64>()
+            + self.nominal.iter().map(|o| o.steps).sum::<u64>();
+        let sigmas = self.part.tolerance().resolve(self.part.r_max());
+        let elapsed_ms = self.elapsed.as_secs_f64() * 1e3;
+        SimulationFile {
+            config: *self.job.config(),
+            format: SIMULATION_FORMAT.to_owned(),
+            grasps: self
+                .job
+                .grasps()
+                .iter()
+                .enumerate()
+                .map(|(i, grasp)| {
+                    let model = self.model.map(|answers| answers[i]);
+                    SimulatedGrasp::new(grasp, &self.nominal[i], &self.tallies[i], model)
+                })
+                .collect(),
+            parameters: SimulationParameters {
+                angles_deg: self.candidates.angles_deg.clone(),
+                com_sigma: sigmas.com,
+                dc: self.candidates.filter_distance,
+                from_plan: self.from_plan.map(str::to_owned),
+                jaw_width: self.gripper.jaw_width.resolve(self.part.d_max()),
+                max_attempts: self.max_attempts,
+                mu: self.gripper.friction,
+                perturbations: self.perturbations,
+                rho: self.candidates.density,
+                seed: self.seed,
+                vertex_sigma: sigmas.vertex,
+            },
+            part: self.part.name().to_owned(),
+            run: SimulationRun {
+                ms_per_simulation: elapsed_ms * self.threads as f64 / simulations.max(1) as f64,
+                simulations,
+                steps,
+                threads: self.threads,
+                total_ms: elapsed_ms,
+                workers: self.workers,
+            },
+            version: SIMULATION_VERSION,
         }
     }
 }

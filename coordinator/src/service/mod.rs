@@ -19,6 +19,7 @@
 //! jobs are dropped with the runtime (their worker calls are cancelled, so workers stop).
 
 mod admission;
+mod simulation;
 mod stream;
 
 use std::future::Future;
@@ -128,6 +129,63 @@ impl CoordinatorService {
     }
 }
 
+impl CoordinatorService {
+    /// Admit a job of `bytes` with `total` perturbations into the table, start `task` with
+    /// the job's view, and stream its events to the caller.
+    fn start<F: Future<Output = ()> + Send + 'static>(
+        &self,
+        bytes: u64,
+        total: u64,
+        task: impl FnOnce(watch::Sender<JobView>) -> F,
+    ) -> Result<Response<ReceiverStream<Result<v1::JobEvent, Status>>>, Status> {
+        let job_id = format!("job-{}", self.next_id.fetch_add(1, Ordering::Relaxed));
+        let (view, view_receiver) = watch::channel(JobView {
+            state: v1::JobState::Running,
+            progress: v1::JobProgress {
+                evaluated: 0,
+                total,
+            },
+            result: None,
+            error: String::new(),
+        });
+        {
+            let mut jobs = lock(&self.jobs);
+            jobs.admit(bytes, &self.limits)?;
+            jobs.jobs.insert(
+                job_id.clone(),
+                Job {
+                    view: view.clone(),
+                    abort: None,
+                    ended: None,
+                    bytes,
+                },
+            );
+        }
+        let task = tokio::spawn(task(view));
+        let (sender, receiver) = mpsc::channel(4);
+        {
+            let mut jobs = lock(&self.jobs);
+            if let Some(job) = jobs.jobs.get_mut(&job_id) {
+                job.abort = Some(task.abort_handle());
+            }
+        }
+        // Record the end in the table once the task is over, however it ended.
+        let jobs = self.jobs.clone();
+        let id = job_id.clone();
+        tokio::spawn(async move {
+            let _ = task.await;
+            let mut jobs = lock(&jobs);
+            if let Some(job) = jobs.jobs.get_mut(&id) {
+                job.ended.get_or_insert_with(Instant::now);
+                job.abort = None;
+            }
+            jobs.prune();
+        });
+        tokio::spawn(forward(job_id, view_receiver, sender));
+        Ok(Response::new(ReceiverStream::new(receiver)))
+    }
+}
+
 fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
     // A panic while holding the lock cannot leave a job half-updated in a way that matters
     // more than refusing every later call: keep serving.
@@ -162,61 +220,34 @@ impl Coordinator for CoordinatorService {
         };
         let matrix = request.matrix;
         let bytes = self.estimate(&part, &config, shape, matrix)?;
-        let job_id = format!("job-{}", self.next_id.fetch_add(1, Ordering::Relaxed));
         let total = config.perturbations();
-        let (view, view_receiver) = watch::channel(JobView {
-            state: v1::JobState::Running,
-            progress: v1::JobProgress {
-                evaluated: 0,
-                total,
-            },
-            result: None,
-            error: String::new(),
-        });
-        {
-            let mut jobs = lock(&self.jobs);
-            jobs.admit(bytes, &self.limits)?;
-            jobs.jobs.insert(
-                job_id.clone(),
-                Job {
-                    view: view.clone(),
-                    abort: None,
-                    ended: None,
-                    bytes,
+        let scheduler = self.scheduler.clone();
+        self.start(bytes, total, move |view| {
+            run_job(
+                scheduler,
+                JobSpec {
+                    part,
+                    config,
+                    shape,
+                    matrix,
                 },
-            );
-        }
-        let task = tokio::spawn(run_job(
-            self.scheduler.clone(),
-            JobSpec {
-                part,
-                config,
-                shape,
-                matrix,
-            },
-            view,
-        ));
-        let (sender, receiver) = mpsc::channel(4);
-        {
-            let mut jobs = lock(&self.jobs);
-            if let Some(job) = jobs.jobs.get_mut(&job_id) {
-                job.abort = Some(task.abort_handle());
-            }
-        }
-        // Record the end in the table once the task is over, however it ended.
-        let jobs = self.jobs.clone();
-        let id = job_id.clone();
-        tokio::spawn(async move {
-            let _ = task.await;
-            let mut jobs = lock(&jobs);
-            if let Some(job) = jobs.jobs.get_mut(&id) {
-                job.ended.get_or_insert_with(Instant::now);
-                job.abort = None;
-            }
-            jobs.prune();
-        });
-        tokio::spawn(forward(job_id, view_receiver, sender));
-        Ok(Response::new(ReceiverStream::new(receiver)))
+                view,
+            )
+        })
+    }
+
+    type SubmitSimulationStream = ReceiverStream<Result<v1::JobEvent, Status>>;
+
+    async fn submit_simulation(
+        &self,
+        request: Request<v1::SubmitSimulationRequest>,
+    ) -> Result<Response<Self::SubmitSimulationStream>, Status> {
+        let spec = simulation::admit(&request.into_inner(), self.scheduler.config())?;
+        let total = spec.perturbations();
+        let scheduler = self.scheduler.clone();
+        self.start(spec.bytes, total, move |view| {
+            simulation::run(scheduler, spec, view)
+        })
     }
 
     async fn get_job(
@@ -286,14 +317,7 @@ async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<Jo
     } = job;
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
-    let progress = |p: Progress| {
-        view.send_modify(|v| {
-            v.progress = v1::JobProgress {
-                evaluated: p.evaluated,
-                total: p.total,
-            };
-        });
-    };
+    let progress = progress_to(&view);
     let outcome = scheduler
         .plan(&part, &config, PlanOutputs { matrix }, shape, &progress)
         .await;
@@ -302,6 +326,23 @@ async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<Jo
             .and_then(|result| fits(&result, max_message).map(|()| Arc::new(result))),
         Err(e) => Err(e.to_string()),
     };
+    publish_end(&view, ended);
+}
+
+/// A progress callback that publishes on the job's view.
+fn progress_to(view: &watch::Sender<JobView>) -> impl Fn(Progress) + Sync + '_ {
+    move |p: Progress| {
+        view.send_modify(|v| {
+            v.progress = v1::JobProgress {
+                evaluated: p.evaluated,
+                total: p.total,
+            };
+        });
+    }
+}
+
+/// Publish how a job ended, unless a cancellation got there first.
+fn publish_end(view: &watch::Sender<JobView>, ended: Result<Arc<v1::JobResult>, String>) {
     view.send_modify(|v| {
         // A cancellation that raced the end stands.
         if v.state != v1::JobState::Running {
@@ -352,6 +393,7 @@ fn job_result(
             .as_ref()
             .map(matrix_bytes)
             .unwrap_or_default(),
+        ..v1::JobResult::default()
     };
     Ok(result)
 }

@@ -13,6 +13,7 @@ use grasp_proto::convert::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_client::CoordinatorClient;
 
+use crate::cli::args::ClusterArgs;
 use crate::cli::plan::{PlanArgs, write_plan_outputs};
 use crate::cli::{CliError, ServerError};
 use crate::report::ResultFile;
@@ -33,27 +34,13 @@ pub fn plan_remotely(
         shard_size: args.cluster.shard_size,
         matrix: args.matrix.is_some(),
     };
-    let endpoint =
-        grasp_proto::serve::endpoint(url, args.cluster.tls()?.as_ref(), Duration::from_secs(10))?;
-    let token = AddToken::new(args.cluster.token()?.as_deref())?;
-    let show_progress = !args.quiet && std::io::stderr().is_terminal();
-    let bar = show_progress.then(|| indicatif::ProgressBar::new(config.perturbations()));
-    let result = crate::cli::runtime()?.block_on(async {
-        let channel = endpoint
-            .connect()
-            .await
-            .map_err(|source| ServerError::Unreachable {
-                url: format!("the coordinator at {url}"),
-                source,
-            })?;
-        let client = CoordinatorClient::with_interceptor(channel, token)
-            .max_decoding_message_size(256 * 1024 * 1024);
-        follow_job(client, request, bar.as_ref()).await
-    });
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
-    }
-    let (job_id, result) = result?;
+    let (job_id, result) = submit_and_follow(
+        url,
+        &args.cluster,
+        args.quiet,
+        config.perturbations(),
+        Submission::Plan(request),
+    )?;
     // Read back before anything is written: a result that is not a result file is an error.
     let parsed: ResultFile = serde_json::from_str(&result.result_json)
         .context("the coordinator's result is not a result file (docs/result-format.md)")?;
@@ -71,17 +58,58 @@ pub fn plan_remotely(
     Ok(())
 }
 
+/// A job for a coordinator.
+pub enum Submission {
+    Plan(v1::SubmitJobRequest),
+    Simulation(v1::SubmitSimulationRequest),
+}
+
+/// Submit `submission` to the coordinator at `url` (TLS and token from `cluster`) and follow
+/// its stream to the result, with a progress bar over `total` perturbations on a terminal
+/// unless `quiet`: the job's id and result.
+pub fn submit_and_follow(
+    url: &str,
+    cluster: &ClusterArgs,
+    quiet: bool,
+    total: u64,
+    submission: Submission,
+) -> Result<(String, v1::JobResult), CliError> {
+    let endpoint =
+        grasp_proto::serve::endpoint(url, cluster.tls()?.as_ref(), Duration::from_secs(10))?;
+    let token = AddToken::new(cluster.token()?.as_deref())?;
+    let show_progress = !quiet && std::io::stderr().is_terminal();
+    let bar = show_progress.then(|| indicatif::ProgressBar::new(total));
+    let result = crate::cli::runtime()?.block_on(async {
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|source| ServerError::Unreachable {
+                url: format!("the coordinator at {url}"),
+                source,
+            })?;
+        let client = CoordinatorClient::with_interceptor(channel, token)
+            .max_decoding_message_size(256 * 1024 * 1024);
+        follow_job(client, submission, bar.as_ref()).await
+    });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    Ok(result?)
+}
+
 /// Submit the job and follow its stream to the result, moving `bar` with its progress.
 async fn follow_job(
     mut client: CoordinatorClient<
         tonic::service::interceptor::InterceptedService<tonic::transport::Channel, AddToken>,
     >,
-    request: v1::SubmitJobRequest,
+    submission: Submission,
     bar: Option<&indicatif::ProgressBar>,
 ) -> Result<(String, v1::JobResult), ServerError> {
-    let mut stream = client
-        .submit_job(request)
-        .await
+    let submitted = match submission {
+        Submission::Plan(request) => client.submit_job(request).await,
+        Submission::Simulation(request) => client.submit_simulation(request).await,
+    };
+    let mut stream = submitted
         .map_err(|status| ServerError::Status {
             what: "the coordinator refused the job".to_owned(),
             status,
