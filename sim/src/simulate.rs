@@ -578,6 +578,75 @@ mod tests {
         assert_eq!(trace_a, trace_b);
     }
 
+    /// A free part on the table: only the support friction acts.
+    fn sliding(linvel: Vector2, angvel: f64) -> (PhysicsWorld, RigidBodyHandle, PartBody) {
+        let frame = GraspFrame::new(
+            Point::origin(),
+            Vector::new(0.0, 1.0),
+            Vector::new(1.0, 0.0),
+            1.0,
+        );
+        let square = rect(1.0, 1.0);
+        let body = PartBody::new(&frame, &square, Point::new(0.0, 0.5), 32).unwrap();
+        let mut world = PhysicsWorld {
+            gravity: Vector2::ZERO,
+            ..PhysicsWorld::default()
+        };
+        world.integration_parameters.dt = SimConfig::default().time_step;
+        let (part, _) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(body.com)
+                .linvel(linvel)
+                .angvel(angvel)
+                .additional_mass_properties(MassProperties::new(Vector2::ZERO, 1.0, body.inertia))
+                .can_sleep(false),
+            ColliderBuilder::new(body.shape.clone()).density(0.0),
+        );
+        (world, part, body)
+    }
+
+    #[test]
+    fn table_friction_stops_a_sliding_part_where_coulomb_says() {
+        // Sliding at v against a deceleration a: it stops after v^2 / (2 a) (give or take a
+        // step's travel, explicit integration), straight, without turning.
+        let config = SimConfig::default();
+        let (v, a, dt) = (1.0, config.table_friction, config.time_step);
+        let (mut world, part, body) = sliding(Vector2::new(v, 0.0), 0.0);
+        let start = world.bodies[part].translation();
+        for _ in 0..100 {
+            support_friction(&mut world.bodies[part], &body, a, config.friction_smoothing);
+            world.step();
+        }
+        let part = &world.bodies[part];
+        let travelled = (part.translation() - start).x;
+        let coulomb = v * v / (2.0 * a);
+        assert!(
+            (travelled - coulomb).abs() <= v * dt,
+            "{travelled} against {coulomb}"
+        );
+        assert!(part.linvel().length() < 1e-2, "{:?}", part.linvel());
+        assert!(part.rotation().angle().abs() < 1e-9);
+    }
+
+    #[test]
+    fn table_friction_stops_a_spinning_part_and_the_com_stays_put() {
+        let config = SimConfig::default();
+        let (mut world, part, body) = sliding(Vector2::ZERO, 3.0);
+        let start = world.bodies[part].translation();
+        for _ in 0..200 {
+            support_friction(
+                &mut world.bodies[part],
+                &body,
+                config.table_friction,
+                config.friction_smoothing,
+            );
+            world.step();
+        }
+        let part = &world.bodies[part];
+        assert!(part.angvel().abs() < 1e-2, "{}", part.angvel());
+        assert!((part.translation() - start).length() < 1e-6);
+    }
+
     #[test]
     fn the_band_is_clipped_exactly() {
         let square = [

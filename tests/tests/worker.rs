@@ -410,12 +410,12 @@ fn a_lying_simulation_answer_is_rejected_and_the_result_is_the_local_one() {
     };
     let local = simulate("local", &[]);
     let list = format!("{liar},{}", honest.address);
-    for shard_size in ["1", "4"] {
-        let mixed = simulate(
-            &format!("mixed-{shard_size}"),
-            &["--workers", &list, "--shard-size", shard_size],
-        );
-        assert_eq!(mixed, local, "shard size {shard_size}");
+    // Synchronous in shards of 1, and backup (speculative copies) in shards of 4.
+    for (shard_size, mode) in [("1", None), ("4", Some("--backup"))] {
+        let mut extra = vec!["--workers", &list, "--shard-size", shard_size];
+        extra.extend(mode);
+        let mixed = simulate(&format!("mixed-{shard_size}"), &extra);
+        assert_eq!(mixed, local, "shard size {shard_size} {mode:?}");
     }
 }
 
