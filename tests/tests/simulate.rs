@@ -5,7 +5,7 @@
 use std::fs;
 use std::path::Path;
 
-use grasp_tests::{example_part, grasp, stderr, stdout};
+use grasp_tests::{example_part, grasp, schema_validator, stderr, stdout};
 use serde_json::Value;
 
 fn simulate(part: &Path, out: &Path, extra: &[&str]) -> Value {
@@ -33,6 +33,11 @@ fn every_grasp_gets_a_rate_an_interval_and_its_failure_phases() {
     let out = dir.path().join("all");
     let file = simulate(&example_part("rectangle"), &out, &["--all", "-n", "4"]);
     assert_eq!(file["format"], "grasp-simulation");
+    let errors: Vec<String> = schema_validator("simulation.schema.json")
+        .iter_errors(&file)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:#?}");
     let grasps = file["grasps"].as_array().expect("grasps");
     assert_eq!(grasps.len(), 30);
     for g in grasps {
@@ -134,6 +139,11 @@ fn from_a_plan_the_model_q_stands_beside_the_physics() {
         ],
     );
     assert_eq!(file["parameters"]["seed"], 9, "the plan's seed is used");
+    let errors: Vec<String> = schema_validator("simulation.schema.json")
+        .iter_errors(&file)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "with the model's answers: {errors:#?}");
     for g in file["grasps"].as_array().unwrap() {
         let id = g["id"].as_u64().unwrap() as usize;
         assert_eq!(g["model"]["q"], plan["grasps"][id]["q"]);
