@@ -330,7 +330,7 @@ impl<'a> Scene<'a> {
                 self.step();
                 let now = self.world.bodies[self.part].position();
                 let moved = (now.translation - start.translation).length();
-                let turned = (now.rotation.angle() - start.rotation.angle()).abs();
+                let turned = angle_between(now.rotation.angle(), start.rotation.angle());
                 if moved > self.config.hold_position_tolerance || turned > angle_tolerance {
                     return Err(FailurePhase::NotHeld);
                 }
@@ -439,6 +439,13 @@ pub fn support_friction(part: &mut RigidBody, body: &PartBody, deceleration: f64
             true,
         );
     }
+}
+
+/// The size of the turn from angle `b` to angle `a`, in [0, pi]: a part that has turned half
+/// a revolution during the push is still measured from where it is.
+fn angle_between(a: f64, b: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    ((a - b + PI).rem_euclid(TAU) - PI).abs()
 }
 
 /// The lowest and highest y of the outline within the band x in [0, w], if it reaches it.
@@ -645,6 +652,15 @@ mod tests {
         let part = &world.bodies[part];
         assert!(part.angvel().abs() < 1e-2, "{}", part.angvel());
         assert!((part.translation() - start).length() < 1e-6);
+    }
+
+    #[test]
+    fn turns_are_measured_the_short_way_round() {
+        use std::f64::consts::PI;
+        assert!((angle_between(PI - 0.01, -PI + 0.01) - 0.02).abs() < 1e-12);
+        assert!((angle_between(0.3, -0.2) - 0.5).abs() < 1e-12);
+        assert!((angle_between(-0.2, 0.3) - 0.5).abs() < 1e-12);
+        assert!(angle_between(1.0, 1.0).abs() < 1e-12);
     }
 
     #[test]
