@@ -82,6 +82,7 @@ const INVALID_PART: SimOutcome = SimOutcome {
     failure: Some(FailurePhase::InvalidPart),
     steps: 0,
     push_travel: 0.0,
+    push_turn: 0.0,
 };
 
 /// The most simulated grasps (grasps x (perturbations + the nominal part)) one job may ask

@@ -60,6 +60,9 @@ pub struct SimOutcome {
     pub steps: u64,
     /// Jaw 1's travel from its start to the end of the push, R_max.
     pub push_travel: f64,
+    /// How far the part turned during the push, radians (counter-clockwise in the grasp
+    /// frame, in (-pi, pi]).
+    pub push_turn: f64,
 }
 
 impl SimOutcome {

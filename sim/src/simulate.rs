@@ -110,6 +110,7 @@ pub fn simulate(
             failure: Some(FailurePhase::InvalidPart),
             steps: 0,
             push_travel: 0.0,
+            push_turn: 0.0,
         };
     };
     let mut scene = Scene::new(setup, body, config, trace);
@@ -118,6 +119,7 @@ pub fn simulate(
         failure,
         steps: scene.steps,
         push_travel: scene.push_travel,
+        push_turn: scene.push_turn,
     }
 }
 
@@ -135,6 +137,7 @@ struct Scene<'a> {
     phase: Phase,
     steps: u64,
     push_travel: f64,
+    push_turn: f64,
 }
 
 /// Push speed: one R_max per second (the unit of time).
@@ -199,6 +202,7 @@ impl<'a> Scene<'a> {
             phase: Phase::Push,
             steps: 0,
             push_travel: 0.0,
+            push_turn: 0.0,
         }
     }
 
@@ -210,7 +214,10 @@ impl<'a> Scene<'a> {
     }
 
     fn phases(&mut self) -> Result<(), FailurePhase> {
-        self.push()?;
+        let pushed = self.push();
+        // The part starts at angle 0: its angle now is its turn.
+        self.push_turn = self.world.bodies[self.part].rotation().angle();
+        pushed?;
         self.squeeze()?;
         self.hold()
     }

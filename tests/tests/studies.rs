@@ -339,6 +339,7 @@ fn the_fidelity_study_counts_every_pair_once_and_is_deterministic() {
     for file in [
         "fidelity.csv",
         "broken-bounds.csv",
+        "conservative.csv",
         "q-against-physics.csv",
         "fidelity.md",
     ] {
@@ -354,6 +355,10 @@ fn the_fidelity_study_counts_every_pair_once_and_is_deterministic() {
     assert_eq!((2..=5).map(|i| number(rectangle, i)).sum::<u64>(), 30);
     assert_eq!(number(rectangle, 7), 12);
     assert_eq!((8..=11).map(|i| number(rectangle, i)).sum::<u64>(), 12);
+    // Every pair the physics holds and the model does not is listed in conservative.csv.
+    let conservative = rows(&read(&one.join("conservative.csv"))).len() as u64;
+    let physics_only: u64 = table.iter().map(|r| number(r, 4) + number(r, 10)).sum();
+    assert_eq!(conservative, physics_only);
     // Every broken bound listed is counted as model-only.
     let broken = rows(&read(&one.join("broken-bounds.csv"))).len() as u64;
     let model_only: u64 = table.iter().map(|r| number(r, 3) + number(r, 9)).sum();

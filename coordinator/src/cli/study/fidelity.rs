@@ -66,6 +66,8 @@ struct Agreement {
     model_only: u64,
     /// Model failure, physics success, by the model's failure reason.
     physics_only: BTreeMap<&'static str, u64>,
+    /// The same pairs' physics turns during the push, summed (degrees, absolute), by reason.
+    physics_only_turn: BTreeMap<&'static str, f64>,
     neither: u64,
 }
 
@@ -75,7 +77,9 @@ impl Agreement {
             (Outcome::Success(_), true) => self.both += 1,
             (Outcome::Success(_), false) => self.model_only += 1,
             (Outcome::Failure(reason), true) => {
-                *self.physics_only.entry(reason.name()).or_default() += 1
+                *self.physics_only.entry(reason.name()).or_default() += 1;
+                *self.physics_only_turn.entry(reason.name()).or_default() +=
+                    physics.push_turn.to_degrees().abs();
             }
             (Outcome::Failure(_), false) => self.neither += 1,
         }
@@ -101,6 +105,9 @@ impl Agreement {
         self.neither += other.neither;
         for (reason, count) in &other.physics_only {
             *self.physics_only.entry(reason).or_default() += count;
+        }
+        for (reason, turn) in &other.physics_only_turn {
+            *self.physics_only_turn.entry(reason).or_default() += turn;
         }
     }
 }
@@ -139,6 +146,22 @@ struct BrokenBound<'a> {
     model_closure: &'static str,
 }
 
+/// One row of conservative.csv: a pair the physics holds and the model does not prove.
+#[derive(Serialize)]
+struct ConservativeCase<'a> {
+    part: &'a str,
+    grasp: usize,
+    /// `nominal`, or the perturbation index.
+    perturbation: String,
+    model_reason: &'static str,
+    /// How far the part turned during the physics' push, degrees (counter-clockwise).
+    #[serde(serialize_with = "fixed::<1, _>")]
+    physics_turn_deg: f64,
+    /// Jaw 1's travel until the push settled, R_max.
+    #[serde(serialize_with = "fixed::<3, _>")]
+    physics_push_travel: f64,
+}
+
 /// One row of q-against-physics.csv.
 #[derive(Serialize)]
 struct RateRow<'a> {
@@ -156,6 +179,7 @@ struct PartFindings<'a> {
     nominal: Agreement,
     toleranced: Agreement,
     broken: Vec<BrokenBound<'a>>,
+    conservative: Vec<ConservativeCase<'a>>,
     rates: Vec<RateRow<'a>>,
 }
 
@@ -213,6 +237,20 @@ fn part_findings<'a>(
         .ok_or_else(|| anyhow::anyhow!("the plan kept no success matrix"))?;
     let name = part.name();
     let mut broken = Vec::new();
+    let mut conservative = Vec::new();
+    let mut note_conservative =
+        |grasp: usize, perturbation: String, model: Outcome, physics: &SimOutcome| {
+            if let (Outcome::Failure(reason), true) = (model, physics.is_success()) {
+                conservative.push(ConservativeCase {
+                    part: name,
+                    grasp,
+                    perturbation,
+                    model_reason: reason.name(),
+                    physics_turn_deg: physics.push_turn.to_degrees(),
+                    physics_push_travel: physics.push_travel,
+                });
+            }
+        };
 
     // The nominal part: every candidate.
     let evaluator = Evaluator::new(&grasps, model);
@@ -232,6 +270,7 @@ fn part_findings<'a>(
     let mut nominal = Agreement::default();
     for (i, (model_outcome, physics)) in model_nominal.iter().zip(&physics_nominal).enumerate() {
         nominal.add(*model_outcome, physics);
+        note_conservative(i, "nominal".to_owned(), *model_outcome, physics);
         if model_outcome.is_success() && !physics.is_success() {
             broken.push(broken_bound(
                 name,
@@ -277,6 +316,7 @@ fn part_findings<'a>(
             matrix.bits.get(k, g)
         );
         toleranced.add(model_outcome, physics);
+        note_conservative(g, k.to_string(), model_outcome, physics);
         successes[g] += u64::from(physics.is_success());
         if model_outcome.is_success() && !physics.is_success() {
             broken.push(broken_bound(
@@ -326,6 +366,7 @@ fn part_findings<'a>(
         nominal,
         toleranced,
         broken,
+        conservative,
         rates,
     })
 }
@@ -390,6 +431,8 @@ fn write_findings(out: &Path, findings: &[PartFindings]) -> Result<(), CliError>
     let rows: Vec<&FidelityRow> = findings.iter().map(|f| &f.row).collect();
     let broken: Vec<&BrokenBound> = findings.iter().flat_map(|f| &f.broken).collect();
     let rates: Vec<&RateRow> = findings.iter().flat_map(|f| &f.rates).collect();
+    let conservative: Vec<&ConservativeCase> =
+        findings.iter().flat_map(|f| &f.conservative).collect();
     let (mut nominal, mut toleranced) = (Agreement::default(), Agreement::default());
     for f in findings {
         nominal.merge(&f.nominal);
@@ -403,6 +446,7 @@ fn write_findings(out: &Path, findings: &[PartFindings]) -> Result<(), CliError>
         &[
             ("fidelity.csv", csv_text(&rows)?),
             ("broken-bounds.csv", csv_text(&broken)?),
+            ("conservative.csv", csv_text(&conservative)?),
             ("q-against-physics.csv", csv_text(&rates)?),
             ("fidelity.md", summary),
         ],
@@ -453,11 +497,19 @@ fn summary_markdown(
     ));
     let mut reasons = nominal.clone();
     reasons.merge(toleranced);
-    text.push_str("Model failure / physics success, by the model's failure reason (nominal and toleranced pairs):\n\n| model failure reason | pairs |\n|---|---|\n");
+    text.push_str("Model failure / physics success, by the model's failure reason (nominal and toleranced pairs), with the mean turn of the part during the physics' push:\n\n| model failure reason | pairs | mean physics turn (deg) |\n|---|---|---|\n");
     let mut by_count: Vec<(&&str, &u64)> = reasons.physics_only.iter().collect();
     by_count.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
     for (reason, count) in by_count {
-        text.push_str(&format!("| {reason} | {count} |\n"));
+        let turn = reasons
+            .physics_only_turn
+            .get(reason)
+            .copied()
+            .unwrap_or(0.0);
+        text.push_str(&format!(
+            "| {reason} | {count} | {:.1} |\n",
+            turn / (*count).max(1) as f64
+        ));
     }
     text
 }
@@ -472,6 +524,7 @@ mod tests {
             failure: None,
             steps: 1,
             push_travel: 0.0,
+            push_turn: 0.0,
         };
         let dropped = SimOutcome {
             failure: Some(grasp_sim::outcome::FailurePhase::NotHeld),
