@@ -16,6 +16,7 @@ pub mod simulate;
 pub mod study;
 pub mod tolerance;
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -76,6 +77,21 @@ pub fn runtime() -> Result<tokio::runtime::Runtime, CliError> {
                 .context("cannot start the async runtime")
                 .into()
         })
+}
+
+/// A progress bar over `total` `unit`s (perturbations, runs), shown only to a person watching:
+/// `None` when `quiet` or standard error is not a terminal.
+pub fn progress_bar(quiet: bool, total: u64, unit: &str) -> Option<indicatif::ProgressBar> {
+    if quiet || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{eta}} left)"
+    )) {
+        bar.set_style(style);
+    }
+    Some(bar)
 }
 
 /// Read and validate a part file; every failure is the user's input.

@@ -2,7 +2,6 @@
 //! rigid-body physics (grasp-sim), with each grasp's physics success rate, its 95% interval and
 //! its failure phases; with `--from-plan`, the model's Q beside it.
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -453,22 +452,10 @@ fn simulate_nominal(job: &SimulationJob) -> Vec<SimOutcome> {
         .collect()
 }
 
-fn progress_bar(args: &SimulateArgs) -> Option<indicatif::ProgressBar> {
-    (!args.quiet && std::io::stderr().is_terminal()).then(|| {
-        let bar = indicatif::ProgressBar::new(args.perturbations);
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} perturbations ({eta} left)",
-        ) {
-            bar.set_style(style);
-        }
-        bar
-    })
-}
-
 /// Every grasp on the perturbations, on this machine's threads, in chunks (for the progress
 /// bar; tallies add up the same however the range is cut).
 fn simulate_here(job: &SimulationJob, args: &SimulateArgs) -> Result<Vec<GraspTally>, CliError> {
-    let bar = progress_bar(args);
+    let bar = crate::cli::progress_bar(args.quiet, args.perturbations, "perturbations");
     let chunk = (2 * rayon::current_num_threads()) as u64;
     let mut tallies = vec![GraspTally::default(); job.grasps().len()];
     let mut first = 0;
@@ -507,7 +494,7 @@ fn simulate_on_workers(
         },
         shard_size: cluster.shard_size,
     };
-    let bar = progress_bar(args);
+    let bar = crate::cli::progress_bar(args.quiet, args.perturbations, "perturbations");
     let report = |p: Progress| {
         if let Some(bar) = &bar {
             bar.set_position(p.evaluated);

@@ -3,7 +3,6 @@
 
 pub mod remote;
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -330,16 +329,8 @@ fn progress_bar(
             * config.candidates.density
             * part.vertices().len() as f64) as u64,
     );
-    if args.quiet || !std::io::stderr().is_terminal() || rough_evaluations < 20_000_000 {
-        return None;
-    }
-    let bar = indicatif::ProgressBar::new(config.perturbations());
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:40}] {pos}/{len} perturbations ({eta} left)",
-    ) {
-        bar.set_style(style);
-    }
-    Some(bar)
+    let short = rough_evaluations < 20_000_000;
+    crate::cli::progress_bar(args.quiet || short, config.perturbations(), "perturbations")
 }
 
 fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Duration, out: &Path) {

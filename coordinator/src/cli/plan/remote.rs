@@ -1,7 +1,6 @@
 //! `grasp plan --coordinator URL`: submit the job to a running coordinator, follow its
 //! progress, and write the same files an in-process run writes.
 
-use std::io::IsTerminal;
 use std::path::Path;
 use std::time::Duration;
 
@@ -77,8 +76,7 @@ pub fn submit_and_follow(
     let endpoint =
         grasp_proto::serve::endpoint(url, cluster.tls()?.as_ref(), Duration::from_secs(10))?;
     let token = AddToken::new(cluster.token()?.as_deref())?;
-    let show_progress = !quiet && std::io::stderr().is_terminal();
-    let bar = show_progress.then(|| indicatif::ProgressBar::new(total));
+    let bar = crate::cli::progress_bar(quiet, total, "perturbations");
     let result = crate::cli::runtime()?.block_on(async {
         let channel = endpoint
             .connect()

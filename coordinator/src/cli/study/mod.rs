@@ -3,7 +3,6 @@
 //! shows progress on a terminal, runs its plans in-process or through workers (`--workers`,
 //! `--workers-dns`), and is deterministic for a seed (apart from the runtime columns).
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -137,15 +136,7 @@ impl Runner {
             Some(_) => Some(crate::cli::runtime()?),
             None => None,
         };
-        let bar = (!common.quiet && std::io::stderr().is_terminal()).then(|| {
-            let bar = indicatif::ProgressBar::new(runs);
-            if let Ok(style) = indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} runs ({eta} left)",
-            ) {
-                bar.set_style(style);
-            }
-            bar
-        });
+        let bar = crate::cli::progress_bar(common.quiet, runs, "runs");
         Ok(Runner {
             cluster,
             runtime,
