@@ -11,7 +11,7 @@
 //! use grasp_core::gripper::GripperConfig;
 //! use grasp_core::part::Part;
 //! use grasp_core::sampling::SamplerConfig;
-//! use grasp_sim::batch::SimulationJob;
+//! use grasp_sim::batch::{SimulationJob, merge_tallies};
 //! use grasp_sim::config::SimConfig;
 //! let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#).unwrap();
 //! let grasps = generate_candidates(&part, &CandidateConfig::default()).unwrap().grasps;
@@ -19,9 +19,7 @@
 //!                              SamplerConfig::default(), SimConfig::default()).unwrap();
 //! let whole = job.simulate_range(0, 4, &|| false).unwrap();
 //! let mut halves = job.simulate_range(0, 1, &|| false).unwrap();
-//! for (a, b) in halves.iter_mut().zip(job.simulate_range(1, 4, &|| false).unwrap()) {
-//!     a.merge(&b);
-//! }
+//! merge_tallies(&mut halves, &job.simulate_range(1, 4, &|| false).unwrap());
 //! assert_eq!(whole, halves);
 //! ```
 
@@ -85,9 +83,66 @@ const INVALID_PART: SimOutcome = SimOutcome {
     push_turn: 0.0,
 };
 
+/// Add `from`'s tallies into `into`'s, grasp by grasp (the same grasps in the same order).
+pub fn merge_tallies(into: &mut [GraspTally], from: &[GraspTally]) {
+    for (mine, theirs) in into.iter_mut().zip(from) {
+        mine.merge(theirs);
+    }
+}
+
 /// The most simulated grasps (grasps x (perturbations + the nominal part)) one job may ask
 /// for: about a day of one core at a few milliseconds each.
 pub const MAX_SIMULATIONS: u64 = 20_000_000;
+
+/// Why a request's grasp ids or size cannot make a simulation job.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InvalidSelection {
+    #[error("grasps: at least one grasp to simulate")]
+    NoGrasps,
+    /// An id that is not a candidate, or one given twice (`position` in the request's list).
+    #[error("grasps[{position}] = {id}: grasp ids must be distinct candidates below {candidates}")]
+    BadId {
+        position: usize,
+        id: usize,
+        candidates: usize,
+    },
+    #[error(
+        "{grasps} grasps x {perturbations} perturbations is more than {MAX_SIMULATIONS} simulations"
+    )]
+    TooMany { grasps: usize, perturbations: u64 },
+}
+
+/// The candidates with these ids, in order: every id a candidate, none twice, at least one.
+pub fn select_grasps(candidates: &[Grasp], ids: &[usize]) -> Result<Vec<Grasp>, InvalidSelection> {
+    let mut seen = vec![false; candidates.len()];
+    let mut grasps = Vec::with_capacity(ids.len());
+    for (position, &id) in ids.iter().enumerate() {
+        if id >= candidates.len() || std::mem::replace(&mut seen[id], true) {
+            return Err(InvalidSelection::BadId {
+                position,
+                id,
+                candidates: candidates.len(),
+            });
+        }
+        grasps.push(candidates[id]);
+    }
+    if grasps.is_empty() {
+        return Err(InvalidSelection::NoGrasps);
+    }
+    Ok(grasps)
+}
+
+/// Check that `grasps` on `perturbations` plus the nominal part stay within
+/// [`MAX_SIMULATIONS`].
+pub fn check_size(grasps: usize, perturbations: u64) -> Result<(), InvalidSelection> {
+    if (grasps as u64).saturating_mul(perturbations.saturating_add(1)) > MAX_SIMULATIONS {
+        return Err(InvalidSelection::TooMany {
+            grasps,
+            perturbations,
+        });
+    }
+    Ok(())
+}
 
 /// A range stopped before its end because the caller cancelled it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -263,9 +318,7 @@ impl SimulationJob {
             )
             .map(|folded| folded.map(|(tallies, _)| tallies))
             .try_reduce(empty, |mut a, b| {
-                for (mine, theirs) in a.iter_mut().zip(&b) {
-                    mine.merge(theirs);
-                }
+                merge_tallies(&mut a, &b);
                 Ok(a)
             })
     }

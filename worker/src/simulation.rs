@@ -5,7 +5,7 @@
 use grasp_core::candidates::generate_candidates;
 use grasp_proto::convert::{job_from_wire, sim_config_from_wire};
 use grasp_proto::v1;
-use grasp_sim::batch::SimulationJob;
+use grasp_sim::batch::{SimulationJob, select_grasps};
 use tonic::Status;
 
 use crate::{check_range, invalid_argument};
@@ -33,20 +33,8 @@ pub(crate) fn prepare(request: &v1::SimulateShardRequest) -> Result<SimulationJo
             request.candidate_count
         )));
     }
-    let mut seen = vec![false; g];
-    let mut grasps = Vec::with_capacity(request.grasps.len());
-    for (i, &id) in request.grasps.iter().enumerate() {
-        let id = id as usize;
-        if id >= g || std::mem::replace(&mut seen[id], true) {
-            return Err(invalid_argument(format!(
-                "grasps[{i}] = {id}: grasp ids must be distinct candidates below {g}"
-            )));
-        }
-        grasps.push(candidates[id]);
-    }
-    if grasps.is_empty() {
-        return Err(invalid_argument("grasps: at least one grasp to simulate"));
-    }
+    let ids: Vec<usize> = request.grasps.iter().map(|&id| id as usize).collect();
+    let grasps = select_grasps(&candidates, &ids).map_err(invalid_argument)?;
     let (first, end) = (request.first_index, request.end_index);
     check_range(first, end, config.perturbations())?;
     let simulations = (end - first).saturating_mul(grasps.len() as u64);

@@ -135,6 +135,12 @@ impl From<grasp_sim::batch::Cancelled> for CliError {
     }
 }
 
+impl From<grasp_sim::batch::InvalidSelection> for CliError {
+    fn from(error: grasp_sim::batch::InvalidSelection) -> Self {
+        CliError::Input(error.into())
+    }
+}
+
 impl From<InvalidParameter> for CliError {
     fn from(error: InvalidParameter) -> Self {
         CliError::Input(error.into())

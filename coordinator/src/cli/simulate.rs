@@ -16,7 +16,7 @@ use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::convert::{parameters_to_wire, part_to_wire, sim_config_to_wire};
 use grasp_proto::v1;
-use grasp_sim::batch::{GraspTally, MAX_SIMULATIONS, SimulationJob};
+use grasp_sim::batch::{GraspTally, SimulationJob, check_size, merge_tallies};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::SimOutcome;
 
@@ -150,16 +150,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         .into());
     }
     let selection = select(&args)?;
-    let simulations = (selection.grasps.len() as u64).saturating_mul(args.perturbations + 1);
-    if simulations > MAX_SIMULATIONS {
-        return Err(BadFlags::combination(format!(
-            "{} grasps x {} perturbations is more than {MAX_SIMULATIONS} simulations: \
-             choose fewer grasps or a smaller -n",
-            selection.grasps.len(),
-            args.perturbations
-        ))
-        .into());
-    }
+    check_size(selection.grasps.len(), args.perturbations)?;
     let out_dir = args
         .out
         .clone()
@@ -462,9 +453,7 @@ fn simulate_here(job: &SimulationJob, args: &SimulateArgs) -> Result<Vec<GraspTa
     while first < args.perturbations {
         let end = (first + chunk).min(args.perturbations);
         let part = job.simulate_range(first, end, &|| false)?;
-        for (mine, theirs) in tallies.iter_mut().zip(&part) {
-            mine.merge(theirs);
-        }
+        merge_tallies(&mut tallies, &part);
         if let Some(bar) = &bar {
             bar.set_position(end);
         }

@@ -9,7 +9,7 @@ use std::time::Duration;
 use grasp_core::plan::{Planner, Reduction, ShardResult};
 use grasp_proto::convert::{shard_from_wire, tallies_from_wire};
 use grasp_proto::v1;
-use grasp_sim::batch::{GraspTally, check_tallies};
+use grasp_sim::batch::{GraspTally, check_tallies, merge_tallies};
 
 use super::pool::{PooledWorker, describe};
 use super::round::{Foldable, ShardFailure};
@@ -200,9 +200,7 @@ impl ShardWork for SimulationWork {
                 into.len()
             ));
         }
-        for (mine, theirs) in into.iter_mut().zip(&shard.result) {
-            mine.merge(theirs);
-        }
+        merge_tallies(into, &shard.result);
         Ok(())
     }
 }

@@ -11,7 +11,7 @@ use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, Reduction};
 use grasp_proto::convert::{job_from_wire, sim_config_from_wire};
 use grasp_proto::v1;
-use grasp_sim::batch::{MAX_SIMULATIONS, SimulationJob};
+use grasp_sim::batch::{SimulationJob, check_size, select_grasps};
 use tokio::sync::watch;
 use tonic::Status;
 
@@ -70,28 +70,9 @@ pub(super) fn admit(
     let candidates = generate_candidates(&part, &config.candidates)
         .map_err(invalid)?
         .grasps;
-    let mut ids = Vec::with_capacity(request.grasps.len());
-    for (i, &id) in request.grasps.iter().enumerate() {
-        let id = id as usize;
-        if id >= candidates.len() || ids.contains(&id) {
-            return Err(invalid(format!(
-                "grasps[{i}] = {id}: grasp ids must be distinct candidates below {}",
-                candidates.len()
-            )));
-        }
-        ids.push(id);
-    }
-    if ids.is_empty() {
-        return Err(invalid("grasps: at least one grasp to simulate"));
-    }
-    let simulations = (ids.len() as u64).saturating_mul(config.perturbations() + 1);
-    if simulations > MAX_SIMULATIONS {
-        return Err(invalid(format!(
-            "{} grasps x {} perturbations is more than {MAX_SIMULATIONS} simulations",
-            ids.len(),
-            config.perturbations()
-        )));
-    }
+    let ids: Vec<usize> = request.grasps.iter().map(|&id| id as usize).collect();
+    let grasps = select_grasps(&candidates, &ids).map_err(invalid)?;
+    check_size(ids.len(), config.perturbations()).map_err(invalid)?;
     let shard_size = match request.shard_size {
         0 => cluster.shard_size,
         size if size > MAX_SHARD_ROWS => {
@@ -103,7 +84,7 @@ pub(super) fn admit(
     };
     let job = SimulationJob::new(
         &part,
-        ids.iter().map(|&id| candidates[id]).collect(),
+        grasps,
         &config.gripper,
         config.seed,
         config.sampler,
