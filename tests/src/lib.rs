@@ -249,7 +249,11 @@ impl Drop for WorkerProcess {
 /// `result.json` of a `grasp plan` run, without its `run` object (the reproducible part).
 pub fn reproducible_result(out: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(out.join("result.json")).expect("result.json");
-    let mut value: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    without_run(serde_json::from_str(&text).expect("JSON"))
+}
+
+/// A result or simulation file without its `run` entry (the part that is not reproducible).
+pub fn without_run(mut value: serde_json::Value) -> serde_json::Value {
     value.as_object_mut().expect("object").remove("run");
     value
 }

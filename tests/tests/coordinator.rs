@@ -8,7 +8,7 @@ use grasp_core::plan::PlanConfig;
 use grasp_proto::convert::{parameters_to_wire, part_to_wire};
 use grasp_proto::v1;
 use grasp_proto::v1::coordinator_client::CoordinatorClient;
-use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr};
+use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr, without_run};
 use tonic::Code;
 
 #[test]
@@ -243,11 +243,10 @@ fn a_simulation_through_the_coordinator_equals_the_in_process_run() {
         args.extend_from_slice(extra);
         let output = grasp(&args, dir.path());
         assert!(output.status.success(), "{name}: {}", stderr(&output));
-        let mut file: serde_json::Value =
+        without_run(
             serde_json::from_str(&std::fs::read_to_string(out.join("simulation.json")).unwrap())
-                .unwrap();
-        file.as_object_mut().unwrap().remove("run");
-        file
+                .unwrap(),
+        )
     };
     let remote = simulate("remote", &["--coordinator", &url, "--shard-size", "2"]);
     let local = simulate("local", &[]);

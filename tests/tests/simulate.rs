@@ -5,7 +5,7 @@
 use std::fs;
 use std::path::Path;
 
-use grasp_tests::{example_part, grasp, schema_validator, stderr, stdout};
+use grasp_tests::{example_part, grasp, schema_validator, stderr, stdout, without_run};
 use serde_json::Value;
 
 fn simulate(part: &Path, out: &Path, extra: &[&str]) -> Value {
@@ -20,11 +20,6 @@ fn simulate(part: &Path, out: &Path, extra: &[&str]) -> Value {
     assert!(output.status.success(), "{}", stderr(&output));
     let text = fs::read_to_string(out.join("simulation.json")).expect("simulation.json written");
     serde_json::from_str(&text).expect("simulation.json is JSON")
-}
-
-fn without_run(mut value: Value) -> Value {
-    value.as_object_mut().expect("object").remove("run");
-    value
 }
 
 #[test]
