@@ -239,6 +239,22 @@ pub fn closest_on_segment(p: Point, a: Point, b: Point) -> (f64, f64) {
     ((a + ab * t - p).norm(), t)
 }
 
+/// Distance from `p` to the region a simple polygon encloses: 0 inside or on the boundary, else
+/// the distance to the nearest edge. Inside is decided by the crossing number.
+pub fn distance_to_region(vertices: &[Point], p: Point) -> f64 {
+    let n = vertices.len();
+    let mut inside = false;
+    let mut nearest = f64::INFINITY;
+    for i in 0..n {
+        let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+        nearest = nearest.min(closest_on_segment(p, a, b).0);
+        if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
+            inside = !inside;
+        }
+    }
+    if inside { 0.0 } else { nearest }
+}
+
 /// A closed half-plane `{x : normal . x <= offset}`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HalfPlane {
@@ -446,6 +462,24 @@ mod tests {
             clip_segment(a, b, &[], Some((Point::new(0.0, 5.0), 1.0))),
             None
         );
+    }
+
+    #[test]
+    fn distance_to_the_region_is_zero_inside_and_the_edge_distance_outside() {
+        let l = pts(&[
+            (0.0, 0.0),
+            (4.0, 0.0),
+            (4.0, 1.0),
+            (1.0, 1.0),
+            (1.0, 4.0),
+            (0.0, 4.0),
+        ]);
+        assert_eq!(distance_to_region(&l, Point::new(0.5, 0.5)), 0.0);
+        assert_eq!(distance_to_region(&l, Point::new(0.5, 3.0)), 0.0);
+        // The L's notch: nearest are the inner edges.
+        assert!((distance_to_region(&l, Point::new(2.0, 3.0)) - 1.0).abs() < 1e-12);
+        assert!((distance_to_region(&l, Point::new(2.0, 2.0)) - 1.0).abs() < 1e-12);
+        assert!((distance_to_region(&l, Point::new(-3.0, 0.0)) - 3.0).abs() < 1e-12);
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! - [`simplify`]: the polygon extension of Ramer-Douglas-Peucker (S_C).
 //! - [`candidates`]: nominal contact points, approach angles, the candidate set G_1.
 //! - [`contact`]: f_C, the first contact of the jaw with a (perturbed) part.
-//! - [`push`]: f_alpha, the conservative-slip push analysis.
+//! - [`push`]: f_alpha, the conservative-slip push analysis, followed over tips onto further edges.
 //! - [`closure`]: f_beta, second-jaw closure as intervals per edge, two-point and slip closure.
 //! - [`evaluate`]: f_gamma over a part, with similar configuration sets.
 //! - [`model`]: friction, jaw width, margins and closure options resolved for a part.

@@ -210,10 +210,11 @@ fn either_jaw_corner_can_make_the_first_contact() {
     );
 }
 
-#[test]
-fn com_behind_the_contact_fails() {
-    // The L-bracket's centroid (26.5, 16.5) lies above its inner horizontal edge y = 10.
-    let l = part(
+/// The L-bracket: centroid (26.5, 16.5), outside the material, 6.5 above the inner horizontal
+/// edge y = 10 and 16.5 right of the inner vertical edge x = 10. R_max = 56.0 (margin 0.56),
+/// D_max = 100 (w = 25).
+fn l_bracket() -> Part {
+    part(
         &[
             (0.0, 0.0),
             (80.0, 0.0),
@@ -224,12 +225,105 @@ fn com_behind_the_contact_fails() {
         ],
         None,
         0.0,
-    );
+    )
+}
+
+const DOWN: (f64, f64) = (0.0, -1.0);
+
+#[test]
+fn a_flat_push_with_the_com_behind_the_edge_succeeds() {
+    // Pushing the inner edge y = 10 down from inside the notch: the COM lies behind the edge
+    // (on the jaw's side, r = -6.5). The notes' table fails every such push; flat on the edge,
+    // the push's forces are all vertical, so only the COM foot x = 26.5 matters, and the jaw
+    // over [25, 50] covers it.
+    let l = l_bracket();
     let c = config(&l, 0.7, None, ClosureOptions::default());
-    let g = grasp((50.0, 10.0), (0.0, -1.0), 0.0, JawSide::Left);
+    let g = grasp((50.0, 10.0), DOWN, 0.0, JawSide::Right);
+    let (case, b_lo, _) = aligned_case(&push_of(&l, &g, &c)).expect("aligned");
+    assert_eq!(case, PushCase::Line);
+    // Edge coordinates run from (80, 10) toward -x: the jaw covers [30, 55].
+    assert!((b_lo - 30.0).abs() < 1e-9, "{b_lo}");
     assert_eq!(
-        push_of(&l, &g, &c),
-        Push::Failed(FailureReason::ComBehindContact)
+        outcome_of(&l, &g, c),
+        Outcome::Success(ClosureMode::Friction)
+    );
+    // Over [40, 65] it does not cover the COM foot, behind the edge as in front of it.
+    let missing = grasp((65.0, 10.0), DOWN, 0.0, JawSide::Right);
+    assert_eq!(
+        push_of(&l, &missing, &c),
+        Push::Failed(FailureReason::ComNotCovered)
+    );
+}
+
+#[test]
+fn a_zero_slip_push_with_the_com_behind_the_edge_sticks_by_the_com_distance() {
+    // The jaw corner touches the inner edge y = 10 at x = 21.5, tilted 10 degrees, extending
+    // toward the COM foot: xi = -5, r = -6.5. The notes' inverse friction cone (|xi| <= |r| mu
+    // = 4.55) would call it a slip, and behind the edge a slip runs away from the COM foot. But
+    // the table's pressure lies on the material, at least c_min = 6.5 from the COM, and with
+    // that the sticking force's tangent stays at or below 0.26 (limit tan(34.5 deg) = 0.687).
+    let l = l_bracket();
+    let c = config(&l, 0.7, None, ClosureOptions::default());
+    let at = |x: f64| grasp((x, 10.0), DOWN, -10.0, JawSide::Left);
+    let (case, b_lo, b_hi) = aligned_case(&push_of(&l, &at(21.5), &c)).expect("aligned");
+    assert_eq!(case, PushCase::ZeroSlip);
+    // Covering x in [21.5, 46.5], edge coordinates [33.5, 58.5].
+    assert!((b_lo - 33.5).abs() < 1e-9 && b_lo == b_hi, "{b_lo}");
+    assert_eq!(
+        outcome_of(&l, &at(21.5), c),
+        Outcome::Success(ClosureMode::Friction)
+    );
+    // From x = 41, tilted the other way and extending toward the COM foot over [16, 41]:
+    // xi = -14.5, the sticking tangent reaches 0.73 at 10 degrees; it slips, away from the COM
+    // foot, so the push fails though the jaw would cover the foot where it touched.
+    let far = grasp((41.0, 10.0), DOWN, 10.0, JawSide::Right);
+    assert_eq!(
+        push_of(&l, &far, &c),
+        Push::Failed(FailureReason::UnsafeSlip)
+    );
+}
+
+/// A block whose short bottom edge (0,0)-(10,0) is followed by an edge rising 5 degrees to
+/// (40, 2.62); the COM (13, 15) lies 3 beyond the short edge's end.
+fn tipping_block() -> Part {
+    let rise = 30.0 * 5f64.to_radians().tan();
+    part(
+        &[
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (40.0, rise),
+            (40.0, 30.0),
+            (0.0, 30.0),
+        ],
+        Some((13.0, 15.0)),
+        0.0,
+    )
+}
+
+#[test]
+fn a_flat_push_that_misses_the_com_tips_over_the_edge_end_onto_the_next_edge() {
+    // A 20 mm jaw flat on the short edge over [0.5, 20.5] does not cover the COM foot x = 13,
+    // which lies beyond the edge's end (10, 0), a vertex on the face. The part tips over it:
+    // xi = -3 sticks (|xi| <= r mu - m = 10.2), the 5-degree edge comes down, and there the COM
+    // foot lies 4.3 from the vertex, inside the 10.5 of jaw ahead of it.
+    let block = tipping_block();
+    let c = config(&block, 0.7, Some(20.0), ClosureOptions::default());
+    let g = grasp((0.5, 0.0), UP, 0.0, JawSide::Right);
+    let (case, b_lo, b_hi) = aligned_case(&push_of(&block, &g, &c)).expect("aligned");
+    assert_eq!(case, PushCase::Pivot);
+    // On edge 1, from (10, 0): the jaw covers 9.5 behind the vertex and 10.5 ahead.
+    assert!((b_lo + 9.5).abs() < 1e-9 && b_lo == b_hi, "{b_lo}");
+    // The second jaw, parallel to the tilted edge, meets the top edge's corner (40, 30).
+    assert_eq!(
+        outcome_of(&block, &g, c),
+        Outcome::Success(ClosureMode::Vertex)
+    );
+    // A 12 mm jaw reaches only 2.5 ahead of the vertex: the tipped jaw misses the COM foot too,
+    // and nothing is left to tip over (the jaw's own end is not a vertex of the part).
+    let short = config(&block, 0.7, Some(12.0), ClosureOptions::default());
+    assert_eq!(
+        push_of(&block, &g, &short),
+        Push::Failed(FailureReason::ComNotCovered)
     );
 }
 

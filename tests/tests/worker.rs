@@ -258,7 +258,7 @@ impl Worker for Liar {
             success_bits: vec![0; (rows * active.div_ceil(8)).saturating_sub(1)],
             valid_rows: vec![0xff; rows.div_ceil(8)],
             outcome_counts: vec![0; active * 12],
-            push_cases: vec![0; 6],
+            push_cases: vec![0; grasp_core::push::PUSH_CASES],
             redraws: 0,
             compute_micros: 0,
         }))

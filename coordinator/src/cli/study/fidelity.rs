@@ -212,7 +212,7 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
         findings.push(pool.install(|| part_findings(part, &config, &result, args))?);
     }
     runner.finish();
-    write_findings(&out, &findings)
+    write_findings(&out, &findings, args.sim_perturbations)
 }
 
 fn part_findings<'a>(
@@ -427,7 +427,20 @@ fn broken_bound<'a>(
     }
 }
 
-fn write_findings(out: &Path, findings: &[PartFindings]) -> Result<(), CliError> {
+/// How many grasps' physics success rates lie more than two standard errors below their Q, the
+/// standard error being that of a rate Q measured over `trials` simulations: the test of
+/// the lower bound under tolerance.
+fn rates_clearly_below_q(rates: &[(f64, f64)], trials: u64) -> usize {
+    rates
+        .iter()
+        .filter(|&&(q, physics)| {
+            let standard_error = (q * (1.0 - q) / trials.max(1) as f64).sqrt();
+            physics < q - 2.0 * standard_error
+        })
+        .count()
+}
+
+fn write_findings(out: &Path, findings: &[PartFindings], trials: u64) -> Result<(), CliError> {
     let rows: Vec<&FidelityRow> = findings.iter().map(|f| &f.row).collect();
     let broken: Vec<&BrokenBound> = findings.iter().flat_map(|f| &f.broken).collect();
     let rates: Vec<&RateRow> = findings.iter().flat_map(|f| &f.rates).collect();
@@ -439,7 +452,16 @@ fn write_findings(out: &Path, findings: &[PartFindings]) -> Result<(), CliError>
         toleranced.merge(&f.toleranced);
     }
     let all_rates: Vec<(f64, f64)> = rates.iter().map(|r| (r.q, r.physics_rate)).collect();
-    let summary = summary_markdown(findings, &nominal, &toleranced, spearman(&all_rates));
+    let mut summary = summary_markdown(findings, &nominal, &toleranced, spearman(&all_rates));
+    let model_successes = nominal.both + nominal.model_only;
+    summary.push_str(&format!(
+        "\nNominal model successes that physics fails: {} of {} ({:.1}%). Grasps whose physics rate lies more than two standard errors (of a rate Q over {trials} trials) below Q: {} of {}.\n",
+        nominal.model_only,
+        model_successes,
+        100.0 * nominal.model_only as f64 / model_successes.max(1) as f64,
+        rates_clearly_below_q(&all_rates, trials),
+        all_rates.len(),
+    ));
     print!("{summary}");
     write_all(
         out,
@@ -517,6 +539,15 @@ fn summary_markdown(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rate_counts_as_below_q_only_beyond_two_standard_errors() {
+        // Q = 0.5 over 20 trials: one standard error is 0.112, two reach down to 0.276.
+        let rates = [(0.5, 0.3), (0.5, 0.25), (1.0, 0.95), (0.0, 0.0), (0.8, 0.9)];
+        // 0.25 < 0.276 and, at Q = 1 (no spread), 0.95 < 1.
+        assert_eq!(rates_clearly_below_q(&rates, 20), 2);
+        assert_eq!(rates_clearly_below_q(&[], 20), 0);
+    }
 
     #[test]
     fn agreement_counts_every_combination_and_recall_is_model_among_physics() {

@@ -1,0 +1,253 @@
+//! f_alpha for a jaw corner on an edge (model notes, "f_alpha: the push, for a corner-on-edge
+//! contact"): Mason's voting rule in the edge frame decides between zero-slip, conservative
+//! slip and failure; a zero-slip rotation stopped by another part of the boundary ends in a
+//! two-point contact.
+
+use super::{
+    EdgeFrame, MAX_PIVOTS, Push, PushCase, TwoPointPush, boundary_enters, interval_start,
+    perp_toward, settle, sticks_for_every_support,
+};
+use crate::contact::{Contact, Jaw, JawCorner};
+use crate::geometry::{HalfPlane, Point, Vector, clip_segment, distance_to_region, perp_ccw};
+use crate::model::ModelConfig;
+use crate::outcome::FailureReason;
+
+pub(super) fn corner_on_edge(
+    vertices: &[Point],
+    com: Point,
+    jaw: &Jaw,
+    contact: &Contact,
+    edge: usize,
+    corner: JawCorner,
+    config: &ModelConfig,
+) -> Push {
+    let n = vertices.len();
+    let frame = EdgeFrame::new(vertices, edge);
+    let c = contact.point;
+    // The edge frame of the notes: x toward the side the jaw extends to from the touching
+    // corner, y into the part.
+    let extends = match corner {
+        JawCorner::Near => jaw.across,
+        JawCorner::Far => -jaw.across,
+    };
+    let sign = if extends.dot(&frame.along) >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    };
+    let x_axis = frame.along * sign;
+    // The COM's height over the edge line: positive in front of the contact (the notes'
+    // table), negative behind it (an L's COM behind its pushed inner edge). Both are pushes.
+    let r = (com - c).dot(&frame.inward);
+    if r.abs() <= config.length_tolerance {
+        return Push::Failed(FailureReason::ComBehindContact);
+    }
+    let Some(tan_theta) = contact.tan_theta else {
+        return Push::Failed(FailureReason::AmbiguousContact);
+    };
+    let mu = config.friction;
+    let m = config.length_margin;
+    let xi = (c - com).dot(&x_axis);
+    let contact_x = frame.coordinate(c);
+    let w = config.jaw_width;
+    // Zero-slip: the push turns the part toward alignment by more than the margin (its moment
+    // about the COM is xi cos(theta) + r sin(theta), negative toward alignment, for either sign
+    // of r; where the cone edges agree they decide the same way) and the contact sticks. In
+    // front of the edge it sticks inside the inverse friction cone, xi >= -r mu (the notes'
+    // table; no margin there, the slip beyond is a success too). Behind it, a slip would run
+    // away from the COM foot (the friction that would stop it points the other way), so the
+    // contact must stick for every pressure distribution the table can have, with the angle
+    // margin.
+    let zero_slip = if r > 0.0 {
+        xi >= -r * mu
+    } else {
+        let c_min = distance_to_region(vertices, com);
+        if xi < -r * tan_theta - m
+            && !sticks_for_every_support(xi, r, tan_theta, c_min, config.slip_tan_limit())
+        {
+            return Push::Failed(FailureReason::UnsafeSlip);
+        }
+        true
+    };
+
+    if zero_slip {
+        if xi >= -r * tan_theta - m {
+            return Push::Failed(FailureReason::RotationAway);
+        }
+        // The face rotates about c from angle theta down to the edge; the first boundary point
+        // in that sector (largest angle below the edge line) stops it.
+        return match first_block(
+            vertices,
+            c,
+            x_axis,
+            -frame.inward,
+            tan_theta,
+            w,
+            edge,
+            config,
+        ) {
+            None => {
+                let b = interval_start(contact_x, sign, w);
+                settle(
+                    vertices,
+                    com,
+                    edge,
+                    (b, b),
+                    PushCase::ZeroSlip,
+                    MAX_PIVOTS,
+                    config,
+                )
+            }
+            Some(block) => two_point(vertices, com, c, frame.inward, block, n, config),
+        };
+    }
+
+    // Outside the inverse friction cone, in front of the edge: a conservative slip.
+    // It needs the contact angle inside the friction cone (angle
+    // margin) and a zero-slip band to slide into (length margin).
+    if tan_theta >= config.slip_tan_limit() || r * tan_theta + m >= r * mu {
+        return Push::Failed(FailureReason::UnsafeSlip);
+    }
+    // The contact may slide toward the COM foot by up to `slide` before it sticks.
+    let slide = -r * mu - xi;
+    // Any boundary point in the region the face can sweep while sliding and turning is a
+    // block the model cannot predict: fail.
+    let down = -frame.inward;
+    let face_ray = x_axis + down * tan_theta;
+    let tol = config.length_tolerance;
+    let region = [
+        // Strictly below the edge line.
+        HalfPlane::through(c + down * tol, -down),
+        // On the edge side of the initial face line.
+        HalfPlane::through(c, perp_toward(face_ray, x_axis)),
+        // Not beyond the furthest reach of the sliding jaw.
+        HalfPlane::through(c + x_axis * (slide + w), x_axis),
+        // Not behind the initial contact.
+        HalfPlane::through(c, -x_axis),
+    ];
+    if boundary_enters(vertices, &region, None, &[edge]) {
+        return Push::Failed(FailureReason::BlockedPush);
+    }
+    let b0 = interval_start(contact_x, sign, w);
+    let b1 = interval_start(contact_x + sign * slide, sign, w);
+    settle(
+        vertices,
+        com,
+        edge,
+        (b0, b1),
+        PushCase::ConservativeSlip,
+        MAX_PIVOTS,
+        config,
+    )
+}
+
+/// A boundary point that stops a rotating face.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Block {
+    point: Point,
+    /// The edge holding the point, and whether the point is that edge's vertex.
+    edge: usize,
+    at_vertex: bool,
+}
+
+/// The face lies along `x_axis` from `apex` after rotating about `apex` from the angle whose
+/// tangent is `max_slope` (toward `y_axis`, below 90 degrees) down to 0; return the boundary
+/// point it meets first (the largest angle in the swept sector of radius `radius`), ignoring
+/// edge `skip` and points within the tolerance of the final line. Angles are compared as
+/// slopes `y / x` (x > 0 in the sector), which is monotone and needs no trigonometry.
+#[allow(clippy::too_many_arguments)]
+fn first_block(
+    vertices: &[Point],
+    apex: Point,
+    x_axis: Vector,
+    y_axis: Vector,
+    max_slope: f64,
+    radius: f64,
+    skip: usize,
+    config: &ModelConfig,
+) -> Option<Block> {
+    let n = vertices.len();
+    let tol = config.length_tolerance;
+    // Points strictly on the y side of the final line; the initial face line is not a bound
+    // here, because f_C guarantees no boundary point lies beyond it within the band.
+    let region = [
+        HalfPlane::through(apex + y_axis * tol, -y_axis),
+        HalfPlane::through(apex, -x_axis),
+    ];
+    let mut best: Option<(f64, Block)> = None;
+    for i in 0..n {
+        if i == skip {
+            continue;
+        }
+        let a = vertices[i];
+        let b = vertices[(i + 1) % n];
+        let Some((t0, t1)) = clip_segment(a, b, &region, Some((apex, radius))) else {
+            continue;
+        };
+        for t in [t0, t1] {
+            let p = a + (b - a) * t;
+            let r = p - apex;
+            let (x, y) = (r.dot(&x_axis), r.dot(&y_axis));
+            if x <= 0.0 || y > x * max_slope * (1.0 + 1e-9) + tol {
+                // Behind the corner, or numerically on the initial face line: f_C reported
+                // one contact there, keep it.
+                continue;
+            }
+            let slope = y / x;
+            if best.is_none_or(|(s_best, _)| slope > s_best) {
+                let at_vertex = t == 0.0 || t == 1.0;
+                best = Some((
+                    slope,
+                    Block {
+                        point: p,
+                        edge: i,
+                        at_vertex,
+                    },
+                ));
+            }
+        }
+    }
+    best.map(|(_, block)| block)
+}
+
+/// The zero-slip rotation about `corner` stopped on `block`: a success if the COM projects
+/// strictly between the two contacts on the face (with the margin).
+fn two_point(
+    vertices: &[Point],
+    com: Point,
+    corner: Point,
+    corner_normal: Vector,
+    block: Block,
+    n: usize,
+    config: &ModelConfig,
+) -> Push {
+    let span = block.point - corner;
+    let length = span.norm();
+    if length <= config.length_tolerance {
+        return Push::Failed(FailureReason::AmbiguousContact);
+    }
+    let across = span / length;
+    let face_normal = {
+        let p = perp_ccw(across);
+        if p.dot(&corner_normal) >= 0.0 { p } else { -p }
+    };
+    let foot = (com - corner).dot(&across);
+    let m = config.length_margin;
+    if !(foot > m && foot < length - m) {
+        return Push::Failed(FailureReason::ComNotCovered);
+    }
+    let other_normal = if block.at_vertex {
+        face_normal
+    } else {
+        // The jaw's far corner rests on this edge's interior.
+        EdgeFrame::new(vertices, block.edge % n).inward
+    };
+    Push::TwoPoint(TwoPointPush {
+        corner,
+        corner_normal,
+        other: block.point,
+        other_normal,
+        face_normal,
+        across,
+    })
+}
