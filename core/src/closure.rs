@@ -36,11 +36,33 @@ struct Candidate {
     x0: f64,
     y_rate: f64,
     y0: f64,
-    /// Jaw 2's cone: about this inward normal (edge frame), or about the jaw normal.
-    normal: Option<(f64, f64)>,
+    /// Jaw 2's cone.
+    cone: CandidateCone,
     mode: ClosureMode,
     /// The polygon edge jaw 2's corner touches (corner candidates).
     edge: Option<usize>,
+}
+
+/// The top of the part under one of jaw 2's corners.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum TopAt {
+    /// An edge's interior: `(edge, slope, intercept)` in the edge frame.
+    Segment(usize, f64, f64),
+    /// A vertex exactly under the corner, above every edge interior there (the edges meeting
+    /// at it only touch its x at their ends).
+    Vertex(f64, f64),
+}
+
+/// The friction cone at a candidate contact of jaw 2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum CandidateCone {
+    /// A jaw corner on an edge's interior: about that edge's inward normal (edge frame).
+    Edge((f64, f64)),
+    /// A vertex strictly inside the band: about the jaw normal.
+    Face,
+    /// A jaw corner exactly on a vertex: the contact normal is undecided, so it closes nothing,
+    /// but it is there, and a lower candidate does not touch first.
+    Undecided,
 }
 
 impl Candidate {
@@ -76,13 +98,18 @@ impl EdgeView {
         self.edge = edge;
     }
 
-    /// The highest segment over `x` (not counting vertical segments and edges that only touch
-    /// `x` at an end), as `(edge, slope, intercept)`.
-    fn top_segment(&self, x: f64) -> Option<(usize, f64, f64)> {
+    /// What jaw 2's corner at `x` meets first: the highest segment over `x` (not counting
+    /// vertical segments and edges that only touch `x` at an end), as `(edge, slope,
+    /// intercept)`, unless a vertex within `tol` of `x` lies higher (by `tol`): then that vertex.
+    fn top_at(&self, x: f64, tol: f64) -> Option<TopAt> {
         let n = self.points.len();
         let mut best: Option<(f64, usize, f64, f64)> = None;
+        let mut vertex: Option<(f64, f64)> = None;
         for i in 0..n {
             let (xa, ya) = self.points[i];
+            if (xa - x).abs() <= tol && vertex.is_none_or(|(_, y)| ya > y) {
+                vertex = Some((xa, ya));
+            }
             let (xb, yb) = self.points[(i + 1) % n];
             if !((xa < x && x < xb) || (xb < x && x < xa)) {
                 continue;
@@ -93,7 +120,14 @@ impl EdgeView {
                 best = Some((y, i, slope, ya - slope * xa));
             }
         }
-        best.map(|(_, i, slope, intercept)| (i, slope, intercept))
+        match (best, vertex) {
+            (segment, Some((xv, yv))) if segment.is_none_or(|(y, ..)| yv > y + tol) => {
+                Some(TopAt::Vertex(xv, yv))
+            }
+            (segment, _) => {
+                segment.map(|(_, i, slope, intercept)| TopAt::Segment(i, slope, intercept))
+            }
+        }
     }
 
     /// The highest vertex strictly inside `(lo, hi)` in x.
@@ -177,13 +211,27 @@ fn candidate_interval(
 fn candidates_at(view: &EdgeView, b: f64, config: &ModelConfig) -> [Option<Candidate>; 3] {
     let w = config.jaw_width;
     let corner = |offset: f64| {
-        let (edge, slope, intercept) = view.top_segment(b + offset)?;
+        let (edge, slope, intercept) = match view.top_at(b + offset, config.length_tolerance)? {
+            TopAt::Segment(edge, slope, intercept) => (edge, slope, intercept),
+            // Jaw 2's corner lands on the vertex.
+            TopAt::Vertex(x, y) => {
+                return Some(Candidate {
+                    x_rate: 0.0,
+                    x0: x,
+                    y_rate: 0.0,
+                    y0: y,
+                    cone: CandidateCone::Undecided,
+                    mode: ClosureMode::Friction,
+                    edge: None,
+                });
+            }
+        };
         Some(Candidate {
             x_rate: 1.0,
             x0: offset,
             y_rate: slope,
             y0: slope * offset + intercept,
-            normal: Some(view.inward[edge]),
+            cone: CandidateCone::Edge(view.inward[edge]),
             mode: ClosureMode::Friction,
             edge: Some(edge),
         })
@@ -193,7 +241,7 @@ fn candidates_at(view: &EdgeView, b: f64, config: &ModelConfig) -> [Option<Candi
         x0: x,
         y_rate: 0.0,
         y0: y,
-        normal: None,
+        cone: CandidateCone::Face,
         mode: ClosureMode::Vertex,
         edge: None,
     });
@@ -204,9 +252,10 @@ fn candidates_at(view: &EdgeView, b: f64, config: &ModelConfig) -> [Option<Candi
 /// candidates: it costs trigonometry).
 fn candidate_cone(candidate: &Candidate, config: &ModelConfig) -> Option<(f64, f64)> {
     let alpha = config.closure_angle();
-    match candidate.normal {
-        Some(normal) => shared_slopes(normal, alpha),
-        None => {
+    match candidate.cone {
+        CandidateCone::Edge(normal) => shared_slopes(normal, alpha),
+        CandidateCone::Undecided => None,
+        CandidateCone::Face => {
             let t = if config.closure.strict_vertex {
                 0.0
             } else {
@@ -583,6 +632,8 @@ mod tests {
             length_margin: 0.1,
             angle_margin: 0.5f64.to_radians(),
             closure: ClosureOptions::default(),
+            support_radius: 10.0,
+            push_travel_limit: f64::INFINITY,
         }
     }
 

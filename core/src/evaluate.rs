@@ -29,7 +29,7 @@ use crate::contact::{Jaw, first_contact};
 use crate::geometry::Point;
 use crate::model::ModelConfig;
 use crate::outcome::{ClosureMode, FailureReason, Outcome};
-use crate::push::{PUSH_CASES, Push, PushCase, analyze_push};
+use crate::push::{PUSH_CASES, Push, PushCase, PushedPart, analyze_push_on};
 
 /// Reusable buffers for [`Evaluator::evaluate`], one per thread.
 #[derive(Debug, Default, Clone)]
@@ -87,13 +87,14 @@ impl<'a> Evaluator<'a> {
         outcomes.resize(active.len(), Outcome::Failure(FailureReason::NoClosure));
         scratch.aligned.clear();
         scratch.push_cases = [0; PUSH_CASES];
+        let part = PushedPart::new(vertices, com);
         for (slot, &g) in active.iter().enumerate() {
             let jaw = &self.jaws[g];
             let Some(contact) = first_contact(vertices, jaw, config.length_tolerance) else {
                 outcomes[slot] = Outcome::Failure(FailureReason::NoContact);
                 continue;
             };
-            match analyze_push(vertices, com, jaw, &contact, config) {
+            match analyze_push_on(&part, jaw, &contact, config) {
                 Push::Failed(reason) => outcomes[slot] = Outcome::Failure(reason),
                 Push::Aligned(push) => {
                     scratch.push_cases[case_index(push.case)] += 1;

@@ -10,6 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::geometry::{Point, Vector, distance_to_region};
 use crate::gripper::GripperConfig;
 use crate::params::{InvalidParameter, check_range};
 use crate::part::Part;
@@ -88,6 +89,51 @@ pub struct ModelConfig {
     /// Angle margin, radians.
     pub angle_margin: f64,
     pub closure: ClosureOptions,
+    /// The mean distance of the nominal part's area from its COM: the spread of a uniform table
+    /// pressure, which sets how fast a push turns the part (see `push::travel`).
+    pub support_radius: f64,
+    /// The most jaw travel a push may take to align: a gripper stroke
+    /// ([`PUSH_TRAVEL_LIMIT_FRACTION`] R_max).
+    pub push_travel_limit: f64,
+}
+
+/// The push travel limit as a fraction of R_max: the physics yardstick's stroke
+/// (`grasp-sim`'s `max_push_travel`), a part's diameter.
+pub const PUSH_TRAVEL_LIMIT_FRACTION: f64 = 2.0;
+
+/// Cells per side of the grid on which `support_radius` averages the part's area.
+const SUPPORT_GRID: usize = 64;
+
+/// The mean distance from `com` of the area of the polygon `vertices`, on a grid of cell
+/// centres over its bounding box (exact to about a cell's size).
+pub fn mean_distance_of_area(vertices: &[Point], com: Point) -> f64 {
+    let (mut lo, mut hi) = (vertices[0], vertices[0]);
+    for v in vertices {
+        lo = Point::new(lo.x.min(v.x), lo.y.min(v.y));
+        hi = Point::new(hi.x.max(v.x), hi.y.max(v.y));
+    }
+    let cell = Vector::new(
+        (hi.x - lo.x) / SUPPORT_GRID as f64,
+        (hi.y - lo.y) / SUPPORT_GRID as f64,
+    );
+    let (mut total, mut count) = (0.0, 0usize);
+    for i in 0..SUPPORT_GRID {
+        for j in 0..SUPPORT_GRID {
+            let x = Point::new(
+                lo.x + (i as f64 + 0.5) * cell.x,
+                lo.y + (j as f64 + 0.5) * cell.y,
+            );
+            if distance_to_region(vertices, x) == 0.0 {
+                total += (x - com).norm();
+                count += 1;
+            }
+        }
+    }
+    if count == 0 {
+        0.0
+    } else {
+        total / count as f64
+    }
 }
 
 impl ModelConfig {
@@ -107,6 +153,8 @@ impl ModelConfig {
             length_margin: margins.length_margin * part.r_max(),
             angle_margin: margins.angle_margin_deg.to_radians(),
             closure,
+            support_radius: mean_distance_of_area(part.vertices(), part.com()),
+            push_travel_limit: PUSH_TRAVEL_LIMIT_FRACTION * part.r_max(),
         })
     }
 

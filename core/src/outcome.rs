@@ -41,10 +41,13 @@ pub enum FailureReason {
     ComNotCovered,
     /// No closure mode proves force closure.
     NoClosure,
+    /// The push aligns, but only after more travel than a gripper stroke gives it
+    /// (`ModelConfig::push_travel_limit`): a slow, marginal rotation.
+    LongPush,
 }
 
 impl FailureReason {
-    pub const ALL: [FailureReason; 9] = [
+    pub const ALL: [FailureReason; 10] = [
         FailureReason::InvalidPerturbation,
         FailureReason::NoContact,
         FailureReason::AmbiguousContact,
@@ -54,6 +57,7 @@ impl FailureReason {
         FailureReason::BlockedPush,
         FailureReason::ComNotCovered,
         FailureReason::NoClosure,
+        FailureReason::LongPush,
     ];
 
     /// The snake_case name used in result files.
@@ -68,6 +72,7 @@ impl FailureReason {
             FailureReason::BlockedPush => "blocked_push",
             FailureReason::ComNotCovered => "com_not_covered",
             FailureReason::NoClosure => "no_closure",
+            FailureReason::LongPush => "long_push",
         }
     }
 }
@@ -96,7 +101,7 @@ pub enum Outcome {
 }
 
 /// Number of distinct outcome codes.
-pub const OUTCOME_CODES: usize = 12;
+pub const OUTCOME_CODES: usize = 13;
 
 impl Outcome {
     pub fn is_success(self) -> bool {

@@ -260,8 +260,9 @@ fn a_zero_slip_push_with_the_com_behind_the_edge_sticks_by_the_com_distance() {
     // The jaw corner touches the inner edge y = 10 at x = 21.5, tilted 10 degrees, extending
     // toward the COM foot: xi = -5, r = -6.5. The notes' inverse friction cone (|xi| <= |r| mu
     // = 4.55) would call it a slip, and behind the edge a slip runs away from the COM foot. But
-    // the table's pressure lies on the material, at least c_min = 6.5 from the COM, and with
-    // that the sticking force's tangent stays at or below 0.26 (limit tan(34.5 deg) = 0.687).
+    // the table's pressure lies on the material, centred on the COM: its mean distance from the
+    // COM is at least 11.3 (`support_distance_bound`), and with that the sticking force's
+    // tangent stays at or below 0.19 (limit tan(34.5 deg) = 0.687).
     let l = l_bracket();
     let c = config(&l, 0.7, None, ClosureOptions::default());
     let at = |x: f64| grasp((x, 10.0), DOWN, -10.0, JawSide::Left);
@@ -273,10 +274,10 @@ fn a_zero_slip_push_with_the_com_behind_the_edge_sticks_by_the_com_distance() {
         outcome_of(&l, &at(21.5), c),
         Outcome::Success(ClosureMode::Friction)
     );
-    // From x = 41, tilted the other way and extending toward the COM foot over [16, 41]:
-    // xi = -14.5, the sticking tangent reaches 0.73 at 10 degrees; it slips, away from the COM
-    // foot, so the push fails though the jaw would cover the foot where it touched.
-    let far = grasp((41.0, 10.0), DOWN, 10.0, JawSide::Right);
+    // From x = 47, tilted the other way and extending toward the COM foot over [22, 47]:
+    // xi = -20.5, the sticking tangent reaches 0.79 as the turn ends (T = 0); it slips, away
+    // from the COM foot, so the push fails though the jaw would cover the foot where it touched.
+    let far = grasp((47.0, 10.0), DOWN, 10.0, JawSide::Right);
     assert_eq!(
         push_of(&l, &far, &c),
         Push::Failed(FailureReason::UnsafeSlip)
@@ -324,6 +325,54 @@ fn a_flat_push_that_misses_the_com_tips_over_the_edge_end_onto_the_next_edge() {
     assert_eq!(
         push_of(&block, &g, &short),
         Push::Failed(FailureReason::ComNotCovered)
+    );
+}
+
+#[test]
+fn a_marginal_push_that_turns_too_slowly_for_a_stroke_fails() {
+    // theta = 15 deg: r tan(theta) = 4.02. From x = 21 (xi = -9) the push turns the part
+    // within a fraction of its size; from x = 25.5 (xi = -4.5, outside the rotation margin by
+    // 0.15) it needs far more than the stroke of 2 R_max = 67: the slow, marginal push the
+    // notes warn about, which the physics leaves unsettled.
+    let r = rectangle();
+    let c = config(&r, 0.7, None, ClosureOptions::default());
+    let at = |x: f64| grasp((x, 0.0), UP, 15.0, JawSide::Right);
+    let (case, _, _) = aligned_case(&push_of(&r, &at(21.0), &c)).expect("aligned");
+    assert_eq!(case, PushCase::ZeroSlip);
+    assert_eq!(
+        push_of(&r, &at(25.5), &c),
+        Push::Failed(FailureReason::LongPush)
+    );
+    // With no stroke limit the same push is the zero-slip success the notes' table gives.
+    let unlimited = ModelConfig {
+        push_travel_limit: f64::INFINITY,
+        ..c
+    };
+    assert_eq!(
+        outcome_of(&r, &at(25.5), unlimited),
+        Outcome::Success(ClosureMode::Friction)
+    );
+}
+
+#[test]
+fn a_second_jaw_corner_landing_on_a_vertex_closes_nothing() {
+    // The triangle (0,0), (60,0), (20,40) pushed at (20, 0): the jaw lies over [20, 35], so
+    // the second jaw's near corner comes down exactly on the apex, a corner on a vertex whose
+    // contact normal is undecided. The lower far corner, which alone would pass the
+    // two-contact test, does not touch first.
+    let triangle = part(&[(0.0, 0.0), (60.0, 0.0), (20.0, 40.0)], None, 0.0);
+    let c = config(&triangle, 0.7, None, ClosureOptions::default());
+    let g = grasp((20.0, 0.0), UP, 7.5, JawSide::Right);
+    assert!(aligned_case(&push_of(&triangle, &g, &c)).is_some());
+    assert_eq!(
+        outcome_of(&triangle, &g, c),
+        Outcome::Failure(FailureReason::NoClosure)
+    );
+    // Half a millimetre to the left the apex lies inside the band: vertex closure.
+    let inside = grasp((19.5, 0.0), UP, 7.5, JawSide::Right);
+    assert_eq!(
+        outcome_of(&triangle, &inside, c),
+        Outcome::Success(ClosureMode::Vertex)
     );
 }
 

@@ -4,23 +4,23 @@
 //! two-point contact.
 
 use super::{
-    EdgeFrame, MAX_PIVOTS, Push, PushCase, TwoPointPush, boundary_enters, interval_start,
-    perp_toward, settle, sticks_for_every_support,
+    EdgeFrame, MAX_PIVOTS, Push, PushCase, PushedPart, TwoPointPush, after_turn, boundary_enters,
+    interval_start, perp_toward, settle, sticks_behind, travel,
 };
 use crate::contact::{Contact, Jaw, JawCorner};
-use crate::geometry::{HalfPlane, Point, Vector, clip_segment, distance_to_region, perp_ccw};
+use crate::geometry::{HalfPlane, Point, Vector, clip_segment, perp_ccw};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
 pub(super) fn corner_on_edge(
-    vertices: &[Point],
-    com: Point,
+    part: &PushedPart,
     jaw: &Jaw,
     contact: &Contact,
     edge: usize,
     corner: JawCorner,
     config: &ModelConfig,
 ) -> Push {
+    let (vertices, com) = (part.vertices, part.com);
     let n = vertices.len();
     let frame = EdgeFrame::new(vertices, edge);
     let c = contact.point;
@@ -61,10 +61,7 @@ pub(super) fn corner_on_edge(
     let zero_slip = if r > 0.0 {
         xi >= -r * mu
     } else {
-        let c_min = distance_to_region(vertices, com);
-        if xi < -r * tan_theta - m
-            && !sticks_for_every_support(xi, r, tan_theta, c_min, config.slip_tan_limit())
-        {
+        if xi < -r * tan_theta - m && !sticks_behind(part, (xi, r), tan_theta, config) {
             return Push::Failed(FailureReason::UnsafeSlip);
         }
         true
@@ -74,6 +71,7 @@ pub(super) fn corner_on_edge(
         if xi >= -r * tan_theta - m {
             return Push::Failed(FailureReason::RotationAway);
         }
+        let turn = || travel::corner_travel(xi, r, tan_theta, config.support_radius);
         // The face rotates about c from angle theta down to the edge; the first boundary point
         // in that sector (largest angle below the edge line) stops it.
         return match first_block(
@@ -88,17 +86,15 @@ pub(super) fn corner_on_edge(
         ) {
             None => {
                 let b = interval_start(contact_x, sign, w);
-                settle(
-                    vertices,
-                    com,
-                    edge,
-                    (b, b),
-                    PushCase::ZeroSlip,
-                    MAX_PIVOTS,
-                    config,
-                )
+                let settled = settle(part, edge, (b, b), PushCase::ZeroSlip, MAX_PIVOTS, config);
+                after_turn(settled, turn)
             }
-            Some(block) => two_point(vertices, com, c, frame.inward, block, n, config),
+            Some(block) => match two_point(part, c, frame.inward, block, n, config) {
+                Push::TwoPoint(_) if turn() > config.push_travel_limit => {
+                    Push::Failed(FailureReason::LongPush)
+                }
+                push => push,
+            },
         };
     }
 
@@ -130,15 +126,23 @@ pub(super) fn corner_on_edge(
     }
     let b0 = interval_start(contact_x, sign, w);
     let b1 = interval_start(contact_x + sign * slide, sign, w);
-    settle(
-        vertices,
-        com,
+    // The contact sticks somewhere between where it touched and the band's edge; the turn from
+    // either end bounds the travel.
+    let turn =
+        || {
+            travel::corner_travel(xi, r, tan_theta, config.support_radius).max(
+                travel::corner_travel(-r * mu, r, tan_theta, config.support_radius),
+            )
+        };
+    let settled = settle(
+        part,
         edge,
         (b0, b1),
         PushCase::ConservativeSlip,
         MAX_PIVOTS,
         config,
-    )
+    );
+    after_turn(settled, turn)
 }
 
 /// A boundary point that stops a rotating face.
@@ -213,14 +217,14 @@ fn first_block(
 /// The zero-slip rotation about `corner` stopped on `block`: a success if the COM projects
 /// strictly between the two contacts on the face (with the margin).
 fn two_point(
-    vertices: &[Point],
-    com: Point,
+    part: &PushedPart,
     corner: Point,
     corner_normal: Vector,
     block: Block,
     n: usize,
     config: &ModelConfig,
 ) -> Push {
+    let (vertices, com) = (part.vertices, part.com);
     let span = block.point - corner;
     let length = span.norm();
     if length <= config.length_tolerance {

@@ -27,7 +27,11 @@
 //! after a tip), this file (the result types, and `settle`: where the flat jaw stays).
 
 mod edge;
+pub mod support;
+mod travel;
 mod vertex;
+
+use std::cell::OnceCell;
 
 use crate::contact::{Contact, ContactKind, Jaw};
 use crate::geometry::{HalfPlane, Point, Vector, clip_segment, perp_ccw};
@@ -63,6 +67,33 @@ pub const PUSH_CASES: usize = 7;
 /// completes reliably.
 pub const MAX_PIVOTS: u32 = 8;
 
+/// A (perturbed) part as the push analysis reads it: its outline (counter-clockwise), its COM,
+/// and what the analysis works out about the part once for all grasps: the bound on the
+/// table support's spread (`support.rs`), computed the first time a push needs it.
+#[derive(Debug, Clone)]
+pub struct PushedPart<'a> {
+    pub vertices: &'a [Point],
+    pub com: Point,
+    support_bound: OnceCell<f64>,
+}
+
+impl<'a> PushedPart<'a> {
+    pub fn new(vertices: &'a [Point], com: Point) -> Self {
+        PushedPart {
+            vertices,
+            com,
+            support_bound: OnceCell::new(),
+        }
+    }
+
+    /// `support::support_distance_bound` of this part, computed once.
+    fn support_bound(&self) -> f64 {
+        *self
+            .support_bound
+            .get_or_init(|| support::support_distance_bound(self.vertices, self.com))
+    }
+}
+
 impl PushCase {
     pub const ALL: [PushCase; PUSH_CASES] = [
         PushCase::Line,
@@ -95,6 +126,21 @@ pub struct AlignedPush {
     pub b_lo: f64,
     pub b_hi: f64,
     pub case: PushCase,
+    /// The jaw travel the push's turns take, estimated (`travel.rs`); a push over
+    /// `ModelConfig::push_travel_limit` fails as `long_push`.
+    pub travel: f64,
+}
+
+/// `push` after a turn whose jaw travel is `travel()`, worked out only for a push that succeeds:
+/// most pushes fail first, and the estimate is not free.
+pub(super) fn after_turn(push: Push, travel: impl FnOnce() -> f64) -> Push {
+    match push {
+        Push::Aligned(aligned) => Push::Aligned(AlignedPush {
+            travel: aligned.travel + travel(),
+            ..aligned
+        }),
+        other => other,
+    }
 }
 
 /// A zero-slip push whose rotation stopped on a second contact: the jaw rests on the line
@@ -174,20 +220,19 @@ fn covers(frame: &EdgeFrame, com_x: f64, b: f64, config: &ModelConfig) -> bool {
 /// whichever side of the edge the COM lies on: a flat push's forces are all along the face
 /// normal, so only the COM's position along the face decides their moment.
 ///
-/// Otherwise a single position whose COM foot lies beyond an end of the edge that rests on the
-/// face (strictly inside it, by the margin) tips over that end: every force the flat contact can
-/// carry turns the part that way, about the end vertex, so the push goes on as a pivot on it,
-/// at most `pivots_left` more times. An interval of positions, or a COM foot beyond the jaw's
-/// own end, fails.
+/// Otherwise, if the COM foot lies beyond an end of the edge that rests on the face (inside it
+/// by the margin) at every position, the part tips over that end: every force the flat contact
+/// can carry turns it that way, about the end vertex, so the push goes on as a pivot on it, at
+/// most `pivots_left` more times. A COM foot beyond the jaw's own end fails.
 pub(super) fn settle(
-    vertices: &[Point],
-    com: Point,
+    part: &PushedPart,
     edge: usize,
     positions: (f64, f64),
     case: PushCase,
     pivots_left: u32,
     config: &ModelConfig,
 ) -> Push {
+    let (vertices, com) = (part.vertices, part.com);
     let frame = EdgeFrame::new(vertices, edge);
     let com_x = frame.coordinate(com);
     let (b_lo, b_hi) = (positions.0.min(positions.1), positions.0.max(positions.1));
@@ -197,18 +242,22 @@ pub(super) fn settle(
             b_lo,
             b_hi,
             case,
+            travel: 0.0,
         });
     }
     let not_covered = Push::Failed(FailureReason::ComNotCovered);
-    if b_lo != b_hi || pivots_left == 0 {
+    if pivots_left == 0 {
         return not_covered;
     }
-    let (b, m, w) = (b_lo, config.length_margin, config.jaw_width);
+    // The end vertex must rest on the face, inside it by the margin, for every position.
+    let (m, w) = (config.length_margin, config.jaw_width);
     let n = vertices.len();
-    let (vertex, at) = if com_x > frame.length && frame.length < b + w - m {
-        ((edge + 1) % n, frame.length - b)
-    } else if com_x < 0.0 && b + m < 0.0 {
-        (edge, -b)
+    let on_face = |at_lo: f64, at_hi: f64| at_lo >= m && at_hi <= w - m;
+    let length = frame.length;
+    let (vertex, at) = if com_x > length && on_face(length - b_hi, length - b_lo) {
+        ((edge + 1) % n, (length - b_hi, length - b_lo))
+    } else if com_x < 0.0 && on_face(-b_hi, -b_lo) {
+        (edge, (-b_hi, -b_lo))
     } else {
         return not_covered;
     };
@@ -216,7 +265,7 @@ pub(super) fn settle(
         up: frame.inward,
         across: frame.along,
     };
-    match vertex::pivot_on_vertex(vertices, com, face, vertex, at, pivots_left - 1, config) {
+    match vertex::pivot_on_vertex(part, face, vertex, at, pivots_left - 1, config) {
         Push::Aligned(push) => Push::Aligned(AlignedPush {
             case: PushCase::Pivot,
             ..push
@@ -241,6 +290,29 @@ pub fn analyze_push(
     contact: &Contact,
     config: &ModelConfig,
 ) -> Push {
+    analyze_push_on(&PushedPart::new(vertices, com), jaw, contact, config)
+}
+
+/// [`analyze_push`] on a part shared by many grasps, so that what the analysis works out about
+/// the part is worked out once.
+pub fn analyze_push_on(
+    part: &PushedPart,
+    jaw: &Jaw,
+    contact: &Contact,
+    config: &ModelConfig,
+) -> Push {
+    let push = first_push(part, jaw, contact, config);
+    match push {
+        Push::Aligned(aligned) if aligned.travel > config.push_travel_limit => {
+            Push::Failed(FailureReason::LongPush)
+        }
+        push => push,
+    }
+}
+
+/// The push from its first contact, before the travel check.
+fn first_push(part: &PushedPart, jaw: &Jaw, contact: &Contact, config: &ModelConfig) -> Push {
+    let vertices = part.vertices;
     match contact.kind {
         ContactKind::CornerOnVertex { .. } | ContactKind::MultiPoint => {
             Push::Failed(FailureReason::AmbiguousContact)
@@ -250,18 +322,10 @@ pub fn analyze_push(
             let corner = jaw.point_at(0.0, contact.travel);
             let sign = jaw.across.dot(&frame.along).signum();
             let b = interval_start(frame.coordinate(corner), sign, config.jaw_width);
-            settle(
-                vertices,
-                com,
-                edge,
-                (b, b),
-                PushCase::Line,
-                MAX_PIVOTS,
-                config,
-            )
+            settle(part, edge, (b, b), PushCase::Line, MAX_PIVOTS, config)
         }
         ContactKind::CornerOnEdge { edge, corner } => {
-            edge::corner_on_edge(vertices, com, jaw, contact, edge, corner, config)
+            edge::corner_on_edge(part, jaw, contact, edge, corner, config)
         }
         ContactKind::FaceOnVertex { vertex } => {
             let face = vertex::Face {
@@ -269,11 +333,10 @@ pub fn analyze_push(
                 across: jaw.across,
             };
             vertex::pivot_on_vertex(
-                vertices,
-                com,
+                part,
                 face,
                 vertex,
-                contact.span.0,
+                (contact.span.0, contact.span.0),
                 MAX_PIVOTS,
                 config,
             )
@@ -318,6 +381,22 @@ pub(super) fn boundary_enters(
 /// lie at the corners (`t -> T` as `c -> inf`), provided the denominator stays positive (it
 /// grows with `c^2`). With `c_min = 0` the corners give `|xi| <= |r| mu`, the notes' inverse
 /// friction cone.
+/// Whether a contact with the COM behind it sticks for every support (see
+/// [`sticks_for_every_support`]): first with no bound on the support's spread (the notes'
+/// band, which is cheap), and only if that fails with the bound the part's shape gives
+/// (`support::support_distance_bound`, a scan of the outline). Sticking is monotone in the
+/// bound, so the first test passing settles it.
+pub(super) fn sticks_behind(
+    part: &PushedPart,
+    (xi, r): (f64, f64),
+    tan_theta: f64,
+    config: &ModelConfig,
+) -> bool {
+    let limit = config.slip_tan_limit();
+    sticks_for_every_support(xi, r, tan_theta, 0.0, limit)
+        || sticks_for_every_support(xi, r, tan_theta, part.support_bound(), limit)
+}
+
 pub(super) fn sticks_for_every_support(
     xi: f64,
     r: f64,

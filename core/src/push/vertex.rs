@@ -9,9 +9,10 @@
 //! onto the next edge, and on from there, a bounded number of times (see `settle`).
 
 use super::{
-    EdgeFrame, Push, PushCase, boundary_enters, perp_toward, settle, sticks_for_every_support,
+    EdgeFrame, Push, PushCase, PushedPart, after_turn, boundary_enters, perp_toward, settle,
+    sticks_behind, travel,
 };
-use crate::geometry::{HalfPlane, Point, Vector, distance_to_region};
+use crate::geometry::{HalfPlane, Vector};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
@@ -23,21 +24,22 @@ pub(super) struct Face {
     pub across: Vector,
 }
 
-/// The part, whose vertex `vertex` rests on `face` at face coordinate `at`, pivots on it: it
+/// The part, whose vertex `vertex` rests on `face` at a face coordinate in `at` (an interval
+/// when the push before left the jaw's position uncertain), pivots on it: it
 /// turns toward the COM's side (Mason's voting rule: the cone edges agree on that sense when the
 /// COM foot lies outside the inverse friction cone, and the normal push decides it otherwise),
 /// so the adjacent edge on that side comes down. The vertex sticks inside the inverse friction
 /// cone (with the margin) and slides along the face outside it; `pivots_left` bounds how often
 /// the push may tip over a further vertex after this one.
 pub(super) fn pivot_on_vertex(
-    vertices: &[Point],
-    com: Point,
+    part: &PushedPart,
     face: Face,
     vertex: usize,
-    at: f64,
+    at: (f64, f64),
     pivots_left: u32,
     config: &ModelConfig,
 ) -> Push {
+    let (vertices, com) = (part.vertices, part.com);
     let n = vertices.len();
     let v = vertices[vertex];
     let up = face.up;
@@ -60,7 +62,8 @@ pub(super) fn pivot_on_vertex(
     let side = if xi < 0.0 { 1.0 } else { -1.0 };
     let x_axis = face.across * side;
     let w = config.jaw_width;
-    let ahead = if side > 0.0 { w - at } else { at };
+    // The face's length ahead of v, toward the side that comes down, over the interval.
+    let (ahead_lo, ahead_hi) = if side > 0.0 { (w - at.1, w - at.0) } else { at };
     let previous = (vertex + n - 1) % n;
     let next = (vertex + 1) % n;
     // Angles from the +x axis toward the part, in (-pi, pi]; an edge lying on the face behind
@@ -93,15 +96,14 @@ pub(super) fn pivot_on_vertex(
     } else {
         // Behind the face, the slide rule below does not bound the vertex's path: it must
         // stick, for every pressure distribution the table can have (push along the normal).
-        let c_min = distance_to_region(vertices, com);
-        if !sticks_for_every_support(xi, r, 0.0, c_min, config.slip_tan_limit()) {
+        if !sticks_behind(part, (xi, r), 0.0, config) {
             return Push::Failed(FailureReason::UnsafeSlip);
         }
         true
     };
     // The face sweeps the wedge between itself and the edge about v, out to its length ahead
     // of v (a sliding vertex can reach the whole width).
-    let reach = if sticks { ahead } else { w };
+    let reach = if sticks { ahead_hi } else { w };
     let (s, c) = psi.sin_cos();
     let edge_ray = x_axis * c + up * s;
     let wedge = [
@@ -114,6 +116,8 @@ pub(super) fn pivot_on_vertex(
     if boundary_enters(vertices, &wedge, Some((v, reach)), &[previous, vertex]) {
         return Push::Failed(FailureReason::BlockedPush);
     }
+    // The turn by psi about v (a sliding vertex turns the part as far).
+    let turn = || travel::vertex_travel(xi * side, r, psi, config.support_radius);
     // Positions along the edge: the face covers `ahead` in front of v (along the edge away from
     // v) and `w - ahead` behind it.
     let v_x = frame.coordinate(v);
@@ -126,32 +130,35 @@ pub(super) fn pivot_on_vertex(
         }
     };
     if sticks {
-        let b = b_for(ahead);
-        return settle(
-            vertices,
-            com,
+        let settled = settle(
+            part,
             edge,
-            (b, b),
+            (b_for(ahead_lo), b_for(ahead_hi)),
             PushCase::VertexStick,
             pivots_left,
             config,
         );
+        return after_turn(settled, turn);
     }
     // Sliding: the final position lies between v staying put and the COM's projection on the
     // face staying put. In the latter, v ends `foot - |xi|` behind its start, where `foot` is
-    // the COM foot's distance from v along the edge.
-    let foot = (com - v).dot(&along_edge);
-    let moved_ahead = ahead + (foot - xi.abs());
-    if !(0.0..=w).contains(&moved_ahead) {
+    // the COM foot's distance from v along the edge. Over an interval of starts the positions
+    // are the hull of both extremes at both ends (b_for is linear).
+    let shift = (com - v).dot(&along_edge) - xi.abs();
+    let (moved_lo, moved_hi) = (ahead_lo + shift, ahead_hi + shift);
+    if moved_lo < 0.0 || moved_hi > w {
         return Push::Failed(FailureReason::UnsafeSlip);
     }
-    settle(
-        vertices,
-        com,
+    let ends = [ahead_lo, ahead_hi, moved_lo, moved_hi].map(b_for);
+    let lowest = ends.iter().copied().fold(f64::INFINITY, f64::min);
+    let highest = ends.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let settled = settle(
+        part,
         edge,
-        (b_for(ahead), b_for(moved_ahead)),
+        (lowest, highest),
         PushCase::VertexSlide,
         pivots_left,
         config,
-    )
+    );
+    after_turn(settled, turn)
 }
