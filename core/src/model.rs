@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{Point, Vector, distance_to_region};
+use crate::geometry::{Point, cross};
 use crate::gripper::GripperConfig;
 use crate::params::{InvalidParameter, check_range};
 use crate::part::Part;
@@ -101,39 +101,40 @@ pub struct ModelConfig {
 /// (`grasp-sim`'s `max_push_travel`), a part's diameter.
 pub const PUSH_TRAVEL_LIMIT_FRACTION: f64 = 2.0;
 
-/// Cells per side of the grid on which `support_radius` averages the part's area.
-const SUPPORT_GRID: usize = 64;
-
-/// The mean distance from `com` of the area of the polygon `vertices`, on a grid of cell
-/// centres over its bounding box (exact to about a cell's size).
+/// The mean distance from `com` of the area of the simple polygon `vertices` (counter-clockwise),
+/// exactly: the polygon is a fan of signed triangles `(com, v_i, v_i+1)`, and over each, in
+/// polar coordinates about `com`, `integral of |x| dA = (h^3 / 3) integral of sec^3`, `h` the
+/// distance from `com` to the edge's line. With `t` the position along the edge from the foot
+/// of that perpendicular and `rho = sqrt(h^2 + t^2)`, the antiderivative is
+/// `(h rho t + h^3 ln(rho + t)) / 6`.
 pub fn mean_distance_of_area(vertices: &[Point], com: Point) -> f64 {
-    let (mut lo, mut hi) = (vertices[0], vertices[0]);
-    for v in vertices {
-        lo = Point::new(lo.x.min(v.x), lo.y.min(v.y));
-        hi = Point::new(hi.x.max(v.x), hi.y.max(v.y));
-    }
-    let cell = Vector::new(
-        (hi.x - lo.x) / SUPPORT_GRID as f64,
-        (hi.y - lo.y) / SUPPORT_GRID as f64,
-    );
-    let (mut total, mut count) = (0.0, 0usize);
-    for i in 0..SUPPORT_GRID {
-        for j in 0..SUPPORT_GRID {
-            let x = Point::new(
-                lo.x + (i as f64 + 0.5) * cell.x,
-                lo.y + (j as f64 + 0.5) * cell.y,
-            );
-            if distance_to_region(vertices, x) == 0.0 {
-                total += (x - com).norm();
-                count += 1;
-            }
+    let n = vertices.len();
+    let (mut moment, mut area) = (0.0, 0.0);
+    for i in 0..n {
+        let (a, b) = (vertices[i] - com, vertices[(i + 1) % n] - com);
+        let doubled = cross(a, b);
+        area += 0.5 * doubled;
+        let length = (b - a).norm();
+        if length == 0.0 || doubled == 0.0 {
+            continue;
         }
+        let u = (b - a) / length;
+        let h = cross(u, a).abs();
+        let antiderivative = |t: f64| {
+            let rho = (h * h + t * t).sqrt();
+            // ln(rho + t) loses everything to cancellation for t << 0; there it is
+            // ln(h^2) - ln(rho - t).
+            let log = if t >= 0.0 {
+                (rho + t).ln()
+            } else {
+                2.0 * h.ln() - (rho - t).ln()
+            };
+            (h * rho * t + h * h * h * log) / 6.0
+        };
+        let swept = (antiderivative(b.dot(&u)) - antiderivative(a.dot(&u))).abs();
+        moment += swept * doubled.signum();
     }
-    if count == 0 {
-        0.0
-    } else {
-        total / count as f64
-    }
+    if area > 0.0 { moment / area } else { 0.0 }
 }
 
 impl ModelConfig {
@@ -173,5 +174,50 @@ impl ModelConfig {
     /// the margin); 0 when none is accepted.
     pub fn slip_tan_limit(&self) -> f64 {
         self.closure_angle().max(0.0).tan()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pts(c: &[(f64, f64)]) -> Vec<Point> {
+        c.iter().map(|&(x, y)| Point::new(x, y)).collect()
+    }
+
+    #[test]
+    fn mean_distance_of_a_square_and_an_l_from_a_point_outside() {
+        // The unit square about its centre: (sqrt 2 + ln(1 + sqrt 2)) / 6.
+        let square = pts(&[(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]);
+        let expected = (2f64.sqrt() + (1.0 + 2f64.sqrt()).ln()) / 6.0;
+        let centre = mean_distance_of_area(&square, Point::new(0.5, 0.5));
+        assert!((centre - expected).abs() < 1e-12, "{centre}");
+        // From a corner it is twice the centre's value for the half-size square, scaled:
+        // the unit square from (0, 0) is the 2x2 square's quarter, mean 2 * expected.
+        let corner = mean_distance_of_area(&square, Point::new(0.0, 0.0));
+        assert!((corner - 2.0 * expected).abs() < 1e-12, "{corner}");
+        // An L from its COM, which lies outside the material, against a fine grid.
+        let l = pts(&[
+            (0.0, 0.0),
+            (80.0, 0.0),
+            (80.0, 10.0),
+            (10.0, 10.0),
+            (10.0, 60.0),
+            (0.0, 60.0),
+        ]);
+        let com = Point::new(26.5, 16.5);
+        let (mut total, mut count) = (0.0, 0);
+        for i in 0..800 {
+            for j in 0..600 {
+                let x = Point::new(0.05 + 0.1 * i as f64, 0.05 + 0.1 * j as f64);
+                if x.y < 10.0 || x.x < 10.0 {
+                    total += (x - com).norm();
+                    count += 1;
+                }
+            }
+        }
+        let grid = total / count as f64;
+        let exact = mean_distance_of_area(&l, com);
+        assert!((exact - grid).abs() < 1e-3 * grid, "{exact} against {grid}");
     }
 }

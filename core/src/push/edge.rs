@@ -12,6 +12,7 @@ use crate::geometry::{HalfPlane, Point, Vector, clip_segment, perp_ccw};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
+/// The push from a jaw corner touching edge `edge`'s interior at `contact`.
 pub(super) fn corner_on_edge(
     part: &PushedPart,
     jaw: &Jaw,
@@ -58,18 +59,12 @@ pub(super) fn corner_on_edge(
     // away from the COM foot (the friction that would stop it points the other way), so the
     // contact must stick for every pressure distribution the table can have, with the angle
     // margin.
-    let zero_slip = if r > 0.0 {
-        xi >= -r * mu
-    } else {
-        if xi < -r * tan_theta - m && !sticks_behind(part, (xi, r), tan_theta, config) {
-            return Push::Failed(FailureReason::UnsafeSlip);
-        }
-        true
-    };
-
-    if zero_slip {
+    if r < 0.0 || xi >= -r * mu {
         if xi >= -r * tan_theta - m {
             return Push::Failed(FailureReason::RotationAway);
+        }
+        if r < 0.0 && !sticks_behind(part, (xi, r), tan_theta, config) {
+            return Push::Failed(FailureReason::UnsafeSlip);
         }
         let turn = || travel::corner_travel(xi, r, tan_theta, config.support_radius);
         // The face rotates about c from angle theta down to the edge; the first boundary point
@@ -98,9 +93,9 @@ pub(super) fn corner_on_edge(
         };
     }
 
-    // Outside the inverse friction cone, in front of the edge: a conservative slip.
-    // It needs the contact angle inside the friction cone (angle
-    // margin) and a zero-slip band to slide into (length margin).
+    // Outside the inverse friction cone, in front of the edge: a conservative slip. It needs the
+    // contact angle inside the friction cone (angle margin) and a zero-slip band to slide into
+    // (length margin).
     if tan_theta >= config.slip_tan_limit() || r * tan_theta + m >= r * mu {
         return Push::Failed(FailureReason::UnsafeSlip);
     }
@@ -128,12 +123,15 @@ pub(super) fn corner_on_edge(
     let b1 = interval_start(contact_x + sign * slide, sign, w);
     // The contact sticks somewhere between where it touched and the band's edge; the turn from
     // either end bounds the travel.
-    let turn =
-        || {
-            travel::corner_travel(xi, r, tan_theta, config.support_radius).max(
-                travel::corner_travel(-r * mu, r, tan_theta, config.support_radius),
-            )
-        };
+    let spread = config.support_radius;
+    let turn = || {
+        travel::corner_travel(xi, r, tan_theta, spread).max(travel::corner_travel(
+            -r * mu,
+            r,
+            tan_theta,
+            spread,
+        ))
+    };
     let settled = settle(
         part,
         edge,

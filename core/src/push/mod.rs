@@ -23,8 +23,12 @@
 //! [`MAX_PIVOTS`] times. The COM may lie on either side of the pushed edge: in front of it (the
 //! notes' table) or behind it, as the COM of an L lies behind its inner edges.
 //!
+//! Every turn's jaw travel is estimated, and a push that needs more than a gripper stroke fails.
+//!
 //! Code map: `edge.rs` (a jaw corner on an edge), `vertex.rs` (a vertex on the face, first or
-//! after a tip), this file (the result types, and `settle`: where the flat jaw stays).
+//! after a tip), `support.rs` (how spread out the table's support must be, for the sticking
+//! test behind an edge), `travel.rs` (the jaw travel of a turn), this file (the result types,
+//! and `settle`: where the flat jaw stays).
 
 mod edge;
 pub mod support;
@@ -66,33 +70,6 @@ pub const PUSH_CASES: usize = 7;
 /// curved outline); a push that has not settled after this many is not one a gripper stroke
 /// completes reliably.
 pub const MAX_PIVOTS: u32 = 8;
-
-/// A (perturbed) part as the push analysis reads it: its outline (counter-clockwise), its COM,
-/// and what the analysis works out about the part once for all grasps: the bound on the
-/// table support's spread (`support.rs`), computed the first time a push needs it.
-#[derive(Debug, Clone)]
-pub struct PushedPart<'a> {
-    pub vertices: &'a [Point],
-    pub com: Point,
-    support_bound: OnceCell<f64>,
-}
-
-impl<'a> PushedPart<'a> {
-    pub fn new(vertices: &'a [Point], com: Point) -> Self {
-        PushedPart {
-            vertices,
-            com,
-            support_bound: OnceCell::new(),
-        }
-    }
-
-    /// `support::support_distance_bound` of this part, computed once.
-    fn support_bound(&self) -> f64 {
-        *self
-            .support_bound
-            .get_or_init(|| support::support_distance_bound(self.vertices, self.com))
-    }
-}
 
 impl PushCase {
     pub const ALL: [PushCase; PUSH_CASES] = [
@@ -281,6 +258,33 @@ pub(super) fn interval_start(start: f64, sign: f64, width: f64) -> f64 {
     if sign > 0.0 { start } else { start - width }
 }
 
+/// A (perturbed) part as the push analysis reads it: its outline (counter-clockwise), its COM,
+/// and what the analysis works out about the part once for all grasps: the bound on the
+/// table support's spread (`support.rs`), computed the first time a push needs it.
+#[derive(Debug, Clone)]
+pub struct PushedPart<'a> {
+    pub vertices: &'a [Point],
+    pub com: Point,
+    support_bound: OnceCell<f64>,
+}
+
+impl<'a> PushedPart<'a> {
+    pub fn new(vertices: &'a [Point], com: Point) -> Self {
+        PushedPart {
+            vertices,
+            com,
+            support_bound: OnceCell::new(),
+        }
+    }
+
+    /// `support::support_distance_bound` of this part, computed once.
+    fn support_bound(&self) -> f64 {
+        *self
+            .support_bound
+            .get_or_init(|| support::support_distance_bound(self.vertices, self.com))
+    }
+}
+
 /// f_alpha: analyse the push that follows first contact `contact` of `jaw` with the polygon
 /// `vertices` (counter-clockwise) whose COM is `com`.
 pub fn analyze_push(
@@ -365,22 +369,6 @@ pub(super) fn boundary_enters(
     })
 }
 
-/// Whether a contact with the COM behind it sticks while the part turns from contact angle
-/// `tan_theta` down to 0, whatever the table's pressure distribution, given only that its
-/// pressure-weighted mean distance from the COM is at least `c_min` (true of every distribution
-/// on a part whose COM lies `c_min` outside its material). `xi` is the contact's position from
-/// the COM foot along the edge, `r` the COM's (signed) height over it, `limit` the tangent of the
-/// friction angle less the angle margin.
-///
-/// Ellipsoidal limit surface (Lynch's approximation; `c` the mean distance above): a force
-/// `(t, 1)` in the edge frame at the contact `p = (xi, -r)` from the COM moves the contact point
-/// with velocity `(t, 1) + (p x f / c^2) (r, xi)`. Setting it parallel to the push
-/// `(tan_theta, 1)` gives the sticking force's tangent
-/// `t = ((c^2 + xi^2) T - xi r) / ((c^2 + r^2) - r xi T)`, `T = tan_theta`: Moebius in `c^2`
-/// and in `T`, so monotone in each, and its extremes over `c^2 >= c_min^2`, `0 <= T <= tan_theta`
-/// lie at the corners (`t -> T` as `c -> inf`), provided the denominator stays positive (it
-/// grows with `c^2`). With `c_min = 0` the corners give `|xi| <= |r| mu`, the notes' inverse
-/// friction cone.
 /// Whether a contact with the COM behind it sticks for every support (see
 /// [`sticks_for_every_support`]): first with no bound on the support's spread (the notes'
 /// band, which is cheap), and only if that fails with the bound the part's shape gives
@@ -397,6 +385,22 @@ pub(super) fn sticks_behind(
         || sticks_for_every_support(xi, r, tan_theta, part.support_bound(), limit)
 }
 
+/// Whether a contact with the COM behind it sticks while the part turns from contact angle
+/// `tan_theta` down to 0, whatever the table's pressure distribution, given only that its
+/// pressure-weighted mean distance from the COM is at least `c_min` (`support.rs` bounds it
+/// for every distribution on the part centred on its COM). `xi` is the contact's position from
+/// the COM foot along the edge, `r` the COM's (signed) height over it, `limit` the tangent of the
+/// friction angle less the angle margin.
+///
+/// Ellipsoidal limit surface (Lynch's approximation; `c` the mean distance above): a force
+/// `(t, 1)` in the edge frame at the contact `p = (xi, -r)` from the COM moves the contact point
+/// with velocity `(t, 1) + (p x f / c^2) (r, xi)`. Setting it parallel to the push
+/// `(tan_theta, 1)` gives the sticking force's tangent
+/// `t = ((c^2 + xi^2) T - xi r) / ((c^2 + r^2) - r xi T)`, `T = tan_theta`: Moebius in `c^2`
+/// and in `T`, so monotone in each, and its extremes over `c^2 >= c_min^2`, `0 <= T <= tan_theta`
+/// lie at the corners (`t -> T` as `c -> inf`), provided the denominator stays positive (it
+/// grows with `c^2`). With `c_min = 0` the corners give `|xi| <= |r| mu`, the notes' inverse
+/// friction cone.
 pub(super) fn sticks_for_every_support(
     xi: f64,
     r: f64,
