@@ -22,20 +22,18 @@ const SEARCH_STEPS: usize = 6;
 /// A lower bound on the mean distance from `com` of any support pressure on the polygon
 /// `vertices` whose centre of pressure is `com`: 0 if `com` lies in the material.
 pub fn support_distance_bound(vertices: &[Point], com: Point) -> f64 {
-    let nearest_distance = distance_to_region(vertices, com);
-    if nearest_distance <= 0.0 {
+    if distance_to_region(vertices, com) <= 0.0 {
         return 0.0;
     }
     let n = vertices.len();
-    let nearest = (0..n)
+    let Some((nearest_distance, nearest)) = (0..n)
         .map(|i| {
             let (a, b) = (vertices[i], vertices[(i + 1) % n]);
             let (distance, t) = closest_on_segment(com, a, b);
             (distance, a + (b - a) * t)
         })
         .min_by(|x, y| x.0.total_cmp(&y.0))
-        .map(|(_, point)| point);
-    let Some(nearest) = nearest else {
+    else {
         return 0.0;
     };
     let toward = (nearest - com) / nearest_distance;

@@ -104,8 +104,8 @@ pub(super) fn pivot_on_vertex(
     // The face sweeps the wedge between itself and the edge about v, out to its length ahead
     // of v (a sliding vertex can reach the whole width).
     let reach = if sticks { ahead_hi } else { w };
-    let (s, c) = psi.sin_cos();
-    let edge_ray = x_axis * c + up * s;
+    // The edge's direction from v, at angle psi from the face (x_axis cos psi + up sin psi).
+    let edge_ray = along_edge;
     let wedge = [
         HalfPlane::through(v + up * tol, -up),
         HalfPlane::through(
