@@ -43,3 +43,24 @@ pub mod tolerance_bounding;
 /// The numerical length tolerance of the model, as a fraction of R_max (model notes: "about
 /// 1e-9 R_max"): points closer than this are the same point, travels closer than this are equal.
 pub const LENGTH_TOLERANCE_FRACTION: f64 = 1e-9;
+
+/// Outlines shared by the unit tests of several modules.
+#[cfg(test)]
+pub(crate) mod test_outlines {
+    use crate::geometry::Point;
+
+    /// An L: arms 80 x 10 and 10 x 60, counter-clockwise; its centroid (26.5, 16.5) lies
+    /// outside the material (the example `l-bracket`).
+    pub fn l_bracket() -> Vec<Point> {
+        [
+            (0.0, 0.0),
+            (80.0, 0.0),
+            (80.0, 10.0),
+            (10.0, 10.0),
+            (10.0, 60.0),
+            (0.0, 60.0),
+        ]
+        .map(|(x, y)| Point::new(x, y))
+        .to_vec()
+    }
+}

@@ -197,14 +197,7 @@ mod tests {
         let corner = mean_distance_of_area(&square, Point::new(0.0, 0.0));
         assert!((corner - 2.0 * expected).abs() < 1e-12, "{corner}");
         // An L from its COM, which lies outside the material, against a fine grid.
-        let l = pts(&[
-            (0.0, 0.0),
-            (80.0, 0.0),
-            (80.0, 10.0),
-            (10.0, 10.0),
-            (10.0, 60.0),
-            (0.0, 60.0),
-        ]);
+        let l = crate::test_outlines::l_bracket();
         let com = Point::new(26.5, 16.5);
         let (mut total, mut count) = (0.0, 0);
         for i in 0..800 {

@@ -105,27 +105,12 @@ fn segment_minimum(p: Vector, d: Vector, a: Vector) -> (f64, f64) {
 mod tests {
     use super::*;
     use crate::geometry::cross;
+    use crate::test_outlines::l_bracket;
     use proptest::prelude::*;
-
-    fn pts(c: &[(f64, f64)]) -> Vec<Point> {
-        c.iter().map(|&(x, y)| Point::new(x, y)).collect()
-    }
-
-    /// An L: arms 80 x 10 and 10 x 60.
-    fn l_shape() -> Vec<Point> {
-        pts(&[
-            (0.0, 0.0),
-            (80.0, 0.0),
-            (80.0, 10.0),
-            (10.0, 10.0),
-            (10.0, 60.0),
-            (0.0, 60.0),
-        ])
-    }
 
     #[test]
     fn inside_the_material_the_bound_is_zero_and_outside_it_beats_the_distance() {
-        let l = l_shape();
+        let l = l_bracket();
         assert_eq!(support_distance_bound(&l, Point::new(5.0, 5.0)), 0.0);
         // The COM of the L, 6.5 from the nearest material: pressure near that edge must be
         // balanced by pressure at least 16.5 away on the other arm.
@@ -167,7 +152,7 @@ mod tests {
             com in (12.0f64..70.0, 12.0f64..55.0),
             picks in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0, any::<bool>()), 3..40),
         ) {
-            let l = l_shape();
+            let l = l_bracket();
             let com = Point::new(com.0, com.1);
             let bound = support_distance_bound(&l, com);
             // Points of the material: either arm, uniformly.
