@@ -363,6 +363,20 @@ fn the_fidelity_study_counts_every_pair_once_and_is_deterministic() {
     let broken = rows(&read(&one.join("broken-bounds.csv"))).len() as u64;
     let model_only: u64 = table.iter().map(|r| number(r, 3) + number(r, 9)).sum();
     assert_eq!(broken, model_only);
+    // The summary states the nominal broken share and the grasps clearly below their Q, out
+    // of the grasps in q-against-physics.csv.
+    let nominal_broken: u64 = table.iter().map(|r| number(r, 3)).sum();
+    let nominal_proved: u64 = table.iter().map(|r| number(r, 2) + number(r, 3)).sum();
+    let summary = read(&one.join("fidelity.md"));
+    let share = format!(
+        "Nominal model successes that physics fails: {nominal_broken} of {nominal_proved} ("
+    );
+    assert!(summary.contains(&share), "{summary}");
+    let rated = rows(&read(&one.join("q-against-physics.csv"))).len();
+    assert!(
+        summary.contains(" below Q: ") && summary.contains(&format!(" of {rated}.")),
+        "{summary}"
+    );
 }
 
 #[test]
