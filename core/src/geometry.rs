@@ -239,20 +239,24 @@ pub fn closest_on_segment(p: Point, a: Point, b: Point) -> (f64, f64) {
     ((a + ab * t - p).norm(), t)
 }
 
-/// Distance from `p` to the region a simple polygon encloses: 0 inside or on the boundary, else
-/// the distance to the nearest edge. Inside is decided by the crossing number.
-pub fn distance_to_region(vertices: &[Point], p: Point) -> f64 {
+/// The point of a simple polygon's boundary nearest to `p`, with its distance, if `p` lies
+/// outside the region the polygon encloses (`None` inside or on the boundary). Inside is
+/// decided by the crossing number, in the same pass over the edges.
+pub fn nearest_outside(vertices: &[Point], p: Point) -> Option<(f64, Point)> {
     let n = vertices.len();
     let mut inside = false;
-    let mut nearest = f64::INFINITY;
+    let mut nearest: Option<(f64, Point)> = None;
     for i in 0..n {
         let (a, b) = (vertices[i], vertices[(i + 1) % n]);
-        nearest = nearest.min(closest_on_segment(p, a, b).0);
+        let (distance, t) = closest_on_segment(p, a, b);
+        if nearest.is_none_or(|(best, _)| distance < best) {
+            nearest = Some((distance, a + (b - a) * t));
+        }
         if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
             inside = !inside;
         }
     }
-    if inside { 0.0 } else { nearest }
+    nearest.filter(|&(distance, _)| !inside && distance > 0.0)
 }
 
 /// A closed half-plane `{x : normal . x <= offset}`.
@@ -465,7 +469,7 @@ mod tests {
     }
 
     #[test]
-    fn distance_to_the_region_is_zero_inside_and_the_edge_distance_outside() {
+    fn nearest_outside_is_none_inside_and_the_edge_distance_outside() {
         let l = pts(&[
             (0.0, 0.0),
             (4.0, 0.0),
@@ -474,12 +478,15 @@ mod tests {
             (1.0, 4.0),
             (0.0, 4.0),
         ]);
-        assert_eq!(distance_to_region(&l, Point::new(0.5, 0.5)), 0.0);
-        assert_eq!(distance_to_region(&l, Point::new(0.5, 3.0)), 0.0);
+        assert_eq!(nearest_outside(&l, Point::new(0.5, 0.5)), None);
+        assert_eq!(nearest_outside(&l, Point::new(0.5, 3.0)), None);
+        let distance = |x: f64, y: f64| nearest_outside(&l, Point::new(x, y)).map(|n| n.0);
         // The L's notch: nearest are the inner edges.
-        assert!((distance_to_region(&l, Point::new(2.0, 3.0)) - 1.0).abs() < 1e-12);
-        assert!((distance_to_region(&l, Point::new(2.0, 2.0)) - 1.0).abs() < 1e-12);
-        assert!((distance_to_region(&l, Point::new(-3.0, 0.0)) - 3.0).abs() < 1e-12);
+        assert!((distance(2.0, 3.0).expect("outside") - 1.0).abs() < 1e-12);
+        assert!((distance(2.0, 2.0).expect("outside") - 1.0).abs() < 1e-12);
+        assert!((distance(-3.0, 0.0).expect("outside") - 3.0).abs() < 1e-12);
+        let (_, point) = nearest_outside(&l, Point::new(2.0, 3.0)).expect("outside");
+        assert!((point - Point::new(1.0, 3.0)).norm() < 1e-12, "{point}");
     }
 
     #[test]

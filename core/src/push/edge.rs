@@ -84,12 +84,7 @@ pub(super) fn corner_on_edge(
                 let settled = settle(part, edge, (b, b), PushCase::ZeroSlip, MAX_PIVOTS, config);
                 after_turn(settled, turn)
             }
-            Some(block) => match two_point(part, c, frame.inward, block, n, config) {
-                Push::TwoPoint(_) if turn() > config.push_travel_limit => {
-                    Push::Failed(FailureReason::LongPush)
-                }
-                push => push,
-            },
+            Some(block) => after_turn(two_point(part, c, frame.inward, block, n, config), turn),
         };
     }
 
@@ -251,5 +246,6 @@ fn two_point(
         other_normal,
         face_normal,
         across,
+        travel: 0.0,
     })
 }

@@ -116,7 +116,11 @@ pub(super) fn after_turn(push: Push, travel: impl FnOnce() -> f64) -> Push {
             travel: aligned.travel + travel(),
             ..aligned
         }),
-        other => other,
+        Push::TwoPoint(two_point) => Push::TwoPoint(TwoPointPush {
+            travel: two_point.travel + travel(),
+            ..two_point
+        }),
+        failed => failed,
     }
 }
 
@@ -136,6 +140,8 @@ pub struct TwoPointPush {
     pub face_normal: Vector,
     /// Unit vector along the face from `corner` toward `other` (the jaw covers `w` that way).
     pub across: Vector,
+    /// The jaw travel of the turn that ended on the two contacts, estimated (`travel.rs`).
+    pub travel: f64,
 }
 
 /// The result of f_alpha.
@@ -306,11 +312,15 @@ pub fn analyze_push_on(
     config: &ModelConfig,
 ) -> Push {
     let push = first_push(part, jaw, contact, config);
-    match push {
-        Push::Aligned(aligned) if aligned.travel > config.push_travel_limit => {
-            Push::Failed(FailureReason::LongPush)
-        }
-        push => push,
+    let travel = match push {
+        Push::Aligned(aligned) => aligned.travel,
+        Push::TwoPoint(two_point) => two_point.travel,
+        Push::Failed(_) => 0.0,
+    };
+    if travel > config.push_travel_limit {
+        Push::Failed(FailureReason::LongPush)
+    } else {
+        push
     }
 }
 

@@ -12,7 +12,7 @@
 //! the nearest material (pressure there must be balanced by pressure on the far side), by a
 //! bisection on the slope of the bound, concave in `a`, along it.
 
-use crate::geometry::{Point, Vector, closest_on_segment, distance_to_region};
+use crate::geometry::{Point, Vector, nearest_outside};
 
 /// Bisection steps of the search along the direction away from the nearest material: the
 /// bracket shrinks to 2^-6 = 1.6% of its width; every step's value is itself a valid bound, and
@@ -22,18 +22,7 @@ const SEARCH_STEPS: usize = 6;
 /// A lower bound on the mean distance from `com` of any support pressure on the polygon
 /// `vertices` whose centre of pressure is `com`: 0 if `com` lies in the material.
 pub fn support_distance_bound(vertices: &[Point], com: Point) -> f64 {
-    if distance_to_region(vertices, com) <= 0.0 {
-        return 0.0;
-    }
-    let n = vertices.len();
-    let Some((nearest_distance, nearest)) = (0..n)
-        .map(|i| {
-            let (a, b) = (vertices[i], vertices[(i + 1) % n]);
-            let (distance, t) = closest_on_segment(com, a, b);
-            (distance, a + (b - a) * t)
-        })
-        .min_by(|x, y| x.0.total_cmp(&y.0))
-    else {
+    let Some((nearest_distance, nearest)) = nearest_outside(vertices, com) else {
         return 0.0;
     };
     let toward = (nearest - com) / nearest_distance;
@@ -173,7 +162,7 @@ mod tests {
                     }
                 }
             }
-            prop_assert!(bound >= distance_to_region(&l, com) - 1e-12);
+            prop_assert!(bound >= nearest_outside(&l, com).map_or(0.0, |n| n.0) - 1e-12);
         }
     }
 }

@@ -29,11 +29,11 @@ fn travel_per_turn(xi: f64, r: f64, t_push: f64, c: f64) -> f64 {
     (vx * vx + vy * vy).sqrt() / omega.abs()
 }
 
-/// Simpson's rule over two intervals of `[0, to]`: the travel per turn is smooth over the
-/// turns a push makes (at most the friction angle), and the rule only has to tell pushes that
-/// fit a stroke from those that need several.
-fn simpson(f: impl Fn(f64) -> f64, to: f64) -> f64 {
-    to / 6.0 * (f(0.0) + 4.0 * f(0.5 * to) + f(to))
+/// Simpson's rule over two intervals of `[0, to]`, from the integrand at the start, the middle
+/// and the end: the travel per turn is smooth over the turns a push makes (at most the friction
+/// angle), and the rule only has to tell pushes that fit a stroke from those that need several.
+fn simpson([start, middle, end]: [f64; 3], to: f64) -> f64 {
+    to / 6.0 * (start + 4.0 * middle + end)
 }
 
 /// Travel of a zero-slip push on a jaw corner, the contact at `xi` along the edge from the COM
@@ -41,20 +41,21 @@ fn simpson(f: impl Fn(f64) -> f64, to: f64) -> f64 {
 /// direction turns relative to the part; `xi` and `r` stay). Integrated in `T = tan(theta)`,
 /// `d theta = dT / (1 + T^2)`, which needs no trigonometry.
 pub(super) fn corner_travel(xi: f64, r: f64, tan_theta: f64, c: f64) -> f64 {
-    simpson(|t| travel_per_turn(xi, r, t, c) / (1.0 + t * t), tan_theta)
+    let g = |t: f64| travel_per_turn(xi, r, t, c) / (1.0 + t * t);
+    simpson([g(0.0), g(0.5 * tan_theta), g(tan_theta)], tan_theta)
 }
 
 /// Travel of a pivot on a vertex of the face turning the part by `psi`: the push stays along the
 /// face normal while the COM's offset `(xi, r)` from the vertex (in the face frame where the
 /// turn is clockwise) turns with the part.
 pub(super) fn vertex_travel(xi: f64, r: f64, psi: f64, c: f64) -> f64 {
-    // Simpson's rule over two steps of psi / 2, the offset turned by one rotation each step.
+    // The offset at psi / 2 and psi, turned by one rotation each step (one sin_cos).
     let (s, co) = (psi / 2.0).sin_cos();
     let turn = |(x, y): (f64, f64)| (x * co - y * s, x * s + y * co);
     let middle = turn((xi, r));
     let end = turn(middle);
     let g = |(x, y): (f64, f64)| travel_per_turn(x, y, 0.0, c);
-    psi / 6.0 * (g((xi, r)) + 4.0 * g(middle) + g(end))
+    simpson([g((xi, r)), g(middle), g(end)], psi)
 }
 
 #[cfg(test)]
