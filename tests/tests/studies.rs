@@ -379,6 +379,49 @@ fn the_fidelity_study_counts_every_pair_once_and_is_deterministic() {
     );
 }
 
+/// The margins are what keep the thin bar's nominal bound: without them the model proves
+/// pushes at the friction cone's exact edge that the physics does not settle (docs/results.md).
+#[test]
+fn the_fidelity_study_applies_the_margins_it_is_given() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let thin_bar = part("thin-bar");
+    let nominal = |name: &str, margins: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "study",
+            "fidelity",
+            "--parts",
+            &thin_bar,
+            "-n",
+            "2",
+            "--sim-perturbations",
+            "1",
+            "--top",
+            "1",
+            "--sample",
+            "0",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "-q",
+        ];
+        args.extend_from_slice(margins);
+        let output = grasp(&args, dir.path());
+        assert!(output.status.success(), "{}", stderr(&output));
+        let table = rows(&read(&out.join("fidelity.csv")));
+        let count = |i: usize| table[0][i].parse::<u64>().expect("count");
+        (count(2), count(3))
+    };
+    let (both, broken) = nominal("default", &[]);
+    assert_eq!(broken, 0, "the default margins keep the nominal bound");
+    let (both_bare, broken_bare) =
+        nominal("bare", &["--length-margin", "0", "--angle-margin", "0"]);
+    assert!(
+        both_bare > both,
+        "no margins prove more: {both_bare} vs {both}"
+    );
+    assert!(broken_bare > 0, "and break the bound");
+}
+
 #[test]
 fn studies_refuse_bad_input_with_status_2() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -425,6 +468,14 @@ fn studies_refuse_bad_input_with_status_2() {
         ],
         vec![
             "study", "fidelity", "--parts", &rectangle, "--top", "0", "--sample", "0",
+        ],
+        vec![
+            "study",
+            "fidelity",
+            "--parts",
+            &rectangle,
+            "--length-margin",
+            "-0.1",
         ],
     ] {
         let output = grasp(&args, dir.path());

@@ -8,6 +8,7 @@ use anyhow::Context;
 use clap::Args;
 use grasp_core::candidates::{CandidateConfig, evenly_spaced_angles};
 use grasp_core::gripper::{GripperConfig, JawWidth};
+use grasp_core::model::{ClosureOptions, Margins};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
 use grasp_proto::serve::ClientTls;
@@ -157,6 +158,57 @@ impl ModelArgs {
                 from_part.vertex_sigma,
             ),
             com_sigma: pick(self.com_sigma, self.com_sigma_abs, from_part.com_sigma),
+        }
+    }
+}
+
+/// The model's rules beyond candidates and gripper: its conservative margins and the closure
+/// modes tried besides friction closure (docs/model.md). The defaults are the model's own
+/// (`Margins::default()`, `ClosureOptions::default()`).
+#[derive(Debug, Clone, Args)]
+pub struct RuleArgs {
+    /// Physical length margin on coverage and rotation conditions, fraction of R_max.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        default_value_t = Margins::default().length_margin
+    )]
+    pub length_margin: f64,
+
+    /// Angle margin on friction-cone limits, degrees.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "DEG",
+        default_value_t = Margins::default().angle_margin_deg
+    )]
+    pub angle_margin: f64,
+
+    /// Try slip closure where friction and vertex closure fail (conservative form; off by
+    /// default, see docs/model.md).
+    #[arg(long)]
+    pub slip_closure: bool,
+
+    /// The paper's strict vertex closure (vertex opposite a touching part of jaw 1).
+    #[arg(long)]
+    pub strict_vertex_closure: bool,
+}
+
+impl RuleArgs {
+    /// The margins these flags give (checked with the rest of the configuration).
+    pub fn margins(&self) -> Margins {
+        Margins {
+            length_margin: self.length_margin,
+            angle_margin_deg: self.angle_margin,
+            ..Margins::default()
+        }
+    }
+
+    pub fn closure(&self) -> ClosureOptions {
+        ClosureOptions {
+            slip: self.slip_closure,
+            strict_vertex: self.strict_vertex_closure,
         }
     }
 }

@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use grasp_core::model::{ClosureOptions, Margins};
 use grasp_core::part::Part;
 use grasp_core::plan::{
     InvalidReduction, PlanConfig, PlanOutputs, PlanResult, Progress, Reduction, ReductionKind, plan,
@@ -16,7 +15,7 @@ use grasp_core::plan::{
 use grasp_core::sampling::SamplerConfig;
 
 use crate::cli::args::ClusterArgs;
-use crate::cli::args::{ModelArgs, PartArg};
+use crate::cli::args::{ModelArgs, PartArg, RuleArgs};
 use crate::cli::io::{
     WriteFailed, check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing,
 };
@@ -56,32 +55,8 @@ pub struct PlanArgs {
     #[arg(long, value_name = "T", default_value_t = 0)]
     pub threads: usize,
 
-    /// Try slip closure where friction and vertex closure fail (conservative form; off by
-    /// default, see docs/model.md).
-    #[arg(long)]
-    pub slip_closure: bool,
-
-    /// The paper's strict vertex closure (vertex opposite a touching part of jaw 1).
-    #[arg(long)]
-    pub strict_vertex_closure: bool,
-
-    /// Physical length margin on coverage and rotation conditions, fraction of R_max.
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "FRACTION",
-        default_value_t = 0.01
-    )]
-    pub length_margin: f64,
-
-    /// Angle margin on friction-cone limits, degrees.
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "DEG",
-        default_value_t = 0.5
-    )]
-    pub angle_margin: f64,
+    #[command(flatten)]
+    pub rules: RuleArgs,
 
     /// Draws tried per perturbation index before it counts as invalid.
     #[arg(long, value_name = "COUNT", default_value_t = 32)]
@@ -128,15 +103,8 @@ impl PlanArgs {
         PlanConfig {
             candidates: self.model.candidate_config(),
             gripper: self.model.gripper(),
-            margins: Margins {
-                length_margin: self.length_margin,
-                angle_margin_deg: self.angle_margin,
-                ..Margins::default()
-            },
-            closure: ClosureOptions {
-                slip: self.slip_closure,
-                strict_vertex: self.strict_vertex_closure,
-            },
+            margins: self.rules.margins(),
+            closure: self.rules.closure(),
             schedule: self
                 .schedule
                 .clone()

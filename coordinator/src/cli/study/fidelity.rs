@@ -30,6 +30,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::*;
+use crate::cli::args::RuleArgs;
 use crate::report::table::{csv_text, fixed, fixed_or_empty};
 
 #[derive(Debug, Args)]
@@ -56,6 +57,11 @@ pub struct FidelityArgs {
     /// Threads for the physics (0: all cores). Results do not depend on it.
     #[arg(long, value_name = "T", default_value_t = 0)]
     pub threads: usize,
+
+    /// The model's rules (to measure what the margins and the closure modes cost in recall
+    /// and save in broken bounds).
+    #[command(flatten)]
+    pub rules: RuleArgs,
 }
 
 /// The four ways model and physics can answer one (grasp, part) pair.
@@ -199,6 +205,7 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
         .into());
     }
     grasp_core::params::check_threads(args.threads)?;
+    args.rules.margins().validate()?;
     let out = out_dir(&args.common, "fidelity")?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)
@@ -207,7 +214,11 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
     let runner = Runner::new(&args.common, parts.len() as u64)?;
     let mut findings = Vec::new();
     for part in &parts {
-        let config = base_config(args.common.seed, args.perturbations);
+        let config = PlanConfig {
+            margins: args.rules.margins(),
+            closure: args.rules.closure(),
+            ..base_config(args.common.seed, args.perturbations)
+        };
         let (result, _) = runner.plan(part, &config, true)?;
         findings.push(pool.install(|| part_findings(part, &config, &result, args))?);
     }
