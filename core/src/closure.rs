@@ -448,7 +448,7 @@ pub fn two_point_closure(
         return None;
     }
     let jaw2 = Jaw {
-        origin: push.corner,
+        origin: push.jaw_start,
         approach: -push.face_normal,
         across: push.across,
         width: config.jaw_width,
@@ -456,7 +456,7 @@ pub fn two_point_closure(
     let contact = first_contact(vertices, &jaw2, config.length_tolerance)?;
     let n = vertices.len();
     let jaw1 = [
-        (push.corner, push.corner_normal),
+        (push.first, push.first_normal),
         (push.other, push.other_normal),
     ];
     let closes = |x2: Point, n2: Vector, alpha2: f64| {

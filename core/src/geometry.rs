@@ -274,6 +274,11 @@ impl HalfPlane {
             offset: normal.dot(&through.coords),
         }
     }
+
+    /// Whether `point` lies in the half-plane (its boundary included).
+    pub fn contains(&self, point: Point) -> bool {
+        self.normal.dot(&point.coords) <= self.offset
+    }
 }
 
 /// The parameter range `[t0, t1]` of segment `a + t (b - a)`, `t in [0, 1]`, that lies inside

@@ -397,7 +397,7 @@ fn blocked_zero_slip_rotation_ends_in_a_two_point_contact() {
     let g = grasp((26.0, 0.0), UP, 10.0, JawSide::Right);
     match push_of(&bumped, &g, &c) {
         Push::TwoPoint(two) => {
-            assert!((two.corner - Point::new(26.0, 0.0)).norm() < 1e-9);
+            assert!((two.first - Point::new(26.0, 0.0)).norm() < 1e-9);
             assert!((two.other - Point::new(38.0, -1.0)).norm() < 1e-9);
         }
         other => panic!("expected a two-point push, got {other:?}"),
@@ -405,6 +405,71 @@ fn blocked_zero_slip_rotation_ends_in_a_two_point_contact() {
     assert_eq!(
         outcome_of(&bumped, &g, c),
         Outcome::Success(ClosureMode::Friction)
+    );
+}
+
+/// A block whose bottom dips between two feet: pivoting on (0, 0), the face meets the foot
+/// (10, 1) before the edge to (5, 3) comes down. The top is parallel to the feet's bridge.
+fn two_footed(com: (f64, f64)) -> Part {
+    part(
+        &[
+            (0.0, 0.0),
+            (5.0, 3.0),
+            (10.0, 1.0),
+            (20.0, 3.0),
+            (20.0, 17.0),
+            (0.0, 15.0),
+        ],
+        Some(com),
+        0.0,
+    )
+}
+
+#[test]
+fn a_pivot_stopped_by_a_second_vertex_ends_on_both() {
+    // A 20 mm jaw over x in [-5, 15] touches (0, 0) first; the COM (3, 8) is 3 to its side,
+    // |xi| = 3 <= r mu - m: the vertex sticks and the part turns toward the edge to (5, 3),
+    // 31 degrees up, but the foot (10, 1), 5.7 degrees up and 10 from the pivot, lies inside the
+    // jaw's 15 ahead: the face comes to rest on both feet, with the COM foot 3.8 along the bridge.
+    let feet = two_footed((3.0, 8.0));
+    let c = config(&feet, 0.7, Some(20.0), ClosureOptions::default());
+    let g = grasp((15.0, -10.0), UP, 0.0, JawSide::Left);
+    let jaw = Jaw::new(&g, c.jaw_width);
+    let contact = first_contact(feet.vertices(), &jaw, c.length_tolerance).expect("touches");
+    assert_eq!(contact.kind, ContactKind::FaceOnVertex { vertex: 0 });
+    match push_of(&feet, &g, &c) {
+        Push::TwoPoint(two) => {
+            assert!((two.first - Point::new(0.0, 0.0)).norm() < 1e-9);
+            assert!((two.other - Point::new(10.0, 1.0)).norm() < 1e-9);
+            let bridge = Vector::new(10.0, 1.0).normalize();
+            assert!((two.across - bridge).norm() < 1e-9);
+            // The jaw still covers [-5, 15] of the bridge's line, now tilted with it.
+            assert!((two.jaw_start - Point::new(0.0, 0.0) + bridge * 5.0).norm() < 1e-9);
+        }
+        other => panic!("expected a two-point push, got {other:?}"),
+    }
+    // The second jaw, parallel to the bridge, lands flat on the top edge over both feet.
+    assert_eq!(
+        outcome_of(&feet, &g, c),
+        Outcome::Success(ClosureMode::Friction)
+    );
+    // A 14 mm jaw over [-5, 9] ends 9 ahead of the pivot: it meets the dip's edge with its
+    // end, not the foot, and where the part goes then is unknown.
+    let short = config(&feet, 0.7, Some(14.0), ClosureOptions::default());
+    let g_short = grasp((9.0, -10.0), UP, 0.0, JawSide::Left);
+    let jaw = Jaw::new(&g_short, short.jaw_width);
+    let contact = first_contact(feet.vertices(), &jaw, short.length_tolerance).expect("touches");
+    assert_eq!(contact.kind, ContactKind::FaceOnVertex { vertex: 0 });
+    assert_eq!(
+        push_of(&feet, &g_short, &short),
+        Push::Failed(FailureReason::BlockedPush)
+    );
+    // With the COM over x = 11 (sticking with mu = 2) the bridge does not cover its foot.
+    let beyond = two_footed((11.0, 8.0));
+    let c = config(&beyond, 2.0, Some(20.0), ClosureOptions::default());
+    assert_eq!(
+        push_of(&beyond, &g, &c),
+        Push::Failed(FailureReason::ComNotCovered)
     );
 }
 

@@ -240,12 +240,13 @@ fn two_point(
         EdgeFrame::new(vertices, block.edge % n).inward
     };
     Push::TwoPoint(TwoPointPush {
-        corner,
-        corner_normal,
+        first: corner,
+        first_normal: corner_normal,
         other: block.point,
         other_normal,
         face_normal,
         across,
+        jaw_start: corner,
         travel: 0.0,
     })
 }

@@ -124,22 +124,26 @@ pub(super) fn after_turn(push: Push, travel: impl FnOnce() -> f64) -> Push {
     }
 }
 
-/// A zero-slip push whose rotation stopped on a second contact: the jaw rests on the line
-/// through `corner` and `other`.
+/// A push whose rotation stopped on a second contact: the jaw rests on the line through
+/// `first` and `other`. Two turns end so: a jaw corner turning about its contact on an edge
+/// (zero-slip), and a vertex sticking on the face while the part pivots on it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TwoPointPush {
-    /// The jaw corner's contact on the first edge.
-    pub corner: Point,
-    /// Inward normal of the friction cone at `corner` (the first edge's).
-    pub corner_normal: Vector,
+    /// The contact the rotation turned about: a jaw corner on an edge, or a vertex on the face.
+    pub first: Point,
+    /// Inward normal of the friction cone at `first` (the edge's for a corner, the face's for
+    /// a vertex).
+    pub first_normal: Vector,
     /// The blocking contact.
     pub other: Point,
     /// Inward normal of the friction cone at `other`.
     pub other_normal: Vector,
     /// The jaw face's inward normal in its final position.
     pub face_normal: Vector,
-    /// Unit vector along the face from `corner` toward `other` (the jaw covers `w` that way).
+    /// Unit vector along the face from `first` toward `other`.
     pub across: Vector,
+    /// Where the jaw face starts: it covers `w` along `across` from here.
+    pub jaw_start: Point,
     /// The jaw travel of the turn that ended on the two contacts, estimated (`travel.rs`).
     pub travel: f64,
 }

@@ -7,12 +7,16 @@
 //! face. There the part tips over that end (the moment of every force the flat contact can
 //! carry turns it that way), which is the same pivot on the end vertex; the push follows it
 //! onto the next edge, and on from there, a bounded number of times (see `settle`).
+//!
+//! A turn that meets another vertex of the part before the edge comes down (a dip, a notch)
+//! ends with the face on both: a two-point push over the convex hull's bridge
+//! (`first_vertex_met`, `bridge`).
 
 use super::{
-    EdgeFrame, Push, PushCase, PushedPart, after_turn, boundary_enters, perp_toward, settle,
-    sticks_behind, travel,
+    EdgeFrame, Push, PushCase, PushedPart, TwoPointPush, after_turn, boundary_enters, perp_toward,
+    settle, sticks_behind, travel,
 };
-use crate::geometry::{HalfPlane, Vector};
+use crate::geometry::{HalfPlane, Point, Vector, clip_segment};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
@@ -114,7 +118,21 @@ pub(super) fn pivot_on_vertex(
         ),
     ];
     if boundary_enters(vertices, &wedge, Some((v, reach)), &[previous, vertex]) {
-        return Push::Failed(FailureReason::BlockedPush);
+        // Something stops the turn before the edge comes down. A vertex that sticks at one
+        // known place on the face turns the part onto the first vertex the face meets; a
+        // sliding vertex or an uncertain place leaves the stop unknown.
+        if !sticks || at.0 != at.1 {
+            return Push::Failed(FailureReason::BlockedPush);
+        }
+        let Some(landing) = first_vertex_met(vertices, v, x_axis, up, &wedge, (reach, tol), vertex)
+        else {
+            return Push::Failed(FailureReason::BlockedPush);
+        };
+        let turn = || travel::vertex_travel(xi * side, r, landing.angle, config.support_radius);
+        return after_turn(
+            bridge(part, v, landing, ahead_lo, (x_axis, up), config),
+            turn,
+        );
     }
     // The turn by psi about v (a sliding vertex turns the part as far).
     let turn = || travel::vertex_travel(xi * side, r, psi, config.support_radius);
@@ -161,4 +179,113 @@ pub(super) fn pivot_on_vertex(
         config,
     );
     after_turn(settled, turn)
+}
+
+/// Where the face lands when a stop cuts a pivot short: the farthest point on the face's line
+/// at the smallest angle the turn meets anything.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Landing {
+    point: Point,
+    /// Whether `point` is a vertex of the part (otherwise the jaw's end met an edge).
+    at_vertex: bool,
+    /// The turn to get there, radians from the face's start.
+    angle: f64,
+}
+
+/// The first boundary point the face meets while the part turns about `v` (the face line
+/// rotating from `x_axis` toward `up`) inside `wedge`, out to `reach` from `v`; points the
+/// turn meets at the same angle (within `tol` of the line) are one landing at
+/// the farthest of them. The angle along a segment seen from `v` is monotone, so each edge's
+/// clipped ends are its candidates.
+fn first_vertex_met(
+    vertices: &[Point],
+    v: Point,
+    x_axis: Vector,
+    up: Vector,
+    wedge: &[HalfPlane],
+    (reach, tol): (f64, f64),
+    vertex: usize,
+) -> Option<Landing> {
+    let n = vertices.len();
+    let previous = (vertex + n - 1) % n;
+    let angle_of = |point: Point| {
+        let d = point - v;
+        d.dot(&up).atan2(d.dot(&x_axis))
+    };
+    // Vertices on the face's own line count too (a stop at angle 0: the face already rests
+    // on them, e.g. across a notch after a tip), which the strict wedge leaves out.
+    let mut candidates: Vec<Landing> = vertices
+        .iter()
+        .filter(|&&u| {
+            let d = u - v;
+            d.dot(&up) >= -tol && wedge[1].contains(u) && d.norm() <= reach && d.norm() > tol
+        })
+        .map(|&u| Landing {
+            point: u,
+            at_vertex: true,
+            angle: angle_of(u).max(0.0),
+        })
+        .collect();
+    for i in (0..n).filter(|&i| i != previous && i != vertex) {
+        let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+        if let Some((t0, t1)) = clip_segment(a, b, wedge, Some((v, reach))) {
+            for t in [t0, t1] {
+                let point = a + (b - a) * t;
+                candidates.push(Landing {
+                    point,
+                    at_vertex: t == 0.0 || t == 1.0,
+                    angle: angle_of(point),
+                });
+            }
+        }
+    }
+    let first = candidates
+        .iter()
+        .copied()
+        .min_by(|p, q| p.angle.total_cmp(&q.angle))?;
+    let along = Vector::new(first.angle.cos(), first.angle.sin());
+    let dir = x_axis * along.x + up * along.y;
+    let normal = up * along.x - x_axis * along.y;
+    candidates
+        .into_iter()
+        .filter(|p| (p.point - v).dot(&normal).abs() <= tol)
+        .max_by(|p, q| (p.point - v).dot(&dir).total_cmp(&(q.point - v).dot(&dir)))
+}
+
+/// The face resting on `v` and on the landing point: a two-point push if the landing is a
+/// vertex inside the jaw (by the margin) and the COM foot lies strictly between the two (by
+/// the margin), the same coverage test as a flat edge with the bridge as the edge. `ahead` is
+/// the face's length beyond `v` toward the landing.
+fn bridge(
+    part: &PushedPart,
+    v: Point,
+    landing: Landing,
+    ahead: f64,
+    (x_axis, up): (Vector, Vector),
+    config: &ModelConfig,
+) -> Push {
+    let m = config.length_margin;
+    let span = landing.point - v;
+    let length = span.norm();
+    if !landing.at_vertex || length > ahead - m {
+        // The jaw's end, or a vertex too close to it to be sure the face holds it.
+        return Push::Failed(FailureReason::BlockedPush);
+    }
+    let across = span / length;
+    let foot = (part.com - v).dot(&across);
+    if !(foot > m && foot < length - m) {
+        return Push::Failed(FailureReason::ComNotCovered);
+    }
+    // The face turned with the part: its normal is `up` turned as `x_axis` turned to `across`.
+    let face_normal = up * across.dot(&x_axis) - x_axis * across.dot(&up);
+    Push::TwoPoint(TwoPointPush {
+        first: v,
+        first_normal: face_normal,
+        other: landing.point,
+        other_normal: face_normal,
+        face_normal,
+        across,
+        jaw_start: v - across * (config.jaw_width - ahead),
+        travel: 0.0,
+    })
 }
