@@ -11,7 +11,10 @@ fn same_secret(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// A server interceptor that demands `authorization: Bearer <token>` when a token is set.
+/// A server interceptor that demands `authorization: Bearer <token>` when a token is set. The
+/// scheme is matched case-insensitively and may be followed by more than one space (HTTP
+/// authentication schemes are case-insensitive, RFC 7235 section 2.1); the token is compared
+/// exactly, in constant time.
 #[derive(Clone)]
 pub struct RequireToken {
     expected: Option<Arc<Vec<u8>>>,
@@ -20,7 +23,28 @@ pub struct RequireToken {
 impl RequireToken {
     pub fn new(token: Option<&str>) -> Self {
         RequireToken {
-            expected: token.map(|t| Arc::new(format!("Bearer {t}").into_bytes())),
+            expected: token.map(|t| Arc::new(t.as_bytes().to_vec())),
+        }
+    }
+
+    /// Whether an `authorization` header value carries the expected token.
+    fn check(expected: &[u8], header: &[u8]) -> Result<(), Status> {
+        const SCHEME: &[u8] = b"bearer";
+        let scheme_ends = header.iter().position(|&b| b == b' ');
+        let (scheme, rest) = match scheme_ends {
+            Some(at) => header.split_at(at),
+            None => (header, &[][..]),
+        };
+        if !scheme.eq_ignore_ascii_case(SCHEME) {
+            return Err(Status::unauthenticated(
+                "the authorization header must use the Bearer scheme (authorization: Bearer <token>)",
+            ));
+        }
+        let token = rest.trim_ascii_start();
+        if same_secret(token, expected) {
+            Ok(())
+        } else {
+            Err(Status::unauthenticated("wrong bearer token"))
         }
     }
 }
@@ -31,8 +55,7 @@ impl tonic::service::Interceptor for RequireToken {
             return Ok(request);
         };
         match request.metadata().get("authorization") {
-            Some(value) if same_secret(value.as_bytes(), expected) => Ok(request),
-            Some(_) => Err(Status::unauthenticated("wrong bearer token")),
+            Some(value) => Self::check(expected, value.as_bytes()).map(|()| request),
             None => Err(Status::unauthenticated("a bearer token is required")),
         }
     }
@@ -103,5 +126,79 @@ impl tonic::service::Interceptor for AddToken {
                 .insert("authorization", header.clone());
         }
         Ok(request)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::Code;
+    use tonic::service::Interceptor;
+
+    fn with_header(value: &str) -> Request<()> {
+        let mut request = Request::new(());
+        request
+            .metadata_mut()
+            .insert("authorization", value.parse().expect("header text"));
+        request
+    }
+
+    fn refusal(interceptor: &mut RequireToken, request: Request<()>) -> Option<(Code, String)> {
+        interceptor
+            .call(request)
+            .err()
+            .map(|status| (status.code(), status.message().to_owned()))
+    }
+
+    #[test]
+    fn the_scheme_is_case_insensitive_and_the_token_exact() {
+        let mut require = RequireToken::new(Some("s3cret"));
+        for accepted in [
+            "Bearer s3cret",
+            "bearer s3cret",
+            "BEARER s3cret",
+            "bEaReR   s3cret",
+        ] {
+            assert_eq!(
+                refusal(&mut require, with_header(accepted)),
+                None,
+                "{accepted}"
+            );
+        }
+        for (refused, message) in [
+            ("Bearer S3CRET", "wrong bearer token"),
+            ("Bearer s3cret2", "wrong bearer token"),
+            ("Bearer", "wrong bearer token"),
+            (
+                "Basic s3cret",
+                "the authorization header must use the Bearer scheme",
+            ),
+            (
+                "s3cret",
+                "the authorization header must use the Bearer scheme",
+            ),
+            (
+                "Bearers3cret",
+                "the authorization header must use the Bearer scheme",
+            ),
+        ] {
+            let (code, text) = refusal(&mut require, with_header(refused)).expect(refused);
+            assert_eq!(code, Code::Unauthenticated, "{refused}");
+            assert!(text.starts_with(message), "{refused}: {text}");
+        }
+        let (code, text) = refusal(&mut require, Request::new(())).expect("no header");
+        assert_eq!(code, Code::Unauthenticated);
+        assert_eq!(text, "a bearer token is required");
+    }
+
+    #[test]
+    fn no_token_set_lets_every_call_through_and_the_client_adds_the_scheme() {
+        let mut open = RequireToken::new(None);
+        assert_eq!(refusal(&mut open, Request::new(())), None);
+        let mut add = AddToken::new(Some("s3cret")).expect("valid token");
+        let request = add.call(Request::new(())).expect("added");
+        let mut require = RequireToken::new(Some("s3cret"));
+        assert_eq!(refusal(&mut require, request), None);
+        assert_eq!(AddToken::new(Some("bad\ntoken")).err(), Some(BadToken));
     }
 }
