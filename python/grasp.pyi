@@ -1,0 +1,128 @@
+"""The grasp planner for toleranced parts: the Rust engine of the `grasp` command line.
+
+Parameters keep the CLI's names and defaults (`grasp plan --help`); results are the CLI's
+numbers for the same part, parameters and seed.
+"""
+
+from os import PathLike
+from typing import Any, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class InvalidPart(ValueError):
+    """The part is not one the planner can work on (the message names the problem)."""
+
+class InvalidParameter(ValueError):
+    """A planning parameter is out of its range or contradicts another."""
+
+class ClusterError(RuntimeError):
+    """A run through workers failed (no worker reachable, refused token, a shard out of
+    attempts, ...)."""
+
+class Part:
+    """A part: an extruded polygon, its centre of mass and its tolerance."""
+
+    def __init__(
+        self,
+        vertices: Sequence[Tuple[float, float]],
+        *,
+        com: Optional[Tuple[float, float]] = None,
+        tolerance: Optional[dict[str, Any]] = None,
+        name: str = "part",
+        units: str = "mm",
+        description: Optional[str] = None,
+    ) -> None:
+        """A part as a part file gives it (docs/part-format.md): `com` defaults to the area
+        centroid, `tolerance` (`{"vertex_sigma": {"fraction_of_r_max": 0.02}, "com_sigma":
+        {"absolute": 1.5}}`) to 0.02 and 0.07 R_max. Raises InvalidPart."""
+
+    @staticmethod
+    def from_file(path: Union[str, PathLike[str]]) -> Part:
+        """Read a part file (JSON). Raises OSError if it cannot be read, InvalidPart if it is
+        not a valid part."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def vertices(self) -> npt.NDArray[np.float64]:
+        """The outline, shape (n, 2), counter-clockwise."""
+    @property
+    def com(self) -> Tuple[float, float]: ...
+    @property
+    def r_max(self) -> float:
+        """The largest distance from the COM to a vertex: the model's length scale."""
+
+class PlanOutcome:
+    """A plan's result."""
+
+    @property
+    def best(self) -> Optional[int]:
+        """g*: the id of the grasp with the highest Q (lowest id on ties)."""
+    @property
+    def q_star(self) -> float: ...
+    @property
+    def q(self) -> npt.NDArray[np.float64]:
+        """Q per candidate grasp, shape (grasps,)."""
+    @property
+    def q_lower95(self) -> npt.NDArray[np.float64]:
+        """The 95% Wilson lower bound of each Q."""
+    @property
+    def successes(self) -> npt.NDArray[np.uint64]: ...
+    @property
+    def trials(self) -> npt.NDArray[np.uint64]: ...
+    @property
+    def matrix(self) -> npt.NDArray[np.bool_]:
+        """The success matrix, shape (perturbations, grasps). Raises InvalidParameter when
+        the plan ran with matrix=False."""
+    def to_json(self) -> str:
+        """result.json as `grasp plan` writes it."""
+    def to_dict(self) -> dict[str, Any]:
+        """result.json as a dict."""
+    def save(self, folder: Union[str, PathLike[str]]) -> None:
+        """Write result.json and whisker.svg into `folder`, all or nothing."""
+    def _repr_svg_(self) -> str:
+        """The whisker diagram (shown by Jupyter)."""
+
+def plan(
+    part: Part,
+    *,
+    perturbations: Optional[int] = None,
+    seed: Optional[int] = None,
+    schedule: Optional[Sequence[int]] = None,
+    elimination: Optional[float] = None,
+    dc: Optional[float] = None,
+    rho: Optional[float] = None,
+    angles: Optional[int] = None,
+    max_angle: Optional[float] = None,
+    angle_list: Optional[Sequence[float]] = None,
+    jaw_width: Optional[float] = None,
+    jaw_width_abs: Optional[float] = None,
+    mu: Optional[float] = None,
+    vertex_sigma: Optional[float] = None,
+    com_sigma: Optional[float] = None,
+    length_margin: Optional[float] = None,
+    angle_margin: Optional[float] = None,
+    slip_closure: bool = False,
+    strict_vertex_closure: bool = False,
+    threads: int = 0,
+    matrix: bool = True,
+    workers: Optional[Sequence[str]] = None,
+    workers_dns: Optional[str] = None,
+    resolve_timeout: Optional[float] = None,
+    shard_size: Optional[int] = None,
+    shard_deadline: Optional[float] = None,
+    shard_attempts: Optional[int] = None,
+    worker_slots: Optional[int] = None,
+    max_message_bytes: Optional[int] = None,
+    token_file: Optional[Union[str, PathLike[str]]] = None,
+    tls_ca: Optional[Union[str, PathLike[str]]] = None,
+    tls_domain: Optional[str] = None,
+) -> PlanOutcome:
+    """Plan grasps in-process, or through `workers` ("host:port") or `workers_dns` in sync
+    mode with the same numbers (the GIL is released while it runs). Keywords are `grasp
+    plan`'s flags; what is not given keeps the CLI's default (N = 100, seed 1, shard size 25,
+    ...); the token comes from `token_file` or GRASP_TOKEN. Raises InvalidParameter,
+    InvalidPart or ClusterError."""

@@ -1,0 +1,219 @@
+"""The Python package against the command line it wraps: the same numbers, arrays of the
+documented shapes and dtypes, and an exception naming the problem for every bad input."""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import grasp
+
+ROOT = Path(__file__).resolve().parents[2]
+L_BRACKET = ROOT / "examples" / "parts" / "l-bracket.json"
+GRASP_BIN = Path(os.environ.get("GRASP_BIN", ROOT / "target" / "release" / "grasp"))
+WORKER_BIN = Path(
+    os.environ.get("GRASP_WORKER_BIN", ROOT / "target" / "release" / "grasp-worker")
+)
+
+
+def without_run(result: dict) -> dict:
+    """result.json without its run section (timings, threads, host)."""
+    return {key: value for key, value in result.items() if key != "run"}
+
+
+def cli_plan(tmp_path: Path, *flags: str) -> dict:
+    out = tmp_path / "cli"
+    subprocess.run(
+        [str(GRASP_BIN), "plan", str(L_BRACKET), "--out", str(out), "-q", *flags],
+        check=True,
+        capture_output=True,
+    )
+    return json.loads((out / "result.json").read_text())
+
+
+def test_results_are_the_command_lines_for_the_same_seed(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    result = grasp.plan(part, perturbations=60, seed=7, rho=2.0, mu=0.6)
+    expected = cli_plan(tmp_path, "-n", "60", "--seed", "7", "--rho", "2", "--mu", "0.6")
+    assert without_run(result.to_dict()) == without_run(expected)
+    best = expected["best"]
+    assert result.best == best["id"]
+    assert result.q_star == pytest.approx(best["q"], abs=0.0)
+    # The default plan is the CLI's default plan (N = 100, seed 1).
+    assert without_run(grasp.plan(part).to_dict()) == without_run(cli_plan(tmp_path))
+
+
+def test_results_do_not_depend_on_threads():
+    part = grasp.Part.from_file(L_BRACKET)
+    one = grasp.plan(part, perturbations=40, threads=1)
+    two = grasp.plan(part, perturbations=40, threads=2)
+    assert without_run(one.to_dict()) == without_run(two.to_dict())
+    assert np.array_equal(one.matrix, two.matrix)
+
+
+def test_arrays_have_the_documented_shapes_and_dtypes():
+    part = grasp.Part.from_file(L_BRACKET)
+    result = grasp.plan(part, perturbations=30)
+    grasps = len(result.to_dict()["grasps"])
+    for name, dtype in [
+        ("q", np.float64),
+        ("q_lower95", np.float64),
+        ("successes", np.uint64),
+        ("trials", np.uint64),
+    ]:
+        values = getattr(result, name)
+        assert values.shape == (grasps,), name
+        assert values.dtype == dtype, name
+    matrix = result.matrix
+    assert matrix.shape == (30, grasps)
+    assert matrix.dtype == np.bool_
+    assert np.array_equal(matrix.sum(axis=0), result.successes)
+    assert np.all(result.trials == 30)
+    assert np.allclose(result.q, result.successes / result.trials)
+    assert result.q_star == result.q.max()
+    assert result.q[result.best] == result.q_star
+    assert part.vertices.shape == (6, 2) and part.vertices.dtype == np.float64
+
+
+def test_a_part_from_python_is_the_part_from_its_file():
+    spec = json.loads(L_BRACKET.read_text())
+    part = grasp.Part(
+        [tuple(v) for v in spec["vertices"]],
+        com=tuple(spec["com"]) if "com" in spec else None,
+        tolerance=spec.get("tolerance"),
+        name=spec["name"],
+        description=spec.get("description"),
+    )
+    from_file = grasp.Part.from_file(L_BRACKET)
+    assert np.array_equal(part.vertices, from_file.vertices)
+    assert part.com == from_file.com
+    assert without_run(grasp.plan(part, perturbations=20).to_dict()) == without_run(
+        grasp.plan(from_file, perturbations=20).to_dict()
+    )
+    # The tolerance keywords replace the part's, as the CLI's flags do.
+    tight = grasp.plan(part, perturbations=20, vertex_sigma=0.0, com_sigma=0.0)
+    assert tight.to_dict()["part"]["tolerance"]["vertex_sigma"] == {"fraction_of_r_max": 0.0}
+
+
+def test_save_writes_the_command_lines_files(tmp_path):
+    result = grasp.plan(grasp.Part.from_file(L_BRACKET), perturbations=20)
+    out = tmp_path / "out"
+    result.save(out)
+    saved = json.loads((out / "result.json").read_text())
+    assert without_run(saved) == without_run(json.loads(result.to_json()))
+    svg = (out / "whisker.svg").read_text()
+    assert "<svg" in svg and svg == result._repr_svg_()
+    # A folder that is a file: an error, and nothing written.
+    blocker = tmp_path / "blocker"
+    blocker.write_text("")
+    with pytest.raises(OSError):
+        result.save(blocker)
+    assert blocker.read_text() == ""
+
+
+def test_bad_parts_raise_invalid_part(tmp_path):
+    with pytest.raises(grasp.InvalidPart, match="vertices"):
+        grasp.Part([(0, 0), (1, 0)])
+    with pytest.raises(grasp.InvalidPart, match="self-intersect|simple|intersect"):
+        grasp.Part([(0, 0), (1, 1), (1, 0), (0, 1)])
+    with pytest.raises(grasp.InvalidPart, match="vertex_sigma"):
+        grasp.Part(
+            [(0, 0), (1, 0), (0, 1)],
+            tolerance={"vertex_sigma": {"fraction_of_r_max": -1}, "com_sigma": {"absolute": 0}},
+        )
+    bad = tmp_path / "bad.json"
+    bad.write_text("{ not json")
+    with pytest.raises(grasp.InvalidPart, match="bad.json is not a valid part"):
+        grasp.Part.from_file(bad)
+    with pytest.raises(OSError, match="no such file"):
+        grasp.Part.from_file(tmp_path / "missing.json")
+
+
+@pytest.mark.parametrize(
+    "keywords, message",
+    [
+        ({"perturbations": 0}, "at least one perturbation"),
+        ({"rho": -1.0}, "rho"),
+        ({"mu": -0.5}, "mu|friction"),
+        ({"perturbations": 10, "schedule": [4, 4]}, "disagrees with schedule"),
+        ({"jaw_width": 0.2, "jaw_width_abs": 5.0}, "exclude each other"),
+        ({"angle_list": [0.0], "angles": 3}, "angle_list"),
+        ({"elimination": 1.5}, "elimination"),
+        ({"length_margin": -1.0}, "length-margin"),
+        ({"vertex_sigma": -0.1}, "vertex_sigma"),
+    ],
+)
+def test_bad_parameters_raise_with_the_problem_named(keywords, message):
+    part = grasp.Part.from_file(L_BRACKET)
+    with pytest.raises((grasp.InvalidParameter, grasp.InvalidPart), match=message):
+        grasp.plan(part, **keywords)
+
+
+def test_a_plan_without_its_matrix_says_how_to_keep_it():
+    result = grasp.plan(grasp.Part.from_file(L_BRACKET), perturbations=5, matrix=False)
+    with pytest.raises(grasp.InvalidParameter, match="matrix=True"):
+        result.matrix
+    assert result.q.shape[0] > 0
+
+
+@pytest.fixture
+def worker(tmp_path):
+    """A real grasp-worker process on a free loopback port, with a bearer token; yields its
+    address and the token file, and stops it afterwards."""
+    token_file = tmp_path / "token"
+    token_file.write_text("python-test-token\n")
+    process = subprocess.Popen(
+        [str(WORKER_BIN), "--listen", "127.0.0.1:0", "--token-file", str(token_file)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        line = process.stdout.readline()
+        assert line.startswith("listening on "), line
+        yield line.split()[-1], token_file
+    finally:
+        process.kill()
+        process.wait(timeout=10)
+
+
+def test_a_job_through_a_real_worker_gives_the_in_process_numbers(worker):
+    address, token_file = worker
+    part = grasp.Part.from_file(L_BRACKET)
+    local = grasp.plan(part, perturbations=50, seed=3)
+    remote = grasp.plan(
+        part, perturbations=50, seed=3, workers=[address], token_file=token_file, shard_size=7
+    )
+    assert without_run(remote.to_dict()) == without_run(local.to_dict())
+    assert np.array_equal(remote.matrix, local.matrix)
+    reports = remote.to_dict()["run"]["distributed"]["workers"]
+    assert [r["address"] for r in reports] == [address]
+
+
+def test_cluster_failures_raise_cluster_error(worker, tmp_path):
+    address, _ = worker
+    part = grasp.Part.from_file(L_BRACKET)
+    wrong = tmp_path / "wrong"
+    wrong.write_text("not-the-token")
+    with pytest.raises(grasp.ClusterError, match="token"):
+        grasp.plan(part, perturbations=5, workers=[address], token_file=wrong, resolve_timeout=2)
+    with pytest.raises(grasp.ClusterError):
+        grasp.plan(part, perturbations=5, workers=["127.0.0.1:1"], resolve_timeout=0.5)
+
+
+@pytest.mark.parametrize(
+    "keywords, message",
+    [
+        ({"workers": []}, "at least one host:port"),
+        ({"workers": ["127.0.0.1:1"], "shard_size": 0}, "shard-size"),
+        ({"workers": ["127.0.0.1:1"], "resolve_timeout": -1.0}, "resolve-timeout"),
+        ({"workers": ["a:1"], "workers_dns": "b:1"}, "workers-dns"),
+    ],
+)
+def test_bad_cluster_keywords_raise_with_the_flag_named(keywords, message):
+    part = grasp.Part.from_file(L_BRACKET)
+    with pytest.raises(grasp.InvalidParameter, match=message):
+        grasp.plan(part, perturbations=5, **keywords)
