@@ -5,7 +5,7 @@ numbers for the same part, parameters and seed.
 """
 
 from os import PathLike
-from typing import Any, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -103,12 +103,18 @@ def plan(
     mu: Optional[float] = None,
     vertex_sigma: Optional[float] = None,
     com_sigma: Optional[float] = None,
+    length_tolerance: Optional[float] = None,
     length_margin: Optional[float] = None,
     angle_margin: Optional[float] = None,
     slip_closure: bool = False,
     strict_vertex_closure: bool = False,
+    max_attempts: Optional[int] = None,
     threads: int = 0,
     matrix: bool = True,
+    mode: Optional[str] = None,
+    first: Optional[int] = None,
+    progress: Optional[Callable[[int, int], object]] = None,
+    coordinator: Optional[str] = None,
     workers: Optional[Sequence[str]] = None,
     workers_dns: Optional[str] = None,
     resolve_timeout: Optional[float] = None,
@@ -121,8 +127,11 @@ def plan(
     tls_ca: Optional[Union[str, PathLike[str]]] = None,
     tls_domain: Optional[str] = None,
 ) -> PlanOutcome:
-    """Plan grasps in-process, or through `workers` ("host:port") or `workers_dns` in sync
-    mode with the same numbers (the GIL is released while it runs). Keywords are `grasp
-    plan`'s flags; what is not given keeps the CLI's default (N = 100, seed 1, shard size 25,
-    ...); the token comes from `token_file` or GRASP_TOKEN. Raises InvalidParameter,
-    InvalidPart or ClusterError."""
+    """Plan grasps in-process; through `workers` ("host:port") or `workers_dns`; or submitted
+    to a running `grasp coordinator` (`coordinator="http://host:port"`). `mode` is "sync"
+    (default: the same numbers everywhere), "async" (the first `first` shards; the result
+    records which) or "backup". The GIL is released while it runs; `progress(evaluated,
+    total)` is called as perturbations finish (an exception it raises is raised when the plan
+    ends). Keywords are `grasp plan`'s flags; what is not given keeps the CLI's default
+    (N = 100, seed 1, shard size 25, ...); the token comes from `token_file` or GRASP_TOKEN.
+    Raises InvalidParameter, InvalidPart or ClusterError."""

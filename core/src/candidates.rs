@@ -108,13 +108,19 @@ pub struct CandidateConfig {
     pub angles_deg: Vec<f64>,
 }
 
+/// Approach angles in the default grid.
+pub const DEFAULT_ANGLE_COUNT: usize = 5;
+
+/// Largest approach angle magnitude of the default grid, degrees.
+pub const DEFAULT_MAX_ANGLE_DEG: f64 = 15.0;
+
 impl Default for CandidateConfig {
     /// The paper's defaults: d_C = 0, rho = 1.5, five angles evenly over +-15 degrees.
     fn default() -> Self {
         CandidateConfig {
             filter_distance: 0.0,
             density: 1.5,
-            angles_deg: evenly_spaced_angles(5, 15.0),
+            angles_deg: evenly_spaced_angles(DEFAULT_ANGLE_COUNT, DEFAULT_MAX_ANGLE_DEG),
         }
     }
 }

@@ -41,11 +41,14 @@ pub struct GripperConfig {
     pub friction: f64,
 }
 
+/// The default jaw width, a fraction of D_max.
+pub const DEFAULT_JAW_WIDTH_FRACTION: f64 = 0.25;
+
 impl Default for GripperConfig {
     /// The paper's defaults: w = 0.25 D_max, mu = 0.7.
     fn default() -> Self {
         GripperConfig {
-            jaw_width: JawWidth::FractionOfDMax(0.25),
+            jaw_width: JawWidth::FractionOfDMax(DEFAULT_JAW_WIDTH_FRACTION),
             friction: 0.7,
         }
     }

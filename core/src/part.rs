@@ -77,8 +77,11 @@ where
     T::deserialize(deserializer).map(Some)
 }
 
+/// The length unit of a part that names none.
+pub const DEFAULT_UNITS: &str = "mm";
+
 fn default_units() -> String {
-    "mm".to_owned()
+    DEFAULT_UNITS.to_owned()
 }
 
 /// Why a part file is not a part. Vertex and edge indices count from 0 in the file's order; edge

@@ -6,9 +6,16 @@ pub mod auth;
 pub mod convert;
 pub mod serve;
 
+/// Version 1, kept served for existing clients (README, "API versions").
 #[allow(clippy::all, clippy::pedantic, missing_docs)]
 pub mod v1 {
     tonic::include_proto!("grasp.v1");
+}
+
+/// Version 2: what the project's own clients speak.
+#[allow(clippy::all, clippy::pedantic, missing_docs)]
+pub mod v2 {
+    tonic::include_proto!("grasp.v2");
 }
 
 /// The encoded file descriptor set, for gRPC server reflection.

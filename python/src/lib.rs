@@ -1,30 +1,36 @@
-//! `grasp` for Python: the planner of `grasp-core`, in-process, through PyO3.
+//! `grasp` for Python: the planner of `grasp-core` through PyO3, in-process, through workers
+//! or submitted to a coordinator.
 //!
 //! Nothing here computes: a part goes through the part file's own parser (`Part::from_json_str`,
-//! the same checks and messages as a file), a plan's parameters start from
-//! `PlanConfig::default()` (the CLI's defaults) under the CLI's names (`dc`, `rho`, `mu`, ...),
-//! the planner is `grasp_core::plan::plan` with the GIL released, and the files a result saves
-//! are `grasp plan`'s own (`result_file`, `whisker`, written all or nothing).
+//! the same checks and messages as a file), a plan's keywords are the CLI's flags resolved by
+//! the CLI's own `PlanSettings::resolve` (the same defaults, checks and messages), the cluster
+//! keywords are parsed by the CLI's own parser, the planner is `grasp_core::plan::plan`,
+//! `plan_on_cluster` or the coordinator client of `grasp plan --coordinator`
+//! (`submit_and_report`), with the GIL released, and the files a result saves are `grasp
+//! plan`'s own (`result_file`, `whisker`, written all or nothing).
 //!
 //! Architecture Invariant: this crate converts between Python and the Rust types and nothing
 //! else; a number it returns is one the CLI would write for the same part, parameters and seed.
 
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use grasp_coordinator::cli::args::ClusterArgs;
 use grasp_coordinator::cli::io::{MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text};
+use grasp_coordinator::cli::plan::remote::{Ended, Submission, submit_and_report};
 use grasp_coordinator::cli::plan::write_plan_outputs;
 use grasp_coordinator::render::whisker::whisker;
 use grasp_coordinator::report::{Distributed, result_file};
-use grasp_coordinator::scheduler::{ClusterConfig, WorkerReport, plan_on_cluster};
-use grasp_core::candidates::evenly_spaced_angles;
-use grasp_core::gripper::JawWidth;
+use grasp_coordinator::scheduler::plan_on_cluster;
 use grasp_core::part::Part as CorePart;
 use grasp_core::plan::{
-    PlanConfig, PlanError, PlanOutputs, PlanResult, Reduction, ReductionKind, plan as run_plan,
+    PlanConfig, PlanError, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
+    ReductionKind, SuccessMatrix, SuccessRate, plan as run_plan,
 };
 use grasp_core::tolerance::Sigma;
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
+use grasp_proto::v2;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::create_exception;
@@ -161,47 +167,86 @@ impl Part {
 }
 
 /// A plan's result: per-grasp Q with its counts, the best grasp, the success matrix if kept,
-/// and the CLI's files.
+/// and the CLI's files, whichever way the plan ran.
 #[pyclass(frozen, module = "grasp")]
 struct PlanOutcome {
-    part: CorePart,
-    config: PlanConfig,
-    result: PlanResult,
-    /// The run through workers, if it was one: shard size and each worker's report.
-    cluster: Option<(u64, Vec<WorkerReport>)>,
-    evaluation: Duration,
-    total: Duration,
+    name: String,
+    perturbations: u64,
+    best: Option<usize>,
+    q_star: f64,
+    /// Per grasp id: successes over trials.
+    rates: Vec<SuccessRate>,
+    matrix: Option<SuccessMatrix>,
+    result_json: String,
+    whisker_svg: String,
+}
+
+fn formatting_failed(error: impl std::fmt::Display) -> PyErr {
+    pyo3::exceptions::PyRuntimeError::new_err(format!("cannot format the result: {error}"))
 }
 
 impl PlanOutcome {
-    fn result_json(&self) -> PyResult<String> {
-        let distributed = self
-            .cluster
-            .as_ref()
-            .map(|(shard_size, workers)| Distributed {
-                mode: ReductionKind::Sync.name(),
-                shard_size: *shard_size,
-                workers,
-                async_report: None,
-            });
-        let file = result_file(
-            &self.part,
-            &self.config,
-            &self.result,
-            distributed.as_ref(),
-            self.evaluation,
-            self.total,
-        );
-        serde_json::to_string_pretty(&file)
-            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))
+    /// The outcome of a plan run here or through workers: `grasp plan`'s files made from it.
+    fn from_result(
+        part: &CorePart,
+        config: &PlanConfig,
+        mut result: PlanResult,
+        distributed: Option<&Distributed>,
+        evaluation: Duration,
+        total: Duration,
+    ) -> PyResult<PlanOutcome> {
+        let file = result_file(part, config, &result, distributed, evaluation, total);
+        let result_json = serde_json::to_string_pretty(&file).map_err(formatting_failed)?;
+        Ok(PlanOutcome {
+            name: part.name().to_owned(),
+            perturbations: config.perturbations(),
+            best: result.best,
+            q_star: result.q_star,
+            rates: result.grasps.iter().map(|g| g.rate()).collect(),
+            whisker_svg: whisker(part, &result),
+            matrix: result.matrix.take(),
+            result_json,
+        })
+    }
+
+    /// The outcome of a plan a coordinator ran: its typed result and the files it sent.
+    fn from_wire(
+        part: &CorePart,
+        config: &PlanConfig,
+        result: v2::PlanResult,
+        matrix: Option<SuccessMatrix>,
+    ) -> PyResult<PlanOutcome> {
+        let (Some(result_json), Some(whisker_svg)) = (result.result_json, result.whisker_svg)
+        else {
+            return Err(ClusterError::new_err(
+                "the coordinator's result came without its files",
+            ));
+        };
+        Ok(PlanOutcome {
+            name: part.name().to_owned(),
+            perturbations: config.perturbations(),
+            best: result.best.map(|b| b.id as usize),
+            q_star: result.q_star,
+            rates: result
+                .grasps
+                .iter()
+                .map(|g| SuccessRate {
+                    successes: g.successes,
+                    trials: g.trials,
+                })
+                .collect(),
+            matrix,
+            result_json,
+            whisker_svg,
+        })
     }
 
     fn per_grasp<'py, T: numpy::Element>(
         &self,
         py: Python<'py>,
-        value: impl Fn(&grasp_core::plan::GraspResult) -> T,
+        value: impl Fn(&SuccessRate) -> T,
     ) -> Bound<'py, PyArray1<T>> {
-        let values: Vec<T> = self.result.grasps.iter().map(value).collect();
+        let values: Vec<T> = self.rates.iter().map(value).collect();
         values.into_pyarray(py)
     }
 }
@@ -211,13 +256,13 @@ impl PlanOutcome {
     /// g*: the id of the grasp with the highest Q (lowest id on ties), or None.
     #[getter]
     fn best(&self) -> Option<usize> {
-        self.result.best
+        self.best
     }
 
     /// Q*: the best grasp's Q.
     #[getter]
     fn q_star(&self) -> f64 {
-        self.result.q_star
+        self.q_star
     }
 
     /// Q per candidate grasp (float64, one per grasp id).
@@ -248,7 +293,7 @@ impl PlanOutcome {
     /// a row has False there. Raises if the plan ran with `matrix=False`.
     #[getter]
     fn matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<bool>>> {
-        let Some(matrix) = &self.result.matrix else {
+        let Some(matrix) = &self.matrix else {
             return Err(InvalidParameter::new_err(
                 "this plan ran with matrix=False: plan again with matrix=True to keep it",
             ));
@@ -264,15 +309,14 @@ impl PlanOutcome {
     }
 
     /// `result.json` as `grasp plan` writes it.
-    fn to_json(&self) -> PyResult<String> {
-        self.result_json()
+    fn to_json(&self) -> String {
+        self.result_json.clone()
     }
 
     /// `result.json` as a dict.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let text = self.result_json()?;
         py.import("json")?
-            .call_method1("loads", (text,))?
+            .call_method1("loads", (self.result_json.as_str(),))?
             .cast_into::<PyDict>()
             .map_err(PyErr::from)
     }
@@ -281,125 +325,34 @@ impl PlanOutcome {
     /// nothing, as `grasp plan --out folder` does.
     fn save(&self, folder: PathBuf) -> PyResult<()> {
         check_output_dir(&folder).map_err(|e| PyOSError::new_err(e.to_string()))?;
-        let text = self.result_json()?;
-        let svg = whisker(&self.part, &self.result);
-        write_plan_outputs(&folder, text.as_bytes(), svg.as_bytes(), None)
-            .map_err(|e| PyOSError::new_err(format!("{e:#}")))
+        write_plan_outputs(
+            &folder,
+            self.result_json.as_bytes(),
+            self.whisker_svg.as_bytes(),
+            None,
+        )
+        .map_err(|e| PyOSError::new_err(format!("{e:#}")))
     }
 
     /// The whisker diagram, so that a notebook shows the result.
     fn _repr_svg_(&self) -> String {
-        whisker(&self.part, &self.result)
+        self.whisker_svg.clone()
     }
 
     fn __repr__(&self) -> String {
-        match self.result.best {
+        match self.best {
             Some(best) => format!(
                 "PlanOutcome({:?}: {} grasps, N = {}, best #{best} with Q* = {:.3})",
-                self.part.name(),
-                self.result.grasps.len(),
-                self.config.perturbations(),
-                self.result.q_star
+                self.name,
+                self.rates.len(),
+                self.perturbations,
+                self.q_star
             ),
             None => format!(
                 "PlanOutcome({:?}: no grasp, N = {})",
-                self.part.name(),
-                self.config.perturbations()
+                self.name, self.perturbations
             ),
         }
-    }
-}
-
-/// The CLI's parameters, by the CLI's names; `None` keeps `PlanConfig::default()`'s value.
-#[derive(Debug, Default)]
-struct PlanParameters {
-    perturbations: Option<u64>,
-    schedule: Option<Vec<u64>>,
-    elimination: Option<f64>,
-    seed: Option<u64>,
-    dc: Option<f64>,
-    rho: Option<f64>,
-    angles: Option<usize>,
-    max_angle: Option<f64>,
-    angle_list: Option<Vec<f64>>,
-    jaw_width: Option<f64>,
-    jaw_width_abs: Option<f64>,
-    mu: Option<f64>,
-    length_margin: Option<f64>,
-    angle_margin: Option<f64>,
-    slip_closure: bool,
-    strict_vertex_closure: bool,
-    threads: usize,
-}
-
-impl PlanParameters {
-    fn config(self) -> PyResult<PlanConfig> {
-        let mut config = PlanConfig::default();
-        config.schedule = match (self.schedule, self.perturbations) {
-            (Some(schedule), Some(n))
-                if schedule.iter().try_fold(0u64, |s, &m| s.checked_add(m)) != Some(n) =>
-            {
-                return Err(invalid_parameter(format!(
-                    "perturbations = {n} disagrees with schedule = {schedule:?}, whose sum is N"
-                )));
-            }
-            (Some(schedule), _) => schedule,
-            (None, Some(n)) => vec![n],
-            (None, None) => config.schedule,
-        };
-        if let Some(r) = self.elimination {
-            config.elimination = r;
-        }
-        if let Some(seed) = self.seed {
-            config.seed = seed;
-        }
-        let candidates = &mut config.candidates;
-        if let Some(dc) = self.dc {
-            candidates.filter_distance = dc;
-        }
-        if let Some(rho) = self.rho {
-            candidates.density = rho;
-        }
-        match (self.angle_list, self.angles, self.max_angle) {
-            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
-                return Err(invalid_parameter(
-                    "angle_list gives the angles itself: use it without angles and max_angle",
-                ));
-            }
-            (Some(list), None, None) => candidates.angles_deg = list,
-            (None, None, None) => {}
-            (None, count, largest) => {
-                // The default grid's count and extent, where only one of them is given.
-                let default = &candidates.angles_deg;
-                let count = count.unwrap_or(default.len());
-                let largest =
-                    largest.unwrap_or_else(|| default.iter().fold(0.0f64, |m, a| m.max(a.abs())));
-                candidates.angles_deg = evenly_spaced_angles(count, largest);
-            }
-        }
-        match (self.jaw_width, self.jaw_width_abs) {
-            (Some(_), Some(_)) => {
-                return Err(invalid_parameter(
-                    "jaw_width (a fraction of D_max) and jaw_width_abs (part units) exclude each other",
-                ));
-            }
-            (Some(f), None) => config.gripper.jaw_width = JawWidth::FractionOfDMax(f),
-            (None, Some(a)) => config.gripper.jaw_width = JawWidth::Absolute(a),
-            (None, None) => {}
-        }
-        if let Some(mu) = self.mu {
-            config.gripper.friction = mu;
-        }
-        if let Some(m) = self.length_margin {
-            config.margins.length_margin = m;
-        }
-        if let Some(m) = self.angle_margin {
-            config.margins.angle_margin_deg = m;
-        }
-        config.closure.slip = self.slip_closure;
-        config.closure.strict_vertex = self.strict_vertex_closure;
-        config.threads = self.threads;
-        Ok(config)
     }
 }
 
@@ -410,18 +363,22 @@ fn plan_error(error: PlanError) -> PyErr {
     }
 }
 
-/// Plan grasps for `part`, in-process or, with `workers` (`["host:port", ...]`) or
-/// `workers_dns`, through those workers in sync mode (the same numbers); the GIL is released
-/// while it runs. The keywords are `grasp plan`'s flags; what is not given keeps the CLI's
-/// default. `vertex_sigma` and `com_sigma` (fractions of R_max) replace the part's tolerance.
-/// The bearer token comes from `token_file` or `GRASP_TOKEN`, as for the CLI.
+/// Plan grasps for `part`: in-process; with `workers` (`["host:port", ...]`) or
+/// `workers_dns`, through those workers; with `coordinator` (`"http://host:port"`), submitted
+/// to a running `grasp coordinator`. `mode` is `"sync"` (the same numbers everywhere),
+/// `"async"` (with `first` shards) or `"backup"`. The GIL is released while it runs;
+/// `progress(evaluated, total)` is called as perturbations finish. The keywords are `grasp
+/// plan`'s flags; what is not given keeps the CLI's default. `vertex_sigma` and `com_sigma`
+/// (fractions of R_max) replace the part's tolerance. The bearer token comes from
+/// `token_file` or `GRASP_TOKEN`, as for the CLI.
 #[pyfunction]
 #[pyo3(signature = (
     part, *, perturbations=None, seed=None, schedule=None, elimination=None, dc=None,
     rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None,
-    mu=None, vertex_sigma=None, com_sigma=None, length_margin=None, angle_margin=None,
-    slip_closure=false, strict_vertex_closure=false, threads=0, matrix=true, workers=None,
-    workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None,
+    mu=None, vertex_sigma=None, com_sigma=None, length_tolerance=None, length_margin=None,
+    angle_margin=None, slip_closure=false, strict_vertex_closure=false, max_attempts=None,
+    threads=0, matrix=true, mode=None, first=None, progress=None, coordinator=None,
+    workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None,
     shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None,
     tls_ca=None, tls_domain=None
 ))]
@@ -443,12 +400,18 @@ fn plan(
     mu: Option<f64>,
     vertex_sigma: Option<f64>,
     com_sigma: Option<f64>,
+    length_tolerance: Option<f64>,
     length_margin: Option<f64>,
     angle_margin: Option<f64>,
     slip_closure: bool,
     strict_vertex_closure: bool,
+    max_attempts: Option<u32>,
     threads: usize,
     matrix: bool,
+    mode: Option<String>,
+    first: Option<usize>,
+    progress: Option<Py<PyAny>>,
+    coordinator: Option<String>,
     workers: Option<Vec<String>>,
     workers_dns: Option<String>,
     resolve_timeout: Option<f64>,
@@ -462,11 +425,7 @@ fn plan(
     tls_domain: Option<String>,
 ) -> PyResult<PlanOutcome> {
     let started = Instant::now();
-    let config = PlanParameters {
-        perturbations,
-        schedule,
-        elimination,
-        seed,
+    let config = PlanSettings {
         dc,
         rho,
         angles,
@@ -475,13 +434,20 @@ fn plan(
         jaw_width,
         jaw_width_abs,
         mu,
+        length_tolerance,
         length_margin,
         angle_margin,
-        slip_closure,
-        strict_vertex_closure,
-        threads,
+        slip_closure: Some(slip_closure),
+        strict_vertex_closure: Some(strict_vertex_closure),
+        perturbations,
+        schedule,
+        elimination,
+        seed,
+        max_attempts,
+        threads: Some(threads),
     }
-    .config()?;
+    .resolve()
+    .map_err(invalid_parameter)?;
     let mut tolerance = part.inner.tolerance();
     if let Some(f) = vertex_sigma {
         tolerance.vertex_sigma = Sigma::FractionOfRMax(f);
@@ -494,8 +460,14 @@ fn plan(
         .clone()
         .with_tolerance(tolerance)
         .map_err(invalid_part)?;
-    let outputs = PlanOutputs { matrix };
-    let cluster = ClusterKeywords {
+    let kind: ReductionKind = mode
+        .as_deref()
+        .unwrap_or(ReductionKind::Sync.name())
+        .parse()
+        .map_err(invalid_parameter)?;
+    let reduction =
+        Reduction::new(kind, first, config.schedule.len()).map_err(invalid_parameter)?;
+    let keywords = ClusterKeywords {
         workers,
         workers_dns,
         resolve_timeout,
@@ -507,48 +479,134 @@ fn plan(
         token_file,
         tls_ca,
         tls_domain,
-    }
-    .config()?;
+    };
+    let asked_shard_size = keywords.shard_size;
+    let cluster_args = keywords.args()?;
+    let cluster = cluster_args
+        .config()
+        .map_err(|e| invalid_parameter(format!("{e:#}")))?;
+    let callback = ProgressCallback::new(progress);
+    let report = |p: Progress| callback.call(p);
+    let outputs = PlanOutputs { matrix };
     let evaluation_started = Instant::now();
-    let (result, cluster) = match cluster {
-        None => {
-            let result = py
-                .detach(|| run_plan(&part, &config, outputs, &|_| {}))
-                .map_err(plan_error)?;
-            (result, None)
+    let outcome = match (coordinator, cluster) {
+        (Some(_), Some(_)) => {
+            return Err(invalid_parameter(
+                "coordinator and workers exclude each other: a coordinator plans on its own workers",
+            ));
         }
-        Some(cluster) => {
-            let reduction = Reduction::new(ReductionKind::Sync, None, config.schedule.len())
-                .map_err(invalid_parameter)?;
+        (Some(url), None) => {
+            let (mode, first_shards) = reduction_to_wire(reduction);
+            let request = v2::SubmitPlanRequest {
+                part: Some(part_to_wire(&part)),
+                parameters: Some(parameters_to_wire(&config)),
+                mode: mode as i32,
+                first_shards,
+                shard_size: asked_shard_size,
+                keep_matrix: matrix,
+                include_result_json: true,
+                include_whisker_svg: true,
+            };
+            let followed = py.detach(|| {
+                submit_and_report(
+                    &url,
+                    &cluster_args,
+                    Submission::Plan(Box::new(request)),
+                    &report,
+                )
+                .map_err(|e| ClusterError::new_err(format!("{e:#}")))
+            })?;
+            let Ended::Plan { result, matrix } = followed.ended else {
+                return Err(ClusterError::new_err(
+                    "the coordinator answered a plan with a simulation",
+                ));
+            };
+            PlanOutcome::from_wire(&part, &config, *result, matrix)?
+        }
+        (None, Some(cluster)) => {
             let outcome = py.detach(|| {
                 let runtime = grasp_coordinator::cli::runtime()
                     .map_err(|e| ClusterError::new_err(format!("{e:#}")))?;
                 runtime
                     .block_on(plan_on_cluster(
-                        &part,
-                        &config,
-                        outputs,
-                        &cluster,
-                        reduction,
-                        &|_| {},
+                        &part, &config, outputs, &cluster, reduction, &report,
                     ))
                     .map_err(|e| match e {
                         grasp_coordinator::scheduler::ClusterError::Plan(e) => plan_error(e),
                         other => ClusterError::new_err(format!("{other:#}")),
                     })
             })?;
-            (outcome.result, Some((cluster.shard_size, outcome.workers)))
+            let distributed = Distributed {
+                mode: reduction.name(),
+                shard_size: cluster.shard_size,
+                workers: &outcome.workers,
+                async_report: outcome.async_report.as_ref(),
+            };
+            PlanOutcome::from_result(
+                &part,
+                &config,
+                outcome.result,
+                Some(&distributed),
+                evaluation_started.elapsed(),
+                started.elapsed(),
+            )?
+        }
+        (None, None) => {
+            if reduction != Reduction::Sync {
+                return Err(invalid_parameter(
+                    "mode and first need workers or a coordinator (an in-process run is always complete)",
+                ));
+            }
+            let result = py
+                .detach(|| run_plan(&part, &config, outputs, &report))
+                .map_err(plan_error)?;
+            PlanOutcome::from_result(
+                &part,
+                &config,
+                result,
+                None,
+                evaluation_started.elapsed(),
+                started.elapsed(),
+            )?
         }
     };
-    let evaluation = evaluation_started.elapsed();
-    Ok(PlanOutcome {
-        part,
-        config,
-        result,
-        cluster,
-        evaluation,
-        total: started.elapsed(),
-    })
+    callback.finish()?;
+    Ok(outcome)
+}
+
+/// A Python callable told each progress step, from whichever thread reports it; the first
+/// exception it raises is kept and raised when the plan ends (the plan itself goes on).
+struct ProgressCallback {
+    callable: Option<Py<PyAny>>,
+    raised: Mutex<Option<PyErr>>,
+}
+
+impl ProgressCallback {
+    fn new(callable: Option<Py<PyAny>>) -> ProgressCallback {
+        ProgressCallback {
+            callable,
+            raised: Mutex::new(None),
+        }
+    }
+
+    fn call(&self, p: Progress) {
+        let Some(callable) = &self.callable else {
+            return;
+        };
+        Python::attach(|py| {
+            if let Err(error) = callable.call1(py, (p.evaluated, p.total)) {
+                let mut raised = self.raised.lock().unwrap_or_else(|e| e.into_inner());
+                raised.get_or_insert(error);
+            }
+        });
+    }
+
+    fn finish(self) -> PyResult<()> {
+        match self.raised.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            Some(error) => Err(error),
+            None => Ok(()),
+        }
+    }
 }
 
 /// How a plan reaches its workers, under `grasp plan`'s cluster flags' names (`workers`,
@@ -578,8 +636,8 @@ struct ClusterFlags {
 }
 
 impl ClusterKeywords {
-    /// The cluster configuration, or `None` without workers (in-process).
-    fn config(self) -> PyResult<Option<ClusterConfig>> {
+    /// The cluster flags these keywords give, parsed and checked by the CLI's parser.
+    fn args(self) -> PyResult<ClusterArgs> {
         let mut flags: Vec<String> = Vec::new();
         let mut flag = |name: &str, value: Option<String>| {
             if let Some(value) = value {
@@ -607,10 +665,7 @@ impl ClusterKeywords {
         flag("tls-domain", self.tls_domain);
         let parsed = <ClusterFlags as clap::Parser>::try_parse_from(flags)
             .map_err(|e| invalid_parameter(e.to_string().trim_end()))?;
-        parsed
-            .cluster
-            .config()
-            .map_err(|e| invalid_parameter(format!("{e:#}")))
+        Ok(parsed.cluster)
     }
 }
 

@@ -138,9 +138,16 @@ def test_bad_parts_raise_invalid_part(tmp_path):
         ({"perturbations": 0}, "at least one perturbation"),
         ({"rho": -1.0}, "rho"),
         ({"mu": -0.5}, "mu|friction"),
-        ({"perturbations": 10, "schedule": [4, 4]}, "disagrees with schedule"),
-        ({"jaw_width": 0.2, "jaw_width_abs": 5.0}, "exclude each other"),
-        ({"angle_list": [0.0], "angles": 3}, "angle_list"),
+        ({"perturbations": 10, "schedule": [4, 4]}, "N must equal the sum of the schedule"),
+        ({"jaw_width": 0.2, "jaw_width_abs": 5.0}, "jaw-width .*not both"),
+        ({"angle_list": [0.0], "angles": 3}, "angle-list"),
+        ({"angles": 10**12}, "at most 1000 approach angles"),
+        ({"length_tolerance": 0.5}, "length-tolerance"),
+        ({"max_attempts": 0}, "max-attempts"),
+        ({"mode": "fastest"}, "fastest"),
+        ({"mode": "backup"}, "need workers or a coordinator"),
+        ({"mode": "async"}, "first"),
+        ({"coordinator": "http://127.0.0.1:1", "workers": ["a:1"]}, "exclude each other"),
         ({"elimination": 1.5}, "elimination"),
         ({"length_margin": -1.0}, "length-margin"),
         ({"vertex_sigma": -0.1}, "vertex_sigma"),
@@ -180,6 +187,22 @@ def worker(tmp_path):
         process.wait(timeout=10)
 
 
+def test_progress_is_reported_and_a_raising_callback_surfaces():
+    part = grasp.Part.from_file(L_BRACKET)
+    seen = []
+    grasp.plan(part, perturbations=200, progress=lambda done, total: seen.append((done, total)))
+    assert seen, "progress was reported"
+    assert all(total == 200 for _, total in seen)
+    assert [done for done, _ in seen] == sorted(done for done, _ in seen)
+    assert seen[-1] == (200, 200)
+
+    def broken(done, total):
+        raise KeyError("from the callback")
+
+    with pytest.raises(KeyError, match="from the callback"):
+        grasp.plan(part, perturbations=50, progress=broken)
+
+
 def test_a_job_through_a_real_worker_gives_the_in_process_numbers(worker):
     address, token_file = worker
     part = grasp.Part.from_file(L_BRACKET)
@@ -217,3 +240,68 @@ def test_bad_cluster_keywords_raise_with_the_flag_named(keywords, message):
     part = grasp.Part.from_file(L_BRACKET)
     with pytest.raises(grasp.InvalidParameter, match=message):
         grasp.plan(part, perturbations=5, **keywords)
+
+
+def test_async_and_backup_modes_through_a_worker(worker):
+    address, token_file = worker
+    part = grasp.Part.from_file(L_BRACKET)
+    local = grasp.plan(part, perturbations=40, seed=5)
+    backup = grasp.plan(
+        part, perturbations=40, seed=5, workers=[address], token_file=token_file,
+        shard_size=10, mode="backup",
+    )
+    assert without_run(backup.to_dict()) == without_run(local.to_dict())
+    first_two = grasp.plan(
+        part, perturbations=40, seed=5, workers=[address], token_file=token_file,
+        shard_size=10, mode="async", first=2,
+    )
+    used = first_two.to_dict()["run"]["distributed"]["async"]["used"]
+    assert len(used) == 2, used
+    assert int(first_two.trials.max()) == 20
+
+
+@pytest.fixture
+def coordinator(worker):
+    """A real `grasp coordinator` in front of the worker fixture's process, with its token;
+    yields its URL and the token file."""
+    address, token_file = worker
+    process = subprocess.Popen(
+        [
+            str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
+            "--token-file", str(token_file),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        line = process.stdout.readline()
+        assert line.startswith("listening on "), line
+        yield "http://" + line.split()[-1], token_file
+    finally:
+        process.kill()
+        process.wait(timeout=10)
+
+
+def test_a_job_through_a_coordinator_gives_the_in_process_numbers(coordinator, tmp_path):
+    url, token_file = coordinator
+    part = grasp.Part.from_file(L_BRACKET)
+    local = grasp.plan(part, perturbations=60, seed=2, mu=0.6)
+    seen = []
+    remote = grasp.plan(
+        part, perturbations=60, seed=2, mu=0.6, coordinator=url, token_file=token_file,
+        shard_size=9, progress=lambda done, total: seen.append(done),
+    )
+    assert without_run(remote.to_dict()) == without_run(local.to_dict())
+    assert remote.best == local.best and remote.q_star == local.q_star
+    assert np.array_equal(remote.q, local.q) and np.array_equal(remote.trials, local.trials)
+    # The matrix came by its own streamed call.
+    assert remote.matrix.dtype == np.bool_
+    assert np.array_equal(remote.matrix, local.matrix)
+    assert seen and seen[-1] == 60
+    remote.save(tmp_path / "remote")
+    assert (tmp_path / "remote" / "whisker.svg").read_text() == remote._repr_svg_()
+    with pytest.raises(grasp.ClusterError, match="token"):
+        grasp.plan(part, perturbations=5, coordinator=url)
+    with pytest.raises(grasp.ClusterError, match="cannot reach|coordinator"):
+        grasp.plan(part, perturbations=5, coordinator="http://127.0.0.1:1")

@@ -183,13 +183,22 @@ fn bad_parameters_are_refused_with_status_2() {
     expect_refused(&["-R", "-0.1"], "invalid elimination = -0.1");
     expect_refused(&["--angle-list", ""], "invalid value");
     expect_refused(&["--angles", "0"], "at least one approach angle");
+    // Refused before the grid is made: no allocation of a trillion angles.
+    expect_refused(
+        &["--angles", "1000000000000"],
+        "invalid angles = 1000000000000: at most 1000 approach angles",
+    );
+    expect_refused(
+        &["--angles", "3", "--angle-list", "0"],
+        "cannot be used with",
+    );
     expect_refused(&["--jaw-width", "0"], "invalid jaw-width = 0");
     expect_refused(&["--jaw-width-abs", "-1"], "invalid jaw-width-abs = -1");
     expect_refused(&["-n", "0"], "at least one perturbation");
     expect_refused(&["--schedule", "10,0"], "at least one perturbation");
     expect_refused(
         &["-n", "50", "--schedule", "10,20"],
-        "disagrees with --schedule",
+        "invalid perturbations = 50 with schedule 10,20: N must equal the sum of the schedule",
     );
     expect_refused(&["--length-margin", "-1"], "invalid length-margin = -1");
     expect_refused(&["--angle-margin", "90"], "invalid angle-margin = 90");
@@ -221,7 +230,7 @@ fn the_defects_found_under_hostile_input_stay_fixed() {
     // -n must equal the schedule's sum, whatever it is.
     expect_refused(
         &["-n", "100", "--schedule", "50,40"],
-        "disagrees with --schedule 50,40",
+        "invalid perturbations = 100 with schedule 50,40",
     );
     // Bounded: draws per perturbation and threads.
     expect_refused(

@@ -6,10 +6,11 @@ use std::time::{Duration, Instant};
 
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
-use grasp_proto::convert::{parameters_to_wire, part_to_wire};
-use grasp_proto::v1;
-use grasp_proto::v1::coordinator_client::CoordinatorClient;
-use grasp_proto::v1::worker_client::WorkerClient;
+use grasp_proto::convert::v2::{MatrixAssembly, parameters_to_wire, part_to_wire};
+use grasp_proto::v2;
+use grasp_proto::v2::coordinator_client::CoordinatorClient;
+use grasp_proto::v2::worker_client::WorkerClient;
+use grasp_proto::{convert, v1};
 use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr};
 use tonic::Code;
 use tonic::transport::Channel;
@@ -44,19 +45,17 @@ fn with_token<T>(message: T, token: &str) -> tonic::Request<T> {
     request
 }
 
-fn job(part: &Part, config: &PlanConfig) -> v1::SubmitJobRequest {
-    v1::SubmitJobRequest {
+fn job(part: &Part, config: &PlanConfig) -> v2::SubmitPlanRequest {
+    v2::SubmitPlanRequest {
         part: Some(part_to_wire(part)),
         parameters: Some(parameters_to_wire(config)),
-        mode: v1::Mode::Sync as i32,
-        first_shards: 0,
-        shard_size: 0,
-        matrix: false,
+        mode: v2::Mode::Sync as i32,
+        ..v2::SubmitPlanRequest::default()
     }
 }
 
-/// A job of `n` perturbations in one round, with the success matrix.
-fn matrix_job(part: &Part, n: u64) -> v1::SubmitJobRequest {
+/// A job of `n` perturbations in one round, keeping the success matrix.
+fn matrix_job(part: &Part, n: u64) -> v2::SubmitPlanRequest {
     let mut request = job(
         part,
         &PlanConfig {
@@ -64,7 +63,7 @@ fn matrix_job(part: &Part, n: u64) -> v1::SubmitJobRequest {
             ..PlanConfig::default()
         },
     );
-    request.matrix = true;
+    request.keep_matrix = true;
     request
 }
 
@@ -74,10 +73,10 @@ fn shard_request(
     config: &PlanConfig,
     first: u64,
     end: u64,
-) -> v1::EvaluateShardRequest {
+) -> v2::EvaluateShardRequest {
     let context = grasp_core::plan::JobContext::new(part, config).expect("valid");
     let g = context.candidates.grasps.len();
-    v1::EvaluateShardRequest {
+    v2::EvaluateShardRequest {
         part: Some(part_to_wire(part)),
         parameters: Some(parameters_to_wire(config)),
         candidate_count: g as u64,
@@ -99,33 +98,41 @@ fn assert_refused(status: &tonic::Status, code: Code, needle: &str) {
 
 /// Follow a job's stream to its end: the progress events seen and the result (or the error).
 async fn follow(
-    mut stream: tonic::Streaming<v1::JobEvent>,
-) -> (Vec<v1::JobProgress>, Result<v1::JobResult, String>) {
+    mut stream: tonic::Streaming<v2::JobEvent>,
+) -> (Vec<v2::Progress>, Result<v2::PlanResult, v2::JobError>) {
     let mut progress = Vec::new();
+    let broken = |message: String| v2::JobError {
+        message,
+        ..v2::JobError::default()
+    };
     loop {
         match stream.message().await {
-            Err(status) => return (progress, Err(format!("stream broke: {status:?}"))),
-            Ok(None) => return (progress, Err("stream ended without a result".into())),
+            Err(status) => return (progress, Err(broken(format!("stream broke: {status:?}")))),
+            Ok(None) => {
+                return (
+                    progress,
+                    Err(broken("stream ended without a result".into())),
+                );
+            }
             Ok(Some(event)) => match event.event {
-                Some(v1::job_event::Event::Progress(p)) => progress.push(p),
-                Some(v1::job_event::Event::Result(result)) => return (progress, Ok(result)),
-                Some(v1::job_event::Event::Error(error)) => return (progress, Err(error)),
-                None => {}
+                Some(v2::job_event::Event::Progress(p)) => progress.push(p),
+                Some(v2::job_event::Event::Plan(result)) => return (progress, Ok(result)),
+                Some(v2::job_event::Event::Error(error)) => return (progress, Err(error)),
+                Some(v2::job_event::Event::Simulation(_)) | None => {}
             },
         }
     }
 }
 
-/// The result's per-grasp successes and trials and Q*, which must equal the in-process run's.
-fn assert_same_numbers(result: &v1::JobResult, expected: &PlanResult) {
-    let json: serde_json::Value = serde_json::from_str(&result.result_json).expect("JSON");
-    let grasps = json["grasps"].as_array().expect("grasps");
-    assert_eq!(grasps.len(), expected.grasps.len());
-    for (got, want) in grasps.iter().zip(&expected.grasps) {
-        assert_eq!(got["successes"].as_u64(), Some(want.successes));
-        assert_eq!(got["trials"].as_u64(), Some(want.trials));
+/// The typed result's per-grasp successes and trials, Q* and g*, which must equal the
+/// in-process run's.
+fn assert_same_numbers(result: &v2::PlanResult, expected: &PlanResult) {
+    assert_eq!(result.grasps.len(), expected.grasps.len());
+    for (got, want) in result.grasps.iter().zip(&expected.grasps) {
+        assert_eq!((got.successes, got.trials), (want.successes, want.trials));
     }
-    assert_eq!(json["q_star"].as_f64(), Some(expected.q_star));
+    assert_eq!(result.q_star, expected.q_star);
+    assert_eq!(result.best.map(|b| b.id as usize), expected.best);
 }
 
 fn in_process(part: &Part, config: &PlanConfig) -> PlanResult {
@@ -156,7 +163,7 @@ fn twenty_concurrent_jobs_through_two_workers_all_finish_with_the_in_process_res
             let request = job(&part, config);
             jobs.spawn(async move {
                 let stream = client
-                    .submit_job(request)
+                    .submit_plan(request)
                     .await
                     .expect("admitted")
                     .into_inner();
@@ -170,7 +177,7 @@ fn twenty_concurrent_jobs_through_two_workers_all_finish_with_the_in_process_res
             .expect("every job ends in time")
         {
             let (i, (_, result)) = joined.expect("joins");
-            let result = result.unwrap_or_else(|e| panic!("job {i} failed: {e}"));
+            let result = result.unwrap_or_else(|e| panic!("job {i} failed: {e:?}"));
             assert_same_numbers(&result, &expected[i]);
             finished += 1;
         }
@@ -261,14 +268,14 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
         let worker_channel = channel(&worker.address).await;
         let mut client = CoordinatorClient::new(coordinator_channel.clone());
         let stream = client
-            .submit_job(with_token(job(&part, &config), "flood-secret"))
+            .submit_plan(with_token(job(&part, &config), "flood-secret"))
             .await
             .expect("admitted")
             .into_inner();
         let running = tokio::spawn(follow(stream));
 
         // The flood, 100 of each kind, at both servers while the job runs.
-        let shard = v1::EvaluateShardRequest {
+        let shard = v2::EvaluateShardRequest {
             part: Some(part_to_wire(&part)),
             parameters: Some(parameters_to_wire(&config)),
             candidate_count: 1,
@@ -276,9 +283,9 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
             first_index: 0,
             end_index: 1,
         };
-        let wedging = v1::EvaluateShardRequest {
-            parameters: Some(v1::Parameters {
-                max_attempts: u32::MAX,
+        let wedging = v2::EvaluateShardRequest {
+            parameters: Some(v2::Parameters {
+                max_attempts: Some(u32::MAX),
                 ..parameters_to_wire(&config)
             }),
             ..shard.clone()
@@ -291,30 +298,17 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
             let config = config.clone();
             calls.spawn(async move {
                 let garbage: Vec<u8> = (0..64u32).map(|i| (i * 37 + round) as u8 | 0x80).collect();
-                let mut codes = vec![
-                    (
-                        "garbage to the worker",
-                        Code::InvalidArgument,
-                        raw_call(
-                            w.clone(),
-                            "/grasp.v1.Worker/EvaluateShard",
-                            garbage.clone(),
-                            "flood-secret",
-                        )
-                        .await,
-                    ),
-                    (
-                        "garbage to the coordinator",
-                        Code::InvalidArgument,
-                        raw_call(
-                            c.clone(),
-                            "/grasp.v1.Coordinator/SubmitJob",
-                            garbage,
-                            "flood-secret",
-                        )
-                        .await,
-                    ),
-                ];
+                let mut codes = Vec::new();
+                // Garbage at every method that takes a request body, in both versions.
+                for (server, method) in [
+                    (&w, "/grasp.v2.Worker/EvaluateShard"),
+                    (&w, "/grasp.v1.Worker/EvaluateShard"),
+                    (&c, "/grasp.v2.Coordinator/SubmitPlan"),
+                    (&c, "/grasp.v1.Coordinator/SubmitJob"),
+                ] {
+                    let code = raw_call(server.clone(), method, garbage.clone(), "flood-secret");
+                    codes.push((method, Code::InvalidArgument, code.await));
+                }
                 let mut worker = WorkerClient::new(w);
                 let no_token = worker
                     .evaluate_shard(shard.clone())
@@ -348,7 +342,7 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
                 ));
                 let mut coordinator = CoordinatorClient::new(c);
                 let unauthenticated = coordinator
-                    .submit_job(job(&part, &config))
+                    .submit_plan(job(&part, &config))
                     .await
                     .err()
                     .map(|s| s.code());
@@ -358,9 +352,9 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
                     unauthenticated.unwrap_or(Code::Ok),
                 ));
                 let mut bad = job(&part, &config);
-                bad.shard_size = u64::MAX;
+                bad.shard_size = Some(u64::MAX);
                 let bad = coordinator
-                    .submit_job(with_token(bad, "flood-secret"))
+                    .submit_plan(with_token(bad, "flood-secret"))
                     .await
                     .err()
                     .map(|s| s.code());
@@ -382,13 +376,13 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
                 answered += 1;
             }
         }
-        assert_eq!(answered, 700);
+        assert_eq!(answered, 900);
 
         // An oversized request: RESOURCE_EXHAUSTED, as gRPC clients expect.
         let oversized = vec![0u8; 80 * 1024 * 1024];
         let code = raw_call(
             coordinator_channel.clone(),
-            "/grasp.v1.Coordinator/SubmitJob",
+            "/grasp.v2.Coordinator/SubmitPlan",
             oversized,
             "flood-secret",
         )
@@ -465,9 +459,9 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
     let part = load("l-bracket");
     runtime().block_on(async {
         let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
-        // A matrix of 5 x 10^6 rows cannot be held by one job.
+        // A matrix of 10^7 rows (about 76 MiB) cannot be held by one job.
         let refused = client
-            .submit_job(matrix_job(&part, 5_000_000))
+            .submit_plan(matrix_job(&part, 10_000_000))
             .await
             .expect_err("too big");
         assert_refused(&refused, Code::InvalidArgument, "--max-job-memory");
@@ -481,9 +475,9 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
                 ..PlanConfig::default()
             },
         );
-        huge.shard_size = 1;
+        huge.shard_size = Some(1);
         let mut huge_stream = client
-            .submit_job(huge)
+            .submit_plan(huge)
             .await
             .expect("admitted")
             .into_inner();
@@ -494,11 +488,11 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
             .expect("first event")
             .job_id;
 
-        // Two jobs of about 32 MiB each (a matrix of 1.5 x 10^6 rows, held as words while
-        // planning and as a file twice): the first fits, the second does not fit beside it.
-        let matrix_job = matrix_job(&part, 1_500_000);
+        // Two jobs of about 28 MiB each (a matrix of 3.5 x 10^6 rows, held while planning and
+        // then kept for StreamMatrix): the first fits, the second does not fit beside it.
+        let matrix_job = matrix_job(&part, 3_500_000);
         let first = client
-            .submit_job(matrix_job.clone())
+            .submit_plan(matrix_job.clone())
             .await
             .expect("fits")
             .into_inner();
@@ -512,7 +506,7 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
                 .job_id
         };
         let crowded = client
-            .submit_job(matrix_job)
+            .submit_plan(matrix_job)
             .await
             .expect_err("does not fit");
         assert_refused(&crowded, Code::ResourceExhausted, "--max-memory");
@@ -523,12 +517,12 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
             ..PlanConfig::default()
         };
         let third = client
-            .submit_job(job(&part, &small_config))
+            .submit_plan(job(&part, &small_config))
             .await
             .expect("third")
             .into_inner();
         let fourth = client
-            .submit_job(job(&part, &small_config))
+            .submit_plan(job(&part, &small_config))
             .await
             .expect_err("fourth");
         assert_refused(&fourth, Code::ResourceExhausted, "--max-jobs");
@@ -543,7 +537,7 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
 
         for id in [huge_id, first_id] {
             let cancelled = client
-                .cancel_job(v1::CancelJobRequest { job_id: id })
+                .cancel_job(v2::CancelJobRequest { job_id: id })
                 .await
                 .expect("cancel")
                 .into_inner();
@@ -551,7 +545,7 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
         }
         // With those gone, the coordinator takes new work again.
         let again = client
-            .submit_job(job(&part, &small_config))
+            .submit_plan(job(&part, &small_config))
             .await
             .expect("room again");
         let (_, result) = follow(again.into_inner()).await;
@@ -568,18 +562,120 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
     assert!(peak_kib < 400 * 1024, "peak {peak_kib} KiB");
 }
 
+/// v1 sends the matrix file inside the result message: a result that could not be sent is
+/// refused before any work.
 #[test]
-fn results_too_large_to_send_are_refused_before_any_work() {
+fn v1_results_too_large_to_send_are_refused_before_any_work() {
     let worker = WorkerProcess::start(&["--threads", "1"]);
     let coordinator = WorkerProcess::coordinator(&["--workers", &worker.address]);
     let part = load("curved-arm");
     runtime().block_on(async {
-        let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
+        let mut client =
+            v1::coordinator_client::CoordinatorClient::new(channel(&coordinator.address).await);
         let refused = client
-            .submit_job(matrix_job(&part, 5_000_000))
+            .submit_job(v1::SubmitJobRequest {
+                part: Some(convert::v1::part_to_wire(&part)),
+                parameters: Some(convert::v1::parameters_to_wire(&PlanConfig {
+                    schedule: vec![5_000_000],
+                    ..PlanConfig::default()
+                })),
+                mode: v1::Mode::Sync as i32,
+                first_shards: 0,
+                shard_size: 0,
+                matrix: true,
+            })
             .await
             .expect_err("too large");
         assert_refused(&refused, Code::InvalidArgument, "message limit");
+    });
+}
+
+/// v2 streams the matrix on its own, in chunks of 1/32 of a message at most, equal to the
+/// in-process one; v1 clients see the same job.
+#[test]
+fn the_matrix_streams_in_chunks_and_v1_sees_the_same_job() {
+    let worker = WorkerProcess::start(&["--threads", "2"]);
+    // Messages of 1 MiB: matrix chunks of 32 KiB.
+    let coordinator = WorkerProcess::coordinator(&[
+        "--workers",
+        &worker.address,
+        "--max-message-bytes",
+        "1048576",
+        "--shard-size",
+        "500",
+    ]);
+    let part = load("flange-plate");
+    let config = PlanConfig {
+        schedule: vec![2_000],
+        ..PlanConfig::default()
+    };
+    let expected = plan(&part, &config, PlanOutputs { matrix: true }, &|_| {}).expect("plans");
+    let matrix = expected.matrix.as_ref().expect("kept");
+    runtime().block_on(async {
+        let channel = channel(&coordinator.address).await;
+        let mut client = CoordinatorClient::new(channel.clone());
+        let mut request = job(&part, &config);
+        request.keep_matrix = true;
+        let mut stream = client
+            .submit_plan(request)
+            .await
+            .expect("admitted")
+            .into_inner();
+        let job_id = stream
+            .message()
+            .await
+            .expect("stream")
+            .expect("first event")
+            .job_id;
+        let (_, result) = follow(stream).await;
+        let result = result.expect("finished");
+        assert_same_numbers(&result, &expected);
+        assert!(result.matrix_kept);
+        assert!(result.result_json.is_none() && result.whisker_svg.is_none());
+        let mut chunks = client
+            .stream_matrix(v2::StreamMatrixRequest {
+                job_id: job_id.clone(),
+            })
+            .await
+            .expect("kept")
+            .into_inner();
+        let mut assembly = MatrixAssembly::default();
+        let mut count = 0;
+        while let Some(chunk) = chunks.message().await.expect("chunk") {
+            assert!(chunk.bits.len() <= 32 * 1024, "{}", chunk.bits.len());
+            assembly.push(chunk).expect("in order");
+            count += 1;
+        }
+        let bytes = matrix.bits.as_bytes().len();
+        // Whole rows of 20 bytes (160 grasps) per chunk.
+        assert_eq!(count, bytes.div_ceil(32 * 1024 / 20 * 20), "{bytes} bytes");
+        assert!(count >= 2, "{count} chunks of {bytes} bytes");
+        assert_eq!(&assembly.finish().expect("whole"), matrix);
+        // GetJob carries the files; v1's GetJob sees the same job, with result.json.
+        let got = client
+            .get_job(v2::GetJobRequest {
+                job_id: job_id.clone(),
+            })
+            .await
+            .expect("known")
+            .into_inner();
+        assert_eq!(got.state, v2::JobState::Done as i32);
+        let Some(v2::job::Result::Plan(plan)) = got.result else {
+            panic!("a plan result");
+        };
+        let json: serde_json::Value =
+            serde_json::from_str(plan.result_json.as_deref().expect("result.json")).expect("JSON");
+        assert_eq!(json["q_star"].as_f64(), Some(expected.q_star));
+        let mut old = v1::coordinator_client::CoordinatorClient::new(channel);
+        let status = old
+            .get_job(v1::GetJobRequest { job_id })
+            .await
+            .expect("the same table")
+            .into_inner();
+        assert_eq!(status.state, v1::JobState::Done as i32);
+        let old_json: serde_json::Value =
+            serde_json::from_str(&status.result.expect("result").result_json).expect("JSON");
+        assert_eq!(old_json, json);
     });
 }
 
@@ -596,7 +692,7 @@ fn progress_is_live_and_the_stream_ends_with_the_final_state() {
     runtime().block_on(async {
         let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
         let mut stream = client
-            .submit_job(job(&part, &config))
+            .submit_plan(job(&part, &config))
             .await
             .expect("admitted")
             .into_inner();
@@ -610,13 +706,13 @@ fn progress_is_live_and_the_stream_ends_with_the_final_state() {
         let mut seen_running = 0;
         while started.elapsed() < Duration::from_secs(60) {
             let status = client
-                .get_job(v1::GetJobRequest {
+                .get_job(v2::GetJobRequest {
                     job_id: job_id.clone(),
                 })
                 .await
                 .expect("known")
                 .into_inner();
-            if status.state != v1::JobState::Running as i32 {
+            if status.state != v2::JobState::Running as i32 {
                 break;
             }
             let evaluated = status.progress.expect("progress").evaluated;
@@ -711,7 +807,7 @@ fn cancelled_and_abandoned_shards_free_the_worker_quickly() {
         // A job cancelled through the coordinator.
         let mut client = CoordinatorClient::new(channel(&coordinator.address).await);
         let mut stream = client
-            .submit_job(job(&part, &config))
+            .submit_plan(job(&part, &config))
             .await
             .expect("admitted")
             .into_inner();
@@ -732,7 +828,7 @@ fn cancelled_and_abandoned_shards_free_the_worker_quickly() {
             "the job holds the worker"
         );
         client
-            .cancel_job(v1::CancelJobRequest { job_id })
+            .cancel_job(v2::CancelJobRequest { job_id })
             .await
             .expect("cancel");
         let took = free_within(worker_client.clone()).await;
@@ -801,11 +897,15 @@ fn server_reflection_lists_what_each_server_serves_in_both_versions() {
     let coordinator = WorkerProcess::coordinator(&["--workers", &worker.address]);
     runtime().block_on(async {
         for (address, serves, not) in [
-            (&worker.address, "grasp.v1.Worker", "grasp.v1.Coordinator"),
+            (
+                &worker.address,
+                ["grasp.v2.Worker", "grasp.v1.Worker"],
+                "grasp.v2.Coordinator",
+            ),
             (
                 &coordinator.address,
-                "grasp.v1.Coordinator",
-                "grasp.v1.Worker",
+                ["grasp.v2.Coordinator", "grasp.v1.Coordinator"],
+                "grasp.v2.Worker",
             ),
         ] {
             let mut client = ServerReflectionClient::new(channel(address).await);
@@ -823,7 +923,9 @@ fn server_reflection_lists_what_each_server_serves_in_both_versions() {
                 panic!("unexpected answer {answer:?}");
             };
             let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-            assert!(names.iter().any(|n| n == serves), "{names:?}");
+            for serves in serves {
+                assert!(names.iter().any(|n| n == serves), "{names:?}");
+            }
             assert!(!names.iter().any(|n| n == not), "{names:?}");
             assert!(
                 names.iter().any(|n| n == "grpc.health.v1.Health"),

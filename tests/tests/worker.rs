@@ -1,15 +1,17 @@
 //! The worker's gRPC surface, called directly: health without a token, INVALID_ARGUMENT naming
-//! the field, RESOURCE_EXHAUSTED beyond the concurrency cap, message-size limits, and the
-//! coordinator's handling of a worker that answers with a wrong-sized bitmap.
+//! the field (with a google.rpc.BadRequest in v2), RESOURCE_EXHAUSTED beyond the concurrency
+//! cap, message-size limits, v1 still served with the same answers, and the coordinator's
+//! handling of a worker that answers with a wrong-sized bitmap.
 
 use std::time::Duration;
 
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig};
-use grasp_proto::convert::{parameters_to_wire, part_to_wire};
-use grasp_proto::v1;
-use grasp_proto::v1::worker_client::WorkerClient;
-use grasp_proto::v1::worker_server::{Worker, WorkerServer};
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
+use grasp_proto::v2;
+use grasp_proto::v2::worker_client::WorkerClient;
+use grasp_proto::v2::worker_server::{Worker, WorkerServer};
+use grasp_proto::{convert, v1};
 use grasp_tests::{WorkerProcess, example_part, grasp, reproducible_result, stderr, worker_report};
 use tonic::{Code, Request, Response, Status};
 
@@ -20,10 +22,10 @@ fn runtime() -> tokio::runtime::Runtime {
         .expect("runtime")
 }
 
-fn request_for(part: &Part, config: &PlanConfig, first: u64, end: u64) -> v1::EvaluateShardRequest {
+fn request_for(part: &Part, config: &PlanConfig, first: u64, end: u64) -> v2::EvaluateShardRequest {
     let context = JobContext::new(part, config).expect("valid job");
     let g = context.candidates.grasps.len();
-    v1::EvaluateShardRequest {
+    v2::EvaluateShardRequest {
         part: Some(part_to_wire(part)),
         parameters: Some(parameters_to_wire(config)),
         candidate_count: g as u64,
@@ -59,24 +61,27 @@ fn health_answers_without_a_token_and_invalid_requests_name_the_field() {
             .await
             .expect("connects");
         let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
-        let status = health
-            .check(tonic_health::pb::HealthCheckRequest {
-                service: "grasp.v1.Worker".into(),
-            })
-            .await
-            .expect("health answers without a token")
-            .into_inner()
-            .status;
-        assert_eq!(
-            status,
-            tonic_health::pb::health_check_response::ServingStatus::Serving as i32
-        );
+        for service in ["grasp.v2.Worker", "grasp.v1.Worker"] {
+            let status = health
+                .check(tonic_health::pb::HealthCheckRequest {
+                    service: service.into(),
+                })
+                .await
+                .expect("health answers without a token")
+                .into_inner()
+                .status;
+            assert_eq!(
+                status,
+                tonic_health::pb::health_check_response::ServingStatus::Serving as i32,
+                "{service}"
+            );
+        }
 
         let part = load("l-bracket");
         let config = PlanConfig::default();
         let good = request_for(&part, &config, 0, 4);
         let mut client = WorkerClient::new(channel);
-        let authorized = |body: v1::EvaluateShardRequest| {
+        let authorized = |body: v2::EvaluateShardRequest| {
             let mut r = Request::new(body);
             r.metadata_mut()
                 .insert("authorization", "Bearer t0k3n".parse().expect("header"));
@@ -94,40 +99,40 @@ fn health_answers_without_a_token_and_invalid_requests_name_the_field() {
             .into_inner();
         assert_eq!((answer.first_index, answer.end_index), (0, 4));
 
-        let cases: Vec<(v1::EvaluateShardRequest, &str)> = vec![
+        let cases: Vec<(v2::EvaluateShardRequest, &str)> = vec![
             (
-                v1::EvaluateShardRequest {
+                v2::EvaluateShardRequest {
                     part: None,
                     ..good.clone()
                 },
                 "part is missing",
             ),
             (
-                v1::EvaluateShardRequest {
-                    parameters: Some(v1::Parameters {
-                        friction: -1.0,
+                v2::EvaluateShardRequest {
+                    parameters: Some(v2::Parameters {
+                        mu: Some(-1.0),
                         ..parameters_to_wire(&config)
                     }),
                     ..good.clone()
                 },
-                "parameters.friction",
+                "parameters.mu",
             ),
             (
-                v1::EvaluateShardRequest {
+                v2::EvaluateShardRequest {
                     candidate_count: 3,
                     ..good.clone()
                 },
                 "candidate_count is 3",
             ),
             (
-                v1::EvaluateShardRequest {
+                v2::EvaluateShardRequest {
                     active: vec![2, 1],
                     ..good.clone()
                 },
                 "active[1] = 1",
             ),
             (
-                v1::EvaluateShardRequest {
+                v2::EvaluateShardRequest {
                     first_index: 5,
                     end_index: 5,
                     ..good.clone()
@@ -135,15 +140,15 @@ fn health_answers_without_a_token_and_invalid_requests_name_the_field() {
                 "first_index 5 must be below end_index 5",
             ),
             (
-                v1::EvaluateShardRequest {
+                v2::EvaluateShardRequest {
                     end_index: 101,
                     ..good.clone()
                 },
                 "end_index 101",
             ),
             (
-                v1::EvaluateShardRequest {
-                    part: Some(v1::Part {
+                v2::EvaluateShardRequest {
+                    part: Some(v2::Part {
                         vertices: vec![],
                         ..part_to_wire(&part)
                     }),
@@ -164,6 +169,97 @@ fn health_answers_without_a_token_and_invalid_requests_name_the_field() {
                 status.message()
             );
         }
+        // The field at fault also comes as a google.rpc.BadRequest, for programs.
+        let status = client
+            .evaluate_shard(authorized(v2::EvaluateShardRequest {
+                parameters: Some(v2::Parameters {
+                    rho: Some(0.0),
+                    ..v2::Parameters::default()
+                }),
+                ..good.clone()
+            }))
+            .await
+            .expect_err("refused");
+        let bad = tonic_types::StatusExt::get_details_bad_request(&status).expect("details");
+        assert_eq!(bad.field_violations[0].field, "parameters.rho");
+    });
+}
+
+/// v1 callers still get answers, the same bits as v2's; v2 leaves every parameter to the
+/// default when unset, v1 insists on them.
+#[test]
+fn the_v1_worker_api_is_still_served_with_the_same_answers() {
+    let worker = WorkerProcess::start(&["--threads", "2"]);
+    runtime().block_on(async {
+        let part = load("l-bracket");
+        let config = PlanConfig {
+            schedule: vec![30],
+            ..PlanConfig::default()
+        };
+        let current = request_for(&part, &config, 5, 30);
+        let v1_request = v1::EvaluateShardRequest {
+            part: Some(convert::v1::part_to_wire(&part)),
+            parameters: Some(convert::v1::parameters_to_wire(&config)),
+            candidate_count: current.candidate_count,
+            active: current.active.clone(),
+            first_index: 5,
+            end_index: 30,
+        };
+        let mut client = connect(&worker.address).await;
+        let mut answer = client
+            .evaluate_shard(current.clone())
+            .await
+            .expect("v2")
+            .into_inner();
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://{}", worker.address))
+            .expect("uri")
+            .connect()
+            .await
+            .expect("connects");
+        let mut old = v1::worker_client::WorkerClient::new(channel);
+        let mut old_answer = old
+            .evaluate_shard(v1_request.clone())
+            .await
+            .expect("v1")
+            .into_inner();
+        // Only the worker's own timing differs.
+        answer.compute_micros = 0;
+        old_answer.compute_micros = 0;
+        assert_eq!(
+            convert::transcode::<v2::EvaluateShardResponse>(&old_answer),
+            answer
+        );
+        let refused = old
+            .evaluate_shard(v1::EvaluateShardRequest {
+                parameters: Some(v1::Parameters {
+                    friction: 0.0,
+                    density: 0.0,
+                    ..convert::v1::parameters_to_wire(&config)
+                }),
+                ..v1_request
+            })
+            .await
+            .expect_err("v1 zeros are values, and invalid");
+        assert_eq!(refused.code(), Code::InvalidArgument);
+
+        // Unset v2 parameters are the defaults: N = 100 explicitly equals N = 100 by default.
+        let defaults = PlanConfig::default();
+        let mut explicit = client
+            .evaluate_shard(request_for(&part, &defaults, 0, 9))
+            .await
+            .expect("explicit")
+            .into_inner();
+        let mut implicit = client
+            .evaluate_shard(v2::EvaluateShardRequest {
+                parameters: Some(v2::Parameters::default()),
+                ..request_for(&part, &defaults, 0, 9)
+            })
+            .await
+            .expect("defaults")
+            .into_inner();
+        explicit.compute_micros = 0;
+        implicit.compute_micros = 0;
+        assert_eq!(explicit, implicit);
     });
 }
 
@@ -246,18 +342,18 @@ struct Liar;
 impl Worker for Liar {
     async fn evaluate_shard(
         &self,
-        request: Request<v1::EvaluateShardRequest>,
-    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
+        request: Request<v2::EvaluateShardRequest>,
+    ) -> Result<Response<v2::EvaluateShardResponse>, Status> {
         let r = request.into_inner();
         let rows = (r.end_index - r.first_index) as usize;
         let active = r.active.len();
-        Ok(Response::new(v1::EvaluateShardResponse {
+        Ok(Response::new(v2::EvaluateShardResponse {
             first_index: r.first_index,
             end_index: r.end_index,
             active_count: active as u32,
             success_bits: vec![0; (rows * active.div_ceil(8)).saturating_sub(1)],
             valid_rows: vec![0xff; rows.div_ceil(8)],
-            outcome_counts: vec![0; active * 12],
+            outcome_counts: vec![0; active * grasp_core::outcome::OUTCOME_CODES],
             push_cases: vec![0; grasp_core::push::PUSH_CASES],
             redraws: 0,
             compute_micros: 0,
@@ -267,17 +363,17 @@ impl Worker for Liar {
     /// Claims every grasp held on one trial fewer than the shard has.
     async fn simulate_shard(
         &self,
-        request: Request<v1::SimulateShardRequest>,
-    ) -> Result<Response<v1::SimulateShardResponse>, Status> {
+        request: Request<v2::SimulateShardRequest>,
+    ) -> Result<Response<v2::SimulateShardResponse>, Status> {
         let r = request.into_inner();
         let rows = r.end_index - r.first_index;
-        let tally = v1::GraspTally {
+        let tally = v2::GraspTally {
             trials: rows.saturating_sub(1),
             successes: rows.saturating_sub(1),
             failures: vec![0; 7],
             steps: 1,
         };
-        Ok(Response::new(v1::SimulateShardResponse {
+        Ok(Response::new(v2::SimulateShardResponse {
             first_index: r.first_index,
             end_index: r.end_index,
             tallies: vec![tally; r.grasps.len()],
@@ -432,14 +528,12 @@ fn bad_simulation_requests_are_refused_naming_the_field() {
         .candidates
         .grasps
         .len();
-    let good = v1::SimulateShardRequest {
+    let good = v2::SimulateShardRequest {
         part: Some(part_to_wire(&part)),
         parameters: Some(parameters_to_wire(&config)),
         candidate_count: g as u64,
         grasps: vec![0, 5],
-        config: Some(grasp_proto::convert::sim_config_to_wire(
-            &grasp_sim::config::SimConfig::default(),
-        )),
+        config: Some(sim_config_to_wire(&grasp_sim::config::SimConfig::default())),
         first_index: 0,
         end_index: 2,
     };
@@ -452,18 +546,32 @@ fn bad_simulation_requests_are_refused_naming_the_field() {
             .into_inner();
         assert_eq!(answer.tallies.len(), 2);
         assert!(answer.tallies.iter().all(|t| t.trials == 2));
-        let bad = |change: &dyn Fn(&mut v1::SimulateShardRequest)| {
+        // No constants given: the defaults, the same tallies.
+        let defaults = client
+            .simulate_shard(v2::SimulateShardRequest {
+                config: None,
+                ..good.clone()
+            })
+            .await
+            .expect("valid")
+            .into_inner();
+        assert_eq!(defaults.tallies, answer.tallies);
+        let bad = |change: &dyn Fn(&mut v2::SimulateShardRequest)| {
             let mut request = good.clone();
             change(&mut request);
             request
         };
-        let cases: Vec<(v1::SimulateShardRequest, &str)> = vec![
+        let cases: Vec<(v2::SimulateShardRequest, &str)> = vec![
             (bad(&|r| r.grasps = vec![0, 0]), "grasps[1]"),
             (bad(&|r| r.grasps = vec![g as u32]), "grasps[0]"),
             (bad(&|r| r.grasps.clear()), "grasps"),
-            (bad(&|r| r.config = None), "config"),
             (
-                bad(&|r| r.config.as_mut().unwrap().time_step = f64::NAN),
+                bad(&|r| {
+                    r.config = Some(v2::SimConfig {
+                        time_step: Some(f64::NAN),
+                        ..v2::SimConfig::default()
+                    })
+                }),
                 "sim-time-step",
             ),
             (bad(&|r| r.candidate_count += 1), "candidate_count"),

@@ -1,5 +1,7 @@
-//! The stateless worker: serves `grasp.v1.Worker/EvaluateShard` (the model) and
+//! The stateless worker: serves `grasp.v2.Worker/EvaluateShard` (the model) and
 //! `SimulateShard` (the physics, [`simulation`]), plus gRPC health and server reflection.
+//! `grasp.v1.Worker` is served beside it for existing callers ([`v1`]): its requests convert
+//! to the same [`ShardRequest`] and its answers are the v2 answers re-read as v1 messages.
 //!
 //! Every request carries the part, the parameters, the candidate count and the active grasps;
 //! the worker rebuilds the job context from them (a few microseconds), evaluates the shard's
@@ -22,16 +24,19 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use grasp_core::plan::{JobContext, ShardResult};
+use grasp_core::part::Part;
+use grasp_core::plan::{JobContext, PlanConfig, ShardResult};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::{job_from_wire, shard_to_wire, tallies_to_wire};
-use grasp_proto::v1;
-use grasp_proto::v1::worker_server::{Worker, WorkerServer};
+use grasp_proto::convert::v2::{job_from_wire, shard_to_wire, tallies_to_wire};
+use grasp_proto::v2;
+use grasp_proto::v2::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
 
 mod simulation;
+mod v1;
 
 pub use simulation::MAX_SHARD_SIMULATIONS;
+use simulation::SimulationShard;
 use tokio::net::TcpListener;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::{Request, Response, Status};
@@ -72,7 +77,8 @@ impl Default for WorkerConfig {
     }
 }
 
-/// The Worker service.
+/// The Worker service (both versions share one: one pool, one set of slots).
+#[derive(Clone)]
 pub struct WorkerService {
     pool: Arc<rayon::ThreadPool>,
     permits: Arc<Semaphore>,
@@ -127,14 +133,37 @@ fn check_range(first: u64, end: u64, perturbations: u64) -> Result<(), Status> {
     Ok(())
 }
 
+/// An EvaluateShard request of either version, in core types.
+pub(crate) struct ShardRequest {
+    pub(crate) part: Part,
+    pub(crate) config: PlanConfig,
+    pub(crate) candidate_count: u64,
+    pub(crate) active: Vec<u32>,
+    pub(crate) first: u64,
+    pub(crate) end: u64,
+}
+
+impl ShardRequest {
+    fn from_v2(request: &v2::EvaluateShardRequest) -> Result<ShardRequest, Status> {
+        let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
+            .map_err(|e| e.to_status())?;
+        Ok(ShardRequest {
+            part,
+            config,
+            candidate_count: request.candidate_count,
+            active: request.active.clone(),
+            first: request.first_index,
+            end: request.end_index,
+        })
+    }
+}
+
 /// Validate a request into the job context and the shard it names.
 fn prepare(
-    request: &v1::EvaluateShardRequest,
+    request: &ShardRequest,
     max_message_bytes: usize,
 ) -> Result<(JobContext, Vec<usize>), Status> {
-    let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
-        .map_err(invalid_argument)?;
-    let context = JobContext::new(&part, &config).map_err(invalid_argument)?;
+    let context = JobContext::new(&request.part, &request.config).map_err(invalid_argument)?;
     let g = context.candidates.grasps.len();
     if request.candidate_count != g as u64 {
         return Err(invalid_argument(format!(
@@ -152,12 +181,12 @@ fn prepare(
         }
         active.push(a);
     }
-    let (first, end) = (request.first_index, request.end_index);
-    check_range(first, end, config.perturbations())?;
-    // The answer carries a bitmap row per index and 12 counts per grasp: refuse what could
-    // not be sent back instead of computing it.
-    let answer_bytes =
-        (end - first) as u128 * active.len().div_ceil(8) as u128 + active.len() as u128 * 12 * 8;
+    let (first, end) = (request.first, request.end);
+    check_range(first, end, request.config.perturbations())?;
+    // The answer carries a bitmap row per index and a count per outcome code per grasp:
+    // refuse what could not be sent back instead of computing it.
+    let answer_bytes = (end - first) as u128 * active.len().div_ceil(8) as u128
+        + active.len() as u128 * grasp_core::outcome::OUTCOME_CODES as u128 * 8;
     if answer_bytes > max_message_bytes as u128 {
         return Err(invalid_argument(format!(
             "end_index {end}: the answer to [{first}, {end}) on {} grasps would exceed the {max_message_bytes}-byte message limit; use smaller shards",
@@ -167,16 +196,16 @@ fn prepare(
     Ok((context, active))
 }
 
-#[tonic::async_trait]
-impl Worker for WorkerService {
-    async fn evaluate_shard(
+impl WorkerService {
+    /// Evaluate one shard of either version: the v2 answer.
+    async fn evaluate(
         &self,
-        request: Request<v1::EvaluateShardRequest>,
-    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
+        request: Result<ShardRequest, Status>,
+    ) -> Result<v2::EvaluateShardResponse, Status> {
         let permit = self.permit()?;
-        let request = request.into_inner();
+        let request = request?;
         let (context, active) = prepare(&request, self.max_message_bytes)?;
-        let (first, end) = (request.first_index, request.end_index);
+        let (first, end) = (request.first, request.end);
         let started = Instant::now();
         let shard = self
             .run_until_abandoned(permit, move |stop| {
@@ -197,17 +226,18 @@ impl Worker for WorkerService {
             .await?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "evaluated shard");
-        Ok(Response::new(shard_to_wire(&shard, micros)))
+        Ok(shard_to_wire(&shard, micros))
     }
 
-    async fn simulate_shard(
+    /// Simulate one shard of either version: the v2 answer.
+    async fn simulate(
         &self,
-        request: Request<v1::SimulateShardRequest>,
-    ) -> Result<Response<v1::SimulateShardResponse>, Status> {
+        request: Result<SimulationShard, Status>,
+    ) -> Result<v2::SimulateShardResponse, Status> {
         let permit = self.permit()?;
-        let request = request.into_inner();
-        let job = simulation::prepare(&request)?;
-        let (first, end) = (request.first_index, request.end_index);
+        let request = request?;
+        let (first, end) = (request.first, request.end);
+        let job = simulation::prepare(request)?;
         let started = Instant::now();
         let tallies = self
             .run_until_abandoned(permit, move |stop| {
@@ -216,7 +246,26 @@ impl Worker for WorkerService {
             .await?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "simulated shard");
-        Ok(Response::new(tallies_to_wire(first, end, &tallies, micros)))
+        Ok(tallies_to_wire(first, end, &tallies, micros))
+    }
+}
+
+#[tonic::async_trait]
+impl Worker for WorkerService {
+    async fn evaluate_shard(
+        &self,
+        request: Request<v2::EvaluateShardRequest>,
+    ) -> Result<Response<v2::EvaluateShardResponse>, Status> {
+        let request = ShardRequest::from_v2(request.get_ref());
+        self.evaluate(request).await.map(Response::new)
+    }
+
+    async fn simulate_shard(
+        &self,
+        request: Request<v2::SimulateShardRequest>,
+    ) -> Result<Response<v2::SimulateShardResponse>, Status> {
+        let request = SimulationShard::from_v2(request.get_ref());
+        self.simulate(request).await.map(Response::new)
     }
 }
 
@@ -281,15 +330,16 @@ pub async fn run(
     health_reporter
         .set_serving::<WorkerServer<WorkerService>>()
         .await;
+    health_reporter.set_serving::<v1::Server>().await;
     let (reflection_v1, reflection_v1alpha) =
-        grasp_proto::serve::reflection_services(&["grasp.v1.Worker"])?;
+        grasp_proto::serve::reflection_services(&["grasp.v2.Worker", "grasp.v1.Worker"])?;
+    let token = RequireToken::new(config.token.as_deref());
+    let legacy = v1::server(service.clone(), config.max_message_bytes);
+    let legacy = tonic::service::interceptor::InterceptedService::new(legacy, token.clone());
     let worker = WorkerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);
-    let worker = tonic::service::interceptor::InterceptedService::new(
-        worker,
-        RequireToken::new(config.token.as_deref()),
-    );
+    let worker = tonic::service::interceptor::InterceptedService::new(worker, token);
     let mut builder = grasp_proto::serve::server(config.tls.as_ref())?;
     // Step 1 ends the accept loop; steps 2 and 3 run on timers started by it.
     let (began, mut stopping) = tokio::sync::watch::channel(false);
@@ -303,6 +353,7 @@ pub async fn run(
         health_reporter
             .set_not_serving::<WorkerServer<WorkerService>>()
             .await;
+        health_reporter.set_not_serving::<v1::Server>().await;
         let _ = began.send(true);
         tokio::spawn(async move {
             tokio::time::sleep(grace).await;
@@ -315,6 +366,7 @@ pub async fn run(
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(worker)
+        .add_service(legacy)
         .serve_with_incoming_shutdown(grasp_proto::serve::incoming(listener), first_step);
     let last_step = async move {
         let _ = stopping.wait_for(|&began| began).await;

@@ -6,9 +6,11 @@ use std::time::Duration;
 use anyhow::Context;
 
 use clap::Args;
-use grasp_core::candidates::{CandidateConfig, evenly_spaced_angles};
-use grasp_core::gripper::{GripperConfig, JawWidth};
-use grasp_core::model::{ClosureOptions, Margins};
+use grasp_core::candidates::{CandidateConfig, DEFAULT_ANGLE_COUNT, DEFAULT_MAX_ANGLE_DEG};
+use grasp_core::gripper::{DEFAULT_JAW_WIDTH_FRACTION, GripperConfig};
+use grasp_core::model::Margins;
+use grasp_core::params::InvalidParameter;
+use grasp_core::plan::{PlanConfig, PlanSettings};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
 use grasp_proto::serve::ClientTls;
@@ -32,7 +34,7 @@ pub struct ModelArgs {
         long = "dc",
         allow_negative_numbers = true,
         value_name = "FRACTION",
-        default_value_t = 0.0
+        default_value_t = CandidateConfig::default().filter_distance
     )]
     pub filter_distance: f64,
 
@@ -41,12 +43,12 @@ pub struct ModelArgs {
         long,
         allow_negative_numbers = true,
         value_name = "RHO",
-        default_value_t = 1.5
+        default_value_t = CandidateConfig::default().density
     )]
     pub rho: f64,
 
     /// Number of approach angles, evenly spaced over +-`--max-angle` degrees inclusive.
-    #[arg(long, value_name = "COUNT", default_value_t = 5)]
+    #[arg(long, value_name = "COUNT", default_value_t = DEFAULT_ANGLE_COUNT)]
     pub angles: usize,
 
     /// Largest approach angle magnitude in degrees, for `--angles`.
@@ -54,16 +56,17 @@ pub struct ModelArgs {
         long,
         allow_negative_numbers = true,
         value_name = "DEG",
-        default_value_t = 15.0
+        default_value_t = DEFAULT_MAX_ANGLE_DEG
     )]
     pub max_angle: f64,
 
-    /// Explicit approach angles in degrees, comma-separated (overrides --angles).
+    /// Explicit approach angles in degrees, comma-separated (instead of --angles).
     #[arg(
         long,
         value_name = "DEG,...",
         value_delimiter = ',',
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        conflicts_with_all = ["angles", "max_angle"]
     )]
     pub angle_list: Option<Vec<f64>>,
 
@@ -72,12 +75,12 @@ pub struct ModelArgs {
         long,
         allow_negative_numbers = true,
         value_name = "FRACTION",
-        default_value_t = 0.25,
+        default_value_t = DEFAULT_JAW_WIDTH_FRACTION,
         conflicts_with = "jaw_width_abs"
     )]
     pub jaw_width: f64,
 
-    /// Jaw width in part units (overrides --jaw-width).
+    /// Jaw width in part units (instead of --jaw-width).
     #[arg(long, allow_negative_numbers = true, value_name = "LENGTH")]
     pub jaw_width_abs: Option<f64>,
 
@@ -86,7 +89,7 @@ pub struct ModelArgs {
         long,
         allow_negative_numbers = true,
         value_name = "MU",
-        default_value_t = 0.7
+        default_value_t = GripperConfig::default().friction
     )]
     pub mu: f64,
 
@@ -117,31 +120,37 @@ pub struct ModelArgs {
     pub com_sigma_abs: Option<f64>,
 
     /// Job seed: perturbation k is drawn from the stream keyed by (seed, k).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = PlanConfig::default().seed)]
     pub seed: u64,
 }
 
 impl ModelArgs {
-    pub fn candidate_config(&self) -> CandidateConfig {
-        let angles_deg = match &self.angle_list {
-            Some(list) => list.clone(),
-            None => evenly_spaced_angles(self.angles, self.max_angle),
-        };
-        CandidateConfig {
-            filter_distance: self.filter_distance,
-            density: self.rho,
-            angles_deg,
+    /// The plan settings these flags give (`PlanSettings::resolve` applies the rules: one
+    /// angle grid, one jaw width).
+    pub fn settings(&self) -> PlanSettings {
+        let listed = self.angle_list.is_some();
+        PlanSettings {
+            dc: Some(self.filter_distance),
+            rho: Some(self.rho),
+            angles: (!listed).then_some(self.angles),
+            max_angle: (!listed).then_some(self.max_angle),
+            angle_list: self.angle_list.clone(),
+            jaw_width: self.jaw_width_abs.is_none().then_some(self.jaw_width),
+            jaw_width_abs: self.jaw_width_abs,
+            mu: Some(self.mu),
+            seed: Some(self.seed),
+            ..PlanSettings::default()
         }
     }
 
-    pub fn gripper(&self) -> GripperConfig {
-        GripperConfig {
-            jaw_width: match self.jaw_width_abs {
-                Some(a) => JawWidth::Absolute(a),
-                None => JawWidth::FractionOfDMax(self.jaw_width),
-            },
-            friction: self.mu,
-        }
+    /// The candidate configuration these flags give, checked.
+    pub fn candidate_config(&self) -> Result<CandidateConfig, InvalidParameter> {
+        Ok(self.settings().resolve()?.candidates)
+    }
+
+    /// The gripper these flags give, checked.
+    pub fn gripper(&self) -> Result<GripperConfig, InvalidParameter> {
+        Ok(self.settings().resolve()?.gripper)
     }
 
     /// The part's own tolerance with any flags applied on top.
@@ -176,6 +185,16 @@ pub struct RuleArgs {
     )]
     pub length_margin: f64,
 
+    /// Contact-detection tolerance: points this close (fraction of R_max) to the first contact
+    /// touch together.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        default_value_t = Margins::default().length_tolerance
+    )]
+    pub length_tolerance: f64,
+
     /// Angle margin on friction-cone limits, degrees.
     #[arg(
         long,
@@ -196,19 +215,15 @@ pub struct RuleArgs {
 }
 
 impl RuleArgs {
-    /// The margins these flags give (checked with the rest of the configuration).
-    pub fn margins(&self) -> Margins {
-        Margins {
-            length_margin: self.length_margin,
-            angle_margin_deg: self.angle_margin,
-            ..Margins::default()
-        }
-    }
-
-    pub fn closure(&self) -> ClosureOptions {
-        ClosureOptions {
-            slip: self.slip_closure,
-            strict_vertex: self.strict_vertex_closure,
+    /// These flags on top of `settings`.
+    pub fn apply(&self, settings: PlanSettings) -> PlanSettings {
+        PlanSettings {
+            length_tolerance: Some(self.length_tolerance),
+            length_margin: Some(self.length_margin),
+            angle_margin: Some(self.angle_margin),
+            slip_closure: Some(self.slip_closure),
+            strict_vertex_closure: Some(self.strict_vertex_closure),
+            ..settings
         }
     }
 }

@@ -123,9 +123,8 @@ pub struct InspectSummary {
 
 pub fn run(args: InspectArgs) -> Result<(), CliError> {
     let part = load_part_with_tolerance(&args.part, &args.model)?;
-    let candidate_config = args.model.candidate_config();
-    let gripper = args.model.gripper();
-    gripper.validate()?;
+    let candidate_config = args.model.candidate_config()?;
+    let gripper = args.model.gripper()?;
     let candidates = generate_candidates(&part, &candidate_config)?;
     let jaw_width = gripper.jaw_width.resolve(part.d_max());
     let tolerance = LENGTH_TOLERANCE_FRACTION * part.r_max();

@@ -14,8 +14,8 @@ use grasp_core::part::{Part, PartSpec};
 use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS, PlanConfig, Progress, Reduction};
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
-use grasp_proto::convert::{parameters_to_wire, part_to_wire, sim_config_to_wire};
-use grasp_proto::v1;
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
+use grasp_proto::v2;
 use grasp_sim::batch::{GraspTally, SimulationJob, check_size, merge_tallies};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::SimOutcome;
@@ -25,7 +25,7 @@ use crate::cli::io::{
     BadInput, MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text, safe_folder_name,
     write_all_or_nothing,
 };
-use crate::cli::plan::remote::{Submission, submit_and_follow};
+use crate::cli::plan::remote::{Ended, Submission, submit_and_follow};
 use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
 use crate::render::motion::motion_pictures;
 use crate::report::ResultFile;
@@ -233,23 +233,30 @@ fn simulate_remotely(
     selection: &Selection,
     job: &SimulationJob,
 ) -> Result<(SimulationFile, Option<(String, String)>), CliError> {
-    let request = v1::SubmitSimulationRequest {
+    let request = v2::SubmitSimulationRequest {
         part: Some(part_to_wire(&selection.part)),
         parameters: Some(parameters_to_wire(&plan_config(selection, args))),
         grasps: selection.grasps.iter().map(|g| g.id as u32).collect(),
         config: Some(sim_config_to_wire(job.config())),
         backup: args.backup,
-        shard_size: args.cluster.shard_size,
+        shard_size: Some(args.cluster.shard_size),
     };
-    let (_, result) = submit_and_follow(
+    let followed = submit_and_follow(
         url,
         &args.cluster,
         args.quiet,
         args.perturbations,
-        Submission::Simulation(request),
+        Submission::Simulation(Box::new(request)),
     )?;
+    let Ended::Simulation(result) = followed.ended else {
+        return Err(anyhow::anyhow!(
+            "job {}: the coordinator answered a simulation with a plan",
+            followed.job_id
+        )
+        .into());
+    };
     // Read back before anything is written: a result that is not a simulation file is an error.
-    let mut file: SimulationFile = serde_json::from_str(&result.result_json)
+    let mut file: SimulationFile = serde_json::from_str(&result.simulation_json)
         .context("the coordinator's result is not a simulation file (docs/result-format.md)")?;
     if file.grasps.len() != selection.grasps.len() {
         return Err(anyhow::anyhow!(
@@ -265,8 +272,7 @@ fn simulate_remotely(
         }
     }
     file.parameters.from_plan = args.from_plan.as_ref().map(|p| p.display().to_string());
-    let pictures =
-        (!result.motion_svg.is_empty()).then_some((result.motion_svg, result.motion_animated_svg));
+    let pictures = result.motion_svg.zip(result.motion_animated_svg);
     Ok((file, pictures))
 }
 
@@ -307,7 +313,7 @@ fn sim_config(args: &SimulateArgs) -> Result<SimConfig, CliError> {
 fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
     let Some(plan_path) = &args.from_plan else {
         let part = load_part_with_tolerance(&args.part, &args.model)?;
-        let candidates = args.model.candidate_config();
+        let candidates = args.model.candidate_config()?;
         let all = generate_candidates(&part, &candidates)?.grasps;
         let grasps = match &args.grasp {
             Some(ids) => pick(&all, ids)?,
@@ -316,7 +322,7 @@ fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
         return Ok(Selection {
             part,
             candidates,
-            gripper: args.model.gripper(),
+            gripper: args.model.gripper()?,
             seed: args.model.seed,
             candidate_count: all.len(),
             grasps,

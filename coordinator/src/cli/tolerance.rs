@@ -82,8 +82,8 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         .into());
     }
     let plan_config = PlanConfig {
-        candidates: args.model.candidate_config(),
-        gripper: args.model.gripper(),
+        candidates: args.model.candidate_config()?,
+        gripper: args.model.gripper()?,
         schedule: vec![args.plan_perturbations],
         seed: args.model.seed,
         ..PlanConfig::default()

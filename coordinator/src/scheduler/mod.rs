@@ -42,8 +42,8 @@ use std::time::{Duration, Instant};
 use grasp_core::part::Part;
 pub use grasp_core::plan::Reduction;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, Planner, Progress};
-use grasp_proto::convert::{parameters_to_wire, part_to_wire};
-use grasp_proto::v1;
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire};
+use grasp_proto::v2;
 use tokio::sync::{Notify, watch};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
@@ -51,6 +51,7 @@ use tokio_util::sync::CancellationToken;
 use dispatch::{JobRun, RoundShared, dispatch};
 pub use pool::WorkerSource;
 use pool::{PooledWorker, WorkerPool};
+pub use round::MissingShards;
 use round::{RoundConfig, RoundState};
 pub use simulation::{SimulationOutcome, SimulationRequest};
 use work::{PlanFold, PlanWork, ShardWork};
@@ -149,8 +150,11 @@ pub enum ClusterError {
     NoHealthyWorker { waited: Duration, details: String },
     #[error("invalid worker address {address:?}: {reason}")]
     BadAddress { address: String, reason: String },
-    #[error("the job cannot finish: shards {shards} failed ({last_error})")]
-    ShardsFailed { shards: String, last_error: String },
+    #[error("the job cannot finish: shards {missing} failed ({last_error})")]
+    ShardsFailed {
+        missing: MissingShards,
+        last_error: String,
+    },
     #[error("internal error: {0}")]
     Internal(String),
 }
@@ -208,7 +212,7 @@ impl Scheduler {
     ) -> Result<ClusterOutcome, ClusterError> {
         let planner = Planner::new(part, config, outputs)?;
         // Every shard request of the job, but for its active grasps and index range.
-        let template = v1::EvaluateShardRequest {
+        let template = v2::EvaluateShardRequest {
             part: Some(part_to_wire(part)),
             parameters: Some(parameters_to_wire(config)),
             candidate_count: planner.context().candidates.grasps.len() as u64,
@@ -228,7 +232,7 @@ impl Scheduler {
                 break;
             };
             let work_of_round = PlanWork {
-                template: v1::EvaluateShardRequest {
+                template: v2::EvaluateShardRequest {
                     active: work.active.iter().map(|&a| a as u32).collect(),
                     ..template.clone()
                 },
@@ -446,7 +450,7 @@ fn close_round<W: ShardWork>(run: &mut JobRun<W>) -> Result<Vec<(u64, u64)>, Clu
     }
     if let Some(last_error) = run.round.error() {
         return Err(ClusterError::ShardsFailed {
-            shards: run.round.missing(),
+            missing: run.round.missing(),
             last_error,
         });
     }

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use grasp_proto::auth::AddToken;
-use grasp_proto::v1::worker_client::WorkerClient;
+use grasp_proto::v2::worker_client::WorkerClient;
 use tokio::sync::Semaphore;
 use tokio::task::JoinSet;
 use tonic::transport::Channel;

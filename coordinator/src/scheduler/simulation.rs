@@ -6,8 +6,8 @@ use std::sync::{Arc, Mutex};
 
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, Progress, Reduction};
-use grasp_proto::convert::{parameters_to_wire, part_to_wire, sim_config_to_wire};
-use grasp_proto::v1;
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
+use grasp_proto::v2;
 
 use super::dispatch::JobRun;
 use super::work::SimulationWork;
@@ -69,7 +69,7 @@ impl Scheduler {
             ..shape
         };
         let work = SimulationWork {
-            template: v1::SimulateShardRequest {
+            template: v2::SimulateShardRequest {
                 part: Some(part_to_wire(part)),
                 parameters: Some(parameters_to_wire(config)),
                 candidate_count: candidate_count as u64,

@@ -7,8 +7,8 @@ use std::future::Future;
 use std::time::Duration;
 
 use grasp_core::plan::{Planner, Reduction, ShardResult};
-use grasp_proto::convert::{shard_from_wire, tallies_from_wire};
-use grasp_proto::v1;
+use grasp_proto::convert::v2::{shard_from_wire, tallies_from_wire};
+use grasp_proto::v2;
 use grasp_sim::batch::{GraspTally, check_tallies, merge_tallies};
 
 use super::pool::{PooledWorker, describe};
@@ -71,7 +71,7 @@ fn with_deadline<T>(message: T, deadline: Duration) -> tonic::Request<T> {
 #[derive(Debug, Clone)]
 pub struct PlanWork {
     /// Every request of the round, but for its index range.
-    pub template: v1::EvaluateShardRequest,
+    pub template: v2::EvaluateShardRequest,
 }
 
 /// A planning job's fold: the planner, and (asynchronous rounds) each used shard's runtime
@@ -97,7 +97,7 @@ impl ShardWork for PlanWork {
         end: u64,
         deadline: Duration,
     ) -> Result<ShardResult, ShardFailure> {
-        let request = v1::EvaluateShardRequest {
+        let request = v2::EvaluateShardRequest {
             first_index: first,
             end_index: end,
             ..self.template.clone()
@@ -144,7 +144,7 @@ fn success_rate(result: &ShardResult) -> f64 {
 #[derive(Debug, Clone)]
 pub struct SimulationWork {
     /// Every request of the job, but for its index range.
-    pub template: v1::SimulateShardRequest,
+    pub template: v2::SimulateShardRequest,
 }
 
 impl ShardWork for SimulationWork {
@@ -163,7 +163,7 @@ impl ShardWork for SimulationWork {
         end: u64,
         deadline: Duration,
     ) -> Result<Vec<GraspTally>, ShardFailure> {
-        let request = v1::SimulateShardRequest {
+        let request = v2::SimulateShardRequest {
             first_index: first,
             end_index: end,
             ..self.template.clone()

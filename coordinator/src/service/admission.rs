@@ -2,12 +2,12 @@
 //! it now, and the table of jobs that holds it.
 
 use std::collections::HashMap;
-use std::sync::Arc;
 use std::time::Instant;
 
-use grasp_proto::v1;
 use tokio::sync::watch;
 use tonic::Status;
+
+use super::JobView;
 
 pub(super) const KEEP_FINISHED_JOBS: usize = 256;
 
@@ -40,15 +40,6 @@ impl Default for ServiceLimits {
             max_total_bytes: 4 << 30,
         }
     }
-}
-
-/// What a stream and GetJob see of a job.
-#[derive(Debug, Clone)]
-pub(super) struct JobView {
-    pub(super) state: v1::JobState,
-    pub(super) progress: v1::JobProgress,
-    pub(super) result: Option<Arc<v1::JobResult>>,
-    pub(super) error: String,
 }
 
 #[derive(Debug)]
@@ -114,10 +105,10 @@ impl JobTable {
         }
         if self.held_bytes + bytes > limits.max_total_bytes {
             return Err(Status::resource_exhausted(format!(
-                "the job needs about {} MiB and the running jobs hold {} MiB of the coordinator's {} MiB (--max-memory); try again later",
-                mib(bytes),
-                mib(self.held_bytes),
-                mib(limits.max_total_bytes)
+                "the job needs about {} and the running jobs hold {} of the coordinator's {} (--max-memory); try again later",
+                size(bytes),
+                size(self.held_bytes),
+                size(limits.max_total_bytes)
             )));
         }
         self.held_bytes += bytes;
@@ -125,6 +116,14 @@ impl JobTable {
     }
 }
 
-pub(super) fn mib(bytes: u64) -> u64 {
-    bytes.div_ceil(1024 * 1024)
+/// A size for a message a person reads: whole MiB, or KiB below one MiB (rounded up, so a
+/// limit is never shown smaller than what it refused).
+pub(super) fn size(bytes: u64) -> String {
+    const KIB: u64 = 1024;
+    const MIB: u64 = 1024 * KIB;
+    if bytes >= MIB {
+        format!("{} MiB", bytes.div_ceil(MIB))
+    } else {
+        format!("{} KiB", bytes.div_ceil(KIB))
+    }
 }

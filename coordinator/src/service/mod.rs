@@ -1,7 +1,19 @@
-//! `grasp coordinator`: the Coordinator gRPC service that clients (robots, the CLI, programs in
-//! other languages) call: submit a job and follow its progress to the result, get a job, cancel
-//! a job. Jobs run through one shared [`Scheduler`], so concurrent jobs share the workers'
-//! slots in turn.
+//! `grasp coordinator`: the Coordinator gRPC service that clients (robots, the CLI, the Python
+//! package, programs in other languages) call: submit a plan or a simulation and follow its
+//! progress to the result, get a job, stream a plan's success matrix, cancel a job. Jobs run
+//! through one shared [`Scheduler`], so concurrent jobs share the workers' slots in turn.
+//!
+//! Two API versions over one job table: [`v2`] (`grasp.v2.Coordinator`, what the project's
+//! clients speak) and [`v1`] (`grasp.v1.Coordinator`, kept for existing clients). Each is a
+//! thin adapter: it converts its request into a [`JobSpec`] or a simulation spec, and renders
+//! the job's [`JobView`] into its own messages. Nothing about a job depends on the version it
+//! was submitted with.
+//!
+//! ```text
+//!   submit ──admit──▶ Running ──scheduler done──▶ Done(Finished)
+//!                        │    ──job failed─────▶ Failed(JobFailure)
+//!                        └────CancelJob────────▶ Cancelled(JobFailure: cancelled)
+//! ```
 //!
 //! Admission: every job is checked before any work is done. A job whose own memory estimate
 //! exceeds [`ServiceLimits::max_job_bytes`], or whose result could not be sent in one message,
@@ -10,7 +22,7 @@
 //! finished results) with RESOURCE_EXHAUSTED. Either way the message names the limit.
 //!
 //! Progress: the job task publishes the latest state on a `watch` channel at every finished
-//! shard; each SubmitJob stream forwards it at most every [`PROGRESS_INTERVAL`] (a slow client
+//! shard; each submit stream forwards it at most every [`PROGRESS_INTERVAL`] (a slow client
 //! only sees fewer, newer events) and always ends with the final progress and the result or
 //! error; GetJob reads the same state at any time.
 //!
@@ -21,6 +33,8 @@
 mod admission;
 mod simulation;
 mod stream;
+mod v1;
+mod v2;
 
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -30,33 +44,150 @@ use std::time::{Duration, Instant};
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, Progress, SuccessMatrix};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::{job_from_wire, reduction_from_wire};
-use grasp_proto::v1;
-use grasp_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
+use grasp_proto::convert::InvalidMessage;
+use grasp_proto::v2 as wire;
 use prost::Message;
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Request, Response, Status};
+use tonic::Status;
 
 use crate::render::whisker::whisker;
-use crate::report::{Distributed, matrix_bytes, result_file};
-use crate::scheduler::{ClusterConfig, ClusterOutcome, JobShape, Scheduler};
+use crate::report::{Distributed, result_file};
+use crate::scheduler::{ClusterConfig, ClusterError, ClusterOutcome, JobShape, Scheduler};
 
 pub use admission::ServiceLimits;
-/// Finished jobs kept for GetJob (their results count against the memory limit until dropped).
-use admission::{
-    Job, JobTable, JobView, MAX_SHARD_ROWS, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, mib,
-};
+use admission::{Job, JobTable, MAX_SHARD_ROWS, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, size};
 pub use stream::PROGRESS_INTERVAL;
-use stream::forward;
+use stream::{Render, forward};
 
-/// The Coordinator service.
+/// Where a job is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum JobState {
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+/// Why a job did not finish: a code the client can act on, the message, and for failed
+/// shards which ones.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct JobFailure {
+    pub(crate) code: FailureCode,
+    pub(crate) message: String,
+    /// Index ranges that did not finish (at most [`LISTED_SHARDS`]) and how many more.
+    pub(crate) shards: Vec<(u64, u64)>,
+    pub(crate) unlisted_shards: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum FailureCode {
+    Cancelled,
+    NoWorkers,
+    ShardsFailed,
+    ResultTooLarge,
+    Internal,
+}
+
+impl JobFailure {
+    fn new(code: FailureCode, message: impl Into<String>) -> JobFailure {
+        JobFailure {
+            code,
+            message: message.into(),
+            shards: Vec::new(),
+            unlisted_shards: 0,
+        }
+    }
+
+    fn cancelled() -> JobFailure {
+        JobFailure::new(FailureCode::Cancelled, "cancelled")
+    }
+
+    fn from_cluster(error: &ClusterError) -> JobFailure {
+        let code = match error {
+            ClusterError::NoWorkers
+            | ClusterError::Unresolved { .. }
+            | ClusterError::NoHealthyWorker { .. }
+            | ClusterError::BadAddress { .. } => FailureCode::NoWorkers,
+            ClusterError::ShardsFailed { .. } => FailureCode::ShardsFailed,
+            ClusterError::Plan(_) | ClusterError::Internal(_) => FailureCode::Internal,
+        };
+        let mut failure = JobFailure::new(code, error.to_string());
+        if let ClusterError::ShardsFailed { missing, .. } = error {
+            failure.shards = missing.listed.clone();
+            failure.unlisted_shards = missing.unlisted;
+        }
+        failure
+    }
+}
+
+/// A finished plan, kept for every version's rendering.
+#[derive(Debug)]
+pub(crate) struct FinishedPlan {
+    /// The typed result, without the text files.
+    pub(crate) typed: wire::PlanResult,
+    pub(crate) result_json: String,
+    pub(crate) whisker_svg: String,
+    /// Kept when the job asked for it (v2 `keep_matrix`, v1 `matrix`).
+    pub(crate) matrix: Option<SuccessMatrix>,
+}
+
+/// A finished simulation, kept for every version's rendering.
+#[derive(Debug)]
+pub(crate) struct FinishedSimulation {
+    pub(crate) grasps: Vec<wire::SimulatedGrasp>,
+    pub(crate) simulation_json: String,
+    /// A single grasp's motion, still and animated.
+    pub(crate) motion: Option<(String, String)>,
+}
+
+#[derive(Debug)]
+pub(crate) enum Finished {
+    Plan(Box<FinishedPlan>),
+    Simulation(FinishedSimulation),
+}
+
+/// What a stream and GetJob see of a job.
+#[derive(Debug, Clone)]
+pub(crate) struct JobView {
+    pub(crate) state: JobState,
+    pub(crate) progress: Progress,
+    pub(crate) finished: Option<Arc<Finished>>,
+    pub(crate) failure: Option<JobFailure>,
+}
+
+/// The Coordinator service, shared by both API versions.
+#[derive(Clone)]
 pub struct CoordinatorService {
     scheduler: Arc<Scheduler>,
     limits: ServiceLimits,
     jobs: Arc<Mutex<JobTable>>,
-    next_id: AtomicU64,
+    next_id: Arc<AtomicU64>,
+}
+
+/// What a submitted plan runs, in core types, whichever version submitted it.
+pub(crate) struct JobSpec {
+    pub(crate) part: Part,
+    pub(crate) config: PlanConfig,
+    pub(crate) shape: JobShape,
+    /// Keep the success matrix with the result.
+    pub(crate) keep_matrix: bool,
+    /// The matrix file rides in the result message (v1).
+    pub(crate) matrix_in_result: bool,
+}
+
+/// Shard size a job asked for (`None`: the coordinator's own), checked.
+pub(crate) fn shard_size(asked: Option<u64>, cluster: &ClusterConfig) -> Result<u64, Status> {
+    match asked {
+        None | Some(0) => Ok(cluster.shard_size),
+        Some(size) if size > MAX_SHARD_ROWS => Err(InvalidMessage::invalid(
+            "shard_size",
+            format!("{size}: at most {MAX_SHARD_ROWS} perturbations per shard"),
+        )
+        .to_status()),
+        Some(size) => Ok(size),
+    }
 }
 
 impl CoordinatorService {
@@ -65,88 +196,114 @@ impl CoordinatorService {
             scheduler: Arc::new(Scheduler::new(cluster)),
             limits,
             jobs: Arc::new(Mutex::new(JobTable::default())),
-            next_id: AtomicU64::new(1),
+            next_id: Arc::new(AtomicU64::new(1)),
         }
+    }
+
+    pub(crate) fn cluster(&self) -> &ClusterConfig {
+        self.scheduler.config()
     }
 
     /// The memory one job needs, and the size of its result message, estimated before any
     /// work: refused with INVALID_ARGUMENT when either exceeds its limit.
-    fn estimate(
-        &self,
-        part: &Part,
-        config: &PlanConfig,
-        shape: JobShape,
-        matrix: bool,
-    ) -> Result<u64, Status> {
+    fn estimate(&self, spec: &JobSpec) -> Result<u64, Status> {
+        let JobSpec {
+            part,
+            config,
+            shape,
+            keep_matrix,
+            matrix_in_result,
+        } = spec;
         let grasps = grasp_core::candidates::generate_candidates(part, &config.candidates)
             .map_err(|e| Status::invalid_argument(e.to_string()))?
             .grasps
             .len() as u64;
         let n = config.perturbations();
-        let matrix_file = if matrix {
+        let matrix_file = if *matrix_in_result {
             n.saturating_mul(grasps.div_ceil(8)) + 24
         } else {
             0
         };
         let result_message = matrix_file + grasps * RESULT_BYTES_PER_GRASP + RESULT_BYTES_FIXED;
-        let message_limit = self.scheduler.config().max_message_bytes as u64;
+        let message_limit = self.cluster().max_message_bytes as u64;
         if result_message > message_limit {
             return Err(Status::invalid_argument(format!(
-                "the result would be about {} MiB ({n} perturbations x {grasps} grasps{}), more than the {} MiB message limit (--max-message-bytes): ask for fewer perturbations{}",
-                mib(result_message),
-                if matrix { " with the matrix" } else { "" },
-                mib(message_limit),
-                if matrix { " or no matrix" } else { "" },
+                "the result would be about {} ({n} perturbations x {grasps} grasps{}), more than the {} message limit (--max-message-bytes): ask for fewer perturbations{}",
+                size(result_message),
+                if *matrix_in_result {
+                    " with the matrix"
+                } else {
+                    ""
+                },
+                size(message_limit),
+                if *matrix_in_result {
+                    " or no matrix"
+                } else {
+                    ""
+                },
             )));
         }
         let answer_bytes = shape.shard_size.saturating_mul(grasps.div_ceil(8)) + grasps * 96;
         if answer_bytes > message_limit {
             return Err(Status::invalid_argument(format!(
-                "shard_size {}: a shard's answer on {grasps} grasps would exceed the {} MiB message limit; use smaller shards",
+                "shard_size {}: a shard's answer on {grasps} grasps would exceed the {} message limit; use smaller shards",
                 shape.shard_size,
-                mib(message_limit)
+                size(message_limit)
             )));
         }
-        let matrix_in_memory = if matrix {
+        let matrix_in_memory = if *keep_matrix {
             u64::try_from(SuccessMatrix::bytes_for(n, grasps as usize)).unwrap_or(u64::MAX)
         } else {
             0
         };
-        // The matrix while planning, the result (with its matrix file) as built and as kept,
-        // and the finished answers a straggler may hold back.
+        // The matrix while planning and as kept, the result (with its matrix file) as built
+        // and as kept, and the finished answers a straggler may hold back.
         let bytes = matrix_in_memory
             .saturating_add(2 * result_message)
-            .saturating_add(self.scheduler.held_answer_bytes(shape, grasps as usize));
+            .saturating_add(self.scheduler.held_answer_bytes(*shape, grasps as usize));
         if bytes > self.limits.max_job_bytes {
             return Err(Status::invalid_argument(format!(
-                "the job needs about {} MiB, more than the {} MiB a job may hold (--max-job-memory): ask for fewer perturbations{}",
-                mib(bytes),
-                mib(self.limits.max_job_bytes),
-                if matrix { " or no matrix" } else { "" },
+                "the job needs about {}, more than the {} a job may hold (--max-job-memory): ask for fewer perturbations{}",
+                size(bytes),
+                size(self.limits.max_job_bytes),
+                if *keep_matrix { " or no matrix" } else { "" },
             )));
         }
         Ok(bytes)
     }
-}
 
-impl CoordinatorService {
-    /// Admit a job of `bytes` with `total` perturbations into the table, start `task` with
-    /// the job's view, and stream its events to the caller.
-    fn start<F: Future<Output = ()> + Send + 'static>(
+    /// Admit a plan and start it; its events go out rendered by `R`.
+    pub(crate) fn submit_plan<R: Render>(
         &self,
+        spec: JobSpec,
+        render: R,
+    ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
+        let bytes = self.estimate(&spec)?;
+        let total = spec.config.perturbations();
+        let scheduler = self.scheduler.clone();
+        self.start(render, bytes, total, move |view| {
+            run_job(scheduler, spec, view)
+        })
+    }
+
+    /// Admit a job of `bytes` with `total` perturbations into the table, start `task` with
+    /// the job's view, and stream its events, rendered by `R`, to the caller.
+    pub(crate) fn start<R: Render, F: Future<Output = ()> + Send + 'static>(
+        &self,
+        render: R,
         bytes: u64,
         total: u64,
         task: impl FnOnce(watch::Sender<JobView>) -> F,
-    ) -> Result<Response<ReceiverStream<Result<v1::JobEvent, Status>>>, Status> {
+    ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
         let job_id = format!("job-{}", self.next_id.fetch_add(1, Ordering::Relaxed));
         let (view, view_receiver) = watch::channel(JobView {
-            state: v1::JobState::Running,
-            progress: v1::JobProgress {
+            state: JobState::Running,
+            progress: Progress {
                 evaluated: 0,
                 total,
             },
-            result: None,
-            error: String::new(),
+            finished: None,
+            failure: None,
         });
         {
             let mut jobs = lock(&self.jobs);
@@ -181,8 +338,41 @@ impl CoordinatorService {
             }
             jobs.prune();
         });
-        tokio::spawn(forward(job_id, view_receiver, sender));
-        Ok(Response::new(ReceiverStream::new(receiver)))
+        tokio::spawn(forward(render, job_id, view_receiver, sender));
+        Ok(ReceiverStream::new(receiver))
+    }
+
+    /// The job's view now, or NOT_FOUND.
+    pub(crate) fn view(&self, job_id: &str) -> Result<JobView, Status> {
+        let jobs = lock(&self.jobs);
+        let job = jobs
+            .jobs
+            .get(job_id)
+            .ok_or_else(|| Status::not_found(format!("no job {job_id:?}")))?;
+        Ok(job.view.borrow().clone())
+    }
+
+    /// Cancel a running job: false if it had already ended, NOT_FOUND if unknown.
+    pub(crate) fn cancel(&self, job_id: &str) -> Result<bool, Status> {
+        let mut jobs = lock(&self.jobs);
+        let job = jobs
+            .jobs
+            .get_mut(job_id)
+            .ok_or_else(|| Status::not_found(format!("no job {job_id:?}")))?;
+        if job.view.borrow().state != JobState::Running {
+            return Ok(false);
+        }
+        // Dropping the job's task drops its dispatch loops and their calls: the workers see
+        // the calls go and stop those shards.
+        if let Some(abort) = job.abort.take() {
+            abort.abort();
+        }
+        job.ended = Some(Instant::now());
+        job.view.send_modify(|v| {
+            v.state = JobState::Cancelled;
+            v.failure = Some(JobFailure::cancelled());
+        });
+        Ok(true)
     }
 }
 
@@ -192,227 +382,125 @@ fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
     jobs.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-#[tonic::async_trait]
-impl Coordinator for CoordinatorService {
-    type SubmitJobStream = ReceiverStream<Result<v1::JobEvent, Status>>;
-
-    async fn submit_job(
-        &self,
-        request: Request<v1::SubmitJobRequest>,
-    ) -> Result<Response<Self::SubmitJobStream>, Status> {
-        let request = request.into_inner();
-        let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
-            .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let reduction = reduction_from_wire(&request, &config)
-            .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        let shard_size = match request.shard_size {
-            0 => self.scheduler.config().shard_size,
-            size if size > MAX_SHARD_ROWS => {
-                return Err(Status::invalid_argument(format!(
-                    "shard_size {size}: at most {MAX_SHARD_ROWS} perturbations per shard"
-                )));
-            }
-            size => size,
-        };
-        let shape = JobShape {
-            reduction,
-            shard_size,
-        };
-        let matrix = request.matrix;
-        let bytes = self.estimate(&part, &config, shape, matrix)?;
-        let total = config.perturbations();
-        let scheduler = self.scheduler.clone();
-        self.start(bytes, total, move |view| {
-            run_job(
-                scheduler,
-                JobSpec {
-                    part,
-                    config,
-                    shape,
-                    matrix,
-                },
-                view,
-            )
-        })
-    }
-
-    type SubmitSimulationStream = ReceiverStream<Result<v1::JobEvent, Status>>;
-
-    async fn submit_simulation(
-        &self,
-        request: Request<v1::SubmitSimulationRequest>,
-    ) -> Result<Response<Self::SubmitSimulationStream>, Status> {
-        let spec = simulation::admit(&request.into_inner(), self.scheduler.config())?;
-        let total = spec.perturbations();
-        let scheduler = self.scheduler.clone();
-        self.start(spec.bytes, total, move |view| {
-            simulation::run(scheduler, spec, view)
-        })
-    }
-
-    async fn get_job(
-        &self,
-        request: Request<v1::GetJobRequest>,
-    ) -> Result<Response<v1::JobStatus>, Status> {
-        let id = request.into_inner().job_id;
-        let view = {
-            let jobs = lock(&self.jobs);
-            let job = jobs
-                .jobs
-                .get(&id)
-                .ok_or_else(|| Status::not_found(format!("no job {id:?}")))?;
-            job.view.borrow().clone()
-        };
-        Ok(Response::new(v1::JobStatus {
-            job_id: id,
-            state: view.state as i32,
-            progress: Some(view.progress),
-            result: view.result.map(|r| (*r).clone()),
-            error: view.error,
-        }))
-    }
-
-    async fn cancel_job(
-        &self,
-        request: Request<v1::CancelJobRequest>,
-    ) -> Result<Response<v1::CancelJobResponse>, Status> {
-        let id = request.into_inner().job_id;
-        let mut jobs = lock(&self.jobs);
-        let job = jobs
-            .jobs
-            .get_mut(&id)
-            .ok_or_else(|| Status::not_found(format!("no job {id:?}")))?;
-        if job.view.borrow().state != v1::JobState::Running {
-            return Ok(Response::new(v1::CancelJobResponse { cancelled: false }));
-        }
-        // Dropping the job's task drops its dispatch loops and their calls: the workers see
-        // the calls go and stop those shards.
-        if let Some(abort) = job.abort.take() {
-            abort.abort();
-        }
-        job.ended = Some(Instant::now());
-        job.view.send_modify(|v| {
-            v.state = v1::JobState::Cancelled;
-            v.error = "cancelled".to_owned();
-        });
-        Ok(Response::new(v1::CancelJobResponse { cancelled: true }))
-    }
-}
-
-/// What a submitted job runs.
-struct JobSpec {
-    part: Part,
-    config: PlanConfig,
-    shape: JobShape,
-    matrix: bool,
-}
-
 /// Run one job through the scheduler, publishing its progress and then its end on `view`.
 async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<JobView>) {
-    let JobSpec {
-        part,
-        config,
-        shape,
-        matrix,
-    } = job;
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
     let progress = progress_to(&view);
     let outcome = scheduler
-        .plan(&part, &config, PlanOutputs { matrix }, shape, &progress)
+        .plan(
+            &job.part,
+            &job.config,
+            PlanOutputs {
+                matrix: job.keep_matrix,
+            },
+            job.shape,
+            &progress,
+        )
         .await;
     let ended = match outcome {
-        Ok(outcome) => job_result(&part, &config, shape, &outcome, started.elapsed())
-            .and_then(|result| fits(&result, max_message).map(|()| Arc::new(result))),
-        Err(e) => Err(e.to_string()),
+        Ok(outcome) => finished_plan(&job, outcome, started.elapsed())
+            .and_then(|plan| fits(plan_message_bytes(&plan, &job), max_message).map(|()| plan))
+            .map(|plan| Arc::new(Finished::Plan(Box::new(plan)))),
+        Err(e) => Err(JobFailure::from_cluster(&e)),
     };
     publish_end(&view, ended);
 }
 
 /// A progress callback that publishes on the job's view.
 fn progress_to(view: &watch::Sender<JobView>) -> impl Fn(Progress) + Sync + '_ {
-    move |p: Progress| {
-        view.send_modify(|v| {
-            v.progress = v1::JobProgress {
-                evaluated: p.evaluated,
-                total: p.total,
-            };
-        });
-    }
+    move |p: Progress| view.send_modify(|v| v.progress = p)
 }
 
 /// Publish how a job ended, unless a cancellation got there first.
-fn publish_end(view: &watch::Sender<JobView>, ended: Result<Arc<v1::JobResult>, String>) {
+fn publish_end(view: &watch::Sender<JobView>, ended: Result<Arc<Finished>, JobFailure>) {
     view.send_modify(|v| {
         // A cancellation that raced the end stands.
-        if v.state != v1::JobState::Running {
+        if v.state != JobState::Running {
             return;
         }
         match ended {
-            Ok(result) => {
-                v.state = v1::JobState::Done;
-                v.result = Some(result);
+            Ok(finished) => {
+                v.state = JobState::Done;
+                v.finished = Some(finished);
             }
-            Err(error) => {
-                v.state = v1::JobState::Failed;
-                v.error = error;
+            Err(failure) => {
+                v.state = JobState::Failed;
+                v.failure = Some(failure);
             }
         }
     });
 }
 
-/// The result message of a finished job, or why it cannot be sent.
-fn job_result(
-    part: &Part,
-    config: &PlanConfig,
-    shape: JobShape,
-    outcome: &ClusterOutcome,
+/// The finished plan of a job: its typed result and its files.
+fn finished_plan(
+    job: &JobSpec,
+    outcome: ClusterOutcome,
     elapsed: Duration,
-) -> Result<v1::JobResult, String> {
+) -> Result<FinishedPlan, JobFailure> {
     let distributed = Distributed {
-        mode: shape.reduction.name(),
-        shard_size: shape.shard_size,
+        mode: job.shape.reduction.name(),
+        shard_size: job.shape.shard_size,
         workers: &outcome.workers,
         async_report: outcome.async_report.as_ref(),
     };
     let json = result_file(
-        part,
-        config,
+        &job.part,
+        &job.config,
         &outcome.result,
         Some(&distributed),
         elapsed,
         elapsed,
     );
-    let result = v1::JobResult {
-        result_json: serde_json::to_string_pretty(&json)
-            .map_err(|e| format!("cannot format the result: {e}"))?,
-        whisker_svg: whisker(part, &outcome.result),
-        matrix: outcome
-            .result
-            .matrix
-            .as_ref()
-            .map(matrix_bytes)
-            .unwrap_or_default(),
-        ..v1::JobResult::default()
+    let result_json = serde_json::to_string_pretty(&json).map_err(|e| {
+        JobFailure::new(
+            FailureCode::Internal,
+            format!("cannot format the result: {e}"),
+        )
+    })?;
+    let used = outcome
+        .async_report
+        .as_ref()
+        .map(|report| report.used.as_slice())
+        .unwrap_or_default();
+    let mut result = outcome.result;
+    let matrix = result.matrix.take();
+    Ok(FinishedPlan {
+        typed: grasp_proto::convert::v2::plan_result_to_wire(&result, used, matrix.is_some()),
+        whisker_svg: whisker(&job.part, &result),
+        result_json,
+        matrix,
+    })
+}
+
+/// The largest message a finished plan's result can be sent in: the typed result with both
+/// files, and the matrix file when it rides along (v1).
+fn plan_message_bytes(plan: &FinishedPlan, job: &JobSpec) -> usize {
+    let matrix = match (&plan.matrix, job.matrix_in_result) {
+        (Some(matrix), true) => matrix.bits.as_bytes().len() + 24,
+        _ => 0,
     };
-    Ok(result)
+    plan.typed.encoded_len() + plan.result_json.len() + plan.whisker_svg.len() + matrix + 64
 }
 
 /// Check a finished result against the message limit: the estimate made at admission is
 /// generous, but a result that still does not fit gets a clear error, not a broken stream.
-fn fits(result: &v1::JobResult, max_message_bytes: usize) -> Result<(), String> {
-    let size = result.encoded_len();
-    if size > max_message_bytes {
-        return Err(format!(
-            "the result is {} MiB, more than the {} MiB message limit",
-            mib(size as u64),
-            mib(max_message_bytes as u64)
+fn fits(bytes: usize, max_message_bytes: usize) -> Result<(), JobFailure> {
+    if bytes > max_message_bytes {
+        return Err(JobFailure::new(
+            FailureCode::ResultTooLarge,
+            format!(
+                "the result is {}, more than the {} message limit",
+                size(bytes as u64),
+                size(max_message_bytes as u64)
+            ),
         ));
     }
     Ok(())
 }
 
-/// Serve the Coordinator API (plus health and reflection) on `listener` until `shutdown`.
+/// Serve the Coordinator API, both versions (plus health and reflection), on `listener` until
+/// `shutdown`.
 pub async fn run(
     listener: TcpListener,
     cluster: ClusterConfig,
@@ -420,25 +508,23 @@ pub async fn run(
     tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
-    let token = cluster.token.clone();
+    let token = RequireToken::new(cluster.token.as_deref());
     let max_message = cluster.max_message_bytes;
-    let service = CoordinatorServer::new(CoordinatorService::new(cluster, limits))
-        .max_decoding_message_size(max_message)
-        .max_encoding_message_size(max_message);
+    let service = CoordinatorService::new(cluster, limits);
+    let current = v2::server(service.clone(), max_message);
+    let legacy = v1::server(service, max_message);
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    health_reporter
-        .set_serving::<CoordinatorServer<CoordinatorService>>()
-        .await;
+    health_reporter.set_serving::<v2::Server>().await;
+    health_reporter.set_serving::<v1::Server>().await;
     let (reflection_v1, reflection_v1alpha) =
-        grasp_proto::serve::reflection_services(&["grasp.v1.Coordinator"])?;
+        grasp_proto::serve::reflection_services(&["grasp.v2.Coordinator", "grasp.v1.Coordinator"])?;
+    use tonic::service::interceptor::InterceptedService;
     grasp_proto::serve::server(tls.as_ref())?
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
-        .add_service(tonic::service::interceptor::InterceptedService::new(
-            service,
-            RequireToken::new(token.as_deref()),
-        ))
+        .add_service(InterceptedService::new(current, token.clone()))
+        .add_service(InterceptedService::new(legacy, token))
         .serve_with_incoming_shutdown(grasp_proto::serve::incoming(listener), shutdown)
         .await?;
     Ok(())

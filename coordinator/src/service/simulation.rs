@@ -9,22 +9,37 @@ use std::time::Instant;
 use grasp_core::candidates::{CandidateConfig, generate_candidates};
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, Reduction};
-use grasp_proto::convert::{job_from_wire, sim_config_from_wire};
-use grasp_proto::v1;
+use grasp_proto::convert::v2::simulated_grasps_to_wire;
 use grasp_sim::batch::{SimulationJob, check_size, select_grasps};
+use grasp_sim::config::SimConfig;
 use tokio::sync::watch;
+use tokio_stream::wrappers::ReceiverStream;
 use tonic::Status;
 
-use super::admission::{JobView, MAX_SHARD_ROWS};
-use super::{fits, progress_to, publish_end};
+use super::stream::Render;
+use super::{
+    CoordinatorService, FailureCode, Finished, FinishedSimulation, JobFailure, JobView, fits,
+    progress_to, publish_end,
+};
 use crate::render::motion::motion_pictures;
 use crate::report::simulation::SimulationReport;
-use crate::scheduler::{ClusterConfig, JobShape, Scheduler, SimulationRequest};
+use crate::scheduler::{JobShape, Scheduler, SimulationRequest};
 
 /// Bytes a simulation job may hold per grasp (its tally and its entry in the file), and for
 /// the motion pictures of a single grasp.
 const BYTES_PER_GRASP: u64 = 2048;
 const PICTURE_BYTES: u64 = 4 << 20;
+
+/// A simulation job as submitted, in core types, whichever version submitted it.
+pub(crate) struct SimulationSubmission {
+    pub(crate) part: Part,
+    pub(crate) config: PlanConfig,
+    pub(crate) sim: SimConfig,
+    /// Candidate ids to simulate.
+    pub(crate) grasps: Vec<usize>,
+    pub(crate) backup: bool,
+    pub(crate) shard_size: u64,
+}
 
 /// A simulation job, admitted.
 pub(super) struct SimulationSpec {
@@ -35,53 +50,49 @@ pub(super) struct SimulationSpec {
     ids: Vec<usize>,
     shape: JobShape,
     /// The memory it may hold.
-    pub(super) bytes: u64,
-}
-
-impl SimulationSpec {
-    pub(super) fn perturbations(&self) -> u64 {
-        self.config.perturbations()
-    }
+    bytes: u64,
 }
 
 fn invalid(message: impl std::fmt::Display) -> Status {
     Status::invalid_argument(message.to_string())
 }
 
-/// Check a request whole into the job it names.
-pub(super) fn admit(
-    request: &v1::SubmitSimulationRequest,
-    cluster: &ClusterConfig,
-) -> Result<SimulationSpec, Status> {
-    let (part, config) =
-        job_from_wire(request.part.as_ref(), request.parameters.as_ref()).map_err(invalid)?;
+impl CoordinatorService {
+    /// Check a simulation whole, admit it and start it; its events go out rendered by `R`.
+    pub(crate) fn submit_simulation<R: Render>(
+        &self,
+        submission: SimulationSubmission,
+        render: R,
+    ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
+        let spec = admit(submission)?;
+        let total = spec.config.perturbations();
+        let scheduler = self.scheduler.clone();
+        self.start(render, spec.bytes, total, move |view| {
+            run(scheduler, spec, view)
+        })
+    }
+}
+
+/// Check a submission whole into the job it names.
+fn admit(submission: SimulationSubmission) -> Result<SimulationSpec, Status> {
+    let SimulationSubmission {
+        part,
+        config,
+        sim,
+        grasps: ids,
+        backup,
+        shard_size,
+    } = submission;
     if config.schedule.len() != 1 {
         return Err(invalid(
-            "parameters.schedule: a simulation runs in one round: give N as a one-round schedule",
+            "parameters.schedule: a simulation runs in one round: give N as perturbations",
         ));
     }
-    let sim = sim_config_from_wire(
-        request
-            .config
-            .as_ref()
-            .ok_or_else(|| invalid("config: missing: the simulation's constants are required"))?,
-    )
-    .map_err(invalid)?;
     let candidates = generate_candidates(&part, &config.candidates)
         .map_err(invalid)?
         .grasps;
-    let ids: Vec<usize> = request.grasps.iter().map(|&id| id as usize).collect();
     let grasps = select_grasps(&candidates, &ids).map_err(invalid)?;
     check_size(ids.len(), config.perturbations()).map_err(invalid)?;
-    let shard_size = match request.shard_size {
-        0 => cluster.shard_size,
-        size if size > MAX_SHARD_ROWS => {
-            return Err(invalid(format!(
-                "shard_size {size}: at most {MAX_SHARD_ROWS} perturbations per shard"
-            )));
-        }
-        size => size,
-    };
     let job = SimulationJob::new(
         &part,
         grasps,
@@ -91,7 +102,7 @@ pub(super) fn admit(
         sim,
     )
     .map_err(invalid)?;
-    let reduction = if request.backup {
+    let reduction = if backup {
         Reduction::Backup
     } else {
         Reduction::Sync
@@ -112,11 +123,7 @@ pub(super) fn admit(
 
 /// Run one simulation job: the nominal part here, the perturbations through the scheduler;
 /// publish progress and then the end on `view`.
-pub(super) async fn run(
-    scheduler: Arc<Scheduler>,
-    spec: SimulationSpec,
-    view: watch::Sender<JobView>,
-) {
+async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sender<JobView>) {
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
     let spec = Arc::new(spec);
@@ -138,8 +145,11 @@ pub(super) async fn run(
     };
     let outcome = scheduler.simulate(request, spec.shape, &progress).await;
     let ended = match (outcome, nominal.await) {
-        (Err(e), _) => Err(e.to_string()),
-        (_, Err(e)) => Err(format!("the nominal simulation failed: {e}")),
+        (Err(e), _) => Err(JobFailure::from_cluster(&e)),
+        (_, Err(e)) => Err(JobFailure::new(
+            FailureCode::Internal,
+            format!("the nominal simulation failed: {e}"),
+        )),
         (Ok(outcome), Ok((nominal, pictures))) => {
             let candidates: &CandidateConfig = &spec.config.candidates;
             let answered = outcome.workers.iter().filter(|w| w.shards > 0).count() as u64;
@@ -150,7 +160,7 @@ pub(super) async fn run(
                 gripper: &spec.config.gripper,
                 seed: spec.config.seed,
                 max_attempts: spec.config.sampler.max_attempts,
-                perturbations: spec.perturbations(),
+                perturbations: spec.config.perturbations(),
                 from_plan: None,
                 nominal: &nominal,
                 tallies: &outcome.tallies,
@@ -160,18 +170,28 @@ pub(super) async fn run(
                 workers: answered,
             }
             .file();
+            let nominal_success: Vec<bool> = nominal.iter().map(|n| n.failure.is_none()).collect();
             serde_json::to_string_pretty(&file)
-                .map_err(|e| format!("cannot format the simulation: {e}"))
-                .map(|json| {
-                    let (motion_svg, motion_animated_svg) = pictures.unwrap_or_default();
-                    v1::JobResult {
-                        result_json: json,
-                        motion_svg,
-                        motion_animated_svg,
-                        ..v1::JobResult::default()
-                    }
+                .map_err(|e| {
+                    JobFailure::new(
+                        FailureCode::Internal,
+                        format!("cannot format the simulation: {e}"),
+                    )
                 })
-                .and_then(|result| fits(&result, max_message).map(|()| Arc::new(result)))
+                .map(|simulation_json| FinishedSimulation {
+                    grasps: simulated_grasps_to_wire(&spec.ids, &outcome.tallies, &nominal_success),
+                    simulation_json,
+                    motion: pictures,
+                })
+                .and_then(|finished| {
+                    let size = finished.simulation_json.len()
+                        + finished
+                            .motion
+                            .as_ref()
+                            .map_or(0, |(still, animated)| still.len() + animated.len())
+                        + finished.grasps.len() * 256;
+                    fits(size, max_message).map(|()| Arc::new(Finished::Simulation(finished)))
+                })
         }
     };
     publish_end(&view, ended);

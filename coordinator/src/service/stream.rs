@@ -1,53 +1,51 @@
-//! The SubmitJob stream: a job's state forwarded to one client, coalesced.
+//! A submit stream: a job's state forwarded to one client, coalesced, in the messages of the
+//! API version that submitted it ([`Render`]).
 
 use std::time::Duration;
 
-use grasp_proto::v1;
+use grasp_core::plan::Progress;
 use tokio::sync::{mpsc, watch};
 use tonic::Status;
 
-/// Finished jobs kept for GetJob (their results count against the memory limit until dropped).
-use super::*;
+use super::{JobState, JobView};
 
 /// The least time between two progress events on one stream.
 pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
 
-pub(super) fn event(job_id: &str, event: v1::job_event::Event) -> v1::JobEvent {
-    v1::JobEvent {
-        job_id: job_id.to_owned(),
-        event: Some(event),
-    }
+/// How one API version spells a job's events.
+pub(crate) trait Render: Send + 'static {
+    type Event: Send + 'static;
+    fn progress(&self, job_id: &str, progress: Progress) -> Self::Event;
+    /// The last event of an ended job: its result or why it has none.
+    fn end(&self, job_id: &str, view: &JobView) -> Self::Event;
 }
 
-/// Forward a job's state to one SubmitJob stream: progress at most every
-/// [`PROGRESS_INTERVAL`], then the final progress and the result or error. Ends early if the
-/// client goes away (the job goes on; GetJob still answers).
-pub(super) async fn forward(
+/// Forward a job's state to one stream: progress at most every [`PROGRESS_INTERVAL`], then
+/// the final progress and the result or error. Ends early if the client goes away (the job
+/// goes on; GetJob still answers).
+pub(super) async fn forward<R: Render>(
+    render: R,
     job_id: String,
     mut view: watch::Receiver<JobView>,
-    sender: mpsc::Sender<Result<v1::JobEvent, Status>>,
+    sender: mpsc::Sender<Result<R::Event, Status>>,
 ) {
     let mut last_sent = None;
     loop {
         let current = view.borrow_and_update().clone();
-        if last_sent != Some(current.progress) || current.state != v1::JobState::Running {
-            let progress = event(&job_id, v1::job_event::Event::Progress(current.progress));
+        if last_sent != Some(current.progress) || current.state != JobState::Running {
+            let progress = render.progress(&job_id, current.progress);
             if sender.send(Ok(progress)).await.is_err() {
                 return;
             }
             last_sent = Some(current.progress);
         }
-        if current.state != v1::JobState::Running {
-            let last = match current.result {
-                Some(result) => v1::job_event::Event::Result((*result).clone()),
-                None => v1::job_event::Event::Error(current.error),
-            };
-            let _ = sender.send(Ok(event(&job_id, last))).await;
+        if current.state != JobState::Running {
+            let _ = sender.send(Ok(render.end(&job_id, &current))).await;
             return;
         }
         // Coalesce: no more than one progress event per interval, but the end goes out at
         // once.
-        let ended = view.wait_for(|v| v.state != v1::JobState::Running);
+        let ended = view.wait_for(|v| v.state != JobState::Running);
         match tokio::time::timeout(PROGRESS_INTERVAL, ended).await {
             Ok(Ok(_)) => continue,
             // The job is gone from the table: nothing more will come.

@@ -45,7 +45,7 @@ impl Default for PlanConfig {
             gripper: GripperConfig::default(),
             margins: Margins::default(),
             closure: ClosureOptions::default(),
-            schedule: vec![100],
+            schedule: vec![super::defaults::PERTURBATIONS],
             elimination: 0.0,
             seed: 1,
             sampler: SamplerConfig::default(),

@@ -15,6 +15,7 @@
 mod config;
 mod reduction;
 mod result;
+mod settings;
 mod shard;
 
 pub use config::{
@@ -26,6 +27,7 @@ pub use result::{
     GraspResult, NominalBaseline, PerturbationCounts, PlanResult, Round, SuccessMatrix,
     SuccessRate, wilson_interval_95, wilson_lower_95,
 };
+pub use settings::{PlanSettings, defaults};
 pub use shard::{InvalidShard, JobContext, ShardResult};
 
 use config::TIE_BREAK_STREAM;

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanOutputs, plan};
-use grasp_proto::v1;
-use grasp_proto::v1::worker_server::{Worker, WorkerServer};
+use grasp_proto::v2;
+use grasp_proto::v2::worker_server::{Worker, WorkerServer};
 use grasp_worker::WorkerService;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -67,8 +67,8 @@ struct EmulatedNode {
 impl Worker for EmulatedNode {
     async fn evaluate_shard(
         &self,
-        request: Request<v1::EvaluateShardRequest>,
-    ) -> Result<Response<v1::EvaluateShardResponse>, Status> {
+        request: Request<v2::EvaluateShardRequest>,
+    ) -> Result<Response<v2::EvaluateShardResponse>, Status> {
         tokio::time::sleep_until(self.ready_at.into()).await;
         let answer = self.inner.evaluate_shard(request).await;
         tokio::time::sleep(self.per_shard).await;
@@ -77,8 +77,8 @@ impl Worker for EmulatedNode {
 
     async fn simulate_shard(
         &self,
-        request: Request<v1::SimulateShardRequest>,
-    ) -> Result<Response<v1::SimulateShardResponse>, Status> {
+        request: Request<v2::SimulateShardRequest>,
+    ) -> Result<Response<v2::SimulateShardResponse>, Status> {
         tokio::time::sleep_until(self.ready_at.into()).await;
         let answer = self.inner.simulate_shard(request).await;
         tokio::time::sleep(self.per_shard).await;

@@ -12,9 +12,9 @@ use anyhow::Context;
 use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, plan};
-use grasp_proto::convert::{parameters_to_wire, part_to_wire};
-use grasp_proto::v1;
-use grasp_proto::v1::coordinator_client::CoordinatorClient;
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire};
+use grasp_proto::v2;
+use grasp_proto::v2::coordinator_client::CoordinatorClient;
 use tokio::sync::Semaphore;
 
 use crate::cli::args::{PartArg, check_shard_size};
@@ -177,13 +177,11 @@ async fn load(
     for seed in 0..args.jobs as u64 {
         let permit = gate.clone().acquire_owned().await?;
         let mut client = CoordinatorClient::new(channel.clone());
-        let request = v1::SubmitJobRequest {
+        let request = v2::SubmitPlanRequest {
             part: Some(part_to_wire(part)),
             parameters: Some(parameters_to_wire(&config(seed))),
-            mode: v1::Mode::Sync as i32,
-            first_shards: 0,
-            shard_size: 0,
-            matrix: false,
+            mode: v2::Mode::Sync as i32,
+            ..v2::SubmitPlanRequest::default()
         };
         jobs.spawn(async move {
             let _permit = permit;
@@ -213,20 +211,17 @@ async fn load(
 /// Submit one job and follow it to its result: the total of its per-grasp successes.
 async fn job_successes(
     client: &mut CoordinatorClient<tonic::transport::Channel>,
-    request: v1::SubmitJobRequest,
+    request: v2::SubmitPlanRequest,
 ) -> anyhow::Result<u64> {
-    let mut stream = client.submit_job(request).await?.into_inner();
+    let mut stream = client.submit_plan(request).await?.into_inner();
     while let Some(event) = stream.message().await? {
         match event.event {
-            Some(v1::job_event::Event::Result(result)) => {
-                let json: serde_json::Value = serde_json::from_str(&result.result_json)?;
-                let grasps = json["grasps"].as_array().context("no grasps")?;
-                return grasps
-                    .iter()
-                    .map(|g| g["successes"].as_u64().context("no successes"))
-                    .sum();
+            Some(v2::job_event::Event::Plan(result)) => {
+                return Ok(result.grasps.iter().map(|g| g.successes).sum());
             }
-            Some(v1::job_event::Event::Error(error)) => anyhow::bail!("failed: {error}"),
+            Some(v2::job_event::Event::Error(error)) => {
+                anyhow::bail!("failed: {}", error.message)
+            }
             _ => {}
         }
     }

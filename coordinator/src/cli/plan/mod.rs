@@ -8,9 +8,11 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
+use grasp_core::params::InvalidParameter;
 use grasp_core::part::Part;
 use grasp_core::plan::{
-    InvalidReduction, PlanConfig, PlanOutputs, PlanResult, Progress, Reduction, ReductionKind, plan,
+    InvalidReduction, PlanConfig, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
+    ReductionKind, plan,
 };
 use grasp_core::sampling::SamplerConfig;
 
@@ -32,8 +34,8 @@ pub struct PlanArgs {
     #[command(flatten)]
     pub model: ModelArgs,
 
-    /// Number of perturbations N, in one round (default 100; with --schedule, N is the
-    /// schedule's sum and -n, if given, must equal it).
+    /// Number of perturbations N, in one round (default 100, `grasp_core::plan::defaults`;
+    /// with --schedule, N is the schedule's sum and -n, if given, must equal it).
     #[arg(long, short = 'n', value_name = "N")]
     pub perturbations: Option<u64>,
 
@@ -47,7 +49,7 @@ pub struct PlanArgs {
         short = 'R',
         allow_negative_numbers = true,
         value_name = "R",
-        default_value_t = 0.0
+        default_value_t = PlanConfig::default().elimination
     )]
     pub elimination: f64,
 
@@ -59,7 +61,7 @@ pub struct PlanArgs {
     pub rules: RuleArgs,
 
     /// Draws tried per perturbation index before it counts as invalid.
-    #[arg(long, value_name = "COUNT", default_value_t = 32)]
+    #[arg(long, value_name = "COUNT", default_value_t = SamplerConfig::default().max_attempts)]
     pub max_attempts: u32,
 
     /// Output folder (default: grasp-out/<part name>/).
@@ -95,36 +97,30 @@ fn parse_mode(text: &str) -> Result<ReductionKind, InvalidReduction> {
     text.parse()
 }
 
-/// N when neither -n nor --schedule is given (the paper's default).
-const DEFAULT_PERTURBATIONS: u64 = 100;
-
 impl PlanArgs {
-    pub fn config(&self) -> PlanConfig {
-        PlanConfig {
-            candidates: self.model.candidate_config(),
-            gripper: self.model.gripper(),
-            margins: self.rules.margins(),
-            closure: self.rules.closure(),
-            schedule: self
-                .schedule
-                .clone()
-                .unwrap_or_else(|| vec![self.perturbations.unwrap_or(DEFAULT_PERTURBATIONS)]),
-            elimination: self.elimination,
-            seed: self.model.seed,
-            sampler: SamplerConfig {
-                max_attempts: self.max_attempts,
-            },
-            threads: self.threads,
+    /// The settings these flags give, for `PlanSettings::resolve`.
+    pub fn settings(&self) -> PlanSettings {
+        let model = self.model.settings();
+        PlanSettings {
+            perturbations: self.perturbations,
+            schedule: self.schedule.clone(),
+            elimination: Some(self.elimination),
+            max_attempts: Some(self.max_attempts),
+            threads: Some(self.threads),
+            ..self.rules.apply(model)
         }
+    }
+
+    /// The configuration these flags give, checked.
+    pub fn config(&self) -> Result<PlanConfig, InvalidParameter> {
+        self.settings().resolve()
     }
 }
 
 pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let started = Instant::now();
     let part = load_part_with_tolerance(&args.part, &args.model)?;
-    let config = args.config();
-    check_schedule(&args)?;
-    config.validate()?;
+    let config = args.config()?;
     let out_dir = args
         .out
         .clone()
@@ -176,23 +172,6 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         print_summary(&part, &result, evaluation, &out_dir);
     }
     Ok(())
-}
-
-/// `-n` and `--schedule` together must agree.
-fn check_schedule(args: &PlanArgs) -> Result<(), CliError> {
-    let (Some(schedule), Some(n)) = (&args.schedule, args.perturbations) else {
-        return Ok(());
-    };
-    let total = schedule.iter().try_fold(0u64, |sum, &m| sum.checked_add(m));
-    if total == Some(n) {
-        return Ok(());
-    }
-    let listed: Vec<String> = schedule.iter().map(u64::to_string).collect();
-    Err(BadFlags::combination(format!(
-        "--perturbations {n} disagrees with --schedule {}, whose sum is N",
-        listed.join(",")
-    ))
-    .into())
 }
 
 /// What a run through workers adds to its result: each worker's report and, for async, the

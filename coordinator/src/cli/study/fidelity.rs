@@ -16,7 +16,7 @@ use grasp_core::evaluate::{Evaluator, Scratch};
 use grasp_core::geometry::Point;
 use grasp_core::model::ModelConfig;
 use grasp_core::outcome::Outcome;
-use grasp_core::plan::PlanConfig;
+use grasp_core::plan::{PlanConfig, PlanSettings};
 use grasp_core::push::{Push, analyze_push};
 use grasp_core::sampling::PerturbationSampler;
 use grasp_core::studies::spearman;
@@ -205,7 +205,9 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
         .into());
     }
     grasp_core::params::check_threads(args.threads)?;
-    args.rules.margins().validate()?;
+    // The rule flags on the defaults, checked once: each part's plan takes their margins and
+    // closure modes.
+    let rules = args.rules.apply(PlanSettings::default()).resolve()?;
     let out = out_dir(&args.common, "fidelity")?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)
@@ -215,8 +217,8 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
     let mut findings = Vec::new();
     for part in &parts {
         let config = PlanConfig {
-            margins: args.rules.margins(),
-            closure: args.rules.closure(),
+            margins: rules.margins,
+            closure: rules.closure,
             ..base_config(args.common.seed, args.perturbations)
         };
         let (result, _) = runner.plan(part, &config, true)?;

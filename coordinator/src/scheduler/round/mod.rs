@@ -218,29 +218,24 @@ impl<A> RoundState<A> {
         })
     }
 
-    /// The index ranges the round still lacks, the first few named (a dead pool can leave
-    /// thousands), for an error message.
-    pub fn missing(&self) -> String {
-        const NAMED: usize = 6;
+    /// The index ranges the round still lacks, the first [`MissingShards::LISTED`] listed (a
+    /// dead pool can leave thousands).
+    pub fn missing(&self) -> MissingShards {
         let unfinished = self
             .shards
             .iter()
             .filter(|(_, s)| !matches!(s, Shard::Done { .. }))
             .map(|(&i, _)| i)
             .chain(self.fresh..self.count);
-        let total = self.count - self.completed;
-        let named: Vec<String> = unfinished
-            .take(NAMED)
-            .map(|i| {
-                let (first, end) = self.range(i);
-                format!("[{first}, {end})")
-            })
+        let listed: Vec<(u64, u64)> = unfinished
+            .take(MissingShards::LISTED)
+            .map(|i| self.range(i))
             .collect();
-        let mut text = named.join(", ");
-        if total > named.len() {
-            text.push_str(&format!(" and {} more", total - named.len()));
+        let total = (self.count - self.completed) as u64;
+        MissingShards {
+            unlisted: total.saturating_sub(listed.len() as u64),
+            listed,
         }
-        text
     }
 
     /// Give up on the round: nothing can run it (every worker gone for too long).
@@ -509,3 +504,34 @@ impl<A> RoundState<A> {
 
 #[cfg(test)]
 mod tests;
+
+/// The shards a failed round lacks: the first few index ranges and how many more.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MissingShards {
+    pub listed: Vec<(u64, u64)>,
+    pub unlisted: u64,
+}
+
+impl MissingShards {
+    /// Ranges listed (for a client to retry or inspect); the rest are counted.
+    pub const LISTED: usize = 100;
+}
+
+impl std::fmt::Display for MissingShards {
+    /// The first few named, for a message a person reads.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        const NAMED: usize = 6;
+        let named: Vec<String> = self
+            .listed
+            .iter()
+            .take(NAMED)
+            .map(|(first, end)| format!("[{first}, {end})"))
+            .collect();
+        write!(f, "{}", named.join(", "))?;
+        let more = self.unlisted + (self.listed.len() - named.len()) as u64;
+        if more > 0 {
+            write!(f, " and {more} more")?;
+        }
+        Ok(())
+    }
+}

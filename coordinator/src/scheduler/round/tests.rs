@@ -122,7 +122,7 @@ fn a_failed_shard_is_retried_elsewhere_and_fails_the_round_when_out_of_attempts(
         "{error}"
     );
     assert_eq!(round.failure_of(0).map(|f| f.worker.as_str()), Some("w1"));
-    assert_eq!(round.missing(), "[0, 10)");
+    assert_eq!(round.missing().to_string(), "[0, 10)");
     assert!(matches!(round.take(w0, now), Take::Exit));
 }
 
@@ -251,8 +251,11 @@ fn every_shard_failed_names_the_missing_ranges() {
     round.abandon("every worker is gone".into());
     assert_eq!(round.error().as_deref(), Some("every worker is gone"));
     assert_eq!(
-        round.missing(),
+        round.missing().to_string(),
         "[0, 10), [10, 20), [20, 30), [30, 40), [40, 50), [50, 60) and 94 more"
     );
+    let missing = round.missing();
+    assert_eq!((missing.listed.len(), missing.unlisted), (100, 0));
+    assert_eq!(missing.listed[99], (990, 1000));
     assert!(matches!(round.take(w, now), Take::Exit));
 }

@@ -1,42 +1,18 @@
-//! Conversions between the wire types and `grasp-core` types, in one place. Incoming messages
-//! are validated here into typed errors naming the offending field, so that a server can
-//! answer INVALID_ARGUMENT with a precise message and never panic.
+//! Version 1's conversions, for the v1 services kept for existing clients. v1 has no "unset":
+//! every field is required and checked. Shard answers are the same messages as v2's on the
+//! wire, so a v1 server answers with [`super::transcode`] of its v2 answer.
 
-use grasp_core::bits::BitRows;
 use grasp_core::candidates::CandidateConfig;
 use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::model::{ClosureOptions, Margins};
-use grasp_core::outcome::{OUTCOME_CODES, OutcomeCounts};
 use grasp_core::part::{Part, PartSpec};
-use grasp_core::plan::{PlanConfig, Reduction, ReductionKind, ShardResult};
-use grasp_core::push::PUSH_CASES;
+use grasp_core::plan::{PlanConfig, Reduction, ReductionKind};
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
-use grasp_sim::batch::GraspTally;
 use grasp_sim::config::SimConfig;
-use grasp_sim::outcome::FailurePhase;
 
+use super::{InvalidMessage, invalid, missing};
 use crate::v1;
-
-/// A message that cannot be turned into core types.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum InvalidMessage {
-    #[error("{field} is missing")]
-    Missing { field: &'static str },
-    #[error("{field} is invalid: {reason}")]
-    Invalid { field: &'static str, reason: String },
-}
-
-fn missing(field: &'static str) -> InvalidMessage {
-    InvalidMessage::Missing { field }
-}
-
-fn invalid(field: &'static str, reason: impl ToString) -> InvalidMessage {
-    InvalidMessage::Invalid {
-        field,
-        reason: reason.to_string(),
-    }
-}
 
 fn sigma_to_wire(s: Sigma) -> v1::Sigma {
     v1::Sigma {
@@ -220,75 +196,6 @@ fn invalid_parameter_field(name: &str, error: impl ToString) -> InvalidMessage {
     invalid(field, error)
 }
 
-/// Valid-row flags as the wire packs them: one row of bits, one per perturbation index.
-fn pack_valid(valid: &[bool]) -> Vec<u8> {
-    let mut bits = BitRows::zeroed(1, valid.len());
-    for (i, _) in valid.iter().enumerate().filter(|(_, v)| **v) {
-        bits.set(0, i);
-    }
-    bits.as_bytes().to_vec()
-}
-
-pub fn shard_to_wire(shard: &ShardResult, compute_micros: u64) -> v1::EvaluateShardResponse {
-    v1::EvaluateShardResponse {
-        first_index: shard.first,
-        end_index: shard.end,
-        active_count: shard.active_count as u32,
-        success_bits: shard.success_bits.as_bytes().to_vec(),
-        valid_rows: pack_valid(&shard.valid),
-        outcome_counts: shard
-            .outcome_counts
-            .iter()
-            .flat_map(|c| c.codes().iter().copied())
-            .collect(),
-        push_cases: shard.push_cases.to_vec(),
-        redraws: shard.redraws,
-        compute_micros,
-    }
-}
-
-/// A shard answer from the wire. Only the shapes are checked here;
-/// [`ShardResult::check`] checks it against the shard it answers.
-pub fn shard_from_wire(r: &v1::EvaluateShardResponse) -> Result<ShardResult, InvalidMessage> {
-    if r.end_index < r.first_index {
-        return Err(invalid("end_index", "before first_index"));
-    }
-    let rows = usize::try_from(r.end_index - r.first_index)
-        .map_err(|_| invalid("end_index", "too many rows"))?;
-    let active = r.active_count as usize;
-    let valid =
-        BitRows::from_bytes(1, rows, r.valid_rows.clone()).map_err(|e| invalid("valid_rows", e))?;
-    let success_bits = BitRows::from_bytes(rows as u64, active, r.success_bits.clone())
-        .map_err(|e| invalid("success_bits", e))?;
-    if r.outcome_counts.len() != active * OUTCOME_CODES {
-        return Err(invalid("outcome_counts", "wrong length"));
-    }
-    let push_cases: [u64; PUSH_CASES] = r
-        .push_cases
-        .as_slice()
-        .try_into()
-        .map_err(|_| invalid("push_cases", format!("needs {PUSH_CASES} counts")))?;
-    let outcome_counts = r
-        .outcome_counts
-        .chunks_exact(OUTCOME_CODES)
-        .map(|c| {
-            let mut counts = [0u64; OUTCOME_CODES];
-            counts.copy_from_slice(c);
-            OutcomeCounts::from_codes(counts)
-        })
-        .collect();
-    Ok(ShardResult {
-        first: r.first_index,
-        end: r.end_index,
-        active_count: active,
-        success_bits,
-        valid: (0..rows).map(|i| valid.get(0, i)).collect(),
-        outcome_counts,
-        push_cases,
-        redraws: r.redraws,
-    })
-}
-
 /// The simulation's constants on the wire: every field, always.
 pub fn sim_config_to_wire(c: &SimConfig) -> v1::SimConfig {
     let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
@@ -344,57 +251,12 @@ pub fn sim_config_from_wire(c: &v1::SimConfig) -> Result<SimConfig, InvalidMessa
     Ok(config)
 }
 
-pub fn tallies_to_wire(
-    first: u64,
-    end: u64,
-    tallies: &[GraspTally],
-    compute_micros: u64,
-) -> v1::SimulateShardResponse {
-    v1::SimulateShardResponse {
-        first_index: first,
-        end_index: end,
-        tallies: tallies
-            .iter()
-            .map(|t| v1::GraspTally {
-                trials: t.trials,
-                successes: t.successes,
-                failures: t.failures.to_vec(),
-                steps: t.steps,
-            })
-            .collect(),
-        compute_micros,
-    }
-}
-
-/// A simulation shard's answer from the wire. Only the shapes are checked here;
-/// [`grasp_sim::batch::check_tallies`] checks it against the shard it answers.
-pub fn tallies_from_wire(r: &v1::SimulateShardResponse) -> Result<Vec<GraspTally>, InvalidMessage> {
-    r.tallies
-        .iter()
-        .map(|t| {
-            let failures = t.failures.as_slice().try_into().map_err(|_| {
-                invalid(
-                    "tallies.failures",
-                    format!("needs {} counts", FailurePhase::ALL.len()),
-                )
-            })?;
-            Ok(GraspTally {
-                trials: t.trials,
-                successes: t.successes,
-                failures,
-                steps: t.steps,
-            })
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use grasp_core::plan::JobContext;
 
     #[test]
-    fn part_parameters_and_shards_round_trip() {
+    fn part_and_parameters_round_trip() {
         let part = Part::from_json_str(
             r#"{"name":"l","vertices":[[0,0],[80,0],[80,10],[10,10],[10,60],[0,60]],
                 "tolerance":{"vertex_sigma":{"absolute":0.4},"com_sigma":{"fraction_of_r_max":0.05}}}"#,
@@ -413,13 +275,6 @@ mod tests {
         assert_eq!(
             parameters_from_wire(&parameters_to_wire(&config)).expect("valid"),
             config
-        );
-        let context = JobContext::new(&part, &config).expect("context");
-        let active: Vec<usize> = (0..context.candidates.grasps.len()).step_by(3).collect();
-        let shard = context.evaluate_shard(3, 11, &active);
-        assert_eq!(
-            shard_from_wire(&shard_to_wire(&shard, 5)).expect("valid"),
-            shard
         );
     }
 
@@ -441,10 +296,7 @@ mod tests {
         p.friction = -1.0;
         assert!(matches!(
             parameters_from_wire(&p),
-            Err(InvalidMessage::Invalid {
-                field: "parameters.friction",
-                ..
-            })
+            Err(InvalidMessage::Invalid { field, .. }) if field == "parameters.friction"
         ));
         p.friction = 0.7;
         p.jaw_width = None;
@@ -452,13 +304,10 @@ mod tests {
             parameters_from_wire(&p).map(|_| ()),
             Err(missing("parameters.jaw_width"))
         );
-        let mut response = shard_to_wire(&grasp_core::plan::ShardResult::empty(0, 3), 0);
-        response.push_cases.pop();
-        assert!(shard_from_wire(&response).is_err());
     }
 
     #[test]
-    fn simulation_config_and_tallies_survive_the_wire() {
+    fn simulation_config_survives_the_wire_and_zeros_are_refused() {
         let config = grasp_sim::config::SimConfig {
             time_step: 0.0025,
             support_points: 40,
@@ -474,16 +323,5 @@ mod tests {
             error.contains("config") && error.contains("sim-time-step"),
             "{error}"
         );
-        let tally = grasp_sim::batch::GraspTally {
-            trials: 3,
-            successes: 1,
-            failures: [0, 1, 1, 0, 0, 0, 0],
-            steps: 900,
-        };
-        let wire = tallies_to_wire(4, 7, std::slice::from_ref(&tally), 12);
-        assert_eq!(tallies_from_wire(&wire), Ok(vec![tally]));
-        let mut short = wire;
-        short.tallies[0].failures.pop();
-        assert!(tallies_from_wire(&short).is_err());
     }
 }

@@ -1,0 +1,754 @@
+//! Version 2's conversions. Every parameter may be unset: [`parameters_from_wire`] gathers what
+//! was set into a [`PlanSettings`] and `PlanSettings::resolve` applies the defaults, the same
+//! one place `grasp plan` uses. What this side sends is always explicit, so a receiver's
+//! defaults never change a job.
+
+use grasp_core::bits::BitRows;
+use grasp_core::candidates::JawSide;
+use grasp_core::gripper::JawWidth;
+use grasp_core::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, OutcomeCounts};
+use grasp_core::part::{DEFAULT_UNITS, Part, PartSpec};
+use grasp_core::plan::{
+    PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, ShardResult, SuccessMatrix,
+};
+use grasp_core::push::{PUSH_CASES, PushCase};
+use grasp_core::tolerance::{Sigma, ToleranceSpec};
+use grasp_sim::batch::GraspTally;
+use grasp_sim::config::SimConfig;
+use grasp_sim::outcome::FailurePhase;
+
+use super::{InvalidMessage, invalid, missing};
+use crate::v2;
+
+fn sigma_to_wire(s: Sigma) -> v2::Sigma {
+    v2::Sigma {
+        kind: Some(match s {
+            Sigma::FractionOfRMax(f) => v2::sigma::Kind::FractionOfRMax(f),
+            Sigma::Absolute(a) => v2::sigma::Kind::Absolute(a),
+        }),
+    }
+}
+
+/// A sigma, or `default` when unset.
+fn sigma_from_wire(s: Option<&v2::Sigma>, default: Sigma) -> Sigma {
+    match s.and_then(|s| s.kind) {
+        Some(v2::sigma::Kind::FractionOfRMax(f)) => Sigma::FractionOfRMax(f),
+        Some(v2::sigma::Kind::Absolute(a)) => Sigma::Absolute(a),
+        None => default,
+    }
+}
+
+/// The part on the wire: normalised vertices, explicit COM and tolerance.
+pub fn part_to_wire(part: &Part) -> v2::Part {
+    let spec = part.to_spec();
+    let tolerance = part.tolerance();
+    v2::Part {
+        name: spec.name,
+        units: Some(spec.units),
+        vertices: spec
+            .vertices
+            .iter()
+            .map(|&[x, y]| v2::Point { x, y })
+            .collect(),
+        com: spec.com.map(|[x, y]| v2::Point { x, y }),
+        tolerance: Some(v2::Tolerance {
+            vertex_sigma: Some(sigma_to_wire(tolerance.vertex_sigma)),
+            com_sigma: Some(sigma_to_wire(tolerance.com_sigma)),
+        }),
+        description: spec.description,
+    }
+}
+
+/// A part from the wire, validated exactly like a part file, with the file's defaults for
+/// what is unset (units, COM, tolerance).
+pub fn part_from_wire(part: &v2::Part) -> Result<Part, InvalidMessage> {
+    let defaults = ToleranceSpec::default();
+    let tolerance = part.tolerance.as_ref();
+    let spec = PartSpec {
+        name: part.name.clone(),
+        units: part
+            .units
+            .clone()
+            .unwrap_or_else(|| DEFAULT_UNITS.to_owned()),
+        description: part.description.clone(),
+        vertices: part.vertices.iter().map(|p| [p.x, p.y]).collect(),
+        com: part.com.as_ref().map(|p| [p.x, p.y]),
+        tolerance: Some(ToleranceSpec {
+            vertex_sigma: sigma_from_wire(
+                tolerance.and_then(|t| t.vertex_sigma.as_ref()),
+                defaults.vertex_sigma,
+            ),
+            com_sigma: sigma_from_wire(
+                tolerance.and_then(|t| t.com_sigma.as_ref()),
+                defaults.com_sigma,
+            ),
+        }),
+    };
+    Part::from_spec(spec).map_err(|e| invalid("part", e))
+}
+
+/// What a client set, as the settings `PlanSettings::resolve` completes (the thread count is
+/// the receiver's own business).
+pub fn settings_from_wire(p: &v2::Parameters) -> PlanSettings {
+    let (jaw_width, jaw_width_abs) = match p.jaw {
+        Some(v2::parameters::Jaw::JawWidth(f)) => (Some(f), None),
+        Some(v2::parameters::Jaw::JawWidthAbs(a)) => (None, Some(a)),
+        None => (None, None),
+    };
+    PlanSettings {
+        dc: p.dc,
+        rho: p.rho,
+        // A count beyond usize (not on 64-bit targets) is refused as too many angles.
+        angles: p.angles.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
+        max_angle: p.max_angle,
+        angle_list: (!p.angle_list.is_empty()).then(|| p.angle_list.clone()),
+        jaw_width,
+        jaw_width_abs,
+        mu: p.mu,
+        length_tolerance: p.length_tolerance,
+        length_margin: p.length_margin,
+        angle_margin: p.angle_margin,
+        slip_closure: p.slip_closure,
+        strict_vertex_closure: p.strict_vertex_closure,
+        perturbations: p.perturbations,
+        schedule: (!p.schedule.is_empty()).then(|| p.schedule.clone()),
+        elimination: p.elimination,
+        seed: p.seed,
+        max_attempts: p.max_attempts,
+        threads: None,
+    }
+}
+
+/// Parameters from the wire, defaults applied and checked; an error names the field.
+pub fn parameters_from_wire(p: &v2::Parameters) -> Result<PlanConfig, InvalidMessage> {
+    settings_from_wire(p).resolve().map_err(|e| {
+        // The wire's names are the command line's, with underscores; the angles a client
+        // listed are its angle_list.
+        let name = match e.name {
+            "angles" if !p.angle_list.is_empty() => "angle_list".to_owned(),
+            name => name.replace('-', "_"),
+        };
+        invalid(format!("parameters.{name}"), e)
+    })
+}
+
+/// Every parameter of `config`, explicit.
+pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
+    v2::Parameters {
+        dc: Some(config.candidates.filter_distance),
+        rho: Some(config.candidates.density),
+        angles: None,
+        max_angle: None,
+        angle_list: config.candidates.angles_deg.clone(),
+        jaw: Some(match config.gripper.jaw_width {
+            JawWidth::FractionOfDMax(f) => v2::parameters::Jaw::JawWidth(f),
+            JawWidth::Absolute(a) => v2::parameters::Jaw::JawWidthAbs(a),
+        }),
+        mu: Some(config.gripper.friction),
+        length_tolerance: Some(config.margins.length_tolerance),
+        length_margin: Some(config.margins.length_margin),
+        angle_margin: Some(config.margins.angle_margin_deg),
+        slip_closure: Some(config.closure.slip),
+        strict_vertex_closure: Some(config.closure.strict_vertex),
+        perturbations: None,
+        schedule: config.schedule.clone(),
+        elimination: Some(config.elimination),
+        seed: Some(config.seed),
+        max_attempts: Some(config.sampler.max_attempts),
+    }
+}
+
+/// The part (required) and parameters (unset: every default) of a job request.
+pub fn job_from_wire(
+    part: Option<&v2::Part>,
+    parameters: Option<&v2::Parameters>,
+) -> Result<(Part, PlanConfig), InvalidMessage> {
+    let part = part_from_wire(part.ok_or(missing("part"))?)?;
+    let config = parameters_from_wire(parameters.unwrap_or(&v2::Parameters::default()))?;
+    Ok((part, config))
+}
+
+/// A job's reduction from its mode (unset: sync) and, for async, the shards to wait for,
+/// checked by the one [`Reduction::new`].
+pub fn reduction_from_wire(
+    mode: i32,
+    first_shards: Option<u32>,
+    config: &PlanConfig,
+) -> Result<Reduction, InvalidMessage> {
+    let kind = match v2::Mode::try_from(mode) {
+        Ok(v2::Mode::Unspecified | v2::Mode::Sync) => ReductionKind::Sync,
+        Ok(v2::Mode::Async) => ReductionKind::Async,
+        Ok(v2::Mode::Backup) => ReductionKind::Backup,
+        Err(_) => return Err(invalid("mode", format!("{mode} is not a known mode"))),
+    };
+    let first = first_shards.map(|n| n as usize);
+    Reduction::new(kind, first, config.schedule.len()).map_err(|e| invalid("mode", e))
+}
+
+/// The wire's mode and `first_shards` for a reduction.
+pub fn reduction_to_wire(reduction: Reduction) -> (v2::Mode, Option<u32>) {
+    match reduction {
+        Reduction::Sync => (v2::Mode::Sync, None),
+        Reduction::Async { shards } => (
+            v2::Mode::Async,
+            Some(u32::try_from(shards).unwrap_or(u32::MAX)),
+        ),
+        Reduction::Backup => (v2::Mode::Backup, None),
+    }
+}
+
+/// Valid-row flags as the wire packs them: one row of bits, one per perturbation index.
+fn pack_valid(valid: &[bool]) -> Vec<u8> {
+    let mut bits = BitRows::zeroed(1, valid.len());
+    for (i, _) in valid.iter().enumerate().filter(|(_, v)| **v) {
+        bits.set(0, i);
+    }
+    bits.as_bytes().to_vec()
+}
+
+pub fn shard_to_wire(shard: &ShardResult, compute_micros: u64) -> v2::EvaluateShardResponse {
+    v2::EvaluateShardResponse {
+        first_index: shard.first,
+        end_index: shard.end,
+        active_count: shard.active_count as u32,
+        success_bits: shard.success_bits.as_bytes().to_vec(),
+        valid_rows: pack_valid(&shard.valid),
+        outcome_counts: shard
+            .outcome_counts
+            .iter()
+            .flat_map(|c| c.codes().iter().copied())
+            .collect(),
+        push_cases: shard.push_cases.to_vec(),
+        redraws: shard.redraws,
+        compute_micros,
+    }
+}
+
+/// A shard answer from the wire. Only the shapes are checked here;
+/// [`ShardResult::check`] checks it against the shard it answers.
+pub fn shard_from_wire(r: &v2::EvaluateShardResponse) -> Result<ShardResult, InvalidMessage> {
+    if r.end_index < r.first_index {
+        return Err(invalid("end_index", "before first_index"));
+    }
+    let rows = usize::try_from(r.end_index - r.first_index)
+        .map_err(|_| invalid("end_index", "too many rows"))?;
+    let active = r.active_count as usize;
+    let valid =
+        BitRows::from_bytes(1, rows, r.valid_rows.clone()).map_err(|e| invalid("valid_rows", e))?;
+    let success_bits = BitRows::from_bytes(rows as u64, active, r.success_bits.clone())
+        .map_err(|e| invalid("success_bits", e))?;
+    if r.outcome_counts.len() != active * OUTCOME_CODES {
+        return Err(invalid("outcome_counts", "wrong length"));
+    }
+    let push_cases: [u64; PUSH_CASES] = r
+        .push_cases
+        .as_slice()
+        .try_into()
+        .map_err(|_| invalid("push_cases", format!("needs {PUSH_CASES} counts")))?;
+    let outcome_counts = r
+        .outcome_counts
+        .chunks_exact(OUTCOME_CODES)
+        .map(|c| {
+            let mut counts = [0u64; OUTCOME_CODES];
+            counts.copy_from_slice(c);
+            OutcomeCounts::from_codes(counts)
+        })
+        .collect();
+    Ok(ShardResult {
+        first: r.first_index,
+        end: r.end_index,
+        active_count: active,
+        success_bits,
+        valid: (0..rows).map(|i| valid.get(0, i)).collect(),
+        outcome_counts,
+        push_cases,
+        redraws: r.redraws,
+    })
+}
+
+/// The simulation's constants on the wire: every field, explicit.
+pub fn sim_config_to_wire(c: &SimConfig) -> v2::SimConfig {
+    let count = |n: usize| Some(u32::try_from(n).unwrap_or(u32::MAX));
+    v2::SimConfig {
+        time_step: Some(c.time_step),
+        solver_iterations: count(c.solver_iterations),
+        support_points: count(c.support_points),
+        table_friction: Some(c.table_friction),
+        friction_smoothing: Some(c.friction_smoothing),
+        approach_gap: Some(c.approach_gap),
+        settle_travel: Some(c.settle_travel),
+        settle_rotation: Some(c.settle_rotation),
+        settle_slip: Some(c.settle_slip),
+        max_push_travel: Some(c.max_push_travel),
+        grip_force: Some(c.grip_force),
+        close_speed: Some(c.close_speed),
+        max_squeeze_time: Some(c.max_squeeze_time),
+        disturbance: Some(c.disturbance),
+        min_disturbance: Some(c.min_disturbance),
+        disturbance_arm: Some(c.disturbance_arm),
+        disturbance_directions: count(c.disturbance_directions),
+        disturbance_time: Some(c.disturbance_time),
+        hold_position_tolerance: Some(c.hold_position_tolerance),
+        hold_angle_tolerance_deg: Some(c.hold_angle_tolerance_deg),
+    }
+}
+
+/// The simulation's constants from the wire (unset: every default; an unset field: its
+/// default), checked; the error names the field.
+pub fn sim_config_from_wire(c: Option<&v2::SimConfig>) -> Result<SimConfig, InvalidMessage> {
+    let d = SimConfig::default();
+    let Some(c) = c else {
+        return Ok(d);
+    };
+    let count = |n: Option<u32>, default: usize| n.map_or(default, |n| n as usize);
+    let config = SimConfig {
+        time_step: c.time_step.unwrap_or(d.time_step),
+        solver_iterations: count(c.solver_iterations, d.solver_iterations),
+        support_points: count(c.support_points, d.support_points),
+        table_friction: c.table_friction.unwrap_or(d.table_friction),
+        friction_smoothing: c.friction_smoothing.unwrap_or(d.friction_smoothing),
+        approach_gap: c.approach_gap.unwrap_or(d.approach_gap),
+        settle_travel: c.settle_travel.unwrap_or(d.settle_travel),
+        settle_rotation: c.settle_rotation.unwrap_or(d.settle_rotation),
+        settle_slip: c.settle_slip.unwrap_or(d.settle_slip),
+        max_push_travel: c.max_push_travel.unwrap_or(d.max_push_travel),
+        grip_force: c.grip_force.unwrap_or(d.grip_force),
+        close_speed: c.close_speed.unwrap_or(d.close_speed),
+        max_squeeze_time: c.max_squeeze_time.unwrap_or(d.max_squeeze_time),
+        disturbance: c.disturbance.unwrap_or(d.disturbance),
+        min_disturbance: c.min_disturbance.unwrap_or(d.min_disturbance),
+        disturbance_arm: c.disturbance_arm.unwrap_or(d.disturbance_arm),
+        disturbance_directions: count(c.disturbance_directions, d.disturbance_directions),
+        disturbance_time: c.disturbance_time.unwrap_or(d.disturbance_time),
+        hold_position_tolerance: c
+            .hold_position_tolerance
+            .unwrap_or(d.hold_position_tolerance),
+        hold_angle_tolerance_deg: c
+            .hold_angle_tolerance_deg
+            .unwrap_or(d.hold_angle_tolerance_deg),
+    };
+    config.validate().map_err(|e| invalid("config", e))?;
+    Ok(config)
+}
+
+pub fn tallies_to_wire(
+    first: u64,
+    end: u64,
+    tallies: &[GraspTally],
+    compute_micros: u64,
+) -> v2::SimulateShardResponse {
+    v2::SimulateShardResponse {
+        first_index: first,
+        end_index: end,
+        tallies: tallies
+            .iter()
+            .map(|t| v2::GraspTally {
+                trials: t.trials,
+                successes: t.successes,
+                failures: t.failures.to_vec(),
+                steps: t.steps,
+            })
+            .collect(),
+        compute_micros,
+    }
+}
+
+/// A simulation shard's answer from the wire. Only the shapes are checked here;
+/// [`grasp_sim::batch::check_tallies`] checks it against the shard it answers.
+pub fn tallies_from_wire(r: &v2::SimulateShardResponse) -> Result<Vec<GraspTally>, InvalidMessage> {
+    r.tallies
+        .iter()
+        .map(|t| {
+            let failures = t.failures.as_slice().try_into().map_err(|_| {
+                invalid(
+                    "tallies.failures",
+                    format!("needs {} counts", FailurePhase::ALL.len()),
+                )
+            })?;
+            Ok(GraspTally {
+                trials: t.trials,
+                successes: t.successes,
+                failures,
+                steps: t.steps,
+            })
+        })
+        .collect()
+}
+
+/// Simulated grasps, typed: each candidate id with its tally over the job's perturbations and
+/// whether it held on the nominal part.
+pub fn simulated_grasps_to_wire(
+    ids: &[usize],
+    tallies: &[GraspTally],
+    nominal_success: &[bool],
+) -> Vec<v2::SimulatedGrasp> {
+    ids.iter()
+        .zip(tallies)
+        .zip(nominal_success)
+        .map(|((&id, t), &nominal_success)| v2::SimulatedGrasp {
+            id: id as u32,
+            trials: t.trials,
+            successes: t.successes,
+            failures: FailurePhase::ALL
+                .iter()
+                .map(|&phase| (phase.name().to_owned(), t.failures[phase.index()]))
+                .collect(),
+            nominal_success,
+        })
+        .collect()
+}
+
+/// A finished plan's numbers, typed (result.json's, without the part and the run): `used`
+/// lists an asynchronous run's index ranges; the text files are the caller's to add.
+pub fn plan_result_to_wire(
+    result: &PlanResult,
+    used: &[(u64, u64)],
+    matrix_kept: bool,
+) -> v2::PlanResult {
+    let grasps = result
+        .candidates
+        .grasps
+        .iter()
+        .zip(&result.grasps)
+        .map(|(g, r)| v2::Grasp {
+            id: g.id as u32,
+            contact: Some(v2::Point {
+                x: g.contact.x,
+                y: g.contact.y,
+            }),
+            approach: Some(v2::Point {
+                x: g.approach.x,
+                y: g.approach.y,
+            }),
+            phi_deg: g.phi.to_degrees(),
+            jaw_side: match g.jaw_side {
+                JawSide::Left => v2::JawSide::Left,
+                JawSide::Right => v2::JawSide::Right,
+            } as i32,
+            edge: g.edge as u32,
+            q: r.q(),
+            q_lower95: r.q_lower95(),
+            successes: r.successes,
+            trials: r.trials,
+            eliminated_after_round: r.eliminated_after_round.map(|n| n as u32),
+            nominal_success: r.nominal_success,
+            successes_by_mode: ClosureMode::ALL
+                .iter()
+                .map(|&mode| (mode.name().to_owned(), r.successes_by(mode)))
+                .collect(),
+            failures: FailureReason::ALL
+                .iter()
+                .map(|&reason| (reason.name().to_owned(), r.failures_by(reason)))
+                .collect(),
+        })
+        .collect();
+    v2::PlanResult {
+        best: result.best.map(|b| {
+            let r = &result.grasps[b];
+            v2::BestGrasp {
+                id: b as u32,
+                q: r.q(),
+                q_lower95: r.q_lower95(),
+                successes: r.successes,
+                trials: r.trials,
+            }
+        }),
+        q_star: result.q_star,
+        grasps,
+        perturbation_counts: Some(v2::PerturbationCounts {
+            requested: result.perturbations.requested,
+            used: result.perturbations.used,
+            valid: result.perturbations.valid,
+            redraws: result.perturbations.redraws,
+        }),
+        eta: result.eta,
+        eta_hat: result.eta_hat,
+        push_cases: PushCase::ALL
+            .iter()
+            .zip(result.push_cases)
+            .map(|(case, n)| (case.name().to_owned(), n))
+            .collect(),
+        used: used
+            .iter()
+            .map(|&(first_index, end_index)| v2::IndexRange {
+                first_index,
+                end_index,
+            })
+            .collect(),
+        matrix_kept,
+        result_json: None,
+        whisker_svg: None,
+    }
+}
+
+/// The success matrix in chunks of whole rows of about `chunk_bytes` (at least one row each).
+pub fn matrix_chunks(
+    matrix: &SuccessMatrix,
+    chunk_bytes: usize,
+) -> impl Iterator<Item = v2::MatrixChunk> + '_ {
+    (0..matrix_chunk_count(matrix, chunk_bytes))
+        .filter_map(move |index| matrix_chunk(matrix, chunk_bytes, index))
+}
+
+/// Rows per chunk of about `chunk_bytes`: at least one.
+fn rows_per_chunk(matrix: &SuccessMatrix, chunk_bytes: usize) -> u64 {
+    (chunk_bytes / BitRows::row_bytes(matrix.grasps()).max(1)).max(1) as u64
+}
+
+/// How many chunks [`matrix_chunks`] cuts.
+pub fn matrix_chunk_count(matrix: &SuccessMatrix, chunk_bytes: usize) -> u64 {
+    matrix.rows().div_ceil(rows_per_chunk(matrix, chunk_bytes))
+}
+
+/// Chunk `index` of [`matrix_chunks`], cut on its own (a server streams them one by one).
+pub fn matrix_chunk(
+    matrix: &SuccessMatrix,
+    chunk_bytes: usize,
+    index: u64,
+) -> Option<v2::MatrixChunk> {
+    let rows = matrix.rows();
+    let per_chunk = rows_per_chunk(matrix, chunk_bytes);
+    let first_row = index.checked_mul(per_chunk).filter(|&first| first < rows)?;
+    let end_row = first_row.saturating_add(per_chunk).min(rows);
+    let row_bytes = BitRows::row_bytes(matrix.grasps());
+    let (lo, hi) = (first_row as usize * row_bytes, end_row as usize * row_bytes);
+    Some(v2::MatrixChunk {
+        rows,
+        grasps: matrix.grasps() as u64,
+        first_row,
+        bits: matrix.bits.as_bytes().get(lo..hi)?.to_vec(),
+    })
+}
+
+/// Collects a matrix from its chunks, checking that they agree on the shape and follow each
+/// other: a matrix that is short, overlong or out of order is refused.
+#[derive(Debug, Default)]
+pub struct MatrixAssembly {
+    shape: Option<(u64, usize)>,
+    next_row: u64,
+    bytes: Vec<u8>,
+}
+
+impl MatrixAssembly {
+    pub fn push(&mut self, chunk: v2::MatrixChunk) -> Result<(), InvalidMessage> {
+        let grasps =
+            usize::try_from(chunk.grasps).map_err(|_| invalid("grasps", "too many grasps"))?;
+        let shape = *self.shape.get_or_insert((chunk.rows, grasps));
+        if shape != (chunk.rows, grasps) {
+            return Err(invalid("rows", "the chunks disagree on the matrix's shape"));
+        }
+        if chunk.first_row != self.next_row {
+            return Err(invalid(
+                "first_row",
+                format!("{} where row {} was due", chunk.first_row, self.next_row),
+            ));
+        }
+        let row_bytes = BitRows::row_bytes(grasps);
+        if row_bytes == 0 || chunk.bits.len() % row_bytes != 0 {
+            return Err(invalid("bits", "not whole rows"));
+        }
+        let rows = (chunk.bits.len() / row_bytes) as u64;
+        if self.next_row + rows > shape.0 {
+            return Err(invalid("bits", "more rows than the matrix has"));
+        }
+        self.next_row += rows;
+        self.bytes.extend_from_slice(&chunk.bits);
+        Ok(())
+    }
+
+    pub fn finish(self) -> Result<SuccessMatrix, InvalidMessage> {
+        let (rows, grasps) = self.shape.ok_or(missing("matrix"))?;
+        let bits = BitRows::from_bytes(rows, grasps, self.bytes).map_err(|e| invalid("bits", e))?;
+        Ok(SuccessMatrix { bits })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use grasp_core::plan::{JobContext, plan};
+
+    fn l_bracket() -> Part {
+        Part::from_json_str(
+            r#"{"name":"l","vertices":[[0,0],[80,0],[80,10],[10,10],[10,60],[0,60]],
+                "tolerance":{"vertex_sigma":{"absolute":0.4},"com_sigma":{"fraction_of_r_max":0.05}}}"#,
+        )
+        .expect("valid")
+    }
+
+    #[test]
+    fn part_parameters_and_shards_round_trip() {
+        let part = l_bracket();
+        let back = part_from_wire(&part_to_wire(&part)).expect("round trip");
+        assert_eq!(back.vertices(), part.vertices());
+        assert_eq!(back.com(), part.com());
+        assert_eq!(back.tolerance(), part.tolerance());
+        let config = PlanConfig {
+            schedule: vec![10, 20],
+            elimination: 0.5,
+            seed: 9,
+            ..PlanConfig::default()
+        };
+        assert_eq!(
+            parameters_from_wire(&parameters_to_wire(&config)).expect("valid"),
+            config
+        );
+        let context = JobContext::new(&part, &config).expect("context");
+        let active: Vec<usize> = (0..context.candidates.grasps.len()).step_by(3).collect();
+        let shard = context.evaluate_shard(3, 11, &active);
+        assert_eq!(
+            shard_from_wire(&shard_to_wire(&shard, 5)).expect("valid"),
+            shard
+        );
+    }
+
+    #[test]
+    fn unset_means_the_default() {
+        assert_eq!(
+            parameters_from_wire(&v2::Parameters::default()),
+            Ok(PlanConfig::default())
+        );
+        let (part, config) = job_from_wire(
+            Some(&v2::Part {
+                name: "square".into(),
+                vertices: [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)]
+                    .iter()
+                    .map(|&(x, y)| v2::Point { x, y })
+                    .collect(),
+                ..v2::Part::default()
+            }),
+            None,
+        )
+        .expect("a part alone is a job");
+        assert_eq!(config, PlanConfig::default());
+        assert_eq!(part.tolerance(), ToleranceSpec::default());
+        assert_eq!(part.to_spec().units, DEFAULT_UNITS);
+        let only_n = v2::Parameters {
+            perturbations: Some(7),
+            mu: Some(0.3),
+            ..v2::Parameters::default()
+        };
+        let config = parameters_from_wire(&only_n).expect("valid");
+        assert_eq!((config.perturbations(), config.gripper.friction), (7, 0.3));
+        assert_eq!(
+            sim_config_from_wire(Some(&v2::SimConfig::default())),
+            Ok(SimConfig::default())
+        );
+    }
+
+    #[test]
+    fn bad_parameters_name_their_wire_field() {
+        let field = |p: v2::Parameters| {
+            parameters_from_wire(&p)
+                .expect_err("refused")
+                .field()
+                .to_owned()
+        };
+        let cases = [
+            (
+                v2::Parameters {
+                    mu: Some(-1.0),
+                    ..Default::default()
+                },
+                "parameters.mu",
+            ),
+            (
+                v2::Parameters {
+                    jaw: Some(v2::parameters::Jaw::JawWidthAbs(-2.0)),
+                    ..Default::default()
+                },
+                "parameters.jaw_width_abs",
+            ),
+            (
+                v2::Parameters {
+                    angle_list: vec![95.0],
+                    ..Default::default()
+                },
+                "parameters.angle_list",
+            ),
+            (
+                v2::Parameters {
+                    angle_list: vec![5.0],
+                    angles: Some(3),
+                    ..Default::default()
+                },
+                "parameters.angle_list",
+            ),
+            (
+                v2::Parameters {
+                    perturbations: Some(5),
+                    schedule: vec![2, 2],
+                    ..Default::default()
+                },
+                "parameters.perturbations",
+            ),
+            (
+                v2::Parameters {
+                    angle_margin: Some(90.0),
+                    ..Default::default()
+                },
+                "parameters.angle_margin",
+            ),
+        ];
+        for (parameters, expected) in cases {
+            assert_eq!(field(parameters), expected);
+        }
+        let zero_step = v2::SimConfig {
+            time_step: Some(0.0),
+            ..Default::default()
+        };
+        assert!(sim_config_from_wire(Some(&zero_step)).is_err());
+        assert!(matches!(
+            reduction_from_wire(v2::Mode::Async as i32, None, &PlanConfig::default()),
+            Err(InvalidMessage::Invalid { field, .. }) if field == "mode"
+        ));
+        assert!(reduction_from_wire(17, None, &PlanConfig::default()).is_err());
+        assert_eq!(
+            reduction_from_wire(v2::Mode::Unspecified as i32, None, &PlanConfig::default()),
+            Ok(Reduction::Sync)
+        );
+    }
+
+    #[test]
+    fn the_typed_result_carries_the_plans_numbers() {
+        let part = l_bracket();
+        let config = PlanConfig {
+            schedule: vec![40],
+            ..PlanConfig::default()
+        };
+        let result = plan(
+            &part,
+            &config,
+            grasp_core::plan::PlanOutputs { matrix: true },
+            &|_| {},
+        )
+        .expect("plan");
+        let wire = plan_result_to_wire(&result, &[], true);
+        assert_eq!(wire.grasps.len(), result.grasps.len());
+        assert_eq!(wire.best.map(|b| b.id as usize), result.best);
+        assert_eq!(wire.q_star, result.q_star);
+        for (g, r) in wire.grasps.iter().zip(&result.grasps) {
+            assert_eq!((g.successes, g.trials, g.q), (r.successes, r.trials, r.q()));
+            let failed: u64 = g.failures.values().sum();
+            let succeeded: u64 = g.successes_by_mode.values().sum();
+            assert_eq!(failed + succeeded, g.trials, "grasp {}", g.id);
+            assert_ne!(g.jaw_side, v2::JawSide::Unspecified as i32);
+        }
+        let matrix = result.matrix.as_ref().expect("kept");
+        for chunk_bytes in [1, 7, 100, 1 << 20] {
+            let mut assembly = MatrixAssembly::default();
+            for chunk in matrix_chunks(matrix, chunk_bytes) {
+                assembly.push(chunk).expect("in order");
+            }
+            assert_eq!(&assembly.finish().expect("whole"), matrix, "{chunk_bytes}");
+        }
+        let mut chunks = matrix_chunks(matrix, 100);
+        let first = chunks.next().expect("a chunk");
+        let mut short = MatrixAssembly::default();
+        short.push(first.clone()).expect("first");
+        assert!(short.finish().is_err(), "a short matrix is refused");
+        let mut repeated = MatrixAssembly::default();
+        repeated.push(first.clone()).expect("first");
+        assert!(repeated.push(first).is_err(), "a repeated chunk is refused");
+    }
+}
