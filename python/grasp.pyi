@@ -109,6 +109,11 @@ def plan(
     slip_closure: bool = False,
     strict_vertex_closure: bool = False,
     max_attempts: Optional[int] = None,
+    strategy: Optional[str] = None,
+    epsilon: Optional[float] = None,
+    delta: Optional[float] = None,
+    batch: Optional[int] = None,
+    max_perturbations: Optional[int] = None,
     threads: int = 0,
     matrix: bool = True,
     mode: Optional[str] = None,
@@ -128,7 +133,9 @@ def plan(
     tls_domain: Optional[str] = None,
 ) -> PlanOutcome:
     """Plan grasps in-process; through `workers` ("host:port") or `workers_dns`; or submitted
-    to a running `grasp coordinator` (`coordinator="http://host:port"`). `mode` is "sync"
+    to a running `grasp coordinator` (`coordinator="http://host:port"`). `strategy` is
+    "uniform", "elimination" or "race" (certified best-grasp search with `epsilon`, `delta`,
+    `batch`, `max_perturbations`; its certificate is `to_dict()["search"]`). `mode` is "sync"
     (default: the same numbers everywhere), "async" (the first `first` shards; the result
     records which) or "backup". The GIL is released while it runs; `progress(evaluated,
     total)` is called as perturbations finish (an exception it raises is raised when the plan

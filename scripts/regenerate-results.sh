@@ -21,6 +21,9 @@ time_of "$grasp" study nominal --parts "$brackets" --out "$out/nominal" -q
 time_of "$grasp" study convergence --parts "$brackets" --out "$out/convergence" -q
 time_of "$grasp" study adaptive --parts "$brackets" --out "$out/adaptive" -q
 time_of "$grasp" study cloud --out "$out/cloud"
+# Best-grasp search (issue 15): every example part, 20 seeds, against N = 5000 references
+# (cached in the output folder).
+time_of "$grasp" study bandits --out "$out/bandits" -q
 # Section V-E on the test shapes (flat-edge closure, vertex closure, a thin part) and a bracket,
 # with the paper's Fig. 11 parameters: d_C = 0, rho = 4, |Phi| = 5.
 for name in rectangle triangle thin-bar l-bracket; do

@@ -102,5 +102,57 @@ fn bench_evaluation(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, bench_evaluation);
+/// The race's own work per round (issue 15): absorbing a batch of 20 rows and deciding, with
+/// every grasp still in (the worst case: nothing ruled out yet), after a history of 100 rows
+/// (the paper's N) and of 2000. Compare with f_gamma above: one round evaluates 20 x K grasps.
+fn bench_race(c: &mut Criterion) {
+    use grasp_core::bits::BitRows;
+    use grasp_core::plan::race::{Race, RaceConfig};
+    let mut group = c.benchmark_group("race_round");
+    for grasps in [55usize, 160] {
+        for history in [100u64, 2000] {
+            let config = RaceConfig {
+                epsilon: 1e-6,
+                delta: 0.05,
+                batch: 20,
+                max_perturbations: 1_000_000,
+            };
+            // Outcomes that keep every grasp in: all grasps alike, half the rows successes.
+            let round = |first: u64| {
+                let mut bits = BitRows::zeroed(20, grasps);
+                for row in 0..20 {
+                    if (first + row) % 2 == 0 {
+                        for g in 0..grasps {
+                            bits.set(row, g);
+                        }
+                    }
+                }
+                bits
+            };
+            let mut race = Race::new(grasps, config).expect("valid");
+            while race.next_batch().is_some_and(|(first, _)| first < history) {
+                let (first, _) = race.next_batch().expect("running");
+                race.absorb(&round(first)).expect("fits");
+            }
+            assert_eq!(race.contenders().len(), grasps, "nothing ruled out");
+            let (first, _) = race.next_batch().expect("running");
+            let next = round(first);
+            group.throughput(Throughput::Elements(1));
+            group.bench_function(format!("{grasps}-grasps-after-{history}-rows"), |b| {
+                b.iter_batched(
+                    || race.clone(),
+                    // The race is returned, so that dropping it is not timed.
+                    |mut race| {
+                        race.absorb(&next).expect("fits");
+                        race
+                    },
+                    criterion::BatchSize::SmallInput,
+                )
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench, bench_evaluation, bench_race);
 criterion_main!(benches);

@@ -58,16 +58,27 @@ pub fn best_settles_at(points: &[PrefixPoint]) -> Option<u64> {
     Some(unsettled.map_or(1, |i| points[i + 1].n))
 }
 
-/// The paper's suggested stopping rule: stop at the first prefix `n >= window` at which Q*
-/// has varied by less than `tolerance` (relative to its largest value) over the last `window`
-/// prefixes. `None` if it never stops.
-pub fn stopping_point(points: &[PrefixPoint], window: usize, tolerance: f64) -> Option<u64> {
+/// The paper's suggested stopping rule, fenced: stop at the first prefix `n >= window` and
+/// `n >= min_perturbations` at which Q* has varied by less than `tolerance` (relative to its
+/// largest value) over the last `window` prefixes. `None` if it never stops.
+///
+/// Unfenced (`min_perturbations` 0) the rule is unsafe: in the first draws some grasps succeed
+/// on every one, Q* sits at 1 for a whole window and the rule stops there (docs/results.md,
+/// "Number of perturbations"). It carries no guarantee even fenced; `--strategy race` is the
+/// stopping rule with one.
+pub fn stopping_point(
+    points: &[PrefixPoint],
+    window: usize,
+    tolerance: f64,
+    min_perturbations: u64,
+) -> Option<u64> {
     let window = window.max(1);
     points.windows(window).find_map(|w| {
         let (lo, hi) = w.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| {
             (lo.min(p.q_star), hi.max(p.q_star))
         });
-        (hi > 0.0 && (hi - lo) / hi < tolerance).then(|| w[w.len() - 1].n)
+        let n = w[w.len() - 1].n;
+        (n >= min_perturbations && hi > 0.0 && (hi - lo) / hi < tolerance).then_some(n)
     })
 }
 
@@ -268,8 +279,11 @@ mod tests {
         assert_eq!(p[3].q_star, 0.75);
         assert_eq!(best_settles_at(&p), Some(3));
         // Q* = 1, 0.5, 0.67, 0.75: no two consecutive prefixes within 5%.
-        assert_eq!(stopping_point(&p, 2, 0.05), None);
-        assert_eq!(stopping_point(&p, 2, 0.2), Some(4));
+        assert_eq!(stopping_point(&p, 2, 0.05, 0), None);
+        assert_eq!(stopping_point(&p, 2, 0.2, 0), Some(4));
+        // Fenced: not before the minimum; a run shorter than the minimum never stops.
+        assert_eq!(stopping_point(&p, 2, 0.2, 4), Some(4));
+        assert_eq!(stopping_point(&p, 2, 0.2, 5), None);
     }
 
     #[test]
@@ -284,8 +298,8 @@ mod tests {
             })
             .collect();
         // Windows of 3: [0.75, 0.76, 0.77] varies by 2.6%, the first under 5%.
-        assert_eq!(stopping_point(&p, 3, 0.05), Some(6));
-        assert_eq!(stopping_point(&p, 3, 0.001), None);
+        assert_eq!(stopping_point(&p, 3, 0.05, 0), Some(6));
+        assert_eq!(stopping_point(&p, 3, 0.001, 0), None);
     }
 
     #[test]

@@ -26,7 +26,7 @@ use grasp_coordinator::scheduler::plan_on_cluster;
 use grasp_core::part::Part as CorePart;
 use grasp_core::plan::{
     PlanConfig, PlanError, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
-    ReductionKind, SuccessMatrix, SuccessRate, plan as run_plan,
+    ReductionKind, StrategyKind, SuccessMatrix, SuccessRate, plan as run_plan,
 };
 use grasp_core::tolerance::Sigma;
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
@@ -365,7 +365,9 @@ fn plan_error(error: PlanError) -> PyErr {
 
 /// Plan grasps for `part`: in-process; with `workers` (`["host:port", ...]`) or
 /// `workers_dns`, through those workers; with `coordinator` (`"http://host:port"`), submitted
-/// to a running `grasp coordinator`. `mode` is `"sync"` (the same numbers everywhere),
+/// to a running `grasp coordinator`. `strategy` is `"uniform"`, `"elimination"` or `"race"`
+/// (certified search: `epsilon`, `delta`, `batch`, `max_perturbations`; the certificate is
+/// in `to_dict()["search"]`). `mode` is `"sync"` (the same numbers everywhere),
 /// `"async"` (with `first` shards) or `"backup"`. The GIL is released while it runs;
 /// `progress(evaluated, total)` is called as perturbations finish. The keywords are `grasp
 /// plan`'s flags; what is not given keeps the CLI's default. `vertex_sigma` and `com_sigma`
@@ -377,6 +379,7 @@ fn plan_error(error: PlanError) -> PyErr {
     rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None,
     mu=None, vertex_sigma=None, com_sigma=None, length_tolerance=None, length_margin=None,
     angle_margin=None, slip_closure=false, strict_vertex_closure=false, max_attempts=None,
+    strategy=None, epsilon=None, delta=None, batch=None, max_perturbations=None,
     threads=0, matrix=true, mode=None, first=None, progress=None, coordinator=None,
     workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None,
     shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None,
@@ -406,6 +409,11 @@ fn plan(
     slip_closure: bool,
     strict_vertex_closure: bool,
     max_attempts: Option<u32>,
+    strategy: Option<String>,
+    epsilon: Option<f64>,
+    delta: Option<f64>,
+    batch: Option<u64>,
+    max_perturbations: Option<u64>,
     threads: usize,
     matrix: bool,
     mode: Option<String>,
@@ -445,6 +453,15 @@ fn plan(
         seed,
         max_attempts,
         threads: Some(threads),
+        strategy: strategy
+            .as_deref()
+            .map(str::parse::<StrategyKind>)
+            .transpose()
+            .map_err(invalid_parameter)?,
+        epsilon,
+        delta,
+        batch,
+        max_perturbations,
     }
     .resolve()
     .map_err(invalid_parameter)?;
@@ -466,7 +483,7 @@ fn plan(
         .parse()
         .map_err(invalid_parameter)?;
     let reduction =
-        Reduction::new(kind, first, config.schedule.len()).map_err(invalid_parameter)?;
+        Reduction::new(kind, first, config.fixed_rounds()).map_err(invalid_parameter)?;
     let keywords = ClusterKeywords {
         workers,
         workers_dns,

@@ -148,6 +148,10 @@ def test_bad_parts_raise_invalid_part(tmp_path):
         ({"mode": "backup"}, "need workers or a coordinator"),
         ({"mode": "async"}, "first"),
         ({"coordinator": "http://127.0.0.1:1", "workers": ["a:1"]}, "exclude each other"),
+        ({"strategy": "race", "perturbations": 100}, "goes with --strategy uniform"),
+        ({"strategy": "race", "epsilon": 0.0}, "epsilon"),
+        ({"epsilon": 0.1}, "goes with --strategy race"),
+        ({"strategy": "bandit"}, "one of uniform, elimination, race"),
         ({"elimination": 1.5}, "elimination"),
         ({"length_margin": -1.0}, "length-margin"),
         ({"vertex_sigma": -0.1}, "vertex_sigma"),
@@ -185,6 +189,23 @@ def worker(tmp_path):
     finally:
         process.kill()
         process.wait(timeout=10)
+
+
+def test_a_race_is_the_command_lines_race(tmp_path, coordinator):
+    part = grasp.Part.from_file(L_BRACKET)
+    flags = {"strategy": "race", "epsilon": 0.1, "batch": 25, "max_perturbations": 1500}
+    result = grasp.plan(part, **flags)
+    expected = cli_plan(
+        tmp_path, "--strategy", "race", "--epsilon", "0.1", "--batch", "25",
+        "--max-perturbations", "1500",
+    )
+    assert without_run(result.to_dict()) == without_run(expected)
+    race = result.to_dict()["search"]["race"]
+    assert race["leader"] == result.best
+    assert int(result.trials.max()) == race["perturbations"]
+    url, token_file = coordinator
+    remote = grasp.plan(part, coordinator=url, token_file=token_file, **flags)
+    assert without_run(remote.to_dict()) == without_run(expected)
 
 
 def test_progress_is_reported_and_a_raising_callback_surfaces():

@@ -275,3 +275,24 @@ pub fn worker_report(out: &Path, address: &str) -> serde_json::Value {
         .find(|w| w["address"] == address)
         .unwrap_or_else(|| panic!("no report for worker {address}"))
 }
+
+/// `grasp plan` on the rectangle with `args` must be refused with exit status 2, a message
+/// holding `needle`, no panic, and nothing written.
+pub fn expect_plan_refused(args: &[&str], needle: &str) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let out = dir.path().join("out");
+    let mut full = vec![
+        "plan",
+        part.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    full.extend_from_slice(args);
+    let output = grasp(&full, dir.path());
+    let message = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: {message}");
+    assert!(message.contains(needle), "{needle:?} not in {message}");
+    assert!(!message.contains("panicked"));
+    assert!(!out.exists(), "{args:?} wrote output");
+}

@@ -5,7 +5,9 @@
 use std::fs;
 use std::path::Path;
 
-use grasp_tests::{example_part, grasp, schema_validator, stderr, stdout, without_run};
+use grasp_tests::{
+    example_part, expect_plan_refused, grasp, schema_validator, stderr, stdout, without_run,
+};
 use serde_json::Value;
 
 fn plan(part: &Path, out: &Path, extra: &[&str]) -> Value {
@@ -157,53 +159,34 @@ fn default_output_folder_is_named_after_the_part() {
     assert!(dir.path().join("grasp-out/rectangle/whisker.svg").exists());
 }
 
-fn expect_refused(args: &[&str], needle: &str) {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let part = example_part("rectangle");
-    let out = dir.path().join("out");
-    let mut full = vec![
-        "plan",
-        part.to_str().expect("utf-8"),
-        "--out",
-        out.to_str().expect("utf-8"),
-    ];
-    full.extend_from_slice(args);
-    let output = grasp(&full, dir.path());
-    let message = stderr(&output);
-    assert_eq!(output.status.code(), Some(2), "{args:?}: {message}");
-    assert!(message.contains(needle), "{needle:?} not in {message}");
-    assert!(!message.contains("panicked"));
-    assert!(!out.exists(), "{args:?} wrote output");
-}
-
 #[test]
 fn bad_parameters_are_refused_with_status_2() {
-    expect_refused(&["--mu", "-0.5"], "invalid mu = -0.5");
-    expect_refused(&["-R", "1"], "invalid elimination = 1");
-    expect_refused(&["-R", "-0.1"], "invalid elimination = -0.1");
-    expect_refused(&["--angle-list", ""], "invalid value");
-    expect_refused(&["--angles", "0"], "at least one approach angle");
+    expect_plan_refused(&["--mu", "-0.5"], "invalid mu = -0.5");
+    expect_plan_refused(&["-R", "1"], "invalid elimination = 1");
+    expect_plan_refused(&["-R", "-0.1"], "invalid elimination = -0.1");
+    expect_plan_refused(&["--angle-list", ""], "invalid value");
+    expect_plan_refused(&["--angles", "0"], "at least one approach angle");
     // Refused before the grid is made: no allocation of a trillion angles.
-    expect_refused(
+    expect_plan_refused(
         &["--angles", "1000000000000"],
         "invalid angles = 1000000000000: at most 1000 approach angles",
     );
-    expect_refused(
+    expect_plan_refused(
         &["--angles", "3", "--angle-list", "0"],
         "cannot be used with",
     );
-    expect_refused(&["--jaw-width", "0"], "invalid jaw-width = 0");
-    expect_refused(&["--jaw-width-abs", "-1"], "invalid jaw-width-abs = -1");
-    expect_refused(&["-n", "0"], "at least one perturbation");
-    expect_refused(&["--schedule", "10,0"], "at least one perturbation");
-    expect_refused(
+    expect_plan_refused(&["--jaw-width", "0"], "invalid jaw-width = 0");
+    expect_plan_refused(&["--jaw-width-abs", "-1"], "invalid jaw-width-abs = -1");
+    expect_plan_refused(&["-n", "0"], "at least one perturbation");
+    expect_plan_refused(&["--schedule", "10,0"], "at least one perturbation");
+    expect_plan_refused(
         &["-n", "50", "--schedule", "10,20"],
         "invalid perturbations = 50 with schedule 10,20: N must equal the sum of the schedule",
     );
-    expect_refused(&["--length-margin", "-1"], "invalid length-margin = -1");
-    expect_refused(&["--angle-margin", "90"], "invalid angle-margin = 90");
-    expect_refused(&["--max-attempts", "0"], "invalid max-attempts = 0");
-    expect_refused(&["--rho", "0"], "invalid rho = 0");
+    expect_plan_refused(&["--length-margin", "-1"], "invalid length-margin = -1");
+    expect_plan_refused(&["--angle-margin", "90"], "invalid angle-margin = 90");
+    expect_plan_refused(&["--max-attempts", "0"], "invalid max-attempts = 0");
+    expect_plan_refused(&["--rho", "0"], "invalid rho = 0");
 }
 
 #[test]
@@ -224,22 +207,22 @@ fn invalid_part_is_refused_with_status_2() {
 #[test]
 fn the_defects_found_under_hostile_input_stay_fixed() {
     // Flags that are checked even where they would not be used.
-    expect_refused(&["--shard-size", "0"], "invalid shard-size = 0");
-    expect_refused(&["--shard-attempts", "0"], "invalid shard-attempts = 0");
-    expect_refused(&["--shard-deadline", "0"], "invalid shard-deadline = 0");
+    expect_plan_refused(&["--shard-size", "0"], "invalid shard-size = 0");
+    expect_plan_refused(&["--shard-attempts", "0"], "invalid shard-attempts = 0");
+    expect_plan_refused(&["--shard-deadline", "0"], "invalid shard-deadline = 0");
     // -n must equal the schedule's sum, whatever it is.
-    expect_refused(
+    expect_plan_refused(
         &["-n", "100", "--schedule", "50,40"],
         "invalid perturbations = 100 with schedule 50,40",
     );
     // Bounded: draws per perturbation and threads.
-    expect_refused(
+    expect_plan_refused(
         &["--max-attempts", "4294967295"],
         "invalid max-attempts = 4294967295",
     );
-    expect_refused(&["--threads", "10000"], "invalid threads = 10000");
+    expect_plan_refused(&["--threads", "10000"], "invalid threads = 10000");
     // A huge number is printed compactly.
-    expect_refused(&["--mu", "1e308"], "invalid mu = 1e308");
+    expect_plan_refused(&["--mu", "1e308"], "invalid mu = 1e308");
     // A tolerance error is told once; an absolute sigma above R_max is refused.
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("rectangle");
@@ -257,7 +240,7 @@ fn the_defects_found_under_hostile_input_stay_fixed() {
         stderr(&output).matches("must be a finite number").count(),
         1
     );
-    expect_refused(
+    expect_plan_refused(
         &["--vertex-sigma-abs", "1e300"],
         "larger than the limit of R_max",
     );

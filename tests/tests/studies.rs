@@ -422,6 +422,69 @@ fn the_fidelity_study_applies_the_margins_it_is_given() {
     assert!(broken_bare > 0, "and break the bound");
 }
 
+/// The bandit study on two small parts: a row per strategy, setting, part and seed, each pick
+/// judged against the cached reference, the summary's verdicts, and a second run that reuses
+/// the cache and writes the same files.
+#[test]
+fn the_bandit_study_judges_every_pick_against_a_cached_reference() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("bandits");
+    let parts = format!("{},{}", part("rectangle"), part("l-bracket"));
+    let run = || {
+        let output = grasp(
+            &[
+                "study",
+                "bandits",
+                "--parts",
+                &parts,
+                "--seeds",
+                "2",
+                "--reference",
+                "400",
+                "--uniform",
+                "20,100",
+                "--max-perturbations",
+                "2000",
+                "--out",
+                out.to_str().expect("utf-8"),
+                "-q",
+            ],
+            dir.path(),
+        );
+        assert!(output.status.success(), "{}", stderr(&output));
+        (
+            read(&out.join("bandits.csv")),
+            read(&out.join("summary.md")),
+            read(&out.join("reference.json")),
+        )
+    };
+    let (csv, summary, cache) = run();
+    let table = rows(&csv);
+    // 2 parts x 2 seeds x (2 uniform N + elimination + race).
+    assert_eq!(table.len(), 2 * 2 * 4, "{csv}");
+    for row in &table {
+        let (q, best, wrong) = (&row[7], &row[8], &row[9]);
+        let (q, best): (f64, f64) = (q.parse().expect("q"), best.parse().expect("best"));
+        assert_eq!(wrong == "true", q < best - 0.03, "{row:?}");
+        assert!(q <= best);
+        if row[2] == "race" {
+            assert!(row[10] == "true" || row[10] == "false", "{row:?}");
+        }
+    }
+    for needle in [
+        "| race |",
+        "| elimination |",
+        "| uniform N=100 |",
+        "stopped certified",
+    ] {
+        assert!(summary.contains(needle), "{needle} missing:\n{summary}");
+    }
+    assert!(out.join("bandits.svg").exists());
+    assert!(cache.contains("\"reference\": 400"), "{cache}");
+    // Again: the reference comes from the cache, and every file is the same.
+    assert_eq!(run(), (csv, summary, cache));
+}
+
 #[test]
 fn studies_refuse_bad_input_with_status_2() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -456,6 +519,24 @@ fn studies_refuse_bad_input_with_status_2() {
             "0",
         ],
         vec!["study", "cloud", "--nodes", "0"],
+        vec!["study", "bandits", "--parts", &rectangle, "--epsilon", "0"],
+        vec!["study", "bandits", "--parts", &rectangle, "--seeds", "0"],
+        vec![
+            "study",
+            "bandits",
+            "--parts",
+            &rectangle,
+            "--uniform",
+            "0,10",
+        ],
+        vec![
+            "study",
+            "bandits",
+            "--parts",
+            &rectangle,
+            "--elimination",
+            "1",
+        ],
         vec![
             "study",
             "fidelity",

@@ -18,7 +18,8 @@ pub mod tolerance;
 
 pub use result::{
     AsyncEntry, BestGrasp, CountsEntry, DistributedEntry, GraspEntry, NominalEntry,
-    ParametersEntry, ResultFile, RoundEntry, RunEntry, ScaleEntry, WorkerEntry,
+    ParametersEntry, RaceEntry, ResultFile, RoundEntry, RuledOutEntry, RunEntry, ScaleEntry,
+    SearchEntry, WorkerEntry,
 };
 
 /// What the file's `format` field says.
@@ -96,7 +97,30 @@ pub fn result_file(
             d_max: part.d_max(),
             r_max: part.r_max(),
         },
+        search: search_entry(config, result),
         version: RESULT_FORMAT_VERSION,
+    }
+}
+
+/// The strategy and, for a race, how it ended.
+fn search_entry(config: &PlanConfig, result: &PlanResult) -> SearchEntry {
+    let race = result.search.as_ref().map(|search| {
+        let (leader, rounds, perturbations) = search.end.leader_rounds_perturbations();
+        RaceEntry {
+            epsilon: search.config.epsilon,
+            delta: search.config.delta,
+            batch: search.config.batch,
+            max_perturbations: search.config.max_perturbations,
+            certified: search.end.certified(),
+            leader,
+            rounds,
+            perturbations,
+            evaluations: result.eta,
+        }
+    });
+    SearchEntry {
+        strategy: config.strategy_kind().name().to_owned(),
+        race,
     }
 }
 
@@ -122,6 +146,15 @@ fn grasp_entries(result: &PlanResult) -> Vec<GraspEntry> {
             phi_deg: g.phi.to_degrees(),
             q: r.q(),
             q_lower95: r.q_lower95(),
+            ruled_out: result
+                .search
+                .as_ref()
+                .and_then(|search| search.ruled_out.get(g.id).copied().flatten())
+                .map(|out| RuledOutEntry {
+                    round: out.round,
+                    by: out.by,
+                    margin_lower_bound: out.margin_lower_bound,
+                }),
             successes: r.successes,
             successes_by_mode: ClosureMode::ALL
                 .iter()

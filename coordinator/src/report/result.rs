@@ -28,7 +28,58 @@ pub struct ResultFile {
     pub rounds: Vec<RoundEntry>,
     pub run: RunEntry,
     pub scale: ScaleEntry,
+    /// How the plan spent its perturbations (absent in files written before strategies: read
+    /// as uniform).
+    #[serde(default)]
+    pub search: SearchEntry,
     pub version: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchEntry {
+    /// uniform, elimination or race.
+    pub strategy: String,
+    /// A race's settings and end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub race: Option<RaceEntry>,
+}
+
+impl Default for SearchEntry {
+    fn default() -> Self {
+        SearchEntry {
+            strategy: "uniform".to_owned(),
+            race: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RaceEntry {
+    pub epsilon: f64,
+    pub delta: f64,
+    pub batch: u64,
+    pub max_perturbations: u64,
+    /// true: the leader is within epsilon of the best with probability 1 - delta; false: the
+    /// budget ran out first (no guarantee).
+    pub certified: bool,
+    pub leader: usize,
+    pub rounds: usize,
+    pub perturbations: u64,
+    /// Grasp evaluations the race performed (eta).
+    pub evaluations: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RuledOutEntry {
+    /// The round (from 1) after which it left the race.
+    pub round: usize,
+    /// The leader that round.
+    pub by: usize,
+    /// The lower confidence bound on how much better the leader is.
+    pub margin_lower_bound: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -55,6 +106,9 @@ pub struct GraspEntry {
     pub phi_deg: f64,
     pub q: f64,
     pub q_lower95: f64,
+    /// A race: why it left (null otherwise, and for files written before strategies).
+    #[serde(default)]
+    pub ruled_out: Option<RuledOutEntry>,
     pub successes: u64,
     pub successes_by_mode: BTreeMap<String, u64>,
     pub trials: u64,

@@ -242,7 +242,7 @@ impl Scheduler {
                 .await?;
             let mut run = lock(&job);
             let used = close_round(&mut run)?;
-            run.fold.planner.end_round();
+            run.fold.planner.end_round()?;
             if let Reduction::Async { .. } = shape.reduction {
                 async_report = Some(AsyncReport {
                     used,

@@ -6,6 +6,8 @@ use crate::model::{ClosureOptions, Margins};
 use crate::params::{InvalidParameter, check_threads};
 use crate::sampling::SamplerConfig;
 
+use super::race::RaceConfig;
+
 /// The largest success matrix a job may keep in memory.
 pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
 
@@ -19,6 +21,55 @@ pub const MAX_PERTURBATIONS: u64 = 100_000_000;
 /// Stream numbers from here down are reserved for tie-breaking (one per round); perturbation
 /// indices stay far below.
 pub(super) const TIE_BREAK_STREAM: u64 = u64::MAX;
+
+/// How a plan spends its perturbations.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Strategy {
+    /// The schedule's rounds on the grasps still active: every grasp on every perturbation
+    /// (`uniform`, R = 0), or the paper's adaptive elimination (`elimination`, R > 0).
+    #[default]
+    Schedule,
+    /// Certified best-grasp search ([`super::race`]): batched rounds on the contenders until
+    /// the leader is certified or the budget is spent; `schedule` is empty and R is 0.
+    Race(RaceConfig),
+}
+
+/// The strategies by the name `--strategy` and result.json give them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StrategyKind {
+    Uniform,
+    Elimination,
+    Race,
+}
+
+impl StrategyKind {
+    pub const ALL: [StrategyKind; 3] = [
+        StrategyKind::Uniform,
+        StrategyKind::Elimination,
+        StrategyKind::Race,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StrategyKind::Uniform => "uniform",
+            StrategyKind::Elimination => "elimination",
+            StrategyKind::Race => "race",
+        }
+    }
+}
+
+impl std::str::FromStr for StrategyKind {
+    type Err = InvalidParameter;
+
+    fn from_str(text: &str) -> Result<StrategyKind, InvalidParameter> {
+        StrategyKind::ALL
+            .into_iter()
+            .find(|kind| kind.name() == text)
+            .ok_or_else(|| {
+                InvalidParameter::new("strategy", text, "one of uniform, elimination, race")
+            })
+    }
+}
 
 /// Everything a planning job needs besides the part.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,6 +86,7 @@ pub struct PlanConfig {
     pub sampler: SamplerConfig,
     /// Worker threads for the in-process run (0: all cores).
     pub threads: usize,
+    pub strategy: Strategy,
 }
 
 impl Default for PlanConfig {
@@ -50,20 +102,53 @@ impl Default for PlanConfig {
             seed: 1,
             sampler: SamplerConfig::default(),
             threads: 0,
+            strategy: Strategy::Schedule,
         }
     }
 }
 
 impl PlanConfig {
-    /// N, the total number of perturbations.
+    /// N, the total number of perturbations: the schedule's sum, or a race's budget.
     pub fn perturbations(&self) -> u64 {
-        self.schedule.iter().sum()
+        match self.strategy {
+            Strategy::Schedule => self.schedule.iter().sum(),
+            Strategy::Race(race) => race.max_perturbations,
+        }
+    }
+
+    /// The strategy by its name.
+    pub fn strategy_kind(&self) -> StrategyKind {
+        match self.strategy {
+            Strategy::Race(_) => StrategyKind::Race,
+            Strategy::Schedule if self.elimination > 0.0 => StrategyKind::Elimination,
+            Strategy::Schedule => StrategyKind::Uniform,
+        }
+    }
+
+    /// Rounds known before the job starts: the schedule's; `None` for a race, which decides
+    /// after every round whether there is another.
+    pub fn fixed_rounds(&self) -> Option<usize> {
+        match self.strategy {
+            Strategy::Schedule => Some(self.schedule.len()),
+            Strategy::Race(_) => None,
+        }
     }
 
     pub fn validate(&self) -> Result<(), InvalidParameter> {
         self.candidates.validate()?;
         self.gripper.validate()?;
         self.margins.validate()?;
+        if let Strategy::Race(race) = self.strategy {
+            race.validate()?;
+            if !self.schedule.is_empty() || self.elimination != 0.0 {
+                return Err(InvalidParameter::new(
+                    "strategy",
+                    "race",
+                    "a race plans its own rounds: no schedule and no elimination",
+                ));
+            }
+            return self.validate_sampling();
+        }
         if self.schedule.is_empty() || self.schedule.contains(&0) {
             return Err(InvalidParameter::new(
                 "schedule",
@@ -89,6 +174,11 @@ impl PlanConfig {
                 "the elimination fraction R must be in [0, 1)",
             ));
         }
+        self.validate_sampling()
+    }
+
+    /// Draws per perturbation and threads, whatever the strategy.
+    fn validate_sampling(&self) -> Result<(), InvalidParameter> {
         if !(1..=MAX_DRAW_ATTEMPTS).contains(&self.sampler.max_attempts) {
             return Err(InvalidParameter::new(
                 "max-attempts",

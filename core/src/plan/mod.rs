@@ -13,6 +13,7 @@
 //! fraction *removed*; `R = 0` is the non-adaptive algorithm.
 
 mod config;
+pub mod race;
 mod reduction;
 mod result;
 mod settings;
@@ -20,7 +21,7 @@ mod shard;
 
 pub use config::{
     MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, MAX_PERTURBATIONS, PlanConfig, PlanError, PlanOutputs,
-    Progress,
+    Progress, Strategy, StrategyKind,
 };
 pub use reduction::{InvalidReduction, Reduction, ReductionKind};
 pub use result::{
@@ -31,6 +32,7 @@ pub use settings::{PlanSettings, defaults};
 pub use shard::{InvalidShard, JobContext, ShardResult};
 
 use config::TIE_BREAK_STREAM;
+use race::Race;
 
 use std::collections::BTreeMap;
 
@@ -39,6 +41,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use crate::bits::BitRows;
 use crate::evaluate::{Evaluator, Scratch};
 use crate::outcome::OutcomeCounts;
 use crate::params::InvalidParameter;
@@ -78,6 +81,9 @@ pub struct Planner {
     /// an overlap check is a look-up, not a scan (a round may have hundreds of thousands).
     unordered: BTreeMap<u64, u64>,
     eta: u64,
+    /// With `Strategy::Race`: the race, which decides the rounds, and the current round's
+    /// success bits (rows x active grasps) it decides on.
+    race: Option<(Race, BitRows)>,
 }
 
 impl Planner {
@@ -100,6 +106,10 @@ impl Planner {
             }
         }
         let matrix = outputs.matrix.then(|| SuccessMatrix::zeroed(n, g));
+        let race = match config.strategy {
+            Strategy::Schedule => None,
+            Strategy::Race(race) => Some((Race::new(g, race)?, BitRows::new(g))),
+        };
         Ok(Planner {
             context,
             config: config.clone(),
@@ -125,6 +135,7 @@ impl Planner {
             next_index: 0,
             unordered: BTreeMap::new(),
             eta: 0,
+            race,
         })
     }
 
@@ -136,8 +147,17 @@ impl Planner {
         &self.config
     }
 
-    /// The current round's work, or `None` when every round is done.
+    /// The current round's work, or `None` when every round is done (a race: when it ended).
     pub fn next_round(&self) -> Option<RoundWork> {
+        if let Some((race, _)) = &self.race {
+            let (first, end) = race.next_batch()?;
+            return Some(RoundWork {
+                round: self.round,
+                first,
+                end,
+                active: race.contenders().to_vec(),
+            });
+        }
         let m = *self.config.schedule.get(self.round)?;
         let first: u64 = self.config.schedule[..self.round].iter().sum();
         Some(RoundWork {
@@ -178,6 +198,9 @@ impl Planner {
     /// asynchronous run folds whichever shards finished first); it must not overlap any shard
     /// already folded. Every count is a sum, so the order does not change the result.
     pub fn absorb_unordered(&mut self, shard: &ShardResult) -> Result<(), InvalidShard> {
+        if self.race.is_some() {
+            return Err(InvalidShard::UnorderedRace);
+        }
         let Some(work) = self.next_round() else {
             return Err(InvalidShard::WrongRange {
                 first: 0,
@@ -223,6 +246,9 @@ impl Planner {
         for (total, c) in self.push_cases.iter_mut().zip(&shard.push_cases) {
             *total += c;
         }
+        if let Some((_, round_bits)) = self.race.as_mut() {
+            round_bits.extend(&shard.success_bits);
+        }
         for (j, &gi) in work.active.iter().enumerate() {
             let result = &mut self.grasps[gi];
             result.trials += rows;
@@ -245,11 +271,26 @@ impl Planner {
     }
 
     /// Close the current round and eliminate before the next one. A synchronous run closes a
-    /// round only once it is complete; an asynchronous one closes it with what it absorbed.
-    pub fn end_round(&mut self) {
+    /// round only once it is complete; an asynchronous one closes it with what it absorbed. A
+    /// race decides on the round's bits: it refuses a round that is not whole (asynchronous
+    /// runs never race).
+    pub fn end_round(&mut self) -> Result<(), PlanError> {
         let round_index = self.round;
         self.round += 1;
         self.unordered.clear();
+        if let Some((race, round_bits)) = self.race.as_mut() {
+            let bits = std::mem::take(round_bits);
+            race.absorb(&bits)
+                .map_err(|e| PlanError::Internal(format!("race round {}: {e}", round_index + 1)))?;
+            for &gi in &self.active {
+                if let Some(out) = race.ruled_out(gi) {
+                    self.grasps[gi].eliminated_after_round = Some(out.round);
+                }
+            }
+            self.active = race.contenders().to_vec();
+            *round_bits = BitRows::new(self.active.len());
+            return Ok(());
+        }
         if self.round < self.config.schedule.len() {
             let kept = eliminate(&self.active, &self.grasps, &self.config, round_index);
             let mut still_active = vec![false; self.grasps.len()];
@@ -263,6 +304,7 @@ impl Planner {
             }
             self.active = kept;
         }
+        Ok(())
     }
 
     /// The result, once every round is done: g*, Q*, the nominal baseline.
@@ -291,6 +333,7 @@ impl Planner {
         let q_star = best.map_or(0.0, |i| self.grasps[i].q());
         let nominal = nominal_baseline(&self.grasps, q_star);
         PlanResult {
+            search: self.race.as_ref().and_then(|(race, _)| race.report()),
             eta_hat: if n == 0 || g == 0 {
                 0.0
             } else {
@@ -356,7 +399,7 @@ pub fn plan(
             });
             start = batch_end;
         }
-        planner.end_round();
+        planner.end_round()?;
     }
     Ok(planner.finish(part))
 }
@@ -438,11 +481,89 @@ mod tests {
                 k = hi;
             }
             assert!(planner.round_complete());
-            planner.end_round();
+            planner.end_round().expect("a whole round");
             assert_eq!(planner.next_round(), None);
             let result = planner.finish(&part);
             assert_eq!(result, whole, "split {split}");
         }
+    }
+
+    fn race_config() -> PlanConfig {
+        PlanConfig {
+            schedule: Vec::new(),
+            strategy: Strategy::Race(race::RaceConfig {
+                epsilon: 0.05,
+                delta: 0.05,
+                batch: 20,
+                max_perturbations: 2_000,
+            }),
+            ..PlanConfig::default()
+        }
+    }
+
+    #[test]
+    fn a_race_decides_its_rounds_and_folds_the_same_for_any_split_and_thread_count() {
+        let part = part();
+        let config = race_config();
+        let whole = plan(&part, &config, PlanOutputs { matrix: true }, &|_| {}).expect("plan");
+        let one_thread = PlanConfig {
+            threads: 1,
+            ..config.clone()
+        };
+        assert_eq!(
+            plan(&part, &one_thread, PlanOutputs { matrix: true }, &|_| {}).expect("plan"),
+            whole
+        );
+        let search = whole.search.as_ref().expect("a race reports");
+        let (leader, rounds, perturbations) = search.end.leader_rounds_perturbations();
+        assert_eq!(Some(leader), whole.best);
+        assert_eq!(whole.perturbations.used, perturbations);
+        assert_eq!(whole.rounds.len(), rounds);
+        assert_eq!(whole.perturbations.requested, 2_000);
+        // Every grasp ruled out has fewer trials, the round it left and the bound that said so.
+        for (g, result) in whole.grasps.iter().enumerate() {
+            match search.ruled_out[g] {
+                Some(out) => {
+                    assert_eq!(result.eliminated_after_round, Some(out.round));
+                    assert_eq!(result.trials, out.round as u64 * 20);
+                    assert!(out.margin_lower_bound > 0.0);
+                }
+                None => assert_eq!(result.trials, perturbations),
+            }
+        }
+        assert!(
+            whole.eta < perturbations * whole.grasps.len() as u64,
+            "ruled-out grasps saved evaluations"
+        );
+        // Split into shards of 7 rows, as a coordinator might: the same result.
+        let mut planner =
+            Planner::new(&part, &config, PlanOutputs { matrix: true }).expect("planner");
+        while let Some(work) = planner.next_round() {
+            let mut k = work.first;
+            while k < work.end {
+                let hi = (k + 7).min(work.end);
+                let shard = planner.context().evaluate_shard(k, hi, &work.active);
+                planner.absorb(&shard).expect("fits");
+                k = hi;
+            }
+            planner.end_round().expect("a whole round");
+        }
+        assert_eq!(planner.finish(&part), whole);
+    }
+
+    #[test]
+    fn a_race_refuses_a_round_that_is_not_whole() {
+        let part = part();
+        let mut planner =
+            Planner::new(&part, &race_config(), PlanOutputs::default()).expect("planner");
+        let work = planner.next_round().expect("a round");
+        let shard = planner.context().evaluate_shard(0, 5, &work.active);
+        assert_eq!(
+            planner.absorb_unordered(&shard),
+            Err(InvalidShard::UnorderedRace)
+        );
+        planner.absorb(&shard).expect("fits");
+        assert!(matches!(planner.end_round(), Err(PlanError::Internal(_))));
     }
 
     #[test]

@@ -4,10 +4,10 @@
 //!
 //! ```
 //! use grasp_core::plan::{Reduction, ReductionKind};
-//! let reduction = Reduction::new(ReductionKind::Async, Some(8), 1).expect("valid");
+//! let reduction = Reduction::new(ReductionKind::Async, Some(8), Some(1)).expect("valid");
 //! assert_eq!(reduction, Reduction::Async { shards: 8 });
 //! assert_eq!(reduction.name(), "async");
-//! assert!(Reduction::new(ReductionKind::Async, None, 1).is_err());
+//! assert!(Reduction::new(ReductionKind::Async, None, Some(1)).is_err());
 //! ```
 
 use std::str::FromStr;
@@ -41,7 +41,9 @@ pub enum InvalidReduction {
     AsyncWithoutShards,
     #[error("--first goes with --mode async")]
     ShardsWithoutAsync,
-    #[error("--mode async takes a single round: it cannot be combined with --schedule")]
+    #[error(
+        "--mode async takes a single round: it cannot be combined with --schedule or --strategy race"
+    )]
     AsyncOverRounds,
     #[error("unknown mode {0:?}: sync, async or backup")]
     UnknownMode(String),
@@ -50,15 +52,16 @@ pub enum InvalidReduction {
 impl Reduction {
     /// The one check of a reduction request, wherever it comes from (flags, the wire): `first`
     /// (shards to wait for) goes with async and only with it, is at least one, and async takes
-    /// a job of a single round.
+    /// a job of a single round (`rounds`: the job's fixed number of rounds, `None` when its
+    /// strategy decides as it goes, `PlanConfig::fixed_rounds`).
     pub fn new(
         kind: ReductionKind,
         first: Option<usize>,
-        rounds: usize,
+        rounds: Option<usize>,
     ) -> Result<Reduction, InvalidReduction> {
         match (kind, first) {
             (ReductionKind::Async, Some(0)) => Err(InvalidReduction::ZeroShards),
-            (ReductionKind::Async, Some(_)) if rounds != 1 => {
+            (ReductionKind::Async, Some(_)) if rounds != Some(1) => {
                 Err(InvalidReduction::AsyncOverRounds)
             }
             (ReductionKind::Async, Some(shards)) => Ok(Reduction::Async { shards }),
@@ -121,26 +124,32 @@ mod tests {
     #[test]
     fn every_request_is_checked_once() {
         use ReductionKind::*;
-        assert_eq!(Reduction::new(Sync, None, 3), Ok(Reduction::Sync));
-        assert_eq!(Reduction::new(Backup, None, 3), Ok(Reduction::Backup));
+        assert_eq!(Reduction::new(Sync, None, Some(3)), Ok(Reduction::Sync));
+        assert_eq!(Reduction::new(Backup, None, Some(3)), Ok(Reduction::Backup));
         assert_eq!(
-            Reduction::new(Async, Some(4), 1),
+            Reduction::new(Async, Some(4), Some(1)),
             Ok(Reduction::Async { shards: 4 })
         );
         assert_eq!(
-            Reduction::new(Async, Some(0), 1),
+            Reduction::new(Async, Some(0), Some(1)),
             Err(InvalidReduction::ZeroShards)
         );
         assert_eq!(
-            Reduction::new(Async, Some(4), 2),
+            Reduction::new(Async, Some(4), Some(2)),
             Err(InvalidReduction::AsyncOverRounds)
         );
+        // A race decides its rounds as it goes: never async.
         assert_eq!(
-            Reduction::new(Async, None, 1),
+            Reduction::new(Async, Some(4), None),
+            Err(InvalidReduction::AsyncOverRounds)
+        );
+        assert_eq!(Reduction::new(Backup, None, None), Ok(Reduction::Backup));
+        assert_eq!(
+            Reduction::new(Async, None, Some(1)),
             Err(InvalidReduction::AsyncWithoutShards)
         );
         assert_eq!(
-            Reduction::new(Backup, Some(2), 1),
+            Reduction::new(Backup, Some(2), Some(1)),
             Err(InvalidReduction::ShardsWithoutAsync)
         );
         assert_eq!("backup".parse(), Ok(Backup));

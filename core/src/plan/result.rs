@@ -199,4 +199,6 @@ pub struct PlanResult {
     pub push_cases: [u64; PUSH_CASES],
     pub nominal: NominalBaseline,
     pub matrix: Option<SuccessMatrix>,
+    /// With `Strategy::Race`: how the race ended and why each grasp left it.
+    pub search: Option<super::race::RaceReport>,
 }

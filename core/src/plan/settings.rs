@@ -21,7 +21,8 @@ use crate::model::{ClosureOptions, Margins};
 use crate::params::InvalidParameter;
 use crate::sampling::SamplerConfig;
 
-use super::config::PlanConfig;
+use super::config::{PlanConfig, Strategy, StrategyKind};
+use super::race::RaceConfig;
 
 /// The defaults that [`PlanConfig::default`] does not hold as one field: how the default angle
 /// grid is made, and N.
@@ -76,12 +77,20 @@ pub struct PlanSettings {
     pub max_attempts: Option<u32>,
     /// Threads for an in-process run (default 0: all cores).
     pub threads: Option<usize>,
+    /// How the plan spends its perturbations (default: uniform, or elimination when R > 0).
+    pub strategy: Option<StrategyKind>,
+    /// A race's settings (defaults `RaceConfig::default()`): only with `strategy` race.
+    pub epsilon: Option<f64>,
+    pub delta: Option<f64>,
+    pub batch: Option<u64>,
+    pub max_perturbations: Option<u64>,
 }
 
 impl PlanSettings {
     /// The configuration these settings give, defaults applied, checked whole.
     pub fn resolve(&self) -> Result<PlanConfig, InvalidParameter> {
         let defaults = PlanConfig::default();
+        let (strategy, schedule, elimination) = self.strategy()?;
         let config = PlanConfig {
             candidates: CandidateConfig {
                 filter_distance: self.dc.unwrap_or(defaults.candidates.filter_distance),
@@ -107,16 +116,84 @@ impl PlanSettings {
                     .strict_vertex_closure
                     .unwrap_or(defaults.closure.strict_vertex),
             },
-            schedule: self.schedule()?,
-            elimination: self.elimination.unwrap_or(defaults.elimination),
+            schedule,
+            elimination,
             seed: self.seed.unwrap_or(defaults.seed),
             sampler: SamplerConfig {
                 max_attempts: self.max_attempts.unwrap_or(defaults.sampler.max_attempts),
             },
             threads: self.threads.unwrap_or(defaults.threads),
+            strategy,
         };
         config.validate()?;
         Ok(config)
+    }
+
+    /// The strategy with its schedule and elimination fraction: a flag that belongs to another
+    /// strategy than the one asked for is refused, naming it.
+    fn strategy(&self) -> Result<(Strategy, Vec<u64>, f64), InvalidParameter> {
+        let kind = match self.strategy {
+            Some(kind) => kind,
+            None if self.elimination.is_some_and(|r| r > 0.0) => StrategyKind::Elimination,
+            None => StrategyKind::Uniform,
+        };
+        let race_flags = [
+            ("epsilon", self.epsilon.map(|v| v.to_string())),
+            ("delta", self.delta.map(|v| v.to_string())),
+            ("batch", self.batch.map(|v| v.to_string())),
+            (
+                "max-perturbations",
+                self.max_perturbations.map(|v| v.to_string()),
+            ),
+        ];
+        if kind == StrategyKind::Race {
+            let schedule_flags = [
+                ("perturbations", self.perturbations.map(|v| v.to_string())),
+                ("schedule", self.schedule.as_deref().map(format_list)),
+                ("elimination", self.elimination.map(|v| v.to_string())),
+            ];
+            if let Some((name, Some(value))) = schedule_flags.into_iter().find(|(_, v)| v.is_some())
+            {
+                return Err(InvalidParameter::new(
+                    name,
+                    value,
+                    "goes with --strategy uniform or elimination: a race stops on its certificate, within --max-perturbations",
+                ));
+            }
+            let d = RaceConfig::default();
+            let race = RaceConfig {
+                epsilon: self.epsilon.unwrap_or(d.epsilon),
+                delta: self.delta.unwrap_or(d.delta),
+                batch: self.batch.unwrap_or(d.batch),
+                max_perturbations: self.max_perturbations.unwrap_or(d.max_perturbations),
+            };
+            return Ok((Strategy::Race(race), Vec::new(), 0.0));
+        }
+        if let Some((name, Some(value))) = race_flags.into_iter().find(|(_, v)| v.is_some()) {
+            return Err(InvalidParameter::new(
+                name,
+                value,
+                "goes with --strategy race",
+            ));
+        }
+        let elimination = self
+            .elimination
+            .unwrap_or(PlanConfig::default().elimination);
+        match kind {
+            StrategyKind::Uniform if elimination > 0.0 => Err(InvalidParameter::new(
+                "elimination",
+                elimination,
+                "--strategy uniform removes no grasp: use --strategy elimination",
+            )),
+            StrategyKind::Elimination if elimination.is_nan() || elimination <= 0.0 => {
+                Err(InvalidParameter::new(
+                    "elimination",
+                    elimination,
+                    "--strategy elimination needs -R above 0, the fraction removed per round",
+                ))
+            }
+            _ => Ok((Strategy::Schedule, self.schedule()?, elimination)),
+        }
     }
 
     fn angles_deg(&self) -> Result<Vec<f64>, InvalidParameter> {
@@ -312,6 +389,105 @@ mod tests {
             ..PlanSettings::default()
         };
         assert_eq!(error(overflowing), "perturbations");
+    }
+
+    #[test]
+    fn each_strategy_takes_its_own_flags_and_refuses_the_others() {
+        let race = PlanSettings {
+            strategy: Some(StrategyKind::Race),
+            epsilon: Some(0.05),
+            ..PlanSettings::default()
+        }
+        .resolve()
+        .expect("a race");
+        let Strategy::Race(config) = race.strategy else {
+            panic!("{:?}", race.strategy);
+        };
+        assert_eq!(config.epsilon, 0.05);
+        assert_eq!(config.delta, RaceConfig::default().delta);
+        assert_eq!(
+            race.perturbations(),
+            RaceConfig::default().max_perturbations
+        );
+        assert_eq!(race.strategy_kind(), StrategyKind::Race);
+        // R alone means elimination, as before there was a --strategy.
+        let eliminating = PlanSettings {
+            elimination: Some(0.5),
+            schedule: Some(vec![10, 20]),
+            ..PlanSettings::default()
+        }
+        .resolve()
+        .expect("elimination");
+        assert_eq!(eliminating.strategy_kind(), StrategyKind::Elimination);
+        let mixed = [
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Race),
+                    perturbations: Some(100),
+                    ..PlanSettings::default()
+                },
+                "perturbations",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Race),
+                    elimination: Some(0.0),
+                    ..PlanSettings::default()
+                },
+                "elimination",
+            ),
+            (
+                PlanSettings {
+                    epsilon: Some(0.1),
+                    ..PlanSettings::default()
+                },
+                "epsilon",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Elimination),
+                    max_perturbations: Some(100),
+                    elimination: Some(0.5),
+                    ..PlanSettings::default()
+                },
+                "max-perturbations",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Uniform),
+                    elimination: Some(0.5),
+                    ..PlanSettings::default()
+                },
+                "elimination",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Elimination),
+                    ..PlanSettings::default()
+                },
+                "elimination",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Race),
+                    delta: Some(1.0),
+                    ..PlanSettings::default()
+                },
+                "delta",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Race),
+                    batch: Some(50),
+                    max_perturbations: Some(40),
+                    ..PlanSettings::default()
+                },
+                "max-perturbations",
+            ),
+        ];
+        for (settings, name) in mixed {
+            assert_eq!(error(settings.clone()), name, "{settings:?}");
+        }
     }
 
     #[test]

@@ -127,6 +127,8 @@ pub enum InvalidShard {
     },
     #[error("shard's counts for active grasp {grasp} do not add up to its rows")]
     InconsistentCounts { grasp: usize },
+    #[error("a race decides on whole rounds in index order: it takes no unordered shards")]
+    UnorderedRace,
 }
 
 impl ShardResult {

@@ -6,7 +6,7 @@ use grasp_core::candidates::CandidateConfig;
 use grasp_core::gripper::{GripperConfig, JawWidth};
 use grasp_core::model::{ClosureOptions, Margins};
 use grasp_core::part::{Part, PartSpec};
-use grasp_core::plan::{PlanConfig, Reduction, ReductionKind};
+use grasp_core::plan::{PlanConfig, Reduction, ReductionKind, Strategy};
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_sim::config::SimConfig;
@@ -90,7 +90,7 @@ pub fn reduction_from_wire(
         }
     };
     let first = (request.first_shards > 0).then_some(request.first_shards as usize);
-    Reduction::new(kind, first, config.schedule.len()).map_err(|e| invalid("mode", e))
+    Reduction::new(kind, first, config.fixed_rounds()).map_err(|e| invalid("mode", e))
 }
 
 /// The wire's mode and `first_shards` for a reduction.
@@ -170,6 +170,8 @@ pub fn parameters_from_wire(p: &v1::Parameters) -> Result<PlanConfig, InvalidMes
             max_attempts: p.max_attempts,
         },
         threads: 0,
+        // v1 knows only the schedule.
+        strategy: Strategy::Schedule,
     };
     config
         .validate()

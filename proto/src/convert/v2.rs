@@ -9,7 +9,8 @@ use grasp_core::gripper::JawWidth;
 use grasp_core::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, OutcomeCounts};
 use grasp_core::part::{DEFAULT_UNITS, Part, PartSpec};
 use grasp_core::plan::{
-    PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, ShardResult, SuccessMatrix,
+    PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, ShardResult, Strategy,
+    StrategyKind, SuccessMatrix,
 };
 use grasp_core::push::{PUSH_CASES, PushCase};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
@@ -89,13 +90,25 @@ pub fn part_from_wire(part: &v2::Part) -> Result<Part, InvalidMessage> {
 
 /// What a client set, as the settings `PlanSettings::resolve` completes (the thread count is
 /// the receiver's own business).
-pub fn settings_from_wire(p: &v2::Parameters) -> PlanSettings {
+pub fn settings_from_wire(p: &v2::Parameters) -> Result<PlanSettings, InvalidMessage> {
+    let strategy = match v2::Strategy::try_from(p.strategy) {
+        Ok(v2::Strategy::Unspecified) => None,
+        Ok(v2::Strategy::Uniform) => Some(StrategyKind::Uniform),
+        Ok(v2::Strategy::Elimination) => Some(StrategyKind::Elimination),
+        Ok(v2::Strategy::Race) => Some(StrategyKind::Race),
+        Err(_) => {
+            return Err(invalid(
+                "parameters.strategy",
+                format!("{} is not a known strategy", p.strategy),
+            ));
+        }
+    };
     let (jaw_width, jaw_width_abs) = match p.jaw {
         Some(v2::parameters::Jaw::JawWidth(f)) => (Some(f), None),
         Some(v2::parameters::Jaw::JawWidthAbs(a)) => (None, Some(a)),
         None => (None, None),
     };
-    PlanSettings {
+    Ok(PlanSettings {
         dc: p.dc,
         rho: p.rho,
         // A count beyond usize (not on 64-bit targets) is refused as too many angles.
@@ -116,12 +129,17 @@ pub fn settings_from_wire(p: &v2::Parameters) -> PlanSettings {
         seed: p.seed,
         max_attempts: p.max_attempts,
         threads: None,
-    }
+        strategy,
+        epsilon: p.epsilon,
+        delta: p.delta,
+        batch: p.batch,
+        max_perturbations: p.max_perturbations,
+    })
 }
 
 /// Parameters from the wire, defaults applied and checked; an error names the field.
 pub fn parameters_from_wire(p: &v2::Parameters) -> Result<PlanConfig, InvalidMessage> {
-    settings_from_wire(p).resolve().map_err(|e| {
+    settings_from_wire(p)?.resolve().map_err(|e| {
         // The wire's names are the command line's, with underscores; the angles a client
         // listed are its angle_list.
         let name = match e.name {
@@ -132,8 +150,12 @@ pub fn parameters_from_wire(p: &v2::Parameters) -> Result<PlanConfig, InvalidMes
     })
 }
 
-/// Every parameter of `config`, explicit.
+/// Every parameter of `config`, explicit (those of its strategy: a race has no schedule).
 pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
+    let race = match config.strategy {
+        Strategy::Race(race) => Some(race),
+        Strategy::Schedule => None,
+    };
     v2::Parameters {
         dc: Some(config.candidates.filter_distance),
         rho: Some(config.candidates.density),
@@ -152,9 +174,22 @@ pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
         strict_vertex_closure: Some(config.closure.strict_vertex),
         perturbations: None,
         schedule: config.schedule.clone(),
-        elimination: Some(config.elimination),
+        elimination: race.is_none().then_some(config.elimination),
         seed: Some(config.seed),
         max_attempts: Some(config.sampler.max_attempts),
+        strategy: strategy_to_wire(config.strategy_kind()) as i32,
+        epsilon: race.map(|r| r.epsilon),
+        delta: race.map(|r| r.delta),
+        batch: race.map(|r| r.batch),
+        max_perturbations: race.map(|r| r.max_perturbations),
+    }
+}
+
+fn strategy_to_wire(kind: StrategyKind) -> v2::Strategy {
+    match kind {
+        StrategyKind::Uniform => v2::Strategy::Uniform,
+        StrategyKind::Elimination => v2::Strategy::Elimination,
+        StrategyKind::Race => v2::Strategy::Race,
     }
 }
 
@@ -182,7 +217,7 @@ pub fn reduction_from_wire(
         Err(_) => return Err(invalid("mode", format!("{mode} is not a known mode"))),
     };
     let first = first_shards.map(|n| n as usize);
-    Reduction::new(kind, first, config.schedule.len()).map_err(|e| invalid("mode", e))
+    Reduction::new(kind, first, config.fixed_rounds()).map_err(|e| invalid("mode", e))
 }
 
 /// The wire's mode and `first_shards` for a reduction.
@@ -405,6 +440,12 @@ pub fn plan_result_to_wire(
     used: &[(u64, u64)],
     matrix_kept: bool,
 ) -> v2::PlanResult {
+    let ruled_out = |id: usize| {
+        result
+            .search
+            .as_ref()
+            .and_then(|search| search.ruled_out.get(id).copied().flatten())
+    };
     let grasps = result
         .candidates
         .grasps
@@ -440,6 +481,8 @@ pub fn plan_result_to_wire(
                 .iter()
                 .map(|&reason| (reason.name().to_owned(), r.failures_by(reason)))
                 .collect(),
+            ruled_out_by: ruled_out(g.id).map(|out| out.by as u32),
+            ruled_out_margin: ruled_out(g.id).map(|out| out.margin_lower_bound),
         })
         .collect();
     v2::PlanResult {
@@ -478,6 +521,20 @@ pub fn plan_result_to_wire(
         matrix_kept,
         result_json: None,
         whisker_svg: None,
+        search: result.search.as_ref().map(|search| {
+            let (leader, rounds, perturbations) = search.end.leader_rounds_perturbations();
+            v2::Search {
+                strategy: v2::Strategy::Race as i32,
+                certified: search.end.certified(),
+                leader: leader as u32,
+                rounds: rounds as u32,
+                perturbations,
+                epsilon: search.config.epsilon,
+                delta: search.config.delta,
+                batch: search.config.batch,
+                max_perturbations: search.config.max_perturbations,
+            }
+        }),
     }
 }
 

@@ -12,7 +12,7 @@ use grasp_core::params::InvalidParameter;
 use grasp_core::part::Part;
 use grasp_core::plan::{
     InvalidReduction, PlanConfig, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
-    ReductionKind, plan,
+    ReductionKind, StrategyKind, plan,
 };
 use grasp_core::sampling::SamplerConfig;
 
@@ -43,15 +43,18 @@ pub struct PlanArgs {
     #[arg(long, value_name = "M1,M2,...", value_delimiter = ',')]
     pub schedule: Option<Vec<u64>>,
 
-    /// Fraction R of the active grasps removed after each round but the last, in [0, 1).
+    /// Fraction R of the active grasps removed after each round but the last, in [0, 1)
+    /// (default 0; above 0 it means --strategy elimination).
     #[arg(
         long = "elimination",
         short = 'R',
         allow_negative_numbers = true,
-        value_name = "R",
-        default_value_t = PlanConfig::default().elimination
+        value_name = "R"
     )]
-    pub elimination: f64,
+    pub elimination: Option<f64>,
+
+    #[command(flatten)]
+    pub search: SearchArgs,
 
     /// Worker threads (0: all cores). Results do not depend on it.
     #[arg(long, value_name = "T", default_value_t = 0)]
@@ -97,6 +100,36 @@ fn parse_mode(text: &str) -> Result<ReductionKind, InvalidReduction> {
     text.parse()
 }
 
+/// How a plan spends its perturbations (docs/model.md, "Certified search").
+#[derive(Debug, Args)]
+pub struct SearchArgs {
+    /// uniform (every grasp on every perturbation; the default), elimination (the paper's
+    /// schedule and -R; the default when -R is above 0), or race (batched rounds until the
+    /// best grasp is certified within --epsilon with probability 1 - --delta).
+    #[arg(long, value_name = "STRATEGY", value_parser = parse_strategy)]
+    pub strategy: Option<StrategyKind>,
+
+    /// Race: how far below the best the grasp returned may be (default 0.03), in (0, 1).
+    #[arg(long, allow_negative_numbers = true, value_name = "EPSILON")]
+    pub epsilon: Option<f64>,
+
+    /// Race: the probability that the certificate is wrong (default 0.05), in (0, 1).
+    #[arg(long, allow_negative_numbers = true, value_name = "DELTA")]
+    pub delta: Option<f64>,
+
+    /// Race: perturbations per round (default 20).
+    #[arg(long, value_name = "N")]
+    pub batch: Option<u64>,
+
+    /// Race: the budget; the race reports it when it stops there uncertified (default 10000).
+    #[arg(long, value_name = "N")]
+    pub max_perturbations: Option<u64>,
+}
+
+fn parse_strategy(text: &str) -> Result<StrategyKind, InvalidParameter> {
+    text.parse()
+}
+
 impl PlanArgs {
     /// The settings these flags give, for `PlanSettings::resolve`.
     pub fn settings(&self) -> PlanSettings {
@@ -104,7 +137,12 @@ impl PlanArgs {
         PlanSettings {
             perturbations: self.perturbations,
             schedule: self.schedule.clone(),
-            elimination: Some(self.elimination),
+            elimination: self.elimination,
+            strategy: self.search.strategy,
+            epsilon: self.search.epsilon,
+            delta: self.search.delta,
+            batch: self.search.batch,
+            max_perturbations: self.search.max_perturbations,
             max_attempts: Some(self.max_attempts),
             threads: Some(self.threads),
             ..self.rules.apply(model)
@@ -261,7 +299,7 @@ pub fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliE
     Ok(Reduction::new(
         args.mode,
         args.first,
-        config.schedule.len(),
+        config.fixed_rounds(),
     )?)
 }
 

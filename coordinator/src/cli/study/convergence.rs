@@ -28,6 +28,12 @@ pub struct ConvergenceArgs {
     /// The stopping rule stops once Q* varies by less than this (relative) over the window.
     #[arg(long, default_value_t = 0.05)]
     pub change: f64,
+
+    /// The stopping rule never stops before this many perturbations: unfenced (0) it stops
+    /// at 20 with gaps up to 13.9% (docs/results.md). It has no guarantee even so; `grasp
+    /// plan --strategy race` stops with one.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    pub min_perturbations: u64,
 }
 
 pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
@@ -67,7 +73,7 @@ pub(super) fn run(args: &ConvergenceArgs) -> Result<(), CliError> {
         }));
         let last = points.last().map_or(0.0, |p| p.q_star);
         let settles = best_settles_at(&points);
-        let stop = stopping_point(&points, args.window, args.change);
+        let stop = stopping_point(&points, args.window, args.change, args.min_perturbations);
         let at_stop = stop.map(|n| points[n as usize - 1].q_star);
         let gap = |q: f64| format!("{:.1}%", 100.0 * (q - last).abs() / last.max(1e-12));
         summary.push_str(&format!(

@@ -17,12 +17,14 @@ use crate::cli::{BadFlags, CliError, load_part};
 use crate::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
 
 mod adaptive;
+mod bandits;
 mod cloud;
 mod convergence;
 mod fidelity;
 mod grid;
 
 pub use adaptive::AdaptiveArgs;
+pub use bandits::BanditsArgs;
 pub use cloud::CloudArgs;
 pub use convergence::ConvergenceArgs;
 pub use fidelity::FidelityArgs;
@@ -46,6 +48,9 @@ pub enum StudyCommand {
     /// The model against rigid-body physics: agreement, broken lower bounds, where the model
     /// is too conservative, recall, and the rank correlation of Q with the physics.
     Fidelity(FidelityArgs),
+    /// Best-grasp search: uniform, the paper's elimination and the certified race against a
+    /// reference run, on every part and many seeds: evaluations used and wrong picks.
+    Bandits(BanditsArgs),
 }
 
 /// What every study takes.
@@ -78,6 +83,7 @@ pub fn run(command: StudyCommand) -> Result<(), CliError> {
         StudyCommand::Adaptive(args) => adaptive::run(&args),
         StudyCommand::Cloud(args) => cloud::run(args),
         StudyCommand::Fidelity(args) => fidelity::run(&args),
+        StudyCommand::Bandits(args) => bandits::run(&args),
     }
 }
 

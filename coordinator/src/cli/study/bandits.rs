@@ -1,0 +1,497 @@
+//! `grasp study bandits`: which strategy finds the best grasp for the fewest evaluations, and
+//! how often each is wrong. Per part, a reference run (N = `--reference`, its own seed, cached
+//! in the output folder) gives each grasp's true Q; then on every seed each strategy picks a
+//! grasp, and the pick is *wrong* when its reference Q is more than epsilon below the
+//! reference best. Uniform is read at every N of `--uniform` from one run (the same seed draws
+//! the same perturbations, so the first N rows are the run of N).
+
+use std::collections::BTreeMap;
+
+use clap::Args;
+use grasp_core::plan::race::RaceConfig;
+use grasp_core::plan::{PlanConfig, PlanResult, Strategy};
+use serde::{Deserialize, Serialize};
+
+use super::*;
+use crate::cli::CliError;
+use crate::render::chart::{Chart, PALETTE, Series};
+use crate::report::table::{csv_text, fixed};
+
+#[derive(Debug, Args)]
+pub struct BanditsArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+
+    /// Seeds per part: `--seed` to `--seed` + this - 1.
+    #[arg(long, default_value_t = 20)]
+    pub seeds: u64,
+
+    /// Perturbations of each part's reference run.
+    #[arg(long, value_name = "N", default_value_t = 5000)]
+    pub reference: u64,
+
+    /// How far below the reference best a pick may be and still count as right; the race's
+    /// epsilon.
+    #[arg(long, default_value_t = RaceConfig::default().epsilon)]
+    pub epsilon: f64,
+
+    /// The race's delta.
+    #[arg(long, default_value_t = RaceConfig::default().delta)]
+    pub delta: f64,
+
+    /// The race's perturbations per round.
+    #[arg(long, default_value_t = RaceConfig::default().batch)]
+    pub batch: u64,
+
+    /// The race's budget.
+    #[arg(long, value_name = "N", default_value_t = RaceConfig::default().max_perturbations)]
+    pub max_perturbations: u64,
+
+    /// Uniform's N, for its error against evaluations.
+    #[arg(
+        long,
+        value_name = "N,...",
+        value_delimiter = ',',
+        default_value = "25,50,100,200,400,800,1600,3200,6400"
+    )]
+    pub uniform: Vec<u64>,
+
+    /// Elimination's schedule (the adaptive study's cheapest point, M_1 = 3 of N = 100).
+    #[arg(
+        long,
+        value_name = "M1,M2,...",
+        value_delimiter = ',',
+        default_value = "3,97"
+    )]
+    pub elimination_schedule: Vec<u64>,
+
+    /// Elimination's R.
+    #[arg(long, default_value_t = 0.95)]
+    pub elimination: f64,
+}
+
+/// The reference runs are drawn from seeds this far from the study's, so no study run shares
+/// their perturbations.
+const REFERENCE_SEED_OFFSET: u64 = 1 << 40;
+
+/// N of uniform that the evaluations are relative to: the paper's default.
+const PAPER_N: u64 = 100;
+
+pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
+    let parts = parts(&args.common)?;
+    let race = RaceConfig {
+        epsilon: args.epsilon,
+        delta: args.delta,
+        batch: args.batch,
+        max_perturbations: args.max_perturbations,
+    };
+    race.validate()?;
+    let mut uniform = args.uniform.clone();
+    uniform.sort_unstable();
+    uniform.dedup();
+    if args.seeds == 0 || args.reference == 0 || uniform.first() == Some(&0) || uniform.is_empty() {
+        return Err(BadFlags::combination(
+            "empty study: --seeds, --reference and every --uniform N at least 1",
+        )
+        .into());
+    }
+    let elimination = PlanConfig {
+        schedule: args.elimination_schedule.clone(),
+        elimination: args.elimination,
+        ..PlanConfig::default()
+    };
+    elimination.validate()?;
+    let out = out_dir(&args.common, "bandits")?;
+    let runs = parts.len() as u64 * (1 + 3 * args.seeds);
+    let runner = Runner::new(&args.common, runs)?;
+    let mut cache = ReferenceCache::read(&out, args.reference);
+    let mut rows = Vec::new();
+    for part in &parts {
+        let reference = cache.reference(part, args, &runner)?;
+        let best = reference.iter().copied().fold(0.0, f64::max);
+        let judge = |pick: Option<usize>| pick.map_or(0.0, |g| reference[g]);
+        let grasps = reference.len() as u64;
+        for seed in args.common.seed..args.common.seed + args.seeds {
+            let largest = *uniform.last().unwrap_or(&PAPER_N);
+            let (full, _) = runner.plan(part, &base_config(seed, largest), true)?;
+            for (n, pick) in uniform_picks(&full, &uniform) {
+                rows.push(Row::new(
+                    part,
+                    seed,
+                    "uniform",
+                    n.to_string(),
+                    n * grasps,
+                    n,
+                    pick,
+                    judge(pick),
+                    best,
+                    args.epsilon,
+                    None,
+                ));
+            }
+            let config = PlanConfig {
+                seed,
+                ..elimination.clone()
+            };
+            let (result, _) = runner.plan(part, &config, false)?;
+            rows.push(Row::new(
+                part,
+                seed,
+                "elimination",
+                format!(
+                    "{} R={}",
+                    list(&args.elimination_schedule),
+                    args.elimination
+                ),
+                result.eta,
+                result.perturbations.used,
+                result.best,
+                judge(result.best),
+                best,
+                args.epsilon,
+                None,
+            ));
+            let config = PlanConfig {
+                seed,
+                schedule: Vec::new(),
+                strategy: Strategy::Race(race),
+                ..PlanConfig::default()
+            };
+            let (result, _) = runner.plan(part, &config, false)?;
+            let certified = result.search.as_ref().map(|s| s.end.certified());
+            rows.push(Row::new(
+                part,
+                seed,
+                "race",
+                format!("epsilon={} delta={}", args.epsilon, args.delta),
+                result.eta,
+                result.perturbations.used,
+                result.best,
+                judge(result.best),
+                best,
+                args.epsilon,
+                certified,
+            ));
+        }
+    }
+    runner.finish();
+    let summary = summary(&rows, &uniform, args);
+    let chart = chart(&rows, &uniform);
+    let mut files = vec![
+        ("bandits.csv", csv_text(&rows)?),
+        ("summary.md", summary),
+        ("bandits.svg", chart.to_svg()),
+    ];
+    let cache_text = cache.to_json()?;
+    files.push((ReferenceCache::FILE, cache_text));
+    write_all(&out, &files)
+}
+
+/// A schedule as the CSV's setting column spells it (`3/97`: no comma inside a field).
+fn list(values: &[u64]) -> String {
+    let text: Vec<String> = values.iter().map(u64::to_string).collect();
+    text.join("/")
+}
+
+/// Uniform's pick at every N of `ns` (ascending), from one run of the largest: the grasp with
+/// the most successes in the first N rows, the lowest id on ties (as a run of N picks).
+fn uniform_picks(full: &PlanResult, ns: &[u64]) -> Vec<(u64, Option<usize>)> {
+    let Some(matrix) = &full.matrix else {
+        return Vec::new();
+    };
+    let grasps = matrix.grasps();
+    let mut counts = vec![0u64; grasps];
+    let mut row = 0;
+    let mut picks = Vec::with_capacity(ns.len());
+    for &n in ns {
+        while row < n.min(matrix.rows()) {
+            for (g, count) in counts.iter_mut().enumerate() {
+                *count += u64::from(matrix.get(row, g));
+            }
+            row += 1;
+        }
+        let pick = (0..grasps).max_by(|&a, &b| counts[a].cmp(&counts[b]).then(b.cmp(&a)));
+        picks.push((n, pick));
+    }
+    picks
+}
+
+/// One strategy's pick on one part and seed.
+#[derive(Debug, Serialize)]
+struct Row {
+    part: String,
+    seed: u64,
+    strategy: &'static str,
+    setting: String,
+    evaluations: u64,
+    perturbations: u64,
+    pick: Option<usize>,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    reference_q: f64,
+    #[serde(serialize_with = "fixed::<4, _>")]
+    reference_best: f64,
+    wrong: bool,
+    /// A race: whether it stopped certified (false: the budget ran out).
+    certified: Option<bool>,
+}
+
+impl Row {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        part: &Part,
+        seed: u64,
+        strategy: &'static str,
+        setting: String,
+        evaluations: u64,
+        perturbations: u64,
+        pick: Option<usize>,
+        reference_q: f64,
+        reference_best: f64,
+        epsilon: f64,
+        certified: Option<bool>,
+    ) -> Row {
+        Row {
+            part: part.name().to_owned(),
+            seed,
+            strategy,
+            setting,
+            evaluations,
+            perturbations,
+            pick,
+            reference_q,
+            reference_best,
+            wrong: reference_q < reference_best - epsilon,
+            certified,
+        }
+    }
+
+    /// Evaluations relative to uniform at the paper's N on the same part.
+    fn relative(&self, grasps: u64) -> f64 {
+        self.evaluations as f64 / (grasps * PAPER_N).max(1) as f64
+    }
+}
+
+/// A label for a strategy and setting.
+fn label(row: &Row) -> String {
+    match row.strategy {
+        "uniform" => format!("uniform N={}", row.setting),
+        other => other.to_owned(),
+    }
+}
+
+fn median(mut values: Vec<f64>) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Grasps per part, from uniform's rows (evaluations = N x grasps).
+fn grasps_by_part(rows: &[Row]) -> BTreeMap<String, u64> {
+    rows.iter()
+        .filter(|r| r.strategy == "uniform" && r.perturbations > 0)
+        .map(|r| (r.part.clone(), r.evaluations / r.perturbations))
+        .collect()
+}
+
+struct Tally {
+    runs: usize,
+    wrong: usize,
+    relative: Vec<f64>,
+    worst_part_rate: f64,
+}
+
+fn tally(rows: &[&Row], grasps: &BTreeMap<String, u64>) -> Tally {
+    let mut by_part: BTreeMap<&str, (usize, usize)> = BTreeMap::new();
+    for r in rows {
+        let entry = by_part.entry(&r.part).or_default();
+        entry.0 += 1;
+        entry.1 += usize::from(r.wrong);
+    }
+    Tally {
+        runs: rows.len(),
+        wrong: rows.iter().filter(|r| r.wrong).count(),
+        relative: rows
+            .iter()
+            .map(|r| r.relative(grasps.get(&r.part).copied().unwrap_or(1)))
+            .collect(),
+        worst_part_rate: by_part
+            .values()
+            .map(|&(runs, wrong)| wrong as f64 / runs.max(1) as f64)
+            .fold(0.0, f64::max),
+    }
+}
+
+fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
+    let grasps = grasps_by_part(rows);
+    let mut labels: Vec<String> = Vec::new();
+    for row in rows {
+        let l = label(row);
+        if !labels.contains(&l) {
+            labels.push(l);
+        }
+    }
+    let mut text = format!(
+        "Wrong: the pick's reference Q (N = {}) is more than epsilon = {} below the reference best. Evaluations relative to uniform at N = {PAPER_N} on the same part.\n\n| strategy | runs | wrong | worst part | median evaluations | worst evaluations |\n|---|---|---|---|---|---|\n",
+        args.reference, args.epsilon
+    );
+    let mut rates = BTreeMap::new();
+    for l in &labels {
+        let these: Vec<&Row> = rows.iter().filter(|r| &label(r) == l).collect();
+        let t = tally(&these, &grasps);
+        let rate = t.wrong as f64 / t.runs.max(1) as f64;
+        rates.insert(l.clone(), (rate, median(t.relative.clone())));
+        text.push_str(&format!(
+            "| {l} | {} | {:.1}% | {:.1}% | {:.3} | {:.3} |\n",
+            t.runs,
+            100.0 * rate,
+            100.0 * t.worst_part_rate,
+            median(t.relative.clone()),
+            t.relative.iter().copied().fold(0.0, f64::max),
+        ));
+    }
+    if let Some(&(race_rate, race_median)) = rates.get("race") {
+        let matching = uniform.iter().find(|n| {
+            rates
+                .get(&format!("uniform N={n}"))
+                .is_some_and(|(r, _)| *r <= race_rate)
+        });
+        text.push_str(&match matching {
+            Some(n) => {
+                let (_, uniform_median) = rates[&format!("uniform N={n}")];
+                format!(
+                    "\nUniform needs N = {n} for the race's error rate ({:.1}%): the race uses {:.2} times its evaluations there (median; below 1 is fewer).\n",
+                    100.0 * race_rate,
+                    race_median / uniform_median.max(1e-12)
+                )
+            }
+            None => format!(
+                "\nNo uniform N up to {} reaches the race's error rate ({:.1}%).\n",
+                uniform.last().copied().unwrap_or(0),
+                100.0 * race_rate
+            ),
+        });
+        let certified = rows
+            .iter()
+            .filter(|r| r.strategy == "race" && r.certified == Some(true))
+            .count();
+        let races = rows.iter().filter(|r| r.strategy == "race").count();
+        text.push_str(&format!(
+            "The race stopped certified in {certified} of {races} runs (delta = {}).\n",
+            args.delta
+        ));
+    }
+    if let Some(&(rate, _)) = rates.get(&format!("uniform N={PAPER_N}")) {
+        text.push_str(&format!(
+            "Uniform at the paper's N = {PAPER_N} picks a grasp more than epsilon below the best in {:.1}% of runs.\n",
+            100.0 * rate
+        ));
+    }
+    text
+}
+
+fn chart(rows: &[Row], uniform: &[u64]) -> Chart {
+    let grasps = grasps_by_part(rows);
+    let mut chart = Chart::new(
+        "Wrong picks against evaluations (relative to uniform at N = 100)",
+        "median evaluations relative to uniform N = 100",
+        "wrong picks",
+    );
+    chart.y_range = Some((0.0, 1.0));
+    chart.x_log = true;
+    let point = |these: Vec<&Row>| {
+        let t = tally(&these, &grasps);
+        (median(t.relative), t.wrong as f64 / t.runs.max(1) as f64)
+    };
+    let curve: Vec<(f64, f64)> = uniform
+        .iter()
+        .map(|n| {
+            point(
+                rows.iter()
+                    .filter(|r| r.strategy == "uniform" && r.setting == n.to_string())
+                    .collect(),
+            )
+        })
+        .collect();
+    chart
+        .series
+        .push(Series::line("uniform (N from the list)", PALETTE[0], curve));
+    for (i, strategy) in ["elimination", "race"].into_iter().enumerate() {
+        let these: Vec<&Row> = rows.iter().filter(|r| r.strategy == strategy).collect();
+        if !these.is_empty() {
+            chart
+                .series
+                .push(Series::dots(strategy, PALETTE[i + 1], vec![point(these)]));
+        }
+    }
+    chart
+}
+
+/// Reference Q per grasp, per part, kept in the output folder so that a second study on the
+/// same parts skips the long runs; an entry counts only for the same part, N and seed.
+#[derive(Debug, Default, Serialize, Deserialize)]
+struct ReferenceCache {
+    reference: u64,
+    entries: BTreeMap<String, ReferenceEntry>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ReferenceEntry {
+    /// The part as planned (its canonical part file) and the seed: what the Q depend on.
+    part: serde_json::Value,
+    seed: u64,
+    q: Vec<f64>,
+}
+
+impl ReferenceCache {
+    const FILE: &'static str = "reference.json";
+
+    /// The cache in `out`, or an empty one (absent, unreadable, or for another N).
+    fn read(out: &Path, reference: u64) -> ReferenceCache {
+        std::fs::read_to_string(out.join(Self::FILE))
+            .ok()
+            .and_then(|text| serde_json::from_str::<ReferenceCache>(&text).ok())
+            .filter(|cache| cache.reference == reference)
+            .unwrap_or(ReferenceCache {
+                reference,
+                entries: BTreeMap::new(),
+            })
+    }
+
+    fn reference(
+        &mut self,
+        part: &Part,
+        args: &BanditsArgs,
+        runner: &Runner,
+    ) -> Result<Vec<f64>, CliError> {
+        let spec = serde_json::to_value(part.to_spec())
+            .map_err(|e| anyhow::anyhow!("cannot describe the part: {e}"))?;
+        let seed = args.common.seed.wrapping_add(REFERENCE_SEED_OFFSET);
+        if let Some(entry) = self.entries.get(part.name())
+            && entry.part == spec
+            && entry.seed == seed
+        {
+            if let Some(bar) = &runner.bar {
+                bar.inc(1);
+            }
+            return Ok(entry.q.clone());
+        }
+        let (result, _) = runner.plan(part, &base_config(seed, args.reference), false)?;
+        let q: Vec<f64> = result.grasps.iter().map(|g| g.q()).collect();
+        self.entries.insert(
+            part.name().to_owned(),
+            ReferenceEntry {
+                part: spec,
+                seed,
+                q: q.clone(),
+            },
+        );
+        Ok(q)
+    }
+
+    fn to_json(&self) -> Result<String, CliError> {
+        Ok(serde_json::to_string_pretty(self)
+            .map_err(|e| anyhow::anyhow!("cannot write the reference cache: {e}"))?)
+    }
+}
