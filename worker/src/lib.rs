@@ -197,7 +197,9 @@ fn prepare(
 }
 
 impl WorkerService {
-    /// Evaluate one shard of either version: the v2 answer.
+    /// Evaluate one shard of either version: the v2 answer. The request comes still
+    /// unchecked (`Err` if it did not convert) so that a busy worker answers
+    /// RESOURCE_EXHAUSTED before anything else, whatever the request: callers retry it.
     async fn evaluate(
         &self,
         request: Result<ShardRequest, Status>,
@@ -229,7 +231,8 @@ impl WorkerService {
         Ok(shard_to_wire(&shard, micros))
     }
 
-    /// Simulate one shard of either version: the v2 answer.
+    /// Simulate one shard of either version: the v2 answer (the request unchecked, as for
+    /// `evaluate`).
     async fn simulate(
         &self,
         request: Result<SimulationShard, Status>,

@@ -143,14 +143,10 @@ impl ModelArgs {
         }
     }
 
-    /// The candidate configuration these flags give, checked.
-    pub fn candidate_config(&self) -> Result<CandidateConfig, InvalidParameter> {
-        Ok(self.settings().resolve()?.candidates)
-    }
-
-    /// The gripper these flags give, checked.
-    pub fn gripper(&self) -> Result<GripperConfig, InvalidParameter> {
-        Ok(self.settings().resolve()?.gripper)
+    /// The plan configuration these flags give (everything else at its default), resolved
+    /// and checked once: its candidates, gripper and seed are the commands' model.
+    pub fn config(&self) -> Result<PlanConfig, InvalidParameter> {
+        self.settings().resolve()
     }
 
     /// The part's own tolerance with any flags applied on top.

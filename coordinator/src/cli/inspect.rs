@@ -123,9 +123,9 @@ pub struct InspectSummary {
 
 pub fn run(args: InspectArgs) -> Result<(), CliError> {
     let part = load_part_with_tolerance(&args.part, &args.model)?;
-    let candidate_config = args.model.candidate_config()?;
-    let gripper = args.model.gripper()?;
-    let candidates = generate_candidates(&part, &candidate_config)?;
+    let model = args.model.config()?;
+    let (candidate_config, gripper) = (&model.candidates, model.gripper);
+    let candidates = generate_candidates(&part, candidate_config)?;
     let jaw_width = gripper.jaw_width.resolve(part.d_max());
     let tolerance = LENGTH_TOLERANCE_FRACTION * part.r_max();
     let out_dir = args

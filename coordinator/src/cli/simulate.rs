@@ -313,17 +313,17 @@ fn sim_config(args: &SimulateArgs) -> Result<SimConfig, CliError> {
 fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
     let Some(plan_path) = &args.from_plan else {
         let part = load_part_with_tolerance(&args.part, &args.model)?;
-        let candidates = args.model.candidate_config()?;
-        let all = generate_candidates(&part, &candidates)?.grasps;
+        let model = args.model.config()?;
+        let all = generate_candidates(&part, &model.candidates)?.grasps;
         let grasps = match &args.grasp {
             Some(ids) => pick(&all, ids)?,
             None => all.clone(),
         };
         return Ok(Selection {
             part,
-            candidates,
-            gripper: args.model.gripper()?,
-            seed: args.model.seed,
+            candidates: model.candidates,
+            gripper: model.gripper,
+            seed: model.seed,
             candidate_count: all.len(),
             grasps,
             model: None,

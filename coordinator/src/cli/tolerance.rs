@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use grasp_core::part::Part;
-use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, plan};
+use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan};
 use grasp_core::tolerance_bounding::{
     Bound, BoundConfig, BoundKind, ComModel, Group, Scales, ToleranceProbe,
 };
@@ -81,14 +81,11 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         ))
         .into());
     }
-    let plan_config = PlanConfig {
-        candidates: args.model.candidate_config()?,
-        gripper: args.model.gripper()?,
-        schedule: vec![args.plan_perturbations],
-        seed: args.model.seed,
-        ..PlanConfig::default()
-    };
-    plan_config.validate()?;
+    let plan_config = PlanSettings {
+        perturbations: Some(args.plan_perturbations),
+        ..args.model.settings()
+    }
+    .resolve()?;
     let context = JobContext::new(&part, &plan_config)?;
     let config = BoundConfig {
         threshold: args.threshold,

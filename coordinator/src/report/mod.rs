@@ -146,15 +146,11 @@ fn grasp_entries(result: &PlanResult) -> Vec<GraspEntry> {
             phi_deg: g.phi.to_degrees(),
             q: r.q(),
             q_lower95: r.q_lower95(),
-            ruled_out: result
-                .search
-                .as_ref()
-                .and_then(|search| search.ruled_out.get(g.id).copied().flatten())
-                .map(|out| RuledOutEntry {
-                    round: out.round,
-                    by: out.by,
-                    margin_lower_bound: out.margin_lower_bound,
-                }),
+            ruled_out: result.ruled_out(g.id).map(|out| RuledOutEntry {
+                round: out.round,
+                by: out.by,
+                margin_lower_bound: out.margin_lower_bound,
+            }),
             successes: r.successes,
             successes_by_mode: ClosureMode::ALL
                 .iter()

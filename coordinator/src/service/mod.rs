@@ -133,6 +133,18 @@ pub(crate) struct FinishedPlan {
     pub(crate) matrix: Option<SuccessMatrix>,
 }
 
+impl FinishedPlan {
+    /// The largest message its result can be sent in: the typed result with both files, and
+    /// the matrix file when it rides along (v1).
+    fn message_bytes(&self, matrix_in_result: bool) -> usize {
+        let matrix = match (&self.matrix, matrix_in_result) {
+            (Some(matrix), true) => matrix.bits.as_bytes().len() + 24,
+            _ => 0,
+        };
+        self.typed.encoded_len() + self.result_json.len() + self.whisker_svg.len() + matrix + 64
+    }
+}
+
 /// A finished simulation, kept for every version's rendering.
 #[derive(Debug)]
 pub(crate) struct FinishedSimulation {
@@ -140,6 +152,19 @@ pub(crate) struct FinishedSimulation {
     pub(crate) simulation_json: String,
     /// A single grasp's motion, still and animated.
     pub(crate) motion: Option<(String, String)>,
+}
+
+impl FinishedSimulation {
+    /// The largest message its result can be sent in: the typed grasps, the file and the
+    /// pictures.
+    pub(crate) fn message_bytes(&self) -> usize {
+        let grasps: usize = self.grasps.iter().map(Message::encoded_len).sum();
+        let pictures = self
+            .motion
+            .as_ref()
+            .map_or(0, |(still, animated)| still.len() + animated.len());
+        grasps + self.simulation_json.len() + pictures + 64
+    }
 }
 
 #[derive(Debug)]
@@ -400,7 +425,9 @@ async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<Jo
         .await;
     let ended = match outcome {
         Ok(outcome) => finished_plan(&job, outcome, started.elapsed())
-            .and_then(|plan| fits(plan_message_bytes(&plan, &job), max_message).map(|()| plan))
+            .and_then(|plan| {
+                fits(plan.message_bytes(job.matrix_in_result), max_message).map(|()| plan)
+            })
             .map(|plan| Arc::new(Finished::Plan(Box::new(plan)))),
         Err(e) => Err(JobFailure::from_cluster(&e)),
     };
@@ -471,16 +498,6 @@ fn finished_plan(
         result_json,
         matrix,
     })
-}
-
-/// The largest message a finished plan's result can be sent in: the typed result with both
-/// files, and the matrix file when it rides along (v1).
-fn plan_message_bytes(plan: &FinishedPlan, job: &JobSpec) -> usize {
-    let matrix = match (&plan.matrix, job.matrix_in_result) {
-        (Some(matrix), true) => matrix.bits.as_bytes().len() + 24,
-        _ => 0,
-    };
-    plan.typed.encoded_len() + plan.result_json.len() + plan.whisker_svg.len() + matrix + 64
 }
 
 /// Check a finished result against the message limit: the estimate made at admission is

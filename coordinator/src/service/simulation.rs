@@ -184,13 +184,8 @@ async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sende
                     motion: pictures,
                 })
                 .and_then(|finished| {
-                    let size = finished.simulation_json.len()
-                        + finished
-                            .motion
-                            .as_ref()
-                            .map_or(0, |(still, animated)| still.len() + animated.len())
-                        + finished.grasps.len() * 256;
-                    fits(size, max_message).map(|()| Arc::new(Finished::Simulation(finished)))
+                    fits(finished.message_bytes(), max_message)
+                        .map(|()| Arc::new(Finished::Simulation(finished)))
                 })
         }
     };

@@ -6,7 +6,7 @@ use std::pin::Pin;
 
 use grasp_core::plan::Progress;
 use grasp_proto::convert::v2::{
-    job_from_wire, matrix_chunk, reduction_from_wire, sim_config_from_wire,
+    job_from_wire, matrix_chunk, matrix_chunk_count, reduction_from_wire, sim_config_from_wire,
 };
 use grasp_proto::v2 as wire;
 use grasp_proto::v2::coordinator_server::{Coordinator, CoordinatorServer};
@@ -247,8 +247,6 @@ impl Coordinator for CoordinatorService {
         }
         // Well inside a message whatever the limit (a chunk is only framing away from one).
         let chunk_bytes = MATRIX_CHUNK_BYTES.min(self.cluster().max_message_bytes / 32);
-        // The chunks are cut from the kept result as they are sent: the stream holds the
-        // result (an Arc), not a copy of the matrix.
         let chunks = chunks_of(finished, chunk_bytes);
         Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
     }
@@ -262,18 +260,23 @@ impl Coordinator for CoordinatorService {
     }
 }
 
-/// The matrix chunks of a finished plan, cut one at a time from the shared result.
+/// The matrix chunks of a finished plan, cut one at a time from the shared result (the
+/// stream holds the result, not a copy of the matrix).
 fn chunks_of(
     finished: std::sync::Arc<Finished>,
     chunk_bytes: usize,
 ) -> impl Iterator<Item = Result<wire::MatrixChunk, Status>> + Send {
-    let mut next = 0;
-    std::iter::from_fn(move || {
+    let count = match finished.as_ref() {
+        Finished::Plan(plan) => plan
+            .matrix
+            .as_ref()
+            .map_or(0, |matrix| matrix_chunk_count(matrix, chunk_bytes)),
+        Finished::Simulation(_) => 0,
+    };
+    (0..count).filter_map(move |index| {
         let Finished::Plan(plan) = finished.as_ref() else {
             return None;
         };
-        let chunk = matrix_chunk(plan.matrix.as_ref()?, chunk_bytes, next)?;
-        next += 1;
-        Some(Ok(chunk))
+        matrix_chunk(plan.matrix.as_ref()?, chunk_bytes, index).map(Ok)
     })
 }

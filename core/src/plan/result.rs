@@ -181,6 +181,13 @@ impl SuccessMatrix {
     }
 }
 
+impl PlanResult {
+    /// Why a race ruled out grasp `id`, if it did (`None` for other strategies).
+    pub fn ruled_out(&self, id: usize) -> Option<super::race::RuledOut> {
+        self.search.as_ref()?.ruled_out.get(id).copied().flatten()
+    }
+}
+
 /// The result of a planning job.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanResult {

@@ -440,12 +440,6 @@ pub fn plan_result_to_wire(
     used: &[(u64, u64)],
     matrix_kept: bool,
 ) -> v2::PlanResult {
-    let ruled_out = |id: usize| {
-        result
-            .search
-            .as_ref()
-            .and_then(|search| search.ruled_out.get(id).copied().flatten())
-    };
     let grasps = result
         .candidates
         .grasps
@@ -481,8 +475,8 @@ pub fn plan_result_to_wire(
                 .iter()
                 .map(|&reason| (reason.name().to_owned(), r.failures_by(reason)))
                 .collect(),
-            ruled_out_by: ruled_out(g.id).map(|out| out.by as u32),
-            ruled_out_margin: ruled_out(g.id).map(|out| out.margin_lower_bound),
+            ruled_out_by: result.ruled_out(g.id).map(|out| out.by as u32),
+            ruled_out_margin: result.ruled_out(g.id).map(|out| out.margin_lower_bound),
         })
         .collect();
     v2::PlanResult {

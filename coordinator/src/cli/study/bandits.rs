@@ -295,11 +295,14 @@ fn grasps_by_part(rows: &[Row]) -> BTreeMap<String, u64> {
         .collect()
 }
 
+/// One strategy's picks summed up: how many, the share wrong (over all, and on its worst
+/// part), and the evaluations relative to uniform at N = 100.
 struct Tally {
     runs: usize,
-    wrong: usize,
-    relative: Vec<f64>,
+    rate: f64,
     worst_part_rate: f64,
+    median_relative: f64,
+    worst_relative: f64,
 }
 
 fn tally(rows: &[&Row], grasps: &BTreeMap<String, u64>) -> Tally {
@@ -309,17 +312,20 @@ fn tally(rows: &[&Row], grasps: &BTreeMap<String, u64>) -> Tally {
         entry.0 += 1;
         entry.1 += usize::from(r.wrong);
     }
+    let rate = |runs: usize, wrong: usize| wrong as f64 / runs.max(1) as f64;
+    let relative: Vec<f64> = rows
+        .iter()
+        .map(|r| r.relative(grasps.get(&r.part).copied().unwrap_or(1)))
+        .collect();
     Tally {
         runs: rows.len(),
-        wrong: rows.iter().filter(|r| r.wrong).count(),
-        relative: rows
-            .iter()
-            .map(|r| r.relative(grasps.get(&r.part).copied().unwrap_or(1)))
-            .collect(),
+        rate: rate(rows.len(), rows.iter().filter(|r| r.wrong).count()),
         worst_part_rate: by_part
             .values()
-            .map(|&(runs, wrong)| wrong as f64 / runs.max(1) as f64)
+            .map(|&(runs, wrong)| rate(runs, wrong))
             .fold(0.0, f64::max),
+        worst_relative: relative.iter().copied().fold(0.0, f64::max),
+        median_relative: median(relative),
     }
 }
 
@@ -340,15 +346,14 @@ fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
     for l in &labels {
         let these: Vec<&Row> = rows.iter().filter(|r| &label(r) == l).collect();
         let t = tally(&these, &grasps);
-        let rate = t.wrong as f64 / t.runs.max(1) as f64;
-        rates.insert(l.clone(), (rate, median(t.relative.clone())));
+        rates.insert(l.clone(), (t.rate, t.median_relative));
         text.push_str(&format!(
             "| {l} | {} | {:.1}% | {:.1}% | {:.3} | {:.3} |\n",
             t.runs,
-            100.0 * rate,
+            100.0 * t.rate,
             100.0 * t.worst_part_rate,
-            median(t.relative.clone()),
-            t.relative.iter().copied().fold(0.0, f64::max),
+            t.median_relative,
+            t.worst_relative,
         ));
     }
     if let Some(&(race_rate, race_median)) = rates.get("race") {
@@ -402,7 +407,7 @@ fn chart(rows: &[Row], uniform: &[u64]) -> Chart {
     chart.x_log = true;
     let point = |these: Vec<&Row>| {
         let t = tally(&these, &grasps);
-        (median(t.relative), t.wrong as f64 / t.runs.max(1) as f64)
+        (t.median_relative, t.rate)
     };
     let curve: Vec<(f64, f64)> = uniform
         .iter()
