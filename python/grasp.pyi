@@ -114,6 +114,7 @@ def plan(
     delta: Optional[float] = None,
     batch: Optional[int] = None,
     max_perturbations: Optional[int] = None,
+    top: Optional[int] = None,
     threads: int = 0,
     matrix: bool = True,
     mode: Optional[str] = None,
@@ -134,8 +135,9 @@ def plan(
 ) -> PlanOutcome:
     """Plan grasps in-process; through `workers` ("host:port") or `workers_dns`; or submitted
     to a running `grasp coordinator` (`coordinator="http://host:port"`). `strategy` is
-    "uniform", "elimination" or "race" (certified best-grasp search with `epsilon`, `delta`,
-    `batch`, `max_perturbations`; its certificate is `to_dict()["search"]`). `mode` is "sync"
+    "uniform", "elimination", "race" (certified best-grasp search with `epsilon`, `delta`,
+    `batch`, `max_perturbations`; its certificate is `to_dict()["search"]`) or "thompson"
+    (Thompson sampling with `top`, `batch`, `max_perturbations`; no guarantee). `mode` is "sync"
     (default: the same numbers everywhere), "async" (the first `first` shards; the result
     records which) or "backup". The GIL is released while it runs; `progress(evaluated,
     total)` is called as perturbations finish (an exception it raises is raised when the plan

@@ -154,5 +154,47 @@ fn bench_race(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, bench_evaluation, bench_race);
+/// Thompson sampling's own work per round: absorbing the round's bits and drawing the next
+/// round from K Beta posteriors. Its round evaluates only `top x batch` grasps (5 x 20).
+fn bench_thompson(c: &mut Criterion) {
+    use grasp_core::bits::BitRows;
+    use grasp_core::plan::thompson::{Thompson, ThompsonConfig};
+    let mut group = c.benchmark_group("thompson_round");
+    let config = ThompsonConfig {
+        max_perturbations: 1_000_000,
+        ..ThompsonConfig::default()
+    };
+    for grasps in [55usize, 160] {
+        let mut search = Thompson::new(grasps, config, 1).expect("valid");
+        // A history of 100 rounds, half the rows successes.
+        let round = |width: usize| {
+            let mut bits = BitRows::zeroed(config.batch, width);
+            for row in (0..config.batch).step_by(2) {
+                for g in 0..width {
+                    bits.set(row, g);
+                }
+            }
+            bits
+        };
+        for _ in 0..100 {
+            let bits = round(search.contenders().len());
+            search.absorb(&bits).expect("fits");
+        }
+        let next = round(search.contenders().len());
+        group.throughput(Throughput::Elements(1));
+        group.bench_function(format!("{grasps}-grasps"), |b| {
+            b.iter_batched(
+                || search.clone(),
+                |mut search| {
+                    search.absorb(&next).expect("fits");
+                    search
+                },
+                criterion::BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench, bench_evaluation, bench_race, bench_thompson);
 criterion_main!(benches);

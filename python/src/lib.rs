@@ -365,9 +365,10 @@ fn plan_error(error: PlanError) -> PyErr {
 
 /// Plan grasps for `part`: in-process; with `workers` (`["host:port", ...]`) or
 /// `workers_dns`, through those workers; with `coordinator` (`"http://host:port"`), submitted
-/// to a running `grasp coordinator`. `strategy` is `"uniform"`, `"elimination"` or `"race"`
+/// to a running `grasp coordinator`. `strategy` is `"uniform"`, `"elimination"`, `"race"`
 /// (certified search: `epsilon`, `delta`, `batch`, `max_perturbations`; the certificate is
-/// in `to_dict()["search"]`). `mode` is `"sync"` (the same numbers everywhere),
+/// in `to_dict()["search"]`) or `"thompson"` (Thompson sampling: `top`, `batch`,
+/// `max_perturbations`). `mode` is `"sync"` (the same numbers everywhere),
 /// `"async"` (with `first` shards) or `"backup"`. The GIL is released while it runs;
 /// `progress(evaluated, total)` is called as perturbations finish. The keywords are `grasp
 /// plan`'s flags; what is not given keeps the CLI's default. `vertex_sigma` and `com_sigma`
@@ -379,7 +380,7 @@ fn plan_error(error: PlanError) -> PyErr {
     rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None,
     mu=None, vertex_sigma=None, com_sigma=None, length_tolerance=None, length_margin=None,
     angle_margin=None, slip_closure=false, strict_vertex_closure=false, max_attempts=None,
-    strategy=None, epsilon=None, delta=None, batch=None, max_perturbations=None,
+    strategy=None, epsilon=None, delta=None, batch=None, max_perturbations=None, top=None,
     threads=0, matrix=true, mode=None, first=None, progress=None, coordinator=None,
     workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None,
     shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None,
@@ -414,6 +415,7 @@ fn plan(
     delta: Option<f64>,
     batch: Option<u64>,
     max_perturbations: Option<u64>,
+    top: Option<usize>,
     threads: usize,
     matrix: bool,
     mode: Option<String>,
@@ -462,6 +464,7 @@ fn plan(
         delta,
         batch,
         max_perturbations,
+        top,
     }
     .resolve()
     .map_err(invalid_parameter)?;

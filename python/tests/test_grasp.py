@@ -151,7 +151,9 @@ def test_bad_parts_raise_invalid_part(tmp_path):
         ({"strategy": "race", "perturbations": 100}, "goes with --strategy uniform"),
         ({"strategy": "race", "epsilon": 0.0}, "epsilon"),
         ({"epsilon": 0.1}, "goes with --strategy race"),
-        ({"strategy": "bandit"}, "one of uniform, elimination, race"),
+        ({"strategy": "bandit"}, "one of uniform, elimination, race, thompson"),
+        ({"strategy": "race", "top": 3}, "goes with --strategy thompson"),
+        ({"strategy": "thompson", "top": 0}, "top"),
         ({"elimination": 1.5}, "elimination"),
         ({"length_margin": -1.0}, "length-margin"),
         ({"vertex_sigma": -0.1}, "vertex_sigma"),
@@ -206,6 +208,20 @@ def test_a_race_is_the_command_lines_race(tmp_path, coordinator):
     url, token_file = coordinator
     remote = grasp.plan(part, coordinator=url, token_file=token_file, **flags)
     assert without_run(remote.to_dict()) == without_run(expected)
+
+
+def test_thompson_sampling_is_the_command_lines(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    flags = {"strategy": "thompson", "top": 3, "batch": 10, "max_perturbations": 200}
+    result = grasp.plan(part, **flags)
+    expected = cli_plan(
+        tmp_path, "--strategy", "thompson", "--top", "3", "--batch", "10",
+        "--max-perturbations", "200",
+    )
+    assert without_run(result.to_dict()) == without_run(expected)
+    thompson = result.to_dict()["search"]["thompson"]
+    assert thompson["leader"] == result.best
+    assert int(result.trials.sum()) == 3 * 200
 
 
 def test_progress_is_reported_and_a_raising_callback_surfaces():

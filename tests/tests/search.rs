@@ -1,6 +1,7 @@
-//! `grasp plan --strategy`: the race end to end (its certificate and rulings in result.json,
-//! against the schema; the same result on any thread count and through workers in sync and
-//! backup mode for any shard size), and every flag that belongs to another strategy refused.
+//! `grasp plan --strategy`: the race and Thompson sampling end to end (the race's certificate
+//! and rulings, Thompson's draws, in result.json against the schema; the same result on any
+//! thread count and through workers in sync and backup mode for any shard size), and every flag
+//! that belongs to another strategy refused.
 
 use std::fs;
 use std::path::Path;
@@ -21,6 +22,18 @@ const RACE: [&str; 8] = [
     "25",
     "--max-perturbations",
     "1500",
+];
+
+/// Thompson sampling on a small budget: 3 grasps a round, 20 rounds of 10.
+const THOMPSON: [&str; 8] = [
+    "--strategy",
+    "thompson",
+    "--top",
+    "3",
+    "--batch",
+    "10",
+    "--max-perturbations",
+    "200",
 ];
 
 fn plan(part: &Path, out: &Path, extra: &[&str]) -> Value {
@@ -90,34 +103,87 @@ fn a_race_records_its_certificate_and_why_each_grasp_left() {
 }
 
 #[test]
-fn a_race_is_the_same_on_any_thread_count_and_through_workers_in_sync_and_backup() {
+fn thompson_sampling_records_its_draws_and_spends_its_whole_budget() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let result = plan(
+        &example_part("l-bracket"),
+        &dir.path().join("thompson"),
+        &THOMPSON,
+    );
+    let errors: Vec<String> = schema_validator("result.schema.json")
+        .iter_errors(&result)
+        .map(|e| format!("{e} at {}", e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:#?}");
+    let search = &result["search"];
+    assert_eq!(search["strategy"], "thompson");
+    assert!(search.get("race").is_none());
+    let thompson = &search["thompson"];
+    assert_eq!(
+        (
+            &thompson["top"],
+            &thompson["rounds"],
+            &thompson["perturbations"]
+        ),
+        (&Value::from(3), &Value::from(20), &Value::from(200))
+    );
+    assert_eq!(thompson["leader"], result["best"]["id"]);
+    assert_eq!(thompson["evaluations"], 600);
+    let grasps = result["grasps"].as_array().expect("grasps");
+    let trials: Vec<u64> = grasps
+        .iter()
+        .map(|g| g["trials"].as_u64().expect("trials"))
+        .collect();
+    assert_eq!(trials.iter().sum::<u64>(), 600);
+    assert!(
+        trials.iter().all(|t| t % 10 == 0),
+        "whole rounds: {trials:?}"
+    );
+    assert!(
+        trials.iter().filter(|&&t| t > 0).count() < grasps.len(),
+        "the budget went to the promising grasps, not to all of {}",
+        grasps.len()
+    );
+    assert!(grasps.iter().all(|g| g["ruled_out"].is_null()));
+}
+
+#[test]
+fn searches_are_the_same_on_any_thread_count_and_through_workers_in_sync_and_backup() {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("z-bracket");
-    let local = dir.path().join("local");
-    plan(&part, &local, &RACE);
-    let expected = reproducible_result(&local);
-    let one = dir.path().join("one-thread");
-    let mut args = RACE.to_vec();
-    args.extend_from_slice(&["--threads", "1"]);
-    plan(&part, &one, &args);
-    assert_eq!(reproducible_result(&one), expected);
     let workers: Vec<WorkerProcess> = (0..2)
         .map(|_| WorkerProcess::start(&["--threads", "1"]))
         .collect();
     let list = format!("{},{}", workers[0].address, workers[1].address);
-    for (shard_size, mode) in [("7", "sync"), ("25", "backup")] {
-        let out = dir.path().join(format!("workers-{shard_size}-{mode}"));
-        let mut args = RACE.to_vec();
-        args.extend_from_slice(&[
-            "--workers",
-            &list,
-            "--shard-size",
-            shard_size,
-            "--mode",
-            mode,
-        ]);
-        plan(&part, &out, &args);
-        assert_eq!(reproducible_result(&out), expected, "{shard_size} {mode}");
+    for (name, strategy) in [("race", &RACE), ("thompson", &THOMPSON)] {
+        let local = dir.path().join(format!("{name}-local"));
+        plan(&part, &local, strategy);
+        let expected = reproducible_result(&local);
+        let one = dir.path().join(format!("{name}-one-thread"));
+        let mut args = strategy.to_vec();
+        args.extend_from_slice(&["--threads", "1"]);
+        plan(&part, &one, &args);
+        assert_eq!(reproducible_result(&one), expected, "{name}");
+        for (shard_size, mode) in [("7", "sync"), ("25", "backup")] {
+            let out = dir
+                .path()
+                .join(format!("{name}-workers-{shard_size}-{mode}"));
+            let mut args = strategy.to_vec();
+            args.extend_from_slice(&[
+                "--workers",
+                &list,
+                "--shard-size",
+                shard_size,
+                "--mode",
+                mode,
+            ]);
+            plan(&part, &out, &args);
+            assert_eq!(
+                reproducible_result(&out),
+                expected,
+                "{name} {shard_size} {mode}"
+            );
+        }
     }
 }
 
@@ -144,7 +210,20 @@ fn flags_of_another_strategy_and_settings_out_of_range_are_refused() {
         "at least one round",
     );
     expect_plan_refused(&["--epsilon", "0.1"], "goes with --strategy race");
-    expect_plan_refused(&["--max-perturbations", "100"], "goes with --strategy race");
+    expect_plan_refused(
+        &["--max-perturbations", "100"],
+        "goes with --strategy race or thompson",
+    );
+    expect_plan_refused(&with_race(&["--top", "3"]), "goes with --strategy thompson");
+    expect_plan_refused(
+        &["--strategy", "thompson", "--epsilon", "0.1"],
+        "goes with --strategy race",
+    );
+    expect_plan_refused(&["--strategy", "thompson", "--top", "0"], "invalid top = 0");
+    expect_plan_refused(
+        &["--strategy", "thompson", "-n", "100"],
+        "invalid perturbations = 100",
+    );
     expect_plan_refused(
         &["--strategy", "uniform", "-R", "0.5"],
         "use --strategy elimination",
@@ -152,7 +231,7 @@ fn flags_of_another_strategy_and_settings_out_of_range_are_refused() {
     expect_plan_refused(&["--strategy", "elimination"], "needs -R above 0");
     expect_plan_refused(
         &["--strategy", "bandit"],
-        "one of uniform, elimination, race",
+        "one of uniform, elimination, race, thompson",
     );
     expect_plan_refused(
         &with_race(&[

@@ -445,6 +445,8 @@ fn the_bandit_study_judges_every_pick_against_a_cached_reference() {
                 "20,100",
                 "--max-perturbations",
                 "2000",
+                "--budgets",
+                "0.5,1",
                 "--out",
                 out.to_str().expect("utf-8"),
                 "-q",
@@ -460,8 +462,8 @@ fn the_bandit_study_judges_every_pick_against_a_cached_reference() {
     };
     let (csv, summary, cache) = run();
     let table = rows(&csv);
-    // 2 parts x 2 seeds x (2 uniform N + elimination + race).
-    assert_eq!(table.len(), 2 * 2 * 4, "{csv}");
+    // 2 parts x 2 seeds x (2 uniform N + elimination + race + 2 budgets x 2 baselines).
+    assert_eq!(table.len(), 2 * 2 * 8, "{csv}");
     for row in &table {
         let (q, best, wrong) = (&row[7], &row[8], &row[9]);
         let (q, best): (f64, f64) = (q.parse().expect("q"), best.parse().expect("best"));
@@ -470,12 +472,24 @@ fn the_bandit_study_judges_every_pick_against_a_cached_reference() {
         if row[2] == "race" {
             assert!(row[10] == "true" || row[10] == "false", "{row:?}");
         }
+        // A fixed budget is spent, never exceeded (halving's floors spend a little less).
+        if row[2] == "thompson" || row[2] == "halving" {
+            let grasps = if row[0] == "rectangle" { 30.0 } else { 55.0 };
+            let budget: f64 = row[3].trim_end_matches('x').parse().expect("budget");
+            let evaluations: f64 = row[4].parse().expect("evaluations");
+            let allowed = budget * grasps * 100.0;
+            assert!(evaluations <= allowed + 5.0 * 20.0, "{row:?}");
+            assert!(evaluations >= 0.9 * allowed, "{row:?}");
+        }
     }
     for needle in [
         "| race |",
         "| elimination |",
         "| uniform N=100 |",
+        "| thompson 1x |",
+        "| halving 0.5x |",
         "stopped certified",
+        "At the budget nearest the race's median cost",
     ] {
         assert!(summary.contains(needle), "{needle} missing:\n{summary}");
     }
@@ -537,6 +551,8 @@ fn studies_refuse_bad_input_with_status_2() {
             "--elimination",
             "1",
         ],
+        vec!["study", "bandits", "--parts", &rectangle, "--budgets", "0"],
+        vec!["study", "bandits", "--parts", &rectangle, "--top", "0"],
         vec![
             "study",
             "fidelity",

@@ -6,7 +6,7 @@ use std::time::Duration;
 use grasp_core::gripper::JawWidth;
 use grasp_core::outcome::{ClosureMode, FailureReason};
 use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, PlanResult, SuccessMatrix, push_case_names};
+use grasp_core::plan::{PlanConfig, PlanResult, SearchReport, SuccessMatrix, push_case_names};
 use serde_json::{Value, json};
 
 use crate::scheduler::{AsyncReport, WorkerReport};
@@ -19,7 +19,7 @@ pub mod tolerance;
 pub use result::{
     AsyncEntry, BestGrasp, CountsEntry, DistributedEntry, GraspEntry, NominalEntry,
     ParametersEntry, RaceEntry, ResultFile, RoundEntry, RuledOutEntry, RunEntry, ScaleEntry,
-    SearchEntry, WorkerEntry,
+    SearchEntry, ThompsonEntry, WorkerEntry,
 };
 
 /// What the file's `format` field says.
@@ -102,26 +102,42 @@ pub fn result_file(
     }
 }
 
-/// The strategy and, for a race, how it ended.
+/// The strategy and, for a search, how it ended.
 fn search_entry(config: &PlanConfig, result: &PlanResult) -> SearchEntry {
-    let race = result.search.as_ref().map(|search| {
-        let (leader, rounds, perturbations) = search.end.leader_rounds_perturbations();
-        RaceEntry {
-            epsilon: search.config.epsilon,
-            delta: search.config.delta,
-            batch: search.config.batch,
-            max_perturbations: search.config.max_perturbations,
-            certified: search.end.certified(),
-            leader,
-            rounds,
-            perturbations,
-            evaluations: result.eta,
-        }
-    });
-    SearchEntry {
+    let mut entry = SearchEntry {
         strategy: config.strategy_kind().name().to_owned(),
-        race,
+        race: None,
+        thompson: None,
+    };
+    match &result.search {
+        Some(SearchReport::Race(race)) => {
+            let (leader, rounds, perturbations) = race.end.leader_rounds_perturbations();
+            entry.race = Some(RaceEntry {
+                epsilon: race.config.epsilon,
+                delta: race.config.delta,
+                batch: race.config.batch,
+                max_perturbations: race.config.max_perturbations,
+                certified: race.end.certified(),
+                leader,
+                rounds,
+                perturbations,
+                evaluations: result.eta,
+            });
+        }
+        Some(SearchReport::Thompson(thompson)) => {
+            entry.thompson = Some(ThompsonEntry {
+                batch: thompson.config.batch,
+                top: thompson.config.top,
+                max_perturbations: thompson.config.max_perturbations,
+                leader: thompson.end.leader,
+                rounds: thompson.end.rounds,
+                perturbations: thompson.end.perturbations,
+                evaluations: result.eta,
+            });
+        }
+        None => {}
     }
+    entry
 }
 
 /// Every candidate with its counts, in id order.

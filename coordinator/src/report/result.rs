@@ -38,11 +38,14 @@ pub struct ResultFile {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SearchEntry {
-    /// uniform, elimination or race.
+    /// uniform, elimination, race or thompson.
     pub strategy: String,
     /// A race's settings and end.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub race: Option<RaceEntry>,
+    /// Thompson sampling's settings and end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thompson: Option<ThompsonEntry>,
 }
 
 impl Default for SearchEntry {
@@ -50,6 +53,7 @@ impl Default for SearchEntry {
         SearchEntry {
             strategy: "uniform".to_owned(),
             race: None,
+            thompson: None,
         }
     }
 }
@@ -68,6 +72,20 @@ pub struct RaceEntry {
     pub rounds: usize,
     pub perturbations: u64,
     /// Grasp evaluations the race performed (eta).
+    pub evaluations: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThompsonEntry {
+    pub batch: u64,
+    pub top: usize,
+    pub max_perturbations: u64,
+    /// The grasp with the highest posterior mean: g* (no guarantee).
+    pub leader: usize,
+    pub rounds: usize,
+    pub perturbations: u64,
+    /// Grasp evaluations it performed (eta).
     pub evaluations: u64,
 }
 

@@ -7,6 +7,7 @@ use crate::params::{InvalidParameter, check_threads};
 use crate::sampling::SamplerConfig;
 
 use super::race::RaceConfig;
+use super::thompson::ThompsonConfig;
 
 /// The largest success matrix a job may keep in memory.
 pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
@@ -22,6 +23,10 @@ pub const MAX_PERTURBATIONS: u64 = 100_000_000;
 /// indices stay far below.
 pub(super) const TIE_BREAK_STREAM: u64 = u64::MAX;
 
+/// Thompson sampling's round `r` draws its posterior samples from stream
+/// `THOMPSON_STREAM - r`: below every tie-break stream, far above every perturbation index.
+pub(super) const THOMPSON_STREAM: u64 = u64::MAX - (1 << 32);
+
 /// How a plan spends its perturbations.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Strategy {
@@ -32,6 +37,9 @@ pub enum Strategy {
     /// Certified best-grasp search ([`super::race`]): batched rounds on the contenders until
     /// the leader is certified or the budget is spent; `schedule` is empty and R is 0.
     Race(RaceConfig),
+    /// Thompson sampling ([`super::thompson`]): batched rounds on the grasps sampled from
+    /// their posteriors until the budget is spent; `schedule` is empty and R is 0.
+    Thompson(ThompsonConfig),
 }
 
 /// The strategies by the name `--strategy` and result.json give them.
@@ -40,13 +48,15 @@ pub enum StrategyKind {
     Uniform,
     Elimination,
     Race,
+    Thompson,
 }
 
 impl StrategyKind {
-    pub const ALL: [StrategyKind; 3] = [
+    pub const ALL: [StrategyKind; 4] = [
         StrategyKind::Uniform,
         StrategyKind::Elimination,
         StrategyKind::Race,
+        StrategyKind::Thompson,
     ];
 
     pub fn name(self) -> &'static str {
@@ -54,6 +64,7 @@ impl StrategyKind {
             StrategyKind::Uniform => "uniform",
             StrategyKind::Elimination => "elimination",
             StrategyKind::Race => "race",
+            StrategyKind::Thompson => "thompson",
         }
     }
 }
@@ -66,7 +77,11 @@ impl std::str::FromStr for StrategyKind {
             .into_iter()
             .find(|kind| kind.name() == text)
             .ok_or_else(|| {
-                InvalidParameter::new("strategy", text, "one of uniform, elimination, race")
+                InvalidParameter::new(
+                    "strategy",
+                    text,
+                    "one of uniform, elimination, race, thompson",
+                )
             })
     }
 }
@@ -108,11 +123,12 @@ impl Default for PlanConfig {
 }
 
 impl PlanConfig {
-    /// N, the total number of perturbations: the schedule's sum, or a race's budget.
+    /// N, the total number of perturbations: the schedule's sum, or a search's budget.
     pub fn perturbations(&self) -> u64 {
         match self.strategy {
             Strategy::Schedule => self.schedule.iter().sum(),
             Strategy::Race(race) => race.max_perturbations,
+            Strategy::Thompson(thompson) => thompson.max_perturbations,
         }
     }
 
@@ -120,17 +136,18 @@ impl PlanConfig {
     pub fn strategy_kind(&self) -> StrategyKind {
         match self.strategy {
             Strategy::Race(_) => StrategyKind::Race,
+            Strategy::Thompson(_) => StrategyKind::Thompson,
             Strategy::Schedule if self.elimination > 0.0 => StrategyKind::Elimination,
             Strategy::Schedule => StrategyKind::Uniform,
         }
     }
 
-    /// Rounds known before the job starts: the schedule's; `None` for a race, which decides
-    /// after every round whether there is another.
+    /// Rounds known before the job starts: the schedule's; `None` for a search, which
+    /// decides after every round whether there is another.
     pub fn fixed_rounds(&self) -> Option<usize> {
         match self.strategy {
             Strategy::Schedule => Some(self.schedule.len()),
-            Strategy::Race(_) => None,
+            Strategy::Race(_) | Strategy::Thompson(_) => None,
         }
     }
 
@@ -138,13 +155,17 @@ impl PlanConfig {
         self.candidates.validate()?;
         self.gripper.validate()?;
         self.margins.validate()?;
-        if let Strategy::Race(race) = self.strategy {
-            race.validate()?;
+        let searching = match self.strategy {
+            Strategy::Schedule => false,
+            Strategy::Race(race) => race.validate().map(|()| true)?,
+            Strategy::Thompson(thompson) => thompson.validate().map(|()| true)?,
+        };
+        if searching {
             if !self.schedule.is_empty() || self.elimination != 0.0 {
                 return Err(InvalidParameter::new(
                     "strategy",
-                    "race",
-                    "a race plans its own rounds: no schedule and no elimination",
+                    self.strategy_kind().name(),
+                    "a search plans its own rounds: no schedule and no elimination",
                 ));
             }
             return self.validate_sampling();

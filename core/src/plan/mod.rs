@@ -13,11 +13,14 @@
 //! fraction *removed*; `R = 0` is the non-adaptive algorithm.
 
 mod config;
+pub mod halving;
 pub mod race;
 mod reduction;
 mod result;
+pub mod search;
 mod settings;
 mod shard;
+pub mod thompson;
 
 pub use config::{
     MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, MAX_PERTURBATIONS, PlanConfig, PlanError, PlanOutputs,
@@ -28,11 +31,14 @@ pub use result::{
     GraspResult, NominalBaseline, PerturbationCounts, PlanResult, Round, SuccessMatrix,
     SuccessRate, wilson_interval_95, wilson_lower_95,
 };
+pub use search::{InvalidRound, SearchReport};
 pub use settings::{PlanSettings, defaults};
 pub use shard::{InvalidShard, JobContext, ShardResult};
 
 use config::TIE_BREAK_STREAM;
 use race::Race;
+use search::Search;
+use thompson::Thompson;
 
 use std::collections::BTreeMap;
 
@@ -81,9 +87,9 @@ pub struct Planner {
     /// an overlap check is a look-up, not a scan (a round may have hundreds of thousands).
     unordered: BTreeMap<u64, u64>,
     eta: u64,
-    /// With `Strategy::Race`: the race, which decides the rounds, and the current round's
-    /// success bits (rows x active grasps) it decides on.
-    race: Option<(Race, BitRows)>,
+    /// With a race or Thompson sampling: the search, which decides the rounds, and the
+    /// current round's success bits (rows x the round's grasps) it decides on.
+    search: Option<(Search, BitRows)>,
 }
 
 impl Planner {
@@ -106,10 +112,17 @@ impl Planner {
             }
         }
         let matrix = outputs.matrix.then(|| SuccessMatrix::zeroed(n, g));
-        let race = match config.strategy {
+        let search = match config.strategy {
             Strategy::Schedule => None,
-            Strategy::Race(race) => Some((Race::new(g, race)?, BitRows::new(g))),
-        };
+            Strategy::Race(race) => Some(Search::Race(Race::new(g, race)?)),
+            Strategy::Thompson(thompson) => {
+                Some(Search::Thompson(Thompson::new(g, thompson, config.seed)?))
+            }
+        }
+        .map(|search| {
+            let width = search.contenders().len();
+            (search, BitRows::new(width))
+        });
         Ok(Planner {
             context,
             config: config.clone(),
@@ -135,7 +148,7 @@ impl Planner {
             next_index: 0,
             unordered: BTreeMap::new(),
             eta: 0,
-            race,
+            search,
         })
     }
 
@@ -147,15 +160,16 @@ impl Planner {
         &self.config
     }
 
-    /// The current round's work, or `None` when every round is done (a race: when it ended).
+    /// The current round's work, or `None` when every round is done (a search: when it
+    /// ended).
     pub fn next_round(&self) -> Option<RoundWork> {
-        if let Some((race, _)) = &self.race {
-            let (first, end) = race.next_batch()?;
+        if let Some((search, _)) = &self.search {
+            let (first, end) = search.next_batch()?;
             return Some(RoundWork {
                 round: self.round,
                 first,
                 end,
-                active: race.contenders().to_vec(),
+                active: search.contenders().to_vec(),
             });
         }
         let m = *self.config.schedule.get(self.round)?;
@@ -198,8 +212,8 @@ impl Planner {
     /// asynchronous run folds whichever shards finished first); it must not overlap any shard
     /// already folded. Every count is a sum, so the order does not change the result.
     pub fn absorb_unordered(&mut self, shard: &ShardResult) -> Result<(), InvalidShard> {
-        if self.race.is_some() {
-            return Err(InvalidShard::UnorderedRace);
+        if self.search.is_some() {
+            return Err(InvalidShard::UnorderedSearch);
         }
         let Some(work) = self.next_round() else {
             return Err(InvalidShard::WrongRange {
@@ -246,7 +260,7 @@ impl Planner {
         for (total, c) in self.push_cases.iter_mut().zip(&shard.push_cases) {
             *total += c;
         }
-        if let Some((_, round_bits)) = self.race.as_mut() {
+        if let Some((_, round_bits)) = self.search.as_mut() {
             round_bits.extend(&shard.success_bits);
         }
         for (j, &gi) in work.active.iter().enumerate() {
@@ -272,23 +286,26 @@ impl Planner {
 
     /// Close the current round and eliminate before the next one. A synchronous run closes a
     /// round only once it is complete; an asynchronous one closes it with what it absorbed. A
-    /// race decides on the round's bits: it refuses a round that is not whole (asynchronous
-    /// runs never race).
+    /// search decides on the round's bits: it refuses a round that is not whole (asynchronous
+    /// runs never search).
     pub fn end_round(&mut self) -> Result<(), PlanError> {
         let round_index = self.round;
         self.round += 1;
         self.unordered.clear();
-        if let Some((race, round_bits)) = self.race.as_mut() {
+        if let Some((search, round_bits)) = self.search.as_mut() {
             let bits = std::mem::take(round_bits);
-            race.absorb(&bits)
-                .map_err(|e| PlanError::Internal(format!("race round {}: {e}", round_index + 1)))?;
+            search.absorb(&bits).map_err(|e| {
+                PlanError::Internal(format!("search round {}: {e}", round_index + 1))
+            })?;
             for &gi in &self.active {
-                if let Some(out) = race.ruled_out(gi) {
+                if let Some(out) = search.ruled_out(gi) {
                     self.grasps[gi].eliminated_after_round = Some(out.round);
                 }
             }
-            self.active = race.contenders().to_vec();
-            *round_bits = BitRows::new(self.active.len());
+            // A race's contenders only shrink; Thompson's change every round. `active` holds
+            // the grasps not ruled out, the round's grasps come from the search.
+            self.active.retain(|&gi| search.ruled_out(gi).is_none());
+            *round_bits = BitRows::new(search.contenders().len());
             return Ok(());
         }
         if self.round < self.config.schedule.len() {
@@ -323,17 +340,22 @@ impl Planner {
         for (result, outcome) in self.grasps.iter_mut().zip(&nominal_outcomes) {
             result.nominal_success = outcome.is_success();
         }
-        let best = self
-            .grasps
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| r.eliminated_after_round.is_none())
-            .max_by(|(ia, a), (ib, b)| a.q().total_cmp(&b.q()).then(ib.cmp(ia)))
-            .map(|(i, _)| i);
+        let search = self.search.as_ref().and_then(|(search, _)| search.report());
+        // A search returns its own pick (Thompson's is the highest posterior mean, not the
+        // highest Q of a grasp tried a few times); otherwise the surviving grasp with the
+        // highest Q.
+        let best = search.as_ref().map(|report| report.leader()).or_else(|| {
+            self.grasps
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| r.eliminated_after_round.is_none())
+                .max_by(|(ia, a), (ib, b)| a.q().total_cmp(&b.q()).then(ib.cmp(ia)))
+                .map(|(i, _)| i)
+        });
         let q_star = best.map_or(0.0, |i| self.grasps[i].q());
         let nominal = nominal_baseline(&self.grasps, q_star);
         PlanResult {
-            search: self.race.as_ref().and_then(|(race, _)| race.report()),
+            search,
             eta_hat: if n == 0 || g == 0 {
                 0.0
             } else {
@@ -381,12 +403,17 @@ pub fn plan(
                 .map(|lo| (lo, (lo + CHUNK).min(batch_end)))
                 .collect();
             let context = planner.context();
-            let shards: Vec<ShardResult> = pool.install(|| {
-                chunks
-                    .par_iter()
-                    .map(|&(lo, hi)| context.evaluate_shard(lo, hi, &work.active))
-                    .collect()
-            });
+            // One chunk (a search's round of a few dozen rows) runs on this thread: handing
+            // it to the pool and waking a worker cost more than the search's own bookkeeping.
+            let shards: Vec<ShardResult> = match chunks.as_slice() {
+                [(lo, hi)] => vec![context.evaluate_shard(*lo, *hi, &work.active)],
+                _ => pool.install(|| {
+                    chunks
+                        .par_iter()
+                        .map(|&(lo, hi)| context.evaluate_shard(lo, hi, &work.active))
+                        .collect()
+                }),
+            };
             for shard in &shards {
                 planner
                     .absorb(shard)
@@ -514,7 +541,9 @@ mod tests {
             plan(&part, &one_thread, PlanOutputs { matrix: true }, &|_| {}).expect("plan"),
             whole
         );
-        let search = whole.search.as_ref().expect("a race reports");
+        let Some(search::SearchReport::Race(search)) = whole.search.as_ref() else {
+            panic!("a race reports: {:?}", whole.search);
+        };
         let (leader, rounds, perturbations) = search.end.leader_rounds_perturbations();
         assert_eq!(Some(leader), whole.best);
         assert_eq!(whole.perturbations.used, perturbations);
@@ -536,19 +565,85 @@ mod tests {
             "ruled-out grasps saved evaluations"
         );
         // Split into shards of 7 rows, as a coordinator might: the same result.
+        assert_eq!(plan_in_shards(&part, &config, 7), whole);
+    }
+
+    /// Drive a planner as a coordinator does, shards of `split` rows.
+    fn plan_in_shards(part: &Part, config: &PlanConfig, split: u64) -> PlanResult {
         let mut planner =
-            Planner::new(&part, &config, PlanOutputs { matrix: true }).expect("planner");
+            Planner::new(part, config, PlanOutputs { matrix: true }).expect("planner");
         while let Some(work) = planner.next_round() {
             let mut k = work.first;
             while k < work.end {
-                let hi = (k + 7).min(work.end);
+                let hi = (k + split).min(work.end);
                 let shard = planner.context().evaluate_shard(k, hi, &work.active);
                 planner.absorb(&shard).expect("fits");
                 k = hi;
             }
             planner.end_round().expect("a whole round");
         }
-        assert_eq!(planner.finish(&part), whole);
+        planner.finish(part)
+    }
+
+    #[test]
+    fn thompson_sampling_spends_its_budget_the_same_for_any_split_and_thread_count() {
+        let part = part();
+        let thompson = thompson::ThompsonConfig {
+            batch: 10,
+            top: 4,
+            max_perturbations: 300,
+        };
+        let config = PlanConfig {
+            schedule: Vec::new(),
+            strategy: Strategy::Thompson(thompson),
+            ..PlanConfig::default()
+        };
+        let whole = plan(&part, &config, PlanOutputs { matrix: true }, &|_| {}).expect("plan");
+        let one_thread = PlanConfig {
+            threads: 1,
+            ..config.clone()
+        };
+        assert_eq!(
+            plan(&part, &one_thread, PlanOutputs { matrix: true }, &|_| {}).expect("plan"),
+            whole
+        );
+        for split in [3, 10] {
+            assert_eq!(
+                plan_in_shards(&part, &config, split),
+                whole,
+                "split {split}"
+            );
+        }
+        let Some(search::SearchReport::Thompson(report)) = whole.search.as_ref() else {
+            panic!("thompson reports: {:?}", whole.search);
+        };
+        assert_eq!((report.end.rounds, report.end.perturbations), (30, 300));
+        assert_eq!(whole.best, Some(report.end.leader));
+        assert_eq!(whole.eta, 4 * 300, "top grasps on every perturbation");
+        let trials: u64 = whole.grasps.iter().map(|g| g.trials).sum();
+        assert_eq!(trials, whole.eta);
+        assert!(
+            whole
+                .grasps
+                .iter()
+                .all(|g| g.eliminated_after_round.is_none())
+        );
+        // The pick is the highest posterior mean, and another seed samples other grasps.
+        let mean = |g: &GraspResult| (1.0 + g.successes as f64) / (2.0 + g.trials as f64);
+        let best_mean = whole.grasps.iter().map(mean).fold(0.0, f64::max);
+        assert_eq!(mean(&whole.grasps[report.end.leader]), best_mean);
+        let other = plan(
+            &part,
+            &PlanConfig {
+                seed: 2,
+                ..config.clone()
+            },
+            PlanOutputs::default(),
+            &|_| {},
+        )
+        .expect("plan");
+        let trials_of = |r: &PlanResult| r.grasps.iter().map(|g| g.trials).collect::<Vec<_>>();
+        assert_ne!(trials_of(&other), trials_of(&whole));
     }
 
     #[test]
@@ -560,7 +655,7 @@ mod tests {
         let shard = planner.context().evaluate_shard(0, 5, &work.active);
         assert_eq!(
             planner.absorb_unordered(&shard),
-            Err(InvalidShard::UnorderedRace)
+            Err(InvalidShard::UnorderedSearch)
         );
         planner.absorb(&shard).expect("fits");
         assert!(matches!(planner.end_round(), Err(PlanError::Internal(_))));

@@ -62,6 +62,8 @@
 use crate::bits::BitRows;
 use crate::params::{InvalidParameter, check_range};
 
+use super::search::InvalidRound;
+
 /// The race's settings: `epsilon`-good with probability `1 - delta`, `batch` perturbations
 /// per round, at most `max_perturbations` in all.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,6 +143,24 @@ pub fn paired_lower_bound(rows: u64, a_only: u64, b_only: u64, d: f64) -> f64 {
     }
 }
 
+/// A necessary condition, one relative entropy instead of two bisections, for
+/// [`paired_lower_bound`] (with `log = ln(3 / d)`) to exceed `-epsilon` when the leader wins
+/// `wins` of the `discordant` rows: the bound is at most `-q^ (1 - 2 p_low)` (the discordance
+/// rate's upper bound is at least its estimate `q^`), so it needs
+/// `p_low > t = (1 - epsilon / q^) / 2`, and `p_low > t` holds exactly when the observed
+/// share is above `t` and `discordant kl(share, t) > log` (where the bisection crosses).
+fn sign_test_allows(wins: u64, discordant: u64, rows: u64, epsilon: f64, log: f64) -> bool {
+    if discordant == 0 || rows == 0 {
+        return true;
+    }
+    let threshold = 0.5 * (1.0 - epsilon * rows as f64 / discordant as f64);
+    if threshold <= 0.0 {
+        return true;
+    }
+    let share = wins as f64 / discordant as f64;
+    share > threshold && discordant as f64 * kl(share, threshold) > log
+}
+
 /// The binary relative entropy `kl(x, y) = x ln(x/y) + (1-x) ln((1-x)/(1-y))`.
 fn kl(x: f64, y: f64) -> f64 {
     let term = |a: f64, b: f64| if a <= 0.0 { 0.0 } else { a * (a / b).ln() };
@@ -154,8 +174,13 @@ fn kl_lower(successes: u64, trials: u64, log: f64) -> f64 {
     if trials == 0 || successes == 0 {
         return 0.0;
     }
-    let observed = successes as f64 / trials as f64;
     let n = trials as f64;
+    if successes >= trials {
+        // kl(1, p) = ln(1 / p): the crossing in closed form (two identical grasps reach here
+        // through the discordance rate's upper bound every round).
+        return (-log / n).exp();
+    }
+    let observed = successes as f64 / trials as f64;
     let (mut lo, mut hi) = (0.0f64, observed);
     // 40 halvings: within 1e-12 of the crossing.
     for _ in 0..40 {
@@ -247,17 +272,6 @@ pub struct Race {
     end: Option<RaceEnd>,
 }
 
-/// A round's outcomes that do not fit the round.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum InvalidRound {
-    #[error("the race has ended")]
-    Ended,
-    #[error("{got} rows for a round of {expected}")]
-    Rows { expected: u64, got: u64 },
-    #[error("{got} columns for {expected} contenders")]
-    Width { expected: usize, got: usize },
-}
-
 impl Race {
     pub fn new(grasps: usize, config: RaceConfig) -> Result<Race, InvalidParameter> {
         config.validate()?;
@@ -325,23 +339,12 @@ impl Race {
     /// whether the race ends.
     pub fn absorb(&mut self, outcomes: &BitRows) -> Result<(), InvalidRound> {
         let (first, end) = self.next_batch().ok_or(InvalidRound::Ended)?;
-        if outcomes.rows() != end - first {
-            return Err(InvalidRound::Rows {
-                expected: end - first,
-                got: outcomes.rows(),
-            });
-        }
-        if outcomes.width() != self.contenders.len() {
-            return Err(InvalidRound::Width {
-                expected: self.contenders.len(),
-                got: outcomes.width(),
-            });
-        }
+        InvalidRound::check(outcomes, end - first, self.contenders.len())?;
         let words = end.div_ceil(64) as usize;
         for &grasp in &self.contenders {
             self.columns[grasp].resize(words, 0);
         }
-        // Row by row over the shard layout's bytes, skipping bytes of eight failures.
+        // Row by row over the shard layout's bytes, visiting only the set bits.
         let row_bytes = BitRows::row_bytes(outcomes.width());
         for (offset, row) in outcomes
             .as_bytes()
@@ -350,9 +353,12 @@ impl Race {
         {
             let index = first + offset as u64;
             let (word, bit) = ((index / 64) as usize, index % 64);
-            for (byte_index, &byte) in row.iter().enumerate().filter(|(_, b)| **b != 0) {
-                for k in (0..8).filter(|k| byte >> k & 1 == 1) {
-                    let Some(&grasp) = self.contenders.get(byte_index * 8 + k) else {
+            for (byte_index, &byte) in row.iter().enumerate() {
+                let mut rest = byte;
+                while rest != 0 {
+                    let column = byte_index * 8 + rest.trailing_zeros() as usize;
+                    rest &= rest - 1;
+                    let Some(&grasp) = self.contenders.get(column) else {
                         break;
                     };
                     self.columns[grasp][word] |= 1 << bit;
@@ -442,6 +448,7 @@ impl Race {
                 // at or below -epsilon, so is the bound.
                 let estimate = (leader_only as f64 - other_only as f64) / self.rows as f64;
                 certified = estimate > -epsilon
+                    && sign_test_allows(leader_only, discordant, self.rows, epsilon, log)
                     && paired_lower_bound(self.rows, leader_only, other_only, d) > -epsilon;
             }
         }
@@ -537,6 +544,35 @@ mod tests {
         assert!(clear > 0.03, "{clear}");
         // And it orders: more wins for a, a higher bound.
         assert!(paired_lower_bound(200, 30, 10, 0.01) < paired_lower_bound(200, 35, 5, 0.01));
+    }
+
+    #[test]
+    fn the_quick_check_only_refuses_what_the_full_bound_refuses() {
+        let (epsilon, d) = (0.03f64, 1e-6f64);
+        let log = (3.0 / d).ln();
+        let mut refused = 0;
+        for rows in [20u64, 100, 1000, 5000] {
+            for discordant in [0, 1, rows / 50, rows / 10, rows / 3, rows] {
+                for wins in [
+                    0,
+                    discordant / 3,
+                    discordant / 2,
+                    discordant * 3 / 4,
+                    discordant,
+                ] {
+                    let bound = paired_lower_bound(rows, wins, discordant - wins, d);
+                    if !sign_test_allows(wins, discordant, rows, epsilon, log) {
+                        refused += 1;
+                        assert!(bound <= -epsilon, "{rows} {discordant} {wins}: {bound}");
+                    }
+                }
+            }
+        }
+        assert!(refused > 10, "the check refuses often ({refused})");
+        // The closed form at the edge equals the bisection's limit.
+        let n = 300;
+        let closed = kl_lower(n, n, log);
+        assert!((n as f64 * kl(1.0, closed) - log).abs() < 1e-9);
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub enum InvalidReduction {
     #[error("--first goes with --mode async")]
     ShardsWithoutAsync,
     #[error(
-        "--mode async takes a single round: it cannot be combined with --schedule or --strategy race"
+        "--mode async takes a single round: it cannot be combined with --schedule or --strategy race or thompson"
     )]
     AsyncOverRounds,
     #[error("unknown mode {0:?}: sync, async or backup")]

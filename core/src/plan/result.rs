@@ -184,7 +184,7 @@ impl SuccessMatrix {
 impl PlanResult {
     /// Why a race ruled out grasp `id`, if it did (`None` for other strategies).
     pub fn ruled_out(&self, id: usize) -> Option<super::race::RuledOut> {
-        self.search.as_ref()?.ruled_out.get(id).copied().flatten()
+        self.search.as_ref()?.ruled_out(id)
     }
 }
 
@@ -206,6 +206,7 @@ pub struct PlanResult {
     pub push_cases: [u64; PUSH_CASES],
     pub nominal: NominalBaseline,
     pub matrix: Option<SuccessMatrix>,
-    /// With `Strategy::Race`: how the race ended and why each grasp left it.
-    pub search: Option<super::race::RaceReport>,
+    /// With a race or Thompson sampling: how the search ended (and, a race, why each grasp
+    /// left it).
+    pub search: Option<super::search::SearchReport>,
 }

@@ -23,6 +23,7 @@ use crate::sampling::SamplerConfig;
 
 use super::config::{PlanConfig, Strategy, StrategyKind};
 use super::race::RaceConfig;
+use super::thompson::ThompsonConfig;
 
 /// The defaults that [`PlanConfig::default`] does not hold as one field: how the default angle
 /// grid is made, and N.
@@ -82,6 +83,10 @@ pub struct PlanSettings {
     /// A race's settings (defaults `RaceConfig::default()`): only with `strategy` race.
     pub epsilon: Option<f64>,
     pub delta: Option<f64>,
+    /// Grasps per round of Thompson sampling (default `ThompsonConfig::default()`).
+    pub top: Option<usize>,
+    /// Perturbations per round and the budget, of a race or Thompson sampling (each with its
+    /// own defaults).
     pub batch: Option<u64>,
     pub max_perturbations: Option<u64>,
 }
@@ -137,16 +142,47 @@ impl PlanSettings {
             None if self.elimination.is_some_and(|r| r > 0.0) => StrategyKind::Elimination,
             None => StrategyKind::Uniform,
         };
-        let race_flags = [
-            ("epsilon", self.epsilon.map(|v| v.to_string())),
-            ("delta", self.delta.map(|v| v.to_string())),
-            ("batch", self.batch.map(|v| v.to_string())),
+        let shown = |value: Option<f64>| value.map(|v| v.to_string());
+        // Each flag with the strategies it goes with and the words that say so.
+        let owned: [(&'static str, Option<String>, &[StrategyKind], &'static str); 5] = [
+            (
+                "epsilon",
+                shown(self.epsilon),
+                &[StrategyKind::Race],
+                "goes with --strategy race",
+            ),
+            (
+                "delta",
+                shown(self.delta),
+                &[StrategyKind::Race],
+                "goes with --strategy race",
+            ),
+            (
+                "top",
+                self.top.map(|v| v.to_string()),
+                &[StrategyKind::Thompson],
+                "goes with --strategy thompson",
+            ),
+            (
+                "batch",
+                self.batch.map(|v| v.to_string()),
+                &[StrategyKind::Race, StrategyKind::Thompson],
+                "goes with --strategy race or thompson",
+            ),
             (
                 "max-perturbations",
                 self.max_perturbations.map(|v| v.to_string()),
+                &[StrategyKind::Race, StrategyKind::Thompson],
+                "goes with --strategy race or thompson",
             ),
         ];
-        if kind == StrategyKind::Race {
+        if let Some((name, Some(value), _, expected)) = owned
+            .into_iter()
+            .find(|(_, value, kinds, _)| value.is_some() && !kinds.contains(&kind))
+        {
+            return Err(InvalidParameter::new(name, value, expected));
+        }
+        if matches!(kind, StrategyKind::Race | StrategyKind::Thompson) {
             let schedule_flags = [
                 ("perturbations", self.perturbations.map(|v| v.to_string())),
                 ("schedule", self.schedule.as_deref().map(format_list)),
@@ -157,24 +193,32 @@ impl PlanSettings {
                 return Err(InvalidParameter::new(
                     name,
                     value,
-                    "goes with --strategy uniform or elimination: a race stops on its certificate, within --max-perturbations",
+                    "goes with --strategy uniform or elimination: a search plans its own rounds, within --max-perturbations",
                 ));
             }
-            let d = RaceConfig::default();
-            let race = RaceConfig {
-                epsilon: self.epsilon.unwrap_or(d.epsilon),
-                delta: self.delta.unwrap_or(d.delta),
-                batch: self.batch.unwrap_or(d.batch),
-                max_perturbations: self.max_perturbations.unwrap_or(d.max_perturbations),
-            };
-            return Ok((Strategy::Race(race), Vec::new(), 0.0));
         }
-        if let Some((name, Some(value))) = race_flags.into_iter().find(|(_, v)| v.is_some()) {
-            return Err(InvalidParameter::new(
-                name,
-                value,
-                "goes with --strategy race",
-            ));
+        let strategy = match kind {
+            StrategyKind::Race => {
+                let d = RaceConfig::default();
+                Strategy::Race(RaceConfig {
+                    epsilon: self.epsilon.unwrap_or(d.epsilon),
+                    delta: self.delta.unwrap_or(d.delta),
+                    batch: self.batch.unwrap_or(d.batch),
+                    max_perturbations: self.max_perturbations.unwrap_or(d.max_perturbations),
+                })
+            }
+            StrategyKind::Thompson => {
+                let d = ThompsonConfig::default();
+                Strategy::Thompson(ThompsonConfig {
+                    batch: self.batch.unwrap_or(d.batch),
+                    top: self.top.unwrap_or(d.top),
+                    max_perturbations: self.max_perturbations.unwrap_or(d.max_perturbations),
+                })
+            }
+            StrategyKind::Uniform | StrategyKind::Elimination => Strategy::Schedule,
+        };
+        if strategy != Strategy::Schedule {
+            return Ok((strategy, Vec::new(), 0.0));
         }
         let elimination = self
             .elimination
@@ -410,6 +454,23 @@ mod tests {
             RaceConfig::default().max_perturbations
         );
         assert_eq!(race.strategy_kind(), StrategyKind::Race);
+        let thompson = PlanSettings {
+            strategy: Some(StrategyKind::Thompson),
+            top: Some(3),
+            batch: Some(10),
+            ..PlanSettings::default()
+        }
+        .resolve()
+        .expect("thompson");
+        assert_eq!(
+            thompson.strategy,
+            Strategy::Thompson(ThompsonConfig {
+                top: 3,
+                batch: 10,
+                max_perturbations: ThompsonConfig::default().max_perturbations,
+            })
+        );
+        assert_eq!(thompson.fixed_rounds(), None);
         // R alone means elimination, as before there was a --strategy.
         let eliminating = PlanSettings {
             elimination: Some(0.5),
@@ -483,6 +544,45 @@ mod tests {
                     ..PlanSettings::default()
                 },
                 "max-perturbations",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Race),
+                    top: Some(3),
+                    ..PlanSettings::default()
+                },
+                "top",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Thompson),
+                    epsilon: Some(0.1),
+                    ..PlanSettings::default()
+                },
+                "epsilon",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Thompson),
+                    schedule: Some(vec![10]),
+                    ..PlanSettings::default()
+                },
+                "schedule",
+            ),
+            (
+                PlanSettings {
+                    strategy: Some(StrategyKind::Thompson),
+                    top: Some(0),
+                    ..PlanSettings::default()
+                },
+                "top",
+            ),
+            (
+                PlanSettings {
+                    batch: Some(10),
+                    ..PlanSettings::default()
+                },
+                "batch",
             ),
         ];
         for (settings, name) in mixed {

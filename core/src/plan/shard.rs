@@ -127,8 +127,10 @@ pub enum InvalidShard {
     },
     #[error("shard's counts for active grasp {grasp} do not add up to its rows")]
     InconsistentCounts { grasp: usize },
-    #[error("a race decides on whole rounds in index order: it takes no unordered shards")]
-    UnorderedRace,
+    #[error(
+        "a search (race, thompson) decides on whole rounds in index order: it takes no unordered shards"
+    )]
+    UnorderedSearch,
 }
 
 impl ShardResult {

@@ -9,8 +9,8 @@ use grasp_core::gripper::JawWidth;
 use grasp_core::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, OutcomeCounts};
 use grasp_core::part::{DEFAULT_UNITS, Part, PartSpec};
 use grasp_core::plan::{
-    PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, ShardResult, Strategy,
-    StrategyKind, SuccessMatrix,
+    PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, SearchReport, ShardResult,
+    Strategy, StrategyKind, SuccessMatrix,
 };
 use grasp_core::push::{PUSH_CASES, PushCase};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
@@ -96,6 +96,7 @@ pub fn settings_from_wire(p: &v2::Parameters) -> Result<PlanSettings, InvalidMes
         Ok(v2::Strategy::Uniform) => Some(StrategyKind::Uniform),
         Ok(v2::Strategy::Elimination) => Some(StrategyKind::Elimination),
         Ok(v2::Strategy::Race) => Some(StrategyKind::Race),
+        Ok(v2::Strategy::Thompson) => Some(StrategyKind::Thompson),
         Err(_) => {
             return Err(invalid(
                 "parameters.strategy",
@@ -132,6 +133,8 @@ pub fn settings_from_wire(p: &v2::Parameters) -> Result<PlanSettings, InvalidMes
         strategy,
         epsilon: p.epsilon,
         delta: p.delta,
+        // A count beyond usize (not on 64-bit targets) is refused as out of range.
+        top: p.top.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
         batch: p.batch,
         max_perturbations: p.max_perturbations,
     })
@@ -152,10 +155,12 @@ pub fn parameters_from_wire(p: &v2::Parameters) -> Result<PlanConfig, InvalidMes
 
 /// Every parameter of `config`, explicit (those of its strategy: a race has no schedule).
 pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
-    let race = match config.strategy {
-        Strategy::Race(race) => Some(race),
-        Strategy::Schedule => None,
+    let (race, thompson) = match config.strategy {
+        Strategy::Race(race) => (Some(race), None),
+        Strategy::Thompson(thompson) => (None, Some(thompson)),
+        Strategy::Schedule => (None, None),
     };
+    let searching = race.is_some() || thompson.is_some();
     v2::Parameters {
         dc: Some(config.candidates.filter_distance),
         rho: Some(config.candidates.density),
@@ -174,14 +179,17 @@ pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
         strict_vertex_closure: Some(config.closure.strict_vertex),
         perturbations: None,
         schedule: config.schedule.clone(),
-        elimination: race.is_none().then_some(config.elimination),
+        elimination: (!searching).then_some(config.elimination),
         seed: Some(config.seed),
         max_attempts: Some(config.sampler.max_attempts),
         strategy: strategy_to_wire(config.strategy_kind()) as i32,
         epsilon: race.map(|r| r.epsilon),
         delta: race.map(|r| r.delta),
-        batch: race.map(|r| r.batch),
-        max_perturbations: race.map(|r| r.max_perturbations),
+        batch: race.map(|r| r.batch).or(thompson.map(|t| t.batch)),
+        max_perturbations: race
+            .map(|r| r.max_perturbations)
+            .or(thompson.map(|t| t.max_perturbations)),
+        top: thompson.map(|t| u32::try_from(t.top).unwrap_or(u32::MAX)),
     }
 }
 
@@ -190,6 +198,7 @@ fn strategy_to_wire(kind: StrategyKind) -> v2::Strategy {
         StrategyKind::Uniform => v2::Strategy::Uniform,
         StrategyKind::Elimination => v2::Strategy::Elimination,
         StrategyKind::Race => v2::Strategy::Race,
+        StrategyKind::Thompson => v2::Strategy::Thompson,
     }
 }
 
@@ -515,20 +524,32 @@ pub fn plan_result_to_wire(
         matrix_kept,
         result_json: None,
         whisker_svg: None,
-        search: result.search.as_ref().map(|search| {
-            let (leader, rounds, perturbations) = search.end.leader_rounds_perturbations();
-            v2::Search {
-                strategy: v2::Strategy::Race as i32,
-                certified: search.end.certified(),
-                leader: leader as u32,
-                rounds: rounds as u32,
-                perturbations,
-                epsilon: search.config.epsilon,
-                delta: search.config.delta,
-                batch: search.config.batch,
-                max_perturbations: search.config.max_perturbations,
-            }
-        }),
+        search: result.search.as_ref().map(search_to_wire),
+    }
+}
+
+fn search_to_wire(search: &SearchReport) -> v2::Search {
+    let (rounds, perturbations) = search.rounds_perturbations();
+    let (batch, max_perturbations) = search.batch_budget();
+    let (epsilon, delta, top) = match search {
+        SearchReport::Race(race) => (race.config.epsilon, race.config.delta, 0),
+        SearchReport::Thompson(thompson) => (
+            0.0,
+            0.0,
+            u32::try_from(thompson.config.top).unwrap_or(u32::MAX),
+        ),
+    };
+    v2::Search {
+        strategy: strategy_to_wire(search.kind()) as i32,
+        certified: search.certified(),
+        leader: search.leader() as u32,
+        rounds: rounds as u32,
+        perturbations,
+        epsilon,
+        delta,
+        batch,
+        max_perturbations,
+        top,
     }
 }
 
@@ -644,6 +665,34 @@ mod tests {
             parameters_from_wire(&parameters_to_wire(&config)).expect("valid"),
             config
         );
+        // Each search's own settings, and none of the others'.
+        for strategy in [
+            Strategy::Race(grasp_core::plan::race::RaceConfig {
+                epsilon: 0.1,
+                ..Default::default()
+            }),
+            Strategy::Thompson(grasp_core::plan::thompson::ThompsonConfig {
+                top: 3,
+                ..Default::default()
+            }),
+        ] {
+            let searching = PlanConfig {
+                schedule: Vec::new(),
+                strategy,
+                ..PlanConfig::default()
+            };
+            let wire = parameters_to_wire(&searching);
+            assert_eq!(wire.elimination, None);
+            assert_eq!(
+                wire.top.is_some(),
+                matches!(strategy, Strategy::Thompson(_))
+            );
+            assert_eq!(
+                wire.epsilon.is_some(),
+                matches!(strategy, Strategy::Race(_))
+            );
+            assert_eq!(parameters_from_wire(&wire).expect("valid"), searching);
+        }
         let context = JobContext::new(&part, &config).expect("context");
         let active: Vec<usize> = (0..context.candidates.grasps.len()).step_by(3).collect();
         let shard = context.evaluate_shard(3, 11, &active);
@@ -739,6 +788,22 @@ mod tests {
                     ..Default::default()
                 },
                 "parameters.angle_margin",
+            ),
+            (
+                v2::Parameters {
+                    strategy: v2::Strategy::Thompson as i32,
+                    top: Some(0),
+                    ..Default::default()
+                },
+                "parameters.top",
+            ),
+            (
+                v2::Parameters {
+                    strategy: v2::Strategy::Race as i32,
+                    top: Some(2),
+                    ..Default::default()
+                },
+                "parameters.top",
             ),
         ];
         for (parameters, expected) in cases {

@@ -104,8 +104,10 @@ fn parse_mode(text: &str) -> Result<ReductionKind, InvalidReduction> {
 #[derive(Debug, Args)]
 pub struct SearchArgs {
     /// uniform (every grasp on every perturbation; the default), elimination (the paper's
-    /// schedule and -R; the default when -R is above 0), or race (batched rounds until the
-    /// best grasp is certified within --epsilon with probability 1 - --delta).
+    /// schedule and -R; the default when -R is above 0), race (batched rounds until the best
+    /// grasp is certified within --epsilon with probability 1 - --delta), or thompson
+    /// (Thompson sampling: --top grasps a round drawn from their posteriors, a fixed budget,
+    /// no guarantee).
     #[arg(long, value_name = "STRATEGY", value_parser = parse_strategy)]
     pub strategy: Option<StrategyKind>,
 
@@ -117,13 +119,19 @@ pub struct SearchArgs {
     #[arg(long, allow_negative_numbers = true, value_name = "DELTA")]
     pub delta: Option<f64>,
 
-    /// Race: perturbations per round (default 20).
+    /// Race, thompson: perturbations per round (default 20).
     #[arg(long, value_name = "N")]
     pub batch: Option<u64>,
 
-    /// Race: the budget; the race reports it when it stops there uncertified (default 10000).
+    /// Race, thompson: the budget in perturbations; a race reports it when it stops there
+    /// uncertified (default 10000), Thompson sampling always spends it (default 2000).
     #[arg(long, value_name = "N")]
     pub max_perturbations: Option<u64>,
+
+    /// Thompson: grasps evaluated per round, those with the highest posterior samples
+    /// (default 5).
+    #[arg(long, value_name = "K")]
+    pub top: Option<usize>,
 }
 
 fn parse_strategy(text: &str) -> Result<StrategyKind, InvalidParameter> {
@@ -143,6 +151,7 @@ impl PlanArgs {
             delta: self.search.delta,
             batch: self.search.batch,
             max_perturbations: self.search.max_perturbations,
+            top: self.search.top,
             max_attempts: Some(self.max_attempts),
             threads: Some(self.threads),
             ..self.rules.apply(model)

@@ -3,12 +3,16 @@
 //! in the output folder) gives each grasp's true Q; then on every seed each strategy picks a
 //! grasp, and the pick is *wrong* when its reference Q is more than epsilon below the
 //! reference best. Uniform is read at every N of `--uniform` from one run (the same seed draws
-//! the same perturbations, so the first N rows are the run of N).
+//! the same perturbations, so the first N rows are the run of N). The fixed-budget baselines,
+//! Thompson sampling and successive halving, run at every budget of `--budgets` (multiples of
+//! uniform's evaluations at the paper's N = 100 on the same part).
 
 use std::collections::BTreeMap;
 
 use clap::Args;
+use grasp_core::plan::halving::{HALVING_ELIMINATION, successive_halving_schedule};
 use grasp_core::plan::race::RaceConfig;
+use grasp_core::plan::thompson::ThompsonConfig;
 use grasp_core::plan::{PlanConfig, PlanResult, Strategy};
 use serde::{Deserialize, Serialize};
 
@@ -68,6 +72,61 @@ pub struct BanditsArgs {
     /// Elimination's R.
     #[arg(long, default_value_t = 0.95)]
     pub elimination: f64,
+
+    /// Budgets of Thompson sampling and successive halving, in evaluations relative to
+    /// uniform at N = 100 on the same part.
+    #[arg(
+        long,
+        value_name = "X,...",
+        value_delimiter = ',',
+        default_value = "0.25,0.5,1,2,4"
+    )]
+    pub budgets: Vec<f64>,
+
+    /// Thompson sampling's grasps per round (its batch is the race's --batch).
+    #[arg(long, default_value_t = ThompsonConfig::default().top)]
+    pub top: usize,
+}
+
+/// A fixed-budget baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Baseline {
+    Thompson,
+    Halving,
+}
+
+impl Baseline {
+    fn name(self) -> &'static str {
+        match self {
+            Baseline::Thompson => "thompson",
+            Baseline::Halving => "halving",
+        }
+    }
+
+    /// Its plan at `budget` (a multiple of `grasps x 100` evaluations).
+    fn config(self, grasps: u64, budget: f64, args: &BanditsArgs) -> PlanConfig {
+        let evaluations = (budget * (grasps * PAPER_N) as f64).round() as u64;
+        match self {
+            Baseline::Thompson => PlanConfig {
+                schedule: Vec::new(),
+                strategy: Strategy::Thompson(ThompsonConfig {
+                    batch: args.batch,
+                    top: args.top,
+                    // Whole rounds, at least one.
+                    max_perturbations: (evaluations / args.top.max(1) as u64)
+                        .div_ceil(args.batch)
+                        .max(1)
+                        * args.batch,
+                }),
+                ..PlanConfig::default()
+            },
+            Baseline::Halving => PlanConfig {
+                schedule: successive_halving_schedule(grasps as usize, evaluations),
+                elimination: HALVING_ELIMINATION,
+                ..PlanConfig::default()
+            },
+        }
+    }
 }
 
 /// The reference runs are drawn from seeds this far from the study's, so no study run shares
@@ -95,6 +154,24 @@ pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
         )
         .into());
     }
+    if let Some(&budget) = args
+        .budgets
+        .iter()
+        .find(|&&b| !(b.is_finite() && b > 0.0 && b <= 100.0))
+    {
+        return Err(grasp_core::params::InvalidParameter::new(
+            "budgets",
+            budget,
+            "every budget above 0 and at most 100 times uniform at N = 100",
+        )
+        .into());
+    }
+    ThompsonConfig {
+        batch: args.batch,
+        top: args.top,
+        max_perturbations: args.batch,
+    }
+    .validate()?;
     let elimination = PlanConfig {
         schedule: args.elimination_schedule.clone(),
         elimination: args.elimination,
@@ -102,7 +179,7 @@ pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
     };
     elimination.validate()?;
     let out = out_dir(&args.common, "bandits")?;
-    let runs = parts.len() as u64 * (1 + 3 * args.seeds);
+    let runs = parts.len() as u64 * (1 + (3 + 2 * args.budgets.len() as u64) * args.seeds);
     let runner = Runner::new(&args.common, runs)?;
     let mut cache = ReferenceCache::read(&out, args.reference);
     let mut rows = Vec::new();
@@ -158,7 +235,7 @@ pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
                 ..PlanConfig::default()
             };
             let (result, _) = runner.plan(part, &config, false)?;
-            let certified = result.search.as_ref().map(|s| s.end.certified());
+            let certified = result.search.as_ref().map(|s| s.certified());
             rows.push(Row::new(
                 part,
                 seed,
@@ -172,11 +249,33 @@ pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
                 args.epsilon,
                 certified,
             ));
+            for baseline in [Baseline::Thompson, Baseline::Halving] {
+                for &budget in &args.budgets {
+                    let config = PlanConfig {
+                        seed,
+                        ..baseline.config(grasps, budget, args)
+                    };
+                    let (result, _) = runner.plan(part, &config, false)?;
+                    rows.push(Row::new(
+                        part,
+                        seed,
+                        baseline.name(),
+                        format!("{budget}x"),
+                        result.eta,
+                        result.perturbations.used,
+                        result.best,
+                        judge(result.best),
+                        best,
+                        args.epsilon,
+                        None,
+                    ));
+                }
+            }
         }
     }
     runner.finish();
     let summary = summary(&rows, &uniform, args);
-    let chart = chart(&rows, &uniform);
+    let chart = chart(&rows, &uniform, &args.budgets);
     let mut files = vec![
         ("bandits.csv", csv_text(&rows)?),
         ("summary.md", summary),
@@ -275,6 +374,7 @@ impl Row {
 fn label(row: &Row) -> String {
     match row.strategy {
         "uniform" => format!("uniform N={}", row.setting),
+        "thompson" | "halving" => format!("{} {}", row.strategy, row.setting),
         other => other.to_owned(),
     }
 }
@@ -377,6 +477,29 @@ fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
                 100.0 * race_rate
             ),
         });
+        // The fixed-budget baselines at the budget nearest the race's median cost.
+        for baseline in [Baseline::Thompson, Baseline::Halving] {
+            let nearest = args
+                .budgets
+                .iter()
+                .filter_map(|b| {
+                    rates
+                        .get(&format!("{} {b}x", baseline.name()))
+                        .map(|r| (b, r))
+                })
+                .min_by(|(_, a), (_, b)| {
+                    (a.1 - race_median)
+                        .abs()
+                        .total_cmp(&(b.1 - race_median).abs())
+                });
+            if let Some((budget, &(rate, relative))) = nearest {
+                text.push_str(&format!(
+                    "At the budget nearest the race's median cost ({budget}x, median {relative:.2}), {} is wrong in {:.1}% of runs.\n",
+                    baseline.name(),
+                    100.0 * rate
+                ));
+            }
+        }
         let certified = rows
             .iter()
             .filter(|r| r.strategy == "race" && r.certified == Some(true))
@@ -396,7 +519,7 @@ fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
     text
 }
 
-fn chart(rows: &[Row], uniform: &[u64]) -> Chart {
+fn chart(rows: &[Row], uniform: &[u64], budgets: &[f64]) -> Chart {
     let grasps = grasps_by_part(rows);
     let mut chart = Chart::new(
         "Wrong picks against evaluations (relative to uniform at N = 100)",
@@ -405,29 +528,35 @@ fn chart(rows: &[Row], uniform: &[u64]) -> Chart {
     );
     chart.y_range = Some((0.0, 1.0));
     chart.x_log = true;
-    let point = |these: Vec<&Row>| {
-        let t = tally(&these, &grasps);
-        (t.median_relative, t.rate)
-    };
-    let curve: Vec<(f64, f64)> = uniform
-        .iter()
-        .map(|n| {
-            point(
-                rows.iter()
-                    .filter(|r| r.strategy == "uniform" && r.setting == n.to_string())
-                    .collect(),
-            )
+    // One point per setting: the median evaluations and the share wrong.
+    let point = |strategy: &str, setting: &str| {
+        let these: Vec<&Row> = rows
+            .iter()
+            .filter(|r| r.strategy == strategy && (setting.is_empty() || r.setting == setting))
+            .collect();
+        (!these.is_empty()).then(|| {
+            let t = tally(&these, &grasps);
+            (t.median_relative, t.rate)
         })
-        .collect();
-    chart
-        .series
-        .push(Series::line("uniform (N from the list)", PALETTE[0], curve));
+    };
+    let uniform_settings: Vec<String> = uniform.iter().map(u64::to_string).collect();
+    let budget_settings: Vec<String> = budgets.iter().map(|b| format!("{b}x")).collect();
+    let curves = [
+        ("uniform", "uniform (N from the list)", &uniform_settings),
+        ("thompson", "thompson (budgets)", &budget_settings),
+        ("halving", "successive halving (budgets)", &budget_settings),
+    ];
+    for (i, (strategy, name, settings)) in curves.into_iter().enumerate() {
+        let curve: Vec<(f64, f64)> = settings.iter().filter_map(|s| point(strategy, s)).collect();
+        if !curve.is_empty() {
+            chart.series.push(Series::line(name, PALETTE[i], curve));
+        }
+    }
     for (i, strategy) in ["elimination", "race"].into_iter().enumerate() {
-        let these: Vec<&Row> = rows.iter().filter(|r| r.strategy == strategy).collect();
-        if !these.is_empty() {
+        if let Some(p) = point(strategy, "") {
             chart
                 .series
-                .push(Series::dots(strategy, PALETTE[i + 1], vec![point(these)]));
+                .push(Series::dots(strategy, PALETTE[curves.len() + i], vec![p]));
         }
     }
     chart
