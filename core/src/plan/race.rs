@@ -59,6 +59,8 @@
 //! assert!(perturbations < 2_000, "stopped long before the budget");
 //! //! ```
 
+use std::ops::Range;
+
 use crate::bits::BitRows;
 use crate::params::{InvalidParameter, check_range};
 
@@ -270,6 +272,16 @@ pub struct Race {
     rows: u64,
     rounds: usize,
     end: Option<RaceEnd>,
+    carried: CarriedCounts,
+}
+
+/// Per grasp, its discordant counts against `leader` over the first `words` words of the
+/// columns (see [`Race::discordant_with`]).
+#[derive(Debug, Clone, Default)]
+struct CarriedCounts {
+    leader: Option<usize>,
+    words: usize,
+    counts: Vec<(u64, u64)>,
 }
 
 impl Race {
@@ -284,6 +296,7 @@ impl Race {
             rows: 0,
             rounds: 0,
             end: None,
+            carried: CarriedCounts::default(),
         };
         // One grasp is the best before any round; none has no leader.
         if grasps == 1 {
@@ -381,18 +394,45 @@ impl Race {
         })
     }
 
-    /// `(a_only, b_only)`: rows where only `a`, and only `b`, succeeded.
-    fn discordant(&self, a: usize, b: usize) -> (u64, u64) {
+    /// `(a_only, b_only)` over the words `words` of the columns (64 rows each): rows where
+    /// only `a`, and only `b`, succeeded.
+    fn discordant_in(&self, a: usize, b: usize, words: Range<usize>) -> (u64, u64) {
         let (ca, cb) = (&self.columns[a], &self.columns[b]);
         let word = |c: &Vec<u64>, i: usize| c.get(i).copied().unwrap_or(0);
-        let words = ca.len().max(cb.len());
-        (0..words).fold((0, 0), |(ao, bo), i| {
+        words.fold((0, 0), |(ao, bo), i| {
             let (x, y) = (word(ca, i), word(cb, i));
             (
                 ao + u64::from((x & !y).count_ones()),
                 bo + u64::from((y & !x).count_ones()),
             )
         })
+    }
+
+    /// `(leader_only, other_only)` over every row so far, for each contender against
+    /// `leader`: the counts over whole words are carried from round to round (a word is final
+    /// once the rows pass it), so a round counts only the words it wrote; a new leader is
+    /// counted afresh.
+    fn discordant_with(&mut self, leader: usize) -> Vec<(u64, u64)> {
+        if self.carried.leader != Some(leader) {
+            self.carried = CarriedCounts {
+                leader: Some(leader),
+                words: 0,
+                counts: vec![(0, 0); self.columns.len()],
+            };
+        }
+        let (carried_words, whole_words) = (self.carried.words, (self.rows / 64) as usize);
+        let all_words = self.rows.div_ceil(64) as usize;
+        let mut totals = Vec::with_capacity(self.contenders.len());
+        for &grasp in &self.contenders {
+            let (a, b) = self.discordant_in(leader, grasp, carried_words..whole_words);
+            let (tail_a, tail_b) = self.discordant_in(leader, grasp, whole_words..all_words);
+            let carried = &mut self.carried.counts[grasp];
+            carried.0 += a;
+            carried.1 += b;
+            totals.push((carried.0 + tail_a, carried.1 + tail_b));
+        }
+        self.carried.words = whole_words;
+        totals
     }
 
     /// This round's share of delta for one ordered pair.
@@ -421,12 +461,12 @@ impl Race {
         let epsilon = self.config.epsilon;
         let mut certified = true;
         let mut still_in = Vec::with_capacity(self.contenders.len());
-        for &grasp in &self.contenders {
+        let counts = self.discordant_with(leader);
+        for (&grasp, &(leader_only, other_only)) in self.contenders.iter().zip(&counts) {
             if grasp == leader {
                 still_in.push(grasp);
                 continue;
             }
-            let (leader_only, other_only) = self.discordant(leader, grasp);
             let discordant = leader_only + other_only;
             let proved = 2 * leader_only > discordant
                 && discordant as f64 * kl(leader_only as f64 / discordant as f64, 0.5) >= log;
@@ -544,6 +584,47 @@ mod tests {
         assert!(clear > 0.03, "{clear}");
         // And it orders: more wins for a, a higher bound.
         assert!(paired_lower_bound(200, 30, 10, 0.01) < paired_lower_bound(200, 35, 5, 0.01));
+    }
+
+    #[test]
+    fn carried_counts_equal_counting_every_row_afresh() {
+        // Close rates, so the leader changes now and then; batches of 7 cross word edges.
+        let rates = [0.50, 0.52, 0.51, 0.30];
+        let config = RaceConfig {
+            epsilon: 0.001,
+            delta: 0.05,
+            batch: 7,
+            max_perturbations: 700,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut race = Race::new(rates.len(), config).expect("valid");
+        let mut leaders = Vec::new();
+        while let Some((first, end)) = race.next_batch() {
+            let mut outcomes = BitRows::zeroed(end - first, race.contenders().len());
+            for row in 0..end - first {
+                let u = uniform(&mut rng);
+                for (j, &g) in race.contenders().iter().enumerate() {
+                    if u < rates[g] || uniform(&mut rng) < 0.1 {
+                        outcomes.set(row, j);
+                    }
+                }
+            }
+            race.absorb(&outcomes).expect("fits");
+            let leader = race.leader().expect("a leader");
+            leaders.push(leader);
+            let words = race.rows.div_ceil(64) as usize;
+            let carried = race.clone().discordant_with(leader);
+            for (&g, &counts) in race.contenders().iter().zip(&carried) {
+                assert_eq!(
+                    counts,
+                    race.discordant_in(leader, g, 0..words),
+                    "round {}",
+                    race.rounds
+                );
+            }
+        }
+        leaders.dedup();
+        assert!(leaders.len() > 2, "the leader changed: {leaders:?}");
     }
 
     #[test]

@@ -236,12 +236,13 @@ impl Thompson {
                 (sample, g)
             })
             .collect();
-        samples.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        self.picked = samples
-            .into_iter()
-            .take(self.config.top)
-            .map(|(_, g)| g)
-            .collect();
+        // The top `top` in a total order (highest sample, then lowest id): a selection, not
+        // a sort, and the same set either way.
+        let top = self.config.top.min(samples.len());
+        if top > 0 && top < samples.len() {
+            samples.select_nth_unstable_by(top - 1, |a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        }
+        self.picked = samples[..top].iter().map(|&(_, g)| g).collect();
         self.picked.sort_unstable();
     }
 }
