@@ -24,8 +24,8 @@
 //!
 //! Why it holds under optional stopping: the checks happen only at round ends, and round `r`
 //! ends after a number of rows fixed in advance (`r * batch`). Each ordered pair of the `K`
-//! candidates is checked at round `r` with `d_r = delta / (K (K - 1) r (r + 1))`; these sum to
-//! at most `delta` over every pair and every round (`sum 1 / (r (r + 1)) = 1`), so with
+//! candidates is checked at round `r` with `d_r = delta / (K (K - 1) zeta(1.2) r^1.2)`; these
+//! sum to at most `delta` over every pair and every round (`sum r^-1.2 = zeta(1.2)`), so with
 //! probability at least `1 - delta` *every* bound ever computed holds at once, whatever the
 //! data made the search do (rule out, stop) in between. On that event:
 //! - a grasp is ruled out only when a bound proves it worse than the leader of that round, so
@@ -65,6 +65,11 @@ use crate::bits::BitRows;
 use crate::params::{InvalidParameter, check_range};
 
 use super::search::InvalidRound;
+
+/// Round `r` gets a share of delta proportional to `r^-ROUND_EXPONENT` ...
+const ROUND_EXPONENT: f64 = 1.2;
+/// ... normalised by `zeta(1.2) = 5.59158244...`, rounded up so the shares sum below 1.
+const ZETA_1_2: f64 = 5.5916;
 
 /// The race's settings: `epsilon`-good with probability `1 - delta`, `batch` perturbations
 /// per round, at most `max_perturbations` in all.
@@ -435,11 +440,14 @@ impl Race {
         totals
     }
 
-    /// This round's share of delta for one ordered pair.
+    /// This round's share of delta for one ordered pair: `r^-1.2`, normalised by
+    /// `zeta(1.2)`, spends less of delta on the first rounds than `1 / (r (r + 1))` did and
+    /// more on the tens to hundreds of rounds where near-equal grasps are decided (the log
+    /// term at round 50 is 6.4 instead of 7.8, at round 500 9.2 instead of 12.4).
     fn pair_delta(&self) -> f64 {
         let k = self.columns.len() as f64;
         let r = self.rounds as f64;
-        self.config.delta / (k * (k - 1.0)).max(1.0) / (r * (r + 1.0))
+        self.config.delta / (k * (k - 1.0)).max(1.0) / (ZETA_1_2 * r.powf(ROUND_EXPONENT))
     }
 
     /// After a round: rule out every contender proved worse than the leader, then end the
@@ -584,6 +592,27 @@ mod tests {
         assert!(clear > 0.03, "{clear}");
         // And it orders: more wins for a, a higher bound.
         assert!(paired_lower_bound(200, 30, 10, 0.01) < paired_lower_bound(200, 35, 5, 0.01));
+    }
+
+    #[test]
+    fn the_rounds_shares_of_delta_sum_below_delta() {
+        let mut race = Race::new(10, RaceConfig::default()).expect("valid");
+        let pairs = 10.0 * 9.0;
+        let mut total = 0.0;
+        for r in 1..=1_000_000 {
+            race.rounds = r;
+            total += race.pair_delta() * pairs;
+        }
+        // The rounds past a million add at most the tail integral of r^-1.2.
+        let tail = RaceConfig::default().delta / ZETA_1_2 * (1e6f64).powf(-0.2) / 0.2;
+        assert!(
+            total + tail <= RaceConfig::default().delta,
+            "{total} + {tail}"
+        );
+        assert!(
+            total > 0.9 * RaceConfig::default().delta,
+            "{total}: the shares use delta"
+        );
     }
 
     #[test]
