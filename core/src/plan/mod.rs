@@ -532,15 +532,7 @@ mod tests {
     fn a_race_decides_its_rounds_and_folds_the_same_for_any_split_and_thread_count() {
         let part = part();
         let config = race_config();
-        let whole = plan(&part, &config, PlanOutputs { matrix: true }, &|_| {}).expect("plan");
-        let one_thread = PlanConfig {
-            threads: 1,
-            ..config.clone()
-        };
-        assert_eq!(
-            plan(&part, &one_thread, PlanOutputs { matrix: true }, &|_| {}).expect("plan"),
-            whole
-        );
+        let whole = plan_on_any_thread_count(&part, &config);
         let Some(search::SearchReport::Race(search)) = whole.search.as_ref() else {
             panic!("a race reports: {:?}", whole.search);
         };
@@ -566,6 +558,20 @@ mod tests {
         );
         // Split into shards of 7 rows, as a coordinator might: the same result.
         assert_eq!(plan_in_shards(&part, &config, 7), whole);
+    }
+
+    /// The plan with its matrix, checked to be the same on one thread as on all.
+    fn plan_on_any_thread_count(part: &Part, config: &PlanConfig) -> PlanResult {
+        let whole = plan(part, config, PlanOutputs { matrix: true }, &|_| {}).expect("plan");
+        let one_thread = PlanConfig {
+            threads: 1,
+            ..config.clone()
+        };
+        assert_eq!(
+            plan(part, &one_thread, PlanOutputs { matrix: true }, &|_| {}).expect("plan"),
+            whole
+        );
+        whole
     }
 
     /// Drive a planner as a coordinator does, shards of `split` rows.
@@ -598,15 +604,7 @@ mod tests {
             strategy: Strategy::Thompson(thompson),
             ..PlanConfig::default()
         };
-        let whole = plan(&part, &config, PlanOutputs { matrix: true }, &|_| {}).expect("plan");
-        let one_thread = PlanConfig {
-            threads: 1,
-            ..config.clone()
-        };
-        assert_eq!(
-            plan(&part, &one_thread, PlanOutputs { matrix: true }, &|_| {}).expect("plan"),
-            whole
-        );
+        let whole = plan_on_any_thread_count(&part, &config);
         for split in [3, 10] {
             assert_eq!(
                 plan_in_shards(&part, &config, split),

@@ -62,9 +62,9 @@
 use std::ops::Range;
 
 use crate::bits::BitRows;
-use crate::params::{InvalidParameter, check_range};
+use crate::params::InvalidParameter;
 
-use super::search::InvalidRound;
+use super::search::{InvalidRound, next_batch_after, validate_budget};
 
 /// Round `r` gets a share of delta proportional to `r^-ROUND_EXPONENT` ...
 const ROUND_EXPONENT: f64 = 1.2;
@@ -114,20 +114,7 @@ impl RaceConfig {
                 "a round needs at least 2 perturbations",
             ));
         }
-        if self.max_perturbations < self.batch {
-            return Err(InvalidParameter::new(
-                "max-perturbations",
-                self.max_perturbations,
-                "the budget must hold at least one round (--batch perturbations)",
-            ));
-        }
-        check_range(
-            "max-perturbations",
-            self.max_perturbations as f64,
-            1.0,
-            super::MAX_PERTURBATIONS as f64,
-            "at most 100,000,000 perturbations",
-        )
+        validate_budget(self.batch, self.max_perturbations)
     }
 }
 
@@ -324,8 +311,11 @@ impl Race {
         if self.end.is_some() || self.contenders.is_empty() {
             return None;
         }
-        let end = (self.rows + self.config.batch).min(self.config.max_perturbations);
-        Some((self.rows, end))
+        Some(next_batch_after(
+            self.rows,
+            self.config.batch,
+            self.config.max_perturbations,
+        ))
     }
 
     /// The contender with the most successes (lowest id on ties), `None` without grasps.

@@ -13,6 +13,7 @@
 //! ```
 
 use crate::bits::BitRows;
+use crate::params::{InvalidParameter, check_range};
 
 use super::config::StrategyKind;
 use super::race::{Race, RaceReport, RuledOut};
@@ -46,6 +47,29 @@ impl InvalidRound {
         }
         Ok(())
     }
+}
+
+/// The next round's indices `[rows, end)`: `batch` more, the budget's last ones at the end.
+pub(super) fn next_batch_after(rows: u64, batch: u64, max_perturbations: u64) -> (u64, u64) {
+    (rows, (rows + batch).min(max_perturbations))
+}
+
+/// The one check of a search's budget: at least one round of `batch`, at most the job limit.
+pub(super) fn validate_budget(batch: u64, max_perturbations: u64) -> Result<(), InvalidParameter> {
+    if max_perturbations < batch {
+        return Err(InvalidParameter::new(
+            "max-perturbations",
+            max_perturbations,
+            "the budget must hold at least one round (--batch perturbations)",
+        ));
+    }
+    check_range(
+        "max-perturbations",
+        max_perturbations as f64,
+        1.0,
+        super::MAX_PERTURBATIONS as f64,
+        "at most 100,000,000 perturbations",
+    )
 }
 
 /// A search in progress.

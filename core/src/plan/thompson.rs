@@ -44,7 +44,7 @@ use crate::bits::BitRows;
 use crate::params::{InvalidParameter, check_range};
 
 use super::config::THOMPSON_STREAM;
-use super::search::InvalidRound;
+use super::search::{InvalidRound, next_batch_after, validate_budget};
 
 /// Thompson sampling's settings: `top` grasps on `batch` perturbations per round, at most
 /// `max_perturbations` indices in all.
@@ -83,20 +83,7 @@ impl ThompsonConfig {
             crate::candidates::MAX_CANDIDATES as f64,
             "from 1 to 1,000,000 grasps a round",
         )?;
-        if self.max_perturbations < self.batch {
-            return Err(InvalidParameter::new(
-                "max-perturbations",
-                self.max_perturbations,
-                "the budget must hold at least one round (--batch perturbations)",
-            ));
-        }
-        check_range(
-            "max-perturbations",
-            self.max_perturbations as f64,
-            1.0,
-            super::MAX_PERTURBATIONS as f64,
-            "at most 100,000,000 perturbations",
-        )
+        validate_budget(self.batch, self.max_perturbations)
     }
 }
 
@@ -161,8 +148,11 @@ impl Thompson {
         if self.end.is_some() || self.picked.is_empty() {
             return None;
         }
-        let end = (self.rows + self.config.batch).min(self.config.max_perturbations);
-        Some((self.rows, end))
+        Some(next_batch_after(
+            self.rows,
+            self.config.batch,
+            self.config.max_perturbations,
+        ))
     }
 
     pub fn end(&self) -> Option<ThompsonEnd> {
