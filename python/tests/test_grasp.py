@@ -210,7 +210,7 @@ def test_a_race_is_the_command_lines_race(tmp_path, coordinator):
     assert without_run(remote.to_dict()) == without_run(expected)
 
 
-def test_thompson_sampling_is_the_command_lines(tmp_path):
+def test_thompson_sampling_is_the_command_lines(tmp_path, coordinator):
     part = grasp.Part.from_file(L_BRACKET)
     flags = {"strategy": "thompson", "top": 3, "batch": 10, "max_perturbations": 200}
     result = grasp.plan(part, **flags)
@@ -222,6 +222,9 @@ def test_thompson_sampling_is_the_command_lines(tmp_path):
     thompson = result.to_dict()["search"]["thompson"]
     assert thompson["leader"] == result.best
     assert int(result.trials.sum()) == 3 * 200
+    url, token_file = coordinator
+    remote = grasp.plan(part, coordinator=url, token_file=token_file, **flags)
+    assert without_run(remote.to_dict()) == without_run(expected)
 
 
 def test_progress_is_reported_and_a_raising_callback_surfaces():
