@@ -102,40 +102,45 @@ pub fn result_file(
     }
 }
 
-/// The strategy and, for a search, how it ended.
+/// The strategy and, for a search, how it ended (read through `SearchReport`'s accessors, as
+/// the wire's `Search` is).
 fn search_entry(config: &PlanConfig, result: &PlanResult) -> SearchEntry {
     let mut entry = SearchEntry {
         strategy: config.strategy_kind().name().to_owned(),
         race: None,
         thompson: None,
     };
-    match &result.search {
-        Some(SearchReport::Race(race)) => {
-            let (leader, rounds, perturbations) = race.end.leader_rounds_perturbations();
+    let Some(search) = &result.search else {
+        return entry;
+    };
+    let leader = search.leader();
+    let (rounds, perturbations) = search.rounds_perturbations();
+    let (batch, max_perturbations) = search.batch_budget();
+    match search {
+        SearchReport::Race(race) => {
             entry.race = Some(RaceEntry {
                 epsilon: race.config.epsilon,
                 delta: race.config.delta,
-                batch: race.config.batch,
-                max_perturbations: race.config.max_perturbations,
-                certified: race.end.certified(),
+                batch,
+                max_perturbations,
+                certified: search.certified(),
                 leader,
                 rounds,
                 perturbations,
                 evaluations: result.eta,
             });
         }
-        Some(SearchReport::Thompson(thompson)) => {
+        SearchReport::Thompson(thompson) => {
             entry.thompson = Some(ThompsonEntry {
-                batch: thompson.config.batch,
+                batch,
                 top: thompson.config.top,
-                max_perturbations: thompson.config.max_perturbations,
-                leader: thompson.end.leader,
-                rounds: thompson.end.rounds,
-                perturbations: thompson.end.perturbations,
+                max_perturbations,
+                leader,
+                rounds,
+                perturbations,
                 evaluations: result.eta,
             });
         }
-        None => {}
     }
     entry
 }

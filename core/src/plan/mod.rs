@@ -297,14 +297,16 @@ impl Planner {
             search.absorb(&bits).map_err(|e| {
                 PlanError::Internal(format!("search round {}: {e}", round_index + 1))
             })?;
-            for &gi in &self.active {
-                if let Some(out) = search.ruled_out(gi) {
-                    self.grasps[gi].eliminated_after_round = Some(out.round);
-                }
-            }
             // A race's contenders only shrink; Thompson's change every round. `active` holds
             // the grasps not ruled out, the round's grasps come from the search.
-            self.active.retain(|&gi| search.ruled_out(gi).is_none());
+            let grasps = &mut self.grasps;
+            self.active.retain(|&gi| match search.ruled_out(gi) {
+                Some(out) => {
+                    grasps[gi].eliminated_after_round = Some(out.round);
+                    false
+                }
+                None => true,
+            });
             *round_bits = BitRows::new(search.contenders().len());
             return Ok(());
         }
