@@ -3,11 +3,26 @@
 # then assemble an image FROM scratch holding exactly the binaries, the shared libraries they
 # load (found with ldd), the dynamic loader, and the few files name lookups and a non-root user
 # need. For machines that can pull base images, deploy/Dockerfile is the ordinary build.
-#   deploy/build-image.sh [TAG]        (default tag: grasp:local)
+#   deploy/build-image.sh [TAG [--binaries DIR]]      (default tag: grasp:local)
+# With --binaries, the image holds the grasp and grasp-worker already built in DIR (the test
+# suite passes its own build: one build serves the tests and the image) instead of a release
+# build; their debug information is stripped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 tag=${1:-grasp:local}
-cargo build --release --locked --bin grasp --bin grasp-worker
+binaries=
+case "${2:-}" in
+  "") ;;
+  --binaries) binaries=${3:?--binaries needs a folder} ;;
+  *) echo "usage: deploy/build-image.sh [TAG [--binaries DIR]]" >&2; exit 2 ;;
+esac
+if [ -z "$binaries" ]; then
+  cargo build --release --locked --bin grasp --bin grasp-worker
+  binaries=target/release
+fi
+for bin in grasp grasp-worker; do
+  [ -x "$binaries/$bin" ] || { echo "no $bin in $binaries" >&2; exit 2; }
+done
 context=$(mktemp -d)
 trap 'rm -rf "$context"' EXIT
 # rootfs/ is the image's file system (owned by root); work/ becomes /work, the non-root user's
@@ -15,10 +30,13 @@ trap 'rm -rf "$context"' EXIT
 root=$context/rootfs
 mkdir -p "$root/usr/local/bin" "$root/etc" "$root/tmp" "$context/work"
 chmod 1777 "$root/tmp"
-cp target/release/grasp target/release/grasp-worker "$root/usr/local/bin/"
+cp "$binaries/grasp" "$binaries/grasp-worker" "$root/usr/local/bin/"
+if [ "$binaries" != target/release ] && command -v strip >/dev/null; then
+  strip --strip-debug "$root/usr/local/bin/grasp" "$root/usr/local/bin/grasp-worker"
+fi
 # Every shared library the binaries load, and the loader, at their own paths.
-for lib in $(ldd target/release/grasp target/release/grasp-worker \
-    | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// {print $1}' | sort -u); do
+for lib in $(ldd "$binaries/grasp" "$binaries/grasp-worker" \
+    | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// && $1 !~ /:$/ {print $1}' | sort -u); do
   mkdir -p "$root$(dirname "$lib")"
   cp -L "$lib" "$root$lib"
 done

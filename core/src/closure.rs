@@ -320,7 +320,6 @@ pub fn closure_spans(
     }
     let w = config.jaw_width;
     let length = view.length;
-    let tol = config.length_tolerance;
     for &(q_lo, q_hi) in queries {
         events.clear();
         events.push(q_lo);
@@ -341,7 +340,7 @@ pub fn closure_spans(
         let pieces = events.len().max(2) - 1;
         for k in 0..pieces {
             let (p0, p1) = (events[k], events[(k + 1).min(events.len() - 1)]);
-            piece_spans(view, p0, p1, config, w, length, tol, out);
+            piece_spans(view, (p0, p1), config, out);
         }
     }
     out.sort_by(|a, b| a.lo.total_cmp(&b.lo).then(a.hi.total_cmp(&b.hi)));
@@ -353,17 +352,14 @@ pub fn closure_spans(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The closure spans of one piece `[p0, p1]` of jaw positions, between two events, into `out`.
 fn piece_spans(
     view: &EdgeView,
-    p0: f64,
-    p1: f64,
+    (p0, p1): (f64, f64),
     config: &ModelConfig,
-    w: f64,
-    length: f64,
-    tol: f64,
     out: &mut Vec<ClosureSpan>,
 ) {
+    let (w, length, tol) = (config.jaw_width, view.length, config.length_tolerance);
     let mid = 0.5 * (p0 + p1);
     let candidates = candidates_at(view, mid, config);
     // Split the piece where the highest candidate changes.
@@ -517,99 +513,27 @@ pub fn slip_closure_at(
 ) -> bool {
     let alpha = config.closure_angle();
     let w = config.jaw_width;
-    let tol = config.length_tolerance;
     if alpha <= 0.0 {
         return false;
     }
-    let candidates = candidates_at(view, b, config);
-    let heights: Vec<(usize, f64)> = candidates
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.map(|c| (i, c.y(b))))
-        .collect();
-    let Some(&(top_index, top)) = heights.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+    let Some(slide) = Slide::at(view, b, config) else {
         return false;
     };
-    // A single corner, clearly highest.
-    if top_index == 2
-        || heights
-            .iter()
-            .any(|&(i, y)| i != top_index && y >= top - tol)
-    {
-        return false;
-    }
-    let Some(corner) = candidates[top_index] else {
-        return false;
-    };
-    let Some(f) = corner.edge else {
-        return false;
-    };
-    let x2 = (corner.x_rate * b + corner.x0, top);
-    let n = view.points.len();
-    // The lower end of f, and the next edge there.
-    let (start, end) = (view.points[f], view.points[(f + 1) % n]);
-    let (low, next_edge) = if start.1 <= end.1 {
-        (start, (f + n - 1) % n)
-    } else {
-        (end, (f + 1) % n)
-    };
-    if low.1 <= tol {
-        return false;
-    }
-    let shift = low.0 - x2.0;
-    // The face extends from the corner into the band.
-    let face = if top_index == 0 { w } else { -w };
     // Jaw 1 after sliding still covers the COM foot.
     let frame = EdgeFrame::new(vertices, view.edge);
     let com_x = frame.coordinate(com);
-    let b_after = b + shift;
+    let b_after = slide.b_after;
     let m = config.length_margin;
     if !(b_after.max(0.0) + m < com_x && com_x < (b_after + w).min(view.length) - m) {
         return false;
     }
-    // Nothing else enters the parallelogram jaw 2's face sweeps, nor the strip jaw 1 slides
-    // through below the edge.
-    let to_world = |(x, y): (f64, f64)| frame.origin + frame.along * x + frame.inward * y;
-    let p = [
-        to_world(x2),
-        to_world((x2.0 + face, x2.1)),
-        to_world((low.0 + face, low.1)),
-        to_world(low),
-    ];
-    let centre = Point::from((p[0].coords + p[1].coords + p[2].coords + p[3].coords) / 4.0);
-    let sides: Vec<HalfPlane> = (0..4)
-        .map(|i| {
-            let (a, c) = (p[i], p[(i + 1) % 4]);
-            let mut normal = perp_ccw(c - a);
-            let len = normal.norm();
-            if len == 0.0 {
-                return HalfPlane::through(a, Vector::zeros());
-            }
-            normal /= len;
-            if (centre - a).dot(&normal) > 0.0 {
-                normal = -normal;
-            }
-            HalfPlane::through(a - normal * tol, normal)
-        })
-        .collect();
-    let strip_lo = b.min(b_after);
-    let strip_hi = b.max(b_after) + w;
-    let strip = [
-        HalfPlane::through(to_world((0.0, -tol)), frame.inward),
-        HalfPlane::through(to_world((strip_lo, 0.0)), -frame.along),
-        HalfPlane::through(to_world((strip_hi, 0.0)), frame.along),
-    ];
-    for i in 0..n {
-        let (a, c) = (vertices[i], vertices[(i + 1) % n]);
-        if i != f && clip_segment(a, c, &sides, None).is_some() {
-            return false;
-        }
-        if i != view.edge && clip_segment(a, c, &strip, None).is_some() {
-            return false;
-        }
+    if !slide.sweeps_clear(view, vertices, &frame, config) {
+        return false;
     }
     // Friction closure of the corner at the lower end with the next edge.
-    let Some((k_lo, k_hi)) = shared_slopes(view.inward[next_edge], alpha) else {
+    let tol = config.length_tolerance;
+    let low = slide.low;
+    let Some((k_lo, k_hi)) = shared_slopes(view.inward[slide.next_edge], alpha) else {
         return false;
     };
     let t_lo = low.0 + low.1 * k_lo;
@@ -619,6 +543,117 @@ pub fn slip_closure_at(
     t_lo.max(s_lo) + tol <= t_hi.min(s_hi)
 }
 
+/// Jaw 2's single corner sliding down the far edge `f` it touches, in the view's edge frame:
+/// from `from` to `low`, the lower end of `f`, where `next_edge` begins; jaw 1 moves with it from
+/// `b` to `b_after`.
+struct Slide {
+    f: usize,
+    from: (f64, f64),
+    low: (f64, f64),
+    next_edge: usize,
+    /// Where jaw 2's face extends from the corner along the edge: `+w` or `-w`.
+    face: f64,
+    b: f64,
+    b_after: f64,
+}
+
+impl Slide {
+    /// The slide at jaw position `b`, if jaw 2 touches with a single corner, clearly highest,
+    /// on a far edge whose lower end is above the view's edge.
+    fn at(view: &EdgeView, b: f64, config: &ModelConfig) -> Option<Slide> {
+        let w = config.jaw_width;
+        let tol = config.length_tolerance;
+        let candidates = candidates_at(view, b, config);
+        let heights: Vec<(usize, f64)> = candidates
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.map(|c| (i, c.y(b))))
+            .collect();
+        let &(top_index, top) = heights.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+        // A single corner, clearly highest.
+        if top_index == 2
+            || heights
+                .iter()
+                .any(|&(i, y)| i != top_index && y >= top - tol)
+        {
+            return None;
+        }
+        let corner = candidates[top_index]?;
+        let f = corner.edge?;
+        let from = (corner.x_rate * b + corner.x0, top);
+        let n = view.points.len();
+        // The lower end of f, and the next edge there.
+        let (start, end) = (view.points[f], view.points[(f + 1) % n]);
+        let (low, next_edge) = if start.1 <= end.1 {
+            (start, (f + n - 1) % n)
+        } else {
+            (end, (f + 1) % n)
+        };
+        if low.1 <= tol {
+            return None;
+        }
+        Some(Slide {
+            f,
+            from,
+            low,
+            next_edge,
+            // The face extends from the corner into the band.
+            face: if top_index == 0 { w } else { -w },
+            b,
+            b_after: b + (low.0 - from.0),
+        })
+    }
+
+    /// Whether nothing else enters the parallelogram jaw 2's face sweeps, nor the strip jaw 1
+    /// slides through below the edge.
+    fn sweeps_clear(
+        &self,
+        view: &EdgeView,
+        vertices: &[Point],
+        frame: &EdgeFrame,
+        config: &ModelConfig,
+    ) -> bool {
+        let (w, tol) = (config.jaw_width, config.length_tolerance);
+        let (from, low, face) = (self.from, self.low, self.face);
+        let to_world = |(x, y): (f64, f64)| frame.origin + frame.along * x + frame.inward * y;
+        let p = [
+            to_world(from),
+            to_world((from.0 + face, from.1)),
+            to_world((low.0 + face, low.1)),
+            to_world(low),
+        ];
+        let centre = Point::from((p[0].coords + p[1].coords + p[2].coords + p[3].coords) / 4.0);
+        let sides: Vec<HalfPlane> = (0..4)
+            .map(|i| {
+                let (a, c) = (p[i], p[(i + 1) % 4]);
+                let mut normal = perp_ccw(c - a);
+                let len = normal.norm();
+                if len == 0.0 {
+                    return HalfPlane::through(a, Vector::zeros());
+                }
+                normal /= len;
+                if (centre - a).dot(&normal) > 0.0 {
+                    normal = -normal;
+                }
+                HalfPlane::through(a - normal * tol, normal)
+            })
+            .collect();
+        let strip_lo = self.b.min(self.b_after);
+        let strip_hi = self.b.max(self.b_after) + w;
+        let strip = [
+            HalfPlane::through(to_world((0.0, -tol)), frame.inward),
+            HalfPlane::through(to_world((strip_lo, 0.0)), -frame.along),
+            HalfPlane::through(to_world((strip_hi, 0.0)), frame.along),
+        ];
+        let n = view.points.len();
+        (0..n).all(|i| {
+            let (a, c) = (vertices[i], vertices[(i + 1) % n]);
+            (i == self.f || clip_segment(a, c, &sides, None).is_none())
+                && (i == view.edge || clip_segment(a, c, &strip, None).is_none())
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -626,7 +661,7 @@ mod tests {
 
     fn config(width: f64, mu: f64) -> ModelConfig {
         ModelConfig {
-            friction: mu,
+            mu,
             jaw_width: width,
             length_tolerance: 1e-9,
             length_margin: 0.1,

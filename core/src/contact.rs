@@ -247,6 +247,57 @@ impl Record {
     }
 }
 
+/// What touches the jaw at one travel: the extent of every touching point along the jaw, the
+/// first edge that touches with both in-band ends, and the touching point nearest the near
+/// corner.
+struct Touching {
+    u_lo: f64,
+    u_hi: f64,
+    line_edge: Option<usize>,
+    /// Along the jaw, the feature it is, and its edge.
+    first: (f64, EndFeature, usize),
+}
+
+impl Touching {
+    /// Gather what touches within `limit` of the jaw's travel from the clipped edges.
+    fn gather<'r>(
+        records: impl Iterator<Item = &'r Record>,
+        limit: f64,
+        length_tolerance: f64,
+    ) -> Option<Touching> {
+        let touches = |s: f64| s <= limit;
+        let mut u_lo = f64::INFINITY;
+        let mut u_hi = f64::NEG_INFINITY;
+        let mut line_edge = None;
+        let mut lowest: Option<(f64, EndFeature, usize)> = None;
+        for record in records {
+            let [first, second] = record.ends;
+            let edge = record.edge;
+            if touches(first.1)
+                && touches(second.1)
+                && (second.0 - first.0).abs() > length_tolerance
+            {
+                line_edge.get_or_insert(edge);
+            }
+            for (u, s, feature) in [first, second] {
+                if touches(s) {
+                    u_lo = u_lo.min(u);
+                    u_hi = u_hi.max(u);
+                    if lowest.is_none_or(|(lu, _, _)| u < lu) {
+                        lowest = Some((u, feature, edge));
+                    }
+                }
+            }
+        }
+        Some(Touching {
+            u_lo,
+            u_hi,
+            line_edge,
+            first: lowest?,
+        })
+    }
+}
+
 /// Classify the first contact at `travel` from the clipped edges that may touch (in edge
 /// order): the extent of everything touching within the tolerance, the touching point nearest
 /// the near corner, and the first edge that touches along its whole in-band part.
@@ -257,45 +308,14 @@ fn classify<'r>(
     length_tolerance: f64,
     records: impl Iterator<Item = &'r Record>,
 ) -> Option<Contact> {
-    let n = vertices.len();
-    let w = jaw.width;
-    let limit = travel + length_tolerance;
-    let touches = |s: f64| s <= limit;
-    let mut u_lo = f64::INFINITY;
-    let mut u_hi = f64::NEG_INFINITY;
-    let mut line_edge = None;
-    let mut lowest: Option<(f64, EndFeature, usize)> = None;
-    for record in records {
-        let [first, second] = record.ends;
-        let edge = record.edge;
-        if touches(first.1) && touches(second.1) && (second.0 - first.0).abs() > length_tolerance {
-            line_edge.get_or_insert(edge);
-        }
-        for (u, s, feature) in [first, second] {
-            if touches(s) {
-                u_lo = u_lo.min(u);
-                u_hi = u_hi.max(u);
-                if lowest.is_none_or(|(lu, _, _)| u < lu) {
-                    lowest = Some((u, feature, edge));
-                }
-            }
-        }
-    }
-    let (u_first, feature, edge) = lowest?;
+    let touching = Touching::gather(records, travel + length_tolerance, length_tolerance)?;
+    let Touching {
+        u_lo, u_hi, first, ..
+    } = touching;
+    let (u_first, _, _) = first;
     let point = jaw.point_at(u_first, travel);
-    let span = (u_lo.max(0.0), u_hi.min(w));
-    let edge_slope = |e: usize| {
-        let dir = vertices[(e + 1) % n] - vertices[e];
-        dir.dot(&jaw.approach).abs() / dir.dot(&jaw.across).abs()
-    };
-    let corner_at = |u: f64| {
-        if u <= length_tolerance {
-            JawCorner::Near
-        } else {
-            JawCorner::Far
-        }
-    };
-    let (kind, tan_theta) = if let Some(edge) = line_edge {
+    let span = (u_lo.max(0.0), u_hi.min(jaw.width));
+    let (kind, tan_theta) = if let Some(edge) = touching.line_edge {
         if in_band_part_covers(vertices, jaw, edge, u_lo, u_hi, length_tolerance) {
             (ContactKind::Line { edge }, Some(0.0))
         } else {
@@ -304,35 +324,7 @@ fn classify<'r>(
     } else if u_hi - u_lo > length_tolerance {
         (ContactKind::MultiPoint, None)
     } else {
-        match feature {
-            EndFeature::Vertex(vertex)
-                if u_first > length_tolerance && u_first < w - length_tolerance =>
-            {
-                (ContactKind::FaceOnVertex { vertex }, None)
-            }
-            EndFeature::Vertex(vertex) => (
-                ContactKind::CornerOnVertex {
-                    vertex,
-                    corner: corner_at(u_first),
-                },
-                None,
-            ),
-            EndFeature::Boundary(corner) => {
-                // A corner within the tolerance of an edge's end is a corner on that vertex:
-                // its contact normal is undecided.
-                let ends = [edge, (edge + 1) % n];
-                match ends
-                    .into_iter()
-                    .find(|&v| (vertices[v] - point).norm() <= length_tolerance)
-                {
-                    Some(vertex) => (ContactKind::CornerOnVertex { vertex, corner }, None),
-                    None => (
-                        ContactKind::CornerOnEdge { edge, corner },
-                        Some(edge_slope(edge)),
-                    ),
-                }
-            }
-        }
+        point_contact(vertices, jaw, (first, point), length_tolerance)
     };
     Some(Contact {
         kind,
@@ -341,6 +333,56 @@ fn classify<'r>(
         span,
         tan_theta,
     })
+}
+
+/// A contact at one point `first` (along the jaw, its feature, its edge) at `point`: a face on
+/// a vertex, a jaw corner on a vertex, or a jaw corner on an edge, with the contact angle's
+/// tangent where it is decided.
+fn point_contact(
+    vertices: &[Point],
+    jaw: &Jaw,
+    ((u_first, feature, edge), point): ((f64, EndFeature, usize), Point),
+    length_tolerance: f64,
+) -> (ContactKind, Option<f64>) {
+    let n = vertices.len();
+    let w = jaw.width;
+    let corner_at = |u: f64| {
+        if u <= length_tolerance {
+            JawCorner::Near
+        } else {
+            JawCorner::Far
+        }
+    };
+    match feature {
+        EndFeature::Vertex(vertex)
+            if u_first > length_tolerance && u_first < w - length_tolerance =>
+        {
+            (ContactKind::FaceOnVertex { vertex }, None)
+        }
+        EndFeature::Vertex(vertex) => (
+            ContactKind::CornerOnVertex {
+                vertex,
+                corner: corner_at(u_first),
+            },
+            None,
+        ),
+        EndFeature::Boundary(corner) => {
+            // A corner within the tolerance of an edge's end is a corner on that vertex: its
+            // contact normal is undecided.
+            let ends = [edge, (edge + 1) % n];
+            match ends
+                .into_iter()
+                .find(|&v| (vertices[v] - point).norm() <= length_tolerance)
+            {
+                Some(vertex) => (ContactKind::CornerOnVertex { vertex, corner }, None),
+                None => {
+                    let dir = vertices[(edge + 1) % n] - vertices[edge];
+                    let slope = dir.dot(&jaw.approach).abs() / dir.dot(&jaw.across).abs();
+                    (ContactKind::CornerOnEdge { edge, corner }, Some(slope))
+                }
+            }
+        }
+    }
 }
 
 /// Whether all touching points lie on edge `edge`'s in-band segment (a pure line contact) rather

@@ -38,7 +38,7 @@ impl JawWidth {
 pub struct GripperConfig {
     pub jaw_width: JawWidth,
     /// Coulomb friction coefficient mu between jaws and part (a conservative estimate).
-    pub friction: f64,
+    pub mu: f64,
 }
 
 /// The default jaw width, a fraction of D_max.
@@ -49,7 +49,7 @@ impl Default for GripperConfig {
     fn default() -> Self {
         GripperConfig {
             jaw_width: JawWidth::FractionOfDMax(DEFAULT_JAW_WIDTH_FRACTION),
-            friction: 0.7,
+            mu: 0.7,
         }
     }
 }
@@ -74,7 +74,7 @@ impl GripperConfig {
         }
         check_range(
             "mu",
-            self.friction,
+            self.mu,
             0.0,
             1e3,
             "the friction coefficient must be a number in [0, 1000]",
@@ -83,6 +83,6 @@ impl GripperConfig {
 
     /// The friction cone's half-angle alpha = atan(mu).
     pub fn friction_half_angle(&self) -> f64 {
-        self.friction.atan()
+        self.mu.atan()
     }
 }

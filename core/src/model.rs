@@ -79,7 +79,7 @@ pub struct ClosureOptions {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelConfig {
     /// Friction coefficient mu.
-    pub friction: f64,
+    pub mu: f64,
     /// Jaw width w.
     pub jaw_width: f64,
     /// Numerical length tolerance.
@@ -148,7 +148,7 @@ impl ModelConfig {
         gripper.validate()?;
         margins.validate()?;
         Ok(ModelConfig {
-            friction: gripper.friction,
+            mu: gripper.mu,
             jaw_width: gripper.jaw_width.resolve(part.d_max()),
             length_tolerance: margins.length_tolerance * part.r_max(),
             length_margin: margins.length_margin * part.r_max(),
@@ -161,7 +161,7 @@ impl ModelConfig {
 
     /// The friction half-angle alpha = atan(mu).
     pub fn friction_angle(&self) -> f64 {
-        self.friction.atan()
+        self.mu.atan()
     }
 
     /// The friction half-angle less the angle margin: the cone every closure test uses.

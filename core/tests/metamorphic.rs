@@ -101,7 +101,7 @@ proptest! {
         let centroid = grasp_core::geometry::area_centroid(&outline);
         let part = part_from(&outline, centroid + Vector::new(1.0, -0.5));
         let grasps = generate_candidates(&part, &CandidateConfig::default()).expect("defaults").grasps;
-        let gripper = GripperConfig { friction: mu, ..GripperConfig::default() };
+        let gripper = GripperConfig { mu, ..GripperConfig::default() };
         let closure = ClosureOptions { slip, ..ClosureOptions::default() };
         let config = ModelConfig::new(&part, &gripper, &Margins::default(), closure).expect("valid");
         let sampler = PerturbationSampler::new(&part, seed, SamplerConfig::default());
@@ -194,7 +194,7 @@ fn more_friction_never_lowers_q_without_slip_closure() {
         for mu in [0.2, 0.35, 0.5, 0.7, 0.9, 1.3] {
             let config = PlanConfig {
                 gripper: GripperConfig {
-                    friction: mu,
+                    mu,
                     ..GripperConfig::default()
                 },
                 schedule: vec![60],

@@ -45,7 +45,7 @@ fn grasp(contact: (f64, f64), inward: (f64, f64), phi_deg: f64, side: JawSide) -
 fn config(part: &Part, mu: f64, width: Option<f64>, closure: ClosureOptions) -> ModelConfig {
     let gripper = GripperConfig {
         jaw_width: width.map_or(JawWidth::FractionOfDMax(0.25), JawWidth::Absolute),
-        friction: mu,
+        mu,
     };
     ModelConfig::new(part, &gripper, &Margins::default(), closure).expect("valid config")
 }

@@ -1,9 +1,12 @@
-//! The gRPC contract (`proto/grasp/v1/grasp.proto`), generated at build time with protox and
-//! tonic-prost-build, and the conversions between wire and core types ([`convert`]): the
-//! core knows nothing of the wire.
+//! The gRPC contract (`proto/grasp/v2/grasp.proto`, and v1 kept for existing clients),
+//! generated at build time with protox and tonic-prost-build; the conversions between wire and
+//! core types ([`convert`]: the core knows nothing of the wire); the limits both sides of the
+//! Worker contract share ([`limits`]); tokens ([`auth`]) and the one endpoint and server
+//! builder ([`serve`]).
 
 pub mod auth;
 pub mod convert;
+pub mod limits;
 pub mod serve;
 
 /// Version 1, kept served for existing clients (README, "API versions").

@@ -2,27 +2,26 @@
 //! or submitted to a coordinator.
 //!
 //! Nothing here computes: a part goes through the part file's own parser (`Part::from_json_str`,
-//! the same checks and messages as a file), a plan's keywords are the CLI's flags resolved by
-//! the CLI's own `PlanSettings::resolve` (the same defaults, checks and messages), the cluster
-//! keywords are parsed by the CLI's own parser, the planner is `grasp_core::plan::plan`,
-//! `plan_on_cluster` or the coordinator client of `grasp plan --coordinator`
-//! (`submit_and_report`), with the GIL released, and the files a result saves are `grasp
-//! plan`'s own (`result_file`, `whisker`, written all or nothing).
+//! the same checks and messages as a file); a plan's keywords fill the library's settings
+//! structs (`PlanSettings` for the model and the search, `ClusterSettings` for the workers),
+//! resolved by their one `resolve` as the command line's flags are (the same defaults, checks
+//! and messages); the planner is `grasp_core::plan::plan`, the library's `plan_on_cluster` or
+//! its v2 client (`grasp_coordinator::client`), with the GIL released; and the files a result
+//! saves are the library's own (`result_file`, `whisker`, `write_plan_outputs`, all or nothing).
 //!
 //! Architecture Invariant: this crate converts between Python and the Rust types and nothing
-//! else; a number it returns is one the CLI would write for the same part, parameters and seed.
+//! else, and stands on the libraries only, never on the command line's crate; a number it
+//! returns is one the CLI would write for the same part, parameters and seed.
 
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use grasp_coordinator::cli::args::ClusterArgs;
-use grasp_coordinator::cli::io::{MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text};
-use grasp_coordinator::cli::plan::remote::{Ended, Submission, submit_and_report};
-use grasp_coordinator::cli::plan::write_plan_outputs;
+use grasp_coordinator::client::{self, Ended, Submission};
+use grasp_coordinator::files::{MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text};
 use grasp_coordinator::render::whisker::whisker;
-use grasp_coordinator::report::{Distributed, result_file};
-use grasp_coordinator::scheduler::plan_on_cluster;
+use grasp_coordinator::report::{Distributed, result_file, write_plan_outputs};
+use grasp_coordinator::scheduler::{ClusterConfig, ClusterSettings, plan_on_cluster};
 use grasp_core::part::Part as CorePart;
 use grasp_core::plan::{
     PlanConfig, PlanError, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
@@ -33,8 +32,9 @@ use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wi
 use grasp_proto::v2;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::conversion::FromPyObjectOwned;
 use pyo3::create_exception;
-use pyo3::exceptions::{PyOSError, PyValueError};
+use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -192,8 +192,7 @@ impl PlanOutcome {
         config: &PlanConfig,
         mut result: PlanResult,
         distributed: Option<&Distributed>,
-        evaluation: Duration,
-        total: Duration,
+        (evaluation, total): (Duration, Duration),
     ) -> PyResult<PlanOutcome> {
         let file = result_file(part, config, &result, distributed, evaluation, total);
         let result_json = serde_json::to_string_pretty(&file).map_err(formatting_failed)?;
@@ -371,172 +370,39 @@ fn plan_error(error: PlanError) -> PyErr {
 /// `max_perturbations`). `mode` is `"sync"` (the same numbers everywhere),
 /// `"async"` (with `first` shards) or `"backup"`. The GIL is released while it runs;
 /// `progress(evaluated, total)` is called as perturbations finish. The keywords are `grasp
-/// plan`'s flags; what is not given keeps the CLI's default. `vertex_sigma` and `com_sigma`
-/// (fractions of R_max) replace the part's tolerance. The bearer token comes from
-/// `token_file` or `GRASP_TOKEN`, as for the CLI.
+/// plan`'s flags (python/grasp.pyi lists them); what is not given keeps the CLI's default.
+/// `vertex_sigma` and `com_sigma` (fractions of R_max) replace the part's tolerance. The
+/// bearer token comes from `token_file` or `GRASP_TOKEN`, as for the CLI.
 #[pyfunction]
-#[pyo3(signature = (
-    part, *, perturbations=None, seed=None, schedule=None, elimination=None, dc=None,
-    rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None,
-    mu=None, vertex_sigma=None, com_sigma=None, length_tolerance=None, length_margin=None,
-    angle_margin=None, slip_closure=false, strict_vertex_closure=false, max_attempts=None,
-    strategy=None, epsilon=None, delta=None, batch=None, max_perturbations=None, top=None,
-    threads=0, matrix=true, mode=None, first=None, progress=None, coordinator=None,
-    workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None,
-    shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None,
-    tls_ca=None, tls_domain=None
-))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (part, *, progress=None, **keywords))]
 fn plan(
     py: Python<'_>,
     part: &Part,
-    perturbations: Option<u64>,
-    seed: Option<u64>,
-    schedule: Option<Vec<u64>>,
-    elimination: Option<f64>,
-    dc: Option<f64>,
-    rho: Option<f64>,
-    angles: Option<usize>,
-    max_angle: Option<f64>,
-    angle_list: Option<Vec<f64>>,
-    jaw_width: Option<f64>,
-    jaw_width_abs: Option<f64>,
-    mu: Option<f64>,
-    vertex_sigma: Option<f64>,
-    com_sigma: Option<f64>,
-    length_tolerance: Option<f64>,
-    length_margin: Option<f64>,
-    angle_margin: Option<f64>,
-    slip_closure: bool,
-    strict_vertex_closure: bool,
-    max_attempts: Option<u32>,
-    strategy: Option<String>,
-    epsilon: Option<f64>,
-    delta: Option<f64>,
-    batch: Option<u64>,
-    max_perturbations: Option<u64>,
-    top: Option<usize>,
-    threads: usize,
-    matrix: bool,
-    mode: Option<String>,
-    first: Option<usize>,
     progress: Option<Py<PyAny>>,
-    coordinator: Option<String>,
-    workers: Option<Vec<String>>,
-    workers_dns: Option<String>,
-    resolve_timeout: Option<f64>,
-    shard_size: Option<u64>,
-    shard_deadline: Option<f64>,
-    shard_attempts: Option<u32>,
-    worker_slots: Option<usize>,
-    max_message_bytes: Option<usize>,
-    token_file: Option<PathBuf>,
-    tls_ca: Option<PathBuf>,
-    tls_domain: Option<String>,
+    keywords: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PlanOutcome> {
     let started = Instant::now();
-    let config = PlanSettings {
-        dc,
-        rho,
-        angles,
-        max_angle,
-        angle_list,
-        jaw_width,
-        jaw_width_abs,
-        mu,
-        length_tolerance,
-        length_margin,
-        angle_margin,
-        slip_closure: Some(slip_closure),
-        strict_vertex_closure: Some(strict_vertex_closure),
-        perturbations,
-        schedule,
-        elimination,
-        seed,
-        max_attempts,
-        threads: Some(threads),
-        strategy: strategy
-            .as_deref()
-            .map(str::parse::<StrategyKind>)
-            .transpose()
-            .map_err(invalid_parameter)?,
-        epsilon,
-        delta,
-        batch,
-        max_perturbations,
-        top,
-    }
-    .resolve()
-    .map_err(invalid_parameter)?;
-    let mut tolerance = part.inner.tolerance();
-    if let Some(f) = vertex_sigma {
-        tolerance.vertex_sigma = Sigma::FractionOfRMax(f);
-    }
-    if let Some(f) = com_sigma {
-        tolerance.com_sigma = Sigma::FractionOfRMax(f);
-    }
-    let part = part
-        .inner
-        .clone()
-        .with_tolerance(tolerance)
-        .map_err(invalid_part)?;
-    let kind: ReductionKind = mode
-        .as_deref()
-        .unwrap_or(ReductionKind::Sync.name())
-        .parse()
-        .map_err(invalid_parameter)?;
-    let reduction =
-        Reduction::new(kind, first, config.fixed_rounds()).map_err(invalid_parameter)?;
-    let keywords = ClusterKeywords {
-        workers,
-        workers_dns,
-        resolve_timeout,
-        shard_size,
-        shard_deadline,
-        shard_attempts,
-        worker_slots,
-        max_message_bytes,
-        token_file,
-        tls_ca,
-        tls_domain,
-    };
-    let asked_shard_size = keywords.shard_size;
-    let cluster_args = keywords.args()?;
-    let cluster = cluster_args
-        .config()
+    let request = PlanRequest::from_keywords(py, keywords)?;
+    let config = request.settings.resolve().map_err(invalid_parameter)?;
+    let part = request.part(&part.inner)?;
+    let reduction = request.reduction(&config)?;
+    let cluster = request
+        .cluster
+        .resolve()
         .map_err(|e| invalid_parameter(format!("{e:#}")))?;
     let callback = ProgressCallback::new(progress);
     let report = |p: Progress| callback.call(p);
-    let outputs = PlanOutputs { matrix };
     let evaluation_started = Instant::now();
-    let outcome = match (coordinator, cluster) {
+    let outcome = match (&request.coordinator, cluster) {
         (Some(_), Some(_)) => {
             return Err(invalid_parameter(
                 "coordinator and workers exclude each other: a coordinator plans on its own workers",
             ));
         }
         (Some(url), None) => {
-            let (mode, first_shards) = reduction_to_wire(reduction);
-            let request = v2::SubmitPlanRequest {
-                part: Some(part_to_wire(&part)),
-                parameters: Some(parameters_to_wire(&config)),
-                mode: mode as i32,
-                first_shards,
-                shard_size: asked_shard_size,
-                keep_matrix: matrix,
-                include_result_json: true,
-                include_whisker_svg: true,
-            };
-            let followed = py.detach(|| {
-                submit_and_report(
-                    &url,
-                    &cluster_args,
-                    Submission::Plan(Box::new(request)),
-                    &report,
-                )
-                .map_err(|e| ClusterError::new_err(format!("{e:#}")))
-            })?;
-            let Ended::Plan { result, matrix } = followed.ended else {
+            let submission = request.submission(&part, &config, reduction);
+            let ended = py.detach(|| submit(url, &request.cluster, submission, &report))?;
+            let Ended::Plan { result, matrix } = ended else {
                 return Err(ClusterError::new_err(
                     "the coordinator answered a plan with a simulation",
                 ));
@@ -544,32 +410,20 @@ fn plan(
             PlanOutcome::from_wire(&part, &config, *result, matrix)?
         }
         (None, Some(cluster)) => {
-            let outcome = py.detach(|| {
-                let runtime = grasp_coordinator::cli::runtime()
-                    .map_err(|e| ClusterError::new_err(format!("{e:#}")))?;
-                runtime
-                    .block_on(plan_on_cluster(
-                        &part, &config, outputs, &cluster, reduction, &report,
-                    ))
-                    .map_err(|e| match e {
-                        grasp_coordinator::scheduler::ClusterError::Plan(e) => plan_error(e),
-                        other => ClusterError::new_err(format!("{other:#}")),
-                    })
-            })?;
+            let run = ClusterRun {
+                cluster: &cluster,
+                reduction,
+                outputs: request.outputs(),
+            };
+            let outcome = py.detach(|| run.plan(&part, &config, &report))?;
             let distributed = Distributed {
                 mode: reduction.name(),
                 shard_size: cluster.shard_size,
                 workers: &outcome.workers,
                 async_report: outcome.async_report.as_ref(),
             };
-            PlanOutcome::from_result(
-                &part,
-                &config,
-                outcome.result,
-                Some(&distributed),
-                evaluation_started.elapsed(),
-                started.elapsed(),
-            )?
+            let times = (evaluation_started.elapsed(), started.elapsed());
+            PlanOutcome::from_result(&part, &config, outcome.result, Some(&distributed), times)?
         }
         (None, None) => {
             if reduction != Reduction::Sync {
@@ -578,20 +432,251 @@ fn plan(
                 ));
             }
             let result = py
-                .detach(|| run_plan(&part, &config, outputs, &report))
+                .detach(|| run_plan(&part, &config, request.outputs(), &report))
                 .map_err(plan_error)?;
-            PlanOutcome::from_result(
-                &part,
-                &config,
-                result,
-                None,
-                evaluation_started.elapsed(),
-                started.elapsed(),
-            )?
+            let times = (evaluation_started.elapsed(), started.elapsed());
+            PlanOutcome::from_result(&part, &config, result, None, times)?
         }
     };
     callback.finish()?;
     Ok(outcome)
+}
+
+/// Submit to a coordinator and follow the job to its end with the library's client.
+fn submit(
+    url: &str,
+    settings: &ClusterSettings,
+    submission: Submission,
+    report: &(dyn Fn(Progress) + Sync),
+) -> PyResult<Ended> {
+    let token = settings.token().map_err(invalid_parameter)?;
+    let tls = settings.tls().map_err(invalid_parameter)?;
+    let followed =
+        client::submit_and_follow(url, token.as_deref(), tls.as_ref(), submission, report)
+            .map_err(|e| ClusterError::new_err(anyhow_chain(&e)))?;
+    Ok(followed.ended)
+}
+
+/// An error with its sources, `: `-separated, as the command line prints it.
+fn anyhow_chain(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(cause) = source {
+        text.push_str(": ");
+        text.push_str(&cause.to_string());
+        source = cause.source();
+    }
+    text
+}
+
+/// A plan through workers, on a runtime of its own.
+struct ClusterRun<'a> {
+    cluster: &'a ClusterConfig,
+    reduction: Reduction,
+    outputs: PlanOutputs,
+}
+
+impl ClusterRun<'_> {
+    fn plan(
+        &self,
+        part: &CorePart,
+        config: &PlanConfig,
+        report: &(dyn Fn(Progress) + Sync),
+    ) -> PyResult<grasp_coordinator::scheduler::ClusterOutcome> {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| ClusterError::new_err(format!("cannot start the async runtime: {e}")))?;
+        let planned = plan_on_cluster(
+            part,
+            config,
+            self.outputs,
+            self.cluster,
+            self.reduction,
+            report,
+        );
+        runtime.block_on(planned).map_err(|e| match e {
+            grasp_coordinator::scheduler::ClusterError::Plan(e) => plan_error(e),
+            other => ClusterError::new_err(anyhow_chain(&other)),
+        })
+    }
+}
+
+/// `plan`'s keywords, read into the library's settings: the model's and the search's
+/// (`PlanSettings`), the workers' (`ClusterSettings`), and how this call runs.
+struct PlanRequest {
+    settings: PlanSettings,
+    cluster: ClusterSettings,
+    /// Fractions of R_max replacing the part's tolerance.
+    vertex_sigma: Option<f64>,
+    com_sigma: Option<f64>,
+    matrix: bool,
+    mode: Option<String>,
+    first: Option<usize>,
+    coordinator: Option<String>,
+}
+
+impl PlanRequest {
+    /// Read every keyword; one that `plan` does not take is a TypeError, as Python's own.
+    fn from_keywords(py: Python<'_>, keywords: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let mut kw = Keywords::new(py, keywords)?;
+        let request = PlanRequest {
+            settings: plan_settings(&mut kw)?,
+            cluster: cluster_settings(&mut kw)?,
+            vertex_sigma: kw.take("vertex_sigma")?,
+            com_sigma: kw.take("com_sigma")?,
+            matrix: kw.take("matrix")?.unwrap_or(true),
+            mode: kw.take("mode")?,
+            first: kw.take("first")?,
+            coordinator: kw.take("coordinator")?,
+        };
+        kw.finish()?;
+        Ok(request)
+    }
+
+    /// The part with `vertex_sigma` and `com_sigma` in place of its tolerance.
+    fn part(&self, part: &CorePart) -> PyResult<CorePart> {
+        let mut tolerance = part.tolerance();
+        if let Some(f) = self.vertex_sigma {
+            tolerance.vertex_sigma = Sigma::FractionOfRMax(f);
+        }
+        if let Some(f) = self.com_sigma {
+            tolerance.com_sigma = Sigma::FractionOfRMax(f);
+        }
+        part.clone().with_tolerance(tolerance).map_err(invalid_part)
+    }
+
+    fn reduction(&self, config: &PlanConfig) -> PyResult<Reduction> {
+        let kind: ReductionKind = self
+            .mode
+            .as_deref()
+            .unwrap_or(ReductionKind::Sync.name())
+            .parse()
+            .map_err(invalid_parameter)?;
+        Reduction::new(kind, self.first, config.fixed_rounds()).map_err(invalid_parameter)
+    }
+
+    fn outputs(&self) -> PlanOutputs {
+        PlanOutputs {
+            matrix: self.matrix,
+        }
+    }
+
+    /// The v2 request for a coordinator: the resolved parameters, the files asked back.
+    fn submission(&self, part: &CorePart, config: &PlanConfig, reduction: Reduction) -> Submission {
+        let (mode, first_shards) = reduction_to_wire(reduction);
+        Submission::Plan(Box::new(v2::SubmitPlanRequest {
+            part: Some(part_to_wire(part)),
+            parameters: Some(parameters_to_wire(config)),
+            mode: mode as i32,
+            first_shards,
+            shard_size: self.cluster.shard_size,
+            keep_matrix: self.matrix,
+            include_result_json: true,
+            include_whisker_svg: true,
+        }))
+    }
+}
+
+/// The model's and the search's keywords, under `grasp plan`'s flag names.
+fn plan_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
+    let strategy: Option<String> = kw.take("strategy")?;
+    Ok(PlanSettings {
+        dc: kw.take("dc")?,
+        rho: kw.take("rho")?,
+        angles: kw.take("angles")?,
+        max_angle: kw.take("max_angle")?,
+        angle_list: kw.take("angle_list")?,
+        jaw_width: kw.take("jaw_width")?,
+        jaw_width_abs: kw.take("jaw_width_abs")?,
+        mu: kw.take("mu")?,
+        length_tolerance: kw.take("length_tolerance")?,
+        length_margin: kw.take("length_margin")?,
+        angle_margin: kw.take("angle_margin")?,
+        // Python's bools default to off, as the CLI's switches.
+        slip_closure: Some(kw.take("slip_closure")?.unwrap_or(false)),
+        strict_vertex_closure: Some(kw.take("strict_vertex_closure")?.unwrap_or(false)),
+        perturbations: kw.take("perturbations")?,
+        schedule: kw.take("schedule")?,
+        elimination: kw.take("elimination")?,
+        seed: kw.take("seed")?,
+        max_attempts: kw.take("max_attempts")?,
+        threads: Some(kw.take("threads")?.unwrap_or(0)),
+        strategy: strategy
+            .as_deref()
+            .map(str::parse::<StrategyKind>)
+            .transpose()
+            .map_err(invalid_parameter)?,
+        epsilon: kw.take("epsilon")?,
+        delta: kw.take("delta")?,
+        batch: kw.take("batch")?,
+        max_perturbations: kw.take("max_perturbations")?,
+        top: kw.take("top")?,
+    })
+}
+
+/// The workers' keywords, under `grasp plan`'s cluster flags' names.
+fn cluster_settings(kw: &mut Keywords<'_>) -> PyResult<ClusterSettings> {
+    Ok(ClusterSettings {
+        workers: kw.take("workers")?,
+        workers_dns: kw.take("workers_dns")?,
+        resolve_timeout: kw.take("resolve_timeout")?,
+        shard_size: kw.take("shard_size")?,
+        shard_deadline: kw.take("shard_deadline")?,
+        shard_attempts: kw.take("shard_attempts")?,
+        worker_slots: kw.take("worker_slots")?,
+        max_message_bytes: kw.take("max_message_bytes")?,
+        token_file: kw.take("token_file")?,
+        tls_ca: kw.take("tls_ca")?,
+        tls_domain: kw.take("tls_domain")?,
+    })
+}
+
+/// A call's keywords, taken one by one by name: a value of the wrong type is raised with the
+/// keyword named, and a keyword nobody took is a TypeError, as for any Python function.
+struct Keywords<'py> {
+    left: Bound<'py, PyDict>,
+}
+
+impl<'py> Keywords<'py> {
+    fn new(py: Python<'py>, given: Option<&Bound<'py, PyDict>>) -> PyResult<Self> {
+        let left = match given {
+            Some(given) => given.copy()?,
+            None => PyDict::new(py),
+        };
+        Ok(Keywords { left })
+    }
+
+    /// The keyword `name`, if given and not None.
+    fn take<T: FromPyObjectOwned<'py>>(&mut self, name: &str) -> PyResult<Option<T>> {
+        let Some(value) = self.left.get_item(name)? else {
+            return Ok(None);
+        };
+        self.left.del_item(name)?;
+        if value.is_none() {
+            return Ok(None);
+        }
+        match value.extract::<T>() {
+            Ok(value) => Ok(Some(value)),
+            Err(error) => {
+                let error: PyErr = error.into();
+                let py = self.left.py();
+                let message = format!("{name}: {}", error.value(py));
+                Err(PyErr::from_type(error.get_type(py), message))
+            }
+        }
+    }
+
+    /// Every keyword was taken.
+    fn finish(self) -> PyResult<()> {
+        match self.left.keys().iter().next() {
+            Some(name) => Err(PyTypeError::new_err(format!(
+                "plan() got an unexpected keyword argument {}",
+                name.repr()?
+            ))),
+            None => Ok(()),
+        }
+    }
 }
 
 /// A Python callable told each progress step, from whichever thread reports it; the first
@@ -626,66 +711,6 @@ impl ProgressCallback {
             Some(error) => Err(error),
             None => Ok(()),
         }
-    }
-}
-
-/// How a plan reaches its workers, under `grasp plan`'s cluster flags' names (`workers`,
-/// `workers_dns`, `shard_size`, `token_file`, ...).
-#[derive(Debug, Default)]
-struct ClusterKeywords {
-    workers: Option<Vec<String>>,
-    workers_dns: Option<String>,
-    resolve_timeout: Option<f64>,
-    shard_size: Option<u64>,
-    shard_deadline: Option<f64>,
-    shard_attempts: Option<u32>,
-    worker_slots: Option<usize>,
-    max_message_bytes: Option<usize>,
-    token_file: Option<PathBuf>,
-    tls_ca: Option<PathBuf>,
-    tls_domain: Option<String>,
-}
-
-/// The CLI's cluster flags, parsed by the CLI's own parser: the same defaults, checks and
-/// messages as `grasp plan --workers`.
-#[derive(clap::Parser)]
-#[command(no_binary_name = true, name = "grasp.plan")]
-struct ClusterFlags {
-    #[command(flatten)]
-    cluster: ClusterArgs,
-}
-
-impl ClusterKeywords {
-    /// The cluster flags these keywords give, parsed and checked by the CLI's parser.
-    fn args(self) -> PyResult<ClusterArgs> {
-        let mut flags: Vec<String> = Vec::new();
-        let mut flag = |name: &str, value: Option<String>| {
-            if let Some(value) = value {
-                // One `--flag=value` word: a negative number is then a value, not a flag.
-                flags.push(format!("--{name}={value}"));
-            }
-        };
-        let path = |p: Option<PathBuf>| p.map(|p| p.to_string_lossy().into_owned());
-        flag("workers", self.workers.map(|w| w.join(",")));
-        flag("workers-dns", self.workers_dns);
-        flag(
-            "resolve-timeout",
-            self.resolve_timeout.map(|v| v.to_string()),
-        );
-        flag("shard-size", self.shard_size.map(|v| v.to_string()));
-        flag("shard-deadline", self.shard_deadline.map(|v| v.to_string()));
-        flag("shard-attempts", self.shard_attempts.map(|v| v.to_string()));
-        flag("worker-slots", self.worker_slots.map(|v| v.to_string()));
-        flag(
-            "max-message-bytes",
-            self.max_message_bytes.map(|v| v.to_string()),
-        );
-        flag("token-file", path(self.token_file));
-        flag("tls-ca", path(self.tls_ca));
-        flag("tls-domain", self.tls_domain);
-        let parsed = <ClusterFlags as clap::Parser>::try_parse_from(flags)
-            .map_err(|e| invalid_parameter(e.to_string().trim_end()))?;
-        Ok(parsed.cluster)
     }
 }
 

@@ -165,6 +165,22 @@ def test_bad_parameters_raise_with_the_problem_named(keywords, message):
         grasp.plan(part, **keywords)
 
 
+def test_keywords_are_checked_by_name_and_type():
+    part = grasp.Part.from_file(L_BRACKET)
+    # A misspelt keyword is refused, as Python refuses one for any function.
+    with pytest.raises(TypeError, match="unexpected keyword argument 'perturbation'"):
+        grasp.plan(part, perturbation=10)
+    # A value of the wrong type names its keyword.
+    with pytest.raises(TypeError, match="perturbations"):
+        grasp.plan(part, perturbations="ten")
+    with pytest.raises(OverflowError, match="perturbations"):
+        grasp.plan(part, perturbations=-1)
+    with pytest.raises(TypeError, match="workers"):
+        grasp.plan(part, perturbations=5, workers="127.0.0.1:1")
+    # None is the default, as for the command line's flags left out.
+    assert grasp.plan(part, perturbations=5, seed=None, mode=None).best is not None
+
+
 def test_a_plan_without_its_matrix_says_how_to_keep_it():
     result = grasp.plan(grasp.Part.from_file(L_BRACKET), perturbations=5, matrix=False)
     with pytest.raises(grasp.InvalidParameter, match="matrix=True"):

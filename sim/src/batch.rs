@@ -202,7 +202,7 @@ pub struct SimulationJob {
     grasps: Vec<Grasp>,
     nominal: PerturbedPart,
     jaw_width: f64,
-    friction: f64,
+    mu: f64,
     r_max: f64,
     sampler: PerturbationSampler,
     config: SimConfig,
@@ -228,7 +228,7 @@ impl SimulationJob {
                 com: part.com(),
             },
             jaw_width: gripper.jaw_width.resolve(part.d_max()),
-            friction: gripper.friction,
+            mu: gripper.mu,
             r_max: part.r_max(),
             sampler: PerturbationSampler::new(part, seed, sampler),
             config,
@@ -250,7 +250,7 @@ impl SimulationJob {
             grasp.approach,
             grasp.jaw_direction(),
             self.jaw_width,
-            self.friction,
+            self.mu,
             self.r_max,
         )
     }

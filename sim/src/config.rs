@@ -101,140 +101,23 @@ pub const MAX_STEPS: u64 = 1_000_000;
 impl SimConfig {
     /// Check every field; the error names the first bad one as the command line spells it.
     pub fn validate(&self) -> Result<(), InvalidParameter> {
-        check_range(
-            "sim-time-step",
-            self.time_step,
-            1e-5,
-            0.05,
-            "seconds in [1e-5, 0.05]",
-        )?;
-        check_count(
-            "sim-solver-iterations",
-            self.solver_iterations,
-            1,
-            64,
-            "from 1 to 64",
-        )?;
-        check_count(
-            "sim-support-points",
-            self.support_points,
-            1,
-            4096,
-            "from 1 to 4096",
-        )?;
-        check_range(
-            "sim-table-friction",
-            self.table_friction,
-            1e-3,
-            1e4,
-            "in [0.001, 10000]",
-        )?;
-        check_range(
-            "sim-friction-smoothing",
-            self.friction_smoothing,
-            1e-6,
-            1.0,
-            "in [1e-6, 1]",
-        )?;
-        check_range(
-            "sim-approach-gap",
-            self.approach_gap,
-            0.0,
-            1.0,
-            "R_max in [0, 1]",
-        )?;
-        check_range(
-            "sim-settle-travel",
-            self.settle_travel,
-            1e-3,
-            10.0,
-            "R_max in [0.001, 10]",
-        )?;
-        check_range(
-            "sim-settle-rotation",
-            self.settle_rotation,
-            1e-6,
-            10.0,
-            "in [1e-6, 10]",
-        )?;
-        check_range(
-            "sim-settle-slip",
-            self.settle_slip,
-            1e-6,
-            1.0,
-            "in [1e-6, 1]",
-        )?;
-        check_range(
-            "sim-max-push-travel",
-            self.max_push_travel,
-            1e-2,
-            100.0,
-            "R_max in [0.01, 100]",
-        )?;
-        check_range(
-            "sim-grip-force",
-            self.grip_force,
-            1e-2,
-            1e4,
-            "in [0.01, 10000]",
-        )?;
-        check_range(
-            "sim-close-speed",
-            self.close_speed,
-            1e-3,
-            100.0,
-            "in [0.001, 100]",
-        )?;
-        check_range(
-            "sim-max-squeeze-time",
-            self.max_squeeze_time,
-            1e-3,
-            100.0,
-            "seconds in [0.001, 100]",
-        )?;
-        check_range("sim-disturbance", self.disturbance, 0.0, 10.0, "in [0, 10]")?;
-        check_range(
-            "sim-min-disturbance",
-            self.min_disturbance,
-            0.0,
-            10.0,
-            "in [0, 10]",
-        )?;
-        check_range(
-            "sim-disturbance-arm",
-            self.disturbance_arm,
-            0.0,
-            10.0,
-            "R_max in [0, 10]",
-        )?;
+        let step = self.time_step;
+        check_range("sim-time-step", step, 1e-5, 0.05, "seconds in [1e-5, 0.05]")?;
+        let iterations = self.solver_iterations;
+        check_count("sim-solver-iterations", iterations, 1, 64, "from 1 to 64")?;
+        let points = self.support_points;
+        check_count("sim-support-points", points, 1, 4096, "from 1 to 4096")?;
+        check_ranges(&self.push_ranges())?;
+        check_ranges(&self.squeeze_ranges())?;
+        let directions = self.disturbance_directions;
         check_count(
             "sim-disturbance-directions",
-            self.disturbance_directions,
+            directions,
             0,
             360,
             "from 0 to 360",
         )?;
-        check_range(
-            "sim-disturbance-time",
-            self.disturbance_time,
-            0.0,
-            100.0,
-            "seconds in [0, 100]",
-        )?;
-        check_range(
-            "sim-hold-position-tolerance",
-            self.hold_position_tolerance,
-            1e-6,
-            10.0,
-            "R_max in [1e-6, 10]",
-        )?;
-        check_range(
-            "sim-hold-angle-tolerance",
-            self.hold_angle_tolerance_deg,
-            1e-6,
-            180.0,
-            "degrees in [1e-6, 180]",
-        )?;
+        check_ranges(&self.hold_ranges())?;
         if self.step_budget() > MAX_STEPS {
             return Err(InvalidParameter::new(
                 "sim-time-step",
@@ -243,6 +126,123 @@ impl SimConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The table's and the push's settings with their ranges, in the order they are checked.
+    fn push_ranges(&self) -> [RangeCheck; 7] {
+        [
+            (
+                "sim-table-friction",
+                self.table_friction,
+                (1e-3, 1e4),
+                "in [0.001, 10000]",
+            ),
+            (
+                "sim-friction-smoothing",
+                self.friction_smoothing,
+                (1e-6, 1.0),
+                "in [1e-6, 1]",
+            ),
+            (
+                "sim-approach-gap",
+                self.approach_gap,
+                (0.0, 1.0),
+                "R_max in [0, 1]",
+            ),
+            (
+                "sim-settle-travel",
+                self.settle_travel,
+                (1e-3, 10.0),
+                "R_max in [0.001, 10]",
+            ),
+            (
+                "sim-settle-rotation",
+                self.settle_rotation,
+                (1e-6, 10.0),
+                "in [1e-6, 10]",
+            ),
+            (
+                "sim-settle-slip",
+                self.settle_slip,
+                (1e-6, 1.0),
+                "in [1e-6, 1]",
+            ),
+            (
+                "sim-max-push-travel",
+                self.max_push_travel,
+                (1e-2, 100.0),
+                "R_max in [0.01, 100]",
+            ),
+        ]
+    }
+
+    /// The squeeze's and the disturbances' settings with their ranges.
+    fn squeeze_ranges(&self) -> [RangeCheck; 6] {
+        let squeeze_time = self.max_squeeze_time;
+        [
+            (
+                "sim-grip-force",
+                self.grip_force,
+                (1e-2, 1e4),
+                "in [0.01, 10000]",
+            ),
+            (
+                "sim-close-speed",
+                self.close_speed,
+                (1e-3, 100.0),
+                "in [0.001, 100]",
+            ),
+            (
+                "sim-max-squeeze-time",
+                squeeze_time,
+                (1e-3, 100.0),
+                "seconds in [0.001, 100]",
+            ),
+            (
+                "sim-disturbance",
+                self.disturbance,
+                (0.0, 10.0),
+                "in [0, 10]",
+            ),
+            (
+                "sim-min-disturbance",
+                self.min_disturbance,
+                (0.0, 10.0),
+                "in [0, 10]",
+            ),
+            (
+                "sim-disturbance-arm",
+                self.disturbance_arm,
+                (0.0, 10.0),
+                "R_max in [0, 10]",
+            ),
+        ]
+    }
+
+    /// The hold test's settings with their ranges.
+    fn hold_ranges(&self) -> [RangeCheck; 3] {
+        let (time, position) = (self.disturbance_time, self.hold_position_tolerance);
+        let angle = self.hold_angle_tolerance_deg;
+        [
+            (
+                "sim-disturbance-time",
+                time,
+                (0.0, 100.0),
+                "seconds in [0, 100]",
+            ),
+            (
+                "sim-hold-position-tolerance",
+                position,
+                (1e-6, 10.0),
+                "R_max in [1e-6, 10]",
+            ),
+            (
+                "sim-hold-angle-tolerance",
+                angle,
+                (1e-6, 180.0),
+                "degrees in [1e-6, 180]",
+            ),
+        ]
     }
 
     /// The most steps one grasp can take under this configuration.
@@ -256,6 +256,17 @@ impl SimConfig {
     pub(crate) fn steps(&self, seconds: f64) -> u64 {
         ((seconds / self.time_step).round() as u64).max(1)
     }
+}
+
+/// A setting's name, value, inclusive range and what it accepts.
+type RangeCheck = (&'static str, f64, (f64, f64), &'static str);
+
+/// [`check_range`] on each `(name, value, (lo, hi), accepts)` in order: the first bad one.
+fn check_ranges(checks: &[RangeCheck]) -> Result<(), InvalidParameter> {
+    for &(name, value, (lo, hi), accepts) in checks {
+        check_range(name, value, lo, hi, accepts)?;
+    }
+    Ok(())
 }
 
 fn check_count(

@@ -43,26 +43,26 @@ pub struct GraspSetup {
     pub frame: GraspFrame,
     /// Jaw width in R_max.
     pub jaw_width: f64,
-    /// Coulomb friction between jaws and part.
-    pub friction: f64,
+    /// Coulomb friction coefficient between jaws and part (the gripper's mu).
+    pub mu: f64,
 }
 
 impl GraspSetup {
     /// A grasp at `contact` along `approach` with its jaw toward `jaw_side` (part coordinates,
-    /// unit vectors), jaws `jaw_width` wide (part units), friction `friction`, for a part of
+    /// unit vectors), jaws `jaw_width` wide (part units), jaw friction coefficient `mu`, for a part of
     /// nominal size `r_max`.
     pub fn new(
         contact: Point,
         approach: Vector,
         jaw_side: Vector,
         jaw_width: f64,
-        friction: f64,
+        mu: f64,
         r_max: f64,
     ) -> GraspSetup {
         GraspSetup {
             frame: GraspFrame::new(contact, approach, jaw_side, r_max),
             jaw_width: jaw_width / r_max,
-            friction,
+            mu,
         }
     }
 }
@@ -166,7 +166,7 @@ impl<'a> Scene<'a> {
                 .can_sleep(false),
             ColliderBuilder::new(body.shape.clone())
                 .density(0.0)
-                .friction(setup.friction),
+                .friction(setup.mu),
         );
         let start = band_extent(&body.outline, setup.jaw_width).map_or(0.0, |(lo, _)| lo);
         let face = start - config.approach_gap;
@@ -317,7 +317,7 @@ impl<'a> Scene<'a> {
         self.phase = Phase::Hold;
         let grip = self.grip_force();
         let force =
-            (self.config.disturbance * self.setup.friction).max(self.config.min_disturbance) * grip;
+            (self.config.disturbance * self.setup.mu).max(self.config.min_disturbance) * grip;
         let torque = force * self.config.disturbance_arm;
         let start = *self.world.bodies[self.part].position();
         let directions = self.config.disturbance_directions;
@@ -426,7 +426,7 @@ fn to_vector(v: Vector2) -> Vector {
 }
 
 fn jaw_collider(setup: &GraspSetup) -> ColliderBuilder {
-    ColliderBuilder::cuboid(setup.jaw_width / 2.0, JAW_THICKNESS / 2.0).friction(setup.friction)
+    ColliderBuilder::cuboid(setup.jaw_width / 2.0, JAW_THICKNESS / 2.0).friction(setup.mu)
 }
 
 /// Table friction on the part: at each support point, Coulomb friction of its share of the
@@ -505,13 +505,13 @@ mod tests {
     }
 
     /// A push straight up (d = +y) with jaw 1 from `left` to `left + jaw` along the bottom edge.
-    fn push_up(left: f64, jaw: f64, friction: f64, size: (f64, f64)) -> GraspSetup {
+    fn push_up(left: f64, jaw: f64, mu: f64, size: (f64, f64)) -> GraspSetup {
         GraspSetup::new(
             Point::new(left, 0.0),
             Vector::new(0.0, 1.0),
             Vector::new(1.0, 0.0),
             jaw,
-            friction,
+            mu,
             r_max(size.0, size.1),
         )
     }

@@ -83,23 +83,25 @@ pub fn one_at_a_time() -> MutexGuard<'static, ()> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// Build the image (once per test process; cargo and Docker's cache make a rebuild of an
-/// unchanged tree quick).
+/// Build the image once per test process, from the binaries the tests run (`crate::binary`:
+/// the test build itself, so the container tests add no build of their own; Docker's cache
+/// makes a rebuild of an unchanged tree quick).
 pub fn build_image() {
     static BUILT: OnceLock<()> = OnceLock::new();
     BUILT.get_or_init(|| {
         let script = workspace_root().join("deploy/build-image.sh");
         let script = script.to_str().expect("utf-8 path");
-        must("bash", &[script, IMAGE], &[]);
+        let grasp = crate::binary("grasp");
+        let binaries = grasp.parent().expect("binaries have a folder");
+        let binaries = binaries.to_str().expect("utf-8 path");
+        must("bash", &[script, IMAGE, "--binaries", binaries], &[]);
     });
 }
 
-/// A release binary built by `deploy/build-image.sh` (the same build the image holds).
-pub fn release_binary(name: &str) -> PathBuf {
+/// A binary the image holds (the test build's), for the in-process reference runs.
+pub fn image_binary(name: &str) -> PathBuf {
     build_image();
-    let path = workspace_root().join("target/release").join(name);
-    assert!(path.exists(), "{} was not built", path.display());
-    path
+    crate::binary(name)
 }
 
 /// A running compose project of `deploy/docker-compose.yml`, torn down when dropped.

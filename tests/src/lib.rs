@@ -1,8 +1,8 @@
 //! Helpers for end-to-end tests that run the project's binaries as a user does.
 //!
 //! A package cannot see another package's `CARGO_BIN_EXE_*`, so the binaries are built here
-//! explicitly, once per test process, with the same cargo, profile and target folder as the
-//! tests themselves.
+//! explicitly, once per test process, with the same cargo, profile, target folder and
+//! package selection as the tests themselves (one build of the engine serves both).
 
 pub mod compose;
 
@@ -56,15 +56,10 @@ pub fn binary(name: &str) -> PathBuf {
         let mut command = Command::new(cargo);
         command
             .current_dir(workspace_root())
-            .args([
-                "build",
-                "--quiet",
-                "--bins",
-                "-p",
-                "grasp-coordinator",
-                "-p",
-                "grasp-worker",
-            ])
+            // The workspace's binaries with its tests selected, as `cargo test --workspace`
+            // selects them: the same features for every dependency, so the binaries link
+            // against what the test run already built instead of building the engine again.
+            .args(["build", "--quiet", "--workspace", "--bins", "--tests"])
             .arg("--target-dir")
             .arg(target_dir);
         if profile_dir.file_name().is_some_and(|p| p == "release") {

@@ -128,8 +128,9 @@ fn job_with_a_signal_mid_run(
 ) {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
-    // Some seconds of work in a debug build.
-    let job = ["-n", "600", "--shard-size", "10"];
+    // Some seconds of work on two one-thread workers (the model is optimised in the test
+    // profile too): the signal at 400 ms lands mid-job.
+    let job = ["-n", "40000", "--shard-size", "200"];
     let expected = in_process(&part, dir.path(), &job);
     let signalled = WorkerProcess::start(&["--threads", "1"]);
     let other = WorkerProcess::start(&["--threads", "1"]);
@@ -448,8 +449,9 @@ fn a_worker_not_up_yet_is_waited_for() {
 fn a_worker_that_comes_up_mid_round_joins_it() {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
-    // One round of some seconds (debug build), shards of 10.
-    let job = ["-n", "400", "--shard-size", "10"];
+    // One round of some seconds on one one-thread worker, shards of 150: the late worker comes
+    // up while most of it is still to do.
+    let job = ["-n", "30000", "--shard-size", "150"];
     let expected = in_process(&part, dir.path(), &job);
     let early = WorkerProcess::start(&["--threads", "1"]);
     let port = std::net::TcpListener::bind("127.0.0.1:0")

@@ -11,12 +11,12 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use grasp_tests::compose::{ComposeProject, containers_available, one_at_a_time, release_binary};
+use grasp_tests::compose::{ComposeProject, containers_available, image_binary, one_at_a_time};
 use grasp_tests::{example_part, reproducible_result, worker_reports};
 
-/// `grasp plan` in-process (the release build the image holds) for the reference result.
+/// `grasp plan` in-process (the build the image holds) for the reference result.
 fn in_process(part: &str, out: &Path, job: &[&str]) -> serde_json::Value {
-    let output = Command::new(release_binary("grasp"))
+    let output = Command::new(image_binary("grasp"))
         .args(["plan", &example_part(part).to_string_lossy(), "-q", "--out"])
         .arg(out)
         .args(job)
@@ -32,7 +32,7 @@ fn in_process(part: &str, out: &Path, job: &[&str]) -> serde_json::Value {
 
 /// Submit a job to the deployment's coordinator from the host.
 fn submit(project: &ComposeProject, part: &str, out: &Path, job: &[&str]) -> Child {
-    Command::new(release_binary("grasp"))
+    Command::new(image_binary("grasp"))
         .args(["plan", &example_part(part).to_string_lossy(), "-q", "--out"])
         .arg(out)
         .args(job)

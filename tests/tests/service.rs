@@ -401,7 +401,9 @@ fn a_flood_of_malformed_and_unauthenticated_requests_leaves_a_running_job_intact
 fn a_worker_killed_and_restarted_mid_job_takes_work_again() {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("curved-arm");
-    let job_flags = ["-n", "2400", "--shard-size", "10"];
+    // Seconds of work on two one-thread workers: still running when one is killed (0.8 s),
+    // restarted (1.5 s) and the other stopped (3 s).
+    let job_flags = ["-n", "60000", "--shard-size", "200"];
     let local = dir.path().join("local");
     let mut args = vec!["plan", part.to_str().expect("utf-8"), "-q", "--out"];
     args.push(local.to_str().expect("utf-8"));

@@ -35,14 +35,12 @@ use rayon::prelude::*;
 mod simulation;
 mod v1;
 
-pub use simulation::MAX_SHARD_SIMULATIONS;
 use simulation::SimulationShard;
 use tokio::net::TcpListener;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::{Request, Response, Status};
 
-/// Largest shard one request may ask for (rows).
-pub const MAX_SHARD_ROWS: u64 = 10_000_000;
+use grasp_proto::limits::MAX_SHARD_ROWS;
 
 /// Rows per unit of parallel work inside one shard.
 const CHUNK: u64 = 32;

@@ -13,10 +13,7 @@ use tonic::Status;
 
 use crate::{check_range, invalid_argument};
 
-/// The most simulated grasps (grasps x perturbations) one shard may ask for: a few minutes of
-/// one core, so no request holds a slot for long (the caller's deadline and abandonment stop
-/// it sooner).
-pub const MAX_SHARD_SIMULATIONS: u64 = 100_000;
+use grasp_proto::limits::MAX_SHARD_SIMULATIONS;
 
 /// A SimulateShard request of either version, in core types.
 pub(crate) struct SimulationShard {

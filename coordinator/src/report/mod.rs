@@ -199,7 +199,7 @@ fn parameters_entry(part: &Part, config: &PlanConfig, result: &PlanResult) -> Pa
         jaw_width_spec,
         margins: sorted(&config.margins),
         max_attempts: config.sampler.max_attempts,
-        mu: config.gripper.friction,
+        mu: config.gripper.mu,
         perturbations: config.perturbations(),
         rho: config.candidates.density,
         schedule: config.schedule.clone(),
@@ -270,6 +270,22 @@ pub fn matrix_bytes(matrix: &SuccessMatrix) -> Vec<u8> {
     out.extend_from_slice(&(matrix.grasps() as u64).to_le_bytes());
     out.extend_from_slice(bits);
     out
+}
+
+/// Write `result.json`, `whisker.svg` and the matrix file, if any, into `out_dir`, all or
+/// nothing: what `grasp plan --out` and the Python package's `save` write.
+pub fn write_plan_outputs(
+    out_dir: &std::path::Path,
+    result_json: &[u8],
+    whisker: &[u8],
+    matrix: Option<(&std::path::Path, &[u8])>,
+) -> Result<(), crate::files::WriteFailed> {
+    let result_path = out_dir.join("result.json");
+    let whisker_path = out_dir.join("whisker.svg");
+    let mut files: Vec<(&std::path::Path, &[u8])> =
+        vec![(&result_path, result_json), (&whisker_path, whisker)];
+    files.extend(matrix);
+    crate::files::write_all_or_nothing(&files)
 }
 
 #[cfg(test)]

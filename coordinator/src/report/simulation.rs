@@ -175,7 +175,7 @@ impl SimulationReport<'_> {
                 from_plan: self.from_plan.map(str::to_owned),
                 jaw_width: self.gripper.jaw_width.resolve(self.part.d_max()),
                 max_attempts: self.max_attempts,
-                mu: self.gripper.friction,
+                mu: self.gripper.mu,
                 perturbations: self.perturbations,
                 rho: self.candidates.density,
                 seed: self.seed,

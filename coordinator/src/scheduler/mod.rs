@@ -4,7 +4,7 @@
 //! job it runs) and drives each job's core [`Planner`] round by round:
 //!
 //! ```text
-//!  Planner::next_round ──► pool.first_healthy ──► RoundState (round.rs)
+//!  Planner::next_round ──► pool.first_healthy ──► RoundState (round/)
 //!        ▲                                           │ take / complete / fail
 //!        │                          one dispatch loop per worker (dispatch.rs):
 //!  Planner::end_round ◄── round over ◄──── slot ─► call ─► fold the finished prefix
@@ -14,6 +14,9 @@
 //! shard is (how it is asked of a worker, checked and folded) is a [`work::ShardWork`], the
 //! model's `PlanWork` or the physics' `SimulationWork`; the state machine (`round/`) and the
 //! dispatch loops (`dispatch.rs`) are the same for both.
+//!
+//! How a scheduler reaches its workers is a [`ClusterConfig`], resolved once from the optional
+//! [`ClusterSettings`] (`settings.rs`: the defaults and checks every program shares).
 //!
 //! - Shards are created lazily and folded in index order as soon as the finished prefix grows
 //!   (in any order, up to the first K, for async), so a job's memory is bounded by the shards
@@ -32,6 +35,7 @@
 mod dispatch;
 mod pool;
 mod round;
+mod settings;
 mod simulation;
 mod work;
 
@@ -53,6 +57,11 @@ pub use pool::WorkerSource;
 use pool::{PooledWorker, WorkerPool};
 pub use round::MissingShards;
 use round::{RoundConfig, RoundState};
+pub use settings::{
+    ClusterSettings, DEFAULT_MAX_MESSAGE_BYTES, DEFAULT_RESOLVE_TIMEOUT_SECS,
+    DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS, InvalidCluster, check_shard_size_setting,
+    read_ca,
+};
 pub use simulation::{SimulationOutcome, SimulationRequest};
 use work::{PlanFold, PlanWork, ShardWork};
 
@@ -86,14 +95,14 @@ impl Default for ClusterConfig {
     fn default() -> Self {
         ClusterConfig {
             workers: WorkerSource::List(Vec::new()),
-            shard_size: 25,
-            shard_deadline: Duration::from_secs(60),
-            max_attempts: 4,
+            shard_size: grasp_proto::limits::DEFAULT_SHARD_SIZE,
+            shard_deadline: Duration::from_secs_f64(DEFAULT_SHARD_DEADLINE_SECS),
+            max_attempts: grasp_proto::limits::DEFAULT_SHARD_ATTEMPTS,
             max_consecutive_failures: 3,
-            slots_per_worker: 4,
+            slots_per_worker: DEFAULT_WORKER_SLOTS,
             token: None,
-            max_message_bytes: 64 * 1024 * 1024,
-            resolve_patience: Duration::from_secs(60),
+            max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+            resolve_patience: Duration::from_secs_f64(DEFAULT_RESOLVE_TIMEOUT_SECS),
             tls: None,
         }
     }

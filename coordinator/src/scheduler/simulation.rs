@@ -62,10 +62,8 @@ impl Scheduler {
         config
             .validate()
             .map_err(|e| ClusterError::Plan(e.into()))?;
-        // A worker takes at most MAX_SHARD_SIMULATIONS per shard.
-        let most_rows = (grasp_worker::MAX_SHARD_SIMULATIONS / grasps.len().max(1) as u64).max(1);
         let shape = JobShape {
-            shard_size: shape.shard_size.clamp(1, most_rows),
+            shard_size: grasp_proto::limits::simulation_shard_rows(shape.shard_size, grasps.len()),
             ..shape
         };
         let work = SimulationWork {

@@ -7,7 +7,7 @@ use std::time::Instant;
 use tokio::sync::watch;
 use tonic::Status;
 
-use super::JobView;
+use super::JobState;
 
 pub(super) const KEEP_FINISHED_JOBS: usize = 256;
 
@@ -15,9 +15,6 @@ pub(super) const KEEP_FINISHED_JOBS: usize = 256;
 /// about 820 and 330), plus a fixed part: what the result estimate adds to the matrix.
 pub(super) const RESULT_BYTES_PER_GRASP: u64 = 1_600;
 pub(super) const RESULT_BYTES_FIXED: u64 = 256 * 1024;
-
-/// Largest shard a job may ask for: the workers' own limit.
-pub(super) const MAX_SHARD_ROWS: u64 = grasp_worker::MAX_SHARD_ROWS;
 
 /// What the coordinator admits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,7 +41,7 @@ impl Default for ServiceLimits {
 
 #[derive(Debug)]
 pub(super) struct Job {
-    pub(super) view: watch::Sender<JobView>,
+    pub(super) view: watch::Sender<JobState>,
     pub(super) abort: Option<tokio::task::AbortHandle>,
     pub(super) ended: Option<Instant>,
     /// The admitted memory estimate, held until the job is dropped (a finished job's result

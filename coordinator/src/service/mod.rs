@@ -6,13 +6,13 @@
 //! Two API versions over one job table: [`v2`] (`grasp.v2.Coordinator`, what the project's
 //! clients speak) and [`v1`] (`grasp.v1.Coordinator`, kept for existing clients). Each is a
 //! thin adapter: it converts its request into a [`JobSpec`] or a simulation spec, and renders
-//! the job's [`JobView`] into its own messages. Nothing about a job depends on the version it
+//! the job's [`JobState`] into its own messages. Nothing about a job depends on the version it
 //! was submitted with.
 //!
 //! ```text
-//!   submit ──admit──▶ Running ──scheduler done──▶ Done(Finished)
-//!                        │    ──job failed─────▶ Failed(JobFailure)
-//!                        └────CancelJob────────▶ Cancelled(JobFailure: cancelled)
+//!   submit ──admit──▶ Queued ──task starts──▶ Running ──scheduler done──▶ Done(Finished)
+//!                       │                       │     ──job failed─────▶ Failed(JobFailure)
+//!                       └───────────────────────┴─────CancelJob────────▶ Cancelled
 //! ```
 //!
 //! Admission: every job is checked before any work is done. A job whose own memory estimate
@@ -57,17 +57,103 @@ use crate::report::{Distributed, result_file};
 use crate::scheduler::{ClusterConfig, ClusterError, ClusterOutcome, JobShape, Scheduler};
 
 pub use admission::ServiceLimits;
-use admission::{Job, JobTable, MAX_SHARD_ROWS, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, size};
+use admission::{Job, JobTable, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, size};
 pub use stream::PROGRESS_INTERVAL;
 use stream::{Render, forward};
 
-/// Where a job is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Where a job is, with what it has there: a finished job has its result and no error, a
+/// failed one its error and no result, and every state its latest progress.
+#[derive(Debug, Clone)]
 pub(crate) enum JobState {
-    Running,
-    Done,
-    Failed,
-    Cancelled,
+    /// Admitted; its task has not started.
+    Queued {
+        total: u64,
+    },
+    Running {
+        progress: Progress,
+    },
+    Done {
+        result: Arc<Finished>,
+        progress: Progress,
+    },
+    Failed {
+        error: JobFailure,
+        progress: Progress,
+    },
+    Cancelled {
+        progress: Progress,
+    },
+}
+
+impl JobState {
+    /// The latest progress (a queued job's is none of its total).
+    pub(crate) fn progress(&self) -> Progress {
+        match self {
+            JobState::Queued { total } => Progress {
+                evaluated: 0,
+                total: *total,
+            },
+            JobState::Running { progress }
+            | JobState::Done { progress, .. }
+            | JobState::Failed { progress, .. }
+            | JobState::Cancelled { progress } => *progress,
+        }
+    }
+
+    /// Whether the job has ended: nothing about it changes any more.
+    pub(crate) fn is_over(&self) -> bool {
+        matches!(
+            self,
+            JobState::Done { .. } | JobState::Failed { .. } | JobState::Cancelled { .. }
+        )
+    }
+
+    /// A finished job's result.
+    pub(crate) fn result(&self) -> Option<&Arc<Finished>> {
+        match self {
+            JobState::Done { result, .. } => Some(result),
+            _ => None,
+        }
+    }
+
+    /// Why an ended job has no result: its failure, or its cancellation.
+    pub(crate) fn failure(&self) -> Option<JobFailure> {
+        match self {
+            JobState::Failed { error, .. } => Some(error.clone()),
+            JobState::Cancelled { .. } => Some(JobFailure::cancelled()),
+            _ => None,
+        }
+    }
+
+    /// The job's task reports `progress` (a job that has ended stays as it ended).
+    fn advance(&mut self, progress: Progress) {
+        if !self.is_over() {
+            *self = JobState::Running { progress };
+        }
+    }
+
+    /// The job's task ended with `ended`, unless a cancellation got there first.
+    fn end(&mut self, ended: Result<Arc<Finished>, JobFailure>) {
+        if self.is_over() {
+            return;
+        }
+        let progress = self.progress();
+        *self = match ended {
+            Ok(result) => JobState::Done { result, progress },
+            Err(error) => JobState::Failed { error, progress },
+        };
+    }
+
+    /// Cancel the job: `false` if it had already ended.
+    fn cancel(&mut self) -> bool {
+        if self.is_over() {
+            return false;
+        }
+        *self = JobState::Cancelled {
+            progress: self.progress(),
+        };
+        true
+    }
 }
 
 /// Why a job did not finish: a code the client can act on, the message, and for failed
@@ -173,15 +259,6 @@ pub(crate) enum Finished {
     Simulation(FinishedSimulation),
 }
 
-/// What a stream and GetJob see of a job.
-#[derive(Debug, Clone)]
-pub(crate) struct JobView {
-    pub(crate) state: JobState,
-    pub(crate) progress: Progress,
-    pub(crate) finished: Option<Arc<Finished>>,
-    pub(crate) failure: Option<JobFailure>,
-}
-
 /// The Coordinator service, shared by both API versions.
 #[derive(Clone)]
 pub struct CoordinatorService {
@@ -206,12 +283,8 @@ pub(crate) struct JobSpec {
 pub(crate) fn shard_size(asked: Option<u64>, cluster: &ClusterConfig) -> Result<u64, Status> {
     match asked {
         None | Some(0) => Ok(cluster.shard_size),
-        Some(size) if size > MAX_SHARD_ROWS => Err(InvalidMessage::invalid(
-            "shard_size",
-            format!("{size}: at most {MAX_SHARD_ROWS} perturbations per shard"),
-        )
-        .to_status()),
-        Some(size) => Ok(size),
+        Some(size) => grasp_proto::limits::check_shard_size(size)
+            .map_err(|e| InvalidMessage::invalid("shard_size", format!("{size}: {e}")).to_status()),
     }
 }
 
@@ -318,18 +391,10 @@ impl CoordinatorService {
         render: R,
         bytes: u64,
         total: u64,
-        task: impl FnOnce(watch::Sender<JobView>) -> F,
+        task: impl FnOnce(watch::Sender<JobState>) -> F,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
         let job_id = format!("job-{}", self.next_id.fetch_add(1, Ordering::Relaxed));
-        let (view, view_receiver) = watch::channel(JobView {
-            state: JobState::Running,
-            progress: Progress {
-                evaluated: 0,
-                total,
-            },
-            finished: None,
-            failure: None,
-        });
+        let (view, view_receiver) = watch::channel(JobState::Queued { total });
         {
             let mut jobs = lock(&self.jobs);
             jobs.admit(bytes, &self.limits)?;
@@ -367,8 +432,8 @@ impl CoordinatorService {
         Ok(ReceiverStream::new(receiver))
     }
 
-    /// The job's view now, or NOT_FOUND.
-    pub(crate) fn view(&self, job_id: &str) -> Result<JobView, Status> {
+    /// The job's state now, or NOT_FOUND.
+    pub(crate) fn view(&self, job_id: &str) -> Result<JobState, Status> {
         let jobs = lock(&self.jobs);
         let job = jobs
             .jobs
@@ -384,7 +449,7 @@ impl CoordinatorService {
             .jobs
             .get_mut(job_id)
             .ok_or_else(|| Status::not_found(format!("no job {job_id:?}")))?;
-        if job.view.borrow().state != JobState::Running {
+        if job.view.borrow().is_over() {
             return Ok(false);
         }
         // Dropping the job's task drops its dispatch loops and their calls: the workers see
@@ -393,11 +458,7 @@ impl CoordinatorService {
             abort.abort();
         }
         job.ended = Some(Instant::now());
-        job.view.send_modify(|v| {
-            v.state = JobState::Cancelled;
-            v.failure = Some(JobFailure::cancelled());
-        });
-        Ok(true)
+        Ok(job.view.send_if_modified(JobState::cancel))
     }
 }
 
@@ -408,7 +469,7 @@ fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
 }
 
 /// Run one job through the scheduler, publishing its progress and then its end on `view`.
-async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<JobView>) {
+async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<JobState>) {
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
     let progress = progress_to(&view);
@@ -434,29 +495,21 @@ async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<Jo
     publish_end(&view, ended);
 }
 
-/// A progress callback that publishes on the job's view.
-fn progress_to(view: &watch::Sender<JobView>) -> impl Fn(Progress) + Sync + '_ {
-    move |p: Progress| view.send_modify(|v| v.progress = p)
+/// A progress callback that publishes on the job's state; the job runs from its first call.
+fn progress_to(view: &watch::Sender<JobState>) -> impl Fn(Progress) + Sync + '_ {
+    let total = view.borrow().progress().total;
+    view.send_modify(|state| {
+        state.advance(Progress {
+            evaluated: 0,
+            total,
+        })
+    });
+    move |p: Progress| view.send_modify(|state| state.advance(p))
 }
 
-/// Publish how a job ended, unless a cancellation got there first.
-fn publish_end(view: &watch::Sender<JobView>, ended: Result<Arc<Finished>, JobFailure>) {
-    view.send_modify(|v| {
-        // A cancellation that raced the end stands.
-        if v.state != JobState::Running {
-            return;
-        }
-        match ended {
-            Ok(finished) => {
-                v.state = JobState::Done;
-                v.finished = Some(finished);
-            }
-            Err(failure) => {
-                v.state = JobState::Failed;
-                v.failure = Some(failure);
-            }
-        }
-    });
+/// Publish how a job ended, unless a cancellation got there first (it stands).
+fn publish_end(view: &watch::Sender<JobState>, ended: Result<Arc<Finished>, JobFailure>) {
+    view.send_modify(|state| state.end(ended));
 }
 
 /// The finished plan of a job: its typed result and its files.

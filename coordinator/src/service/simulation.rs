@@ -18,7 +18,7 @@ use tonic::Status;
 
 use super::stream::Render;
 use super::{
-    CoordinatorService, FailureCode, Finished, FinishedSimulation, JobFailure, JobView, fits,
+    CoordinatorService, FailureCode, Finished, FinishedSimulation, JobFailure, JobState, fits,
     progress_to, publish_end,
 };
 use crate::render::motion::motion_pictures;
@@ -123,7 +123,7 @@ fn admit(submission: SimulationSubmission) -> Result<SimulationSpec, Status> {
 
 /// Run one simulation job: the nominal part here, the perturbations through the scheduler;
 /// publish progress and then the end on `view`.
-async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sender<JobView>) {
+async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sender<JobState>) {
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
     let spec = Arc::new(spec);

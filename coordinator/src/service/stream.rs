@@ -7,7 +7,7 @@ use grasp_core::plan::Progress;
 use tokio::sync::{mpsc, watch};
 use tonic::Status;
 
-use super::{JobState, JobView};
+use super::JobState;
 
 /// The least time between two progress events on one stream.
 pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(250);
@@ -17,7 +17,7 @@ pub(crate) trait Render: Send + 'static {
     type Event: Send + 'static;
     fn progress(&self, job_id: &str, progress: Progress) -> Self::Event;
     /// The last event of an ended job: its result or why it has none.
-    fn end(&self, job_id: &str, view: &JobView) -> Self::Event;
+    fn end(&self, job_id: &str, state: &JobState) -> Self::Event;
 }
 
 /// Forward a job's state to one stream: progress at most every [`PROGRESS_INTERVAL`], then
@@ -26,33 +26,37 @@ pub(crate) trait Render: Send + 'static {
 pub(super) async fn forward<R: Render>(
     render: R,
     job_id: String,
-    mut view: watch::Receiver<JobView>,
+    mut view: watch::Receiver<JobState>,
     sender: mpsc::Sender<Result<R::Event, Status>>,
 ) {
     let mut last_sent = None;
     loop {
         let current = view.borrow_and_update().clone();
-        if last_sent != Some(current.progress) || current.state != JobState::Running {
-            let progress = render.progress(&job_id, current.progress);
-            if sender.send(Ok(progress)).await.is_err() {
+        let progress = current.progress();
+        if last_sent != Some(progress) || current.is_over() {
+            if sender
+                .send(Ok(render.progress(&job_id, progress)))
+                .await
+                .is_err()
+            {
                 return;
             }
-            last_sent = Some(current.progress);
+            last_sent = Some(progress);
         }
-        if current.state != JobState::Running {
+        if current.is_over() {
             let _ = sender.send(Ok(render.end(&job_id, &current))).await;
             return;
         }
         // Coalesce: no more than one progress event per interval, but the end goes out at
         // once.
-        let ended = view.wait_for(|v| v.state != JobState::Running);
+        let ended = view.wait_for(JobState::is_over);
         match tokio::time::timeout(PROGRESS_INTERVAL, ended).await {
             Ok(Ok(_)) => continue,
             // The job is gone from the table: nothing more will come.
             Ok(Err(_)) => return,
             Err(_) => {}
         }
-        if view.borrow().progress != current.progress {
+        if view.borrow().progress() != progress {
             continue;
         }
         // Nothing new: wait for the next change (the job's entry keeps a sender while the

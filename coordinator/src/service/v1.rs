@@ -11,7 +11,7 @@ use tonic::{Request, Response, Status};
 
 use super::simulation::SimulationSubmission;
 use super::stream::Render;
-use super::{CoordinatorService, Finished, JobSpec, JobState, JobView, shard_size};
+use super::{CoordinatorService, Finished, JobSpec, JobState, shard_size};
 use crate::report::matrix_bytes;
 use crate::scheduler::JobShape;
 
@@ -42,7 +42,7 @@ impl Render for V1 {
         )
     }
 
-    fn end(&self, job_id: &str, view: &JobView) -> wire::JobEvent {
+    fn end(&self, job_id: &str, view: &JobState) -> wire::JobEvent {
         let last = match result_to_wire(view) {
             Some(result) => wire::job_event::Event::Result(result),
             None => wire::job_event::Event::Error(error_text(view)),
@@ -65,15 +65,12 @@ fn progress_to_wire(p: Progress) -> wire::JobProgress {
     }
 }
 
-fn error_text(view: &JobView) -> String {
-    view.failure
-        .as_ref()
-        .map(|f| f.message.clone())
-        .unwrap_or_default()
+fn error_text(view: &JobState) -> String {
+    view.failure().map(|f| f.message).unwrap_or_default()
 }
 
-fn result_to_wire(view: &JobView) -> Option<wire::JobResult> {
-    Some(match view.finished.as_deref()? {
+fn result_to_wire(view: &JobState) -> Option<wire::JobResult> {
+    Some(match view.result()?.as_ref() {
         Finished::Plan(plan) => wire::JobResult {
             result_json: plan.result_json.clone(),
             whisker_svg: plan.whisker_svg.clone(),
@@ -152,13 +149,14 @@ impl Coordinator for V1Coordinator {
         let view = self.0.view(&id)?;
         Ok(Response::new(wire::JobStatus {
             job_id: id,
-            state: match view.state {
-                JobState::Running => wire::JobState::Running,
-                JobState::Done => wire::JobState::Done,
-                JobState::Failed => wire::JobState::Failed,
-                JobState::Cancelled => wire::JobState::Cancelled,
+            // v1 has no queued state: a queued job is running there.
+            state: match view {
+                JobState::Queued { .. } | JobState::Running { .. } => wire::JobState::Running,
+                JobState::Done { .. } => wire::JobState::Done,
+                JobState::Failed { .. } => wire::JobState::Failed,
+                JobState::Cancelled { .. } => wire::JobState::Cancelled,
             } as i32,
-            progress: Some(progress_to_wire(view.progress)),
+            progress: Some(progress_to_wire(view.progress())),
             result: result_to_wire(&view),
             error: error_text(&view),
         }))

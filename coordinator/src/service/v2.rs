@@ -16,9 +16,7 @@ use tonic::{Request, Response, Status};
 
 use super::simulation::SimulationSubmission;
 use super::stream::Render;
-use super::{
-    CoordinatorService, FailureCode, Finished, JobFailure, JobSpec, JobState, JobView, shard_size,
-};
+use super::{CoordinatorService, FailureCode, Finished, JobFailure, JobSpec, JobState, shard_size};
 use crate::scheduler::JobShape;
 
 pub(super) type Server = CoordinatorServer<CoordinatorService>;
@@ -67,11 +65,11 @@ impl Render for V2 {
         )
     }
 
-    fn end(&self, job_id: &str, view: &JobView) -> wire::JobEvent {
+    fn end(&self, job_id: &str, view: &JobState) -> wire::JobEvent {
         let last = match result_to_wire(view, self.files) {
             Some(wire::job::Result::Plan(plan)) => wire::job_event::Event::Plan(plan),
             Some(wire::job::Result::Simulation(s)) => wire::job_event::Event::Simulation(s),
-            None => wire::job_event::Event::Error(job_error(view.failure.as_ref())),
+            None => wire::job_event::Event::Error(job_error(view.failure().as_ref())),
         };
         event(job_id, last)
     }
@@ -92,8 +90,8 @@ fn progress_to_wire(p: Progress) -> wire::Progress {
 }
 
 /// A finished job's result, with the plan files `files` asks for.
-fn result_to_wire(view: &JobView, files: Files) -> Option<wire::job::Result> {
-    Some(match view.finished.as_deref()? {
+fn result_to_wire(view: &JobState, files: Files) -> Option<wire::job::Result> {
+    Some(match view.result()?.as_ref() {
         Finished::Plan(plan) => wire::job::Result::Plan(wire::PlanResult {
             result_json: files.result_json.then(|| plan.result_json.clone()),
             whisker_svg: files.whisker_svg.then(|| plan.whisker_svg.clone()),
@@ -142,12 +140,13 @@ fn job_error(failure: Option<&JobFailure>) -> wire::JobError {
     }
 }
 
-fn state_to_wire(state: JobState) -> wire::JobState {
+fn state_to_wire(state: &JobState) -> wire::JobState {
     match state {
-        JobState::Running => wire::JobState::Running,
-        JobState::Done => wire::JobState::Done,
-        JobState::Failed => wire::JobState::Failed,
-        JobState::Cancelled => wire::JobState::Cancelled,
+        JobState::Queued { .. } => wire::JobState::Queued,
+        JobState::Running { .. } => wire::JobState::Running,
+        JobState::Done { .. } => wire::JobState::Done,
+        JobState::Failed { .. } => wire::JobState::Failed,
+        JobState::Cancelled { .. } => wire::JobState::Cancelled,
     }
 }
 
@@ -215,10 +214,10 @@ impl Coordinator for CoordinatorService {
         let view = self.view(&id)?;
         Ok(Response::new(wire::Job {
             job_id: id,
-            state: state_to_wire(view.state) as i32,
-            progress: Some(progress_to_wire(view.progress)),
+            state: state_to_wire(&view) as i32,
+            progress: Some(progress_to_wire(view.progress())),
             result: result_to_wire(&view, Files::ALL),
-            error: view.failure.as_ref().map(|f| job_error(Some(f))),
+            error: view.failure().map(|f| job_error(Some(&f))),
         }))
     }
 
@@ -230,7 +229,7 @@ impl Coordinator for CoordinatorService {
     ) -> Result<Response<ChunkStream>, Status> {
         let id = request.into_inner().job_id;
         let view = self.view(&id)?;
-        let Some(finished) = view.finished else {
+        let Some(finished) = view.result().cloned() else {
             return Err(Status::failed_precondition(format!(
                 "job {id:?} has no result (yet): the matrix comes with a finished plan"
             )));

@@ -7,6 +7,7 @@ use crate::params::{InvalidParameter, check_threads};
 use crate::sampling::SamplerConfig;
 
 use super::race::RaceConfig;
+use super::rounds::MAX_PERTURBATIONS;
 use super::thompson::ThompsonConfig;
 
 /// The largest success matrix a job may keep in memory.
@@ -15,17 +16,6 @@ pub const MAX_MATRIX_BYTES: u128 = 1 << 30;
 /// The most draws one perturbation may take (the first and its redraws): bounds the time one
 /// index can cost, whatever the tolerance.
 pub const MAX_DRAW_ATTEMPTS: u32 = 256;
-
-/// The most perturbations one job may request.
-pub const MAX_PERTURBATIONS: u64 = 100_000_000;
-
-/// Stream numbers from here down are reserved for tie-breaking (one per round); perturbation
-/// indices stay far below.
-pub(super) const TIE_BREAK_STREAM: u64 = u64::MAX;
-
-/// Thompson sampling's round `r` draws its posterior samples from stream
-/// `THOMPSON_STREAM - r`: below every tie-break stream, far above every perturbation index.
-pub(super) const THOMPSON_STREAM: u64 = u64::MAX - (1 << 32);
 
 /// How a plan spends its perturbations.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

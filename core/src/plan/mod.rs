@@ -17,26 +17,28 @@ pub mod halving;
 pub mod race;
 mod reduction;
 mod result;
+mod rounds;
 pub mod search;
 mod settings;
 mod shard;
 pub mod thompson;
 
 pub use config::{
-    MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, MAX_PERTURBATIONS, PlanConfig, PlanError, PlanOutputs,
-    Progress, Strategy, StrategyKind,
+    MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, PlanConfig, PlanError, PlanOutputs, Progress, Strategy,
+    StrategyKind,
 };
 pub use reduction::{InvalidReduction, Reduction, ReductionKind};
 pub use result::{
     GraspResult, NominalBaseline, PerturbationCounts, PlanResult, Round, SuccessMatrix,
     SuccessRate, wilson_interval_95, wilson_lower_95,
 };
-pub use search::{InvalidRound, SearchReport};
+pub use rounds::{InvalidRound, MAX_PERTURBATIONS};
+pub use search::SearchReport;
 pub use settings::{PlanSettings, defaults};
 pub use shard::{InvalidShard, JobContext, ShardResult};
 
-use config::TIE_BREAK_STREAM;
 use race::Race;
+use rounds::TIE_BREAK_STREAM;
 use search::Search;
 use thompson::Thompson;
 

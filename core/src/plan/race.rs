@@ -57,14 +57,14 @@
 //! let Some(RaceEnd::Certified { leader, perturbations, .. }) = race.end() else { panic!() };
 //! assert_eq!(leader, 1);
 //! assert!(perturbations < 2_000, "stopped long before the budget");
-//! //! ```
+//! ```
 
 use std::ops::Range;
 
 use crate::bits::BitRows;
 use crate::params::InvalidParameter;
 
-use super::search::{InvalidRound, next_batch_after, validate_budget};
+use super::rounds::{InvalidRound, next_batch_after, validate_budget};
 
 /// Round `r` gets a share of delta proportional to `r^-ROUND_EXPONENT` ...
 const ROUND_EXPONENT: f64 = 1.2;

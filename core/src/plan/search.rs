@@ -13,64 +13,11 @@
 //! ```
 
 use crate::bits::BitRows;
-use crate::params::{InvalidParameter, check_range};
 
 use super::config::StrategyKind;
 use super::race::{Race, RaceReport, RuledOut};
+pub use super::rounds::InvalidRound;
 use super::thompson::{Thompson, ThompsonReport};
-
-/// A round's outcomes that do not fit the round.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum InvalidRound {
-    #[error("the search has ended")]
-    Ended,
-    #[error("{got} rows for a round of {expected}")]
-    Rows { expected: u64, got: u64 },
-    #[error("{got} columns for {expected} grasps")]
-    Width { expected: usize, got: usize },
-}
-
-impl InvalidRound {
-    /// The one shape check: `rows` perturbations by `width` grasps.
-    pub(super) fn check(outcomes: &BitRows, rows: u64, width: usize) -> Result<(), InvalidRound> {
-        if outcomes.rows() != rows {
-            return Err(InvalidRound::Rows {
-                expected: rows,
-                got: outcomes.rows(),
-            });
-        }
-        if outcomes.width() != width {
-            return Err(InvalidRound::Width {
-                expected: width,
-                got: outcomes.width(),
-            });
-        }
-        Ok(())
-    }
-}
-
-/// The next round's indices `[rows, end)`: `batch` more, the budget's last ones at the end.
-pub(super) fn next_batch_after(rows: u64, batch: u64, max_perturbations: u64) -> (u64, u64) {
-    (rows, (rows + batch).min(max_perturbations))
-}
-
-/// The one check of a search's budget: at least one round of `batch`, at most the job limit.
-pub(super) fn validate_budget(batch: u64, max_perturbations: u64) -> Result<(), InvalidParameter> {
-    if max_perturbations < batch {
-        return Err(InvalidParameter::new(
-            "max-perturbations",
-            max_perturbations,
-            "the budget must hold at least one round (--batch perturbations)",
-        ));
-    }
-    check_range(
-        "max-perturbations",
-        max_perturbations as f64,
-        1.0,
-        super::MAX_PERTURBATIONS as f64,
-        "at most 100,000,000 perturbations",
-    )
-}
 
 /// A search in progress.
 #[derive(Debug, Clone)]

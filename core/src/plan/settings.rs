@@ -12,7 +12,7 @@
 //! let config = PlanSettings { perturbations: Some(500), mu: Some(0.5), ..Default::default() }
 //!     .resolve()
 //!     .unwrap();
-//! assert_eq!((config.perturbations(), config.gripper.friction), (500, 0.5));
+//! assert_eq!((config.perturbations(), config.gripper.mu), (500, 0.5));
 //! ```
 
 use crate::candidates::{CandidateConfig, MAX_ANGLES, evenly_spaced_angles};
@@ -104,7 +104,7 @@ impl PlanSettings {
             },
             gripper: GripperConfig {
                 jaw_width: self.jaw_width()?,
-                friction: self.mu.unwrap_or(defaults.gripper.friction),
+                mu: self.mu.unwrap_or(defaults.gripper.mu),
             },
             margins: Margins {
                 length_tolerance: self
@@ -142,61 +142,7 @@ impl PlanSettings {
             None if self.elimination.is_some_and(|r| r > 0.0) => StrategyKind::Elimination,
             None => StrategyKind::Uniform,
         };
-        let shown = |value: Option<f64>| value.map(|v| v.to_string());
-        // Each flag with the strategies it goes with and the words that say so.
-        let owned: [(&'static str, Option<String>, &[StrategyKind], &'static str); 5] = [
-            (
-                "epsilon",
-                shown(self.epsilon),
-                &[StrategyKind::Race],
-                "goes with --strategy race",
-            ),
-            (
-                "delta",
-                shown(self.delta),
-                &[StrategyKind::Race],
-                "goes with --strategy race",
-            ),
-            (
-                "top",
-                self.top.map(|v| v.to_string()),
-                &[StrategyKind::Thompson],
-                "goes with --strategy thompson",
-            ),
-            (
-                "batch",
-                self.batch.map(|v| v.to_string()),
-                &[StrategyKind::Race, StrategyKind::Thompson],
-                "goes with --strategy race or thompson",
-            ),
-            (
-                "max-perturbations",
-                self.max_perturbations.map(|v| v.to_string()),
-                &[StrategyKind::Race, StrategyKind::Thompson],
-                "goes with --strategy race or thompson",
-            ),
-        ];
-        if let Some((name, Some(value), _, expected)) = owned
-            .into_iter()
-            .find(|(_, value, kinds, _)| value.is_some() && !kinds.contains(&kind))
-        {
-            return Err(InvalidParameter::new(name, value, expected));
-        }
-        if matches!(kind, StrategyKind::Race | StrategyKind::Thompson) {
-            let schedule_flags = [
-                ("perturbations", self.perturbations.map(|v| v.to_string())),
-                ("schedule", self.schedule.as_deref().map(format_list)),
-                ("elimination", self.elimination.map(|v| v.to_string())),
-            ];
-            if let Some((name, Some(value))) = schedule_flags.into_iter().find(|(_, v)| v.is_some())
-            {
-                return Err(InvalidParameter::new(
-                    name,
-                    value,
-                    "goes with --strategy uniform or elimination: a search plans its own rounds, within --max-perturbations",
-                ));
-            }
-        }
+        self.check_flags_belong_to(kind)?;
         let strategy = match kind {
             StrategyKind::Race => {
                 let d = RaceConfig::default();
@@ -215,11 +161,70 @@ impl PlanSettings {
                     max_perturbations: self.max_perturbations.unwrap_or(d.max_perturbations),
                 })
             }
-            StrategyKind::Uniform | StrategyKind::Elimination => Strategy::Schedule,
+            StrategyKind::Uniform | StrategyKind::Elimination => {
+                let (schedule, elimination) = self.schedule_of(kind)?;
+                return Ok((Strategy::Schedule, schedule, elimination));
+            }
         };
-        if strategy != Strategy::Schedule {
-            return Ok((strategy, Vec::new(), 0.0));
+        Ok((strategy, Vec::new(), 0.0))
+    }
+
+    /// Refuse, naming it, the first flag given that belongs to another strategy than `kind`.
+    fn check_flags_belong_to(&self, kind: StrategyKind) -> Result<(), InvalidParameter> {
+        let shown = |value: Option<f64>| value.map(|v| v.to_string());
+        let race = &[StrategyKind::Race][..];
+        let searches = &[StrategyKind::Race, StrategyKind::Thompson][..];
+        let race_only = "goes with --strategy race";
+        let either_search = "goes with --strategy race or thompson";
+        // Each flag with the strategies it goes with and the words that say so.
+        let owned: [(&'static str, Option<String>, &[StrategyKind], &'static str); 5] = [
+            ("epsilon", shown(self.epsilon), race, race_only),
+            ("delta", shown(self.delta), race, race_only),
+            (
+                "top",
+                self.top.map(|v| v.to_string()),
+                &[StrategyKind::Thompson],
+                "goes with --strategy thompson",
+            ),
+            (
+                "batch",
+                self.batch.map(|v| v.to_string()),
+                searches,
+                either_search,
+            ),
+            (
+                "max-perturbations",
+                self.max_perturbations.map(|v| v.to_string()),
+                searches,
+                either_search,
+            ),
+        ];
+        if let Some((name, Some(value), _, expected)) = owned
+            .into_iter()
+            .find(|(_, value, kinds, _)| value.is_some() && !kinds.contains(&kind))
+        {
+            return Err(InvalidParameter::new(name, value, expected));
         }
+        if !matches!(kind, StrategyKind::Race | StrategyKind::Thompson) {
+            return Ok(());
+        }
+        let schedule_flags = [
+            ("perturbations", self.perturbations.map(|v| v.to_string())),
+            ("schedule", self.schedule.as_deref().map(format_list)),
+            ("elimination", self.elimination.map(|v| v.to_string())),
+        ];
+        match schedule_flags.into_iter().find(|(_, v)| v.is_some()) {
+            Some((name, Some(value))) => Err(InvalidParameter::new(
+                name,
+                value,
+                "goes with --strategy uniform or elimination: a search plans its own rounds, within --max-perturbations",
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// A fixed schedule's rounds and elimination fraction, for uniform or elimination.
+    fn schedule_of(&self, kind: StrategyKind) -> Result<(Vec<u64>, f64), InvalidParameter> {
         let elimination = self
             .elimination
             .unwrap_or(PlanConfig::default().elimination);
@@ -236,7 +241,7 @@ impl PlanSettings {
                     "--strategy elimination needs -R above 0, the fraction removed per round",
                 ))
             }
-            _ => Ok((Strategy::Schedule, self.schedule()?, elimination)),
+            _ => Ok((self.schedule()?, elimination)),
         }
     }
 
@@ -352,7 +357,7 @@ mod tests {
         assert_eq!(config.candidates.density, 2.0);
         assert_eq!(config.candidates.angles_deg, vec![-10.0, 0.0, 10.0]);
         assert_eq!(config.gripper.jaw_width, JawWidth::Absolute(12.5));
-        assert_eq!(config.gripper.friction, 0.4);
+        assert_eq!(config.gripper.mu, 0.4);
         assert_eq!(config.margins.length_tolerance, 1e-6);
         assert_eq!(config.margins.length_margin, 0.02);
         assert_eq!(config.margins.angle_margin_deg, 1.0);

@@ -43,8 +43,7 @@ use rand_distr::{Beta, Distribution};
 use crate::bits::BitRows;
 use crate::params::{InvalidParameter, check_range};
 
-use super::config::THOMPSON_STREAM;
-use super::search::{InvalidRound, next_batch_after, validate_budget};
+use super::rounds::{InvalidRound, THOMPSON_STREAM, next_batch_after, validate_budget};
 
 /// Thompson sampling's settings: `top` grasps on `batch` perturbations per round, at most
 /// `max_perturbations` indices in all.

@@ -21,9 +21,8 @@ pub(super) fn corner_on_edge(
     corner: JawCorner,
     config: &ModelConfig,
 ) -> Push {
-    let (vertices, com) = (part.vertices, part.com);
-    let n = vertices.len();
-    let frame = EdgeFrame::new(vertices, edge);
+    let com = part.com;
+    let frame = EdgeFrame::new(part.vertices, edge);
     let c = contact.point;
     // The edge frame of the notes: x toward the side the jaw extends to from the touching
     // corner, y into the part.
@@ -46,11 +45,18 @@ pub(super) fn corner_on_edge(
     let Some(tan_theta) = contact.tan_theta else {
         return Push::Failed(FailureReason::AmbiguousContact);
     };
-    let mu = config.friction;
-    let m = config.length_margin;
-    let xi = (c - com).dot(&x_axis);
-    let contact_x = frame.coordinate(c);
-    let w = config.jaw_width;
+    let push = CornerPush {
+        edge,
+        c,
+        contact_x: frame.coordinate(c),
+        frame,
+        sign,
+        x_axis,
+        r,
+        xi: (c - com).dot(&x_axis),
+        tan_theta,
+    };
+    let (mu, r, xi) = (config.mu, push.r, push.xi);
     // Zero-slip: the push turns the part toward alignment by more than the margin (its moment
     // about the COM is xi cos(theta) + r sin(theta), negative toward alignment, for either sign
     // of r; where the cone edges agree they decide the same way) and the contact sticks. In
@@ -60,7 +66,36 @@ pub(super) fn corner_on_edge(
     // contact must stick for every pressure distribution the table can have, with the angle
     // margin.
     if r < 0.0 || xi >= -r * mu {
-        if xi >= -r * tan_theta - m {
+        push.zero_slip(part, config)
+    } else {
+        push.conservative_slip(part, config)
+    }
+}
+
+/// A jaw corner on edge `edge` at `c`, in the notes' edge frame: `x_axis` along the edge toward
+/// the side the jaw extends to (`sign` against the edge's own direction), the COM at height `r`
+/// over the edge line and `xi` along it from the contact, `tan_theta` the contact angle's
+/// tangent.
+struct CornerPush {
+    edge: usize,
+    c: Point,
+    /// The contact's coordinate along the edge.
+    contact_x: f64,
+    frame: EdgeFrame,
+    sign: f64,
+    x_axis: Vector,
+    r: f64,
+    xi: f64,
+    tan_theta: f64,
+}
+
+impl CornerPush {
+    /// Inside the inverse friction cone (or behind the edge): the contact sticks and the part
+    /// turns toward alignment, unless it turns away or a slip behind the edge is unsafe.
+    fn zero_slip(&self, part: &PushedPart, config: &ModelConfig) -> Push {
+        let (xi, r, tan_theta) = (self.xi, self.r, self.tan_theta);
+        let w = config.jaw_width;
+        if xi >= -r * tan_theta - config.length_margin {
             return Push::Failed(FailureReason::RotationAway);
         }
         if r < 0.0 && !sticks_behind(part, (xi, r), tan_theta, config) {
@@ -69,73 +104,97 @@ pub(super) fn corner_on_edge(
         let turn = || travel::corner_travel(xi, r, tan_theta, config.support_radius);
         // The face rotates about c from angle theta down to the edge; the first boundary point
         // in that sector (largest angle below the edge line) stops it.
-        return match first_block(
-            vertices,
-            c,
-            x_axis,
-            -frame.inward,
-            tan_theta,
-            w,
-            edge,
-            config,
-        ) {
+        let sector = Sector {
+            apex: self.c,
+            x_axis: self.x_axis,
+            y_axis: -self.frame.inward,
+            max_slope: tan_theta,
+            radius: w,
+        };
+        match first_block(part.vertices, &sector, self.edge, config) {
             None => {
-                let b = interval_start(contact_x, sign, w);
-                let settled = settle(part, edge, (b, b), PushCase::ZeroSlip, MAX_PIVOTS, config);
+                let b = interval_start(self.contact_x, self.sign, w);
+                let settled = settle(
+                    part,
+                    self.edge,
+                    (b, b),
+                    PushCase::ZeroSlip,
+                    MAX_PIVOTS,
+                    config,
+                );
                 after_turn(settled, turn)
             }
-            Some(block) => after_turn(two_point(part, c, frame.inward, block, n, config), turn),
-        };
+            Some(block) => {
+                let n = part.vertices.len();
+                let two_point = two_point(part, self.c, self.frame.inward, block, n, config);
+                after_turn(two_point, turn)
+            }
+        }
     }
 
-    // Outside the inverse friction cone, in front of the edge: a conservative slip. It needs the
-    // contact angle inside the friction cone (angle margin) and a zero-slip band to slide into
-    // (length margin).
-    if tan_theta >= config.slip_tan_limit() || r * tan_theta + m >= r * mu {
-        return Push::Failed(FailureReason::UnsafeSlip);
+    /// Outside the inverse friction cone, in front of the edge: a conservative slip. It needs
+    /// the contact angle inside the friction cone (angle margin) and a zero-slip band to slide
+    /// into (length margin).
+    fn conservative_slip(&self, part: &PushedPart, config: &ModelConfig) -> Push {
+        let (xi, r, tan_theta) = (self.xi, self.r, self.tan_theta);
+        let (mu, m, w) = (config.mu, config.length_margin, config.jaw_width);
+        let (c, x_axis, edge) = (self.c, self.x_axis, self.edge);
+        if tan_theta >= config.slip_tan_limit() || r * tan_theta + m >= r * mu {
+            return Push::Failed(FailureReason::UnsafeSlip);
+        }
+        // The contact may slide toward the COM foot by up to `slide` before it sticks.
+        let slide = -r * mu - xi;
+        // Any boundary point in the region the face can sweep while sliding and turning is a
+        // block the model cannot predict: fail.
+        let down = -self.frame.inward;
+        let face_ray = x_axis + down * tan_theta;
+        let tol = config.length_tolerance;
+        let region = [
+            // Strictly below the edge line.
+            HalfPlane::through(c + down * tol, -down),
+            // On the edge side of the initial face line.
+            HalfPlane::through(c, perp_toward(face_ray, x_axis)),
+            // Not beyond the furthest reach of the sliding jaw.
+            HalfPlane::through(c + x_axis * (slide + w), x_axis),
+            // Not behind the initial contact.
+            HalfPlane::through(c, -x_axis),
+        ];
+        if boundary_enters(part.vertices, &region, None, &[edge]) {
+            return Push::Failed(FailureReason::BlockedPush);
+        }
+        let b0 = interval_start(self.contact_x, self.sign, w);
+        let b1 = interval_start(self.contact_x + self.sign * slide, self.sign, w);
+        // The contact sticks somewhere between where it touched and the band's edge; the turn
+        // from either end bounds the travel.
+        let spread = config.support_radius;
+        let turn = || {
+            travel::corner_travel(xi, r, tan_theta, spread).max(travel::corner_travel(
+                -r * mu,
+                r,
+                tan_theta,
+                spread,
+            ))
+        };
+        let settled = settle(
+            part,
+            edge,
+            (b0, b1),
+            PushCase::ConservativeSlip,
+            MAX_PIVOTS,
+            config,
+        );
+        after_turn(settled, turn)
     }
-    // The contact may slide toward the COM foot by up to `slide` before it sticks.
-    let slide = -r * mu - xi;
-    // Any boundary point in the region the face can sweep while sliding and turning is a
-    // block the model cannot predict: fail.
-    let down = -frame.inward;
-    let face_ray = x_axis + down * tan_theta;
-    let tol = config.length_tolerance;
-    let region = [
-        // Strictly below the edge line.
-        HalfPlane::through(c + down * tol, -down),
-        // On the edge side of the initial face line.
-        HalfPlane::through(c, perp_toward(face_ray, x_axis)),
-        // Not beyond the furthest reach of the sliding jaw.
-        HalfPlane::through(c + x_axis * (slide + w), x_axis),
-        // Not behind the initial contact.
-        HalfPlane::through(c, -x_axis),
-    ];
-    if boundary_enters(vertices, &region, None, &[edge]) {
-        return Push::Failed(FailureReason::BlockedPush);
-    }
-    let b0 = interval_start(contact_x, sign, w);
-    let b1 = interval_start(contact_x + sign * slide, sign, w);
-    // The contact sticks somewhere between where it touched and the band's edge; the turn from
-    // either end bounds the travel.
-    let spread = config.support_radius;
-    let turn = || {
-        travel::corner_travel(xi, r, tan_theta, spread).max(travel::corner_travel(
-            -r * mu,
-            r,
-            tan_theta,
-            spread,
-        ))
-    };
-    let settled = settle(
-        part,
-        edge,
-        (b0, b1),
-        PushCase::ConservativeSlip,
-        MAX_PIVOTS,
-        config,
-    );
-    after_turn(settled, turn)
+}
+
+/// The sector a face sweeps rotating about `apex`: from the angle whose tangent is
+/// `max_slope` (toward `y_axis`, below 90 degrees) down to `x_axis`, within `radius`.
+struct Sector {
+    apex: Point,
+    x_axis: Vector,
+    y_axis: Vector,
+    max_slope: f64,
+    radius: f64,
 }
 
 /// A boundary point that stops a rotating face.
@@ -147,22 +206,23 @@ struct Block {
     at_vertex: bool,
 }
 
-/// The face lies along `x_axis` from `apex` after rotating about `apex` from the angle whose
-/// tangent is `max_slope` (toward `y_axis`, below 90 degrees) down to 0; return the boundary
-/// point it meets first (the largest angle in the swept sector of radius `radius`), ignoring
+/// The face lies along the sector's `x_axis` from its apex after rotating through `sector`;
+/// return the boundary point it meets first (the largest angle in the swept sector), ignoring
 /// edge `skip` and points within the tolerance of the final line. Angles are compared as
 /// slopes `y / x` (x > 0 in the sector), which is monotone and needs no trigonometry.
-#[allow(clippy::too_many_arguments)]
 fn first_block(
     vertices: &[Point],
-    apex: Point,
-    x_axis: Vector,
-    y_axis: Vector,
-    max_slope: f64,
-    radius: f64,
+    sector: &Sector,
     skip: usize,
     config: &ModelConfig,
 ) -> Option<Block> {
+    let Sector {
+        apex,
+        x_axis,
+        y_axis,
+        max_slope,
+        radius,
+    } = *sector;
     let n = vertices.len();
     let tol = config.length_tolerance;
     // Points strictly on the y side of the final line; the initial face line is not a bound

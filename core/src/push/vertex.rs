@@ -43,60 +43,13 @@ pub(super) fn pivot_on_vertex(
     pivots_left: u32,
     config: &ModelConfig,
 ) -> Push {
-    let (vertices, com) = (part.vertices, part.com);
-    let n = vertices.len();
-    let v = vertices[vertex];
-    let up = face.up;
-    let tol = config.length_tolerance;
-    // The COM's height over the face. Either sign is a push: the voting rule and the
-    // coverage of the edge that comes down use only the COM's position along the face; the
-    // sliding vertex's path below is checked for a COM in front of the face only.
-    let r = (com - v).dot(&up);
-    if r.abs() <= tol {
-        return Push::Failed(FailureReason::ComBehindContact);
-    }
-    let m = config.length_margin;
-    let xi = (v - com).dot(&face.across);
-    if xi.abs() <= m {
-        // The rotation sense is undecided within the margin.
-        return Push::Failed(FailureReason::RotationAway);
-    }
-    // Work in the frame where the part turns so that the edge on the +x side comes down: for
-    // xi < 0 that is the face's own across direction, for xi > 0 its mirror.
-    let side = if xi < 0.0 { 1.0 } else { -1.0 };
-    let x_axis = face.across * side;
-    let w = config.jaw_width;
-    // The face's length ahead of v, toward the side that comes down, over the interval.
-    let (ahead_lo, ahead_hi) = if side > 0.0 { (w - at.1, w - at.0) } else { at };
-    let previous = (vertex + n - 1) % n;
-    let next = (vertex + 1) % n;
-    // Angles from the +x axis toward the part, in (-pi, pi]; an edge lying on the face behind
-    // v (the edge a tipping push came from) is at pi, whichever way rounding tilts it.
-    let angle_of = |other: usize| {
-        let d = vertices[other] - v;
-        let angle = d.dot(&up).atan2(d.dot(&x_axis));
-        if angle <= -std::f64::consts::PI + 1e-9 {
-            std::f64::consts::PI
-        } else {
-            angle
-        }
+    let pivot = match Pivot::new(part, face, vertex, at, config) {
+        Ok(pivot) => pivot,
+        Err(reason) => return Push::Failed(reason),
     };
-    let (edge, far_end, psi) = {
-        let (a_prev, a_next) = (angle_of(previous), angle_of(next));
-        if a_prev <= a_next {
-            (previous, previous, a_prev)
-        } else {
-            (vertex, next, a_next)
-        }
-    };
-    if psi <= 1e-9 || psi >= std::f64::consts::PI - 1e-9 {
-        // The adjacent edge does not rise from the face on this side: nothing comes down.
-        return Push::Failed(FailureReason::BlockedPush);
-    }
-    let along_edge = (vertices[far_end] - v).normalize();
-    let frame = EdgeFrame::new(vertices, edge);
+    let (v, r, xi) = (pivot.v, pivot.r, pivot.xi);
     let sticks = if r > 0.0 {
-        xi.abs() <= r * config.friction - m
+        xi.abs() <= r * config.mu - config.length_margin
     } else {
         // Behind the face, the slide rule below does not bound the vertex's path: it must
         // stick, for every pressure distribution the table can have (push along the normal).
@@ -107,9 +60,15 @@ pub(super) fn pivot_on_vertex(
     };
     // The face sweeps the wedge between itself and the edge about v, out to its length ahead
     // of v (a sliding vertex can reach the whole width).
-    let reach = if sticks { ahead_hi } else { w };
+    let reach = if sticks {
+        pivot.ahead.1
+    } else {
+        config.jaw_width
+    };
+    let tol = config.length_tolerance;
     // The edge's direction from v, at angle psi from the face (x_axis cos psi + up sin psi).
-    let edge_ray = along_edge;
+    let edge_ray = pivot.along_edge;
+    let (x_axis, up) = (pivot.x_axis, pivot.up);
     let wedge = [
         HalfPlane::through(v + up * tol, -up),
         HalfPlane::through(
@@ -117,68 +76,181 @@ pub(super) fn pivot_on_vertex(
             perp_toward(edge_ray, x_axis),
         ),
     ];
-    if boundary_enters(vertices, &wedge, Some((v, reach)), &[previous, vertex]) {
+    let skip = [pivot.previous, vertex];
+    if boundary_enters(part.vertices, &wedge, Some((v, reach)), &skip) {
         // Something stops the turn before the edge comes down. A vertex that sticks at one
         // known place on the face turns the part onto the first vertex the face meets; a
         // sliding vertex or an uncertain place leaves the stop unknown.
         if !sticks || at.0 != at.1 {
             return Push::Failed(FailureReason::BlockedPush);
         }
+        let vertices = part.vertices;
         let Some(landing) = first_vertex_met(vertices, v, x_axis, up, &wedge, (reach, tol), vertex)
         else {
             return Push::Failed(FailureReason::BlockedPush);
         };
-        let turn = || travel::vertex_travel(xi * side, r, landing.angle, config.support_radius);
+        let turn = || {
+            let xi = xi * pivot.side;
+            travel::vertex_travel(xi, r, landing.angle, config.support_radius)
+        };
+        let ahead_lo = pivot.ahead.0;
         return after_turn(
             bridge(part, v, landing, ahead_lo, (x_axis, up), config),
             turn,
         );
     }
-    // The turn by psi about v (a sliding vertex turns the part as far).
-    let turn = || travel::vertex_travel(xi * side, r, psi, config.support_radius);
-    // Positions along the edge: the face covers `ahead` in front of v (along the edge away from
-    // v) and `w - ahead` behind it.
-    let v_x = frame.coordinate(v);
-    let toward = along_edge.dot(&frame.along).signum();
-    let b_for = |ahead: f64| {
-        if toward > 0.0 {
-            v_x - (w - ahead)
-        } else {
-            v_x - ahead
+    pivot.onto_edge(part, sticks, pivots_left, config)
+}
+
+/// A vertex `v` resting on the face, about to pivot: in the frame where the edge on the +x
+/// side comes down (`x_axis`, the face's across direction times `side`), with the COM at
+/// height `r` over the face and `xi` along it from `v`, the face's length `ahead` of `v` toward
+/// that side (an interval), and the adjacent edge `edge` that comes down, running from `v`
+/// along `along_edge` at angle `psi` from the face.
+struct Pivot {
+    v: Point,
+    up: Vector,
+    r: f64,
+    xi: f64,
+    side: f64,
+    x_axis: Vector,
+    ahead: (f64, f64),
+    previous: usize,
+    edge: usize,
+    psi: f64,
+    along_edge: Vector,
+}
+
+impl Pivot {
+    fn new(
+        part: &PushedPart,
+        face: Face,
+        vertex: usize,
+        at: (f64, f64),
+        config: &ModelConfig,
+    ) -> Result<Pivot, FailureReason> {
+        let (vertices, com) = (part.vertices, part.com);
+        let n = vertices.len();
+        let v = vertices[vertex];
+        let up = face.up;
+        // The COM's height over the face. Either sign is a push: the voting rule and the
+        // coverage of the edge that comes down use only the COM's position along the face;
+        // the sliding vertex's path below is checked for a COM in front of the face only.
+        let r = (com - v).dot(&up);
+        if r.abs() <= config.length_tolerance {
+            return Err(FailureReason::ComBehindContact);
         }
-    };
-    if sticks {
+        let xi = (v - com).dot(&face.across);
+        if xi.abs() <= config.length_margin {
+            // The rotation sense is undecided within the margin.
+            return Err(FailureReason::RotationAway);
+        }
+        // Work in the frame where the part turns so that the edge on the +x side comes down:
+        // for xi < 0 that is the face's own across direction, for xi > 0 its mirror.
+        let side = if xi < 0.0 { 1.0 } else { -1.0 };
+        let x_axis = face.across * side;
+        let w = config.jaw_width;
+        // The face's length ahead of v, toward the side that comes down, over the interval.
+        let ahead = if side > 0.0 { (w - at.1, w - at.0) } else { at };
+        let previous = (vertex + n - 1) % n;
+        let next = (vertex + 1) % n;
+        // Angles from the +x axis toward the part, in (-pi, pi]; an edge lying on the face
+        // behind v (the edge a tipping push came from) is at pi, whichever way rounding tilts
+        // it.
+        let angle_of = |other: usize| {
+            let d = vertices[other] - v;
+            let angle = d.dot(&up).atan2(d.dot(&x_axis));
+            if angle <= -std::f64::consts::PI + 1e-9 {
+                std::f64::consts::PI
+            } else {
+                angle
+            }
+        };
+        let (edge, far_end, psi) = {
+            let (a_prev, a_next) = (angle_of(previous), angle_of(next));
+            if a_prev <= a_next {
+                (previous, previous, a_prev)
+            } else {
+                (vertex, next, a_next)
+            }
+        };
+        if psi <= 1e-9 || psi >= std::f64::consts::PI - 1e-9 {
+            // The adjacent edge does not rise from the face on this side: nothing comes down.
+            return Err(FailureReason::BlockedPush);
+        }
+        Ok(Pivot {
+            v,
+            up,
+            r,
+            xi,
+            side,
+            x_axis,
+            ahead,
+            previous,
+            edge,
+            psi,
+            along_edge: (vertices[far_end] - v).normalize(),
+        })
+    }
+
+    /// The turn by psi about v brings the edge down onto the face (a sliding vertex turns the
+    /// part as far): where the face then lies along the edge, sticking or sliding.
+    fn onto_edge(
+        &self,
+        part: &PushedPart,
+        sticks: bool,
+        pivots_left: u32,
+        config: &ModelConfig,
+    ) -> Push {
+        let (v, r, xi, along_edge, edge) = (self.v, self.r, self.xi, self.along_edge, self.edge);
+        let (ahead_lo, ahead_hi) = self.ahead;
+        let w = config.jaw_width;
+        let turn = || travel::vertex_travel(xi * self.side, r, self.psi, config.support_radius);
+        // Positions along the edge: the face covers `ahead` in front of v (along the edge away
+        // from v) and `w - ahead` behind it.
+        let frame = EdgeFrame::new(part.vertices, edge);
+        let v_x = frame.coordinate(v);
+        let toward = along_edge.dot(&frame.along).signum();
+        let b_for = |ahead: f64| {
+            if toward > 0.0 {
+                v_x - (w - ahead)
+            } else {
+                v_x - ahead
+            }
+        };
+        if sticks {
+            let settled = settle(
+                part,
+                edge,
+                (b_for(ahead_lo), b_for(ahead_hi)),
+                PushCase::VertexStick,
+                pivots_left,
+                config,
+            );
+            return after_turn(settled, turn);
+        }
+        // Sliding: the final position lies between v staying put and the COM's projection on
+        // the face staying put. In the latter, v ends `foot - |xi|` behind its start, where
+        // `foot` is the COM foot's distance from v along the edge. Over an interval of starts
+        // the positions are the hull of both extremes at both ends (b_for is linear).
+        let shift = (part.com - v).dot(&along_edge) - xi.abs();
+        let (moved_lo, moved_hi) = (ahead_lo + shift, ahead_hi + shift);
+        if moved_lo < 0.0 || moved_hi > w {
+            return Push::Failed(FailureReason::UnsafeSlip);
+        }
+        let ends = [ahead_lo, ahead_hi, moved_lo, moved_hi].map(b_for);
+        let lowest = ends.iter().copied().fold(f64::INFINITY, f64::min);
+        let highest = ends.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let settled = settle(
             part,
             edge,
-            (b_for(ahead_lo), b_for(ahead_hi)),
-            PushCase::VertexStick,
+            (lowest, highest),
+            PushCase::VertexSlide,
             pivots_left,
             config,
         );
-        return after_turn(settled, turn);
+        after_turn(settled, turn)
     }
-    // Sliding: the final position lies between v staying put and the COM's projection on the
-    // face staying put. In the latter, v ends `foot - |xi|` behind its start, where `foot` is
-    // the COM foot's distance from v along the edge. Over an interval of starts the positions
-    // are the hull of both extremes at both ends (b_for is linear).
-    let shift = (com - v).dot(&along_edge) - xi.abs();
-    let (moved_lo, moved_hi) = (ahead_lo + shift, ahead_hi + shift);
-    if moved_lo < 0.0 || moved_hi > w {
-        return Push::Failed(FailureReason::UnsafeSlip);
-    }
-    let ends = [ahead_lo, ahead_hi, moved_lo, moved_hi].map(b_for);
-    let lowest = ends.iter().copied().fold(f64::INFINITY, f64::min);
-    let highest = ends.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let settled = settle(
-        part,
-        edge,
-        (lowest, highest),
-        PushCase::VertexSlide,
-        pivots_left,
-        config,
-    );
-    after_turn(settled, turn)
 }
 
 /// Where the face lands when a stop cuts a pivot short: the farthest point on the face's line

@@ -124,7 +124,7 @@ pub fn parameters_to_wire(config: &PlanConfig) -> v1::Parameters {
                 JawWidth::Absolute(a) => v1::jaw_width::Kind::Absolute(a),
             }),
         }),
-        friction: config.gripper.friction,
+        friction: config.gripper.mu,
         length_tolerance: config.margins.length_tolerance,
         length_margin: config.margins.length_margin,
         angle_margin_deg: config.margins.angle_margin_deg,
@@ -152,7 +152,7 @@ pub fn parameters_from_wire(p: &v1::Parameters) -> Result<PlanConfig, InvalidMes
         },
         gripper: GripperConfig {
             jaw_width,
-            friction: p.friction,
+            mu: p.friction,
         },
         margins: Margins {
             length_tolerance: p.length_tolerance,

@@ -4,13 +4,13 @@
 //! defaults never change a job.
 
 use grasp_core::bits::BitRows;
-use grasp_core::candidates::JawSide;
+use grasp_core::candidates::{Grasp, JawSide};
 use grasp_core::gripper::JawWidth;
 use grasp_core::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, OutcomeCounts};
 use grasp_core::part::{DEFAULT_UNITS, Part, PartSpec};
 use grasp_core::plan::{
-    PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, SearchReport, ShardResult,
-    Strategy, StrategyKind, SuccessMatrix,
+    GraspResult, PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, SearchReport,
+    ShardResult, Strategy, StrategyKind, SuccessMatrix,
 };
 use grasp_core::push::{PUSH_CASES, PushCase};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
@@ -171,7 +171,7 @@ pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
             JawWidth::FractionOfDMax(f) => v2::parameters::Jaw::JawWidth(f),
             JawWidth::Absolute(a) => v2::parameters::Jaw::JawWidthAbs(a),
         }),
-        mu: Some(config.gripper.friction),
+        mu: Some(config.gripper.mu),
         length_tolerance: Some(config.margins.length_tolerance),
         length_margin: Some(config.margins.length_margin),
         angle_margin: Some(config.margins.angle_margin_deg),
@@ -442,6 +442,43 @@ pub fn simulated_grasps_to_wire(
         .collect()
 }
 
+/// One candidate with its counts on the wire.
+fn grasp_to_wire(result: &PlanResult, g: &Grasp, r: &GraspResult) -> v2::Grasp {
+    v2::Grasp {
+        id: g.id as u32,
+        contact: Some(v2::Point {
+            x: g.contact.x,
+            y: g.contact.y,
+        }),
+        approach: Some(v2::Point {
+            x: g.approach.x,
+            y: g.approach.y,
+        }),
+        phi_deg: g.phi.to_degrees(),
+        jaw_side: match g.jaw_side {
+            JawSide::Left => v2::JawSide::Left,
+            JawSide::Right => v2::JawSide::Right,
+        } as i32,
+        edge: g.edge as u32,
+        q: r.q(),
+        q_lower95: r.q_lower95(),
+        successes: r.successes,
+        trials: r.trials,
+        eliminated_after_round: r.eliminated_after_round.map(|n| n as u32),
+        nominal_success: r.nominal_success,
+        successes_by_mode: ClosureMode::ALL
+            .iter()
+            .map(|&mode| (mode.name().to_owned(), r.successes_by(mode)))
+            .collect(),
+        failures: FailureReason::ALL
+            .iter()
+            .map(|&reason| (reason.name().to_owned(), r.failures_by(reason)))
+            .collect(),
+        ruled_out_by: result.ruled_out(g.id).map(|out| out.by as u32),
+        ruled_out_margin: result.ruled_out(g.id).map(|out| out.margin_lower_bound),
+    }
+}
+
 /// A finished plan's numbers, typed (result.json's, without the part and the run): `used`
 /// lists an asynchronous run's index ranges; the text files are the caller's to add.
 pub fn plan_result_to_wire(
@@ -454,39 +491,7 @@ pub fn plan_result_to_wire(
         .grasps
         .iter()
         .zip(&result.grasps)
-        .map(|(g, r)| v2::Grasp {
-            id: g.id as u32,
-            contact: Some(v2::Point {
-                x: g.contact.x,
-                y: g.contact.y,
-            }),
-            approach: Some(v2::Point {
-                x: g.approach.x,
-                y: g.approach.y,
-            }),
-            phi_deg: g.phi.to_degrees(),
-            jaw_side: match g.jaw_side {
-                JawSide::Left => v2::JawSide::Left,
-                JawSide::Right => v2::JawSide::Right,
-            } as i32,
-            edge: g.edge as u32,
-            q: r.q(),
-            q_lower95: r.q_lower95(),
-            successes: r.successes,
-            trials: r.trials,
-            eliminated_after_round: r.eliminated_after_round.map(|n| n as u32),
-            nominal_success: r.nominal_success,
-            successes_by_mode: ClosureMode::ALL
-                .iter()
-                .map(|&mode| (mode.name().to_owned(), r.successes_by(mode)))
-                .collect(),
-            failures: FailureReason::ALL
-                .iter()
-                .map(|&reason| (reason.name().to_owned(), r.failures_by(reason)))
-                .collect(),
-            ruled_out_by: result.ruled_out(g.id).map(|out| out.by as u32),
-            ruled_out_margin: result.ruled_out(g.id).map(|out| out.margin_lower_bound),
-        })
+        .map(|(g, r)| grasp_to_wire(result, g, r))
         .collect();
     v2::PlanResult {
         best: result.best.map(|b| {
@@ -729,7 +734,7 @@ mod tests {
             ..v2::Parameters::default()
         };
         let config = parameters_from_wire(&only_n).expect("valid");
-        assert_eq!((config.perturbations(), config.gripper.friction), (7, 0.3));
+        assert_eq!((config.perturbations(), config.gripper.mu), (7, 0.3));
         assert_eq!(
             sim_config_from_wire(Some(&v2::SimConfig::default())),
             Ok(SimConfig::default())

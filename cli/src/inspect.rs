@@ -12,10 +12,10 @@ use grasp_core::part::Part;
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 use serde::Serialize;
 
-use crate::cli::args::{ModelArgs, PartArg};
-use crate::cli::io::{check_output_dir, ensure_dir, safe_folder_name, write_atomically};
-use crate::cli::{CliError, load_part_with_tolerance};
-use crate::render::part::part_figure;
+use crate::args::{ModelArgs, PartArg};
+use crate::{CliError, load_part_with_tolerance};
+use grasp_coordinator::files::{check_output_dir, ensure_dir, safe_folder_name, write_atomically};
+use grasp_coordinator::render::part::part_figure;
 
 /// Perturbations drawn for the picture and the contact statistics.
 const PICTURE_PERTURBATIONS: u64 = 100;
@@ -164,7 +164,7 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         angles_deg: candidate_config.angles_deg.clone(),
         candidates: candidates.grasps.len(),
         jaw_width,
-        mu: gripper.friction,
+        mu: gripper.mu,
         vertex_sigma: sigmas.vertex,
         com_sigma: sigmas.com,
         seed: args.model.seed,

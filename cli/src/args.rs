@@ -1,9 +1,6 @@
 //! Command-line flags shared by the commands, and their conversion into core configurations.
 
 use std::path::PathBuf;
-use std::time::Duration;
-
-use anyhow::Context;
 
 use clap::Args;
 use grasp_core::candidates::{CandidateConfig, DEFAULT_ANGLE_COUNT, DEFAULT_MAX_ANGLE_DEG};
@@ -15,9 +12,12 @@ use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
 use grasp_proto::serve::ClientTls;
 
-use crate::cli::io::BadInput;
-use crate::cli::{BadFlags, CliError};
-use crate::scheduler::{ClusterConfig, WorkerSource};
+use crate::CliError;
+use grasp_coordinator::scheduler::{
+    ClusterConfig, ClusterSettings, DEFAULT_MAX_MESSAGE_BYTES, DEFAULT_RESOLVE_TIMEOUT_SECS,
+    DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS, read_ca,
+};
+use grasp_proto::limits::{DEFAULT_SHARD_ATTEMPTS, DEFAULT_SHARD_SIZE};
 
 /// The part file argument.
 #[derive(Debug, Args)]
@@ -89,7 +89,7 @@ pub struct ModelArgs {
         long,
         allow_negative_numbers = true,
         value_name = "MU",
-        default_value_t = GripperConfig::default().friction
+        default_value_t = GripperConfig::default().mu
     )]
     pub mu: f64,
 
@@ -243,29 +243,29 @@ pub struct ClusterArgs {
 
     /// Seconds a round waits for its first healthy worker (gRPC health SERVING): workers still
     /// starting, or a --workers-dns name that resolves to nothing yet.
-    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_RESOLVE_TIMEOUT_SECS)]
     pub resolve_timeout: f64,
 
     /// Perturbation indices per shard sent to a worker.
-    #[arg(long, value_name = "ROWS", default_value_t = 25)]
+    #[arg(long, value_name = "ROWS", default_value_t = DEFAULT_SHARD_SIZE)]
     pub shard_size: u64,
 
     /// Seconds a worker may take for one shard before it is retried elsewhere.
-    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_SHARD_DEADLINE_SECS)]
     pub shard_deadline: f64,
 
     /// Attempts per shard before the job fails (answers from a busy worker do not count).
-    #[arg(long, value_name = "COUNT", default_value_t = 4)]
+    #[arg(long, value_name = "COUNT", default_value_t = DEFAULT_SHARD_ATTEMPTS)]
     pub shard_attempts: u32,
 
     /// Calls in flight to one worker at once, over all jobs (at most the worker's
     /// --max-concurrent-shards); further shards wait their turn.
-    #[arg(long, value_name = "COUNT", default_value_t = 4)]
+    #[arg(long, value_name = "COUNT", default_value_t = DEFAULT_WORKER_SLOTS)]
     pub worker_slots: usize,
 
     /// Largest gRPC message sent to or accepted from workers (and, for `grasp coordinator`,
     /// clients), in bytes; a job whose result would not fit is refused before it starts.
-    #[arg(long, value_name = "BYTES", default_value_t = 64 * 1024 * 1024)]
+    #[arg(long, value_name = "BYTES", default_value_t = DEFAULT_MAX_MESSAGE_BYTES)]
     pub max_message_bytes: usize,
 
     /// File holding the bearer token for workers and coordinator (or set GRASP_TOKEN).
@@ -282,97 +282,27 @@ pub struct ClusterArgs {
 }
 
 impl ClusterArgs {
-    /// The bearer token from --token-file or GRASP_TOKEN.
-    pub fn token(&self) -> Result<Option<String>, CliError> {
-        Ok(grasp_proto::auth::read_token(self.token_file.as_deref())?)
-    }
-
-    /// What clients trust with --tls-ca and --tls-domain, read.
-    pub fn tls(&self) -> Result<Option<ClientTls>, CliError> {
-        read_client_tls(self.tls_ca.as_deref(), self.tls_domain.as_deref())
+    /// The flags as the library's cluster settings: its one check and resolution.
+    pub fn settings(&self) -> ClusterSettings {
+        ClusterSettings {
+            workers: self.workers.clone(),
+            workers_dns: self.workers_dns.clone(),
+            resolve_timeout: Some(self.resolve_timeout),
+            shard_size: Some(self.shard_size),
+            shard_deadline: Some(self.shard_deadline),
+            shard_attempts: Some(self.shard_attempts),
+            worker_slots: Some(self.worker_slots),
+            max_message_bytes: Some(self.max_message_bytes),
+            token_file: self.token_file.clone(),
+            tls_ca: self.tls_ca.clone(),
+            tls_domain: self.tls_domain.clone(),
+        }
     }
 
     /// The cluster configuration, or `None` when no workers are named. The shard flags are
     /// checked either way: a bad value is an error even where it would not be used.
     pub fn config(&self) -> Result<Option<ClusterConfig>, CliError> {
-        check_shard_size(self.shard_size)?;
-        if !(self.shard_deadline.is_finite()
-            && self.shard_deadline > 0.0
-            && self.shard_deadline <= 86_400.0)
-        {
-            return Err(BadFlags::out_of_range(
-                "shard-deadline",
-                self.shard_deadline,
-                "seconds, more than 0 and at most 86400",
-            )
-            .into());
-        }
-        if !(1..=100).contains(&self.shard_attempts) {
-            return Err(BadFlags::out_of_range(
-                "shard-attempts",
-                self.shard_attempts,
-                "from 1 to 100 attempts",
-            )
-            .into());
-        }
-        if !(1..=1024).contains(&self.worker_slots) {
-            return Err(BadFlags::out_of_range(
-                "worker-slots",
-                self.worker_slots,
-                "from 1 to 1024 calls per worker",
-            )
-            .into());
-        }
-        if !(self.resolve_timeout.is_finite() && (0.0..=86_400.0).contains(&self.resolve_timeout)) {
-            return Err(BadFlags::out_of_range(
-                "resolve-timeout",
-                self.resolve_timeout,
-                "seconds from 0 to 86400",
-            )
-            .into());
-        }
-        if !(1024..=1 << 31).contains(&self.max_message_bytes) {
-            return Err(BadFlags::out_of_range(
-                "max-message-bytes",
-                self.max_message_bytes,
-                "from 1024 to 2147483648",
-            )
-            .into());
-        }
-        let source = match (&self.workers, &self.workers_dns) {
-            (Some(list), _) => {
-                if list.is_empty() || list.iter().any(|w| w.trim().is_empty()) {
-                    return Err(BadFlags::Empty {
-                        flag: "--workers",
-                        needs: "at least one host:port",
-                    }
-                    .into());
-                }
-                WorkerSource::List(list.iter().map(|w| w.trim().to_owned()).collect())
-            }
-            (None, Some(name)) => {
-                if !name.contains(':') {
-                    return Err(BadFlags::combination(format!(
-                        "--workers-dns {name:?} needs a port: name:port"
-                    ))
-                    .into());
-                }
-                WorkerSource::Dns(name.clone())
-            }
-            (None, None) => return Ok(None),
-        };
-        Ok(Some(ClusterConfig {
-            workers: source,
-            resolve_patience: Duration::from_secs_f64(self.resolve_timeout),
-            shard_size: self.shard_size,
-            shard_deadline: Duration::from_secs_f64(self.shard_deadline),
-            max_attempts: self.shard_attempts,
-            slots_per_worker: self.worker_slots,
-            max_message_bytes: self.max_message_bytes,
-            token: self.token()?,
-            tls: self.tls()?,
-            ..ClusterConfig::default()
-        }))
+        Ok(self.settings().resolve()?)
     }
 }
 
@@ -381,26 +311,5 @@ pub fn read_client_tls(
     ca: Option<&std::path::Path>,
     domain: Option<&str>,
 ) -> Result<Option<ClientTls>, CliError> {
-    ca.map(|path| {
-        let ca_pem = std::fs::read(path)
-            .with_context(|| format!("cannot read CA certificate {}", path.display()))
-            .map_err(BadInput)?;
-        Ok(ClientTls {
-            ca_pem,
-            domain: domain.map(str::to_owned),
-        })
-    })
-    .transpose()
-}
-
-/// `--shard-size`, checked: one row at least, and no more than a worker takes.
-pub fn check_shard_size(size: u64) -> Result<(), BadFlags> {
-    let accepts = if size == 0 {
-        "at least one row per shard".to_owned()
-    } else if size > grasp_worker::MAX_SHARD_ROWS {
-        format!("at most {} rows per shard", grasp_worker::MAX_SHARD_ROWS)
-    } else {
-        return Ok(());
-    };
-    Err(BadFlags::out_of_range("shard-size", size, accepts))
+    Ok(ca.map(|path| read_ca(path, domain)).transpose()?)
 }

@@ -1,11 +1,11 @@
 //! `grasp coordinator`: serve the Coordinator API; clients submit jobs that run through the
-//! workers (see [`crate::service`]).
+//! workers (see [`grasp_coordinator::service`]).
 
 use anyhow::Context;
 
 use super::args::ClusterArgs;
 use super::{BadFlags, CliError};
-use crate::service::{self, ServiceLimits};
+use grasp_coordinator::service::{self, ServiceLimits};
 
 #[derive(Debug, clap::Args)]
 pub struct CoordinatorArgs {
@@ -70,7 +70,7 @@ pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
             "the coordinator needs workers: --workers host:port,... or --workers-dns name:port",
         )
     })?;
-    crate::cli::runtime()?.block_on(async {
+    crate::runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
             .map_err(|source| BadFlags::CannotListen {

@@ -10,8 +10,8 @@ use grasp_core::plan::{InvalidReduction, PlanError};
 
 use grasp_core::tolerance_bounding::InvalidBound;
 
-use super::io::{BadInput, WriteFailed};
-use crate::scheduler::ClusterError;
+use grasp_coordinator::files::{BadInput, WriteFailed};
+use grasp_coordinator::scheduler::ClusterError;
 
 /// An error and the exit status it deserves.
 #[derive(Debug)]
@@ -96,9 +96,6 @@ pub enum ServerError {
     /// A health check answered, but not SERVING.
     #[error("{url}: not serving ({status})")]
     NotServing { url: String, status: i32 },
-    /// A job the server took ended without a result.
-    #[error("{0}")]
-    JobFailed(String),
 }
 
 impl std::fmt::Display for CliError {
@@ -112,6 +109,17 @@ impl std::fmt::Display for CliError {
 impl From<BadFlags> for CliError {
     fn from(error: BadFlags) -> Self {
         CliError::Input(error.into())
+    }
+}
+
+/// A coordinator that cannot be reached or refuses is not the user's input; an address or a
+/// token that cannot be used is.
+impl From<grasp_coordinator::client::ClientError> for CliError {
+    fn from(error: grasp_coordinator::client::ClientError) -> Self {
+        match error.is_input() {
+            true => CliError::Input(error.into()),
+            false => CliError::Runtime(error.into()),
+        }
     }
 }
 
@@ -177,6 +185,12 @@ impl From<ClusterError> for CliError {
             | ClusterError::Unresolved { .. } => CliError::Input(error.into()),
             other => CliError::Runtime(other.into()),
         }
+    }
+}
+
+impl From<grasp_coordinator::scheduler::InvalidCluster> for CliError {
+    fn from(error: grasp_coordinator::scheduler::InvalidCluster) -> Self {
+        CliError::Input(error.into())
     }
 }
 

@@ -3,3 +3,4 @@
 pub mod cluster;
 mod emulated;
 pub mod load;
+mod runs;

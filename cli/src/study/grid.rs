@@ -5,13 +5,13 @@ use std::path::Path;
 use clap::Args;
 use grasp_core::part::Part;
 
-use crate::cli::CliError;
-use crate::render::chart::{Chart, PALETTE, Series};
+use crate::CliError;
+use grasp_coordinator::render::chart::{Chart, PALETTE, Series};
 
 use serde::Serialize;
 
 use super::*;
-use crate::report::table::{csv_text, fixed, plain};
+use grasp_coordinator::report::table::{csv_text, fixed, plain};
 
 #[derive(Debug, Args)]
 pub struct GridArgs {

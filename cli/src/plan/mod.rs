@@ -16,15 +16,13 @@ use grasp_core::plan::{
 };
 use grasp_core::sampling::SamplerConfig;
 
-use crate::cli::args::ClusterArgs;
-use crate::cli::args::{ModelArgs, PartArg, RuleArgs};
-use crate::cli::io::{
-    WriteFailed, check_output_dir, check_output_file, safe_folder_name, write_all_or_nothing,
-};
-use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
-use crate::render::whisker::whisker;
-use crate::report::{Distributed, matrix_bytes, result_file};
-use crate::scheduler::{AsyncReport, ClusterConfig, WorkerReport, plan_on_cluster};
+use crate::args::ClusterArgs;
+use crate::args::{ModelArgs, PartArg, RuleArgs};
+use crate::{BadFlags, CliError, load_part_with_tolerance};
+use grasp_coordinator::files::{check_output_dir, check_output_file, safe_folder_name};
+use grasp_coordinator::render::whisker::whisker;
+use grasp_coordinator::report::{Distributed, matrix_bytes, result_file, write_plan_outputs};
+use grasp_coordinator::scheduler::{AsyncReport, ClusterConfig, WorkerReport, plan_on_cluster};
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -246,7 +244,7 @@ fn evaluate(
         None => (plan(part, config, outputs, &report)?, None),
         Some(cluster) => {
             let reduction = reduction(args, config)?;
-            let outcome = crate::cli::runtime()?.block_on(plan_on_cluster(
+            let outcome = crate::runtime()?.block_on(plan_on_cluster(
                 part, config, outputs, &cluster, reduction, &report,
             ))?;
             (
@@ -289,21 +287,6 @@ fn print_slip_closure(result: &PlanResult) {
     );
 }
 
-/// Write `result.json`, `whisker.svg` and the matrix file, if any, all or nothing.
-pub fn write_plan_outputs(
-    out_dir: &Path,
-    result_json: &[u8],
-    whisker: &[u8],
-    matrix: Option<(&Path, &[u8])>,
-) -> Result<(), WriteFailed> {
-    let result_path = out_dir.join("result.json");
-    let whisker_path = out_dir.join("whisker.svg");
-    let mut files: Vec<(&Path, &[u8])> =
-        vec![(&result_path, result_json), (&whisker_path, whisker)];
-    files.extend(matrix);
-    write_all_or_nothing(&files)
-}
-
 pub fn reduction(args: &PlanArgs, config: &PlanConfig) -> Result<Reduction, CliError> {
     Ok(Reduction::new(
         args.mode,
@@ -324,7 +307,7 @@ fn progress_bar(
             * part.vertices().len() as f64) as u64,
     );
     let short = rough_evaluations < 20_000_000;
-    crate::cli::progress_bar(args.quiet || short, config.perturbations(), "perturbations")
+    crate::progress_bar(args.quiet || short, config.perturbations(), "perturbations")
 }
 
 fn print_summary(part: &Part, result: &PlanResult, evaluation: std::time::Duration, out: &Path) {

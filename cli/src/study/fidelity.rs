@@ -16,7 +16,7 @@ use grasp_core::evaluate::{Evaluator, Scratch};
 use grasp_core::geometry::Point;
 use grasp_core::model::ModelConfig;
 use grasp_core::outcome::Outcome;
-use grasp_core::plan::{PlanConfig, PlanSettings};
+use grasp_core::plan::{PlanConfig, PlanSettings, SuccessMatrix};
 use grasp_core::push::{Push, analyze_push};
 use grasp_core::sampling::PerturbationSampler;
 use grasp_core::studies::spearman;
@@ -30,8 +30,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::*;
-use crate::cli::args::RuleArgs;
-use crate::report::table::{csv_text, fixed, fixed_or_empty};
+use crate::args::RuleArgs;
+use grasp_coordinator::report::table::{csv_text, fixed, fixed_or_empty};
 
 #[derive(Debug, Args)]
 pub struct FidelityArgs {
@@ -228,6 +228,58 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
     write_findings(&out, &findings, args.sim_perturbations)
 }
 
+/// One part's model and physics side by side: its candidates, the model that judges them
+/// and the simulation that tests them, on the plan's perturbations.
+struct PartStudy<'a> {
+    part: &'a Part,
+    grasps: Vec<Grasp>,
+    model: ModelConfig,
+    job: SimulationJob,
+}
+
+/// The cases one part's comparisons found: pairs the model proves and physics breaks, and
+/// pairs physics holds that the model does not prove.
+struct Ledger<'a> {
+    name: &'a str,
+    broken: Vec<BrokenBound<'a>>,
+    conservative: Vec<ConservativeCase<'a>>,
+}
+
+impl<'a> Ledger<'a> {
+    /// Count one (grasp, perturbation) pair in `agreement` and note it if the two disagree.
+    fn compare(
+        &mut self,
+        agreement: &mut Agreement,
+        study: &PartStudy<'a>,
+        (grasp, perturbation): (usize, String),
+        (model, physics): (Outcome, &SimOutcome),
+        shape: (&[Point], Point),
+    ) {
+        agreement.add(model, physics);
+        if let (Outcome::Failure(reason), true) = (model, physics.is_success()) {
+            self.conservative.push(ConservativeCase {
+                part: self.name,
+                grasp,
+                perturbation: perturbation.clone(),
+                model_reason: reason.name(),
+                physics_turn_deg: physics.push_turn.to_degrees(),
+                physics_push_travel: physics.push_travel,
+            });
+        }
+        if model.is_success() && !physics.is_success() {
+            self.broken.push(broken_bound(
+                self.name,
+                &study.grasps[grasp],
+                perturbation,
+                physics,
+                model,
+                shape,
+                &study.model,
+            ));
+        }
+    }
+}
+
 fn part_findings<'a>(
     part: &'a Part,
     config: &PlanConfig,
@@ -235,39 +287,64 @@ fn part_findings<'a>(
     args: &FidelityArgs,
 ) -> Result<PartFindings<'a>, CliError> {
     let grasps = grasp_core::candidates::generate_candidates(part, &config.candidates)?.grasps;
-    let model = ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?;
-    let job = SimulationJob::new(
+    let study = PartStudy {
         part,
-        grasps.clone(),
-        &config.gripper,
-        config.seed,
-        config.sampler,
-        SimConfig::default(),
-    )?;
+        model: ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?,
+        job: SimulationJob::new(
+            part,
+            grasps.clone(),
+            &config.gripper,
+            config.seed,
+            config.sampler,
+            SimConfig::default(),
+        )?,
+        grasps,
+    };
     let matrix = result
         .matrix
         .as_ref()
         .ok_or_else(|| anyhow::anyhow!("the plan kept no success matrix"))?;
-    let name = part.name();
-    let mut broken = Vec::new();
-    let mut conservative = Vec::new();
-    let mut note_conservative =
-        |grasp: usize, perturbation: String, model: Outcome, physics: &SimOutcome| {
-            if let (Outcome::Failure(reason), true) = (model, physics.is_success()) {
-                conservative.push(ConservativeCase {
-                    part: name,
-                    grasp,
-                    perturbation,
-                    model_reason: reason.name(),
-                    physics_turn_deg: physics.push_turn.to_degrees(),
-                    physics_push_travel: physics.push_travel,
-                });
-            }
-        };
+    let mut ledger = Ledger {
+        name: part.name(),
+        broken: Vec::new(),
+        conservative: Vec::new(),
+    };
+    let nominal = nominal_agreement(&study, &mut ledger);
+    // Under the tolerance: the top grasps by Q and a seeded sample of the rest.
+    let selected = select_grasps(result, args, config.seed);
+    let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
+    let toleranced = ToleranceRun {
+        study: &study,
+        sampler: &sampler,
+        matrix,
+        perturbations: args.sim_perturbations,
+    };
+    let (toleranced, successes) = toleranced.agreement(&selected, &mut ledger);
+    let rates: Vec<RateRow> = selected
+        .iter()
+        .map(|&(g, selected_as)| RateRow {
+            part: ledger.name,
+            grasp: g,
+            selected_as,
+            q: result.grasps[g].rate().q(),
+            physics_rate: successes[g] as f64 / args.sim_perturbations as f64,
+        })
+        .collect();
+    Ok(PartFindings {
+        row: fidelity_row(ledger.name, &nominal, &toleranced, &rates),
+        nominal,
+        toleranced,
+        broken: ledger.broken,
+        conservative: ledger.conservative,
+        rates,
+    })
+}
 
-    // The nominal part: every candidate.
-    let evaluator = Evaluator::new(&grasps, model);
-    let all: Vec<usize> = (0..grasps.len()).collect();
+/// Model against physics on the nominal part, every candidate.
+fn nominal_agreement<'a>(study: &PartStudy<'a>, ledger: &mut Ledger<'a>) -> Agreement {
+    let part = study.part;
+    let evaluator = Evaluator::new(&study.grasps, study.model);
+    let all: Vec<usize> = (0..study.grasps.len()).collect();
     let mut model_nominal = Vec::new();
     evaluator.evaluate(
         part.vertices(),
@@ -278,110 +355,102 @@ fn part_findings<'a>(
     );
     let physics_nominal: Vec<SimOutcome> = all
         .par_iter()
-        .map(|&i| job.simulate_nominal(i, None))
+        .map(|&i| study.job.simulate_nominal(i, None))
         .collect();
     let mut nominal = Agreement::default();
-    for (i, (model_outcome, physics)) in model_nominal.iter().zip(&physics_nominal).enumerate() {
-        nominal.add(*model_outcome, physics);
-        note_conservative(i, "nominal".to_owned(), *model_outcome, physics);
-        if model_outcome.is_success() && !physics.is_success() {
-            broken.push(broken_bound(
-                name,
-                &grasps[i],
-                "nominal".to_owned(),
-                physics,
-                *model_outcome,
-                (part.vertices(), part.com()),
-                &model,
-            ));
-        }
+    for (i, (model, physics)) in model_nominal.iter().zip(&physics_nominal).enumerate() {
+        let shape = (part.vertices(), part.com());
+        let pair = (i, "nominal".to_owned());
+        ledger.compare(&mut nominal, study, pair, (*model, physics), shape);
     }
+    nominal
+}
 
-    // Under the tolerance: the top grasps by Q and a seeded sample of the rest.
-    let selected = select_grasps(result, args, config.seed);
-    let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
-    let pairs: Vec<(usize, u64)> = selected
-        .iter()
-        .flat_map(|&(g, _)| (0..args.sim_perturbations).map(move |k| (g, k)))
-        .collect();
-    let physics: Vec<SimOutcome> = pairs
-        .par_iter()
-        .map(|&(g, k)| job.simulate_perturbation(g, k))
-        .collect();
-    let mut toleranced = Agreement::default();
-    let mut successes = vec![0u64; grasps.len()];
-    let mut scratch = Scratch::default();
-    let mut outcome = Vec::new();
-    for (&(g, k), physics) in pairs.iter().zip(&physics) {
-        let (perturbed, draw) = sampler.draw(k);
-        // The matrix says whether the model proved success; evaluate again for the reason.
-        outcome.clear();
-        evaluator.evaluate(
-            &perturbed.vertices,
-            perturbed.com,
-            &[g],
-            &mut scratch,
-            &mut outcome,
-        );
-        let model_outcome = outcome[0];
-        debug_assert_eq!(
-            model_outcome.is_success() && draw.is_valid(),
-            matrix.bits.get(k, g)
-        );
-        toleranced.add(model_outcome, physics);
-        note_conservative(g, k.to_string(), model_outcome, physics);
-        successes[g] += u64::from(physics.is_success());
-        if model_outcome.is_success() && !physics.is_success() {
-            broken.push(broken_bound(
-                name,
-                &grasps[g],
-                k.to_string(),
-                physics,
-                model_outcome,
-                (&perturbed.vertices, perturbed.com),
-                &model,
-            ));
+/// The selected grasps on the first perturbations of the plan, in physics and in the model.
+struct ToleranceRun<'s, 'a> {
+    study: &'s PartStudy<'a>,
+    sampler: &'s PerturbationSampler,
+    /// The plan's success matrix, which the model's outcomes must agree with.
+    matrix: &'s SuccessMatrix,
+    perturbations: u64,
+}
+
+impl<'a> ToleranceRun<'_, 'a> {
+    /// The agreement over every (selected grasp, perturbation) pair, and each grasp's physics
+    /// successes.
+    fn agreement(
+        &self,
+        selected: &[(usize, &'static str)],
+        ledger: &mut Ledger<'a>,
+    ) -> (Agreement, Vec<u64>) {
+        let study = self.study;
+        let pairs: Vec<(usize, u64)> = selected
+            .iter()
+            .flat_map(|&(g, _)| (0..self.perturbations).map(move |k| (g, k)))
+            .collect();
+        let physics: Vec<SimOutcome> = pairs
+            .par_iter()
+            .map(|&(g, k)| study.job.simulate_perturbation(g, k))
+            .collect();
+        let evaluator = Evaluator::new(&study.grasps, study.model);
+        let mut toleranced = Agreement::default();
+        let mut successes = vec![0u64; study.grasps.len()];
+        let mut scratch = Scratch::default();
+        let mut outcome = Vec::new();
+        for (&(g, k), physics) in pairs.iter().zip(&physics) {
+            let (perturbed, draw) = self.sampler.draw(k);
+            // The matrix says whether the model proved success; evaluate again for the reason.
+            outcome.clear();
+            let (vertices, com) = (&perturbed.vertices, perturbed.com);
+            evaluator.evaluate(vertices, com, &[g], &mut scratch, &mut outcome);
+            let model = outcome[0];
+            debug_assert_eq!(
+                model.is_success() && draw.is_valid(),
+                self.matrix.bits.get(k, g)
+            );
+            successes[g] += u64::from(physics.is_success());
+            let pair = (g, k.to_string());
+            ledger.compare(
+                &mut toleranced,
+                study,
+                pair,
+                (model, physics),
+                (vertices, com),
+            );
         }
+        (toleranced, successes)
     }
-    let rates: Vec<RateRow> = selected
-        .iter()
-        .map(|&(g, selected_as)| RateRow {
-            part: name,
-            grasp: g,
-            selected_as,
-            q: result.grasps[g].rate().q(),
-            physics_rate: successes[g] as f64 / args.sim_perturbations as f64,
-        })
-        .collect();
+}
+
+/// The part's row of the summary table.
+fn fidelity_row<'a>(
+    name: &'a str,
+    nominal: &Agreement,
+    toleranced: &Agreement,
+    rates: &[RateRow],
+) -> FidelityRow<'a> {
     let correlation = spearman(
         &rates
             .iter()
             .map(|r| (r.q, r.physics_rate))
             .collect::<Vec<_>>(),
     );
-    Ok(PartFindings {
-        row: FidelityRow {
-            part: name,
-            nominal_grasps: nominal.pairs(),
-            nominal_both: nominal.both,
-            nominal_model_only: nominal.model_only,
-            nominal_physics_only: nominal.physics_only_total(),
-            nominal_neither: nominal.neither,
-            nominal_recall: nominal.recall(),
-            toleranced_pairs: toleranced.pairs(),
-            toleranced_both: toleranced.both,
-            toleranced_model_only: toleranced.model_only,
-            toleranced_physics_only: toleranced.physics_only_total(),
-            toleranced_neither: toleranced.neither,
-            toleranced_recall: toleranced.recall(),
-            spearman_q_physics: correlation,
-        },
-        nominal,
-        toleranced,
-        broken,
-        conservative,
-        rates,
-    })
+    FidelityRow {
+        part: name,
+        nominal_grasps: nominal.pairs(),
+        nominal_both: nominal.both,
+        nominal_model_only: nominal.model_only,
+        nominal_physics_only: nominal.physics_only_total(),
+        nominal_neither: nominal.neither,
+        nominal_recall: nominal.recall(),
+        toleranced_pairs: toleranced.pairs(),
+        toleranced_both: toleranced.both,
+        toleranced_model_only: toleranced.model_only,
+        toleranced_physics_only: toleranced.physics_only_total(),
+        toleranced_neither: toleranced.neither,
+        toleranced_recall: toleranced.recall(),
+        spearman_q_physics: correlation,
+    }
 }
 
 /// The `top` grasps by Q (ties by id), then `sample` drawn at random from the rest.

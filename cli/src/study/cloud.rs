@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::cli::CliError;
+use crate::CliError;
 
 use super::*;
 
@@ -38,8 +38,8 @@ pub(super) fn run(args: CloudArgs) -> Result<(), CliError> {
     let part = args
         .part
         .unwrap_or_else(|| PathBuf::from("examples/parts/l-bracket.json"));
-    crate::cli::bench::cluster::run(crate::cli::bench::cluster::BenchClusterArgs {
-        part: crate::cli::args::PartArg { part },
+    crate::bench::cluster::run(crate::bench::cluster::BenchClusterArgs {
+        part: crate::args::PartArg { part },
         perturbations: 500,
         local_workers: Vec::new(),
         workers: None,

@@ -20,17 +20,20 @@ use grasp_sim::batch::{GraspTally, SimulationJob, check_size, merge_tallies};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::SimOutcome;
 
-use crate::cli::args::{ClusterArgs, ModelArgs, PartArg};
-use crate::cli::io::{
+use crate::args::{ClusterArgs, ModelArgs, PartArg};
+use crate::plan::remote::submit_and_follow;
+use crate::{BadFlags, CliError, load_part_with_tolerance};
+use grasp_coordinator::client::{Ended, Submission};
+use grasp_coordinator::files::{
     BadInput, MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text, safe_folder_name,
     write_all_or_nothing,
 };
-use crate::cli::plan::remote::{Ended, Submission, submit_and_follow};
-use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
-use crate::render::motion::motion_pictures;
-use crate::report::ResultFile;
-use crate::report::simulation::{ModelAnswer, SimulatedGrasp, SimulationFile, SimulationReport};
-use crate::scheduler::{ClusterConfig, JobShape, Scheduler, SimulationRequest};
+use grasp_coordinator::render::motion::motion_pictures;
+use grasp_coordinator::report::ResultFile;
+use grasp_coordinator::report::simulation::{
+    ModelAnswer, SimulatedGrasp, SimulationFile, SimulationReport,
+};
+use grasp_coordinator::scheduler::{ClusterConfig, JobShape, Scheduler, SimulationRequest};
 
 #[derive(Debug, Args)]
 #[command(group(
@@ -330,33 +333,8 @@ fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
         });
     };
     let plan = read_plan(plan_path)?;
-    let loaded = crate::cli::load_part(&args.part.part)?;
-    let planned: PartSpec = serde_json::from_value(plan.part.clone())
-        .with_context(|| format!("{}: its part is not a part", plan_path.display()))
-        .map_err(BadInput)?;
-    let planned = Part::from_spec(planned)?;
-    if planned.vertices() != loaded.vertices() || planned.com() != loaded.com() {
-        return Err(BadInput(anyhow::anyhow!(
-            "{} was planned for part {:?} with another outline or COM than {}",
-            plan_path.display(),
-            planned.name(),
-            args.part.part.display()
-        ))
-        .into());
-    }
+    let (part, candidates, jaw_width) = planned_part(args, plan_path, &plan)?;
     let parameters = &plan.parameters;
-    let part = loaded.with_tolerance(ToleranceSpec {
-        vertex_sigma: Sigma::Absolute(parameters.vertex_sigma),
-        com_sigma: Sigma::Absolute(parameters.com_sigma),
-    })?;
-    let candidates = CandidateConfig {
-        filter_distance: parameters.dc,
-        density: parameters.rho,
-        angles_deg: parameters.angles_deg.clone(),
-    };
-    let jaw_width: JawWidth = serde_json::from_value(parameters.jaw_width_spec.clone())
-        .with_context(|| format!("{}: its jaw width is not a jaw width", plan_path.display()))
-        .map_err(BadInput)?;
     let all = generate_candidates(&part, &candidates)?.grasps;
     let matches = all.len() == plan.grasps.len()
         && all.iter().zip(&plan.grasps).all(|(mine, theirs)| {
@@ -392,13 +370,50 @@ fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
         candidates,
         gripper: GripperConfig {
             jaw_width,
-            friction: parameters.mu,
+            mu: parameters.mu,
         },
         seed: parameters.seed,
         candidate_count: all.len(),
         grasps,
         model: Some(model),
     })
+}
+
+/// The part a plan was made for (it must be the part file's outline and COM), with the
+/// plan's tolerance, and the plan's candidate settings and jaw width.
+fn planned_part(
+    args: &SimulateArgs,
+    plan_path: &Path,
+    plan: &ResultFile,
+) -> Result<(Part, CandidateConfig, JawWidth), CliError> {
+    let loaded = crate::load_part(&args.part.part)?;
+    let planned: PartSpec = serde_json::from_value(plan.part.clone())
+        .with_context(|| format!("{}: its part is not a part", plan_path.display()))
+        .map_err(BadInput)?;
+    let planned = Part::from_spec(planned)?;
+    if planned.vertices() != loaded.vertices() || planned.com() != loaded.com() {
+        return Err(BadInput(anyhow::anyhow!(
+            "{} was planned for part {:?} with another outline or COM than {}",
+            plan_path.display(),
+            planned.name(),
+            args.part.part.display()
+        ))
+        .into());
+    }
+    let parameters = &plan.parameters;
+    let part = loaded.with_tolerance(ToleranceSpec {
+        vertex_sigma: Sigma::Absolute(parameters.vertex_sigma),
+        com_sigma: Sigma::Absolute(parameters.com_sigma),
+    })?;
+    let candidates = CandidateConfig {
+        filter_distance: parameters.dc,
+        density: parameters.rho,
+        angles_deg: parameters.angles_deg.clone(),
+    };
+    let jaw_width: JawWidth = serde_json::from_value(parameters.jaw_width_spec.clone())
+        .with_context(|| format!("{}: its jaw width is not a jaw width", plan_path.display()))
+        .map_err(BadInput)?;
+    Ok((part, candidates, jaw_width))
 }
 
 fn read_plan(path: &Path) -> Result<ResultFile, CliError> {
@@ -452,7 +467,7 @@ fn simulate_nominal(job: &SimulationJob) -> Vec<SimOutcome> {
 /// Every grasp on the perturbations, on this machine's threads, in chunks (for the progress
 /// bar; tallies add up the same however the range is cut).
 fn simulate_here(job: &SimulationJob, args: &SimulateArgs) -> Result<Vec<GraspTally>, CliError> {
-    let bar = crate::cli::progress_bar(args.quiet, args.perturbations, "perturbations");
+    let bar = crate::progress_bar(args.quiet, args.perturbations, "perturbations");
     let chunk = (2 * rayon::current_num_threads()) as u64;
     let mut tallies = vec![GraspTally::default(); job.grasps().len()];
     let mut first = 0;
@@ -489,7 +504,7 @@ fn simulate_on_workers(
         },
         shard_size: cluster.shard_size,
     };
-    let bar = crate::cli::progress_bar(args.quiet, args.perturbations, "perturbations");
+    let bar = crate::progress_bar(args.quiet, args.perturbations, "perturbations");
     let report = |p: Progress| {
         if let Some(bar) = &bar {
             bar.set_position(p.evaluated);
@@ -502,8 +517,8 @@ fn simulate_on_workers(
         grasps: &ids,
         sim: job.config(),
     };
-    let outcome = crate::cli::runtime()?
-        .block_on(Scheduler::new(cluster).simulate(request, shape, &report))?;
+    let outcome =
+        crate::runtime()?.block_on(Scheduler::new(cluster).simulate(request, shape, &report))?;
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }

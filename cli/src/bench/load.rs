@@ -17,13 +17,14 @@ use grasp_proto::v2;
 use grasp_proto::v2::coordinator_client::CoordinatorClient;
 use tokio::sync::Semaphore;
 
-use crate::cli::args::{PartArg, check_shard_size};
-use crate::cli::bench::cluster::start_local_worker;
-use crate::cli::io::{check_output_dir, write_all_or_nothing};
-use crate::cli::{BadFlags, CliError};
-use crate::report::table::{csv_text, fixed};
-use crate::scheduler::{ClusterConfig, WorkerSource};
-use crate::service::{ServiceLimits, run};
+use crate::args::PartArg;
+use crate::bench::cluster::start_local_worker;
+use crate::{BadFlags, CliError};
+use grasp_coordinator::files::{check_output_dir, write_all_or_nothing};
+use grasp_coordinator::report::table::{csv_text, fixed};
+use grasp_coordinator::scheduler::check_shard_size_setting;
+use grasp_coordinator::scheduler::{ClusterConfig, WorkerSource};
+use grasp_coordinator::service::{ServiceLimits, run};
 
 #[derive(Debug, Args)]
 pub struct BenchLoadArgs {
@@ -89,8 +90,8 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
     if !(1..=64).contains(&args.workers) {
         return Err(BadFlags::out_of_range("workers", args.workers, "from 1 to 64").into());
     }
-    check_shard_size(args.shard_size)?;
-    let part = crate::cli::load_part(&args.part.part)?;
+    check_shard_size_setting(args.shard_size)?;
+    let part = crate::load_part(&args.part.part)?;
     let config = |seed: u64| PlanConfig {
         schedule: vec![args.perturbations],
         seed,
@@ -98,7 +99,7 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
     };
     config(1).validate()?;
     check_output_dir(&args.out)?;
-    let runtime = crate::cli::runtime()?;
+    let runtime = crate::runtime()?;
     let summary = runtime.block_on(load(&args, &part, &config))?;
     let mut sorted = summary.latencies.clone();
     sorted.sort_by(f64::total_cmp);

@@ -1,4 +1,4 @@
-//! `grasp`: the user-facing command line.
+//! `grasp`: the user-facing command line, the only crate of the workspace that names clap.
 //!
 //! Exit status: 0 on success, 2 for bad input (an invalid part, an out-of-range parameter, an
 //! unreadable input file, an output that cannot be written, a usage error), 1 when something
@@ -9,7 +9,6 @@ pub mod bench;
 mod error;
 pub mod health;
 pub mod inspect;
-pub mod io;
 pub mod plan;
 pub mod serve;
 pub mod simulate;
@@ -21,6 +20,7 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use grasp_coordinator::files;
 use grasp_core::part::Part;
 
 pub use error::{BadFlags, CliError, ServerError};
@@ -96,9 +96,9 @@ pub fn progress_bar(quiet: bool, total: u64, unit: &str) -> Option<indicatif::Pr
 
 /// Read and validate a part file; every failure is the user's input.
 pub fn load_part(path: &Path) -> Result<Part, CliError> {
-    let text = io::read_bounded_text(path, io::MAX_PART_FILE_BYTES)?;
+    let text = files::read_bounded_text(path, files::MAX_PART_FILE_BYTES)?;
     Part::from_json_str(&text).map_err(|e| {
-        io::BadInput(
+        files::BadInput(
             anyhow::Error::new(e).context(format!("{} is not a valid part", path.display())),
         )
         .into()

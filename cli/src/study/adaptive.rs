@@ -4,14 +4,14 @@ use clap::Args;
 use grasp_core::plan::{PlanConfig, SuccessMatrix};
 use grasp_core::studies::{EliminationOutcome, SuccessCounts, simulate_elimination_with};
 
-use crate::cli::CliError;
-use crate::render::chart::{Chart, PALETTE, Series};
-use crate::render::svg::{Style, Svg};
+use crate::CliError;
+use grasp_coordinator::render::chart::{Chart, PALETTE, Series};
+use grasp_coordinator::render::svg::{Style, Svg};
 
 use serde::Serialize;
 
 use super::*;
-use crate::report::table::{csv_text, fixed, plain};
+use grasp_coordinator::report::table::{csv_text, fixed, plain};
 
 #[derive(Debug, Args)]
 pub struct AdaptiveArgs {

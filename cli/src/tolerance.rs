@@ -11,12 +11,14 @@ use grasp_core::tolerance_bounding::{
     Bound, BoundConfig, BoundKind, ComModel, Group, Scales, ToleranceProbe,
 };
 
-use crate::cli::args::{ModelArgs, PartArg};
-use crate::cli::io::{check_output_dir, ensure_dir, safe_folder_name, write_files};
-use crate::cli::{BadFlags, CliError, load_part_with_tolerance};
-use crate::render::tolerance::{sweep_chart, tolerance_figure};
-use crate::report::table::{csv_text, fixed};
-use crate::report::tolerance::{Sweep, ToleranceFindings, ToleranceRequest, tolerance_json};
+use crate::args::{ModelArgs, PartArg};
+use crate::{BadFlags, CliError, load_part_with_tolerance};
+use grasp_coordinator::files::{check_output_dir, ensure_dir, safe_folder_name, write_files};
+use grasp_coordinator::render::tolerance::{sweep_chart, tolerance_figure};
+use grasp_coordinator::report::table::{csv_text, fixed};
+use grasp_coordinator::report::tolerance::{
+    Sweep, ToleranceFindings, ToleranceRequest, tolerance_json,
+};
 
 /// The COM during the search.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -4,13 +4,13 @@
 use clap::Args;
 use grasp_core::studies::{best_settles_at, prefix_q_star, stopping_point};
 
-use crate::cli::CliError;
-use crate::render::chart::{Chart, PALETTE, Series};
+use crate::CliError;
+use grasp_coordinator::render::chart::{Chart, PALETTE, Series};
 
 use serde::Serialize;
 
 use super::*;
-use crate::report::table::{csv_text, fixed};
+use grasp_coordinator::report::table::{csv_text, fixed};
 
 #[derive(Debug, Args)]
 pub struct ConvergenceArgs {

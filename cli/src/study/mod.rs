@@ -11,10 +11,10 @@ use grasp_core::candidates::{CandidateConfig, evenly_spaced_angles};
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
 
-use crate::cli::args::ClusterArgs;
-use crate::cli::io::{check_output_dir, ensure_dir, write_files};
-use crate::cli::{BadFlags, CliError, load_part};
-use crate::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
+use crate::args::ClusterArgs;
+use crate::{BadFlags, CliError, load_part};
+use grasp_coordinator::files::{check_output_dir, ensure_dir, write_files};
+use grasp_coordinator::scheduler::{ClusterConfig, Reduction, plan_on_cluster};
 
 mod adaptive;
 mod bandits;
@@ -139,10 +139,10 @@ impl Runner {
     fn new(common: &CommonArgs, runs: u64) -> Result<Runner, CliError> {
         let cluster = common.cluster.config()?;
         let runtime = match cluster {
-            Some(_) => Some(crate::cli::runtime()?),
+            Some(_) => Some(crate::runtime()?),
             None => None,
         };
-        let bar = crate::cli::progress_bar(common.quiet, runs, "runs");
+        let bar = crate::progress_bar(common.quiet, runs, "runs");
         Ok(Runner {
             cluster,
             runtime,

@@ -17,9 +17,9 @@ use grasp_core::plan::{PlanConfig, PlanResult, Strategy};
 use serde::{Deserialize, Serialize};
 
 use super::*;
-use crate::cli::CliError;
-use crate::render::chart::{Chart, PALETTE, Series};
-use crate::report::table::{csv_text, fixed};
+use crate::CliError;
+use grasp_coordinator::render::chart::{Chart, PALETTE, Series};
+use grasp_coordinator::report::table::{csv_text, fixed};
 
 #[derive(Debug, Args)]
 pub struct BanditsArgs {
@@ -136,48 +136,72 @@ const REFERENCE_SEED_OFFSET: u64 = 1 << 40;
 /// N of uniform that the evaluations are relative to: the paper's default.
 const PAPER_N: u64 = 100;
 
+/// The study's settings, checked before any run.
+struct Settings {
+    /// Uniform's N values, ascending, each once.
+    uniform: Vec<u64>,
+    race: RaceConfig,
+    /// The paper's elimination, on any seed.
+    elimination: PlanConfig,
+}
+
+impl Settings {
+    fn check(args: &BanditsArgs) -> Result<Settings, CliError> {
+        let race = RaceConfig {
+            epsilon: args.epsilon,
+            delta: args.delta,
+            batch: args.batch,
+            max_perturbations: args.max_perturbations,
+        };
+        race.validate()?;
+        let mut uniform = args.uniform.clone();
+        uniform.sort_unstable();
+        uniform.dedup();
+        if args.seeds == 0
+            || args.reference == 0
+            || uniform.first() == Some(&0)
+            || uniform.is_empty()
+        {
+            return Err(BadFlags::combination(
+                "empty study: --seeds, --reference and every --uniform N at least 1",
+            )
+            .into());
+        }
+        if let Some(&budget) = args
+            .budgets
+            .iter()
+            .find(|&&b| !(b.is_finite() && b > 0.0 && b <= 100.0))
+        {
+            return Err(grasp_core::params::InvalidParameter::new(
+                "budgets",
+                budget,
+                "every budget above 0 and at most 100 times uniform at N = 100",
+            )
+            .into());
+        }
+        ThompsonConfig {
+            batch: args.batch,
+            top: args.top,
+            max_perturbations: args.batch,
+        }
+        .validate()?;
+        let elimination = PlanConfig {
+            schedule: args.elimination_schedule.clone(),
+            elimination: args.elimination,
+            ..PlanConfig::default()
+        };
+        elimination.validate()?;
+        Ok(Settings {
+            uniform,
+            race,
+            elimination,
+        })
+    }
+}
+
 pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
     let parts = parts(&args.common)?;
-    let race = RaceConfig {
-        epsilon: args.epsilon,
-        delta: args.delta,
-        batch: args.batch,
-        max_perturbations: args.max_perturbations,
-    };
-    race.validate()?;
-    let mut uniform = args.uniform.clone();
-    uniform.sort_unstable();
-    uniform.dedup();
-    if args.seeds == 0 || args.reference == 0 || uniform.first() == Some(&0) || uniform.is_empty() {
-        return Err(BadFlags::combination(
-            "empty study: --seeds, --reference and every --uniform N at least 1",
-        )
-        .into());
-    }
-    if let Some(&budget) = args
-        .budgets
-        .iter()
-        .find(|&&b| !(b.is_finite() && b > 0.0 && b <= 100.0))
-    {
-        return Err(grasp_core::params::InvalidParameter::new(
-            "budgets",
-            budget,
-            "every budget above 0 and at most 100 times uniform at N = 100",
-        )
-        .into());
-    }
-    ThompsonConfig {
-        batch: args.batch,
-        top: args.top,
-        max_perturbations: args.batch,
-    }
-    .validate()?;
-    let elimination = PlanConfig {
-        schedule: args.elimination_schedule.clone(),
-        elimination: args.elimination,
-        ..PlanConfig::default()
-    };
-    elimination.validate()?;
+    let settings = Settings::check(args)?;
     let out = out_dir(&args.common, "bandits")?;
     let runs = parts.len() as u64 * (1 + (3 + 2 * args.budgets.len() as u64) * args.seeds);
     let runner = Runner::new(&args.common, runs)?;
@@ -185,97 +209,20 @@ pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
     let mut rows = Vec::new();
     for part in &parts {
         let reference = cache.reference(part, args, &runner)?;
-        let best = reference.iter().copied().fold(0.0, f64::max);
-        let judge = |pick: Option<usize>| pick.map_or(0.0, |g| reference[g]);
-        let grasps = reference.len() as u64;
         for seed in args.common.seed..args.common.seed + args.seeds {
-            let largest = *uniform.last().unwrap_or(&PAPER_N);
-            let (full, _) = runner.plan(part, &base_config(seed, largest), true)?;
-            for (n, pick) in uniform_picks(&full, &uniform) {
-                rows.push(Row::new(
-                    part,
-                    seed,
-                    "uniform",
-                    n.to_string(),
-                    n * grasps,
-                    n,
-                    pick,
-                    judge(pick),
-                    best,
-                    args.epsilon,
-                    None,
-                ));
-            }
-            let config = PlanConfig {
-                seed,
-                ..elimination.clone()
+            let judge = Judge::new(part, seed, &reference, args.epsilon);
+            let study = SeedRuns {
+                judge,
+                runner: &runner,
+                settings: &settings,
+                args,
             };
-            let (result, _) = runner.plan(part, &config, false)?;
-            rows.push(Row::new(
-                part,
-                seed,
-                "elimination",
-                format!(
-                    "{} R={}",
-                    list(&args.elimination_schedule),
-                    args.elimination
-                ),
-                result.eta,
-                result.perturbations.used,
-                result.best,
-                judge(result.best),
-                best,
-                args.epsilon,
-                None,
-            ));
-            let config = PlanConfig {
-                seed,
-                schedule: Vec::new(),
-                strategy: Strategy::Race(race),
-                ..PlanConfig::default()
-            };
-            let (result, _) = runner.plan(part, &config, false)?;
-            let certified = result.search.as_ref().map(|s| s.certified());
-            rows.push(Row::new(
-                part,
-                seed,
-                "race",
-                format!("epsilon={} delta={}", args.epsilon, args.delta),
-                result.eta,
-                result.perturbations.used,
-                result.best,
-                judge(result.best),
-                best,
-                args.epsilon,
-                certified,
-            ));
-            for baseline in [Baseline::Thompson, Baseline::Halving] {
-                for &budget in &args.budgets {
-                    let config = PlanConfig {
-                        seed,
-                        ..baseline.config(grasps, budget, args)
-                    };
-                    let (result, _) = runner.plan(part, &config, false)?;
-                    rows.push(Row::new(
-                        part,
-                        seed,
-                        baseline.name(),
-                        format!("{budget}x"),
-                        result.eta,
-                        result.perturbations.used,
-                        result.best,
-                        judge(result.best),
-                        best,
-                        args.epsilon,
-                        None,
-                    ));
-                }
-            }
+            study.runs(&mut rows)?;
         }
     }
     runner.finish();
-    let summary = summary(&rows, &uniform, args);
-    let chart = chart(&rows, &uniform, &args.budgets);
+    let summary = summary(&rows, &settings.uniform, args);
+    let chart = chart(&rows, &settings.uniform, &args.budgets);
     let mut files = vec![
         ("bandits.csv", csv_text(&rows)?),
         ("summary.md", summary),
@@ -284,6 +231,131 @@ pub(super) fn run(args: &BanditsArgs) -> Result<(), CliError> {
     let cache_text = cache.to_json()?;
     files.push((ReferenceCache::FILE, cache_text));
     write_all(&out, &files)
+}
+
+/// Every strategy on one part and seed.
+struct SeedRuns<'a> {
+    judge: Judge<'a>,
+    runner: &'a Runner,
+    settings: &'a Settings,
+    args: &'a BanditsArgs,
+}
+
+impl SeedRuns<'_> {
+    fn runs(&self, rows: &mut Vec<Row>) -> Result<(), CliError> {
+        let (part, seed, args) = (self.judge.part, self.judge.seed, self.args);
+        let grasps = self.judge.reference.len() as u64;
+        let uniform = &self.settings.uniform;
+        let largest = *uniform.last().unwrap_or(&PAPER_N);
+        let (full, _) = self.runner.plan(part, &base_config(seed, largest), true)?;
+        for (n, pick) in uniform_picks(&full, uniform) {
+            rows.push(self.judge.row(Pick {
+                strategy: "uniform",
+                setting: n.to_string(),
+                evaluations: n * grasps,
+                perturbations: n,
+                pick,
+                certified: None,
+            }));
+        }
+        let config = PlanConfig {
+            seed,
+            ..self.settings.elimination.clone()
+        };
+        let (result, _) = self.runner.plan(part, &config, false)?;
+        let schedule = list(&args.elimination_schedule);
+        let setting = format!("{schedule} R={}", args.elimination);
+        rows.push(self.judge.row(Pick::of(&result, "elimination", setting)));
+        let config = PlanConfig {
+            seed,
+            schedule: Vec::new(),
+            strategy: Strategy::Race(self.settings.race),
+            ..PlanConfig::default()
+        };
+        let (result, _) = self.runner.plan(part, &config, false)?;
+        let setting = format!("epsilon={} delta={}", args.epsilon, args.delta);
+        rows.push(self.judge.row(Pick {
+            certified: result.search.as_ref().map(|s| s.certified()),
+            ..Pick::of(&result, "race", setting)
+        }));
+        for baseline in [Baseline::Thompson, Baseline::Halving] {
+            for &budget in &args.budgets {
+                let config = PlanConfig {
+                    seed,
+                    ..baseline.config(grasps, budget, args)
+                };
+                let (result, _) = self.runner.plan(part, &config, false)?;
+                let pick = Pick::of(&result, baseline.name(), format!("{budget}x"));
+                rows.push(self.judge.row(pick));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one run spent and which grasp it picked.
+struct Pick {
+    strategy: &'static str,
+    setting: String,
+    evaluations: u64,
+    perturbations: u64,
+    pick: Option<usize>,
+    /// A race: whether it stopped certified.
+    certified: Option<bool>,
+}
+
+impl Pick {
+    fn of(result: &PlanResult, strategy: &'static str, setting: String) -> Pick {
+        Pick {
+            strategy,
+            setting,
+            evaluations: result.eta,
+            perturbations: result.perturbations.used,
+            pick: result.best,
+            certified: None,
+        }
+    }
+}
+
+/// Judges a part's picks on one seed against the part's reference Q.
+struct Judge<'a> {
+    part: &'a Part,
+    seed: u64,
+    reference: &'a [f64],
+    /// The best reference Q.
+    best: f64,
+    epsilon: f64,
+}
+
+impl<'a> Judge<'a> {
+    fn new(part: &'a Part, seed: u64, reference: &'a [f64], epsilon: f64) -> Judge<'a> {
+        let best = reference.iter().copied().fold(0.0, f64::max);
+        Judge {
+            part,
+            seed,
+            reference,
+            best,
+            epsilon,
+        }
+    }
+
+    /// The row of a pick: wrong when its reference Q is more than epsilon below the best.
+    fn row(&self, pick: Pick) -> Row {
+        let reference_q = pick.pick.map_or(0.0, |g| self.reference[g]);
+        Row {
+            part: self.part.name().to_owned(),
+            seed: self.seed,
+            strategy: pick.strategy,
+            setting: pick.setting,
+            evaluations: pick.evaluations,
+            perturbations: pick.perturbations,
+            pick: pick.pick,
+            reference_q,
+            reference_best: self.best,
+            wrong: reference_q < self.best - self.epsilon,
+            certified: pick.certified,
+        }
+    }
 }
 
 /// A schedule as the CSV's setting column spells it (`3/97`: no comma inside a field).
@@ -335,35 +407,6 @@ struct Row {
 }
 
 impl Row {
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        part: &Part,
-        seed: u64,
-        strategy: &'static str,
-        setting: String,
-        evaluations: u64,
-        perturbations: u64,
-        pick: Option<usize>,
-        reference_q: f64,
-        reference_best: f64,
-        epsilon: f64,
-        certified: Option<bool>,
-    ) -> Row {
-        Row {
-            part: part.name().to_owned(),
-            seed,
-            strategy,
-            setting,
-            evaluations,
-            perturbations,
-            pick,
-            reference_q,
-            reference_best,
-            wrong: reference_q < reference_best - epsilon,
-            certified,
-        }
-    }
-
     /// Evaluations relative to uniform at the paper's N on the same part.
     fn relative(&self, grasps: u64) -> f64 {
         self.evaluations as f64 / (grasps * PAPER_N).max(1) as f64
@@ -429,6 +472,9 @@ fn tally(rows: &[&Row], grasps: &BTreeMap<String, u64>) -> Tally {
     }
 }
 
+/// Each label's (error rate, median relative evaluations), by label.
+type Rates = BTreeMap<String, (f64, f64)>;
+
 fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
     let grasps = grasps_by_part(rows);
     let mut labels: Vec<String> = Vec::new();
@@ -442,7 +488,7 @@ fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
         "Wrong: the pick's reference Q (N = {}) is more than epsilon = {} below the reference best. Evaluations relative to uniform at N = {PAPER_N} on the same part.\n\n| strategy | runs | wrong | worst part | median evaluations | worst evaluations |\n|---|---|---|---|---|---|\n",
         args.reference, args.epsilon
     );
-    let mut rates = BTreeMap::new();
+    let mut rates = Rates::new();
     for l in &labels {
         let these: Vec<&Row> = rows.iter().filter(|r| &label(r) == l).collect();
         let t = tally(&these, &grasps);
@@ -456,59 +502,8 @@ fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
             t.worst_relative,
         ));
     }
-    if let Some(&(race_rate, race_median)) = rates.get("race") {
-        let matching = uniform.iter().find(|n| {
-            rates
-                .get(&format!("uniform N={n}"))
-                .is_some_and(|(r, _)| *r <= race_rate)
-        });
-        text.push_str(&match matching {
-            Some(n) => {
-                let (_, uniform_median) = rates[&format!("uniform N={n}")];
-                format!(
-                    "\nUniform needs N = {n} for the race's error rate ({:.1}%): the race uses {:.2} times its evaluations there (median; below 1 is fewer).\n",
-                    100.0 * race_rate,
-                    race_median / uniform_median.max(1e-12)
-                )
-            }
-            None => format!(
-                "\nNo uniform N up to {} reaches the race's error rate ({:.1}%).\n",
-                uniform.last().copied().unwrap_or(0),
-                100.0 * race_rate
-            ),
-        });
-        // The fixed-budget baselines at the budget nearest the race's median cost.
-        for baseline in [Baseline::Thompson, Baseline::Halving] {
-            let nearest = args
-                .budgets
-                .iter()
-                .filter_map(|b| {
-                    rates
-                        .get(&format!("{} {b}x", baseline.name()))
-                        .map(|r| (b, r))
-                })
-                .min_by(|(_, a), (_, b)| {
-                    (a.1 - race_median)
-                        .abs()
-                        .total_cmp(&(b.1 - race_median).abs())
-                });
-            if let Some((budget, &(rate, relative))) = nearest {
-                text.push_str(&format!(
-                    "At the budget nearest the race's median cost ({budget}x, median {relative:.2}), {} is wrong in {:.1}% of runs.\n",
-                    baseline.name(),
-                    100.0 * rate
-                ));
-            }
-        }
-        let certified = rows
-            .iter()
-            .filter(|r| r.strategy == "race" && r.certified == Some(true))
-            .count();
-        let races = rows.iter().filter(|r| r.strategy == "race").count();
-        text.push_str(&format!(
-            "The race stopped certified in {certified} of {races} runs (delta = {}).\n",
-            args.delta
-        ));
+    if let Some(&race) = rates.get("race") {
+        text.push_str(&race_summary(race, &rates, rows, uniform, args));
     }
     if let Some(&(rate, _)) = rates.get(&format!("uniform N={PAPER_N}")) {
         text.push_str(&format!(
@@ -516,6 +511,69 @@ fn summary(rows: &[Row], uniform: &[u64], args: &BanditsArgs) -> String {
             100.0 * rate
         ));
     }
+    text
+}
+
+/// The race set beside uniform at the same error rate and beside the fixed-budget baselines
+/// at the budget nearest its median cost, and how often it certified.
+fn race_summary(
+    (race_rate, race_median): (f64, f64),
+    rates: &Rates,
+    rows: &[Row],
+    uniform: &[u64],
+    args: &BanditsArgs,
+) -> String {
+    let matching = uniform.iter().find(|n| {
+        rates
+            .get(&format!("uniform N={n}"))
+            .is_some_and(|(r, _)| *r <= race_rate)
+    });
+    let mut text = match matching {
+        Some(n) => {
+            let (_, uniform_median) = rates[&format!("uniform N={n}")];
+            format!(
+                "\nUniform needs N = {n} for the race's error rate ({:.1}%): the race uses {:.2} times its evaluations there (median; below 1 is fewer).\n",
+                100.0 * race_rate,
+                race_median / uniform_median.max(1e-12)
+            )
+        }
+        None => format!(
+            "\nNo uniform N up to {} reaches the race's error rate ({:.1}%).\n",
+            uniform.last().copied().unwrap_or(0),
+            100.0 * race_rate
+        ),
+    };
+    for baseline in [Baseline::Thompson, Baseline::Halving] {
+        let nearest = args
+            .budgets
+            .iter()
+            .filter_map(|b| {
+                rates
+                    .get(&format!("{} {b}x", baseline.name()))
+                    .map(|r| (b, r))
+            })
+            .min_by(|(_, a), (_, b)| {
+                (a.1 - race_median)
+                    .abs()
+                    .total_cmp(&(b.1 - race_median).abs())
+            });
+        if let Some((budget, &(rate, relative))) = nearest {
+            text.push_str(&format!(
+                "At the budget nearest the race's median cost ({budget}x, median {relative:.2}), {} is wrong in {:.1}% of runs.\n",
+                baseline.name(),
+                100.0 * rate
+            ));
+        }
+    }
+    let certified = rows
+        .iter()
+        .filter(|r| r.strategy == "race" && r.certified == Some(true))
+        .count();
+    let races = rows.iter().filter(|r| r.strategy == "race").count();
+    text.push_str(&format!(
+        "The race stopped certified in {certified} of {races} runs (delta = {}).\n",
+        args.delta
+    ));
     text
 }
 

@@ -16,8 +16,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Gamma, LogNormal};
 use tonic::{Request, Response, Status};
 
-use super::cluster::{BenchClusterArgs, Row, config, matches_reference, run_job};
-use crate::scheduler::Reduction;
+use super::runs::{Row, config, matches_reference, run_job};
+use grasp_coordinator::scheduler::Reduction;
 
 /// The emulated cloud delays, in seconds before scaling.
 #[derive(Debug, Clone, Copy)]
@@ -161,8 +161,20 @@ impl EmulatedCloud {
     }
 }
 
+/// What the emulated runs take of `grasp bench cluster`'s flags.
+pub(super) struct EmulatedBench<'a> {
+    /// Perturbations per job.
+    pub(super) perturbations: u64,
+    /// Seed of the jobs and of the delay model.
+    pub(super) seed: u64,
+    /// Emulated node counts.
+    pub(super) emulate_nodes: &'a [usize],
+    /// Factor applied to every emulated delay.
+    pub(super) time_scale: f64,
+}
+
 pub(super) async fn emulated_runs(
-    args: &BenchClusterArgs,
+    args: &EmulatedBench<'_>,
     part: &Part,
 ) -> anyhow::Result<Vec<Row>> {
     let n = args.perturbations;
@@ -175,7 +187,7 @@ pub(super) async fn emulated_runs(
     let mut rows = Vec::new();
     // One thread pool computes for every emulated node.
     let pool = Arc::new(rayon::ThreadPoolBuilder::new().build()?);
-    for &nodes in &args.emulate_nodes {
+    for &nodes in args.emulate_nodes {
         let model = DelayModel { nodes };
         let shard_size = n.div_ceil(nodes as u64).max(1);
         let shards = n.div_ceil(shard_size) as usize;

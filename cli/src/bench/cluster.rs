@@ -17,14 +17,17 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Args;
 use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, PlanOutputs, PlanResult, plan};
+use grasp_core::plan::{PlanOutputs, plan};
 
-use crate::cli::args::{PartArg, check_shard_size};
-use crate::cli::io::{check_output_dir, write_all_or_nothing};
-use crate::cli::{BadFlags, CliError};
-use crate::render::bench::{SpeedupRun, speedup_chart};
-use crate::report::table::{csv_text, fixed, fixed_or_empty};
-use crate::scheduler::{AsyncReport, ClusterConfig, Reduction, WorkerSource, plan_on_cluster};
+use crate::args::PartArg;
+use crate::{BadFlags, CliError};
+use grasp_coordinator::files::{check_output_dir, write_all_or_nothing};
+use grasp_coordinator::render::bench::{SpeedupRun, speedup_chart};
+use grasp_coordinator::report::table::csv_text;
+use grasp_coordinator::scheduler::{Reduction, check_shard_size_setting};
+
+use super::emulated::{EmulatedBench, emulated_runs};
+use super::runs::{Row, config, matches_reference, run_job};
 
 #[derive(Debug, Args)]
 pub struct BenchClusterArgs {
@@ -70,27 +73,6 @@ pub struct BenchClusterArgs {
     pub out: PathBuf,
 }
 
-/// One measured run: a row of bench.csv.
-#[derive(Debug, Clone, serde::Serialize)]
-pub(super) struct Row {
-    pub(super) kind: &'static str,
-    pub(super) nodes: usize,
-    pub(super) mode: &'static str,
-    #[serde(serialize_with = "fixed::<6, _>")]
-    pub(super) seconds: f64,
-    #[serde(serialize_with = "fixed::<4, _>")]
-    pub(super) speedup: f64,
-    #[serde(serialize_with = "fixed_or_empty::<4, _>")]
-    pub(super) overhead_ms_per_shard: Option<f64>,
-    /// Emulated runs: speedup of the nodes' computation alone, on average and for the slowest
-    /// node (the paper's Figs. 16 and 17, without start-up).
-    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
-    pub(super) compute_speedup_mean: Option<f64>,
-    #[serde(serialize_with = "fixed_or_empty::<3, _>")]
-    pub(super) compute_speedup_worst: Option<f64>,
-    pub(super) identical: bool,
-}
-
 fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot find this program")?;
     let path = exe
@@ -105,76 +87,23 @@ fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// Whether a distributed result has the in-process numbers: all of them for sync and backup;
-/// for async, per grasp exactly the successes the in-process success matrix (`reference` must
-/// carry it) holds on the index ranges the run recorded, and those ranges as trials.
-pub(super) fn matches_reference(
-    result: &PlanResult,
-    async_report: Option<&AsyncReport>,
-    reference: &PlanResult,
-) -> bool {
-    let Some(report) = async_report else {
-        return result.grasps == reference.grasps
-            && result.best == reference.best
-            && result.perturbations == reference.perturbations;
-    };
-    let Some(matrix) = &reference.matrix else {
-        return false;
-    };
-    let rows: u64 = report.used.iter().map(|&(lo, hi)| hi - lo).sum();
-    result.perturbations.used == rows
-        && result.grasps.iter().enumerate().all(|(g, r)| {
-            let successes = report
-                .used
-                .iter()
-                .flat_map(|&(lo, hi)| lo..hi)
-                .filter(|&k| matrix.get(k, g))
-                .count() as u64;
-            r.trials == rows && r.successes == successes
-        })
-}
-
-/// One job through the workers at `addresses`: its result, async report and wall time.
-pub(super) async fn run_job(
-    part: &Part,
-    config: &PlanConfig,
-    addresses: Vec<String>,
-    shard_size: u64,
-    reduction: Reduction,
-) -> anyhow::Result<(PlanResult, Option<AsyncReport>, f64)> {
-    let cluster = ClusterConfig {
-        workers: WorkerSource::List(addresses),
-        shard_size,
-        ..ClusterConfig::default()
-    };
-    let started = Instant::now();
-    let outcome = plan_on_cluster(
-        part,
-        config,
-        PlanOutputs::default(),
-        &cluster,
-        reduction,
-        &|_| {},
-    )
-    .await?;
-    Ok((
-        outcome.result,
-        outcome.async_report,
-        started.elapsed().as_secs_f64(),
-    ))
-}
-
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     check_args(&mut args)?;
-    let part = crate::cli::load_part(&args.part.part)?;
+    let part = crate::load_part(&args.part.part)?;
     check_output_dir(&args.out)?;
-    let runtime = crate::cli::runtime()?;
+    let runtime = crate::runtime()?;
     let mut rows = Vec::new();
     if !args.local_workers.is_empty() {
         rows.extend(runtime.block_on(local_runs(&args, &part))?);
     }
     if !args.emulate_nodes.is_empty() {
-        rows.extend(runtime.block_on(super::emulated::emulated_runs(&args, &part))?);
+        let emulated = EmulatedBench {
+            perturbations: args.perturbations,
+            seed: args.seed,
+            emulate_nodes: &args.emulate_nodes,
+            time_scale: args.time_scale,
+        };
+        rows.extend(runtime.block_on(emulated_runs(&emulated, &part))?);
     }
     for r in &rows {
         println!(
@@ -213,7 +142,7 @@ pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
 fn check_args(args: &mut BenchClusterArgs) -> Result<(), CliError> {
     args.local_workers.retain(|&n| n > 0);
     args.emulate_nodes.retain(|&n| n > 0);
-    check_shard_size(args.shard_size)?;
+    check_shard_size_setting(args.shard_size)?;
     if let Some(workers) = &args.workers {
         let most = args.local_workers.iter().copied().max().unwrap_or(0);
         if workers.iter().any(|w| w.trim().is_empty()) || workers.len() < most {
@@ -230,15 +159,6 @@ fn check_args(args: &mut BenchClusterArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
-}
-
-pub(super) fn config(n: u64, seed: u64) -> PlanConfig {
-    PlanConfig {
-        schedule: vec![n],
-        seed,
-        threads: 1,
-        ..PlanConfig::default()
-    }
 }
 
 async fn local_runs(args: &BenchClusterArgs, part: &Part) -> anyhow::Result<Vec<Row>> {

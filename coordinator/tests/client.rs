@@ -1,0 +1,206 @@
+//! The library's v2 client against a real Coordinator service and worker, both served in this
+//! process on `127.0.0.1:0` (the mini-redis way): submit and follow to the in-process result,
+//! the matrix streamed back, a job's state and its cancellation, and each kind of failure.
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use grasp_coordinator::client::{Client, ClientError, Ended, Submission, submit_and_follow};
+use grasp_coordinator::scheduler::{ClusterConfig, WorkerSource};
+use grasp_coordinator::service::ServiceLimits;
+use grasp_core::part::Part;
+use grasp_core::plan::{PlanConfig, PlanOutputs, plan};
+use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire};
+use grasp_proto::v2;
+use grasp_worker::WorkerConfig;
+use tokio::sync::oneshot;
+
+fn part() -> Part {
+    Part::from_json_str(r#"{"name":"l","vertices":[[0,0],[80,0],[80,10],[10,10],[10,60],[0,60]]}"#)
+        .expect("valid")
+}
+
+/// A worker and a coordinator over it on free loopback ports; both stop when the returned
+/// senders are dropped.
+async fn coordinator() -> (String, [oneshot::Sender<()>; 2]) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("binds");
+    let worker = listener.local_addr().expect("address").to_string();
+    let (stop_worker, worker_stopped) = oneshot::channel::<()>();
+    let config = WorkerConfig {
+        threads: 1,
+        ..WorkerConfig::default()
+    };
+    tokio::spawn(grasp_worker::run(listener, config, async {
+        let _ = worker_stopped.await;
+    }));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("binds");
+    let url = format!("http://{}", listener.local_addr().expect("address"));
+    let (stop_service, service_stopped) = oneshot::channel::<()>();
+    let cluster = ClusterConfig {
+        workers: WorkerSource::List(vec![worker]),
+        resolve_patience: Duration::from_secs(10),
+        ..ClusterConfig::default()
+    };
+    let limits = ServiceLimits::default();
+    tokio::spawn(grasp_coordinator::service::run(
+        listener,
+        cluster,
+        limits,
+        None,
+        async {
+            let _ = service_stopped.await;
+        },
+    ));
+    (url, [stop_worker, stop_service])
+}
+
+fn plan_request(config: &PlanConfig, keep_matrix: bool) -> v2::SubmitPlanRequest {
+    v2::SubmitPlanRequest {
+        part: Some(part_to_wire(&part())),
+        parameters: Some(parameters_to_wire(config)),
+        keep_matrix,
+        ..v2::SubmitPlanRequest::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_followed_plan_is_the_in_process_plan_with_its_matrix() {
+    let (url, _stop) = coordinator().await;
+    let config = PlanConfig {
+        schedule: vec![60],
+        seed: 4,
+        ..PlanConfig::default()
+    };
+    let expected = plan(&part(), &config, PlanOutputs { matrix: true }, &|_| {}).expect("plans");
+    let mut client = Client::connect(&url, None, None).await.expect("connects");
+    let job = client
+        .submit(Submission::Plan(Box::new(plan_request(&config, true))))
+        .await
+        .expect("admitted");
+    let seen = Mutex::new(Vec::new());
+    let followed = client
+        .follow(job, &|p| seen.lock().unwrap().push(p.evaluated))
+        .await
+        .expect("finishes");
+    let Ended::Plan { result, matrix } = followed.ended else {
+        panic!("a plan ends with a plan");
+    };
+    assert_eq!(result.best.map(|b| b.id as usize), expected.best);
+    assert_eq!(result.q_star, expected.q_star);
+    let successes: Vec<u64> = result.grasps.iter().map(|g| g.successes).collect();
+    let want: Vec<u64> = expected.grasps.iter().map(|g| g.successes).collect();
+    assert_eq!(successes, want);
+    assert_eq!(matrix, expected.matrix, "the matrix came back whole");
+    let seen = seen.into_inner().unwrap();
+    assert!(seen.windows(2).all(|w| w[0] <= w[1]), "{seen:?}");
+    // GetJob of the finished job: done, with its result and no error.
+    let state = client.get(&followed.job_id).await.expect("known job");
+    assert_eq!(state.state, v2::JobState::Done as i32);
+    assert!(state.result.is_some() && state.error.is_none());
+    assert!(!client.cancel(&followed.job_id).await.expect("known job"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancelled_job_ends_cancelled_and_says_so() {
+    let (url, _stop) = coordinator().await;
+    // Long enough to be running when it is cancelled.
+    let config = PlanConfig {
+        schedule: vec![2_000_000],
+        ..PlanConfig::default()
+    };
+    let mut client = Client::connect(&url, None, None).await.expect("connects");
+    let job = client
+        .submit(Submission::Plan(Box::new(plan_request(&config, false))))
+        .await
+        .expect("admitted");
+    let id = job.id().to_owned();
+    assert!(id.starts_with("job-"), "{id}");
+    let (id_sender, id_receiver) = oneshot::channel();
+    let id_sender = Mutex::new(Some(id_sender));
+    let mut follower = Client::connect(&url, None, None).await.expect("connects");
+    let followed = tokio::spawn(async move {
+        follower
+            .follow(job, &|_| {
+                // The first progress event: the job is under way.
+                if let Some(sender) = id_sender.lock().unwrap().take() {
+                    let _ = sender.send(());
+                }
+            })
+            .await
+    });
+    id_receiver.await.expect("a first progress event");
+    let state = client.get(&id).await.expect("known job");
+    assert!(
+        [v2::JobState::Queued as i32, v2::JobState::Running as i32].contains(&state.state),
+        "{state:?}"
+    );
+    assert!(client.cancel(&id).await.expect("cancels"));
+    let ended = followed.await.expect("joins");
+    let Err(ClientError::JobFailed { job_id, error }) = ended else {
+        panic!("a cancelled job fails");
+    };
+    assert_eq!(job_id, id);
+    assert_eq!(error.code, v2::ErrorCode::Cancelled as i32);
+    let state = client.get(&id).await.expect("known job");
+    assert_eq!(state.state, v2::JobState::Cancelled as i32);
+    assert!(state.result.is_none() && state.error.is_some());
+    let unknown = client.get("job-99").await;
+    assert!(
+        matches!(&unknown, Err(ClientError::Status { status, .. }) if status.code() == tonic::Code::NotFound),
+        "{:?}",
+        unknown.err()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_failure_has_its_kind() {
+    let (url, _stop) = coordinator().await;
+    // An address that cannot be used is the caller's input.
+    let bad = Client::connect("not a url at all", None, None).await;
+    assert!(matches!(&bad, Err(e) if e.is_input()), "{:?}", bad.err());
+    // A token that cannot travel in a header too.
+    let bad = Client::connect(&url, Some("line\nbreak"), None).await;
+    assert!(
+        matches!(&bad, Err(ClientError::BadToken(_))),
+        "{:?}",
+        bad.err()
+    );
+    // Nobody listening is not.
+    let closed = Client::connect("http://127.0.0.1:1", None, None).await;
+    assert!(
+        matches!(&closed, Err(e @ ClientError::Unreachable { .. }) if !e.is_input()),
+        "{:?}",
+        closed.err()
+    );
+    // A refused job is the service's answer, named.
+    let mut client = Client::connect(&url, None, None).await.expect("connects");
+    let mut request = plan_request(&PlanConfig::default(), false);
+    request.part = None;
+    let refused = client.submit(Submission::Plan(Box::new(request))).await;
+    let Err(ClientError::Status { what, status }) = refused else {
+        panic!("a plan without a part is refused");
+    };
+    assert_eq!(status.code(), tonic::Code::InvalidArgument);
+    assert!(what.contains("refused"), "{what}");
+    // The blocking helper works outside a runtime, on a thread of its own.
+    let blocking = tokio::task::spawn_blocking(move || {
+        let config = PlanConfig {
+            schedule: vec![10],
+            ..PlanConfig::default()
+        };
+        let request = plan_request(&config, false);
+        submit_and_follow(
+            &url,
+            None,
+            None,
+            Submission::Plan(Box::new(request)),
+            &|_| {},
+        )
+    });
+    let followed = blocking.await.expect("joins").expect("finishes");
+    assert!(matches!(followed.ended, Ended::Plan { matrix: None, .. }));
+}
