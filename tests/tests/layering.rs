@@ -122,13 +122,19 @@ impl Graph {
     }
 }
 
-fn root_graph() -> Graph {
+/// The workspace's graph (the Python package is a member).
+fn graph() -> Graph {
     metadata(&workspace_root().join("Cargo.toml"))
 }
 
-fn python_graph() -> Graph {
-    metadata(&workspace_root().join("python/Cargo.toml"))
-}
+/// The libraries, bottom up, and the programs built on them.
+const LIBRARIES: [&str; 4] = [
+    "grasp-core",
+    "grasp-sim",
+    "grasp-proto",
+    "grasp-coordinator",
+];
+const PROGRAMS: [&str; 3] = ["grasp-cli", "grasp-worker", "grasp-python"];
 
 /// Crates that speak the network: none of them may be under the computation.
 const NETWORKED: [&str; 7] = [
@@ -142,58 +148,44 @@ const NETWORKED: [&str; 7] = [
 ];
 
 #[test]
-fn every_workspace_crate_is_in_the_graph() {
-    let graph = root_graph();
-    for name in [
-        "grasp-core",
-        "grasp-sim",
-        "grasp-proto",
-        "grasp-worker",
-        "grasp-coordinator",
-        "grasp-cli",
-        "grasp-tests",
-    ] {
-        assert!(graph.members.contains(name), "{name} is not a member");
+fn every_library_and_program_is_a_member() {
+    let graph = graph();
+    for name in LIBRARIES.iter().chain(&PROGRAMS).chain(&["grasp-tests"]) {
+        assert!(graph.members.contains(*name), "{name} is not a member");
     }
-    assert!(python_graph().members.contains("grasp-python"));
 }
 
 #[test]
 fn no_library_and_no_other_program_stands_on_the_command_line() {
-    let graph = root_graph();
-    for name in [
-        "grasp-core",
-        "grasp-sim",
-        "grasp-proto",
-        "grasp-worker",
-        "grasp-coordinator",
-    ] {
+    let graph = graph();
+    let others = LIBRARIES
+        .iter()
+        .chain(&PROGRAMS)
+        .filter(|&&n| n != "grasp-cli");
+    for name in others {
         let closure = graph.closure(name);
         assert!(
             !closure.contains("grasp-cli"),
             "{name} depends on the command line's crate"
         );
     }
-    let python = python_graph();
-    let closure = python.closure("grasp-python");
-    assert!(!closure.contains("grasp-cli"), "Python depends on the CLI");
+    let python = graph.closure("grasp-python");
     assert!(
-        !closure.contains("clap"),
-        "Python depends on clap: {closure:?}"
+        !python.contains("clap"),
+        "Python depends on clap: {python:?}"
     );
     assert!(
-        closure.contains("grasp-coordinator"),
+        python.contains("grasp-coordinator"),
         "Python stands on the library"
     );
 }
 
 #[test]
 fn the_library_is_no_program_and_names_no_flag_parser() {
-    let graph = root_graph();
-    let closure = graph.closure("grasp-coordinator");
-    for program in ["grasp-worker", "grasp-cli", "clap", "indicatif"] {
+    let closure = graph().closure("grasp-coordinator");
+    for program in PROGRAMS.iter().chain(&["clap", "indicatif"]) {
         assert!(
-            !closure.contains(program),
+            !closure.contains(*program),
             "grasp-coordinator depends on {program}"
         );
     }
@@ -201,7 +193,7 @@ fn the_library_is_no_program_and_names_no_flag_parser() {
 
 #[test]
 fn the_computation_knows_nothing_of_the_network() {
-    let graph = root_graph();
+    let graph = graph();
     for name in ["grasp-core", "grasp-sim"] {
         let closure = graph.closure(name);
         let networked: Vec<&str> = NETWORKED
@@ -213,10 +205,8 @@ fn the_computation_knows_nothing_of_the_network() {
 }
 
 #[test]
-fn no_dependency_graph_has_a_cycle() {
-    for graph in [root_graph(), python_graph()] {
-        assert_eq!(graph.member_cycle(), None, "a cycle among the crates");
-    }
+fn the_crates_graph_has_no_cycle() {
+    assert_eq!(graph().member_cycle(), None, "a cycle among the crates");
 }
 
 #[test]
