@@ -40,9 +40,25 @@ class Part:
         {"absolute": 1.5}}`) to 0.02 and 0.07 R_max. Raises InvalidPart."""
 
     @staticmethod
-    def from_file(path: Union[str, PathLike[str]]) -> Part:
-        """Read a part file (JSON). Raises OSError if it cannot be read, InvalidPart if it is
-        not a valid part."""
+    def from_file(
+        path: Union[str, PathLike[str]],
+        *,
+        outline: Optional[str] = None,
+        layer: Optional[str] = None,
+        units: Optional[str] = None,
+        arc_tolerance: Optional[float] = None,
+        join_gap: Optional[float] = None,
+        tolerance: Optional[dict[str, Any]] = None,
+    ) -> Part:
+        """Read a part file (JSON) or import a drawing (.dxf, .svg; docs/drawings.md) with
+        the keywords of `grasp import`. Raises OSError if it cannot be read, InvalidPart if it
+        is not a valid part or drawing (the message names the entity), InvalidParameter for a
+        drawing keyword on a part file or an unknown unit."""
+
+    @property
+    def drawing(self) -> Optional[dict[str, Any]]:
+        """The drawing the part was imported from: file, format, outline, units_from,
+        arc_tolerance, flattened_vertices and holes ([{"source", "area"}]); None otherwise."""
 
     @property
     def name(self) -> str: ...

@@ -19,11 +19,94 @@ use grasp_coordinator::scheduler::{
 };
 use grasp_proto::limits::{DEFAULT_SHARD_ATTEMPTS, DEFAULT_SHARD_SIZE};
 
-/// The part file argument.
+/// The part argument: a part file, or a drawing imported on the way in.
 #[derive(Debug, Args)]
 pub struct PartArg {
-    /// The part file (JSON; see docs/part-format.md).
+    /// The part: a part file (JSON; docs/part-format.md) or a drawing (.dxf, .svg;
+    /// docs/drawings.md).
     pub part: PathBuf,
+
+    #[command(flatten)]
+    pub drawing: DrawingArgs,
+}
+
+impl PartArg {
+    /// A part file or drawing read with the default import settings.
+    pub fn file(part: PathBuf) -> PartArg {
+        PartArg {
+            part,
+            drawing: DrawingArgs::default(),
+        }
+    }
+}
+
+/// How a drawing becomes a part (docs/drawings.md): which outline, its units, how finely its
+/// curves are flattened.
+#[derive(Debug, Clone, Default, Args)]
+#[command(next_help_heading = "Drawings (.dxf, .svg)")]
+pub struct DrawingArgs {
+    /// The outline, when the drawing holds several: a DXF entity handle, a DXF block name or
+    /// an SVG element or group id.
+    #[arg(long, value_name = "ID")]
+    pub outline: Option<String>,
+
+    /// Read only this DXF layer (or, in an SVG, the elements inside this group id).
+    #[arg(long, value_name = "NAME")]
+    pub layer: Option<String>,
+
+    /// The drawing's length unit when it states none (DXF $INSUNITS, an SVG width in mm or
+    /// in): mm, in or m. Default: mm, with a warning.
+    #[arg(long, value_name = "UNITS")]
+    pub units: Option<grasp_cad::Units>,
+
+    /// Chord error of flattened arcs and curves, in part units (default: 0.002 R_max).
+    #[arg(long, value_name = "LENGTH")]
+    pub arc_tolerance: Option<f64>,
+
+    /// Entity ends closer than this join, in part units (default: 1e-6 of the drawing's
+    /// extent).
+    #[arg(long, value_name = "LENGTH")]
+    pub join_gap: Option<f64>,
+
+    /// The vertex standard deviation, in part units, written into the imported part (the COM's
+    /// stays at its default; --vertex-sigma and --com-sigma still override both); the
+    /// drawing's own tolerance notes are not read.
+    #[arg(long, value_name = "SIGMA")]
+    pub tolerance: Option<f64>,
+}
+
+impl DrawingArgs {
+    /// The import settings these flags give.
+    pub fn settings(&self) -> grasp_cad::ImportSettings {
+        grasp_cad::ImportSettings {
+            outline: self.outline.clone(),
+            layer: self.layer.clone(),
+            units: self.units,
+            arc_tolerance: self.arc_tolerance,
+            join_gap: self.join_gap,
+            tolerance: self.tolerance.map(|sigma| ToleranceSpec {
+                vertex_sigma: Sigma::Absolute(sigma),
+                ..ToleranceSpec::default()
+            }),
+        }
+    }
+
+    /// The flags given, by name: they apply to drawings only.
+    pub fn given(&self) -> Vec<&'static str> {
+        let flags = [
+            ("--outline", self.outline.is_some()),
+            ("--layer", self.layer.is_some()),
+            ("--units", self.units.is_some()),
+            ("--arc-tolerance", self.arc_tolerance.is_some()),
+            ("--join-gap", self.join_gap.is_some()),
+            ("--tolerance", self.tolerance.is_some()),
+        ];
+        flags
+            .iter()
+            .filter(|(_, given)| *given)
+            .map(|(f, _)| *f)
+            .collect()
+    }
 }
 
 /// Model parameters: candidate generation, gripper, tolerance and seed.

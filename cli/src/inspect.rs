@@ -8,7 +8,7 @@ use clap::Args;
 use grasp_core::LENGTH_TOLERANCE_FRACTION;
 use grasp_core::candidates::{CandidateSet, generate_candidates};
 use grasp_core::contact::{ContactKind, Jaw, first_contact};
-use grasp_core::part::Part;
+use grasp_core::part::{DrawingOrigin, Part};
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 use serde::Serialize;
 
@@ -94,6 +94,9 @@ pub struct PerturbationSummary {
 pub struct InspectSummary {
     pub name: String,
     pub units: String,
+    /// The drawing the part was imported from: its outline, flattening and holes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub drawing: Option<DrawingOrigin>,
     pub vertices: usize,
     pub input_vertices: usize,
     pub merged_collinear: usize,
@@ -147,6 +150,7 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
     let summary = InspectSummary {
         name: part.name().to_owned(),
         units: part.units().to_owned(),
+        drawing: part.drawing().cloned(),
         vertices: part.vertices().len(),
         input_vertices: part.input_vertex_count(),
         merged_collinear: part.merged_vertices(),
@@ -258,6 +262,22 @@ fn print_summary(s: &InspectSummary) {
         "area            {:.4} {u}^2, centroid ({:.4}, {:.4})",
         s.area, s.centroid[0], s.centroid[1]
     );
+    if let Some(d) = &s.drawing {
+        println!(
+            "drawing         {} ({}), units from {}",
+            d.file, d.format, d.units_from
+        );
+        println!("outline         {}", d.outline);
+        println!(
+            "flattened       {} vertices at an arc tolerance of {:.6} {u}",
+            d.flattened_vertices, d.arc_tolerance
+        );
+        println!(
+            "holes           {} ({:.4} {u}^2), not modelled: they cannot change a push-grasp on the outline",
+            d.holes.len(),
+            d.hole_area()
+        );
+    }
     println!(
         "COM             ({:.4}, {:.4}){}",
         s.com[0],

@@ -8,6 +8,7 @@ pub mod args;
 pub mod bench;
 mod error;
 pub mod health;
+pub mod import;
 pub mod inspect;
 pub mod plan;
 pub mod serve;
@@ -35,6 +36,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Import a drawing (DXF, SVG) into a part file: its outer boundary, flattened; holes
+    /// reported and left out.
+    Import(Box<import::ImportArgs>),
     /// Validate a part, print its key numbers and draw it with its tolerance and candidates.
     Inspect(Box<inspect::InspectArgs>),
     /// Plan grasps: Q for every candidate over sampled perturbations, the best grasp, and the
@@ -94,8 +98,20 @@ pub fn progress_bar(quiet: bool, total: u64, unit: &str) -> Option<indicatif::Pr
     Some(bar)
 }
 
-/// Read and validate a part file; every failure is the user's input.
-pub fn load_part(path: &Path) -> Result<Part, CliError> {
+/// Read and validate a part file, or import a drawing (by its extension, .dxf or .svg) with
+/// its warnings on standard error; every failure is the user's input.
+pub fn load_part(path: &Path, drawing: &args::DrawingArgs) -> Result<Part, CliError> {
+    if grasp_cad::Format::of_path(path).is_some() {
+        let imported = import_drawing(path, drawing)?;
+        return Ok(imported.part()?);
+    }
+    if let Some(flag) = drawing.given().first() {
+        return Err(BadFlags::combination(format!(
+            "{flag} applies to drawings (.dxf, .svg), and {} is a part file",
+            path.display()
+        ))
+        .into());
+    }
     let text = files::read_bounded_text(path, files::MAX_PART_FILE_BYTES)?;
     Part::from_json_str(&text).map_err(|e| {
         files::BadInput(
@@ -105,12 +121,25 @@ pub fn load_part(path: &Path) -> Result<Part, CliError> {
     })
 }
 
-/// Read a part file and apply the tolerance flags on top of the file's tolerance.
+/// Import a drawing, printing what the import noticed to standard error.
+pub fn import_drawing(
+    path: &Path,
+    drawing: &args::DrawingArgs,
+) -> Result<grasp_cad::Import, CliError> {
+    let imported = grasp_cad::import_file(path, &drawing.settings())
+        .map_err(|e| files::BadInput(anyhow::Error::new(e)))?;
+    for warning in &imported.warnings {
+        eprintln!("warning: {}: {warning}", path.display());
+    }
+    Ok(imported)
+}
+
+/// Read a part file or drawing and apply the tolerance flags on top of its tolerance.
 pub fn load_part_with_tolerance(
     part: &args::PartArg,
     model: &args::ModelArgs,
 ) -> Result<Part, CliError> {
-    let loaded = load_part(&part.part)?;
+    let loaded = load_part(&part.part, &part.drawing)?;
     let tolerance = model.tolerance(loaded.tolerance());
     Ok(loaded.with_tolerance(tolerance)?)
 }
@@ -120,6 +149,7 @@ pub fn main() -> ExitCode {
     grasp_proto::serve::init_logging("warn");
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Import(args) => import::run(*args),
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
         Command::Tolerance(args) => tolerance::run(*args),

@@ -386,7 +386,7 @@ fn planned_part(
     plan_path: &Path,
     plan: &ResultFile,
 ) -> Result<(Part, CandidateConfig, JawWidth), CliError> {
-    let loaded = crate::load_part(&args.part.part)?;
+    let loaded = crate::load_part(&args.part.part, &args.part.drawing)?;
     let planned: PartSpec = serde_json::from_value(plan.part.clone())
         .with_context(|| format!("{}: its part is not a part", plan_path.display()))
         .map_err(BadInput)?;

@@ -65,6 +65,53 @@ pub struct PartSpec {
         deserialize_with = "present"
     )]
     pub tolerance: Option<ToleranceSpec>,
+    /// The drawing the outline was imported from (`grasp import`); the model never reads it.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
+    pub drawing: Option<DrawingOrigin>,
+}
+
+/// Where a part imported from a CAD drawing came from, kept with the part so that `grasp
+/// inspect` and every result file can say what the outline is and what was left out of it
+/// (docs/drawings.md). Plain record: nothing in the model depends on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrawingOrigin {
+    /// The drawing's file name.
+    pub file: String,
+    /// `dxf` or `svg`.
+    pub format: String,
+    /// The entity or entities that make the outline: kind, handle or id, layer, block.
+    pub outline: String,
+    /// Where the length unit came from: the drawing itself, the `--units` flag, or the default.
+    pub units_from: String,
+    /// The chord error curves were flattened to, in part units.
+    pub arc_tolerance: f64,
+    /// Outline vertices after flattening, before collinear runs were merged.
+    pub flattened_vertices: usize,
+    /// Closed loops inside the outline (holes, slots): they cannot change a planar push-grasp
+    /// on the outline, so they are reported and not modelled.
+    pub holes: Vec<DrawnHole>,
+}
+
+impl DrawingOrigin {
+    /// The holes' area in all.
+    pub fn hole_area(&self) -> f64 {
+        self.holes.iter().fold(0.0, |sum, hole| sum + hole.area)
+    }
+}
+
+/// One closed loop inside an imported outline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrawnHole {
+    /// The entity or entities that draw it.
+    pub source: String,
+    /// Its area, in part units squared.
+    pub area: f64,
 }
 
 /// An optional field that, when present, must hold a value: `null` is refused as the schema
@@ -159,6 +206,7 @@ pub struct Part {
     r_max: f64,
     d_max: f64,
     tolerance: ToleranceSpec,
+    drawing: Option<DrawingOrigin>,
 }
 
 impl Part {
@@ -245,6 +293,7 @@ impl Part {
             r_max,
             d_max,
             tolerance,
+            drawing: spec.drawing,
         })
     }
 
@@ -258,6 +307,7 @@ impl Part {
             vertices: self.vertices.iter().map(|v| [v.x, v.y]).collect(),
             com: Some([self.com.x, self.com.y]),
             tolerance: Some(self.tolerance),
+            drawing: self.drawing.clone(),
         }
     }
 
@@ -315,6 +365,10 @@ impl Part {
     }
     pub fn tolerance(&self) -> ToleranceSpec {
         self.tolerance
+    }
+    /// The drawing the part was imported from, if any.
+    pub fn drawing(&self) -> Option<&DrawingOrigin> {
+        self.drawing.as_ref()
     }
     /// The same part with another tolerance (tolerance flags override the file's).
     pub fn with_tolerance(mut self, tolerance: ToleranceSpec) -> Result<Part, InvalidPart> {
@@ -461,6 +515,7 @@ mod tests {
             vertices: vertices.to_vec(),
             com: None,
             tolerance: None,
+            drawing: None,
         }
     }
 

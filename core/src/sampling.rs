@@ -201,6 +201,7 @@ mod tests {
                 vertex_sigma: Sigma::FractionOfRMax(vertex_sigma),
                 com_sigma: Sigma::FractionOfRMax(com_sigma),
             }),
+            drawing: None,
         })
         .expect("valid")
     }
@@ -258,6 +259,7 @@ mod tests {
                 vertex_sigma: Sigma::FractionOfRMax(1.0),
                 com_sigma: Sigma::FractionOfRMax(0.0),
             }),
+            drawing: None,
         })
         .expect("valid");
         let sampler = PerturbationSampler::new(&part, 3, SamplerConfig { max_attempts: 1 });

@@ -66,6 +66,7 @@ fn part_from(vertices: &[Point], com: Point) -> Part {
         vertices: vertices.iter().map(|v| [v.x, v.y]).collect(),
         com: Some([com.x, com.y]),
         tolerance: Some(ToleranceSpec::default()),
+        drawing: None,
     })
     .expect("star polygons are valid")
 }

@@ -24,6 +24,7 @@ fn part(vertices: &[(f64, f64)], com: Option<(f64, f64)>, sigma: f64) -> Part {
             vertex_sigma: Sigma::FractionOfRMax(sigma),
             com_sigma: Sigma::FractionOfRMax(sigma),
         }),
+        drawing: None,
     })
     .expect("valid part")
 }

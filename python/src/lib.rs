@@ -27,7 +27,7 @@ use grasp_core::plan::{
     PlanConfig, PlanError, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
     ReductionKind, StrategyKind, SuccessMatrix, SuccessRate, plan as run_plan,
 };
-use grasp_core::tolerance::Sigma;
+use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v2;
 use numpy::ndarray::Array2;
@@ -63,6 +63,16 @@ fn invalid_part(error: impl std::fmt::Display) -> PyErr {
 
 fn invalid_parameter(error: impl std::fmt::Display) -> PyErr {
     InvalidParameter::new_err(error.to_string())
+}
+
+/// A tolerance in the part file format's own shape (`{"vertex_sigma": {"fraction_of_r_max":
+/// 0.02}, ...}`), read by the file format's own parser.
+fn tolerance_spec(py: Python<'_>, tolerance: &Bound<'_, PyAny>) -> PyResult<ToleranceSpec> {
+    let text: String = py
+        .import("json")?
+        .call_method1("dumps", (tolerance,))?
+        .extract()?;
+    serde_json::from_str(&text).map_err(|e| invalid_part(format!("invalid tolerance: {e}")))
 }
 
 /// A part: an extruded polygon, its centre of mass and its tolerance.
@@ -102,12 +112,8 @@ impl Part {
             spec.insert("com".into(), points(com));
         }
         if let Some(tolerance) = tolerance {
-            // The tolerance in the file format's own shape, checked by its own parser.
-            let text: String = py
-                .import("json")?
-                .call_method1("dumps", (tolerance,))?
-                .extract()?;
-            let value: serde_json::Value = serde_json::from_str(&text).map_err(invalid_part)?;
+            let value =
+                serde_json::to_value(tolerance_spec(py, &tolerance)?).map_err(invalid_part)?;
             spec.insert("tolerance".into(), value);
         }
         let text = serde_json::Value::Object(spec).to_string();
@@ -115,19 +121,87 @@ impl Part {
         Ok(Part { inner })
     }
 
-    /// Read a part file (JSON, docs/part-format.md).
+    /// Read a part file (JSON, docs/part-format.md) or import a drawing (.dxf, .svg;
+    /// docs/drawings.md) with the import's keywords, as `grasp import` takes them:
+    /// `outline` (a handle, block name or SVG id), `layer`, `units` ("mm", "in", "m", for a
+    /// drawing that states none), `arc_tolerance` and `join_gap` (lengths in part units), and
+    /// `tolerance` in the part file's shape. The import's warnings are Python warnings.
     #[staticmethod]
-    fn from_file(path: PathBuf) -> PyResult<Self> {
+    #[pyo3(signature = (path, *, outline=None, layer=None, units=None, arc_tolerance=None, join_gap=None, tolerance=None))]
+    #[allow(clippy::too_many_arguments)] // Python keywords, each its own import setting.
+    fn from_file(
+        py: Python<'_>,
+        path: PathBuf,
+        outline: Option<String>,
+        layer: Option<String>,
+        units: Option<String>,
+        arc_tolerance: Option<f64>,
+        join_gap: Option<f64>,
+        tolerance: Option<Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         if !path.is_file() {
             return Err(PyOSError::new_err(format!(
                 "cannot read part file {}: no such file",
                 path.display()
             )));
         }
-        let text = read_bounded_text(&path, MAX_PART_FILE_BYTES).map_err(invalid_part)?;
-        let inner = CorePart::from_json_str(&text)
-            .map_err(|e| invalid_part(format!("{} is not a valid part: {e}", path.display())))?;
+        let tolerance = tolerance.map(|t| tolerance_spec(py, &t)).transpose()?;
+        if grasp_cad::Format::of_path(&path).is_none() {
+            let given = [
+                ("outline", outline.is_some()),
+                ("layer", layer.is_some()),
+                ("units", units.is_some()),
+                ("arc_tolerance", arc_tolerance.is_some()),
+                ("join_gap", join_gap.is_some()),
+            ];
+            if let Some((name, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(invalid_parameter(format!(
+                    "{name} applies to drawings (.dxf, .svg), and {} is a part file",
+                    path.display()
+                )));
+            }
+            let text = read_bounded_text(&path, MAX_PART_FILE_BYTES).map_err(invalid_part)?;
+            let inner = CorePart::from_json_str(&text).map_err(|e| {
+                invalid_part(format!("{} is not a valid part: {e}", path.display()))
+            })?;
+            let inner = match tolerance {
+                Some(t) => inner.with_tolerance(t).map_err(invalid_part)?,
+                None => inner,
+            };
+            return Ok(Part { inner });
+        }
+        let units = units
+            .map(|u| u.parse::<grasp_cad::Units>())
+            .transpose()
+            .map_err(invalid_parameter)?;
+        let settings = grasp_cad::ImportSettings {
+            outline,
+            layer,
+            units,
+            arc_tolerance,
+            join_gap,
+            tolerance,
+        };
+        let imported = py
+            .detach(|| grasp_cad::import_file(&path, &settings))
+            .map_err(invalid_part)?;
+        let warn = py.import("warnings")?;
+        for warning in &imported.warnings {
+            warn.call_method1("warn", (format!("{}: {warning}", path.display()),))?;
+        }
+        let inner = imported.part().map_err(invalid_part)?;
         Ok(Part { inner })
+    }
+
+    /// The drawing the part was imported from (file, outline, units, flattening, holes), as
+    /// the part file records it; None for a part not from a drawing.
+    #[getter]
+    fn drawing<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some(drawing) = self.inner.drawing() else {
+            return Ok(None);
+        };
+        let text = serde_json::to_string(drawing).map_err(invalid_part)?;
+        Ok(Some(py.import("json")?.call_method1("loads", (text,))?))
     }
 
     #[getter]

@@ -361,3 +361,40 @@ def test_a_job_through_a_coordinator_gives_the_in_process_numbers(coordinator, t
         grasp.plan(part, perturbations=5, coordinator=url)
     with pytest.raises(grasp.ClusterError, match="cannot reach|coordinator"):
         grasp.plan(part, perturbations=5, coordinator="http://127.0.0.1:1")
+
+
+DRAWINGS = ROOT / "examples" / "drawings"
+
+
+def test_a_drawing_is_the_command_lines_import(tmp_path):
+    drawing = DRAWINGS / "voron0-mid-panel.dxf"
+    out = tmp_path / "mid.json"
+    subprocess.run([str(GRASP_BIN), "import", str(drawing), "-o", str(out)], check=True, capture_output=True)
+    from_cli = grasp.Part.from_file(out)
+    part = grasp.Part.from_file(drawing)
+    np.testing.assert_array_equal(part.vertices, from_cli.vertices)
+    record = part.drawing
+    assert record == json.loads(out.read_text())["drawing"]
+    assert record["format"] == "dxf" and len(record["holes"]) == 10
+    assert grasp.Part.from_file(L_BRACKET).drawing is None
+    coarse = grasp.Part.from_file(drawing, arc_tolerance=1.0, tolerance={"vertex_sigma": {"absolute": 0.1}, "com_sigma": {"absolute": 1.0}})
+    assert coarse.drawing["arc_tolerance"] == 1.0
+
+
+def test_bad_drawings_and_drawing_keywords_raise_naming_the_problem(tmp_path):
+    with pytest.raises(grasp.InvalidParameter, match="layer applies to drawings"):
+        grasp.Part.from_file(L_BRACKET, layer="0")
+    with pytest.raises(grasp.InvalidParameter, match="unknown units"):
+        grasp.Part.from_file(DRAWINGS / "voron0-mid-panel.dxf", units="cm")
+    with pytest.raises(grasp.InvalidPart, match="SOLID"):
+        grasp.Part.from_file(DRAWINGS / "voron2-250-build-plate-sheet.dxf")
+    svg = tmp_path / "two.svg"
+    svg.write_text('<svg xmlns="http://www.w3.org/2000/svg" width="50mm" height="20mm" viewBox="0 0 50 20">'
+                   '<rect id="a" width="10" height="10"/><rect id="b" x="20" width="10" height="10"/></svg>')
+    with pytest.raises(grasp.InvalidPart, match="2 separate outlines"):
+        grasp.Part.from_file(svg)
+    assert grasp.Part.from_file(svg, outline="b").vertices.shape == (4, 2)
+    with pytest.warns(UserWarning, match="does not state its length unit"):
+        unitless = tmp_path / "u.svg"
+        unitless.write_text('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 10 10"><rect width="5" height="4"/></svg>')
+        grasp.Part.from_file(unitless)

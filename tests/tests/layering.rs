@@ -128,8 +128,9 @@ fn graph() -> Graph {
 }
 
 /// The libraries, bottom up, and the programs built on them.
-const LIBRARIES: [&str; 4] = [
+const LIBRARIES: [&str; 5] = [
     "grasp-core",
+    "grasp-cad",
     "grasp-sim",
     "grasp-proto",
     "grasp-coordinator",
@@ -194,7 +195,7 @@ fn the_library_is_no_program_and_names_no_flag_parser() {
 #[test]
 fn the_computation_knows_nothing_of_the_network() {
     let graph = graph();
-    for name in ["grasp-core", "grasp-sim"] {
+    for name in ["grasp-core", "grasp-cad", "grasp-sim"] {
         let closure = graph.closure(name);
         let networked: Vec<&str> = NETWORKED
             .into_iter()

@@ -760,6 +760,7 @@ fn hopeless_part() -> Part {
         vertices,
         com: None,
         tolerance: None,
+        drawing: None,
     })
     .expect("valid")
 }

@@ -89,7 +89,7 @@ fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
 
 pub fn run(mut args: BenchClusterArgs) -> Result<(), CliError> {
     check_args(&mut args)?;
-    let part = crate::load_part(&args.part.part)?;
+    let part = crate::load_part(&args.part.part, &args.part.drawing)?;
     check_output_dir(&args.out)?;
     let runtime = crate::runtime()?;
     let mut rows = Vec::new();

@@ -91,7 +91,7 @@ pub fn run_bench(args: BenchLoadArgs) -> Result<(), CliError> {
         return Err(BadFlags::out_of_range("workers", args.workers, "from 1 to 64").into());
     }
     check_shard_size_setting(args.shard_size)?;
-    let part = crate::load_part(&args.part.part)?;
+    let part = crate::load_part(&args.part.part, &args.part.drawing)?;
     let config = |seed: u64| PlanConfig {
         schedule: vec![args.perturbations],
         seed,

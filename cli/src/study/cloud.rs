@@ -39,7 +39,7 @@ pub(super) fn run(args: CloudArgs) -> Result<(), CliError> {
         .part
         .unwrap_or_else(|| PathBuf::from("examples/parts/l-bracket.json"));
     crate::bench::cluster::run(crate::bench::cluster::BenchClusterArgs {
-        part: crate::args::PartArg { part },
+        part: crate::args::PartArg::file(part),
         perturbations: 500,
         local_workers: Vec::new(),
         workers: None,

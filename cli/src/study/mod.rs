@@ -114,7 +114,10 @@ fn parts(common: &CommonArgs) -> Result<Vec<Part>, CliError> {
             found
         }
     };
-    files.iter().map(|f| load_part(f)).collect()
+    files
+        .iter()
+        .map(|f| load_part(f, &crate::args::DrawingArgs::default()))
+        .collect()
 }
 
 fn out_dir(common: &CommonArgs, name: &str) -> Result<PathBuf, CliError> {

@@ -68,6 +68,8 @@ pub fn part_from_wire(part: &v1::Part) -> Result<Part, InvalidMessage> {
             )?,
             com_sigma: sigma_from_wire(tolerance.com_sigma.as_ref(), "part.tolerance.com_sigma")?,
         }),
+        // The wire carries the geometry only: a drawing's record stays with its client.
+        drawing: None,
     };
     Part::from_spec(spec).map_err(|e| invalid("part", e))
 }

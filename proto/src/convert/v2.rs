@@ -84,6 +84,8 @@ pub fn part_from_wire(part: &v2::Part) -> Result<Part, InvalidMessage> {
                 defaults.com_sigma,
             ),
         }),
+        // The wire carries the geometry only: a drawing's record stays with its client.
+        drawing: None,
     };
     Part::from_spec(spec).map_err(|e| invalid("part", e))
 }
