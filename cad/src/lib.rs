@@ -440,7 +440,7 @@ fn find_outline(
         .join_gap
         .unwrap_or(DEFAULT_JOIN_GAP_FRACTION * extent);
     let sources = pieces.sources;
-    let joined = loops::join(pieces.pieces, gap, &sources)?;
+    let mut joined = loops::join(pieces.pieces, gap, &sources);
     if joined.zero_length + joined.duplicates > 0 {
         warnings.push(format!(
             "dropped {} zero-length and {} duplicate entities",
@@ -465,6 +465,9 @@ fn find_outline(
         });
     }
     if candidates.is_empty() {
+        if let Some(junction) = joined.junctions.drain(..).next() {
+            return Err(junction);
+        }
         return Err(match joined.open.first() {
             Some(chain) => open_chain_error(chain, &joined.open, &sources, gap),
             None => ImportError::NoOutline {
@@ -480,19 +483,32 @@ fn find_outline(
     let holes: Vec<usize> = (0..candidates.len())
         .filter(|&j| j != chosen && inside(&candidates[j], outline))
         .collect();
+    // Where no outline was named, an open chain or a junction outside the chosen loop may be
+    // the real part drawn badly: refuse rather than plan the wrong loop. A named outline is
+    // the user's choice, and what lies beyond it is not the part.
+    let named = settings.outline.is_some();
+    if !named && let Some(junction) = joined.junctions.drain(..).next() {
+        return Err(junction);
+    }
+    let mut inside_count = 0;
     for chain in &joined.open {
-        let mut points = Vec::new();
-        let polygon = loops::flatten(&chain.curves, coarse, gap, &mut budget)?;
-        points.extend(polygon.points);
+        let mut points = loops::flatten(&chain.curves, coarse, gap, &mut budget)?.points;
         points.push(chain.end());
-        if !points.iter().all(|&p| loops::contains(&outline.shape, p)) {
+        if points.iter().all(|&p| loops::contains(&outline.shape, p)) {
+            inside_count += 1;
+        } else if !named {
             return Err(open_chain_error(chain, &joined.open, &sources, gap));
         }
     }
-    if !joined.open.is_empty() {
+    if inside_count > 0 {
         warnings.push(format!(
-            "ignored {} open chains inside the outline (centre lines, construction lines)",
-            joined.open.len()
+            "ignored {inside_count} open chains inside the outline (centre lines, construction lines)"
+        ));
+    }
+    let beyond = joined.open.len() - inside_count + joined.junctions.len();
+    if beyond > 0 {
+        warnings.push(format!(
+            "ignored {beyond} open chains and junctions outside the named outline"
         ));
     }
     let others = candidates.len() - 1 - holes.len();

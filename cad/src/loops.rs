@@ -32,6 +32,8 @@ pub(crate) struct Joined {
     pub open: Vec<OpenChain>,
     pub zero_length: usize,
     pub duplicates: usize,
+    /// Points where more than two ends meet ([`ImportError::Junction`]): a chain stops there.
+    pub junctions: Vec<ImportError>,
 }
 
 /// A grid of free piece ends, for the neighbours of a point in constant time.
@@ -102,12 +104,9 @@ fn duplicate_key(curve: &Curve, gap: f64) -> [i64; 6] {
 }
 
 /// Join the pieces into loops and open chains. Ends closer than `gap` meet; where more than two
-/// ends meet the outline is ambiguous and the import refused.
-pub(crate) fn join(
-    pieces: Vec<Piece>,
-    gap: f64,
-    sources: &[Source],
-) -> Result<Joined, ImportError> {
+/// ends meet, which way the outline goes is ambiguous: the chain stops there, open, and the
+/// junction is recorded.
+pub(crate) fn join(pieces: Vec<Piece>, gap: f64, sources: &[Source]) -> Joined {
     let mut joined = Joined::default();
     let mut seen: HashSet<[i64; 6]> = HashSet::new();
     let mut chains: Vec<Vec<Drawn>> = Vec::new();
@@ -169,16 +168,17 @@ pub(crate) fn join(
                     entities.push(sources[chain[0].1].to_string());
                 }
                 entities.dedup();
-                return Err(ImportError::Junction {
+                joined.junctions.push(ImportError::Junction {
                     at: At([end.x, end.y]),
                     entities,
                 });
             }
-            if closes {
+            let dead_end = next.len() + usize::from(closes) != 1;
+            if closes && !dead_end {
                 joined.loops.push(Loop { curves: chain });
                 break;
             }
-            let Some(&(piece, is_end)) = next.first() else {
+            let Some(&(piece, is_end)) = next.first().filter(|_| !dead_end) else {
                 if turned {
                     joined.open.push(OpenChain { curves: chain });
                     break;
@@ -193,7 +193,7 @@ pub(crate) fn join(
             chain.extend(if is_end { reversed(more) } else { more });
         }
     }
-    Ok(joined)
+    joined
 }
 
 impl OpenChain {
@@ -317,7 +317,7 @@ mod tests {
             line((0.0, 5.0), (0.0, 0.0), 2),
             line((0.0, 5.0), (10.0, 5.0), 3),
         ];
-        let joined = join(pieces, 1e-9, &sources).expect("joins");
+        let joined = join(pieces, 1e-9, &sources);
         assert_eq!(joined.loops.len(), 1);
         assert!(joined.open.is_empty());
         let polygon =
@@ -336,11 +336,8 @@ mod tests {
                 line((5.0, 8.0), (0.0, 0.0), 2),
             ]
         };
-        assert_eq!(
-            join(pieces(), 1e-3, &sources).expect("joins").loops.len(),
-            1
-        );
-        let apart = join(pieces(), 1e-4, &sources).expect("joins");
+        assert_eq!(join(pieces(), 1e-3, &sources).loops.len(), 1);
+        let apart = join(pieces(), 1e-4, &sources);
         assert!(apart.loops.is_empty());
         // One chain, found whole from its middle piece: it runs between the two ends apart.
         assert_eq!(apart.open.len(), 1);
@@ -359,7 +356,7 @@ mod tests {
             line((10.0, 0.0), (5.0, 8.0), 3),
             line((5.0, 8.0), (0.0, 0.0), 4),
         ];
-        let joined = join(pieces, 1e-9, &sources).expect("joins");
+        let joined = join(pieces, 1e-9, &sources);
         assert_eq!(
             (joined.loops.len(), joined.zero_length, joined.duplicates),
             (1, 1, 1)
@@ -367,7 +364,7 @@ mod tests {
     }
 
     #[test]
-    fn three_ends_at_one_point_are_refused_naming_the_entities() {
+    fn three_ends_at_one_point_stop_the_chain_and_are_recorded_naming_the_entities() {
         let sources = vec![
             source("LINE a"),
             source("LINE b"),
@@ -380,8 +377,10 @@ mod tests {
             line((10.0, 0.0), (20.0, 0.0), 2),
             line((5.0, 8.0), (0.0, 0.0), 3),
         ];
-        match join(pieces, 1e-9, &sources) {
-            Err(ImportError::Junction { entities, .. }) => {
+        let joined = join(pieces, 1e-9, &sources);
+        assert!(joined.loops.is_empty());
+        match &joined.junctions[..] {
+            [ImportError::Junction { entities, .. }, ..] => {
                 assert!(entities.iter().any(|e| e == "LINE c"), "{entities:?}")
             }
             other => panic!("expected a junction, got {other:?}"),

@@ -708,3 +708,42 @@ proptest! {
         let _ = import_dxf(&drawing(vec![entity], DxfUnits::Millimeters), &ImportSettings::default());
     }
 }
+
+#[test]
+fn a_named_outline_ignores_open_chains_and_junctions_beyond_it() {
+    // The stadium, and beside it construction lines: one open, three meeting at a point.
+    let mut entities = stadium("0");
+    let free = Entity::new(EntityType::Line(Line::new(p(100.0, 0.0), p(150.0, 0.0))));
+    entities.push(free);
+    for end in [(200.0, 50.0), (250.0, 0.0), (150.0, -50.0)] {
+        entities.push(Entity::new(EntityType::Line(Line::new(
+            p(200.0, 0.0),
+            p(end.0, end.1),
+        ))));
+    }
+    let drawing = drawing(entities, DxfUnits::Millimeters);
+    let refused = import_dxf(&drawing, &ImportSettings::default()).expect_err("ambiguous");
+    assert!(matches!(refused, ImportError::Junction { .. }), "{refused}");
+    let import =
+        import_dxf(&drawing, &outline_of_first_arc(&drawing)).expect("the named outline imports");
+    assert!(
+        import
+            .warnings
+            .iter()
+            .any(|w| w.contains("outside the named outline")),
+        "{:?}",
+        import.warnings
+    );
+}
+
+/// Settings naming the drawing's first ARC, by its handle, as the outline.
+fn outline_of_first_arc(drawing: &Drawing) -> ImportSettings {
+    let arc = drawing
+        .entities()
+        .find(|e| matches!(e.specific, EntityType::Arc(_)))
+        .expect("an arc");
+    ImportSettings {
+        outline: Some(format!("{:X}", arc.common.handle.0)),
+        ..ImportSettings::default()
+    }
+}

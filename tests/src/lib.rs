@@ -273,6 +273,16 @@ pub fn worker_report(out: &Path, address: &str) -> serde_json::Value {
 
 /// `grasp plan` on the rectangle with `args` must be refused with exit status 2, a message
 /// holding `needle`, no panic, and nothing written.
+/// Run `grasp args` in `cwd` and check it is refused as bad input: exit status 2, `needle` in
+/// the message, no panic.
+pub fn expect_refused(args: &[&str], cwd: &Path, needle: &str) {
+    let output = grasp(args, cwd);
+    let message = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: {message}");
+    assert!(message.contains(needle), "{needle:?} not in {message}");
+    assert!(!message.contains("panicked"), "{args:?}: {message}");
+}
+
 pub fn expect_plan_refused(args: &[&str], needle: &str) {
     let dir = tempfile::tempdir().expect("tempdir");
     let part = example_part("rectangle");

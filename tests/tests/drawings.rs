@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use grasp_tests::{grasp, schema_validator, stderr, stdout, workspace_root};
+use grasp_tests::{expect_refused, grasp, schema_validator, stderr, stdout, workspace_root};
 
 fn drawing(name: &str) -> PathBuf {
     workspace_root().join("examples/drawings").join(name)
@@ -352,17 +352,6 @@ fn drawing_flags_and_bad_drawing_files_get_exit_status_2() {
     ));
     for (args, needle) in cases {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let output = grasp(&args, dir.path());
-        assert_eq!(
-            output.status.code(),
-            Some(2),
-            "{args:?}: {}",
-            stderr(&output)
-        );
-        assert!(
-            stderr(&output).contains(needle),
-            "{args:?}: {}",
-            stderr(&output)
-        );
+        expect_refused(&args, dir.path(), needle);
     }
 }
