@@ -28,6 +28,13 @@ use crate::tolerance::{InvalidTolerance, ToleranceSpec};
 /// one (docs/perf.md). Outlines from CAD with more vertices should be simplified first.
 pub const MAX_VERTICES: usize = 2_000;
 
+/// The longest free texts a part carries, in bytes. A part travels with every shard of a job
+/// and stays with its result, so its text must stay small: a name (which also names a folder,
+/// shortened there), a unit, a paragraph of description.
+pub const MAX_NAME_BYTES: usize = 1024;
+pub const MAX_UNITS_BYTES: usize = 64;
+pub const MAX_DESCRIPTION_BYTES: usize = 4096;
+
 /// The largest coordinate magnitude accepted, in part units. Products of two coordinates (areas,
 /// cross products) then stay far from overflow.
 pub const MAX_COORDINATE: f64 = 1e9;
@@ -139,6 +146,12 @@ pub enum InvalidPart {
     Json(String),
     #[error("the part name is empty")]
     EmptyName,
+    #[error("the part's {field} is {bytes} bytes, more than the limit of {max}")]
+    TextTooLong {
+        field: &'static str,
+        bytes: usize,
+        max: usize,
+    },
     #[error("a polygon needs at least 3 vertices, the part has {count}")]
     TooFewVertices { count: usize },
     #[error("the part has {count} vertices, more than the limit of {max}")]
@@ -229,6 +242,18 @@ impl Part {
     pub fn from_spec(spec: PartSpec) -> Result<Part, InvalidPart> {
         if spec.name.trim().is_empty() {
             return Err(InvalidPart::EmptyName);
+        }
+        let texts = [
+            ("name", spec.name.len(), MAX_NAME_BYTES),
+            ("units", spec.units.len(), MAX_UNITS_BYTES),
+            (
+                "description",
+                spec.description.as_ref().map_or(0, String::len),
+                MAX_DESCRIPTION_BYTES,
+            ),
+        ];
+        if let Some(&(field, bytes, max)) = texts.iter().find(|(_, bytes, max)| bytes > max) {
+            return Err(InvalidPart::TextTooLong { field, bytes, max });
         }
         let input: Vec<Point> = checked_points(&spec.vertices)?;
         let n = input.len();
@@ -521,6 +546,31 @@ mod tests {
 
     fn err(vertices: &[[f64; 2]]) -> InvalidPart {
         Part::from_spec(spec(vertices)).expect_err("should be invalid")
+    }
+
+    #[test]
+    fn free_texts_are_bounded() {
+        let square = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let mut long = spec(&square);
+        long.description = Some("d".repeat(MAX_DESCRIPTION_BYTES + 1));
+        assert_eq!(
+            Part::from_spec(long),
+            Err(InvalidPart::TextTooLong {
+                field: "description",
+                bytes: MAX_DESCRIPTION_BYTES + 1,
+                max: MAX_DESCRIPTION_BYTES
+            })
+        );
+        let mut units = spec(&square);
+        units.units = "u".repeat(MAX_UNITS_BYTES + 1);
+        assert!(matches!(
+            Part::from_spec(units),
+            Err(InvalidPart::TextTooLong { field: "units", .. })
+        ));
+        let mut at_limit = spec(&square);
+        at_limit.name = "n".repeat(MAX_NAME_BYTES);
+        at_limit.description = Some("d".repeat(MAX_DESCRIPTION_BYTES));
+        assert!(Part::from_spec(at_limit).is_ok());
     }
 
     #[test]

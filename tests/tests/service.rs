@@ -939,7 +939,7 @@ fn server_reflection_lists_what_each_server_serves_in_both_versions() {
 }
 
 #[test]
-fn unbounded_threads_and_bad_shutdown_grace_are_refused() {
+fn unbounded_threads_bad_shutdown_grace_and_no_worker_slots_are_refused() {
     let dir = tempfile::tempdir().expect("tempdir");
     let output = std::process::Command::new(grasp_tests::binary("grasp-worker"))
         .args(["--listen", "127.0.0.1:0", "--threads", "100000"])
@@ -971,4 +971,15 @@ fn unbounded_threads_and_bad_shutdown_grace_are_refused() {
         .output()
         .expect("runs");
     assert_eq!(output.status.code(), Some(2));
+    // No slots is refused as the coordinator's --worker-slots 0 is, not served as one.
+    let output = std::process::Command::new(grasp_tests::binary("grasp-worker"))
+        .args(["--listen", "127.0.0.1:0", "--max-concurrent-shards", "0"])
+        .output()
+        .expect("runs");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("invalid max-concurrent-shards = 0: from 1 to 1024"),
+        "{}",
+        stderr(&output)
+    );
 }

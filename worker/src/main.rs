@@ -12,6 +12,9 @@ use clap::Parser;
 use grasp_worker::{WorkerConfig, run};
 
 /// Stateless worker: evaluates shards of perturbations for a grasp coordinator.
+/// The most shards a worker takes at once (as a coordinator's --worker-slots, its peer).
+const MAX_CONCURRENT_SHARDS: usize = 1024;
+
 #[derive(Debug, Parser)]
 #[command(name = "grasp-worker", version, about)]
 struct Args {
@@ -55,6 +58,12 @@ async fn main() -> ExitCode {
     let args = Args::parse();
     let result = async {
         grasp_core::params::check_threads(args.threads)?;
+        if !(1..=MAX_CONCURRENT_SHARDS).contains(&args.max_concurrent_shards) {
+            anyhow::bail!(
+                "invalid max-concurrent-shards = {}: from 1 to {MAX_CONCURRENT_SHARDS} shards at once",
+                args.max_concurrent_shards
+            );
+        }
         if !(args.shutdown_grace.is_finite() && (0.0..=3600.0).contains(&args.shutdown_grace)) {
             anyhow::bail!(
                 "invalid shutdown-grace = {}: seconds from 0 to 3600",

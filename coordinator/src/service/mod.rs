@@ -37,7 +37,6 @@ mod v1;
 mod v2;
 
 use std::future::Future;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -265,7 +264,6 @@ pub struct CoordinatorService {
     scheduler: Arc<Scheduler>,
     limits: ServiceLimits,
     jobs: Arc<Mutex<JobTable>>,
-    next_id: Arc<AtomicU64>,
 }
 
 /// What a submitted plan runs, in core types, whichever version submitted it.
@@ -294,7 +292,6 @@ impl CoordinatorService {
             scheduler: Arc::new(Scheduler::new(cluster)),
             limits,
             jobs: Arc::new(Mutex::new(JobTable::default())),
-            next_id: Arc::new(AtomicU64::new(1)),
         }
     }
 
@@ -393,7 +390,9 @@ impl CoordinatorService {
         total: u64,
         task: impl FnOnce(watch::Sender<JobState>) -> F,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
-        let job_id = format!("job-{}", self.next_id.fetch_add(1, Ordering::Relaxed));
+        // Random (UUID v4), not a counter: an id a client kept from before a restart must not
+        // name another client's job.
+        let job_id = format!("job-{}", uuid::Uuid::new_v4().simple());
         let (view, view_receiver) = watch::channel(JobState::Queued { total });
         {
             let mut jobs = lock(&self.jobs);

@@ -302,6 +302,10 @@ mod tests {
             parameters_from_wire(&p),
             Err(InvalidMessage::Invalid { field, .. }) if field == "parameters.friction"
         ));
+        // In v1 a zero is a value: `friction: 0` is a frictionless gripper (docs/api.md).
+        p.friction = 0.0;
+        let frictionless = parameters_from_wire(&p).expect("friction 0 is a value");
+        assert_eq!(frictionless.gripper.mu, 0.0);
         p.friction = 0.7;
         p.jaw_width = None;
         assert_eq!(
