@@ -282,6 +282,25 @@ fn svg_drawings_plan_and_inspect_directly_with_an_outline_id() {
         dir.path(),
     );
     assert!(plan.status.success(), "{}", stderr(&plan));
+    // The physics yardstick takes the drawing too, and checks it against the plan's part.
+    let plan_file = dir.path().join("c").join("result.json");
+    let simulate = grasp(
+        &[
+            "simulate",
+            text(&svg),
+            "--outline",
+            "bracket",
+            "-n",
+            "5",
+            "--from-plan",
+            text(&plan_file),
+            "--out",
+            text(&dir.path().join("d")),
+        ],
+        dir.path(),
+    );
+    assert!(simulate.status.success(), "{}", stderr(&simulate));
+    assert!(dir.path().join("d").join("simulation.json").exists());
 }
 
 #[test]
