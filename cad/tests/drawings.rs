@@ -747,3 +747,101 @@ fn outline_of_first_arc(drawing: &Drawing) -> ImportSettings {
         ..ImportSettings::default()
     }
 }
+
+#[test]
+fn bad_blocks_and_curves_are_refused_naming_them() {
+    let refuse = |drawing: &Drawing| {
+        import_dxf(drawing, &ImportSettings::default())
+            .expect_err("refused")
+            .to_string()
+    };
+    // An insert of a block that is not defined.
+    let mut insert = Insert::default();
+    insert.name = "NOWHERE".to_owned();
+    let message = refuse(&drawing(
+        vec![Entity::new(EntityType::Insert(insert))],
+        DxfUnits::Millimeters,
+    ));
+    assert!(
+        message.contains("inserts block \"NOWHERE\", which the drawing does not define"),
+        "{message}"
+    );
+
+    // A block that inserts itself.
+    let mut looping = drawing(vec![], DxfUnits::Millimeters);
+    let mut inner = Insert::default();
+    inner.name = "SELF".to_owned();
+    let mut block = Block::default();
+    block.name = "SELF".to_owned();
+    block.entities = vec![Entity::new(EntityType::Insert(inner.clone()))];
+    looping.add_block(block);
+    looping.add_entity(Entity::new(EntityType::Insert(inner)));
+    assert!(refuse(&looping).contains("block \"SELF\" inserts itself"));
+
+    // An array too large to expand.
+    let mut array = Insert::default();
+    array.name = "BRACKET".to_owned();
+    array.column_count = 1000;
+    array.row_count = 1000;
+    assert!(
+        refuse(&block_drawing(array, (0.0, 0.0)))
+            .contains("repeats block \"BRACKET\" 1000 x 1000 times")
+    );
+
+    // A circle tilted out of the plane, a spline with the wrong knots, a spline of fit points
+    // only, an ellipse with a minor axis longer than its major one, a zero radius.
+    let mut tilted = Circle::new(p(0.0, 0.0), 5.0);
+    tilted.normal = dxf::Vector::new(1.0, 0.0, 0.0);
+    let mut bad_knots = Spline::default();
+    bad_knots.degree_of_curve = 2;
+    bad_knots.control_points = vec![p(0.0, 0.0), p(1.0, 1.0), p(2.0, 0.0)];
+    bad_knots.knot_values = vec![0.0, 1.0];
+    let mut fit_only = Spline::default();
+    fit_only.degree_of_curve = 3;
+    fit_only.fit_points = vec![p(0.0, 0.0), p(1.0, 1.0), p(2.0, 0.0)];
+    let mut fat = Ellipse::default();
+    fat.major_axis = dxf::Vector::new(10.0, 0.0, 0.0);
+    fat.minor_axis_ratio = 2.0;
+    let cases = [
+        (EntityType::Circle(tilted), "not drawn in the XY plane"),
+        (
+            EntityType::Spline(bad_knots),
+            "2 knots for 3 control points of degree 2: expected 6",
+        ),
+        (EntityType::Spline(fit_only), "fit points only"),
+        (EntityType::Ellipse(fat), "not a proper ellipse"),
+        (
+            EntityType::Circle(Circle::new(p(0.0, 0.0), 0.0)),
+            "radius is not positive",
+        ),
+    ];
+    for (entity, needle) in cases {
+        let message = refuse(&drawing(
+            vec![on_layer(entity, "BAD")],
+            DxfUnits::Millimeters,
+        ));
+        assert!(
+            message.contains(needle) && message.contains("on layer BAD"),
+            "{needle}: {message}"
+        );
+    }
+}
+
+#[test]
+fn a_binary_dxf_reads_as_its_text() {
+    let written = drawing(
+        vec![Entity::new(rounded_rectangle(1.0))],
+        DxfUnits::Millimeters,
+    );
+    let mut binary = Vec::new();
+    written.save_binary(&mut binary).expect("writes binary DXF");
+    assert!(binary.starts_with(b"AutoCAD Binary DXF"));
+    let from_binary =
+        import_bytes(&binary, Format::Dxf, "b.dxf", &ImportSettings::default()).expect("imports");
+    let from_text = import_dxf(&written, &ImportSettings::default()).expect("imports");
+    // The text file writes 12 significant digits, the binary one every bit of each number.
+    assert_eq!(from_binary.spec.vertices.len(), from_text.spec.vertices.len());
+    for (b, t) in from_binary.spec.vertices.iter().zip(&from_text.spec.vertices) {
+        assert!((b[0] - t[0]).abs() < 1e-9 && (b[1] - t[1]).abs() < 1e-9, "{b:?} vs {t:?}");
+    }
+}
