@@ -840,8 +840,19 @@ fn a_binary_dxf_reads_as_its_text() {
         import_bytes(&binary, Format::Dxf, "b.dxf", &ImportSettings::default()).expect("imports");
     let from_text = import_dxf(&written, &ImportSettings::default()).expect("imports");
     // The text file writes 12 significant digits, the binary one every bit of each number.
-    assert_eq!(from_binary.spec.vertices.len(), from_text.spec.vertices.len());
-    for (b, t) in from_binary.spec.vertices.iter().zip(&from_text.spec.vertices) {
-        assert!((b[0] - t[0]).abs() < 1e-9 && (b[1] - t[1]).abs() < 1e-9, "{b:?} vs {t:?}");
+    assert_eq!(
+        from_binary.spec.vertices.len(),
+        from_text.spec.vertices.len()
+    );
+    for (b, t) in from_binary
+        .spec
+        .vertices
+        .iter()
+        .zip(&from_text.spec.vertices)
+    {
+        assert!(
+            (b[0] - t[0]).abs() < 1e-9 && (b[1] - t[1]).abs() < 1e-9,
+            "{b:?} vs {t:?}"
+        );
     }
 }

@@ -243,6 +243,7 @@ fn simulate_remotely(
         config: Some(sim_config_to_wire(job.config())),
         backup: args.backup,
         shard_size: Some(args.cluster.shard_size),
+        request_id: uuid::Uuid::new_v4().to_string(),
     };
     let followed = submit_and_follow(
         url,

@@ -204,3 +204,81 @@ async fn each_failure_has_its_kind() {
     let followed = blocking.await.expect("joins").expect("finishes");
     assert!(matches!(followed.ended, Ended::Plan { matrix: None, .. }));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_retried_submit_with_its_request_id_follows_the_same_job() {
+    let (url, _stop) = coordinator().await;
+    let config = PlanConfig {
+        schedule: vec![80],
+        seed: 9,
+        ..PlanConfig::default()
+    };
+    let request = v2::SubmitPlanRequest {
+        request_id: "run-7f3a".to_owned(),
+        ..plan_request(&config, false)
+    };
+    let mut client = Client::connect(&url, None, None).await.expect("connects");
+    let first = client
+        .submit(Submission::Plan(Box::new(request.clone())))
+        .await
+        .expect("admitted");
+    // The retry (the same request, the same id) while the job runs, and after it ended.
+    let again = client
+        .submit(Submission::Plan(Box::new(request.clone())))
+        .await
+        .expect("admitted");
+    assert_eq!(again.id(), first.id());
+    let first_ended = client.follow(first, &|_| {}).await.expect("finishes");
+    let again_ended = client.follow(again, &|_| {}).await.expect("finishes");
+    let late = client
+        .submit(Submission::Plan(Box::new(request.clone())))
+        .await
+        .expect("admitted");
+    assert_eq!(late.id(), first_ended.job_id);
+    let late_ended = client.follow(late, &|_| {}).await.expect("finishes");
+    let q = |followed: &grasp_coordinator::client::Followed| match &followed.ended {
+        Ended::Plan { result, .. } => result
+            .grasps
+            .iter()
+            .map(|g| g.successes)
+            .collect::<Vec<u64>>(),
+        _ => panic!("a plan"),
+    };
+    assert_eq!(q(&first_ended), q(&again_ended));
+    assert_eq!(q(&first_ended), q(&late_ended));
+
+    // The same id with another request is a mistake, named.
+    let other = v2::SubmitPlanRequest {
+        request_id: "run-7f3a".to_owned(),
+        ..plan_request(
+            &PlanConfig {
+                seed: 10,
+                ..config.clone()
+            },
+            false,
+        )
+    };
+    let refused = client.submit(Submission::Plan(Box::new(other))).await;
+    assert!(
+        matches!(&refused, Err(ClientError::Status { status, .. }) if status.code() == tonic::Code::AlreadyExists && status.message().contains("run-7f3a")),
+        "{:?}",
+        refused.err()
+    );
+    // Without an id, the same request is another job.
+    let anonymous = client
+        .submit(Submission::Plan(Box::new(plan_request(&config, false))))
+        .await
+        .expect("admitted");
+    assert_ne!(anonymous.id(), first_ended.job_id);
+    // An id too long to keep.
+    let long = v2::SubmitPlanRequest {
+        request_id: "x".repeat(grasp_coordinator::service::MAX_REQUEST_ID_BYTES + 1),
+        ..plan_request(&config, false)
+    };
+    let refused = client.submit(Submission::Plan(Box::new(long))).await;
+    assert!(
+        matches!(&refused, Err(ClientError::Status { status, .. }) if status.code() == tonic::Code::InvalidArgument),
+        "{:?}",
+        refused.err()
+    );
+}

@@ -648,6 +648,8 @@ impl PlanRequest {
             keep_matrix: self.matrix,
             include_result_json: true,
             include_whisker_svg: true,
+            // One id per call: a resubmission of this call's request follows its job.
+            request_id: uuid::Uuid::new_v4().to_string(),
         }))
     }
 }

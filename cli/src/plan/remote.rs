@@ -33,6 +33,8 @@ pub fn plan_remotely(
         keep_matrix: args.matrix.is_some(),
         include_result_json: true,
         include_whisker_svg: true,
+        // One id per run: a resubmission of this run's request follows its job.
+        request_id: uuid::Uuid::new_v4().to_string(),
     };
     let followed = submit_and_follow(
         url,

@@ -47,6 +47,38 @@ pub(super) struct Job {
     /// The admitted memory estimate, held until the job is dropped (a finished job's result
     /// stays in memory for GetJob).
     pub(super) bytes: u64,
+    /// The client's request id and the request it came with, for retried submits.
+    pub(super) request: Option<RequestKey>,
+}
+
+/// The most bytes a client's request id may have.
+pub const MAX_REQUEST_ID_BYTES: usize = 128;
+
+/// A submit's client-chosen id and the request it named (encoded without the id): a retry
+/// repeats both, a mistake repeats only the id.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct RequestKey {
+    pub id: String,
+    pub request: Vec<u8>,
+}
+
+impl RequestKey {
+    /// The key of a request with this id, or none for an empty id; a too long id is refused.
+    pub(crate) fn new(id: &str, request: Vec<u8>) -> Result<Option<RequestKey>, tonic::Status> {
+        if id.is_empty() {
+            return Ok(None);
+        }
+        if id.len() > MAX_REQUEST_ID_BYTES {
+            return Err(tonic::Status::invalid_argument(format!(
+                "request_id is {} bytes, more than the limit of {MAX_REQUEST_ID_BYTES}",
+                id.len()
+            )));
+        }
+        Ok(Some(RequestKey {
+            id: id.to_owned(),
+            request,
+        }))
+    }
 }
 
 #[derive(Debug, Default)]
@@ -56,6 +88,32 @@ pub(super) struct JobTable {
 }
 
 impl JobTable {
+    /// The kept job a request id started: its id and view; ALREADY_EXISTS when the id came
+    /// with another request.
+    pub(super) fn retried(
+        &self,
+        key: &RequestKey,
+    ) -> Result<Option<(String, watch::Receiver<JobState>)>, tonic::Status> {
+        let Some((job_id, job)) = self
+            .jobs
+            .iter()
+            .find(|(_, job)| job.request.as_ref().is_some_and(|r| r.id == key.id))
+        else {
+            return Ok(None);
+        };
+        if job
+            .request
+            .as_ref()
+            .is_some_and(|r| r.request != key.request)
+        {
+            return Err(tonic::Status::already_exists(format!(
+                "request_id {:?} started job {job_id} with another request",
+                key.id
+            )));
+        }
+        Ok(Some((job_id.clone(), job.view.subscribe())))
+    }
+
     pub(super) fn running(&self) -> usize {
         self.jobs.values().filter(|j| j.ended.is_none()).count()
     }

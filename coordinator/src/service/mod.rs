@@ -55,8 +55,9 @@ use crate::render::whisker::whisker;
 use crate::report::{Distributed, result_file};
 use crate::scheduler::{ClusterConfig, ClusterError, ClusterOutcome, JobShape, Scheduler};
 
-pub use admission::ServiceLimits;
+pub(crate) use admission::RequestKey;
 use admission::{Job, JobTable, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, size};
+pub use admission::{MAX_REQUEST_ID_BYTES, ServiceLimits};
 pub use stream::PROGRESS_INTERVAL;
 use stream::{Render, forward};
 
@@ -286,6 +287,14 @@ pub(crate) fn shard_size(asked: Option<u64>, cluster: &ClusterConfig) -> Result<
     }
 }
 
+/// What a job asks of the table: its memory estimate, its perturbations, and the client's
+/// request key if it gave one.
+pub(crate) struct Admission {
+    pub bytes: u64,
+    pub total: u64,
+    pub request: Option<RequestKey>,
+}
+
 impl CoordinatorService {
     pub fn new(cluster: ClusterConfig, limits: ServiceLimits) -> Self {
         CoordinatorService {
@@ -372,30 +381,50 @@ impl CoordinatorService {
         &self,
         spec: JobSpec,
         render: R,
+        request: Option<RequestKey>,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
         let bytes = self.estimate(&spec)?;
         let total = spec.config.perturbations();
         let scheduler = self.scheduler.clone();
-        self.start(render, bytes, total, move |view| {
+        let admission = Admission {
+            bytes,
+            total,
+            request,
+        };
+        self.start(render, admission, move |view| {
             run_job(scheduler, spec, view)
         })
     }
 
-    /// Admit a job of `bytes` with `total` perturbations into the table, start `task` with
-    /// the job's view, and stream its events, rendered by `R`, to the caller.
+    /// Admit a job into the table, start `task` with the job's view, and stream its events,
+    /// rendered by `R`, to the caller. A retried request (its id and request those of a kept
+    /// job) follows that job instead.
     pub(crate) fn start<R: Render, F: Future<Output = ()> + Send + 'static>(
         &self,
         render: R,
-        bytes: u64,
-        total: u64,
+        admission: Admission,
         task: impl FnOnce(watch::Sender<JobState>) -> F,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
+        let Admission {
+            bytes,
+            total,
+            request,
+        } = admission;
         // Random (UUID v4), not a counter: an id a client kept from before a restart must not
         // name another client's job.
         let job_id = format!("job-{}", uuid::Uuid::new_v4().simple());
         let (view, view_receiver) = watch::channel(JobState::Queued { total });
         {
             let mut jobs = lock(&self.jobs);
+            // Looked up and inserted under one lock: two copies of a request racing each
+            // other start one job.
+            if let Some(key) = &request
+                && let Some((existing, followed)) = jobs.retried(key)?
+            {
+                let (sender, receiver) = mpsc::channel(4);
+                tokio::spawn(forward(render, existing, followed, sender));
+                return Ok(ReceiverStream::new(receiver));
+            }
             jobs.admit(bytes, &self.limits)?;
             jobs.jobs.insert(
                 job_id.clone(),
@@ -404,6 +433,7 @@ impl CoordinatorService {
                     abort: None,
                     ended: None,
                     bytes,
+                    request,
                 },
             );
         }

@@ -18,8 +18,8 @@ use tonic::Status;
 
 use super::stream::Render;
 use super::{
-    CoordinatorService, FailureCode, Finished, FinishedSimulation, JobFailure, JobState, fits,
-    progress_to, publish_end,
+    Admission, CoordinatorService, FailureCode, Finished, FinishedSimulation, JobFailure, JobState,
+    RequestKey, fits, progress_to, publish_end,
 };
 use crate::render::motion::motion_pictures;
 use crate::report::simulation::SimulationReport;
@@ -63,13 +63,16 @@ impl CoordinatorService {
         &self,
         submission: SimulationSubmission,
         render: R,
+        request: Option<RequestKey>,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
         let spec = admit(submission)?;
-        let total = spec.config.perturbations();
+        let admission = Admission {
+            bytes: spec.bytes,
+            total: spec.config.perturbations(),
+            request,
+        };
         let scheduler = self.scheduler.clone();
-        self.start(render, spec.bytes, total, move |view| {
-            run(scheduler, spec, view)
-        })
+        self.start(render, admission, move |view| run(scheduler, spec, view))
     }
 }
 

@@ -113,7 +113,8 @@ impl Coordinator for V1Coordinator {
             keep_matrix: request.matrix,
             matrix_in_result: request.matrix,
         };
-        self.0.submit_plan(spec, V1).map(Response::new)
+        // v1 has no request ids.
+        self.0.submit_plan(spec, V1, None).map(Response::new)
     }
 
     type SubmitSimulationStream = EventStream;
@@ -138,7 +139,10 @@ impl Coordinator for V1Coordinator {
             backup: request.backup,
             shard_size: shard_size(Some(request.shard_size), self.0.cluster())?,
         };
-        self.0.submit_simulation(submission, V1).map(Response::new)
+        // v1 has no request ids.
+        self.0
+            .submit_simulation(submission, V1, None)
+            .map(Response::new)
     }
 
     async fn get_job(

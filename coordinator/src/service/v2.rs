@@ -10,13 +10,17 @@ use grasp_proto::convert::v2::{
 };
 use grasp_proto::v2 as wire;
 use grasp_proto::v2::coordinator_server::{Coordinator, CoordinatorServer};
+use prost::Message;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
 use super::simulation::SimulationSubmission;
 use super::stream::Render;
-use super::{CoordinatorService, FailureCode, Finished, JobFailure, JobSpec, JobState, shard_size};
+use super::{
+    CoordinatorService, FailureCode, Finished, JobFailure, JobSpec, JobState, RequestKey,
+    shard_size,
+};
 use crate::scheduler::JobShape;
 
 pub(super) type Server = CoordinatorServer<CoordinatorService>;
@@ -162,6 +166,14 @@ impl Coordinator for CoordinatorService {
         request: Request<wire::SubmitPlanRequest>,
     ) -> Result<Response<EventStream>, Status> {
         let request = request.into_inner();
+        let key = RequestKey::new(
+            &request.request_id,
+            wire::SubmitPlanRequest {
+                request_id: String::new(),
+                ..request.clone()
+            }
+            .encode_to_vec(),
+        )?;
         let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
             .map_err(|e| e.to_status())?;
         let reduction = reduction_from_wire(request.mode, request.first_shards, &config)
@@ -182,7 +194,7 @@ impl Coordinator for CoordinatorService {
                 whisker_svg: request.include_whisker_svg,
             },
         };
-        self.submit_plan(spec, render).map(Response::new)
+        self.submit_plan(spec, render, key).map(Response::new)
     }
 
     type SubmitSimulationStream = EventStream;
@@ -192,6 +204,14 @@ impl Coordinator for CoordinatorService {
         request: Request<wire::SubmitSimulationRequest>,
     ) -> Result<Response<EventStream>, Status> {
         let request = request.into_inner();
+        let key = RequestKey::new(
+            &request.request_id,
+            wire::SubmitSimulationRequest {
+                request_id: String::new(),
+                ..request.clone()
+            }
+            .encode_to_vec(),
+        )?;
         let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
             .map_err(|e| e.to_status())?;
         let submission = SimulationSubmission {
@@ -202,7 +222,7 @@ impl Coordinator for CoordinatorService {
             backup: request.backup,
             shard_size: shard_size(request.shard_size, self.cluster())?,
         };
-        self.submit_simulation(submission, V2 { files: Files::NONE })
+        self.submit_simulation(submission, V2 { files: Files::NONE }, key)
             .map(Response::new)
     }
 
