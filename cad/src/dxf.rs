@@ -235,13 +235,7 @@ impl<'d> Reader<'d> {
             }
         };
         let map = match ocs {
-            Some(normal) => ocs_map(normal)
-                .ok_or_else(|| ImportError::Unsupported {
-                    entity: source.to_string(),
-                    why: "it is not drawn in the XY plane (its extrusion direction is not +-Z)"
-                        .to_owned(),
-                })?
-                .then(map),
+            Some(normal) => ocs_map(normal, &source)?.then(map),
             None => *map,
         };
         self.pieces.add(source, curves, closed, &map)
@@ -278,10 +272,7 @@ impl<'d> Reader<'d> {
                 max: MAX_ARRAY_COPIES,
             });
         }
-        let ocs = ocs_map(&insert.extrusion_direction).ok_or_else(|| ImportError::Unsupported {
-            entity: source.to_string(),
-            why: "it is not drawn in the XY plane (its extrusion direction is not +-Z)".to_owned(),
-        })?;
+        let ocs = ocs_map(&insert.extrusion_direction, source)?;
         let rotation = insert.rotation.to_radians();
         // Block coordinates: about the base point, scaled, rotated, then placed (each array copy
         // offset along the rotated columns and rows), in the insert's coordinate system.
@@ -325,19 +316,22 @@ fn xy(p: &dxf::Point) -> Point {
 }
 
 /// The map from an entity's object coordinate system (OCS) to the drawing's: the identity for
-/// a normal of +Z, a mirror in x for -Z (the DXF arbitrary-axis rule gives X = -x, Y = y), and
-/// none for a tilted normal (the entity is not in the plane of the part).
-fn ocs_map(normal: &dxf::Vector) -> Option<Affine> {
+/// a normal of +Z, a mirror in x for -Z (the DXF arbitrary-axis rule gives X = -x, Y = y); an
+/// entity with a tilted normal is not in the plane of the part and is refused.
+fn ocs_map(normal: &dxf::Vector, source: &Source) -> Result<Affine, ImportError> {
     let length = (normal.x * normal.x + normal.y * normal.y + normal.z * normal.z).sqrt();
     if length.is_nan() || length <= 0.0 {
-        return Some(Affine::IDENTITY);
+        return Ok(Affine::IDENTITY);
     }
     let (nx, ny, nz) = (normal.x / length, normal.y / length, normal.z / length);
     let flat = nx.abs() < 1e-9 && ny.abs() < 1e-9;
     match (flat, nz > 0.0) {
-        (true, true) => Some(Affine::IDENTITY),
-        (true, false) => Some(Affine::scaling(-1.0, 1.0)),
-        (false, _) => None,
+        (true, true) => Ok(Affine::IDENTITY),
+        (true, false) => Ok(Affine::scaling(-1.0, 1.0)),
+        (false, _) => Err(ImportError::Unsupported {
+            entity: source.to_string(),
+            why: "it is not drawn in the XY plane (its extrusion direction is not +-Z)".to_owned(),
+        }),
     }
 }
 

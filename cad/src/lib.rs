@@ -103,6 +103,22 @@ pub struct ImportSettings {
 }
 
 impl ImportSettings {
+    /// The settings given, by field name: what a caller reading a part file (where none of
+    /// them applies) names in its refusal.
+    pub fn given(&self) -> Vec<&'static str> {
+        [
+            ("outline", self.outline.is_some()),
+            ("layer", self.layer.is_some()),
+            ("units", self.units.is_some()),
+            ("arc_tolerance", self.arc_tolerance.is_some()),
+            ("join_gap", self.join_gap.is_some()),
+            ("tolerance", self.tolerance.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(name, given)| given.then_some(name))
+        .collect()
+    }
+
     fn check(&self) -> Result<(), ImportError> {
         for (name, value) in [
             ("--arc-tolerance", self.arc_tolerance),
@@ -230,12 +246,18 @@ pub struct Import {
     pub spec: PartSpec,
     /// Things the user should know (a unit assumed, entities ignored, open chains inside).
     pub warnings: Vec<String>,
+    /// The part the spec gives, validated once by the import.
+    part: Part,
 }
 
 impl Import {
     /// The validated part.
-    pub fn part(&self) -> Result<Part, InvalidPart> {
-        Part::from_spec(self.spec.clone())
+    pub fn part(&self) -> &Part {
+        &self.part
+    }
+
+    pub fn into_part(self) -> Part {
+        self.part
     }
 }
 
@@ -313,13 +335,17 @@ pub fn import_bytes(
         tolerance: settings.tolerance,
         drawing: Some(origin),
     };
-    check_outline(
+    let part = check_outline(
         &spec,
         &outline.polygon,
         &outline.sources,
         &outline.description,
     )?;
-    Ok(Import { spec, warnings })
+    Ok(Import {
+        spec,
+        warnings,
+        part,
+    })
 }
 
 /// A part's name from its drawing's file name: the stem.
@@ -400,8 +426,7 @@ fn describe(indices: &[usize], sources: &[Source]) -> String {
     text
 }
 
-fn size_note(polygon: &Polygon, units: &str) -> String {
-    let (lo, hi) = polygon.bounds();
+fn size_note((lo, hi): ([f64; 2], [f64; 2]), units: &str) -> String {
     format!("{:.4} x {:.4} {units}", hi[0] - lo[0], hi[1] - lo[1])
 }
 
@@ -548,7 +573,7 @@ fn choose(
             .iter()
             .map(|&i| {
                 let c = &candidates[i];
-                format!("{} ({})", c.description, size_note(&c.polygon, units))
+                format!("{} ({})", c.description, size_note(c.bounds, units))
             })
             .collect()
     };
@@ -663,13 +688,13 @@ fn flatten_outline(
     })
 }
 
-/// Check the outline as any part is checked, naming the entities where it fails.
+/// Check the outline as any part is checked, naming the entities where it fails: the part.
 fn check_outline(
     spec: &PartSpec,
     polygon: &Polygon,
     edge_sources: &[Source],
     description: &str,
-) -> Result<(), ImportError> {
+) -> Result<Part, ImportError> {
     if polygon.points.len() > MAX_VERTICES {
         return Err(ImportError::TooManyVertices {
             outline: description.to_owned(),
@@ -679,7 +704,7 @@ fn check_outline(
         });
     }
     let problem = match Part::from_spec(spec.clone()) {
-        Ok(_) => return Ok(()),
+        Ok(part) => return Ok(part),
         Err(InvalidPart::SelfIntersection { first, second }) => {
             let p = polygon.points[first];
             format!(

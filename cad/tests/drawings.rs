@@ -68,8 +68,7 @@ fn import_dxf(
 fn part(drawing: &Drawing) -> Part {
     import_dxf(drawing, &ImportSettings::default())
         .expect("imports")
-        .part()
-        .expect("a valid part")
+        .into_part()
 }
 
 fn bounds(part: &Part) -> [f64; 4] {
@@ -382,10 +381,7 @@ fn two_parts_side_by_side_are_refused_until_an_outline_or_layer_picks_one() {
         layer: Some("right".to_owned()),
         ..ImportSettings::default()
     };
-    let part = import_dxf(&drawing, &right)
-        .expect("one layer")
-        .part()
-        .expect("valid");
+    let part = import_dxf(&drawing, &right).expect("one layer").into_part();
     assert_eq!(bounds(&part)[0], 50.0);
     // By handle: the handle the candidate list names.
     let handle = message
@@ -399,12 +395,7 @@ fn two_parts_side_by_side_are_refused_until_an_outline_or_layer_picks_one() {
         ..ImportSettings::default()
     };
     assert_eq!(
-        bounds(
-            &import_dxf(&drawing, &left)
-                .expect("by handle")
-                .part()
-                .expect("valid")
-        )[0],
+        bounds(&import_dxf(&drawing, &left).expect("by handle").into_part())[0],
         0.0
     );
     let missing = ImportSettings {
@@ -469,8 +460,7 @@ fn an_r12_drawing_with_an_old_style_polyline_imports() {
         &ImportSettings::default(),
     )
     .expect("imports")
-    .part()
-    .expect("valid");
+    .into_part();
     // A half disc of radius 5 bulging out of the right side.
     assert_area_near(&part, 200.0 + PI * 12.5, 60.0 + PI * 5.0);
     assert!((bounds(&part)[2] - 25.0).abs() < 1e-9);
@@ -617,7 +607,7 @@ fn svg_shapes_with_transforms_import_in_millimetres_with_y_up() {
     let import =
         import_bytes(SVG_PLATE.as_bytes(), Format::Svg, "plate.svg", &outline).expect("imports");
     assert_eq!(import.spec.units, "mm");
-    let part = import.part().expect("valid");
+    let part = import.into_part();
     // Translated by (10, 5) and y turned up: y from -45 to -5.
     let b = bounds(&part).map(|v| (v * 1e4).round() / 1e4);
     assert_eq!(b, [10.0, -45.0, 90.0, -5.0]);
@@ -669,7 +659,7 @@ fn a_unitless_svg_keeps_its_user_units_and_warns() {
             .iter()
             .any(|w| w.contains("does not state its length unit"))
     );
-    let part = import.part().expect("valid");
+    let part = import.into_part();
     let b = bounds(&part);
     assert!(
         ((b[2] - b[0]) - 30.0).abs() < 1e-4 && ((b[3] - b[1]) - 20.0).abs() < 1e-4,

@@ -92,19 +92,11 @@ impl DrawingArgs {
     }
 
     /// The flags given, by name: they apply to drawings only.
-    pub fn given(&self) -> Vec<&'static str> {
-        let flags = [
-            ("--outline", self.outline.is_some()),
-            ("--layer", self.layer.is_some()),
-            ("--units", self.units.is_some()),
-            ("--arc-tolerance", self.arc_tolerance.is_some()),
-            ("--join-gap", self.join_gap.is_some()),
-            ("--tolerance", self.tolerance.is_some()),
-        ];
+    pub fn given(&self) -> Vec<String> {
+        let settings = self.settings();
+        let flags = settings.given().into_iter();
         flags
-            .iter()
-            .filter(|(_, given)| *given)
-            .map(|(f, _)| *f)
+            .map(|name| format!("--{}", name.replace('_', "-")))
             .collect()
     }
 }

@@ -36,7 +36,6 @@ pub fn run(args: ImportArgs) -> Result<(), CliError> {
         check_output_file(output)?;
     }
     let imported = import_drawing(&args.drawing, &args.settings)?;
-    let part = imported.part()?;
     let mut text =
         serde_json::to_string_pretty(&imported.spec).context("cannot format the part file")?;
     text.push('\n');
@@ -44,7 +43,7 @@ pub fn run(args: ImportArgs) -> Result<(), CliError> {
         Some(output) => write_atomically(output, text.as_bytes())?,
         None => print!("{text}"),
     }
-    eprintln!("{}", summary(&part));
+    eprintln!("{}", summary(imported.part()));
     Ok(())
 }
 

@@ -103,7 +103,7 @@ pub fn progress_bar(quiet: bool, total: u64, unit: &str) -> Option<indicatif::Pr
 pub fn load_part(path: &Path, drawing: &args::DrawingArgs) -> Result<Part, CliError> {
     if grasp_cad::Format::of_path(path).is_some() {
         let imported = import_drawing(path, drawing)?;
-        return Ok(imported.part()?);
+        return Ok(imported.into_part());
     }
     if let Some(flag) = drawing.given().first() {
         return Err(BadFlags::combination(format!(

@@ -145,43 +145,45 @@ impl Part {
                 path.display()
             )));
         }
-        let tolerance = tolerance.map(|t| tolerance_spec(py, &t)).transpose()?;
-        if grasp_cad::Format::of_path(&path).is_none() {
-            let given = [
-                ("outline", outline.is_some()),
-                ("layer", layer.is_some()),
-                ("units", units.is_some()),
-                ("arc_tolerance", arc_tolerance.is_some()),
-                ("join_gap", join_gap.is_some()),
-            ];
-            if let Some((name, _)) = given.iter().find(|(_, g)| *g) {
-                return Err(invalid_parameter(format!(
-                    "{name} applies to drawings (.dxf, .svg), and {} is a part file",
-                    path.display()
-                )));
-            }
-            let text = read_bounded_text(&path, MAX_PART_FILE_BYTES).map_err(invalid_part)?;
-            let inner = CorePart::from_json_str(&text).map_err(|e| {
-                invalid_part(format!("{} is not a valid part: {e}", path.display()))
-            })?;
-            let inner = match tolerance {
-                Some(t) => inner.with_tolerance(t).map_err(invalid_part)?,
-                None => inner,
-            };
-            return Ok(Part { inner });
-        }
+        let is_drawing = grasp_cad::Format::of_path(&path).is_some();
+        let drawings_only = |name: &str| {
+            invalid_parameter(format!(
+                "{name} applies to drawings (.dxf, .svg), and {} is a part file",
+                path.display()
+            ))
+        };
         let units = units
             .map(|u| u.parse::<grasp_cad::Units>())
             .transpose()
-            .map_err(invalid_parameter)?;
+            // On a part file, any units are out of place, known or not.
+            .map_err(|e| match is_drawing {
+                true => invalid_parameter(e),
+                false => drawings_only("units"),
+            })?;
         let settings = grasp_cad::ImportSettings {
             outline,
             layer,
             units,
             arc_tolerance,
             join_gap,
-            tolerance,
+            tolerance: tolerance.map(|t| tolerance_spec(py, &t)).transpose()?,
         };
+        if !is_drawing {
+            // A part file takes a tolerance too; the rest applies to drawings only.
+            let given = settings.given();
+            if let Some(name) = given.iter().find(|&&name| name != "tolerance") {
+                return Err(drawings_only(name));
+            }
+            let text = read_bounded_text(&path, MAX_PART_FILE_BYTES).map_err(invalid_part)?;
+            let inner = CorePart::from_json_str(&text).map_err(|e| {
+                invalid_part(format!("{} is not a valid part: {e}", path.display()))
+            })?;
+            let inner = match settings.tolerance {
+                Some(t) => inner.with_tolerance(t).map_err(invalid_part)?,
+                None => inner,
+            };
+            return Ok(Part { inner });
+        }
         let imported = py
             .detach(|| grasp_cad::import_file(&path, &settings))
             .map_err(invalid_part)?;
@@ -189,8 +191,9 @@ impl Part {
         for warning in &imported.warnings {
             warn.call_method1("warn", (format!("{}: {warning}", path.display()),))?;
         }
-        let inner = imported.part().map_err(invalid_part)?;
-        Ok(Part { inner })
+        Ok(Part {
+            inner: imported.into_part(),
+        })
     }
 
     /// The drawing the part was imported from (file, outline, units, flattening, holes), as
