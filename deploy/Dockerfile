@@ -7,7 +7,8 @@ COPY . .
 RUN cargo build --release --locked --bin grasp --bin grasp-worker
 
 FROM debian:bookworm-slim
-RUN useradd --uid 10001 --home-dir /work --create-home grasp
+RUN useradd --uid 10001 --home-dir /work --create-home grasp \
+    && mkdir -p /var/lib/grasp && chown 10001:10001 /var/lib/grasp
 COPY --from=build /src/target/release/grasp /src/target/release/grasp-worker /usr/local/bin/
 COPY --from=build /src/examples /work/examples
 USER 10001:10001

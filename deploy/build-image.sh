@@ -26,9 +26,11 @@ done
 context=$(mktemp -d)
 trap 'rm -rf "$context"' EXIT
 # rootfs/ is the image's file system (owned by root); work/ becomes /work, the non-root user's
-# writable working folder (results of a one-off `grasp plan` go there).
+# writable working folder (results of a one-off `grasp plan` go there); store/ becomes
+# /var/lib/grasp, where the coordinator keeps its job store (a volume in compose, a
+# PersistentVolumeClaim in Kubernetes).
 root=$context/rootfs
-mkdir -p "$root/usr/local/bin" "$root/etc" "$root/tmp" "$context/work"
+mkdir -p "$root/usr/local/bin" "$root/etc" "$root/tmp" "$context/work" "$context/store"
 chmod 1777 "$root/tmp"
 cp "$binaries/grasp" "$binaries/grasp-worker" "$root/usr/local/bin/"
 if [ "$binaries" != target/release ] && command -v strip >/dev/null; then
@@ -49,6 +51,7 @@ cp -r examples "$context/work/examples"
 # stage of deploy/Dockerfile from its USER line on, so the two builds cannot drift apart.
 {
   printf 'FROM scratch\nCOPY rootfs/ /\nCOPY --chown=10001:10001 work/ /work/\n'
+  printf 'COPY --chown=10001:10001 store/ /var/lib/grasp/\n'
   sed -n '/^USER /,$p' deploy/Dockerfile
 } > "$context/Dockerfile"
 docker build --quiet -t "$tag" "$context" >/dev/null

@@ -22,7 +22,10 @@ services:
   coordinator:
     image: ${GRASP_IMAGE:-grasp:local}
     entrypoint: ["/usr/local/bin/grasp", "coordinator"]
-    command: ["--listen", "0.0.0.0:50050", "--workers-dns", "worker:50051"]
+    # The job store on a volume: jobs outlive the container (a restart resumes them).
+    command: ["--listen", "0.0.0.0:50050", "--workers-dns", "worker:50051", "--store", "/var/lib/grasp/jobs.sqlite"]
+    volumes:
+      - store:/var/lib/grasp
     environment:
       GRASP_TOKEN: ${GRASP_TOKEN:-}
     ports:
@@ -34,3 +37,7 @@ services:
       interval: 5s
       timeout: 3s
       retries: 3
+    # SIGTERM: refuse new jobs, let shards in flight land (--shutdown-grace, 20 s), exit.
+    stop_grace_period: 30s
+volumes:
+  store:

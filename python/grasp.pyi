@@ -137,6 +137,8 @@ def plan(
     first: Optional[int] = None,
     progress: Optional[Callable[[int, int], object]] = None,
     coordinator: Optional[str] = None,
+    no_cache: bool = False,
+    reconnect_for: Optional[float] = None,
     workers: Optional[Sequence[str]] = None,
     workers_dns: Optional[str] = None,
     resolve_timeout: Optional[float] = None,
@@ -159,4 +161,34 @@ def plan(
     total)` is called as perturbations finish (an exception it raises is raised when the plan
     ends). Keywords are `grasp plan`'s flags; what is not given keeps the CLI's default
     (N = 100, seed 1, shard size 25, ...); the token comes from `token_file` or GRASP_TOKEN.
+    With a coordinator: a result its store holds for the same job comes back at once unless
+    `no_cache`; a coordinator that goes away mid-job is tried again for `reconnect_for`
+    seconds (default 60), following the resumed job to the same result.
     Raises InvalidParameter, InvalidPart or ClusterError."""
+
+def jobs(
+    *,
+    store: Optional[Union[str, PathLike[str]]] = None,
+    coordinator: Optional[str] = None,
+    token_file: Optional[Union[str, PathLike[str]]] = None,
+    state: Optional[str] = None,
+    part_hash: Optional[str] = None,
+    since_ms: Optional[int] = None,
+    until_ms: Optional[int] = None,
+    limit: int = 100,
+) -> list[dict[str, Any]]:
+    """The jobs of a coordinator's job store, newest first, as dicts (job_id, kind, state,
+    part_name, part_hash, submitted_ms, ended_ms, evaluated, total): from the store file
+    (`store=`) or a running coordinator (`coordinator=`, its ListJobs). `state` is "running",
+    "done", "failed" or "cancelled"; `part_hash` a hex prefix. Raises InvalidParameter or
+    ClusterError."""
+
+def job(
+    job_id: str,
+    *,
+    store: Optional[Union[str, PathLike[str]]] = None,
+    coordinator: Optional[str] = None,
+    token_file: Optional[Union[str, PathLike[str]]] = None,
+) -> dict[str, Any]:
+    """One stored job: job_id, state, result_json (result.json or simulation.json text, when
+    done) and error (when failed or cancelled); from a store file also the listing's fields."""

@@ -388,3 +388,35 @@ pub fn read_client_tls(
 ) -> Result<Option<ClientTls>, CliError> {
     Ok(ca.map(|path| read_ca(path, domain)).transpose()?)
 }
+
+/// How a job goes to a running coordinator instead (`--coordinator`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct RemoteArgs {
+    /// Submit the job to a running `grasp coordinator` (`http://host:port`) instead.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["workers", "workers_dns"])]
+    pub coordinator: Option<String>,
+
+    /// With --coordinator: when it goes away mid-job (restarted, say), keep trying this long
+    /// to follow the same job to its result.
+    #[arg(long, value_name = "SECONDS", default_value_t = grasp_coordinator::client::DEFAULT_RECONNECT_FOR.as_secs_f64(), requires = "coordinator")]
+    pub reconnect_for: f64,
+
+    /// With --coordinator: compute the job even if the coordinator's store holds the result
+    /// of the same job.
+    #[arg(long, requires = "coordinator")]
+    pub no_cache: bool,
+}
+
+impl RemoteArgs {
+    /// `--reconnect-for`, checked.
+    pub fn reconnect_for(&self) -> Result<std::time::Duration, crate::BadFlags> {
+        if !(self.reconnect_for.is_finite() && (0.0..=86_400.0).contains(&self.reconnect_for)) {
+            return Err(crate::BadFlags::out_of_range(
+                "reconnect-for",
+                self.reconnect_for,
+                "from 0 to 86400 seconds",
+            ));
+        }
+        Ok(std::time::Duration::from_secs_f64(self.reconnect_for))
+    }
+}

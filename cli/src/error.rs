@@ -123,6 +123,18 @@ impl From<grasp_coordinator::client::ClientError> for CliError {
     }
 }
 
+/// A store the user named that cannot be used (foreign, newer, locked, missing, a job that is
+/// not there) is their input; a write that fails on a full disk is not.
+impl From<grasp_coordinator::store::StoreError> for CliError {
+    fn from(error: grasp_coordinator::store::StoreError) -> Self {
+        use grasp_coordinator::store::StoreError;
+        match error {
+            StoreError::Write(_) | StoreError::Read(_) => CliError::Runtime(error.into()),
+            _ => CliError::Input(error.into()),
+        }
+    }
+}
+
 impl From<ServerError> for CliError {
     fn from(error: ServerError) -> Self {
         CliError::Runtime(error.into())

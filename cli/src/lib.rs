@@ -10,6 +10,7 @@ mod error;
 pub mod health;
 pub mod import;
 pub mod inspect;
+pub mod jobs;
 pub mod plan;
 pub mod serve;
 pub mod simulate;
@@ -55,6 +56,10 @@ enum Command {
     Study(Box<study::StudyCommand>),
     /// Serve the Coordinator API: clients submit jobs that run through the workers.
     Coordinator(Box<serve::CoordinatorArgs>),
+    /// The grasp database: list, show, export, delete and collect the jobs of a
+    /// coordinator's store, or follow one on a coordinator.
+    #[command(subcommand)]
+    Jobs(Box<jobs::JobsCommand>),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -69,6 +74,9 @@ enum BenchCommand {
     Cluster(Box<bench::cluster::BenchClusterArgs>),
     /// The coordinator under a load of small jobs: jobs per second and latency percentiles.
     Load(Box<bench::load::BenchLoadArgs>),
+    /// The job store: what recording every shard costs, a cache hit's time, a large store's
+    /// listing.
+    Store(Box<bench::store::BenchStoreArgs>),
 }
 
 /// One multi-threaded tokio runtime for a command that talks gRPC.
@@ -150,6 +158,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Import(args) => import::run(*args),
+        Command::Jobs(command) => jobs::run(*command),
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
         Command::Tolerance(args) => tolerance::run(*args),
@@ -158,6 +167,7 @@ pub fn main() -> ExitCode {
         Command::Coordinator(args) => serve::run(*args),
         Command::Bench(BenchCommand::Cluster(args)) => bench::cluster::run(*args),
         Command::Bench(BenchCommand::Load(args)) => bench::load::run_bench(*args),
+        Command::Bench(BenchCommand::Store(args)) => bench::store::run_bench(*args),
         Command::Health(args) => health::run(args),
     };
     match result {

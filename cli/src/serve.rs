@@ -5,7 +5,8 @@ use anyhow::Context;
 
 use super::args::ClusterArgs;
 use super::{BadFlags, CliError};
-use grasp_coordinator::service::{self, ServiceLimits};
+use grasp_coordinator::service::{self, ServeConfig, ServiceLimits};
+use grasp_coordinator::store::{Store, StoreLocation};
 
 #[derive(Debug, clap::Args)]
 pub struct CoordinatorArgs {
@@ -35,6 +36,22 @@ pub struct CoordinatorArgs {
     #[arg(long, value_name = "MIB", default_value_t = 4096)]
     max_memory: u64,
 
+    /// The job store: an SQLite file that keeps every job, its finished shards and its result
+    /// across restarts (`:memory:` for a throwaway run). Default: grasp/jobs.sqlite under the
+    /// user's data directory.
+    #[arg(long, value_name = "PATH")]
+    store: Option<String>,
+
+    /// Delete ended jobs from the store this many days after they ended (checked hourly);
+    /// 0 keeps them until `grasp jobs gc` or `delete`.
+    #[arg(long, value_name = "DAYS", default_value_t = 30.0)]
+    keep_days: f64,
+
+    /// On SIGTERM, how long to let the shards in flight land (and be recorded) before
+    /// exiting; unfinished jobs resume when a coordinator opens the store again.
+    #[arg(long, value_name = "SECONDS", default_value_t = service::DEFAULT_SHUTDOWN_GRACE.as_secs_f64())]
+    shutdown_grace: f64,
+
     #[command(flatten)]
     cluster: ClusterArgs,
 }
@@ -63,13 +80,36 @@ impl CoordinatorArgs {
     }
 }
 
+/// The store `--store` names (or the default one), opened for this coordinator.
+pub fn open_store(store: Option<&str>) -> Result<Store, CliError> {
+    let location = match store {
+        Some(text) => StoreLocation::parse(text),
+        None => StoreLocation::File(StoreLocation::default_file().ok_or_else(|| {
+            BadFlags::combination("no user data directory to keep the job store in: give --store PATH (or --store :memory:)")
+        })?),
+    };
+    Ok(Store::open(&location)?)
+}
+
+/// A positive number of seconds (or days), checked.
+fn seconds(flag: &'static str, value: f64, max: f64) -> Result<std::time::Duration, CliError> {
+    if !(value.is_finite() && (0.0..=max).contains(&value)) {
+        return Err(BadFlags::out_of_range(flag, value, format!("from 0 to {max}")).into());
+    }
+    Ok(std::time::Duration::from_secs_f64(value))
+}
+
 pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
     let limits = args.limits()?;
+    let shutdown_grace = seconds("shutdown-grace", args.shutdown_grace, 3600.0)?;
+    let keep = seconds("keep-days", args.keep_days, 36_500.0)?.mul_f64(86_400.0);
     let cluster = args.cluster.config()?.ok_or_else(|| {
         BadFlags::combination(
             "the coordinator needs workers: --workers host:port,... or --workers-dns name:port",
         )
     })?;
+    let store = std::sync::Arc::new(open_store(args.store.as_deref())?);
+    eprintln!("job store: {}", store.location());
     crate::runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
@@ -83,14 +123,15 @@ pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
         println!("listening on {address}");
         tracing::info!(%address, "coordinator serving");
         let tls = args.tls_cert.clone().zip(args.tls_key.clone());
-        service::run(
-            listener,
+        let config = ServeConfig {
             cluster,
             limits,
             tls,
-            grasp_proto::serve::shutdown_signal(),
-        )
-        .await?;
+            store,
+            shutdown_grace,
+            retention: (!keep.is_zero()).then_some(keep),
+        };
+        service::run(listener, config, grasp_proto::serve::shutdown_signal()).await?;
         Ok(())
     })
 }

@@ -107,9 +107,8 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub backup: bool,
 
-    /// Submit the simulation to a running `grasp coordinator` (`http://host:port`) instead.
-    #[arg(long, value_name = "URL", conflicts_with_all = ["workers", "workers_dns"])]
-    pub coordinator: Option<String>,
+    #[command(flatten)]
+    pub remote: crate::args::RemoteArgs,
 }
 
 /// What the run simulates, resolved from the flags or the plan.
@@ -146,7 +145,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
     }
     check_threads(args.threads)?;
     let cluster = args.cluster.config()?;
-    if args.backup && cluster.is_none() && args.coordinator.is_none() {
+    if args.backup && cluster.is_none() && args.remote.coordinator.is_none() {
         return Err(BadFlags::combination(
             "--backup needs --workers, --workers-dns or --coordinator",
         )
@@ -169,7 +168,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         },
         config,
     )?;
-    let (file, pictures) = match &args.coordinator {
+    let (file, pictures) = match &args.remote.coordinator {
         Some(url) => simulate_remotely(url, &args, &selection, &job)?,
         None => simulate_here_or_on_workers(&args, &selection, &job, cluster, started)?,
     };
@@ -244,10 +243,12 @@ fn simulate_remotely(
         backup: args.backup,
         shard_size: Some(args.cluster.shard_size),
         request_id: uuid::Uuid::new_v4().to_string(),
+        no_cache: args.remote.no_cache,
     };
     let followed = submit_and_follow(
         url,
         &args.cluster,
+        &args.remote,
         args.quiet,
         args.perturbations,
         Submission::Simulation(Box::new(request)),
@@ -518,8 +519,8 @@ fn simulate_on_workers(
         grasps: &ids,
         sim: job.config(),
     };
-    let outcome =
-        crate::runtime()?.block_on(Scheduler::new(cluster).simulate(request, shape, &report))?;
+    let outcome = crate::runtime()?
+        .block_on(Scheduler::new(cluster).simulate(request, shape, &report, None))?;
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }

@@ -15,6 +15,9 @@
 //! # Ok(()) }
 //! ```
 
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use grasp_core::plan::{Progress, SuccessMatrix};
@@ -70,6 +73,19 @@ pub enum ClientError {
 }
 
 impl ClientError {
+    /// Whether the coordinator went away (unreachable, a stream that broke, a coordinator
+    /// shutting down): the same call may succeed once it is back.
+    pub fn is_lost(&self) -> bool {
+        match self {
+            ClientError::Unreachable { .. } | ClientError::NoResult { .. } => true,
+            ClientError::Status { status, .. } => matches!(
+                status.code(),
+                tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled
+            ),
+            _ => false,
+        }
+    }
+
     /// Whether the caller's own input is wrong (an address or a token that cannot be used),
     /// rather than a server that cannot be reached or refused.
     pub fn is_input(&self) -> bool {
@@ -83,6 +99,7 @@ impl ClientError {
 }
 
 /// A job for a coordinator.
+#[derive(Debug, Clone)]
 pub enum Submission {
     Plan(Box<v2::SubmitPlanRequest>),
     Simulation(Box<v2::SubmitSimulationRequest>),
@@ -95,7 +112,6 @@ pub struct Job {
     /// The event that named the job, not yet followed.
     first: Option<v2::JobEvent>,
     events: tonic::Streaming<v2::JobEvent>,
-    keep_matrix: bool,
 }
 
 impl Job {
@@ -151,7 +167,6 @@ impl Client {
     /// Submit a job; the coordinator admits or refuses it before any work, and names it in
     /// its first event.
     pub async fn submit(&mut self, submission: Submission) -> Result<Job, ClientError> {
-        let keep_matrix = matches!(&submission, Submission::Plan(r) if r.keep_matrix);
         let submitted = match submission {
             Submission::Plan(request) => self.inner.submit_plan(*request).await,
             Submission::Simulation(request) => self.inner.submit_simulation(*request).await,
@@ -170,12 +185,42 @@ impl Client {
             id: first.job_id.clone(),
             first: Some(first),
             events,
-            keep_matrix,
         })
     }
 
-    /// Follow a submitted job to its end, telling `on_progress` each step; a plan that kept
-    /// its matrix has it streamed back too.
+    /// Follow a job by its id from its state now (WatchJob): a job submitted by another
+    /// client, or one whose stream was lost.
+    pub async fn watch(&mut self, job_id: &str) -> Result<Job, ClientError> {
+        let request = v2::GetJobRequest {
+            job_id: job_id.to_owned(),
+        };
+        let events = self
+            .inner
+            .watch_job(request)
+            .await
+            .map_err(ClientError::status(format!("cannot follow job {job_id}")))?
+            .into_inner();
+        Ok(Job {
+            id: job_id.to_owned(),
+            first: None,
+            events,
+        })
+    }
+
+    /// The stored jobs a request selects, newest first.
+    pub async fn list(
+        &mut self,
+        request: v2::ListJobsRequest,
+    ) -> Result<Vec<v2::JobSummary>, ClientError> {
+        let answer = self.inner.list_jobs(request).await;
+        Ok(answer
+            .map_err(ClientError::status("cannot list the jobs"))?
+            .into_inner()
+            .jobs)
+    }
+
+    /// Follow a submitted (or watched) job to its end, telling `on_progress` each step; a plan
+    /// that kept its matrix has it streamed back too.
     pub async fn follow(
         &mut self,
         mut job: Job,
@@ -200,7 +245,7 @@ impl Client {
                     continue;
                 }
                 Some(v2::job_event::Event::Plan(result)) => {
-                    let matrix = match job.keep_matrix {
+                    let matrix = match result.matrix_kept {
                         true => Some(self.matrix(&job_id).await?),
                         false => None,
                     };
@@ -268,22 +313,92 @@ impl Client {
     }
 }
 
+/// How long a client keeps trying to reach a coordinator that went away, by default.
+pub const DEFAULT_RECONNECT_FOR: Duration = Duration::from_secs(60);
+
+/// The pause between two attempts to reach a coordinator that went away: growing to 2 s.
+const RECONNECT_PAUSE: Duration = Duration::from_millis(250);
+
 /// Connect, submit and follow to the end on a runtime of its own: for programs that are not
-/// async (the command line, the Python package).
+/// async (the command line, the Python package). A coordinator that goes away (restarted,
+/// say) is tried again for up to `reconnect_for` from when it went: the same submission goes
+/// again, and its request id (give one) makes it follow the same job, resumed from the
+/// coordinator's store, to the same result.
 pub fn submit_and_follow(
     url: &str,
     token: Option<&str>,
     tls: Option<&ClientTls>,
     submission: Submission,
     on_progress: &(dyn Fn(Progress) + Sync),
+    reconnect_for: Duration,
+) -> Result<Followed, ClientError> {
+    reconnecting(reconnect_for, |reached| {
+        let submission = submission.clone();
+        async move {
+            let mut client = Client::connect(url, token, tls).await?;
+            let job = client.submit(submission).await?;
+            reached.store(true, Ordering::Relaxed);
+            client.follow(job, on_progress).await
+        }
+    })
+}
+
+/// Follow a job by its id to its end on a runtime of its own (`grasp jobs follow`), trying a
+/// coordinator that went away again for up to `reconnect_for`.
+pub fn watch_and_follow(
+    url: &str,
+    token: Option<&str>,
+    tls: Option<&ClientTls>,
+    job_id: &str,
+    on_progress: &(dyn Fn(Progress) + Sync),
+    reconnect_for: Duration,
+) -> Result<Followed, ClientError> {
+    reconnecting(reconnect_for, |reached| async move {
+        let mut client = Client::connect(url, token, tls).await?;
+        let job = client.watch(job_id).await?;
+        reached.store(true, Ordering::Relaxed);
+        client.follow(job, on_progress).await
+    })
+}
+
+/// Run `attempt` on a runtime of its own until it ends other than with a lost coordinator,
+/// or the coordinator has been lost for `reconnect_for` (counted from when it went; an
+/// attempt that reached it, saying so through its flag, starts the count again). One never
+/// reached fails at once.
+fn reconnecting<F: Future<Output = Result<Followed, ClientError>>>(
+    reconnect_for: Duration,
+    attempt: impl Fn(Arc<AtomicBool>) -> F,
 ) -> Result<Followed, ClientError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(ClientError::Runtime)?;
     runtime.block_on(async {
-        let mut client = Client::connect(url, token, tls).await?;
-        let job = client.submit(submission).await?;
-        client.follow(job, on_progress).await
+        let mut lost_since: Option<tokio::time::Instant> = None;
+        let mut pause = RECONNECT_PAUSE;
+        let mut ever_reached = false;
+        loop {
+            let reached = Arc::new(AtomicBool::new(false));
+            let ended = attempt(reached.clone()).await;
+            if reached.load(Ordering::Relaxed) {
+                // It was back: a later outage has its own time.
+                ever_reached = true;
+                lost_since = None;
+                pause = RECONNECT_PAUSE;
+            }
+            match ended {
+                // A coordinator never reached did not go away: it is not there (a wrong
+                // address, say), and waiting would only hide it.
+                Err(error) if error.is_lost() && ever_reached => {
+                    let since = *lost_since.get_or_insert_with(tokio::time::Instant::now);
+                    if since.elapsed() >= reconnect_for {
+                        return Err(error);
+                    }
+                    tokio::time::sleep(pause).await;
+                    pause = (pause * 2).min(Duration::from_secs(2));
+                }
+                ended => return ended,
+            }
+        }
     })
 }

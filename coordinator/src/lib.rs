@@ -22,3 +22,4 @@ pub mod render;
 pub mod report;
 pub mod scheduler;
 pub mod service;
+pub mod store;

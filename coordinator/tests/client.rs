@@ -2,12 +2,13 @@
 //! process on `127.0.0.1:0` (the mini-redis way): submit and follow to the in-process result,
 //! the matrix streamed back, a job's state and its cancellation, and each kind of failure.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use grasp_coordinator::client::{Client, ClientError, Ended, Submission, submit_and_follow};
 use grasp_coordinator::scheduler::{ClusterConfig, WorkerSource};
-use grasp_coordinator::service::ServiceLimits;
+use grasp_coordinator::service::{ServeConfig, ServiceLimits};
+use grasp_coordinator::store::{Store, StoreLocation};
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanOutputs, plan};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire};
@@ -45,16 +46,17 @@ async fn coordinator() -> (String, [oneshot::Sender<()>; 2]) {
         resolve_patience: Duration::from_secs(10),
         ..ClusterConfig::default()
     };
-    let limits = ServiceLimits::default();
-    tokio::spawn(grasp_coordinator::service::run(
-        listener,
+    let config = ServeConfig {
         cluster,
-        limits,
-        None,
-        async {
-            let _ = service_stopped.await;
-        },
-    ));
+        limits: ServiceLimits::default(),
+        tls: None,
+        store: Arc::new(Store::open(&StoreLocation::Memory).expect("a store in memory")),
+        shutdown_grace: Duration::ZERO,
+        retention: None,
+    };
+    tokio::spawn(grasp_coordinator::service::run(listener, config, async {
+        let _ = service_stopped.await;
+    }));
     (url, [stop_worker, stop_service])
 }
 
@@ -199,6 +201,7 @@ async fn each_failure_has_its_kind() {
             None,
             Submission::Plan(Box::new(request)),
             &|_| {},
+            Duration::ZERO,
         )
     });
     let followed = blocking.await.expect("joins").expect("finishes");
@@ -264,12 +267,39 @@ async fn a_retried_submit_with_its_request_id_follows_the_same_job() {
         "{:?}",
         refused.err()
     );
-    // Without an id, the same request is another job.
-    let anonymous = client
+    // Without an id, the same job is answered from the store's result cache...
+    let cached = client
         .submit(Submission::Plan(Box::new(plan_request(&config, false))))
         .await
         .expect("admitted");
-    assert_ne!(anonymous.id(), first_ended.job_id);
+    assert_eq!(cached.id(), first_ended.job_id);
+    let cached_ended = client.follow(cached, &|_| {}).await.expect("finishes");
+    assert_eq!(q(&first_ended), q(&cached_ended));
+    // ... unless the request bypasses it: then it is another job, with the same answer.
+    let uncached = v2::SubmitPlanRequest {
+        no_cache: true,
+        ..plan_request(&config, false)
+    };
+    let computed = client
+        .submit(Submission::Plan(Box::new(uncached)))
+        .await
+        .expect("admitted");
+    assert_ne!(computed.id(), first_ended.job_id);
+    let computed_ended = client.follow(computed, &|_| {}).await.expect("finishes");
+    assert_eq!(q(&first_ended), q(&computed_ended));
+    // Another seed is another job.
+    let reseeded = plan_request(
+        &PlanConfig {
+            seed: 11,
+            ..config.clone()
+        },
+        false,
+    );
+    let other_job = client
+        .submit(Submission::Plan(Box::new(reseeded)))
+        .await
+        .expect("admitted");
+    assert_ne!(other_job.id(), first_ended.job_id);
     // An id too long to keep.
     let long = v2::SubmitPlanRequest {
         request_id: "x".repeat(grasp_coordinator::service::MAX_REQUEST_ID_BYTES + 1),

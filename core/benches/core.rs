@@ -121,7 +121,7 @@ fn bench_race(c: &mut Criterion) {
             let round = |first: u64| {
                 let mut bits = BitRows::zeroed(20, grasps);
                 for row in 0..20 {
-                    if (first + row) % 2 == 0 {
+                    if (first + row).is_multiple_of(2) {
                         for g in 0..grasps {
                             bits.set(row, g);
                         }

@@ -44,6 +44,11 @@ pub mod tolerance_bounding;
 /// 1e-9 R_max"): points closer than this are the same point, travels closer than this are equal.
 pub const LENGTH_TOLERANCE_FRACTION: f64 = 1e-9;
 
+/// The version of the model's rules (sampling, candidates, push, closure, outcomes): bump it
+/// with any change that can change an outcome, so stored results of the old rules (the
+/// coordinator's result cache) are not taken for new ones.
+pub const MODEL_VERSION: u32 = 1;
+
 /// Outlines shared by the unit tests of several modules.
 #[cfg(test)]
 pub(crate) mod test_outlines {

@@ -1,6 +1,9 @@
 # The coordinator: takes jobs (grasp plan --coordinator URL) and shards them over the workers.
+# A StatefulSet of one: its job store (every job, each finished shard, each result) lives on a
+# PersistentVolumeClaim that follows the pod, so a restarted or rescheduled coordinator
+# resumes its jobs where they were.
 apiVersion: apps/v1
-kind: Deployment
+kind: StatefulSet
 metadata:
   name: grasp-coordinator
   namespace: grasp
@@ -8,8 +11,9 @@ metadata:
     app.kubernetes.io/name: grasp-coordinator
     app.kubernetes.io/part-of: grasp
 spec:
-  # Jobs live in the coordinator's memory: one replica.
+  # One store, one coordinator: a second one on the same store would refuse to start.
   replicas: 1
+  serviceName: grasp-coordinator
   selector:
     matchLabels:
       app.kubernetes.io/name: grasp-coordinator
@@ -23,6 +27,11 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
+        # The claim's files belong to the image's user.
+        fsGroup: 10001
+      # SIGTERM: the coordinator refuses new jobs, lets the shards in flight land
+      # (--shutdown-grace 20 s) and exits before the kubelet's SIGKILL.
+      terminationGracePeriodSeconds: 30
       containers:
         - name: coordinator
           image: grasp:local
@@ -40,6 +49,8 @@ spec:
             - "$(GRASP_SHARD_ATTEMPTS)"
             - "--resolve-timeout"
             - "$(GRASP_WORKER_WAIT)"
+            - "--store"
+            - "/var/lib/grasp/jobs.sqlite"
           env:
             - name: GRASP_WORKERS_DNS
               valueFrom:
@@ -72,10 +83,23 @@ spec:
             # The coordinator folds shard results; it computes little but holds jobs in memory.
             requests: {cpu: 500m, memory: 256Mi}
             limits: {cpu: "2", memory: 2Gi}
+          volumeMounts:
+            - name: store
+              mountPath: /var/lib/grasp
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
             capabilities: {drop: ["ALL"]}
+  volumeClaimTemplates:
+    - metadata:
+        name: store
+        labels:
+          app.kubernetes.io/name: grasp-coordinator
+          app.kubernetes.io/part-of: grasp
+      spec:
+        accessModes: ["ReadWriteOnce"]
+        resources:
+          requests: {storage: 1Gi}
 ---
 apiVersion: v1
 kind: Service

@@ -36,11 +36,30 @@ pub fn check_shard_size(rows: u64) -> Result<u64, InvalidShardSize> {
     }
 }
 
-/// The rows of a simulation shard over `grasps` grasps: the asked `shard_size`, lowered so
-/// that one shard holds at most [`MAX_SHARD_SIMULATIONS`] simulations (one row at least).
-pub fn simulation_shard_rows(shard_size: u64, grasps: usize) -> u64 {
-    let most_rows = (MAX_SHARD_SIMULATIONS / grasps.max(1) as u64).max(1);
-    shard_size.clamp(1, most_rows)
+/// The work a coordinator puts in one plan shard at most, in evaluation units (one grasp
+/// evaluated on one perturbation; one draw of a polygon of n vertices costs about n / 2 of
+/// them, measured): about a quarter of a second of one core. No shard holds a worker slot
+/// for longer, so the jobs sharing a worker take turns within a second, whatever shard size
+/// one asked for; at the default shard size (25 rows) it only cuts rows that cost many draws.
+pub const SHARD_WORK_UNITS: u64 = 500_000;
+
+/// Simulated grasps a coordinator puts in one shard at most: a few seconds of one core (the
+/// worker itself takes up to [`MAX_SHARD_SIMULATIONS`]).
+pub const SHARD_SIMULATIONS: u64 = 1_000;
+
+/// The most rows a coordinator puts in one plan shard over `active` grasps of a part of
+/// `vertices` vertices drawn up to `max_attempts` times per row (the worst case: every draw
+/// rejected): [`SHARD_WORK_UNITS`] of work, one row at least.
+pub fn plan_shard_rows(active: usize, max_attempts: u32, vertices: usize) -> u64 {
+    let draw = (vertices as u64 / 2).max(1);
+    let row = (active as u64).saturating_add(u64::from(max_attempts.max(1)).saturating_mul(draw));
+    (SHARD_WORK_UNITS / row.max(1)).clamp(1, MAX_SHARD_ROWS)
+}
+
+/// The most rows a coordinator puts in one simulation shard over `grasps` grasps:
+/// [`SHARD_SIMULATIONS`] simulations, one row at least.
+pub fn simulation_shard_rows(grasps: usize) -> u64 {
+    (SHARD_SIMULATIONS / grasps.max(1) as u64).max(1)
 }
 
 #[cfg(test)]
@@ -59,11 +78,15 @@ mod tests {
     }
 
     #[test]
-    fn simulation_shards_hold_at_most_the_simulation_limit() {
-        assert_eq!(simulation_shard_rows(25, 10), 25);
-        assert_eq!(simulation_shard_rows(100_000, 10), 10_000);
-        assert_eq!(simulation_shard_rows(0, 10), 1);
-        assert_eq!(simulation_shard_rows(25, 0), 25);
-        assert_eq!(simulation_shard_rows(25, 1_000_000), 1);
+    fn shards_hold_a_bounded_amount_of_work() {
+        assert_eq!(simulation_shard_rows(10), 100);
+        assert_eq!(simulation_shard_rows(0), SHARD_SIMULATIONS);
+        assert_eq!(simulation_shard_rows(1_000_000), 1);
+        // A six-vertex part, 55 grasps, 32 draws: rows of 55 + 32 * 3 units.
+        assert_eq!(plan_shard_rows(55, 32, 6), SHARD_WORK_UNITS / 151);
+        // Every draw rejected on a 400-vertex part: 256 draws of 200 units a row.
+        assert_eq!(plan_shard_rows(400, 256, 400), SHARD_WORK_UNITS / 51_600);
+        assert_eq!(plan_shard_rows(0, 0, 0), SHARD_WORK_UNITS);
+        assert_eq!(plan_shard_rows(usize::MAX, u32::MAX, usize::MAX), 1);
     }
 }

@@ -13,6 +13,8 @@
 //! else, and stands on the libraries only, never on the command line's crate; a number it
 //! returns is one the CLI would write for the same part, parameters and seed.
 
+mod jobs;
+
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -478,7 +480,7 @@ fn plan(
         }
         (Some(url), None) => {
             let submission = request.submission(&part, &config, reduction);
-            let ended = py.detach(|| submit(url, &request.cluster, submission, &report))?;
+            let ended = py.detach(|| submit(url, &request, submission, &report))?;
             let Ended::Plan { result, matrix } = ended else {
                 return Err(ClusterError::new_err(
                     "the coordinator answered a plan with a simulation",
@@ -522,15 +524,22 @@ fn plan(
 /// Submit to a coordinator and follow the job to its end with the library's client.
 fn submit(
     url: &str,
-    settings: &ClusterSettings,
+    request: &PlanRequest,
     submission: Submission,
     report: &(dyn Fn(Progress) + Sync),
 ) -> PyResult<Ended> {
+    let settings = &request.cluster;
     let token = settings.token().map_err(invalid_parameter)?;
     let tls = settings.tls().map_err(invalid_parameter)?;
-    let followed =
-        client::submit_and_follow(url, token.as_deref(), tls.as_ref(), submission, report)
-            .map_err(|e| ClusterError::new_err(anyhow_chain(&e)))?;
+    let followed = client::submit_and_follow(
+        url,
+        token.as_deref(),
+        tls.as_ref(),
+        submission,
+        report,
+        request.reconnect_for,
+    )
+    .map_err(|e| ClusterError::new_err(anyhow_chain(&e)))?;
     Ok(followed.ended)
 }
 
@@ -591,6 +600,10 @@ struct PlanRequest {
     mode: Option<String>,
     first: Option<usize>,
     coordinator: Option<String>,
+    /// With a coordinator: compute even if its store holds the same job's result.
+    no_cache: bool,
+    /// With a coordinator: how long to keep trying one that went away mid-job.
+    reconnect_for: Duration,
 }
 
 impl PlanRequest {
@@ -606,6 +619,8 @@ impl PlanRequest {
             mode: kw.take("mode")?,
             first: kw.take("first")?,
             coordinator: kw.take("coordinator")?,
+            no_cache: kw.take("no_cache")?.unwrap_or(false),
+            reconnect_for: reconnect_for(kw.take("reconnect_for")?)?,
         };
         kw.finish()?;
         Ok(request)
@@ -653,7 +668,19 @@ impl PlanRequest {
             include_whisker_svg: true,
             // One id per call: a resubmission of this call's request follows its job.
             request_id: uuid::Uuid::new_v4().to_string(),
+            no_cache: self.no_cache,
         }))
+    }
+}
+
+/// `reconnect_for` in seconds (default a minute), checked.
+fn reconnect_for(seconds: Option<f64>) -> PyResult<Duration> {
+    match seconds {
+        None => Ok(client::DEFAULT_RECONNECT_FOR),
+        Some(s) if s.is_finite() && (0.0..=86_400.0).contains(&s) => Ok(Duration::from_secs_f64(s)),
+        Some(s) => Err(invalid_parameter(format!(
+            "invalid reconnect_for = {s}: from 0 to 86400 seconds"
+        ))),
     }
 }
 
@@ -800,6 +827,8 @@ fn grasp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Part>()?;
     m.add_class::<PlanOutcome>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add_function(wrap_pyfunction!(jobs::jobs, m)?)?;
+    m.add_function(wrap_pyfunction!(jobs::job, m)?)?;
     m.add("InvalidPart", py.get_type::<InvalidPart>())?;
     m.add("InvalidParameter", py.get_type::<InvalidParameter>())?;
     m.add("ClusterError", py.get_type::<ClusterError>())?;

@@ -324,6 +324,7 @@ def coordinator(worker):
     process = subprocess.Popen(
         [
             str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
+            "--store", ":memory:",
             "--token-file", str(token_file),
         ],
         stdout=subprocess.PIPE,
@@ -398,3 +399,53 @@ def test_bad_drawings_and_drawing_keywords_raise_naming_the_problem(tmp_path):
         unitless = tmp_path / "u.svg"
         unitless.write_text('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 10 10"><rect width="5" height="4"/></svg>')
         grasp.Part.from_file(unitless)
+
+
+def test_the_grasp_database_lists_and_shows_jobs_from_a_store_and_a_coordinator(tmp_path, worker):
+    address, token_file = worker
+    store = tmp_path / "jobs.sqlite"
+    process = subprocess.Popen(
+        [
+            str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
+            "--store", str(store), "--token-file", str(token_file),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        line = process.stdout.readline()
+        assert line.startswith("listening on "), line
+        url = "http://" + line.split()[-1]
+        part = grasp.Part.from_file(L_BRACKET)
+        local = grasp.plan(part, perturbations=40, seed=5)
+        remote = grasp.plan(part, perturbations=40, seed=5, coordinator=url, token_file=token_file)
+        assert without_run(remote.to_dict()) == without_run(local.to_dict())
+        listed = grasp.jobs(coordinator=url, token_file=token_file)
+        assert [job["state"] for job in listed] == ["done"]
+        assert listed == grasp.jobs(store=store)
+        job_id = listed[0]["job_id"]
+        assert listed[0]["evaluated"] == listed[0]["total"] == 40
+        for shown in (grasp.job(job_id, store=store), grasp.job(job_id, coordinator=url, token_file=token_file)):
+            assert shown["state"] == "done" and shown["error"] is None
+            assert without_run(json.loads(shown["result_json"])) == without_run(local.to_dict())
+        assert grasp.jobs(store=store, state="failed") == []
+        assert grasp.jobs(store=store, part_hash=listed[0]["part_hash"][:8]) == listed
+        # The same job again is answered from the store; no_cache computes it anew.
+        grasp.plan(part, perturbations=40, seed=5, coordinator=url, token_file=token_file)
+        assert len(grasp.jobs(store=store)) == 1
+        grasp.plan(part, perturbations=40, seed=5, coordinator=url, token_file=token_file, no_cache=True)
+        assert len(grasp.jobs(store=store)) == 2
+        with pytest.raises(grasp.InvalidParameter, match="state"):
+            grasp.jobs(store=store, state="sleeping")
+        with pytest.raises(grasp.InvalidParameter, match="one of store"):
+            grasp.jobs()
+        with pytest.raises(grasp.InvalidParameter, match="no job"):
+            grasp.job("job-nope", store=store)
+        with pytest.raises(grasp.InvalidParameter, match="not a grasp job store|no job store"):
+            grasp.jobs(store=tmp_path / "absent.sqlite")
+        with pytest.raises(grasp.InvalidParameter, match="reconnect_for"):
+            grasp.plan(part, perturbations=5, coordinator=url, reconnect_for=-1)
+    finally:
+        process.terminate()
+        process.wait(timeout=30)

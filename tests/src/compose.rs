@@ -107,6 +107,9 @@ pub fn image_binary(name: &str) -> PathBuf {
 /// A running compose project of `deploy/docker-compose.yml`, torn down when dropped.
 pub struct ComposeProject {
     pub name: String,
+    /// The host port the coordinator is published on: chosen free once, so a restarted
+    /// coordinator container is where its clients left it.
+    port: u16,
 }
 
 impl ComposeProject {
@@ -122,6 +125,10 @@ impl ComposeProject {
                 std::process::id(),
                 NEXT.fetch_add(1, Ordering::Relaxed)
             ),
+            port: std::net::TcpListener::bind("127.0.0.1:0")
+                .and_then(|listener| listener.local_addr())
+                .map(|address| address.port())
+                .expect("a free loopback port"),
         };
         project.scale(workers);
         project
@@ -134,7 +141,7 @@ impl ComposeProject {
         all.extend_from_slice(args);
         let env = [
             ("GRASP_IMAGE", IMAGE.to_owned()),
-            ("GRASP_COORDINATOR_PORT", "0".to_owned()),
+            ("GRASP_COORDINATOR_PORT", self.port.to_string()),
         ];
         run("docker-compose", &all, &env)
     }
@@ -207,6 +214,15 @@ impl ComposeProject {
         }
     }
 
+    /// Kill the coordinator container and start it again (`docker restart -t 0`: no grace),
+    /// waiting (bounded) until it is healthy.
+    pub fn restart_coordinator(&self) {
+        for container in self.containers("coordinator") {
+            must("docker", &["restart", "-t", "0", &container], &[]);
+        }
+        self.wait_healthy(Duration::from_secs(90));
+    }
+
     /// The worker containers' ids, sorted.
     pub fn workers(&self) -> Vec<String> {
         self.containers("worker")
@@ -224,12 +240,7 @@ impl ComposeProject {
 
     /// The coordinator's URL from the host.
     pub fn coordinator_url(&self) -> String {
-        let published = self.compose(&["port", "coordinator", "50050"]);
-        let port = published
-            .rsplit(':')
-            .next()
-            .unwrap_or_else(|| panic!("unexpected port mapping {published:?}"));
-        format!("http://127.0.0.1:{port}")
+        format!("http://127.0.0.1:{}", self.port)
     }
 
     /// The project's network, as compose named it: the one the workers are attached to.

@@ -141,9 +141,14 @@ impl WorkerProcess {
         WorkerProcess::spawn("grasp-worker", &arguments)
     }
 
-    /// Start `grasp coordinator` with extra arguments.
+    /// Start `grasp coordinator` with extra arguments (a throwaway store in memory unless
+    /// they name one: tests running at once must not share the user's default store).
     pub fn coordinator(extra: &[&str]) -> WorkerProcess {
-        WorkerProcess::serve("grasp", &["coordinator"], extra)
+        let mut arguments = extra.to_vec();
+        if !extra.contains(&"--store") {
+            arguments.extend_from_slice(&["--store", ":memory:"]);
+        }
+        WorkerProcess::serve("grasp", &["coordinator"], &arguments)
     }
 
     /// Start a server binary on a free loopback port and wait (bounded) until it listens.

@@ -1,8 +1,9 @@
 //! The system as operators run it: one coordinator and N workers in containers
 //! (`deploy/docker-compose.yml` on the image `deploy/build-image.sh` builds), a job submitted
 //! from the host through the published coordinator port. Results must be bit-identical to the
-//! in-process run, also when a worker container is killed or cut off from the network mid-job,
-//! and a scaled-up deployment must use its new workers.
+//! in-process run, also when a worker container is killed or cut off from the network mid-job
+//! or the coordinator container is restarted, and a scaled-up deployment must use its new
+//! workers.
 //!
 //! Skipped with a printed reason where no Docker engine answers, except under `CI=true`.
 
@@ -198,6 +199,23 @@ fn a_worker_cut_off_from_the_network_mid_job_is_backed_up() {
     );
 }
 
+/// The coordinator container killed and started again mid-job: its store is on a volume, the
+/// job resumes from its recorded shards, and the client (following with `--reconnect-for`)
+/// writes the identical result.
+#[test]
+fn a_coordinator_container_restarted_mid_job_gives_the_identical_result() {
+    let Some((_turn, dir, project)) = deployment(2) else {
+        return;
+    };
+    let expected = in_process("curved-arm", &dir.path().join("local"), &LONG_JOB);
+    let out = dir.path().join("distributed");
+    let job = submit(&project, "curved-arm", &out, &LONG_JOB);
+    std::thread::sleep(Duration::from_millis(1500));
+    project.restart_coordinator();
+    finish(&project, job, Duration::from_secs(180));
+    assert_eq!(reproducible_result(&out), expected);
+}
+
 #[test]
 fn scaling_from_two_to_four_workers_puts_all_four_to_work() {
     let Some((_turn, dir, project)) = deployment(2) else {
@@ -214,9 +232,11 @@ fn scaling_from_two_to_four_workers_puts_all_four_to_work() {
     assert_eq!(workers_used(&first).len(), 2);
     project.scale(4);
     let second = dir.path().join("second");
+    // The same job again: computed again (not answered from the store) to see who works.
+    let again = ["-n", "20000", "--shard-size", "100", "--no-cache"];
     finish(
         &project,
-        submit(&project, "l-bracket", &second, &job),
+        submit(&project, "l-bracket", &second, &again),
         Duration::from_secs(120),
     );
     let addresses: BTreeSet<String> = project

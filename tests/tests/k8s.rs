@@ -140,7 +140,7 @@ fn port_of(address: &str) -> u64 {
 
 /// Pod templates of the Deployments and Jobs, with their workload names.
 fn workloads(all: &BTreeMap<String, Vec<Value>>) -> Vec<(String, &Value)> {
-    ["Deployment", "Job"]
+    ["Deployment", "StatefulSet", "Job"]
         .iter()
         .flat_map(|k| kind(all, k))
         .map(|w| {
@@ -343,13 +343,19 @@ fn set_flag(line: &mut [String], flag: &str, value: &str) {
 
 /// Run a server's manifest command line here (the image's paths mapped to this build), with
 /// its environment, on a free loopback port.
-fn start(line: &[String], env: &[(String, String)]) -> WorkerProcess {
+fn start(line: &[String], env: &[(String, String)], store_dir: &Path) -> WorkerProcess {
     let program = Path::new(&line[0])
         .file_name()
         .expect("program name")
         .to_string_lossy();
     let mut arguments: Vec<String> = line[1..].to_vec();
     set_flag(&mut arguments, "--listen", "127.0.0.1:0");
+    // The claim's mount point in the pod is a folder of the test's here.
+    if let Some(store) = flag(&arguments, "--store") {
+        let name = Path::new(store).file_name().expect("a store file name");
+        let here = store_dir.join(name).to_string_lossy().into_owned();
+        set_flag(&mut arguments, "--store", &here);
+    }
     let arguments: Vec<&str> = arguments.iter().map(String::as_str).collect();
     WorkerProcess::spawn_with_env(&program, &arguments, env)
 }
@@ -378,6 +384,27 @@ fn the_manifests_command_lines_run_as_the_programs_accept_them() {
     };
     assert_eq!(exposed("grasp-worker"), worker_port);
     assert_eq!(exposed("grasp-coordinator"), coordinator_port);
+    // The coordinator's job store lies on a PersistentVolumeClaim of its StatefulSet.
+    let store = flag(&coordinator.line, "--store").expect("the coordinator keeps a store");
+    let set = kind(&all, "StatefulSet")
+        .into_iter()
+        .find(|s| s["metadata"]["name"] == "grasp-coordinator")
+        .expect("the coordinator is a StatefulSet");
+    assert_eq!(set["spec"]["replicas"], 1, "one coordinator per store");
+    let claims: Vec<&str> = set["spec"]["volumeClaimTemplates"]
+        .as_array()
+        .expect("volumeClaimTemplates")
+        .iter()
+        .map(|c| str_of(&c["metadata"]["name"]))
+        .collect();
+    let mounts = set["spec"]["template"]["spec"]["containers"][0]["volumeMounts"]
+        .as_array()
+        .expect("volumeMounts");
+    assert!(
+        mounts.iter().any(|m| claims.contains(&str_of(&m["name"]))
+            && Path::new(store).starts_with(str_of(&m["mountPath"]))),
+        "--store {store} is not on a claim: {mounts:?}"
+    );
     // The coordinator looks for the workers under the headless service's cluster name, and
     // the Job finds the coordinator under its service's.
     let dns = flag(&coordinator.line, "--workers-dns").expect("--workers-dns");
@@ -435,14 +462,15 @@ fn the_manifests_command_lines_run_as_the_programs_accept_them() {
     // Now run them: the worker as the manifest says, the coordinator pointed at it (the only
     // value changed: the cluster's DNS name becomes this worker's loopback address), and the
     // plan Job through the coordinator.
-    let worker = start(&worker.line, &worker.env);
+    let stores = tempfile::tempdir().expect("tempdir");
+    let worker = start(&worker.line, &worker.env, stores.path());
     let local_port = port_of(&worker.address);
     config.insert(
         "GRASP_WORKERS_DNS".to_owned(),
         format!("localhost:{local_port}"),
     );
     let local = workload(&all, "grasp-coordinator", &config, token);
-    let coordinator = start(&local.line, &local.env);
+    let coordinator = start(&local.line, &local.env, stores.path());
     for server in [&worker, &coordinator] {
         let health = grasp_tests::grasp(&["health", &server.address], &workspace_root());
         assert!(health.status.success(), "{}", grasp_tests::stderr(&health));

@@ -983,3 +983,150 @@ fn unbounded_threads_bad_shutdown_grace_and_no_worker_slots_are_refused() {
         stderr(&output)
     );
 }
+
+/// Fair sharing: two jobs that would each hold the worker for minutes (shard_size 10^7 on a
+/// long plan; every draw rejected, 256 times, on a 400-vertex part) do not hold it against a
+/// small job: shards are cut to a bounded amount of work, so the small job's shards go between
+/// theirs, and it finishes within seconds instead of after them.
+#[test]
+fn a_small_job_finishes_within_seconds_beside_two_huge_ones() {
+    let worker = WorkerProcess::start(&["--threads", "1"]);
+    let coordinator = WorkerProcess::coordinator(&["--workers", &worker.address]);
+    let part = load("l-bracket");
+    let small = job(
+        &part,
+        &PlanConfig {
+            schedule: vec![200],
+            ..PlanConfig::default()
+        },
+    );
+    let expected = in_process(
+        &part,
+        &PlanConfig {
+            schedule: vec![200],
+            ..PlanConfig::default()
+        },
+    );
+    runtime().block_on(async {
+        let channel = channel(&coordinator.address).await;
+        let mut client = CoordinatorClient::new(channel.clone());
+        // Alone: the small job's own time on this machine.
+        let started = Instant::now();
+        let stream = client.submit_plan(small.clone()).await.expect("admitted");
+        let (_, alone) = follow(stream.into_inner()).await;
+        assert_same_numbers(&alone.expect("finishes"), &expected);
+        let idle = started.elapsed();
+        let mut huge = job(
+            &part,
+            &PlanConfig {
+                schedule: vec![5_000_000],
+                ..PlanConfig::default()
+            },
+        );
+        huge.shard_size = Some(10_000_000);
+        let hopeless = v2::SubmitPlanRequest {
+            shard_size: Some(1_000),
+            ..job(
+                &hopeless_part(),
+                &PlanConfig {
+                    schedule: vec![5_000],
+                    sampler: grasp_core::sampling::SamplerConfig { max_attempts: 256 },
+                    ..PlanConfig::default()
+                },
+            )
+        };
+        let mut ids = Vec::new();
+        let mut streams = Vec::new();
+        for request in [huge, hopeless] {
+            let mut stream = client
+                .submit_plan(request)
+                .await
+                .expect("admitted")
+                .into_inner();
+            let first = stream.message().await.expect("streams").expect("an event");
+            ids.push(first.job_id);
+            streams.push(stream);
+        }
+        // Both are at work on the worker.
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let started = Instant::now();
+        let reseeded = v2::SubmitPlanRequest {
+            no_cache: true,
+            ..small.clone()
+        };
+        let stream = client.submit_plan(reseeded).await.expect("admitted");
+        let (_, beside) =
+            tokio::time::timeout(Duration::from_secs(60), follow(stream.into_inner()))
+                .await
+                .expect("the small job is not starved");
+        assert_same_numbers(&beside.expect("finishes"), &expected);
+        let took = started.elapsed();
+        eprintln!("small job alone {idle:?}, beside two huge ones {took:?}");
+        // Each huge job holds the worker for at most one bounded shard at a time (about a
+        // quarter second of a core), so each of the small job's 8 shards waits for at most one
+        // of each; unbounded, it waited for the hopeless job's 24 s shards and the huge job's
+        // whole 2.5 minutes.
+        assert!(took < Duration::from_secs(20), "{took:?}");
+        for id in ids {
+            let cancelled = client
+                .cancel_job(v2::CancelJobRequest { job_id: id })
+                .await
+                .expect("cancels")
+                .into_inner();
+            assert!(cancelled.cancelled);
+        }
+    });
+}
+
+/// A worker stopped mid-job (SIGSTOP: its connections stay open, its calls hang) costs a
+/// synchronous job seconds, not three 60 s shard deadlines: its shard is a straggler against
+/// the job's own median and runs again on the other worker; its failed health check keeps it
+/// out until it answers again. The result is the in-process one.
+#[test]
+fn a_stopped_worker_costs_a_synchronous_job_seconds_not_its_deadlines() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("curved-arm");
+    let job_flags = ["-n", "60000", "--shard-size", "200"];
+    let local = dir.path().join("local");
+    let mut args = vec!["plan", part.to_str().expect("utf-8"), "-q", "--out"];
+    args.push(local.to_str().expect("utf-8"));
+    args.extend_from_slice(&job_flags);
+    assert!(grasp(&args, dir.path()).status.success());
+    let stopped = WorkerProcess::start(&["--threads", "1"]);
+    let other = WorkerProcess::start(&["--threads", "1"]);
+    let out = dir.path().join("through");
+    let list = format!("{},{}", stopped.address, other.address);
+    let mut args = vec!["plan", part.to_str().expect("utf-8"), "--out"];
+    args.push(out.to_str().expect("utf-8"));
+    args.extend_from_slice(&job_flags);
+    args.extend_from_slice(&["--workers", &list]);
+    let started = Instant::now();
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    std::thread::sleep(Duration::from_millis(800));
+    let signal = |name: &str| {
+        let status = std::process::Command::new("kill")
+            .args([name, &stopped.child.id().to_string()])
+            .status()
+            .expect("kill runs");
+        assert!(status.success());
+    };
+    signal("-STOP");
+    let output = child.wait_with_output().expect("grasp finishes");
+    let took = started.elapsed();
+    signal("-CONT");
+    eprintln!("the job with a worker stopped took {took:?}");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(reproducible_result(&out), reproducible_result(&local));
+    // Seconds of work and a straggler's two, against 185 s before.
+    assert!(took < Duration::from_secs(45), "{took:?}");
+    let report = grasp_tests::worker_report(&out, &stopped.address);
+    assert!(report["cancelled"].as_u64() >= Some(1), "{report:?}");
+}

@@ -24,7 +24,8 @@ use grasp_coordinator::files::{check_output_dir, write_all_or_nothing};
 use grasp_coordinator::report::table::{csv_text, fixed};
 use grasp_coordinator::scheduler::check_shard_size_setting;
 use grasp_coordinator::scheduler::{ClusterConfig, WorkerSource};
-use grasp_coordinator::service::{ServiceLimits, run};
+use grasp_coordinator::service::{ServeConfig, ServiceLimits, run};
+use grasp_coordinator::store::{Store, StoreLocation};
 
 #[derive(Debug, Args)]
 pub struct BenchLoadArgs {
@@ -153,15 +154,17 @@ async fn load(
         .context("cannot listen on loopback")?;
     let address = listener.local_addr()?;
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(run(
-        listener,
+    let serve = ServeConfig {
         cluster,
-        ServiceLimits::default(),
-        None,
-        async {
-            let _ = stopped.await;
-        },
-    ));
+        limits: ServiceLimits::default(),
+        tls: None,
+        store: Arc::new(Store::open(&StoreLocation::Memory)?),
+        shutdown_grace: Duration::ZERO,
+        retention: None,
+    };
+    let server = tokio::spawn(run(listener, serve, async {
+        let _ = stopped.await;
+    }));
     let channel = tonic::transport::Endpoint::from_shared(format!("http://{address}"))?
         .connect()
         .await

@@ -4,3 +4,4 @@ pub mod cluster;
 mod emulated;
 pub mod load;
 mod runs;
+pub mod store;

@@ -80,9 +80,8 @@ pub struct PlanArgs {
     #[command(flatten)]
     pub cluster: ClusterArgs,
 
-    /// Submit the job to a running `grasp coordinator` (`http://host:port`) instead.
-    #[arg(long, value_name = "URL", conflicts_with_all = ["workers", "workers_dns"])]
-    pub coordinator: Option<String>,
+    #[command(flatten)]
+    pub remote: crate::args::RemoteArgs,
 
     /// How shards are reduced with --workers: sync (all), async (the first --first shards to
     /// finish), backup (all, with speculative copies of stragglers).
@@ -177,7 +176,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
     }
     let cluster = args.cluster.config()?;
     if cluster.is_none()
-        && args.coordinator.is_none()
+        && args.remote.coordinator.is_none()
         && (args.mode != ReductionKind::Sync || args.first.is_some())
     {
         return Err(BadFlags::combination(
@@ -185,7 +184,7 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         )
         .into());
     }
-    if let Some(url) = &args.coordinator {
+    if let Some(url) = &args.remote.coordinator {
         return remote::plan_remotely(url, &args, &part, &config, &out_dir);
     }
     let evaluation_start = Instant::now();

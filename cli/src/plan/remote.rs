@@ -13,7 +13,7 @@ use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wi
 use grasp_proto::v2;
 
 use crate::CliError;
-use crate::args::ClusterArgs;
+use crate::args::{ClusterArgs, RemoteArgs};
 use crate::plan::PlanArgs;
 
 pub fn plan_remotely(
@@ -33,12 +33,15 @@ pub fn plan_remotely(
         keep_matrix: args.matrix.is_some(),
         include_result_json: true,
         include_whisker_svg: true,
-        // One id per run: a resubmission of this run's request follows its job.
+        // One id per run: a resubmission of this run's request (after a lost connection)
+        // follows its job.
         request_id: uuid::Uuid::new_v4().to_string(),
+        no_cache: args.remote.no_cache,
     };
     let followed = submit_and_follow(
         url,
         &args.cluster,
+        &args.remote,
         args.quiet,
         config.perturbations(),
         Submission::Plan(Box::new(request)),
@@ -78,20 +81,28 @@ fn unexpected(job_id: &str, what: &'static str) -> ClientError {
 pub fn submit_and_follow(
     url: &str,
     cluster: &ClusterArgs,
+    remote: &RemoteArgs,
     quiet: bool,
     total: u64,
     submission: Submission,
 ) -> Result<Followed, CliError> {
     let settings = cluster.settings();
     let (token, tls) = (settings.token()?, settings.tls()?);
+    let reconnect_for = remote.reconnect_for()?;
     let bar = crate::progress_bar(quiet, total, "perturbations");
     let moved = |p: Progress| {
         if let Some(bar) = &bar {
             bar.set_position(p.evaluated);
         }
     };
-    let followed =
-        client::submit_and_follow(url, token.as_deref(), tls.as_ref(), submission, &moved);
+    let followed = client::submit_and_follow(
+        url,
+        token.as_deref(),
+        tls.as_ref(),
+        submission,
+        &moved,
+        reconnect_for,
+    );
     if let Some(bar) = &bar {
         bar.finish_and_clear();
     }

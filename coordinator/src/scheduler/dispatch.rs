@@ -7,11 +7,15 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use tokio::sync::{Notify, OwnedSemaphorePermit, watch};
+use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
 use super::WorkerReport;
+use super::journal::ShardJournal;
 use super::pool::PooledWorker;
-use super::round::{Assignment, Completion, Foldable, RoundState, ShardFailure, Take, WorkerId};
+use super::round::{
+    Assignment, Completion, Foldable, RoundState, STRAGGLER_FLOOR, ShardFailure, Take, WorkerId,
+};
 use super::work::ShardWork;
 use grasp_core::plan::Reduction;
 
@@ -26,10 +30,22 @@ pub struct JobRun<W: ShardWork> {
     /// A finished shard the job refused (a bug, never a worker's fault: answers are checked
     /// before they count).
     pub fold_error: Option<String>,
+    /// Where finished shards are recorded before they count, and recorded ones come from.
+    pub journal: Option<Arc<ShardJournal>>,
+    /// The round being run, from 0 (the journal's name for it).
+    pub round_number: u32,
+    /// Shards taken from the journal instead of a worker.
+    pub replayed: u64,
+    /// A shard the store could not record: the job cannot go on without it.
+    pub store_error: Option<String>,
 }
 
 impl<W: ShardWork> JobRun<W> {
-    pub fn new(fold: W::Fold, reduction: Reduction) -> JobRun<W> {
+    pub fn new(
+        fold: W::Fold,
+        reduction: Reduction,
+        journal: Option<Arc<ShardJournal>>,
+    ) -> JobRun<W> {
         JobRun {
             fold,
             // Replaced by each round the job runs.
@@ -37,6 +53,10 @@ impl<W: ShardWork> JobRun<W> {
             reduction,
             rows_before: 0,
             fold_error: None,
+            journal,
+            round_number: 0,
+            replayed: 0,
+            store_error: None,
         }
     }
 
@@ -64,6 +84,8 @@ pub struct RoundShared<W: ShardWork> {
     pub ended: CancellationToken,
     /// Rows finished so far in the job, for progress.
     pub progress: watch::Sender<u64>,
+    /// The scheduler's drain: once begun, no more shards are taken.
+    pub draining: super::Drain,
 }
 
 impl<W: ShardWork> RoundShared<W> {
@@ -136,19 +158,68 @@ pub async fn dispatch<W: ShardWork>(
         report,
         consecutive_failures: 0,
     };
+    // Answers being recorded; each counts itself once committed.
+    let mut recording: JoinSet<Counted> = JoinSet::new();
     while let Some((permit, work)) = loop_state.next_work().await {
         let started = Instant::now();
-        let answer = tokio::select! {
-            answer = loop_state.round.work.call(
-                &loop_state.worker,
-                work.first,
-                work.end,
-                loop_state.round.shard_deadline,
-            ) => Some(answer),
-            _ = work.cancel.cancelled() => None,
+        let journal = loop_state.journal();
+        let replayed = journal
+            .as_ref()
+            .and_then(|(journal, round)| journal.replay(*round, work.first, work.end))
+            .and_then(|bytes| {
+                loop_state
+                    .round
+                    .work
+                    .decode(&bytes, work.first, work.end)
+                    .ok()
+            });
+        // Counted until the answer is recorded: a drain waits for it.
+        let in_flight = InFlight::new(&loop_state.round.draining);
+        let answer = match replayed {
+            Some(answer) => Some(Ok(Source::Journal(answer))),
+            None => tokio::select! {
+                answer = loop_state.round.work.call(
+                    &loop_state.worker,
+                    work.first,
+                    work.end,
+                    loop_state.round.shard_deadline,
+                ) => Some(answer.map(Source::Worker)),
+                _ = work.cancel.cancelled() => None,
+            },
         };
         drop(permit);
-        match loop_state.record(&work, answer, started.elapsed()) {
+        let answer = match (answer, journal) {
+            // Recorded before it counts, without holding up the next call: the answer counts
+            // (and folds) once its transaction has committed; one the store cannot keep never
+            // counts, and the job fails.
+            (Some(Ok(Source::Worker(answer))), Some((journal, round_number))) => {
+                loop_state.consecutive_failures = 0;
+                let bytes = loop_state.round.work.encode(&answer);
+                let shared = loop_state.round.clone();
+                let elapsed = started.elapsed();
+                recording.spawn(async move {
+                    let _in_flight = in_flight;
+                    match journal
+                        .record(round_number, (work.first, work.end), bytes)
+                        .await
+                    {
+                        Ok(()) => count(&shared, &work, answer, elapsed, true),
+                        Err(error) => {
+                            store_failed(&shared, error.to_string());
+                            Counted::default()
+                        }
+                    }
+                });
+                while let Some(counted) = recording.try_join_next() {
+                    loop_state.add(counted);
+                }
+                continue;
+            }
+            (answer, _) => answer,
+        };
+        let next = loop_state.record(&work, answer, started.elapsed());
+        drop(in_flight);
+        match next {
             Next::Go => {}
             Next::Pause(pause) => {
                 tokio::select! {
@@ -161,9 +232,97 @@ pub async fn dispatch<W: ShardWork>(
                     break;
                 }
             }
+            Next::Probe => {
+                if let Err(reason) = loop_state.worker.check_health().await {
+                    tracing::warn!(address = %loop_state.worker.address, %reason, "a straggling worker does not answer its health check");
+                    loop_state.round.lock().round.worker_down(loop_state.id);
+                    if !loop_state.recover().await {
+                        break;
+                    }
+                }
+            }
         }
     }
+    while let Some(counted) = recording.join_next().await {
+        loop_state.add(counted);
+    }
     loop_state.report
+}
+
+/// What counting one answer made of it, for the worker's report.
+#[derive(Debug, Default, Clone, Copy)]
+struct Counted {
+    shards: u64,
+    cancelled: u64,
+}
+
+/// Count an answer in the round: the first copy's is folded (with whatever it made
+/// foldable), a later one is late; then wake the round.
+fn count<W: ShardWork>(
+    round: &RoundShared<W>,
+    work: &Assignment,
+    result: W::Answer,
+    elapsed: Duration,
+    from_worker: bool,
+) -> Counted {
+    let mut job = round.lock();
+    let counted = match job.round.complete(work.ticket, result, elapsed) {
+        Completion::Accepted(ready) => {
+            job.fold(&round.work, ready);
+            if from_worker {
+                Counted {
+                    shards: 1,
+                    cancelled: 0,
+                }
+            } else {
+                job.replayed += 1;
+                Counted::default()
+            }
+        }
+        Completion::Late => Counted {
+            shards: 0,
+            cancelled: 1,
+        },
+    };
+    round.changed_state(&job);
+    counted
+}
+
+/// The store could not record a shard: the round ends, and the job fails saying why.
+fn store_failed<W: ShardWork>(round: &RoundShared<W>, error: String) {
+    tracing::error!(%error, "the job store cannot record a shard: the job fails");
+    let mut job = round.lock();
+    job.round.abandon(error.clone());
+    job.store_error.get_or_insert(error);
+    round.changed_state(&job);
+}
+
+/// A shard on a worker, counted while it is out (the drain waits for none to be).
+struct InFlight(super::Drain);
+
+impl InFlight {
+    fn new(drain: &super::Drain) -> InFlight {
+        drain
+            .in_flight
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        InFlight(drain.clone())
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        self.0
+            .in_flight
+            .fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+        self.0.landed.notify_waiters();
+    }
+}
+
+/// Where a shard's answer came from.
+enum Source<A> {
+    Worker(A),
+    /// The job store, recorded before a restart.
+    Journal(A),
 }
 
 /// What a dispatch loop does after recording an answer.
@@ -172,6 +331,8 @@ enum Next {
     Pause(Duration),
     /// The worker failed too often in a row: health-check it until it serves again.
     Down,
+    /// Check the worker's health once; if it fails, as `Down`.
+    Probe,
 }
 
 /// One worker's loop state within a round.
@@ -189,9 +350,16 @@ impl<W: ShardWork> Dispatcher<W> {
     async fn next_work(&self) -> Option<(OwnedSemaphorePermit, Assignment)> {
         let round = &self.round;
         loop {
+            if round.draining.begun.is_cancelled() {
+                // Draining: take nothing more; the job waits here, as it is, until the
+                // coordinator exits (and the next one resumes it from the store).
+                round.ended.cancelled().await;
+                return None;
+            }
             let permit = tokio::select! {
                 permit = self.worker.slots.clone().acquire_owned() => permit.ok()?,
                 _ = round.ended.cancelled() => return None,
+                _ = round.draining.begun.cancelled() => continue,
             };
             let (take, changed) = {
                 let mut job = round.lock();
@@ -216,12 +384,30 @@ impl<W: ShardWork> Dispatcher<W> {
         }
     }
 
+    /// The job's journal and the round's number in it, if the job has one.
+    fn journal(&self) -> Option<(Arc<ShardJournal>, u32)> {
+        let job = self.round.lock();
+        job.journal
+            .clone()
+            .map(|journal| (journal, job.round_number))
+    }
+
+    fn add(&mut self, counted: Result<Counted, tokio::task::JoinError>) {
+        match counted {
+            Ok(counted) => {
+                self.report.shards += counted.shards;
+                self.report.cancelled += counted.cancelled;
+            }
+            Err(error) => tracing::error!(%error, "recording a shard failed"),
+        }
+    }
+
     /// Tell the round what became of `work` (`None`: cancelled here) and fold what that made
     /// foldable.
     fn record(
         &mut self,
         work: &Assignment,
-        answer: Option<Result<W::Answer, ShardFailure>>,
+        answer: Option<Result<Source<W::Answer>, ShardFailure>>,
         elapsed: Duration,
     ) -> Next {
         let round = self.round.clone();
@@ -231,18 +417,25 @@ impl<W: ShardWork> Dispatcher<W> {
             None => {
                 job.round.forget(work.ticket);
                 report.cancelled += 1;
-                Next::Go
-            }
-            Some(Ok(result)) => {
-                self.consecutive_failures = 0;
-                match job.round.complete(work.ticket, result, elapsed) {
-                    Completion::Accepted(ready) => {
-                        report.shards += 1;
-                        job.fold(&round.work, ready);
-                    }
-                    Completion::Late => report.cancelled += 1,
+                // A copy given up after a long time may have lost to a straggler's copy: is
+                // this worker still there?
+                if elapsed >= STRAGGLER_FLOOR {
+                    Next::Probe
+                } else {
+                    Next::Go
                 }
-                Next::Go
+            }
+            Some(Ok(source)) => {
+                self.consecutive_failures = 0;
+                let (result, from_worker) = match source {
+                    Source::Worker(result) => (result, true),
+                    Source::Journal(result) => (result, false),
+                };
+                drop(job);
+                let counted = count(&round, work, result, elapsed, from_worker);
+                self.report.shards += counted.shards;
+                self.report.cancelled += counted.cancelled;
+                return Next::Go;
             }
             Some(Err(failure)) if failure.is_back_pressure() => {
                 job.round.fail(work.ticket, &self.worker.address, failure);

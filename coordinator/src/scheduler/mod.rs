@@ -33,6 +33,7 @@
 //!   worker is healthy for the patience, it fails naming the shards.
 
 mod dispatch;
+mod journal;
 mod pool;
 mod round;
 mod settings;
@@ -53,6 +54,7 @@ use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
 use dispatch::{JobRun, RoundShared, dispatch};
+pub use journal::{ShardJournal, ShardWriter};
 pub use pool::WorkerSource;
 use pool::{PooledWorker, WorkerPool};
 pub use round::MissingShards;
@@ -166,6 +168,9 @@ pub enum ClusterError {
     },
     #[error("internal error: {0}")]
     Internal(String),
+    /// The job store could not record a finished shard.
+    #[error("{0}")]
+    Store(String),
 }
 
 /// What happened in an asynchronous round.
@@ -185,6 +190,25 @@ pub struct JobShape {
     pub shard_size: u64,
 }
 
+impl JobShape {
+    /// The shape with shards of at most `most_rows` rows: a larger asked size is cut into
+    /// equal parts, and an asynchronous round waits for as many times more shards, so it uses
+    /// about the perturbations it asked for. (Sync and backup results do not depend on the
+    /// cut; an asynchronous one records what it used.)
+    pub fn bounded(self, most_rows: u64) -> JobShape {
+        let split = self.shard_size.div_ceil(most_rows.max(1)).max(1);
+        JobShape {
+            shard_size: self.shard_size.div_ceil(split).max(1),
+            reduction: match self.reduction {
+                Reduction::Async { shards } => Reduction::Async {
+                    shards: shards.saturating_mul(usize::try_from(split).unwrap_or(usize::MAX)),
+                },
+                other => other,
+            },
+        }
+    }
+}
+
 /// What a finished distributed job produced.
 #[derive(Debug)]
 pub struct ClusterOutcome {
@@ -197,12 +221,44 @@ pub struct ClusterOutcome {
 #[derive(Debug)]
 pub struct Scheduler {
     pool: WorkerPool,
+    draining: Drain,
+}
+
+/// A scheduler being drained: no shard is handed out any more, the ones in flight finish.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Drain {
+    /// Cancelled once draining begins.
+    pub(crate) begun: CancellationToken,
+    /// Shards in flight on workers, over all jobs.
+    pub(crate) in_flight: Arc<std::sync::atomic::AtomicUsize>,
+    /// Notified whenever a shard in flight ends.
+    pub(crate) landed: Arc<Notify>,
 }
 
 impl Scheduler {
     pub fn new(config: ClusterConfig) -> Scheduler {
         Scheduler {
             pool: WorkerPool::new(config),
+            draining: Drain::default(),
+        }
+    }
+
+    /// Stop handing out shards, and wait (up to `grace`) until every shard in flight has
+    /// answered and been recorded: the jobs stay where they are, to be resumed by the next
+    /// coordinator on the same store. Whether every shard landed in time.
+    pub async fn drain(&self, grace: Duration) -> bool {
+        use std::sync::atomic::Ordering;
+        let drain = &self.draining;
+        drain.begun.cancel();
+        let deadline = tokio::time::Instant::now() + grace;
+        loop {
+            let landed = drain.landed.notified();
+            if drain.in_flight.load(Ordering::SeqCst) == 0 {
+                return true;
+            }
+            if tokio::time::timeout_at(deadline, landed).await.is_err() {
+                return false;
+            }
         }
     }
 
@@ -218,6 +274,7 @@ impl Scheduler {
         outputs: PlanOutputs,
         shape: JobShape,
         progress: &(dyn Fn(Progress) + Sync),
+        journal: Option<Arc<ShardJournal>>,
     ) -> Result<ClusterOutcome, ClusterError> {
         let planner = Planner::new(part, config, outputs)?;
         // Every shard request of the job, but for its active grasps and index range.
@@ -233,7 +290,11 @@ impl Scheduler {
             planner,
             samples: Vec::new(),
         };
-        let job = Arc::new(Mutex::new(JobRun::<PlanWork>::new(fold, shape.reduction)));
+        let job = Arc::new(Mutex::new(JobRun::<PlanWork>::new(
+            fold,
+            shape.reduction,
+            journal,
+        )));
         let mut reporting = Reporting::new(progress, config.perturbations());
         let mut async_report = None;
         loop {
@@ -247,7 +308,14 @@ impl Scheduler {
                 },
             };
             let range = (work.first, work.end);
-            self.run_job_round(&job, work_of_round, range, shape, &mut reporting)
+            // Bounded shards: no job holds a worker slot for long, so jobs take turns.
+            let most_rows = grasp_proto::limits::plan_shard_rows(
+                work.active.len(),
+                config.sampler.max_attempts,
+                part.vertices().len(),
+            );
+            let round_shape = shape.bounded(most_rows);
+            self.run_job_round(&job, work_of_round, range, round_shape, &mut reporting)
                 .await?;
             let mut run = lock(&job);
             let used = close_round(&mut run)?;
@@ -260,6 +328,9 @@ impl Scheduler {
             }
         }
         let run = into_run(job)?;
+        if run.replayed > 0 {
+            tracing::info!(shards = run.replayed, "resumed shards from the job store");
+        }
         Ok(ClusterOutcome {
             result: run.fold.planner.finish(part),
             workers: reporting.workers.into_values().collect(),
@@ -281,7 +352,11 @@ impl Scheduler {
         let (healthy, waiting) = self.pool.first_healthy().await?;
         let workers = healthy.len() + waiting.len();
         let grasps = work.grasps();
-        lock(job).round = RoundState::new(first, end, self.round_config(shape, workers, grasps));
+        {
+            let mut run = lock(job);
+            run.round = RoundState::new(first, end, self.round_config(shape, workers, grasps));
+            run.round_number += 1;
+        }
         let round = Arc::new(self.round_shared(job, work, &reporting.sender));
         self.run_round(&round, healthy, waiting, reporting).await;
         Ok(())
@@ -302,6 +377,7 @@ impl Scheduler {
             changed: Notify::new(),
             ended: CancellationToken::new(),
             progress: progress.clone(),
+            draining: self.draining.clone(),
         }
     }
 
@@ -454,6 +530,9 @@ impl ProgressSink<'_> {
 /// After a round's loops have ended: the error that ended it, if one did; else the index ranges
 /// it used (the caller closes the round in its fold: elimination for a plan's next round).
 fn close_round<W: ShardWork>(run: &mut JobRun<W>) -> Result<Vec<(u64, u64)>, ClusterError> {
+    if let Some(error) = run.store_error.take() {
+        return Err(ClusterError::Store(error));
+    }
     if let Some(error) = run.fold_error.take() {
         return Err(ClusterError::Internal(error));
     }
@@ -495,7 +574,7 @@ pub async fn plan_on_cluster(
         shard_size: cluster.shard_size,
     };
     Scheduler::new(cluster.clone())
-        .plan(part, config, outputs, shape, progress)
+        .plan(part, config, outputs, shape, progress, None)
         .await
 }
 

@@ -10,6 +10,7 @@ use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_w
 use grasp_proto::v2;
 
 use super::dispatch::JobRun;
+use super::journal::ShardJournal;
 use super::work::SimulationWork;
 use super::{
     ClusterError, JobShape, Reporting, Scheduler, WorkerReport, close_round, into_run, lock,
@@ -46,6 +47,7 @@ impl Scheduler {
         request: SimulationRequest<'_>,
         shape: JobShape,
         progress: &(dyn Fn(Progress) + Sync),
+        journal: Option<Arc<ShardJournal>>,
     ) -> Result<SimulationOutcome, ClusterError> {
         let SimulationRequest {
             part,
@@ -62,10 +64,7 @@ impl Scheduler {
         config
             .validate()
             .map_err(|e| ClusterError::Plan(e.into()))?;
-        let shape = JobShape {
-            shard_size: grasp_proto::limits::simulation_shard_rows(shape.shard_size, grasps.len()),
-            ..shape
-        };
+        let shape = shape.bounded(grasp_proto::limits::simulation_shard_rows(grasps.len()));
         let work = SimulationWork {
             template: v2::SimulateShardRequest {
                 part: Some(part_to_wire(part)),
@@ -81,6 +80,7 @@ impl Scheduler {
         let job = Arc::new(Mutex::new(JobRun::<SimulationWork>::new(
             fold,
             shape.reduction,
+            journal,
         )));
         let total = config.perturbations();
         let mut reporting = Reporting::new(progress, total);

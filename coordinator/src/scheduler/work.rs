@@ -4,10 +4,14 @@
 //! and how answers fold into the job.
 
 use std::future::Future;
+
+use prost::Message;
 use std::time::Duration;
 
 use grasp_core::plan::{Planner, Reduction, ShardResult};
-use grasp_proto::convert::v2::{shard_from_wire, tallies_from_wire};
+use grasp_proto::convert::v2::{
+    shard_from_wire, shard_to_wire, tallies_from_wire, tallies_to_wire,
+};
 use grasp_proto::v2;
 use grasp_sim::batch::{GraspTally, check_tallies, merge_tallies};
 
@@ -32,6 +36,12 @@ pub trait ShardWork: Send + Sync + 'static {
         end: u64,
         deadline: Duration,
     ) -> impl Future<Output = Result<Self::Answer, ShardFailure>> + Send;
+
+    /// The answer as the job store keeps it (the worker's own message).
+    fn encode(&self, answer: &Self::Answer) -> Vec<u8>;
+
+    /// A stored answer to `[first, end)`, checked as a worker's would be.
+    fn decode(&self, bytes: &[u8], first: u64, end: u64) -> Result<Self::Answer, ShardFailure>;
 
     /// Fold one finished shard: in index order in synchronous and backup rounds, as they
     /// finish in asynchronous ones. An error is a bug (answers are checked first).
@@ -108,12 +118,17 @@ impl ShardWork for PlanWork {
             client.evaluate_shard(with_deadline(request, deadline)),
         )
         .await?;
-        let shard =
-            shard_from_wire(&response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
-        shard
-            .check(first, end, self.template.active.len())
-            .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
-        Ok(shard)
+        self.checked(&response, first, end)
+    }
+
+    fn encode(&self, answer: &ShardResult) -> Vec<u8> {
+        shard_to_wire(answer, 0).encode_to_vec()
+    }
+
+    fn decode(&self, bytes: &[u8], first: u64, end: u64) -> Result<ShardResult, ShardFailure> {
+        let response = v2::EvaluateShardResponse::decode(bytes)
+            .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        self.checked(&response, first, end)
     }
 
     fn fold(
@@ -131,6 +146,23 @@ impl ShardWork for PlanWork {
             Reduction::Sync | Reduction::Backup => into.planner.absorb(&result),
         };
         folded.map_err(|error| format!("[{}, {}): {error}", result.first, result.end))
+    }
+}
+
+impl PlanWork {
+    /// A worker's (or the store's) answer to `[first, end)`, checked before it counts.
+    fn checked(
+        &self,
+        response: &v2::EvaluateShardResponse,
+        first: u64,
+        end: u64,
+    ) -> Result<ShardResult, ShardFailure> {
+        let shard =
+            shard_from_wire(response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        shard
+            .check(first, end, self.template.active.len())
+            .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
+        Ok(shard)
     }
 }
 
@@ -174,17 +206,19 @@ impl ShardWork for SimulationWork {
             client.simulate_shard(with_deadline(request, deadline)),
         )
         .await?;
-        if (response.first_index, response.end_index) != (first, end) {
-            return Err(ShardFailure::Mismatch(format!(
-                "answered [{}, {}) for [{first}, {end})",
-                response.first_index, response.end_index
-            )));
-        }
-        let tallies =
-            tallies_from_wire(&response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
-        check_tallies(&tallies, self.template.grasps.len(), end - first)
-            .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
-        Ok(tallies)
+        self.checked(&response, first, end)
+    }
+
+    fn encode(&self, answer: &Vec<GraspTally>) -> Vec<u8> {
+        // The store keys the range itself: the message need not repeat it.
+        tallies_to_wire(0, 0, answer, 0).encode_to_vec()
+    }
+
+    fn decode(&self, bytes: &[u8], first: u64, end: u64) -> Result<Vec<GraspTally>, ShardFailure> {
+        let mut response = v2::SimulateShardResponse::decode(bytes)
+            .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        (response.first_index, response.end_index) = (first, end);
+        self.checked(&response, first, end)
     }
 
     fn fold(
@@ -202,5 +236,27 @@ impl ShardWork for SimulationWork {
         }
         merge_tallies(into, &shard.result);
         Ok(())
+    }
+}
+
+impl SimulationWork {
+    /// A worker's answer to `[first, end)`, checked before it counts.
+    fn checked(
+        &self,
+        response: &v2::SimulateShardResponse,
+        first: u64,
+        end: u64,
+    ) -> Result<Vec<GraspTally>, ShardFailure> {
+        if (response.first_index, response.end_index) != (first, end) {
+            return Err(ShardFailure::Mismatch(format!(
+                "answered [{}, {}) for [{first}, {end})",
+                response.first_index, response.end_index
+            )));
+        }
+        let tallies =
+            tallies_from_wire(response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        check_tallies(&tallies, self.template.grasps.len(), end - first)
+            .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
+        Ok(tallies)
     }
 }

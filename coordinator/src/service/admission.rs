@@ -49,6 +49,8 @@ pub(super) struct Job {
     pub(super) bytes: u64,
     /// The client's request id and the request it came with, for retried submits.
     pub(super) request: Option<RequestKey>,
+    /// The result-cache key: a submission of the same job follows this one.
+    pub(super) cache_key: String,
 }
 
 /// The most bytes a client's request id may have.
@@ -112,6 +114,18 @@ impl JobTable {
             )));
         }
         Ok(Some((job_id.clone(), job.view.subscribe())))
+    }
+
+    /// A job with this cache key that runs or has finished (not one that failed): the same
+    /// job submitted again follows it.
+    pub(super) fn same_job(&self, cache_key: &str) -> Option<(String, watch::Receiver<JobState>)> {
+        self.jobs.iter().find_map(|(id, job)| {
+            let state = job.view.borrow();
+            let usable =
+                job.cache_key == cache_key && (!state.is_over() || state.result().is_some());
+            drop(state);
+            usable.then(|| (id.clone(), job.view.subscribe()))
+        })
     }
 
     pub(super) fn running(&self) -> usize {

@@ -31,6 +31,7 @@
 //! jobs are dropped with the runtime (their worker calls are cancelled, so workers stop).
 
 mod admission;
+mod record;
 mod simulation;
 mod stream;
 mod v1;
@@ -49,11 +50,19 @@ use prost::Message;
 use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
+use tokio_util::sync::CancellationToken;
 use tonic::Status;
 
 use crate::render::whisker::whisker;
 use crate::report::{Distributed, result_file};
-use crate::scheduler::{ClusterConfig, ClusterError, ClusterOutcome, JobShape, Scheduler};
+use crate::scheduler::{
+    ClusterConfig, ClusterError, ClusterOutcome, JobShape, Scheduler, ShardJournal, ShardWriter,
+};
+use crate::store::{
+    JobFilter, JobRecord, JobSummary, NewJob, Store, StoreError, StoredShard, now_ms,
+};
+pub use record::part_hash;
+use record::{Resumable, Stored};
 
 pub(crate) use admission::RequestKey;
 use admission::{Job, JobTable, RESULT_BYTES_FIXED, RESULT_BYTES_PER_GRASP, size};
@@ -174,6 +183,8 @@ pub(crate) enum FailureCode {
     ShardsFailed,
     ResultTooLarge,
     Internal,
+    /// The job store could not record the job's work.
+    Store,
 }
 
 impl JobFailure {
@@ -198,6 +209,7 @@ impl JobFailure {
             | ClusterError::BadAddress { .. } => FailureCode::NoWorkers,
             ClusterError::ShardsFailed { .. } => FailureCode::ShardsFailed,
             ClusterError::Plan(_) | ClusterError::Internal(_) => FailureCode::Internal,
+            ClusterError::Store(_) => FailureCode::Store,
         };
         let mut failure = JobFailure::new(code, error.to_string());
         if let ClusterError::ShardsFailed { missing, .. } = error {
@@ -265,6 +277,13 @@ pub struct CoordinatorService {
     scheduler: Arc<Scheduler>,
     limits: ServiceLimits,
     jobs: Arc<Mutex<JobTable>>,
+    store: Arc<Store>,
+    /// Records every job's finished shards.
+    writer: Arc<ShardWriter>,
+    /// Cancelled when the coordinator begins to shut down: new jobs are refused.
+    draining: CancellationToken,
+    /// Cancelled when it stops serving: open streams end with UNAVAILABLE.
+    stopping: CancellationToken,
 }
 
 /// What a submitted plan runs, in core types, whichever version submitted it.
@@ -287,20 +306,47 @@ pub(crate) fn shard_size(asked: Option<u64>, cluster: &ClusterConfig) -> Result<
     }
 }
 
-/// What a job asks of the table: its memory estimate, its perturbations, and the client's
-/// request key if it gave one.
+/// What a job asks of the table: its memory estimate, its perturbations, the client's
+/// request key if it gave one, what the store keeps of it, and whether a stored result of
+/// the same job may answer it.
 pub(crate) struct Admission {
     pub bytes: u64,
     pub total: u64,
     pub request: Option<RequestKey>,
+    pub stored: Stored,
+    pub use_cache: bool,
+}
+
+/// What the table holds of a job beside its state.
+struct Entry {
+    bytes: u64,
+    request: Option<RequestKey>,
+    cache_key: String,
+}
+
+/// A job's work: given its state to publish progress on and its shard journal, it ends with
+/// the result or the failure.
+type JobTask<F> = Box<dyn FnOnce(watch::Sender<JobState>, Arc<ShardJournal>) -> F + Send>;
+
+/// The message a refused or ended call gets while the coordinator shuts down.
+const SHUTTING_DOWN: &str = "the coordinator is shutting down: submit again (with the same request_id to follow a job you started) once it is back";
+
+fn store_status(error: StoreError) -> Status {
+    Status::unavailable(error.to_string())
 }
 
 impl CoordinatorService {
-    pub fn new(cluster: ClusterConfig, limits: ServiceLimits) -> Self {
+    /// A service on `store` (on the current runtime); call [`CoordinatorService::resume`] to
+    /// restart the jobs it holds.
+    pub fn new(cluster: ClusterConfig, limits: ServiceLimits, store: Arc<Store>) -> Self {
         CoordinatorService {
             scheduler: Arc::new(Scheduler::new(cluster)),
             limits,
             jobs: Arc::new(Mutex::new(JobTable::default())),
+            writer: ShardWriter::new(store.clone()),
+            store,
+            draining: CancellationToken::new(),
+            stopping: CancellationToken::new(),
         }
     }
 
@@ -347,6 +393,13 @@ impl CoordinatorService {
                 },
             )));
         }
+        // The shards the scheduler will cut (bounded work each; the first round has every
+        // grasp).
+        let shape = &shape.bounded(grasp_proto::limits::plan_shard_rows(
+            grasps as usize,
+            config.sampler.max_attempts,
+            part.vertices().len(),
+        ));
         let answer_bytes = shape.shard_size.saturating_mul(grasps.div_ceil(8)) + grasps * 96;
         if answer_bytes > message_limit {
             return Err(Status::invalid_argument(format!(
@@ -382,102 +435,353 @@ impl CoordinatorService {
         spec: JobSpec,
         render: R,
         request: Option<RequestKey>,
+        use_cache: bool,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
-        let bytes = self.estimate(&spec)?;
-        let total = spec.config.perturbations();
-        let scheduler = self.scheduler.clone();
         let admission = Admission {
-            bytes,
-            total,
+            bytes: self.estimate(&spec)?,
+            total: spec.config.perturbations(),
             request,
+            stored: spec.stored(),
+            use_cache,
         };
-        self.start(render, admission, move |view| {
-            run_job(scheduler, spec, view)
-        })
+        self.start(render, admission, self.plan_task(spec))
     }
 
-    /// Admit a job into the table, start `task` with the job's view, and stream its events,
-    /// rendered by `R`, to the caller. A retried request (its id and request those of a kept
-    /// job) follows that job instead.
-    pub(crate) fn start<R: Render, F: Future<Output = ()> + Send + 'static>(
+    /// The task of a plan.
+    fn plan_task(
+        &self,
+        spec: JobSpec,
+    ) -> JobTask<impl Future<Output = Result<Arc<Finished>, JobFailure>> + Send + 'static> {
+        let scheduler = self.scheduler.clone();
+        Box::new(move |view, journal| run_job(scheduler, spec, view, journal))
+    }
+
+    /// Admit a job into the table and the store, start its task, and stream its events,
+    /// rendered by `R`, to the caller. A retried request (its id and request those of a known
+    /// job) follows that job instead; so does a job whose result the store holds, or that
+    /// runs now, unless the request bypasses the cache.
+    pub(crate) fn start<
+        R: Render,
+        F: Future<Output = Result<Arc<Finished>, JobFailure>> + Send + 'static,
+    >(
         &self,
         render: R,
         admission: Admission,
-        task: impl FnOnce(watch::Sender<JobState>) -> F,
+        task: JobTask<F>,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
+        if self.draining.is_cancelled() {
+            return Err(Status::unavailable(SHUTTING_DOWN));
+        }
         let Admission {
             bytes,
             total,
             request,
+            stored,
+            use_cache,
         } = admission;
+        let mut jobs = lock(&self.jobs);
+        // Looked up and inserted under one lock: two copies of a request racing each other
+        // start one job.
+        let cache_key = use_cache.then_some(stored.cache_key.as_str());
+        if let Some((existing, view)) = self.existing(&mut jobs, request.as_ref(), cache_key)? {
+            drop(jobs);
+            return Ok(self.follow(render, existing, view));
+        }
+        jobs.admit(bytes, &self.limits)?;
         // Random (UUID v4), not a counter: an id a client kept from before a restart must not
         // name another client's job.
         let job_id = format!("job-{}", uuid::Uuid::new_v4().simple());
-        let (view, view_receiver) = watch::channel(JobState::Queued { total });
-        {
-            let mut jobs = lock(&self.jobs);
-            // Looked up and inserted under one lock: two copies of a request racing each
-            // other start one job.
-            if let Some(key) = &request
-                && let Some((existing, followed)) = jobs.retried(key)?
-            {
-                let (sender, receiver) = mpsc::channel(4);
-                tokio::spawn(forward(render, existing, followed, sender));
-                return Ok(ReceiverStream::new(receiver));
-            }
-            jobs.admit(bytes, &self.limits)?;
-            jobs.jobs.insert(
-                job_id.clone(),
-                Job {
-                    view: view.clone(),
-                    abort: None,
-                    ended: None,
-                    bytes,
-                    request,
-                },
-            );
+        let new = NewJob {
+            id: job_id.clone(),
+            kind: stored.kind,
+            spec: stored.spec,
+            matrix_in_result: stored.matrix_in_result,
+            cache_key: stored.cache_key.clone(),
+            part_hash: stored.part_hash,
+            part_name: stored.part_name,
+            request: request.clone().map(|key| (key.id, key.request)),
+            total,
+            submitted_ms: now_ms(),
+        };
+        if let Err(error) = self.store.insert_job(&new) {
+            jobs.held_bytes -= bytes;
+            return Err(store_status(error));
         }
-        let task = tokio::spawn(task(view));
-        let (sender, receiver) = mpsc::channel(4);
-        {
-            let mut jobs = lock(&self.jobs);
-            if let Some(job) = jobs.jobs.get_mut(&job_id) {
-                job.abort = Some(task.abort_handle());
+        let entry = Entry {
+            bytes,
+            request,
+            cache_key: stored.cache_key,
+        };
+        let view = self.launch(&mut jobs, job_id.clone(), entry, total, Vec::new(), task);
+        drop(jobs);
+        Ok(self.follow(render, job_id, view))
+    }
+
+    /// The job a submission should follow instead of starting one: the one its request id
+    /// started (here or in the store), else (with a cache key) the same job running here or
+    /// finished in the store.
+    fn existing(
+        &self,
+        jobs: &mut JobTable,
+        request: Option<&RequestKey>,
+        cache_key: Option<&str>,
+    ) -> Result<Option<(String, watch::Receiver<JobState>)>, Status> {
+        if let Some(key) = request {
+            if let Some(found) = jobs.retried(key)? {
+                return Ok(Some(found));
+            }
+            if let Some(record) = self.store.by_request_id(&key.id).map_err(store_status)? {
+                if record.request.as_ref().map(|(_, r)| r) != Some(&key.request) {
+                    return Err(Status::already_exists(format!(
+                        "request_id {:?} started job {} with another request",
+                        key.id, record.summary.id
+                    )));
+                }
+                return self.load(jobs, record).map(Some);
             }
         }
+        let Some(cache_key) = cache_key else {
+            return Ok(None);
+        };
+        if let Some(found) = jobs.same_job(cache_key) {
+            return Ok(Some(found));
+        }
+        match self.store.cached(cache_key).map_err(store_status)? {
+            Some(record) => self.load(jobs, record).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// An ended job from the store into the table (kept like any finished job).
+    fn load(
+        &self,
+        jobs: &mut JobTable,
+        record: JobRecord,
+    ) -> Result<(String, watch::Receiver<JobState>), Status> {
+        let id = record.summary.id.clone();
+        if let Some(job) = jobs.jobs.get(&id) {
+            return Ok((id, job.view.subscribe()));
+        }
+        let state = record::ended_state(&record)
+            .map_err(|e| Status::internal(e.to_string()))?
+            .ok_or_else(|| {
+                Status::internal(format!(
+                    "job {id} is stored as running but does not run here"
+                ))
+            })?;
+        let bytes = [&record.result, &record.matrix, &record.error]
+            .iter()
+            .map(|blob| blob.as_ref().map_or(0, |b| b.len() as u64))
+            .sum::<u64>();
+        let (view, receiver) = watch::channel(state);
+        jobs.held_bytes += bytes;
+        jobs.jobs.insert(
+            id.clone(),
+            Job {
+                view,
+                abort: None,
+                ended: Some(Instant::now()),
+                bytes,
+                request: record
+                    .request
+                    .map(|(id, request)| RequestKey { id, request }),
+                cache_key: record.cache_key,
+            },
+        );
+        jobs.prune();
+        Ok((id, receiver))
+    }
+
+    /// Put a job in the table and start its task with a journal holding `recorded`; its end
+    /// is written to the store before anyone sees it.
+    fn launch<F: Future<Output = Result<Arc<Finished>, JobFailure>> + Send + 'static>(
+        &self,
+        jobs: &mut JobTable,
+        job_id: String,
+        entry: Entry,
+        total: u64,
+        recorded: Vec<StoredShard>,
+        task: JobTask<F>,
+    ) -> watch::Receiver<JobState> {
+        let (view, receiver) = watch::channel(JobState::Queued { total });
+        let journal = Arc::new(ShardJournal::new(
+            self.writer.clone(),
+            job_id.clone(),
+            recorded,
+        ));
+        let work = task(view.clone(), journal);
+        let store = self.store.clone();
+        let (id, job_view) = (job_id.clone(), view.clone());
+        let handle = tokio::spawn(async move {
+            let ended = work.await;
+            let evaluated = job_view.borrow().progress().evaluated;
+            publish_end(&job_view, conclude(&store, &id, ended, evaluated));
+        });
+        let abort = handle.abort_handle();
         // Record the end in the table once the task is over, however it ended.
-        let jobs = self.jobs.clone();
+        let table = self.jobs.clone();
         let id = job_id.clone();
         tokio::spawn(async move {
-            let _ = task.await;
-            let mut jobs = lock(&jobs);
+            let _ = handle.await;
+            let mut jobs = lock(&table);
             if let Some(job) = jobs.jobs.get_mut(&id) {
                 job.ended.get_or_insert_with(Instant::now);
                 job.abort = None;
             }
             jobs.prune();
         });
-        tokio::spawn(forward(render, job_id, view_receiver, sender));
-        Ok(ReceiverStream::new(receiver))
+        jobs.jobs.insert(
+            job_id,
+            Job {
+                view,
+                abort: Some(abort),
+                ended: None,
+                bytes: entry.bytes,
+                request: entry.request,
+                cache_key: entry.cache_key,
+            },
+        );
+        receiver
     }
 
-    /// The job's state now, or NOT_FOUND.
+    /// Stream a job's events to one caller.
+    pub(crate) fn follow<R: Render>(
+        &self,
+        render: R,
+        job_id: String,
+        view: watch::Receiver<JobState>,
+    ) -> ReceiverStream<Result<R::Event, Status>> {
+        let (sender, receiver) = mpsc::channel(4);
+        let stopping = self.stopping.clone();
+        tokio::spawn(async move {
+            tokio::select! {
+                () = forward(render, job_id, view, sender.clone()) => {}
+                () = stopping.cancelled() => {
+                    let _ = sender.send(Err(Status::unavailable(SHUTTING_DOWN))).await;
+                }
+            }
+        });
+        ReceiverStream::new(receiver)
+    }
+
+    /// Start again every job the store holds unfinished (a coordinator killed or stopped
+    /// while they ran), each with the shards it had recorded; how many. A job whose stored
+    /// request no longer passes its checks is failed in the store, saying why.
+    pub fn resume(&self) -> Result<usize, StoreError> {
+        let mut resumed = 0;
+        for record in self.store.unfinished()? {
+            let id = record.summary.id.clone();
+            let recorded = self.store.shards(&id)?;
+            let started = match Resumable::from_record(&record, self.cluster()) {
+                Ok(job) => self.resume_one(&record, job, recorded),
+                Err(reason) => Err(reason),
+            };
+            match started {
+                Ok(()) => resumed += 1,
+                Err(reason) => {
+                    tracing::warn!(job = %id, %reason, "cannot resume a stored job");
+                    let failure = JobFailure::new(
+                        FailureCode::Internal,
+                        format!("cannot resume the job after a restart: {reason}"),
+                    );
+                    self.store.finish(&id, &record::ending(&Err(failure)), 0)?;
+                }
+            }
+        }
+        if resumed > 0 {
+            tracing::info!(jobs = resumed, "resumed the store's unfinished jobs");
+        }
+        Ok(resumed)
+    }
+
+    fn resume_one(
+        &self,
+        record: &JobRecord,
+        job: Resumable,
+        recorded: Vec<StoredShard>,
+    ) -> Result<(), String> {
+        let id = record.summary.id.clone();
+        let entry = |bytes| Entry {
+            bytes,
+            request: record
+                .request
+                .clone()
+                .map(|(id, request)| RequestKey { id, request }),
+            cache_key: record.cache_key.clone(),
+        };
+        let total = record.summary.total;
+        let mut jobs = lock(&self.jobs);
+        match job {
+            Resumable::Plan(spec) => {
+                // Admitted once already: it runs again whatever the table holds now.
+                let bytes = self.estimate(&spec).map_err(|e| e.message().to_owned())?;
+                jobs.held_bytes += bytes;
+                self.launch(
+                    &mut jobs,
+                    id,
+                    entry(bytes),
+                    total,
+                    recorded,
+                    self.plan_task(spec),
+                );
+            }
+            Resumable::Simulation(submission) => {
+                let spec = simulation::admit(submission).map_err(|e| e.message().to_owned())?;
+                let bytes = spec.bytes();
+                jobs.held_bytes += bytes;
+                let task = self.simulation_task(spec);
+                self.launch(&mut jobs, id, entry(bytes), total, recorded, task);
+            }
+        }
+        Ok(())
+    }
+
+    /// The job's state now (from the store for one that ended before this coordinator
+    /// started), or NOT_FOUND.
     pub(crate) fn view(&self, job_id: &str) -> Result<JobState, Status> {
-        let jobs = lock(&self.jobs);
-        let job = jobs
-            .jobs
-            .get(job_id)
+        Ok(self.subscribe(job_id)?.borrow().clone())
+    }
+
+    /// The job's state as it changes (from the store for one that ended before this
+    /// coordinator started), or NOT_FOUND.
+    pub(crate) fn subscribe(&self, job_id: &str) -> Result<watch::Receiver<JobState>, Status> {
+        let mut jobs = lock(&self.jobs);
+        if let Some(job) = jobs.jobs.get(job_id) {
+            return Ok(job.view.subscribe());
+        }
+        let record = self
+            .store
+            .job(job_id)
+            .map_err(store_status)?
             .ok_or_else(|| Status::not_found(format!("no job {job_id:?}")))?;
-        Ok(job.view.borrow().clone())
+        Ok(self.load(&mut jobs, record)?.1)
+    }
+
+    /// The stored jobs `filter` selects, newest first, with the live progress of those
+    /// running here.
+    pub(crate) fn list(&self, filter: &JobFilter) -> Result<Vec<JobSummary>, Status> {
+        let mut summaries = self.store.list(filter).map_err(store_status)?;
+        let jobs = lock(&self.jobs);
+        for summary in &mut summaries {
+            if let Some(job) = jobs.jobs.get(&summary.id) {
+                let live = job.view.borrow().progress().evaluated;
+                summary.evaluated = summary.evaluated.max(live);
+            }
+        }
+        Ok(summaries)
     }
 
     /// Cancel a running job: false if it had already ended, NOT_FOUND if unknown.
     pub(crate) fn cancel(&self, job_id: &str) -> Result<bool, Status> {
         let mut jobs = lock(&self.jobs);
-        let job = jobs
-            .jobs
-            .get_mut(job_id)
-            .ok_or_else(|| Status::not_found(format!("no job {job_id:?}")))?;
+        let Some(job) = jobs.jobs.get_mut(job_id) else {
+            drop(jobs);
+            // An ended job in the store: nothing to cancel.
+            return match self.store.job(job_id).map_err(store_status)? {
+                Some(_) => Ok(false),
+                None => Err(Status::not_found(format!("no job {job_id:?}"))),
+            };
+        };
         if job.view.borrow().is_over() {
             return Ok(false);
         }
@@ -487,8 +791,46 @@ impl CoordinatorService {
             abort.abort();
         }
         job.ended = Some(Instant::now());
-        Ok(job.view.send_if_modified(JobState::cancel))
+        let cancelled = job.view.send_if_modified(JobState::cancel);
+        let evaluated = job.view.borrow().progress().evaluated;
+        drop(jobs);
+        if cancelled {
+            let ending = record::ending(&Err(JobFailure::cancelled()));
+            if let Err(error) = self.store.finish(job_id, &ending, evaluated) {
+                tracing::error!(job = job_id, %error, "cannot record a cancellation");
+            }
+        }
+        Ok(cancelled)
     }
+
+    /// Shut down: refuse new jobs at once, let the shards in flight land (up to `grace`),
+    /// then end every open stream. Unfinished jobs stay in the store, resumed by the next
+    /// coordinator on it.
+    pub async fn shut_down(&self, grace: Duration) {
+        self.draining.cancel();
+        let landed = self.scheduler.drain(grace).await;
+        tracing::info!(landed, "drained: every shard in flight recorded");
+        self.stopping.cancel();
+    }
+}
+
+/// Write how a job ended to the store; an ending the store cannot keep is a store failure
+/// (written if it can be, else left running there, to be run again by the next coordinator).
+fn conclude(
+    store: &Store,
+    job_id: &str,
+    ended: Result<Arc<Finished>, JobFailure>,
+    evaluated: u64,
+) -> Result<Arc<Finished>, JobFailure> {
+    let Err(error) = store.finish(job_id, &record::ending(&ended), evaluated) else {
+        return ended;
+    };
+    tracing::error!(job = job_id, %error, "cannot record a job's end");
+    let failed = Err(JobFailure::new(FailureCode::Store, error.to_string()));
+    if let Err(error) = store.finish(job_id, &record::ending(&failed), evaluated) {
+        tracing::error!(job = job_id, %error, "cannot record a job's failure either");
+    }
+    failed
 }
 
 fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
@@ -497,8 +839,14 @@ fn lock(jobs: &Mutex<JobTable>) -> std::sync::MutexGuard<'_, JobTable> {
     jobs.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// Run one job through the scheduler, publishing its progress and then its end on `view`.
-async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<JobState>) {
+/// Run one job through the scheduler, publishing its progress on `view`; its end is the
+/// caller's to publish.
+async fn run_job(
+    scheduler: Arc<Scheduler>,
+    job: JobSpec,
+    view: watch::Sender<JobState>,
+    journal: Arc<ShardJournal>,
+) -> Result<Arc<Finished>, JobFailure> {
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
     let progress = progress_to(&view);
@@ -511,17 +859,17 @@ async fn run_job(scheduler: Arc<Scheduler>, job: JobSpec, view: watch::Sender<Jo
             },
             job.shape,
             &progress,
+            Some(journal),
         )
         .await;
-    let ended = match outcome {
+    match outcome {
         Ok(outcome) => finished_plan(&job, outcome, started.elapsed())
             .and_then(|plan| {
                 fits(plan.message_bytes(job.matrix_in_result), max_message).map(|()| plan)
             })
             .map(|plan| Arc::new(Finished::Plan(Box::new(plan)))),
         Err(e) => Err(JobFailure::from_cluster(&e)),
-    };
-    publish_end(&view, ended);
+    }
 }
 
 /// A progress callback that publishes on the job's state; the job runs from its first call.
@@ -598,33 +946,97 @@ fn fits(bytes: usize, max_message_bytes: usize) -> Result<(), JobFailure> {
     Ok(())
 }
 
+/// How a coordinator serves: its workers, its limits, its TLS identity, its job store, and how
+/// long a shutdown waits for the shards in flight.
+pub struct ServeConfig {
+    pub cluster: ClusterConfig,
+    pub limits: ServiceLimits,
+    /// Certificate chain and key (PEM files).
+    pub tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
+    pub store: Arc<Store>,
+    pub shutdown_grace: Duration,
+    /// Ended jobs are deleted from the store this long after they ended (checked hourly).
+    pub retention: Option<Duration>,
+}
+
+/// How often the store is swept of jobs past their retention.
+const RETENTION_SWEEP: Duration = Duration::from_secs(3600);
+
+/// Delete the store's ended jobs older than `retention`, now and every hour.
+async fn sweep(store: Arc<Store>, retention: Duration) {
+    let mut every = tokio::time::interval(RETENTION_SWEEP);
+    loop {
+        every.tick().await;
+        let before =
+            now_ms().saturating_sub(i64::try_from(retention.as_millis()).unwrap_or(i64::MAX));
+        match store.gc(before) {
+            Ok(0) => {}
+            Ok(deleted) => tracing::info!(deleted, "deleted jobs past their retention"),
+            Err(error) => tracing::warn!(%error, "cannot delete jobs past their retention"),
+        }
+    }
+}
+
+/// How long a shutdown waits by default for shards in flight to land (inside Kubernetes'
+/// default 30 s between SIGTERM and SIGKILL).
+pub const DEFAULT_SHUTDOWN_GRACE: Duration = Duration::from_secs(20);
+
 /// Serve the Coordinator API, both versions (plus health and reflection), on `listener` until
-/// `shutdown`.
+/// `shutdown`: first resume the store's unfinished jobs; at `shutdown`, refuse new jobs, let
+/// the shards in flight land (up to the grace), end the open streams and return.
 pub async fn run(
     listener: TcpListener,
-    cluster: ClusterConfig,
-    limits: ServiceLimits,
-    tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
+    config: ServeConfig,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
+    let ServeConfig {
+        cluster,
+        limits,
+        tls,
+        store,
+        shutdown_grace,
+        retention,
+    } = config;
+    let sweeper = retention.map(|retention| tokio::spawn(sweep(store.clone(), retention)));
     let token = RequireToken::new(cluster.token.as_deref());
     let max_message = cluster.max_message_bytes;
-    let service = CoordinatorService::new(cluster, limits);
+    let service = CoordinatorService::new(cluster, limits, store);
+    service.resume()?;
     let current = v2::server(service.clone(), max_message);
-    let legacy = v1::server(service, max_message);
+    let legacy = v1::server(service.clone(), max_message);
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<v2::Server>().await;
     health_reporter.set_serving::<v1::Server>().await;
     let (reflection_v1, reflection_v1alpha) =
         grasp_proto::serve::reflection_services(&["grasp.v2.Coordinator", "grasp.v1.Coordinator"])?;
     use tonic::service::interceptor::InterceptedService;
-    grasp_proto::serve::server(tls.as_ref())?
+    let stopped = service.stopping.clone();
+    let server = grasp_proto::serve::server(tls.as_ref())?
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(current, token.clone()))
         .add_service(InterceptedService::new(legacy, token))
-        .serve_with_incoming_shutdown(grasp_proto::serve::incoming(listener), shutdown)
-        .await?;
+        .serve_with_incoming_shutdown(
+            grasp_proto::serve::incoming(listener),
+            stopped.cancelled_owned(),
+        );
+    let drain = async {
+        shutdown.await;
+        tracing::info!(grace = ?shutdown_grace, "shutting down: refusing new jobs, letting shards in flight land");
+        health_reporter.set_not_serving::<v2::Server>().await;
+        health_reporter.set_not_serving::<v1::Server>().await;
+        service.shut_down(shutdown_grace).await;
+    };
+    tokio::pin!(server);
+    tokio::select! {
+        // The server failed before any shutdown.
+        served = &mut server => return Ok(served?),
+        () = drain => {}
+    }
+    server.await?;
+    if let Some(sweeper) = sweeper {
+        sweeper.abort();
+    }
     Ok(())
 }

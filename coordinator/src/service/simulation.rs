@@ -3,6 +3,7 @@
 //! the motion pictures of a single grasp), exactly as `grasp simulate --workers` writes them.
 //! Checked whole before any work, like a planning job.
 
+use std::future::Future;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -19,11 +20,11 @@ use tonic::Status;
 use super::stream::Render;
 use super::{
     Admission, CoordinatorService, FailureCode, Finished, FinishedSimulation, JobFailure, JobState,
-    RequestKey, fits, progress_to, publish_end,
+    JobTask, RequestKey, fits, progress_to,
 };
 use crate::render::motion::motion_pictures;
 use crate::report::simulation::SimulationReport;
-use crate::scheduler::{JobShape, Scheduler, SimulationRequest};
+use crate::scheduler::{JobShape, Scheduler, ShardJournal, SimulationRequest};
 
 /// Bytes a simulation job may hold per grasp (its tally and its entry in the file), and for
 /// the motion pictures of a single grasp.
@@ -64,20 +65,39 @@ impl CoordinatorService {
         submission: SimulationSubmission,
         render: R,
         request: Option<RequestKey>,
+        use_cache: bool,
     ) -> Result<ReceiverStream<Result<R::Event, Status>>, Status> {
+        let stored = submission.stored();
         let spec = admit(submission)?;
         let admission = Admission {
             bytes: spec.bytes,
             total: spec.config.perturbations(),
             request,
+            stored,
+            use_cache,
         };
+        self.start(render, admission, self.simulation_task(spec))
+    }
+
+    /// The task of a simulation.
+    pub(super) fn simulation_task(
+        &self,
+        spec: SimulationSpec,
+    ) -> JobTask<impl Future<Output = Result<Arc<Finished>, JobFailure>> + Send + 'static> {
         let scheduler = self.scheduler.clone();
-        self.start(render, admission, move |view| run(scheduler, spec, view))
+        Box::new(move |view, journal| run(scheduler, spec, view, journal))
+    }
+}
+
+impl SimulationSpec {
+    /// The memory it may hold.
+    pub(super) fn bytes(&self) -> u64 {
+        self.bytes
     }
 }
 
 /// Check a submission whole into the job it names.
-fn admit(submission: SimulationSubmission) -> Result<SimulationSpec, Status> {
+pub(super) fn admit(submission: SimulationSubmission) -> Result<SimulationSpec, Status> {
     let SimulationSubmission {
         part,
         config,
@@ -125,8 +145,13 @@ fn admit(submission: SimulationSubmission) -> Result<SimulationSpec, Status> {
 }
 
 /// Run one simulation job: the nominal part here, the perturbations through the scheduler;
-/// publish progress and then the end on `view`.
-async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sender<JobState>) {
+/// publish progress on `view`, and end with the result or the failure.
+async fn run(
+    scheduler: Arc<Scheduler>,
+    spec: SimulationSpec,
+    view: watch::Sender<JobState>,
+    journal: Arc<ShardJournal>,
+) -> Result<Arc<Finished>, JobFailure> {
     let started = Instant::now();
     let max_message = scheduler.config().max_message_bytes;
     let spec = Arc::new(spec);
@@ -146,8 +171,10 @@ async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sende
         grasps: &spec.ids,
         sim: spec.job.config(),
     };
-    let outcome = scheduler.simulate(request, spec.shape, &progress).await;
-    let ended = match (outcome, nominal.await) {
+    let outcome = scheduler
+        .simulate(request, spec.shape, &progress, Some(journal))
+        .await;
+    match (outcome, nominal.await) {
         (Err(e), _) => Err(JobFailure::from_cluster(&e)),
         (_, Err(e)) => Err(JobFailure::new(
             FailureCode::Internal,
@@ -191,6 +218,5 @@ async fn run(scheduler: Arc<Scheduler>, spec: SimulationSpec, view: watch::Sende
                         .map(|()| Arc::new(Finished::Simulation(finished)))
                 })
         }
-    };
-    publish_end(&view, ended);
+    }
 }

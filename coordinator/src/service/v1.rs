@@ -114,7 +114,7 @@ impl Coordinator for V1Coordinator {
             matrix_in_result: request.matrix,
         };
         // v1 has no request ids.
-        self.0.submit_plan(spec, V1, None).map(Response::new)
+        self.0.submit_plan(spec, V1, None, true).map(Response::new)
     }
 
     type SubmitSimulationStream = EventStream;
@@ -141,7 +141,7 @@ impl Coordinator for V1Coordinator {
         };
         // v1 has no request ids.
         self.0
-            .submit_simulation(submission, V1, None)
+            .submit_simulation(submission, V1, None, true)
             .map(Response::new)
     }
 

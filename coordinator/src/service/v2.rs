@@ -5,9 +5,7 @@
 use std::pin::Pin;
 
 use grasp_core::plan::Progress;
-use grasp_proto::convert::v2::{
-    job_from_wire, matrix_chunk, matrix_chunk_count, reduction_from_wire, sim_config_from_wire,
-};
+use grasp_proto::convert::v2::{matrix_chunk, matrix_chunk_count};
 use grasp_proto::v2 as wire;
 use grasp_proto::v2::coordinator_server::{Coordinator, CoordinatorServer};
 use prost::Message;
@@ -15,13 +13,11 @@ use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
+use super::record::failure_to_wire;
 use super::simulation::SimulationSubmission;
 use super::stream::Render;
-use super::{
-    CoordinatorService, FailureCode, Finished, JobFailure, JobSpec, JobState, RequestKey,
-    shard_size,
-};
-use crate::scheduler::JobShape;
+use super::{CoordinatorService, FailureCode, Finished, JobFailure, JobSpec, JobState, RequestKey};
+use crate::store::{JobFilter, JobSummary, StoredState};
 
 pub(super) type Server = CoordinatorServer<CoordinatorService>;
 
@@ -115,32 +111,12 @@ fn result_to_wire(view: &JobState, files: Files) -> Option<wire::job::Result> {
 
 /// The wire's error for an ended job without a result.
 fn job_error(failure: Option<&JobFailure>) -> wire::JobError {
-    let fallback;
-    let failure = match failure {
-        Some(failure) => failure,
-        None => {
-            fallback = JobFailure::new(FailureCode::Internal, "the job ended without a result");
-            &fallback
-        }
-    };
-    wire::JobError {
-        code: match failure.code {
-            FailureCode::Cancelled => wire::ErrorCode::Cancelled,
-            FailureCode::NoWorkers => wire::ErrorCode::NoWorkers,
-            FailureCode::ShardsFailed => wire::ErrorCode::ShardsFailed,
-            FailureCode::ResultTooLarge => wire::ErrorCode::ResultTooLarge,
-            FailureCode::Internal => wire::ErrorCode::Internal,
-        } as i32,
-        message: failure.message.clone(),
-        shards: failure
-            .shards
-            .iter()
-            .map(|&(first_index, end_index)| wire::IndexRange {
-                first_index,
-                end_index,
-            })
-            .collect(),
-        unlisted_shards: failure.unlisted_shards,
+    match failure {
+        Some(failure) => failure_to_wire(failure),
+        None => failure_to_wire(&JobFailure::new(
+            FailureCode::Internal,
+            "the job ended without a result",
+        )),
     }
 }
 
@@ -174,27 +150,15 @@ impl Coordinator for CoordinatorService {
             }
             .encode_to_vec(),
         )?;
-        let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
-            .map_err(|e| e.to_status())?;
-        let reduction = reduction_from_wire(request.mode, request.first_shards, &config)
-            .map_err(|e| e.to_status())?;
-        let spec = JobSpec {
-            part,
-            config,
-            shape: JobShape {
-                reduction,
-                shard_size: shard_size(request.shard_size, self.cluster())?,
-            },
-            keep_matrix: request.keep_matrix,
-            matrix_in_result: false,
-        };
+        let spec = JobSpec::from_wire(&request, self.cluster())?;
         let render = V2 {
             files: Files {
                 result_json: request.include_result_json,
                 whisker_svg: request.include_whisker_svg,
             },
         };
-        self.submit_plan(spec, render, key).map(Response::new)
+        self.submit_plan(spec, render, key, !request.no_cache)
+            .map(Response::new)
     }
 
     type SubmitSimulationStream = EventStream;
@@ -212,18 +176,14 @@ impl Coordinator for CoordinatorService {
             }
             .encode_to_vec(),
         )?;
-        let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
-            .map_err(|e| e.to_status())?;
-        let submission = SimulationSubmission {
-            part,
-            config,
-            sim: sim_config_from_wire(request.config.as_ref()).map_err(|e| e.to_status())?,
-            grasps: request.grasps.iter().map(|&id| id as usize).collect(),
-            backup: request.backup,
-            shard_size: shard_size(request.shard_size, self.cluster())?,
-        };
-        self.submit_simulation(submission, V2 { files: Files::NONE }, key)
-            .map(Response::new)
+        let submission = SimulationSubmission::from_wire(&request, self.cluster())?;
+        self.submit_simulation(
+            submission,
+            V2 { files: Files::NONE },
+            key,
+            !request.no_cache,
+        )
+        .map(Response::new)
     }
 
     async fn get_job(
@@ -239,6 +199,21 @@ impl Coordinator for CoordinatorService {
             result: result_to_wire(&view, Files::ALL),
             error: view.failure().map(|f| job_error(Some(&f))),
         }))
+    }
+
+    type WatchJobStream = EventStream;
+
+    async fn watch_job(
+        &self,
+        request: Request<wire::GetJobRequest>,
+    ) -> Result<Response<EventStream>, Status> {
+        let id = request.into_inner().job_id;
+        let view = self.subscribe(&id)?;
+        Ok(Response::new(self.follow(
+            V2 { files: Files::ALL },
+            id,
+            view,
+        )))
     }
 
     type StreamMatrixStream = ChunkStream;
@@ -276,6 +251,73 @@ impl Coordinator for CoordinatorService {
     ) -> Result<Response<wire::CancelJobResponse>, Status> {
         let cancelled = self.cancel(&request.into_inner().job_id)?;
         Ok(Response::new(wire::CancelJobResponse { cancelled }))
+    }
+
+    async fn list_jobs(
+        &self,
+        request: Request<wire::ListJobsRequest>,
+    ) -> Result<Response<wire::ListJobsResponse>, Status> {
+        let filter = filter_from_wire(&request.into_inner())?;
+        let jobs = self.list(&filter)?.iter().map(summary_to_wire).collect();
+        Ok(Response::new(wire::ListJobsResponse { jobs }))
+    }
+}
+
+/// A listing's filter; a state the store cannot hold (queued) is refused.
+fn filter_from_wire(request: &wire::ListJobsRequest) -> Result<JobFilter, Status> {
+    let bad = |field: &str, message: String| {
+        grasp_proto::convert::InvalidMessage::invalid(field, message).to_status()
+    };
+    let state = match wire::JobState::try_from(request.state) {
+        Ok(wire::JobState::Unspecified) => None,
+        Ok(wire::JobState::Running) => Some(StoredState::Running),
+        Ok(wire::JobState::Done) => Some(StoredState::Done),
+        Ok(wire::JobState::Failed) => Some(StoredState::Failed),
+        Ok(wire::JobState::Cancelled) => Some(StoredState::Cancelled),
+        Ok(wire::JobState::Queued) | Err(_) => {
+            return Err(bad(
+                "state",
+                format!(
+                    "{}: list by RUNNING (which includes queued), DONE, FAILED or CANCELLED",
+                    request.state
+                ),
+            ));
+        }
+    };
+    if !request.part_hash.bytes().all(|b| b.is_ascii_hexdigit()) || request.part_hash.len() > 64 {
+        return Err(bad(
+            "part_hash",
+            "a prefix of a part's SHA-256, in hex".to_owned(),
+        ));
+    }
+    Ok(JobFilter {
+        state,
+        part_hash: (!request.part_hash.is_empty()).then(|| request.part_hash.clone()),
+        since_ms: request.submitted_after_ms,
+        until_ms: request.submitted_before_ms,
+        limit: (request.limit > 0).then_some(request.limit as usize),
+    })
+}
+
+fn summary_to_wire(summary: &JobSummary) -> wire::JobSummary {
+    let state = match summary.state {
+        StoredState::Running => wire::JobState::Running,
+        StoredState::Done => wire::JobState::Done,
+        StoredState::Failed => wire::JobState::Failed,
+        StoredState::Cancelled => wire::JobState::Cancelled,
+    };
+    wire::JobSummary {
+        job_id: summary.id.clone(),
+        kind: summary.kind.name().to_owned(),
+        state: state as i32,
+        part_name: summary.part_name.clone(),
+        part_hash: summary.part_hash.clone(),
+        submitted_ms: summary.submitted_ms,
+        ended_ms: summary.ended_ms,
+        progress: Some(wire::Progress {
+            evaluated: summary.evaluated,
+            total: summary.total,
+        }),
     }
 }
 

@@ -623,7 +623,7 @@ impl MatrixAssembly {
             ));
         }
         let row_bytes = BitRows::row_bytes(grasps);
-        if row_bytes == 0 || chunk.bits.len() % row_bytes != 0 {
+        if row_bytes == 0 || !chunk.bits.len().is_multiple_of(row_bytes) {
             return Err(invalid("bits", "not whole rows"));
         }
         let rows = (chunk.bits.len() / row_bytes) as u64;

@@ -23,6 +23,9 @@
 //!   unfolded one, so a straggler holds back at most a window of finished answers.
 //! - Asynchronous rounds fold every shard as it finishes, until the first K have; the round
 //!   records which index ranges it used, in the order they finished.
+//! - Synchronous rounds copy a straggler (a shard running [`STRAGGLER_FACTOR`] times the
+//!   round's median, at least [`STRAGGLER_FLOOR`]) to a worker with nothing else to do, as
+//!   backup rounds copy any last running shard: the first answer wins.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
@@ -40,6 +43,15 @@ use shard::{RunningCopy, Shard};
 
 /// A worker's number within one round.
 pub type WorkerId = usize;
+
+/// A synchronous round's shard running this many times the round's median shard time (and at
+/// least [`STRAGGLER_FLOOR`]) is a straggler: an idle worker runs a copy of it (the answer is
+/// exact either way; the first one wins). A stopped or cut-off worker so costs seconds, not
+/// its shards' deadlines.
+pub const STRAGGLER_FACTOR: u32 = 4;
+pub const STRAGGLER_FLOOR: Duration = Duration::from_secs(2);
+/// Answered shards the median is taken over.
+const STRAGGLER_SAMPLES: usize = 64;
 
 /// What [`RoundState::take`] has for a worker.
 #[derive(Debug)]
@@ -104,6 +116,9 @@ pub struct RoundState<A> {
     workers: Vec<WorkerSlot>,
     next_copy: u64,
     backups: u64,
+    /// How long the round's answered shards took (the latest [`STRAGGLER_SAMPLES`]): what a
+    /// straggler is measured against.
+    durations: VecDeque<Duration>,
     rows_completed: u64,
     /// Asynchronous: the index ranges used, in the order they finished.
     used: Vec<(u64, u64)>,
@@ -139,6 +154,7 @@ impl<A> RoundState<A> {
             workers: Vec::new(),
             next_copy: 0,
             backups: 0,
+            durations: VecDeque::new(),
             rows_completed: 0,
             used: Vec::new(),
         }
@@ -300,19 +316,35 @@ impl<A> RoundState<A> {
             self.fresh += 1;
             return Take::Work(self.start(index, worker, 0, now));
         }
-        if self.config.reduction == Reduction::Backup
-            && self.queue.is_empty()
-            && self.workers[worker].answered
-            && let Some(index) = self.backup_candidate(worker)
-        {
-            self.backups += 1;
-            return Take::Work(self.add_copy(index, worker, now));
+        if self.queue.is_empty() && self.workers[worker].answered {
+            let candidate = match self.config.reduction {
+                Reduction::Backup => self.backup_candidate(worker, None),
+                Reduction::Sync => self.backup_candidate(worker, Some((self.straggling(), now))),
+                Reduction::Async { .. } => None,
+            };
+            if let Some(index) = candidate {
+                self.backups += 1;
+                return Take::Work(self.add_copy(index, worker, now));
+            }
         }
         Take::Wait
     }
 
-    /// The shard running longest with a single copy, on another worker.
-    fn backup_candidate(&self, worker: WorkerId) -> Option<usize> {
+    /// How long a shard of this round runs before it counts as a straggler.
+    fn straggling(&self) -> Duration {
+        let mut sorted: Vec<Duration> = self.durations.iter().copied().collect();
+        sorted.sort();
+        let median = sorted.get(sorted.len() / 2).copied().unwrap_or_default();
+        (median * STRAGGLER_FACTOR).max(STRAGGLER_FLOOR)
+    }
+
+    /// The shard running longest with a single copy, on another worker (with `straggling`,
+    /// only one running longer than that at `now`).
+    fn backup_candidate(
+        &self,
+        worker: WorkerId,
+        straggling: Option<(Duration, Instant)>,
+    ) -> Option<usize> {
         self.shards
             .iter()
             .filter_map(|(&i, shard)| match shard {
@@ -324,6 +356,10 @@ impl<A> RoundState<A> {
                 _ => None,
             })
             .min()
+            .filter(|(started, _)| {
+                straggling
+                    .is_none_or(|(limit, now)| now.saturating_duration_since(*started) > limit)
+            })
             .map(|(_, i)| i)
     }
 
@@ -393,6 +429,10 @@ impl<A> RoundState<A> {
         }
         self.workers[ticket.worker].answered = true;
         self.completed += 1;
+        if self.durations.len() == STRAGGLER_SAMPLES {
+            self.durations.pop_front();
+        }
+        self.durations.push_back(elapsed);
         let (first, end) = self.range(ticket.shard);
         self.rows_completed += end - first;
         let foldable = match self.config.reduction {

@@ -259,3 +259,44 @@ fn every_shard_failed_names_the_missing_ranges() {
     assert_eq!(missing.listed[99], (990, 1000));
     assert!(matches!(round.take(w, now), Take::Exit));
 }
+
+#[test]
+fn a_synchronous_straggler_is_copied_to_an_idle_worker_and_the_first_answer_wins() {
+    let start = Instant::now();
+    let mut round = Round::new(0, 20, config(Reduction::Sync));
+    let (fast, slow) = (round.join(), round.join());
+    let a = work(round.take(fast, start));
+    let b = work(round.take(slow, start));
+    // The fast worker answers in 10 ms; the slow one's shard is still out.
+    assert!(matches!(
+        round.complete(a.ticket, result(a.first, a.end), Duration::from_millis(10)),
+        Completion::Accepted(ready) if ready.len() == 1
+    ));
+    // Before the floor, a running shard is no straggler: nothing to do.
+    assert!(matches!(
+        round.take(fast, start + STRAGGLER_FLOOR / 2),
+        Take::Wait
+    ));
+    // Past it (four times the 10 ms median is less), a copy goes to the idle worker.
+    let copy = work(round.take(fast, start + STRAGGLER_FLOOR + Duration::from_millis(1)));
+    assert_eq!((copy.first, copy.end), (b.first, b.end));
+    assert_eq!(round.backups(), 1);
+    // Only one copy per straggler.
+    assert!(matches!(
+        round.take(fast, start + STRAGGLER_FLOOR * 2),
+        Take::Wait
+    ));
+    assert_eq!(answer(&mut round, &copy), vec![(10, 20)]);
+    assert!(b.cancel.is_cancelled(), "the straggling copy is called off");
+    assert!(round.finished());
+    // An asynchronous round copies nothing.
+    let mut round = Round::new(0, 20, config(Reduction::Async { shards: 2 }));
+    let (fast, slow) = (round.join(), round.join());
+    let a = work(round.take(fast, start));
+    let _b = work(round.take(slow, start));
+    answer(&mut round, &a);
+    assert!(matches!(
+        round.take(fast, start + STRAGGLER_FLOOR * 10),
+        Take::Wait
+    ));
+}

@@ -1,0 +1,234 @@
+//! `grasp.jobs()` and `grasp.job()`: the grasp database of a coordinator's job store, read
+//! from the store file or asked of a running coordinator (ListJobs, GetJob), as `grasp jobs
+//! list` and `show` do.
+
+use std::path::PathBuf;
+
+use grasp_coordinator::client::Client;
+use grasp_coordinator::store::{JobFilter, JobSummary, Store, StoredResult, StoredState};
+use grasp_proto::v2;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::{ClusterError, invalid_parameter};
+
+/// Where the jobs are: a store file, or a coordinator (exactly one) with the token from
+/// `token_file` or `GRASP_TOKEN`.
+fn source(
+    store: Option<PathBuf>,
+    coordinator: Option<String>,
+    token_file: Option<PathBuf>,
+) -> PyResult<Source> {
+    match (store, coordinator) {
+        (Some(path), None) => Ok(Source::Store(
+            Store::open_existing(&path).map_err(invalid_parameter)?,
+        )),
+        (None, Some(url)) => {
+            let settings = grasp_coordinator::scheduler::ClusterSettings {
+                token_file,
+                ..Default::default()
+            };
+            let token = settings.token().map_err(invalid_parameter)?;
+            Ok(Source::Coordinator { url, token })
+        }
+        _ => Err(invalid_parameter(
+            "give one of store (a job store file) and coordinator (http://host:port)",
+        )),
+    }
+}
+
+enum Source {
+    Store(Store),
+    Coordinator { url: String, token: Option<String> },
+}
+
+fn on_coordinator<T>(
+    url: &str,
+    token: Option<&str>,
+    call: impl AsyncFnOnce(&mut Client) -> Result<T, grasp_coordinator::client::ClientError>,
+) -> PyResult<T> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| ClusterError::new_err(format!("cannot start the async runtime: {e}")))?;
+    runtime
+        .block_on(async {
+            let mut client = Client::connect(url, token, None).await?;
+            call(&mut client).await
+        })
+        .map_err(|e| ClusterError::new_err(super::anyhow_chain(&e)))
+}
+
+fn state_name(state: i32) -> &'static str {
+    match v2::JobState::try_from(state) {
+        Ok(v2::JobState::Queued) => "queued",
+        Ok(v2::JobState::Running) => "running",
+        Ok(v2::JobState::Done) => "done",
+        Ok(v2::JobState::Failed) => "failed",
+        Ok(v2::JobState::Cancelled) => "cancelled",
+        _ => "unknown",
+    }
+}
+
+fn summary_dict<'py>(py: Python<'py>, job: &JobSummary) -> PyResult<Bound<'py, PyDict>> {
+    let dict = PyDict::new(py);
+    dict.set_item("job_id", &job.id)?;
+    dict.set_item("kind", job.kind.name())?;
+    dict.set_item("state", job.state.name())?;
+    dict.set_item("part_name", &job.part_name)?;
+    dict.set_item("part_hash", &job.part_hash)?;
+    dict.set_item("submitted_ms", job.submitted_ms)?;
+    dict.set_item("ended_ms", job.ended_ms)?;
+    dict.set_item("evaluated", job.evaluated)?;
+    dict.set_item("total", job.total)?;
+    Ok(dict)
+}
+
+fn wire_summary_dict<'py>(py: Python<'py>, job: &v2::JobSummary) -> PyResult<Bound<'py, PyDict>> {
+    let dict = PyDict::new(py);
+    let progress = job.progress.unwrap_or_default();
+    dict.set_item("job_id", &job.job_id)?;
+    dict.set_item("kind", &job.kind)?;
+    dict.set_item("state", state_name(job.state))?;
+    dict.set_item("part_name", &job.part_name)?;
+    dict.set_item("part_hash", &job.part_hash)?;
+    dict.set_item("submitted_ms", job.submitted_ms)?;
+    dict.set_item("ended_ms", job.ended_ms)?;
+    dict.set_item("evaluated", progress.evaluated)?;
+    dict.set_item("total", progress.total)?;
+    Ok(dict)
+}
+
+/// The stored jobs, newest first, as dicts (`job_id`, `kind`, `state`, `part_name`,
+/// `part_hash`, `submitted_ms`, `ended_ms`, `evaluated`, `total`): from a job store file
+/// (`store=`) or a running coordinator (`coordinator=`, its ListJobs; the token from
+/// `token_file` or `GRASP_TOKEN`). `state` is `"running"`, `"done"`, `"failed"` or `"cancelled"`;
+/// `part_hash` a hex prefix; `since_ms` and `until_ms` bound the submission time.
+#[pyfunction]
+#[pyo3(signature = (*, store=None, coordinator=None, token_file=None, state=None, part_hash=None, since_ms=None, until_ms=None, limit=100))]
+#[allow(clippy::too_many_arguments)]
+pub fn jobs<'py>(
+    py: Python<'py>,
+    store: Option<PathBuf>,
+    coordinator: Option<String>,
+    token_file: Option<PathBuf>,
+    state: Option<String>,
+    part_hash: Option<String>,
+    since_ms: Option<i64>,
+    until_ms: Option<i64>,
+    limit: usize,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let state = state
+        .as_deref()
+        .map(|s| {
+            StoredState::parse(s).ok_or_else(|| {
+                invalid_parameter(format!(
+                    "invalid state = {s:?}: running, done, failed or cancelled"
+                ))
+            })
+        })
+        .transpose()?;
+    if let Some(hash) = &part_hash
+        && (hash.len() > 64 || !hash.bytes().all(|b| b.is_ascii_hexdigit()))
+    {
+        return Err(invalid_parameter(format!(
+            "invalid part_hash = {hash:?}: a prefix of a part hash, in hex"
+        )));
+    }
+    if !(1..=grasp_coordinator::store::MAX_LISTED_JOBS).contains(&limit) {
+        return Err(invalid_parameter(format!(
+            "invalid limit = {limit}: from 1 to {}",
+            grasp_coordinator::store::MAX_LISTED_JOBS
+        )));
+    }
+    let filter = JobFilter {
+        state,
+        part_hash: part_hash.filter(|h| !h.is_empty()),
+        since_ms,
+        until_ms,
+        limit: Some(limit),
+    };
+    match source(store, coordinator, token_file)? {
+        Source::Store(store) => {
+            let listed = py
+                .detach(|| store.list(&filter))
+                .map_err(|e| ClusterError::new_err(e.to_string()))?;
+            listed.iter().map(|job| summary_dict(py, job)).collect()
+        }
+        Source::Coordinator { url, token } => {
+            let state = match filter.state {
+                None => v2::JobState::Unspecified,
+                Some(StoredState::Running) => v2::JobState::Running,
+                Some(StoredState::Done) => v2::JobState::Done,
+                Some(StoredState::Failed) => v2::JobState::Failed,
+                Some(StoredState::Cancelled) => v2::JobState::Cancelled,
+            };
+            let request = v2::ListJobsRequest {
+                state: state as i32,
+                part_hash: filter.part_hash.clone().unwrap_or_default(),
+                submitted_after_ms: since_ms,
+                submitted_before_ms: until_ms,
+                limit: limit as u32,
+            };
+            let listed = py.detach(|| {
+                on_coordinator(&url, token.as_deref(), async |c| c.list(request).await)
+            })?;
+            listed
+                .iter()
+                .map(|job| wire_summary_dict(py, job))
+                .collect()
+        }
+    }
+}
+
+/// One job as a dict: `job_id`, `state`, and `result_json` (a plan's result.json or a
+/// simulation's simulation.json text, when done) and `error` (why not, when failed or
+/// cancelled); from a store file the summary's fields too.
+#[pyfunction]
+#[pyo3(signature = (job_id, *, store=None, coordinator=None, token_file=None))]
+pub fn job<'py>(
+    py: Python<'py>,
+    job_id: String,
+    store: Option<PathBuf>,
+    coordinator: Option<String>,
+    token_file: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (dict, result, error) = match source(store, coordinator, token_file)? {
+        Source::Store(store) => {
+            let record = py
+                .detach(|| store.job(&job_id))
+                .map_err(|e| ClusterError::new_err(e.to_string()))?
+                .ok_or_else(|| invalid_parameter(format!("no job {job_id:?} in the store")))?;
+            let stored =
+                |e: grasp_coordinator::store::StoreError| ClusterError::new_err(e.to_string());
+            let result = record.stored_result().map_err(stored)?;
+            let error = record.stored_error().map_err(stored)?.map(|e| e.message);
+            (summary_dict(py, &record.summary)?, result, error)
+        }
+        Source::Coordinator { url, token } => {
+            let id = job_id.clone();
+            let answer =
+                py.detach(|| on_coordinator(&url, token.as_deref(), async |c| c.get(&id).await))?;
+            let dict = PyDict::new(py);
+            dict.set_item("job_id", &answer.job_id)?;
+            dict.set_item("state", state_name(answer.state))?;
+            let result = match answer.result {
+                Some(v2::job::Result::Plan(plan)) => Some(StoredResult::Plan {
+                    result: Box::new(plan),
+                    matrix: None,
+                }),
+                Some(v2::job::Result::Simulation(s)) => Some(StoredResult::Simulation(Box::new(s))),
+                None => None,
+            };
+            (dict, result, answer.error.map(|e| e.message))
+        }
+    };
+    let text = match result {
+        Some(StoredResult::Plan { result, .. }) => result.result_json,
+        Some(StoredResult::Simulation(result)) => Some(result.simulation_json),
+        None => None,
+    };
+    dict.set_item("result_json", text)?;
+    dict.set_item("error", error)?;
+    Ok(dict)
+}
