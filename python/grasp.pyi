@@ -192,3 +192,15 @@ def job(
 ) -> dict[str, Any]:
     """One stored job: job_id, state, result_json (result.json or simulation.json text, when
     done) and error (when failed or cancelled); from a store file also the listing's fields."""
+
+def follow(
+    job_id: str,
+    *,
+    coordinator: str,
+    token_file: Optional[Union[str, PathLike[str]]] = None,
+    reconnect_for: Optional[float] = None,
+    progress: Optional[Callable[[int, int], object]] = None,
+) -> dict[str, Any]:
+    """Follow a job on a coordinator by its id to its end (after a lost connection, say),
+    trying a coordinator that goes away again for `reconnect_for` seconds (default 60);
+    returns the dict `job` gives."""

@@ -13,8 +13,7 @@ use grasp_coordinator::files::{check_output_dir, write_all_or_nothing};
 use grasp_coordinator::report::matrix_bytes;
 use grasp_coordinator::scheduler::ClusterSettings;
 use grasp_coordinator::store::{
-    JobFilter, JobKind, JobRecord, JobSummary, Store, StoreLocation, StoredResult, StoredState,
-    now_ms,
+    JobFilter, JobRecord, JobSummary, Store, StoreLocation, StoredResult, StoredState, now_ms,
 };
 use grasp_proto::v2;
 
@@ -287,7 +286,8 @@ fn list(args: ListArgs) -> Result<(), CliError> {
             let request = v2::ListJobsRequest {
                 state: filter
                     .state
-                    .map_or(v2::JobState::Unspecified, state_to_wire) as i32,
+                    .map_or(v2::JobState::Unspecified, StoredState::to_wire)
+                    as i32,
                 part_hash: filter.part_hash.clone().unwrap_or_default(),
                 submitted_after_ms: filter.since_ms,
                 submitted_before_ms: filter.until_ms,
@@ -296,7 +296,14 @@ fn list(args: ListArgs) -> Result<(), CliError> {
             let listed = client.list(request).await?;
             listed
                 .iter()
-                .map(summary_from_wire)
+                .map(|job| {
+                    JobSummary::from_wire(job).ok_or_else(|| {
+                        CliError::Runtime(anyhow::anyhow!(
+                            "the coordinator listed job {} with an unknown kind or state",
+                            job.job_id
+                        ))
+                    })
+                })
                 .collect::<Result<Vec<_>, _>>()
         })?,
     };
@@ -341,44 +348,6 @@ fn summary_json(job: &JobSummary) -> serde_json::Value {
     })
 }
 
-fn state_to_wire(state: StoredState) -> v2::JobState {
-    match state {
-        StoredState::Running => v2::JobState::Running,
-        StoredState::Done => v2::JobState::Done,
-        StoredState::Failed => v2::JobState::Failed,
-        StoredState::Cancelled => v2::JobState::Cancelled,
-    }
-}
-
-fn summary_from_wire(job: &v2::JobSummary) -> Result<JobSummary, CliError> {
-    let unexpected =
-        |what: &str| anyhow::anyhow!("the coordinator listed job {} with {what}", job.job_id);
-    let state = match v2::JobState::try_from(job.state) {
-        Ok(v2::JobState::Running | v2::JobState::Queued) => StoredState::Running,
-        Ok(v2::JobState::Done) => StoredState::Done,
-        Ok(v2::JobState::Failed) => StoredState::Failed,
-        Ok(v2::JobState::Cancelled) => StoredState::Cancelled,
-        _ => return Err(unexpected("an unknown state").into()),
-    };
-    let kind = match job.kind.as_str() {
-        "plan" => JobKind::Plan,
-        "simulation" => JobKind::Simulation,
-        _ => return Err(unexpected("an unknown kind").into()),
-    };
-    let progress = job.progress.unwrap_or_default();
-    Ok(JobSummary {
-        id: job.job_id.clone(),
-        kind,
-        state,
-        part_name: job.part_name.clone(),
-        part_hash: job.part_hash.clone(),
-        submitted_ms: job.submitted_ms,
-        ended_ms: job.ended_ms,
-        evaluated: progress.evaluated,
-        total: progress.total,
-    })
-}
-
 /// One job as `show` and `export` see it, from the store or a coordinator.
 struct Shown {
     summary: Option<JobSummary>,
@@ -404,12 +373,7 @@ fn fetch(job: &str, source: &SourceArgs) -> Result<Shown, CliError> {
         Some(url) => super::runtime()?.block_on(async {
             let mut client = source.access.connect(url).await?;
             let answer = client.get(job).await?;
-            let state = match v2::JobState::try_from(answer.state) {
-                Ok(v2::JobState::Done) => StoredState::Done,
-                Ok(v2::JobState::Failed) => StoredState::Failed,
-                Ok(v2::JobState::Cancelled) => StoredState::Cancelled,
-                _ => StoredState::Running,
-            };
+            let state = StoredState::from_wire(answer.state).unwrap_or(StoredState::Running);
             let result = match answer.result {
                 Some(v2::job::Result::Plan(plan)) => {
                     let matrix = match plan.matrix_kept {

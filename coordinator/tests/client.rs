@@ -24,6 +24,12 @@ fn part() -> Part {
 /// A worker and a coordinator over it on free loopback ports; both stop when the returned
 /// senders are dropped.
 async fn coordinator() -> (String, [oneshot::Sender<()>; 2]) {
+    let store = Arc::new(Store::open(&StoreLocation::Memory).expect("a store in memory"));
+    coordinator_on(store).await
+}
+
+/// The same on a given store.
+async fn coordinator_on(store: Arc<Store>) -> (String, [oneshot::Sender<()>; 2]) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("binds");
@@ -50,7 +56,7 @@ async fn coordinator() -> (String, [oneshot::Sender<()>; 2]) {
         cluster,
         limits: ServiceLimits::default(),
         tls: None,
-        store: Arc::new(Store::open(&StoreLocation::Memory).expect("a store in memory")),
+        store,
         shutdown_grace: Duration::ZERO,
         retention: None,
     };
@@ -311,4 +317,42 @@ async fn a_retried_submit_with_its_request_id_follows_the_same_job() {
         "{:?}",
         refused.err()
     );
+}
+
+/// A store that cannot take a write (a full disk; SQLite's page limit stands in for one): the
+/// job fails with ERROR_CODE_STORE naming it, and nothing of the failed writes is recorded.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_store_fails_the_job_with_a_store_error() {
+    let store = Arc::new(Store::open(&StoreLocation::Memory).expect("a store in memory"));
+    // Room for a job's record, not for its shards' answers.
+    store.limit_size(64 * 1024).expect("limits");
+    let (url, _stop) = coordinator_on(store.clone()).await;
+    let mut client = Client::connect(&url, None, None).await.expect("connects");
+    let config = PlanConfig {
+        schedule: vec![40_000],
+        ..PlanConfig::default()
+    };
+    let request = v2::SubmitPlanRequest {
+        shard_size: Some(2_000),
+        ..plan_request(&config, false)
+    };
+    let job = client
+        .submit(Submission::Plan(Box::new(request)))
+        .await
+        .expect("admitted: its record fits");
+    let failed = client.follow(job, &|_| {}).await;
+    let Err(ClientError::JobFailed { job_id, error }) = failed else {
+        panic!("the job must fail, got {:?}", failed.map(|f| f.job_id));
+    };
+    assert_eq!(error.code, v2::ErrorCode::Store as i32, "{error:?}");
+    assert!(error.message.contains("full"), "{}", error.message);
+    let record = store
+        .job(&job_id)
+        .expect("reads")
+        .expect("the job is stored");
+    assert_eq!(
+        record.summary.state,
+        grasp_coordinator::store::StoredState::Failed
+    );
+    assert!(record.result.is_none());
 }

@@ -59,17 +59,6 @@ fn on_coordinator<T>(
         .map_err(|e| ClusterError::new_err(super::anyhow_chain(&e)))
 }
 
-fn state_name(state: i32) -> &'static str {
-    match v2::JobState::try_from(state) {
-        Ok(v2::JobState::Queued) => "queued",
-        Ok(v2::JobState::Running) => "running",
-        Ok(v2::JobState::Done) => "done",
-        Ok(v2::JobState::Failed) => "failed",
-        Ok(v2::JobState::Cancelled) => "cancelled",
-        _ => "unknown",
-    }
-}
-
 fn summary_dict<'py>(py: Python<'py>, job: &JobSummary) -> PyResult<Bound<'py, PyDict>> {
     let dict = PyDict::new(py);
     dict.set_item("job_id", &job.id)?;
@@ -81,21 +70,6 @@ fn summary_dict<'py>(py: Python<'py>, job: &JobSummary) -> PyResult<Bound<'py, P
     dict.set_item("ended_ms", job.ended_ms)?;
     dict.set_item("evaluated", job.evaluated)?;
     dict.set_item("total", job.total)?;
-    Ok(dict)
-}
-
-fn wire_summary_dict<'py>(py: Python<'py>, job: &v2::JobSummary) -> PyResult<Bound<'py, PyDict>> {
-    let dict = PyDict::new(py);
-    let progress = job.progress.unwrap_or_default();
-    dict.set_item("job_id", &job.job_id)?;
-    dict.set_item("kind", &job.kind)?;
-    dict.set_item("state", state_name(job.state))?;
-    dict.set_item("part_name", &job.part_name)?;
-    dict.set_item("part_hash", &job.part_hash)?;
-    dict.set_item("submitted_ms", job.submitted_ms)?;
-    dict.set_item("ended_ms", job.ended_ms)?;
-    dict.set_item("evaluated", progress.evaluated)?;
-    dict.set_item("total", progress.total)?;
     Ok(dict)
 }
 
@@ -156,15 +130,11 @@ pub fn jobs<'py>(
             listed.iter().map(|job| summary_dict(py, job)).collect()
         }
         Source::Coordinator { url, token } => {
-            let state = match filter.state {
-                None => v2::JobState::Unspecified,
-                Some(StoredState::Running) => v2::JobState::Running,
-                Some(StoredState::Done) => v2::JobState::Done,
-                Some(StoredState::Failed) => v2::JobState::Failed,
-                Some(StoredState::Cancelled) => v2::JobState::Cancelled,
-            };
             let request = v2::ListJobsRequest {
-                state: state as i32,
+                state: filter
+                    .state
+                    .map_or(v2::JobState::Unspecified, StoredState::to_wire)
+                    as i32,
                 part_hash: filter.part_hash.clone().unwrap_or_default(),
                 submitted_after_ms: since_ms,
                 submitted_before_ms: until_ms,
@@ -175,7 +145,15 @@ pub fn jobs<'py>(
             })?;
             listed
                 .iter()
-                .map(|job| wire_summary_dict(py, job))
+                .map(|job| {
+                    let summary = JobSummary::from_wire(job).ok_or_else(|| {
+                        ClusterError::new_err(format!(
+                            "the coordinator listed job {} with an unknown kind or state",
+                            job.job_id
+                        ))
+                    })?;
+                    summary_dict(py, &summary)
+                })
                 .collect()
         }
     }
@@ -211,7 +189,8 @@ pub fn job<'py>(
                 py.detach(|| on_coordinator(&url, token.as_deref(), async |c| c.get(&id).await))?;
             let dict = PyDict::new(py);
             dict.set_item("job_id", &answer.job_id)?;
-            dict.set_item("state", state_name(answer.state))?;
+            let state = StoredState::from_wire(answer.state).map_or("unknown", StoredState::name);
+            dict.set_item("state", state)?;
             let result = match answer.result {
                 Some(v2::job::Result::Plan(plan)) => Some(StoredResult::Plan {
                     result: Box::new(plan),
@@ -230,5 +209,61 @@ pub fn job<'py>(
     };
     dict.set_item("result_json", text)?;
     dict.set_item("error", error)?;
+    Ok(dict)
+}
+
+/// Follow a job on a coordinator by its id to its end (WatchJob; the job another call
+/// submitted, or one whose connection was lost), trying a coordinator that goes away again
+/// for `reconnect_for` seconds (default 60); returns the dict `job` gives. `progress(evaluated,
+/// total)` is called as it runs. The GIL is released while it waits.
+#[pyfunction]
+#[pyo3(signature = (job_id, *, coordinator, token_file=None, reconnect_for=None, progress=None))]
+pub fn follow<'py>(
+    py: Python<'py>,
+    job_id: String,
+    coordinator: String,
+    token_file: Option<PathBuf>,
+    reconnect_for: Option<f64>,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let reconnect_for = super::reconnect_for(reconnect_for)?;
+    let Source::Coordinator { url, token } = source(None, Some(coordinator), token_file)? else {
+        return Err(invalid_parameter("follow needs a coordinator"));
+    };
+    let callback = super::ProgressCallback::new(progress);
+    let report = |p: grasp_core::plan::Progress| callback.call(p);
+    let followed = py.detach(|| {
+        grasp_coordinator::client::watch_and_follow(
+            &url,
+            token.as_deref(),
+            None,
+            &job_id,
+            &report,
+            reconnect_for,
+        )
+    });
+    callback.finish()?;
+    let dict = PyDict::new(py);
+    dict.set_item("job_id", &job_id)?;
+    match followed {
+        Ok(followed) => {
+            let text = match followed.ended {
+                grasp_coordinator::client::Ended::Plan { result, .. } => result.result_json,
+                grasp_coordinator::client::Ended::Simulation(result) => {
+                    Some(result.simulation_json)
+                }
+            };
+            dict.set_item("state", "done")?;
+            dict.set_item("result_json", text)?;
+            dict.set_item("error", None::<String>)?;
+        }
+        Err(grasp_coordinator::client::ClientError::JobFailed { error, .. }) => {
+            let cancelled = error.code == v2::ErrorCode::Cancelled as i32;
+            dict.set_item("state", if cancelled { "cancelled" } else { "failed" })?;
+            dict.set_item("result_json", None::<String>)?;
+            dict.set_item("error", error.message)?;
+        }
+        Err(other) => return Err(ClusterError::new_err(super::anyhow_chain(&other))),
+    }
     Ok(dict)
 }

@@ -829,6 +829,7 @@ fn grasp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::jobs, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::job, m)?)?;
+    m.add_function(wrap_pyfunction!(jobs::follow, m)?)?;
     m.add("InvalidPart", py.get_type::<InvalidPart>())?;
     m.add("InvalidParameter", py.get_type::<InvalidParameter>())?;
     m.add("ClusterError", py.get_type::<ClusterError>())?;

@@ -429,6 +429,9 @@ def test_the_grasp_database_lists_and_shows_jobs_from_a_store_and_a_coordinator(
         for shown in (grasp.job(job_id, store=store), grasp.job(job_id, coordinator=url, token_file=token_file)):
             assert shown["state"] == "done" and shown["error"] is None
             assert without_run(json.loads(shown["result_json"])) == without_run(local.to_dict())
+        followed = grasp.follow(job_id, coordinator=url, token_file=token_file)
+        assert followed["state"] == "done"
+        assert json.loads(followed["result_json"]) == json.loads(grasp.job(job_id, store=store)["result_json"])
         assert grasp.jobs(store=store, state="failed") == []
         assert grasp.jobs(store=store, part_hash=listed[0]["part_hash"][:8]) == listed
         # The same job again is answered from the store; no_cache computes it anew.

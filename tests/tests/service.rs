@@ -507,8 +507,12 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
                 .expect("event")
                 .job_id
         };
+        // (The same job again would follow the running one: bypass the cache.)
         let crowded = client
-            .submit_plan(matrix_job)
+            .submit_plan(v2::SubmitPlanRequest {
+                no_cache: true,
+                ..matrix_job
+            })
             .await
             .expect_err("does not fit");
         assert_refused(&crowded, Code::ResourceExhausted, "--max-memory");
@@ -524,7 +528,10 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
             .expect("third")
             .into_inner();
         let fourth = client
-            .submit_plan(job(&part, &small_config))
+            .submit_plan(v2::SubmitPlanRequest {
+                no_cache: true,
+                ..job(&part, &small_config)
+            })
             .await
             .expect_err("fourth");
         assert_refused(&fourth, Code::ResourceExhausted, "--max-jobs");
@@ -547,7 +554,10 @@ fn the_coordinator_refuses_what_does_not_fit_and_keeps_serving_the_rest() {
         }
         // With those gone, the coordinator takes new work again.
         let again = client
-            .submit_plan(job(&part, &small_config))
+            .submit_plan(v2::SubmitPlanRequest {
+                no_cache: true,
+                ..job(&part, &small_config)
+            })
             .await
             .expect("room again");
         let (_, result) = follow(again.into_inner()).await;

@@ -258,7 +258,11 @@ impl Coordinator for CoordinatorService {
         request: Request<wire::ListJobsRequest>,
     ) -> Result<Response<wire::ListJobsResponse>, Status> {
         let filter = filter_from_wire(&request.into_inner())?;
-        let jobs = self.list(&filter)?.iter().map(summary_to_wire).collect();
+        let jobs = self
+            .list(&filter)?
+            .iter()
+            .map(JobSummary::to_wire)
+            .collect();
         Ok(Response::new(wire::ListJobsResponse { jobs }))
     }
 }
@@ -268,21 +272,19 @@ fn filter_from_wire(request: &wire::ListJobsRequest) -> Result<JobFilter, Status
     let bad = |field: &str, message: String| {
         grasp_proto::convert::InvalidMessage::invalid(field, message).to_status()
     };
-    let state = match wire::JobState::try_from(request.state) {
-        Ok(wire::JobState::Unspecified) => None,
-        Ok(wire::JobState::Running) => Some(StoredState::Running),
-        Ok(wire::JobState::Done) => Some(StoredState::Done),
-        Ok(wire::JobState::Failed) => Some(StoredState::Failed),
-        Ok(wire::JobState::Cancelled) => Some(StoredState::Cancelled),
-        Ok(wire::JobState::Queued) | Err(_) => {
-            return Err(bad(
-                "state",
-                format!(
-                    "{}: list by RUNNING (which includes queued), DONE, FAILED or CANCELLED",
-                    request.state
-                ),
-            ));
-        }
+    let state = match request.state {
+        0 => None,
+        state => match StoredState::from_wire(state) {
+            Some(stored) if state != wire::JobState::Queued as i32 => Some(stored),
+            _ => {
+                return Err(bad(
+                    "state",
+                    format!(
+                        "{state}: list by RUNNING (which includes queued), DONE, FAILED or CANCELLED"
+                    ),
+                ));
+            }
+        },
     };
     if !request.part_hash.bytes().all(|b| b.is_ascii_hexdigit()) || request.part_hash.len() > 64 {
         return Err(bad(
@@ -297,28 +299,6 @@ fn filter_from_wire(request: &wire::ListJobsRequest) -> Result<JobFilter, Status
         until_ms: request.submitted_before_ms,
         limit: (request.limit > 0).then_some(request.limit as usize),
     })
-}
-
-fn summary_to_wire(summary: &JobSummary) -> wire::JobSummary {
-    let state = match summary.state {
-        StoredState::Running => wire::JobState::Running,
-        StoredState::Done => wire::JobState::Done,
-        StoredState::Failed => wire::JobState::Failed,
-        StoredState::Cancelled => wire::JobState::Cancelled,
-    };
-    wire::JobSummary {
-        job_id: summary.id.clone(),
-        kind: summary.kind.name().to_owned(),
-        state: state as i32,
-        part_name: summary.part_name.clone(),
-        part_hash: summary.part_hash.clone(),
-        submitted_ms: summary.submitted_ms,
-        ended_ms: summary.ended_ms,
-        progress: Some(wire::Progress {
-            evaluated: summary.evaluated,
-            total: summary.total,
-        }),
-    }
 }
 
 /// The matrix chunks of a finished plan, cut one at a time from the shared result (the
