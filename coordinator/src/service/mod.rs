@@ -26,9 +26,18 @@
 //! only sees fewer, newer events) and always ends with the final progress and the result or
 //! error; GetJob reads the same state at any time.
 //!
-//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`. When
-//! `shutdown` completes, the server stops accepting calls and waits for the open ones; running
-//! jobs are dropped with the runtime (their worker calls are cancelled, so workers stop).
+//! The job store ([`crate::store`]) keeps every job: written at admission with its resolved
+//! request (`record.rs`), each finished shard recorded before it counts (the scheduler's
+//! journal), the ending written before any client sees it. A submit first looks for the job
+//! it should follow: its request id's (here or in the store), else, unless it bypasses the
+//! cache, the same job running here or done in the store. GetJob and WatchJob read an ended
+//! job from the store when it is not in memory.
+//!
+//! A server is [`run`]`(listener, config, shutdown)`: testable on `127.0.0.1:0`. It first
+//! resumes the store's unfinished jobs. When `shutdown` completes it refuses new jobs
+//! (UNAVAILABLE), lets the shards in flight land for the grace, ends the open streams
+//! (UNAVAILABLE) and returns; the jobs still running are dropped with the runtime and stay in
+//! the store, resumed by the next coordinator on it.
 
 mod admission;
 mod record;
