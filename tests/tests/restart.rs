@@ -195,22 +195,23 @@ fn twenty_jobs_survive_kill_9_with_the_uninterrupted_result_and_no_shard_compute
         std::thread::sleep(random_delay(if kill == 0 { 400 } else { 200 }, 2000));
         process.child.kill().expect("kill -9");
         let _ = process.child.wait();
-        for (i, follower) in followers.into_iter().enumerate() {
-            let (job_id, _) = runtime.block_on(follower).expect("joins");
-            if let Some(job_id) = job_id {
-                job_ids.insert(i, job_id);
-            }
+        // Their streams broke with the kill: what they ended with is not the point here.
+        for follower in followers {
+            let _broken = runtime.block_on(follower).expect("joins");
         }
+        // From the store, not the streams: a job admitted just before the kill is stored
+        // though its client never heard its id.
         let store = Store::open_existing(&store_path).expect("the store opens after kill -9");
-        for job_id in job_ids.values() {
-            let record = store
-                .job(job_id)
-                .expect("reads")
-                .expect("every job is stored");
+        for (i, request) in requests.iter().enumerate() {
+            let Some(record) = store.by_request_id(&request.request_id).expect("reads") else {
+                continue;
+            };
+            let job_id = record.summary.id.clone();
             if record.summary.state == StoredState::Running {
-                let count = store.shard_count(job_id).expect("counts");
+                let count = store.shard_count(&job_id).expect("counts");
                 recorded_at_kill.insert(job_id.clone(), count);
             }
+            job_ids.insert(i, job_id);
         }
         eprintln!(
             "after kill {kill}: {} jobs unfinished, {} shards recorded",
@@ -221,7 +222,7 @@ fn twenty_jobs_survive_kill_9_with_the_uninterrupted_result_and_no_shard_compute
     assert_eq!(
         job_ids.len(),
         20,
-        "every job was admitted before the first kill"
+        "every job was admitted before the last kill"
     );
     // The last start: every job, resubmitted by its request id, follows the stored job.
     let process = coordinator(&list, &store_path);
