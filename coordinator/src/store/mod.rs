@@ -357,8 +357,8 @@ impl Store {
         )
     }
 
-    /// Check the file is a store of a version this grasp reads, creating the schema in an
-    /// empty one when `create`.
+    /// Check the file is a store of a version this grasp reads: with `create` (the
+    /// coordinator's open), creating the schema in an empty one and checking every page.
     fn prepare(
         connection: Connection,
         location: StoreLocation,
@@ -420,12 +420,16 @@ impl Store {
                 "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;",
             )
             .map_err(|e| foreign(e.to_string()))?;
-        // A damaged file can pass the header checks: a quick check reads every page.
-        let check: String = connection
-            .query_row("PRAGMA quick_check", [], |row| row.get(0))
-            .map_err(|e| foreign(e.to_string()))?;
-        if check != "ok" {
-            return Err(foreign(format!("damaged ({check})")));
+        // A damaged file can pass the header checks: the coordinator's open reads every page
+        // once (a quick check); a reader beside it (`grasp jobs`) does not pay for that on
+        // every call, and meets damage as a read error.
+        if create {
+            let check: String = connection
+                .query_row("PRAGMA quick_check", [], |row| row.get(0))
+                .map_err(|e| foreign(e.to_string()))?;
+            if check != "ok" {
+                return Err(foreign(format!("damaged ({check})")));
+            }
         }
         Ok(Store {
             connection: Mutex::new(connection),
