@@ -31,6 +31,11 @@ pub use error::{BadFlags, CliError, ServerError};
 #[derive(Debug, Parser)]
 #[command(name = "grasp", version, about, long_about = None)]
 struct Cli {
+    /// How log lines on standard error are written: text, or json (one object per line,
+    /// with the job, shard and worker of the spans they happened in).
+    #[arg(long, global = true, value_name = "FORMAT", default_value = "text")]
+    log_format: grasp_proto::observe::LogFormat,
+
     #[command(subcommand)]
     command: Command,
 }
@@ -154,8 +159,13 @@ pub fn load_part_with_tolerance(
 
 /// Run the command line: parse, dispatch, report the error with its exit status.
 pub fn main() -> ExitCode {
-    grasp_proto::serve::init_logging("warn");
     let cli = Cli::parse();
+    // The coordinator says what it serves; every other command only what goes wrong.
+    let level = match cli.command {
+        Command::Coordinator(_) => "info",
+        _ => "warn",
+    };
+    grasp_proto::observe::init_logging(level, cli.log_format);
     let result = match cli.command {
         Command::Import(args) => import::run(*args),
         Command::Jobs(command) => jobs::run(*command),

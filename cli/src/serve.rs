@@ -5,14 +5,30 @@ use anyhow::Context;
 
 use super::args::ClusterArgs;
 use super::{BadFlags, CliError};
-use grasp_coordinator::service::{self, ServeConfig, ServiceLimits};
+use grasp_coordinator::service::{self, Observe, ServeConfig, ServiceLimits};
 use grasp_coordinator::store::{Store, StoreLocation};
 
 #[derive(Debug, clap::Args)]
 pub struct CoordinatorArgs {
-    /// Address to serve the Coordinator gRPC API on (port 0 picks a free port).
-    #[arg(long, default_value = "0.0.0.0:50050")]
+    /// Address to serve the Coordinator gRPC API on (port 0 picks a free port). A
+    /// non-loopback address needs a token (--token-file, GRASP_TOKEN) or --insecure-no-auth.
+    #[arg(long, default_value = "127.0.0.1:50050")]
     listen: std::net::SocketAddr,
+
+    /// Serve Prometheus metrics at http://ADDR/metrics (off by default; the endpoint has no
+    /// token: keep it on loopback or a network only the scraper reaches).
+    #[arg(long, value_name = "ADDR")]
+    metrics_listen: Option<std::net::SocketAddr>,
+
+    /// Serve the job page at http://ADDR/ (off by default; its data needs the token, given
+    /// to the page as http://ADDR/#token=TOKEN).
+    #[arg(long, value_name = "ADDR")]
+    http_listen: Option<std::net::SocketAddr>,
+
+    /// Serve the API and the page on a non-loopback address without a token: anyone who
+    /// reaches them can run and read jobs (or set GRASP_INSECURE_NO_AUTH=true).
+    #[arg(long, env = "GRASP_INSECURE_NO_AUTH")]
+    insecure_no_auth: bool,
 
     /// Serve the API over TLS with this certificate chain (PEM); needs --tls-key.
     #[arg(long, value_name = "FILE", requires = "tls_key")]
@@ -99,6 +115,13 @@ fn seconds(flag: &'static str, value: f64, max: f64) -> Result<std::time::Durati
     Ok(std::time::Duration::from_secs_f64(value))
 }
 
+/// A listener on `address`, or the flag error naming it.
+pub async fn bind(address: std::net::SocketAddr) -> Result<tokio::net::TcpListener, CliError> {
+    tokio::net::TcpListener::bind(address)
+        .await
+        .map_err(|source| BadFlags::CannotListen { address, source }.into())
+}
+
 pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
     let limits = args.limits()?;
     let shutdown_grace = seconds("shutdown-grace", args.shutdown_grace, 3600.0)?;
@@ -108,18 +131,39 @@ pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
             "the coordinator needs workers: --workers host:port,... or --workers-dns name:port",
         )
     })?;
+    let token_required = cluster.token.is_some();
+    for address in std::iter::once(args.listen).chain(args.http_listen) {
+        grasp_proto::observe::check_exposure(address, token_required, args.insecure_no_auth)
+            .map_err(BadFlags::combination)?;
+    }
     let store = std::sync::Arc::new(open_store(args.store.as_deref())?);
     eprintln!("job store: {}", store.location());
     crate::runtime()?.block_on(async {
-        let listener = tokio::net::TcpListener::bind(args.listen)
-            .await
-            .map_err(|source| BadFlags::CannotListen {
-                address: args.listen,
-                source,
-            })?;
+        let listener = bind(args.listen).await?;
         let address = listener
             .local_addr()
             .context("the listener has no address")?;
+        let mut observe = Observe::default();
+        if let Some(metrics) = args.metrics_listen {
+            let listener = bind(metrics).await?;
+            println!(
+                "metrics on http://{}/metrics",
+                listener
+                    .local_addr()
+                    .context("the listener has no address")?
+            );
+            observe.metrics = Some(listener);
+        }
+        if let Some(page) = args.http_listen {
+            let listener = bind(page).await?;
+            println!(
+                "job page on http://{}/",
+                listener
+                    .local_addr()
+                    .context("the listener has no address")?
+            );
+            observe.page = Some(listener);
+        }
         println!("listening on {address}");
         tracing::info!(%address, "coordinator serving");
         let tls = args.tls_cert.clone().zip(args.tls_key.clone());
@@ -130,6 +174,7 @@ pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
             store,
             shutdown_grace,
             retention: (!keep.is_zero()).then_some(keep),
+            observe,
         };
         service::run(listener, config, grasp_proto::serve::shutdown_signal()).await?;
         Ok(())

@@ -7,6 +7,8 @@
 //! - [`client`]: a typed v2 client of the Coordinator service.
 //! - [`report`]: the result, matrix, simulation and tolerance files, built from core results.
 //! - [`render`]: every drawing (parts, whisker diagrams, charts, motion), as SVG text.
+//! - [`metrics`]: the coordinator's Prometheus metrics.
+//! - [`web`]: the job page, served over HTTP beside the gRPC API.
 //! - [`files`]: bounded reads and all-or-nothing writes of the files a program reads and writes.
 //!
 //! Dependencies run one way: `client`, `service -> scheduler -> grasp-core / grasp-proto`;
@@ -18,8 +20,10 @@
 
 pub mod client;
 pub mod files;
+pub mod metrics;
 pub mod render;
 pub mod report;
 pub mod scheduler;
 pub mod service;
 pub mod store;
+pub mod web;

@@ -59,6 +59,7 @@ async fn coordinator_on(store: Arc<Store>) -> (String, [oneshot::Sender<()>; 2])
         store,
         shutdown_grace: Duration::ZERO,
         retention: None,
+        observe: Default::default(),
     };
     tokio::spawn(grasp_coordinator::service::run(listener, config, async {
         let _ = service_stopped.await;

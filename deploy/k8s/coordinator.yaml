@@ -22,6 +22,12 @@ spec:
       labels:
         app.kubernetes.io/name: grasp-coordinator
         app.kubernetes.io/part-of: grasp
+      # Prometheus' annotation-based discovery (or the ServiceMonitor in
+      # docs/operations.md with the Prometheus operator).
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9090"
+        prometheus.io/path: "/metrics"
     spec:
       securityContext:
         runAsNonRoot: true
@@ -51,6 +57,11 @@ spec:
             - "$(GRASP_WORKER_WAIT)"
             - "--store"
             - "/var/lib/grasp/jobs.sqlite"
+            # The job page (it needs the token) and the metrics (scraped in the cluster).
+            - "--http-listen"
+            - "0.0.0.0:8080"
+            - "--metrics-listen"
+            - "0.0.0.0:9090"
           env:
             - name: GRASP_WORKERS_DNS
               valueFrom:
@@ -71,6 +82,12 @@ spec:
           ports:
             - name: grpc
               containerPort: 50050
+              protocol: TCP
+            - name: http
+              containerPort: 8080
+              protocol: TCP
+            - name: metrics
+              containerPort: 9090
               protocol: TCP
           readinessProbe:
             grpc: {port: 50050}
@@ -116,3 +133,9 @@ spec:
     - name: grpc
       port: 50050
       targetPort: grpc
+    - name: http
+      port: 8080
+      targetPort: http
+    - name: metrics
+      port: 9090
+      targetPort: metrics

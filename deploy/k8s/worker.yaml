@@ -18,6 +18,10 @@ spec:
       labels:
         app.kubernetes.io/name: grasp-worker
         app.kubernetes.io/part-of: grasp
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9091"
+        prometheus.io/path: "/metrics"
     spec:
       # In-flight shards finish on SIGTERM; the coordinator retries anything cut short.
       terminationGracePeriodSeconds: 30
@@ -37,6 +41,8 @@ spec:
             - "$(GRASP_WORKER_THREADS)"
             - "--max-concurrent-shards"
             - "$(GRASP_WORKER_MAX_CONCURRENT_SHARDS)"
+            - "--metrics-listen"
+            - "0.0.0.0:9091"
           env:
             - name: GRASP_WORKER_THREADS
               valueFrom:
@@ -51,6 +57,9 @@ spec:
           ports:
             - name: grpc
               containerPort: 50051
+              protocol: TCP
+            - name: metrics
+              containerPort: 9091
               protocol: TCP
           readinessProbe:
             grpc: {port: 50051}

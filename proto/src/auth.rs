@@ -49,15 +49,32 @@ impl RequireToken {
     }
 }
 
-impl tonic::service::Interceptor for RequireToken {
-    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
+impl RequireToken {
+    /// Whether a call with this `authorization` header value (if any) may go on: the one
+    /// check of every server, gRPC and HTTP alike.
+    pub fn authorize(&self, header: Option<&[u8]>) -> Result<(), Status> {
         let Some(expected) = &self.expected else {
-            return Ok(request);
+            return Ok(());
         };
-        match request.metadata().get("authorization") {
-            Some(value) => Self::check(expected, value.as_bytes()).map(|()| request),
+        match header {
+            Some(value) => Self::check(expected, value),
             None => Err(Status::unauthenticated("a bearer token is required")),
         }
+    }
+
+    /// Whether a token is required at all.
+    pub fn is_required(&self) -> bool {
+        self.expected.is_some()
+    }
+}
+
+impl tonic::service::Interceptor for RequireToken {
+    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
+        let header = request
+            .metadata()
+            .get("authorization")
+            .map(|v| v.as_bytes());
+        self.authorize(header).map(|()| request)
     }
 }
 

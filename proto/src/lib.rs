@@ -1,12 +1,13 @@
 //! The gRPC contract (`proto/grasp/v2/grasp.proto`, and v1 kept for existing clients),
 //! generated at build time with protox and tonic-prost-build; the conversions between wire and
 //! core types ([`convert`]: the core knows nothing of the wire); the limits both sides of the
-//! Worker contract share ([`limits`]); tokens ([`auth`]) and the one endpoint and server
-//! builder ([`serve`]).
+//! Worker contract share ([`limits`]); tokens ([`auth`]), the one endpoint and server
+//! builder ([`serve`]), and what servers show operators ([`observe`]: logs, spans, metrics).
 
 pub mod auth;
 pub mod convert;
 pub mod limits;
+pub mod observe;
 pub mod serve;
 
 /// Version 1, kept served for existing clients (README, "API versions").

@@ -1,5 +1,7 @@
 //! Pieces every server of the system shares.
 
+use crate::observe::{RejectedCalls, RejectedLabels};
+
 /// Completes on SIGTERM (how containers are stopped) or Ctrl-C.
 pub async fn shutdown_signal() {
     #[cfg(unix)]
@@ -60,44 +62,96 @@ type HttpResponse = http::Response<tonic::body::Body>;
 /// and a request over the message limit (tonic: OUT_OF_RANGE) gets RESOURCE_EXHAUSTED. Both
 /// happen before a handler runs, so tonic answers them in the response headers
 /// ("trailers-only"), which is all this rewrites; the handlers' own statuses pass unchanged.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct StatusConventionsLayer;
+/// Every call refused that way (those two, a missing token, a full service, ...) is counted
+/// in `rejected` by its final code.
+#[derive(Debug, Clone, Default)]
+pub struct StatusConventionsLayer {
+    rejected: RejectedCalls,
+}
 
-impl<S> tower::Layer<S> for StatusConventionsLayer {
-    type Service = tower::util::MapResponse<S, fn(HttpResponse) -> HttpResponse>;
-
-    fn layer(&self, inner: S) -> Self::Service {
-        tower::util::MapResponse::new(
-            inner,
-            conventional_status as fn(HttpResponse) -> HttpResponse,
-        )
+impl StatusConventionsLayer {
+    pub fn new(rejected: RejectedCalls) -> StatusConventionsLayer {
+        StatusConventionsLayer { rejected }
     }
 }
 
-fn conventional_status(mut response: HttpResponse) -> HttpResponse {
+impl<S> tower::Layer<S> for StatusConventionsLayer {
+    type Service = StatusConventions<S>;
+
+    fn layer(&self, inner: S) -> Self::Service {
+        StatusConventions {
+            inner,
+            rejected: self.rejected.clone(),
+        }
+    }
+}
+
+/// The service [`StatusConventionsLayer`] wraps around a server's.
+#[derive(Debug, Clone)]
+pub struct StatusConventions<S> {
+    inner: S,
+    rejected: RejectedCalls,
+}
+
+impl<S, B> tower::Service<http::Request<B>> for StatusConventions<S>
+where
+    S: tower::Service<http::Request<B>, Response = HttpResponse>,
+    S::Future: Send + 'static,
+{
+    type Response = HttpResponse;
+    type Error = S::Error;
+    type Future =
+        std::pin::Pin<Box<dyn std::future::Future<Output = Result<HttpResponse, S::Error>> + Send>>;
+
+    fn poll_ready(
+        &mut self,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Result<(), Self::Error>> {
+        self.inner.poll_ready(cx)
+    }
+
+    fn call(&mut self, request: http::Request<B>) -> Self::Future {
+        let answer = self.inner.call(request);
+        let rejected = self.rejected.clone();
+        Box::pin(async move {
+            let response = answer.await?;
+            Ok(conventional_status(response, &rejected))
+        })
+    }
+}
+
+fn conventional_status(mut response: HttpResponse, rejected: &RejectedCalls) -> HttpResponse {
     let headers = response.headers_mut();
-    let code = headers
+    let Some(code) = headers
         .get("grpc-status")
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<i32>().ok())
-        .map(tonic::Code::from_i32);
+        .map(tonic::Code::from_i32)
+    else {
+        return response;
+    };
     // grpc-message is percent-encoded.
     let message = headers
         .get("grpc-message")
         .and_then(|v| v.to_str().ok())
         .map(|m| m.replace("%20", " "))
         .unwrap_or_default();
-    let conventional = match code {
-        Some(tonic::Code::Internal) if message.contains("failed to decode Protobuf message") => {
-            Some(tonic::Code::InvalidArgument)
+    let code = match code {
+        tonic::Code::Internal if message.contains("failed to decode Protobuf message") => {
+            tonic::Code::InvalidArgument
         }
-        Some(tonic::Code::OutOfRange) if message.contains("message length too large") => {
-            Some(tonic::Code::ResourceExhausted)
+        tonic::Code::OutOfRange if message.contains("message length too large") => {
+            tonic::Code::ResourceExhausted
         }
-        _ => None,
+        code => code,
     };
-    if let Some(code) = conventional {
-        headers.insert("grpc-status", http::HeaderValue::from(code as i32));
+    headers.insert("grpc-status", http::HeaderValue::from(code as i32));
+    if code != tonic::Code::Ok {
+        rejected
+            .get_or_create(&RejectedLabels {
+                reason: crate::observe::code_name(code),
+            })
+            .inc();
     }
     response
 }
@@ -168,20 +222,22 @@ pub fn endpoint(
 }
 
 /// The one server set-up of the system: TLS when given (certificate chain and key, PEM
-/// files) and the status conventions layer. Add the services, then serve on [`incoming`].
+/// files), a span per call ([`crate::observe::grpc_span`]) and the status conventions layer,
+/// counting refused calls in `rejected`. Add the services, then serve on [`incoming`].
 pub fn server(
     tls: Option<&(std::path::PathBuf, std::path::PathBuf)>,
+    rejected: RejectedCalls,
 ) -> Result<
     tonic::transport::Server<
         tower::layer::util::Stack<StatusConventionsLayer, tower::layer::util::Identity>,
     >,
     ServerError,
 > {
-    let mut builder = tonic::transport::Server::builder();
+    let mut builder = tonic::transport::Server::builder().trace_fn(crate::observe::grpc_span);
     if let Some((cert, key)) = tls {
         builder = builder.tls_config(server_tls(cert, key)?)?;
     }
-    Ok(builder.layer(StatusConventionsLayer))
+    Ok(builder.layer(StatusConventionsLayer::new(rejected)))
 }
 
 /// Why a server cannot be set up.
@@ -197,16 +253,4 @@ pub enum ServerError {
 /// exchanges would otherwise wait tens of milliseconds for delayed acks.
 pub fn incoming(listener: tokio::net::TcpListener) -> tonic::transport::server::TcpIncoming {
     tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true))
-}
-
-/// Log to standard error with tracing, at `default_filter` (`warn`, `info`, ...) unless
-/// `RUST_LOG` says otherwise: the one logging set-up of the system's binaries.
-pub fn init_logging(default_filter: &str) {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
-        )
-        .with_writer(std::io::stderr)
-        .init();
 }

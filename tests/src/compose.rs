@@ -107,9 +107,18 @@ pub fn image_binary(name: &str) -> PathBuf {
 /// A running compose project of `deploy/docker-compose.yml`, torn down when dropped.
 pub struct ComposeProject {
     pub name: String,
-    /// The host port the coordinator is published on: chosen free once, so a restarted
-    /// coordinator container is where its clients left it.
+    /// The host ports the coordinator's API, page and metrics are published on: chosen free
+    /// once, so a restarted coordinator container is where its clients left it.
     port: u16,
+    page_port: u16,
+    metrics_port: u16,
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .map(|address| address.port())
+        .expect("a free loopback port")
 }
 
 impl ComposeProject {
@@ -125,10 +134,9 @@ impl ComposeProject {
                 std::process::id(),
                 NEXT.fetch_add(1, Ordering::Relaxed)
             ),
-            port: std::net::TcpListener::bind("127.0.0.1:0")
-                .and_then(|listener| listener.local_addr())
-                .map(|address| address.port())
-                .expect("a free loopback port"),
+            port: free_port(),
+            page_port: free_port(),
+            metrics_port: free_port(),
         };
         project.scale(workers);
         project
@@ -142,6 +150,8 @@ impl ComposeProject {
         let env = [
             ("GRASP_IMAGE", IMAGE.to_owned()),
             ("GRASP_COORDINATOR_PORT", self.port.to_string()),
+            ("GRASP_PAGE_PORT", self.page_port.to_string()),
+            ("GRASP_METRICS_PORT", self.metrics_port.to_string()),
         ];
         run("docker-compose", &all, &env)
     }
@@ -241,6 +251,15 @@ impl ComposeProject {
     /// The coordinator's URL from the host.
     pub fn coordinator_url(&self) -> String {
         format!("http://127.0.0.1:{}", self.port)
+    }
+
+    /// The coordinator's job page and metrics endpoint from the host (`127.0.0.1:PORT`).
+    pub fn page_host(&self) -> String {
+        format!("127.0.0.1:{}", self.page_port)
+    }
+
+    pub fn metrics_host(&self) -> String {
+        format!("127.0.0.1:{}", self.metrics_port)
     }
 
     /// The project's network, as compose named it: the one the workers are attached to.

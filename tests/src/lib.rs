@@ -4,7 +4,9 @@
 //! explicitly, once per test process, with the same cargo, profile, target folder and
 //! package selection as the tests themselves (one build of the engine serves both).
 
+pub mod browser;
 pub mod compose;
+pub mod http;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -54,6 +56,21 @@ pub fn binary(name: &str) -> PathBuf {
         let target_dir = profile_dir.parent().expect("target/<profile> has a parent");
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         let mut command = Command::new(cargo);
+        // What `cargo test` sets for this test crate is not the build's: a build script that
+        // watches one (ring's watches CARGO_MANIFEST_DIR) would otherwise rebuild its crate,
+        // and everything above it, here and again at the next `cargo test`.
+        for (key, _) in std::env::vars_os() {
+            let key = key.to_string_lossy();
+            if key == "CARGO_MANIFEST_DIR"
+                || key == "CARGO_MANIFEST_PATH"
+                || key == "CARGO_CRATE_NAME"
+                || key == "CARGO_PRIMARY_PACKAGE"
+                || key == "CARGO_TARGET_TMPDIR"
+                || key.starts_with("CARGO_PKG_")
+            {
+                command.env_remove(&*key);
+            }
+        }
         command
             .current_dir(workspace_root())
             // The workspace's binaries with its tests selected, as `cargo test --workspace`
@@ -126,6 +143,10 @@ pub fn schema_validator(name: &str) -> jsonschema::Validator {
 pub struct WorkerProcess {
     pub child: std::process::Child,
     pub address: String,
+    /// The metrics endpoint (`http://ADDR/metrics`), when asked for with --metrics-listen.
+    pub metrics: Option<String>,
+    /// The job page (`http://ADDR/`), when asked for with --http-listen.
+    pub page: Option<String>,
 }
 
 impl WorkerProcess {
@@ -184,8 +205,13 @@ impl WorkerProcess {
         let (sender, receiver) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let mut lines = std::io::BufReader::new(stdout).lines();
-            if let Some(Ok(line)) = lines.next() {
+            // The lines up to the gRPC address: the HTTP endpoints' come first.
+            for line in lines.by_ref().map_while(Result::ok) {
+                let last = line.starts_with("listening on ");
                 let _ = sender.send(line);
+                if last {
+                    break;
+                }
             }
             // Keep draining so the server never blocks on a full pipe.
             for _ in lines {}
@@ -206,21 +232,34 @@ impl WorkerProcess {
                 }
             }
         });
-        let line = receiver
-            .recv_timeout(std::time::Duration::from_secs(20))
-            .unwrap_or_else(|_| {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        let (mut metrics, mut page) = (None, None);
+        let address = loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let Ok(line) = receiver.recv_timeout(left) else {
                 // Stop it (if it still runs) and let its last words arrive.
                 let _ = child.kill();
                 let _ = child.wait();
                 std::thread::sleep(std::time::Duration::from_millis(100));
                 let text = errors.lock().unwrap_or_else(|p| p.into_inner());
                 panic!("{name} {arguments:?} did not report its address: {text}")
-            });
-        let address = line
-            .strip_prefix("listening on ")
-            .unwrap_or_else(|| panic!("unexpected {name} output {line:?}"))
-            .to_owned();
-        WorkerProcess { child, address }
+            };
+            if let Some(address) = line.strip_prefix("listening on ") {
+                break address.to_owned();
+            } else if let Some(url) = line.strip_prefix("metrics on ") {
+                metrics = Some(url.to_owned());
+            } else if let Some(url) = line.strip_prefix("job page on ") {
+                page = Some(url.to_owned());
+            } else {
+                panic!("unexpected {name} output {line:?}");
+            }
+        };
+        WorkerProcess {
+            child,
+            address,
+            metrics,
+            page,
+        }
     }
 
     /// Send a signal (`"KILL"`, `"STOP"`, `"CONT"`, `"TERM"`) to the worker.

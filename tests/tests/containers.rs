@@ -146,6 +146,30 @@ fn four_worker_containers_give_the_in_process_result() {
         .map(|c| project.worker_address(c))
         .collect();
     assert_eq!(workers_used(&out), addresses);
+    // What operators see, published on the host's loopback: the metrics count the job, and
+    // the page lists it beside its four healthy workers.
+    let metrics = grasp_tests::http::get(&project.metrics_host(), "/metrics", None);
+    assert_eq!(metrics.status, 200, "{metrics:?}");
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).expect("result"))
+            .expect("JSON");
+    assert_eq!(
+        grasp_tests::http::series(&metrics.body, "grasp_evaluations_total"),
+        result["eta"].as_f64(),
+        "{}",
+        metrics.body
+    );
+    let overview = grasp_tests::http::get(&project.page_host(), "/api/overview", None);
+    assert_eq!(overview.status, 200, "{overview:?}");
+    let overview: serde_json::Value = serde_json::from_str(&overview.body).expect("JSON");
+    assert_eq!(overview["jobs"][0]["state"], "done", "{overview}");
+    let healthy = overview["workers"]
+        .as_array()
+        .expect("workers")
+        .iter()
+        .filter(|w| w["health"] == "healthy")
+        .count();
+    assert_eq!(healthy, 4, "{overview}");
 }
 
 #[test]

@@ -218,6 +218,43 @@ fn manifests_are_consistent_with_each_other_and_the_image() {
                     );
                 }
             }
+            // The scrape annotations of a server name the port the container serves its
+            // metrics on, and its arguments listen there.
+            let scraped = &template["metadata"]["annotations"]["prometheus.io/port"];
+            let serves = container["ports"].as_array().is_some_and(|p| !p.is_empty());
+            assert_eq!(
+                scraped.is_string(),
+                serves,
+                "{name}: scraped if and only if a server"
+            );
+            if serves {
+                let metrics = container["ports"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .find(|p| p["name"] == "metrics")
+                    .unwrap_or_else(|| panic!("{name}: no metrics port"));
+                assert_eq!(
+                    scraped.as_str(),
+                    Some(metrics["containerPort"].to_string().as_str()),
+                    "{name}"
+                );
+                let args: Vec<&str> = container["args"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .map(str_of)
+                    .collect();
+                let listen = args
+                    .windows(2)
+                    .find(|w| w[0] == "--metrics-listen")
+                    .map(|w| w[1])
+                    .unwrap_or_else(|| panic!("{name}: no --metrics-listen"));
+                assert!(
+                    listen.ends_with(&format!(":{}", metrics["containerPort"])),
+                    "{name}: {listen}"
+                );
+            }
             let program = str_of(&container["command"][0]);
             assert!(
                 ["/usr/local/bin/grasp", "/usr/local/bin/grasp-worker"].contains(&program),
@@ -227,6 +264,7 @@ fn manifests_are_consistent_with_each_other_and_the_image() {
                 .as_array()
                 .into_iter()
                 .flatten()
+                .filter(|p| p["name"] == "grpc")
                 .flat_map(|p| ["readinessProbe", "livenessProbe"].map(|probe| (p, probe)))
             {
                 // Servers are probed through gRPC health on the port they listen on.

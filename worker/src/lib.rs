@@ -32,8 +32,12 @@ use grasp_proto::v2;
 use grasp_proto::v2::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
 
+pub mod metrics;
 mod simulation;
 mod v1;
+
+use metrics::ShardKind;
+pub use metrics::WorkerMetrics;
 
 use simulation::SimulationShard;
 use tokio::net::TcpListener;
@@ -60,6 +64,8 @@ pub struct WorkerConfig {
     pub tls: Option<(std::path::PathBuf, std::path::PathBuf)>,
     /// How long in-flight shards may go on after shutdown begins before they are halted.
     pub shutdown_grace: Duration,
+    /// What it counts (served by the program at `--metrics-listen`).
+    pub metrics: Arc<WorkerMetrics>,
 }
 
 impl Default for WorkerConfig {
@@ -71,6 +77,7 @@ impl Default for WorkerConfig {
             max_message_bytes: 64 * 1024 * 1024,
             tls: None,
             shutdown_grace: Duration::from_secs(10),
+            metrics: Arc::default(),
         }
     }
 }
@@ -83,6 +90,7 @@ pub struct WorkerService {
     max_message_bytes: usize,
     /// Set when shutdown's grace is over: every in-flight shard stops.
     halted: Arc<AtomicBool>,
+    metrics: Arc<WorkerMetrics>,
 }
 
 impl WorkerService {
@@ -93,6 +101,7 @@ impl WorkerService {
             permits: Arc::new(Semaphore::new(max_concurrent_shards.max(1))),
             max_message_bytes: WorkerConfig::default().max_message_bytes,
             halted: Arc::new(AtomicBool::new(false)),
+            metrics: Arc::default(),
         }
     }
 
@@ -107,6 +116,7 @@ impl WorkerService {
             permits: Arc::new(Semaphore::new(config.max_concurrent_shards.max(1))),
             max_message_bytes: config.max_message_bytes,
             halted: Arc::new(AtomicBool::new(false)),
+            metrics: config.metrics.clone(),
         })
     }
 }
@@ -202,6 +212,17 @@ impl WorkerService {
         &self,
         request: Result<ShardRequest, Status>,
     ) -> Result<v2::EvaluateShardResponse, Status> {
+        let started = Instant::now();
+        let answer = self.evaluate_counted(request).await;
+        let seconds = started.elapsed().as_secs_f64();
+        self.metrics.shard(ShardKind::evaluate, &answer, seconds);
+        answer
+    }
+
+    async fn evaluate_counted(
+        &self,
+        request: Result<ShardRequest, Status>,
+    ) -> Result<v2::EvaluateShardResponse, Status> {
         let permit = self.permit()?;
         let request = request?;
         let (context, active) = prepare(&request, self.max_message_bytes)?;
@@ -226,12 +247,26 @@ impl WorkerService {
             .await?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "evaluated shard");
+        self.metrics
+            .evaluations
+            .inc_by((end - first) * shard.active_count as u64);
         Ok(shard_to_wire(&shard, micros))
     }
 
     /// Simulate one shard of either version: the v2 answer (the request unchecked, as for
     /// `evaluate`).
     async fn simulate(
+        &self,
+        request: Result<SimulationShard, Status>,
+    ) -> Result<v2::SimulateShardResponse, Status> {
+        let started = Instant::now();
+        let answer = self.simulate_counted(request).await;
+        let seconds = started.elapsed().as_secs_f64();
+        self.metrics.shard(ShardKind::simulate, &answer, seconds);
+        answer
+    }
+
+    async fn simulate_counted(
         &self,
         request: Result<SimulationShard, Status>,
     ) -> Result<v2::SimulateShardResponse, Status> {
@@ -247,6 +282,9 @@ impl WorkerService {
             .await?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "simulated shard");
+        self.metrics
+            .simulations
+            .inc_by((end - first) * tallies.len() as u64);
         Ok(tallies_to_wire(first, end, &tallies, micros))
     }
 }
@@ -292,8 +330,11 @@ impl WorkerService {
         let abandoned = Arc::new(AtomicBool::new(false));
         let _guard = AbandonOnDrop(abandoned.clone());
         let halted = self.halted.clone();
+        let in_flight = self.metrics.in_flight.clone();
+        in_flight.inc();
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
+            let _counted = DecOnDrop(in_flight);
             let stop = move || abandoned.load(Ordering::Relaxed) || halted.load(Ordering::Relaxed);
             pool.install(|| work(&stop))
         })
@@ -306,6 +347,15 @@ impl WorkerService {
                 Status::cancelled("the shard was abandoned")
             }
         })
+    }
+}
+
+/// Takes its shard out of the in-flight gauge when dropped.
+struct DecOnDrop(prometheus_client::metrics::gauge::Gauge);
+
+impl Drop for DecOnDrop {
+    fn drop(&mut self) {
+        self.0.dec();
     }
 }
 
@@ -341,7 +391,7 @@ pub async fn run(
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes);
     let worker = tonic::service::interceptor::InterceptedService::new(worker, token);
-    let mut builder = grasp_proto::serve::server(config.tls.as_ref())?;
+    let mut builder = grasp_proto::serve::server(config.tls.as_ref(), config.metrics.rejected())?;
     // Step 1 ends the accept loop; steps 2 and 3 run on timers started by it.
     let (began, mut stopping) = tokio::sync::watch::channel(false);
     let grace = config.shutdown_grace;

@@ -50,12 +50,21 @@ struct Args {
     /// then ends about a second later).
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0)]
     shutdown_grace: f64,
+
+    /// Serve Prometheus metrics at http://ADDR/metrics (off by default; no token: keep it on
+    /// loopback or a network only the scraper reaches).
+    #[arg(long, value_name = "ADDR")]
+    metrics_listen: Option<SocketAddr>,
+
+    /// How log lines on standard error are written: text, or json (one object per line).
+    #[arg(long, value_name = "FORMAT", default_value = "text")]
+    log_format: grasp_proto::observe::LogFormat,
 }
 
 #[tokio::main]
 async fn main() -> ExitCode {
-    grasp_proto::serve::init_logging("info");
     let args = Args::parse();
+    grasp_proto::observe::init_logging("info", args.log_format);
     let result = async {
         grasp_core::params::check_threads(args.threads)?;
         if !(1..=MAX_CONCURRENT_SHARDS).contains(&args.max_concurrent_shards) {
@@ -77,7 +86,25 @@ async fn main() -> ExitCode {
             max_message_bytes: args.max_message_bytes.max(1024),
             tls: args.tls_cert.clone().zip(args.tls_key.clone()),
             shutdown_grace: std::time::Duration::from_secs_f64(args.shutdown_grace),
+            metrics: std::sync::Arc::default(),
         };
+        // The metrics endpoint stops with the process.
+        if let Some(address) = args.metrics_listen {
+            let listener = tokio::net::TcpListener::bind(address)
+                .await
+                .with_context(|| format!("cannot listen on {address} for metrics"))?;
+            println!("metrics on http://{}/metrics", listener.local_addr()?);
+            let metrics = config.metrics.clone();
+            let scrape = std::sync::Arc::new(move || metrics.encode());
+            tokio::spawn(async move {
+                let forever = std::future::pending::<()>();
+                if let Err(error) =
+                    grasp_proto::observe::serve_metrics(listener, scrape, forever).await
+                {
+                    tracing::error!(%error, "the metrics endpoint stopped");
+                }
+            });
+        }
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
             .with_context(|| format!("cannot listen on {}", args.listen))?;

@@ -161,6 +161,7 @@ async fn load(
         store: Arc::new(Store::open(&StoreLocation::Memory)?),
         shutdown_grace: Duration::ZERO,
         retention: None,
+        observe: Default::default(),
     };
     let server = tokio::spawn(run(listener, serve, async {
         let _ = stopped.await;

@@ -196,6 +196,7 @@ async fn cache_hits(
         ))?),
         shutdown_grace: Duration::ZERO,
         retention: None,
+        observe: Default::default(),
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let server = tokio::spawn(run(listener, serve, async {

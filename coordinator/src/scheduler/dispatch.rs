@@ -10,13 +10,17 @@ use tokio::sync::{Notify, OwnedSemaphorePermit, watch};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
+use tracing::Instrument;
+
 use super::WorkerReport;
 use super::journal::ShardJournal;
 use super::pool::PooledWorker;
 use super::round::{
     Assignment, Completion, Foldable, RoundState, STRAGGLER_FLOOR, ShardFailure, Take, WorkerId,
 };
+use super::work::ShardCall;
 use super::work::ShardWork;
+use crate::metrics::{CoordinatorMetrics, QueueShare, ShardOutcome};
 use grasp_core::plan::Reduction;
 
 /// A job's state across its rounds: what its answers fold into, and the round being run.
@@ -86,6 +90,11 @@ pub struct RoundShared<W: ShardWork> {
     pub progress: watch::Sender<u64>,
     /// The scheduler's drain: once begun, no more shards are taken.
     pub draining: super::Drain,
+    pub metrics: Arc<CoordinatorMetrics>,
+    /// The round's waiting shards in the queue depth.
+    pub queue: QueueShare,
+    /// The job's id, for the workers' logs and the shards' spans.
+    pub job_id: Arc<str>,
 }
 
 impl<W: ShardWork> RoundShared<W> {
@@ -101,6 +110,7 @@ impl<W: ShardWork> RoundShared<W> {
     fn changed_state(&self, job: &JobRun<W>) {
         self.progress
             .send_replace(job.rows_before + job.round.rows_completed());
+        self.queue.set(job.round.waiting());
         if job.round.over() {
             self.ended.cancel();
         }
@@ -161,6 +171,21 @@ pub async fn dispatch<W: ShardWork>(
     // Answers being recorded; each counts itself once committed.
     let mut recording: JoinSet<Counted> = JoinSet::new();
     while let Some((permit, work)) = loop_state.next_work().await {
+        let metrics = &loop_state.round.metrics;
+        if work.backup {
+            metrics.backup_copies.inc();
+        } else if work.attempt > 1 {
+            metrics.retries.inc();
+        }
+        let span = tracing::info_span!(
+            "shard",
+            job = %loop_state.round.job_id,
+            shard = work.first,
+            end = work.end,
+            worker = %loop_state.worker.address,
+            attempt = work.attempt,
+            backup = work.backup,
+        );
         let started = Instant::now();
         let journal = loop_state.journal();
         let replayed = journal
@@ -177,15 +202,21 @@ pub async fn dispatch<W: ShardWork>(
         let in_flight = InFlight::new(&loop_state.round.draining);
         let answer = match replayed {
             Some(answer) => Some(Ok(Source::Journal(answer))),
-            None => tokio::select! {
-                answer = loop_state.round.work.call(
-                    &loop_state.worker,
-                    work.first,
-                    work.end,
-                    loop_state.round.shard_deadline,
-                ) => Some(answer.map(Source::Worker)),
-                _ = work.cancel.cancelled() => None,
-            },
+            None => {
+                let call = ShardCall {
+                    first: work.first,
+                    end: work.end,
+                    deadline: loop_state.round.shard_deadline,
+                    job: &loop_state.round.job_id,
+                    attempt: work.attempt,
+                };
+                tokio::select! {
+                    answer = loop_state.round.work.call(&loop_state.worker, &call).instrument(span.clone()) => {
+                        Some(answer.map(Source::Worker))
+                    }
+                    _ = work.cancel.cancelled() => None,
+                }
+            }
         };
         drop(permit);
         let answer = match (answer, journal) {
@@ -194,6 +225,7 @@ pub async fn dispatch<W: ShardWork>(
             // counts, and the job fails.
             (Some(Ok(Source::Worker(answer))), Some((journal, round_number))) => {
                 loop_state.consecutive_failures = 0;
+                loop_state.worker.answered();
                 let bytes = loop_state.round.work.encode(&answer);
                 let shared = loop_state.round.clone();
                 let elapsed = started.elapsed();
@@ -217,7 +249,7 @@ pub async fn dispatch<W: ShardWork>(
             }
             (answer, _) => answer,
         };
-        let next = loop_state.record(&work, answer, started.elapsed());
+        let next = span.in_scope(|| loop_state.record(&work, answer, started.elapsed()));
         drop(in_flight);
         match next {
             Next::Go => {}
@@ -265,24 +297,35 @@ fn count<W: ShardWork>(
     elapsed: Duration,
     from_worker: bool,
 ) -> Counted {
+    let metrics = &round.metrics;
+    if from_worker {
+        metrics.shard_duration.observe(elapsed.as_secs_f64());
+    }
     let mut job = round.lock();
     let counted = match job.round.complete(work.ticket, result, elapsed) {
         Completion::Accepted(ready) => {
             job.fold(&round.work, ready);
             if from_worker {
+                metrics.shard(ShardOutcome::done);
+                let cells = (work.end - work.first) * round.work.grasps() as u64;
+                round.work.counted_in(metrics).inc_by(cells);
                 Counted {
                     shards: 1,
                     cancelled: 0,
                 }
             } else {
+                metrics.shard(ShardOutcome::replayed);
                 job.replayed += 1;
                 Counted::default()
             }
         }
-        Completion::Late => Counted {
-            shards: 0,
-            cancelled: 1,
-        },
+        Completion::Late => {
+            metrics.shard(ShardOutcome::late);
+            Counted {
+                shards: 0,
+                cancelled: 1,
+            }
+        }
     };
     round.changed_state(&job);
     counted
@@ -415,6 +458,7 @@ impl<W: ShardWork> Dispatcher<W> {
         let report = &mut self.report;
         let next = match answer {
             None => {
+                round.metrics.shard(ShardOutcome::cancelled);
                 job.round.forget(work.ticket);
                 report.cancelled += 1;
                 // A copy given up after a long time may have lost to a straggler's copy: is
@@ -427,6 +471,7 @@ impl<W: ShardWork> Dispatcher<W> {
             }
             Some(Ok(source)) => {
                 self.consecutive_failures = 0;
+                self.worker.answered();
                 let (result, from_worker) = match source {
                     Source::Worker(result) => (result, true),
                     Source::Journal(result) => (result, false),
@@ -438,12 +483,17 @@ impl<W: ShardWork> Dispatcher<W> {
                 return Next::Go;
             }
             Some(Err(failure)) if failure.is_back_pressure() => {
+                round.metrics.shard(ShardOutcome::busy);
                 job.round.fail(work.ticket, &self.worker.address, failure);
                 report.busy += 1;
                 Next::Pause(BUSY_PAUSE)
             }
             Some(Err(failure)) => {
                 tracing::warn!(address = %self.worker.address, %failure, first = work.first, "shard failed; retrying elsewhere");
+                round.metrics.shard(ShardOutcome::failed);
+                if self.consecutive_failures + 1 >= round.max_consecutive_failures {
+                    self.worker.failed(&failure.to_string());
+                }
                 job.round.fail(work.ticket, &self.worker.address, failure);
                 report.failures += 1;
                 self.consecutive_failures += 1;

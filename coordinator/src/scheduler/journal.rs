@@ -92,6 +92,11 @@ pub struct ShardJournal {
 }
 
 impl ShardJournal {
+    /// The job whose shards it records.
+    pub fn job_id(&self) -> &str {
+        &self.job_id
+    }
+
     /// The journal of `job_id`, with the answers the store held when the job (re)started.
     pub fn new(
         writer: Arc<ShardWriter>,

@@ -53,10 +53,11 @@ use tokio::sync::{Notify, watch};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
+use crate::metrics::{CoordinatorMetrics, QueueShare};
 use dispatch::{JobRun, RoundShared, dispatch};
 pub use journal::{ShardJournal, ShardWriter};
-pub use pool::WorkerSource;
 use pool::{PooledWorker, WorkerPool};
+pub use pool::{WorkerHealth, WorkerSource, WorkerStatus};
 pub use round::MissingShards;
 use round::{RoundConfig, RoundState};
 pub use settings::{
@@ -222,6 +223,7 @@ pub struct ClusterOutcome {
 pub struct Scheduler {
     pool: WorkerPool,
     draining: Drain,
+    metrics: Arc<CoordinatorMetrics>,
 }
 
 /// A scheduler being drained: no shard is handed out any more, the ones in flight finish.
@@ -240,7 +242,32 @@ impl Scheduler {
         Scheduler {
             pool: WorkerPool::new(config),
             draining: Drain::default(),
+            metrics: Arc::default(),
         }
+    }
+
+    /// What the scheduler counts (its jobs' shards, retries, evaluations, ...).
+    pub fn metrics(&self) -> &Arc<CoordinatorMetrics> {
+        &self.metrics
+    }
+
+    /// The workers the scheduler knows and their last health (those it has not called yet
+    /// are not listed).
+    pub fn workers(&self) -> Vec<WorkerStatus> {
+        self.pool.statuses()
+    }
+
+    /// Check every worker the source names now, updating their health (for the metrics and
+    /// the job page when no job is running to notice).
+    pub async fn check_workers(&self) {
+        let Ok(workers) = self.pool.current().await else {
+            return;
+        };
+        let mut checks = JoinSet::new();
+        for worker in workers {
+            checks.spawn(async move { worker.check_health().await });
+        }
+        while checks.join_next().await.is_some() {}
     }
 
     /// Stop handing out shards, and wait (up to `grace`) until every shard in flight has
@@ -378,6 +405,12 @@ impl Scheduler {
             ended: CancellationToken::new(),
             progress: progress.clone(),
             draining: self.draining.clone(),
+            metrics: self.metrics.clone(),
+            queue: QueueShare::new(self.metrics.queue_depth.clone()),
+            job_id: lock(job)
+                .journal
+                .as_ref()
+                .map_or_else(|| Arc::from("local"), |journal| Arc::from(journal.job_id())),
         }
     }
 

@@ -74,11 +74,88 @@ pub struct PooledWorker {
     pub client: Client,
     health: HealthClient<Channel>,
     pub slots: Arc<Semaphore>,
+    /// What the last health check or shard said of it.
+    last_health: Mutex<(WorkerHealth, Option<String>)>,
+}
+
+/// A worker's health as the coordinator last saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorkerHealth {
+    /// Not checked or called yet.
+    Unknown,
+    /// Its last health check passed, or it answered its last shard.
+    Healthy,
+    /// Its last health check failed, or it failed shards until health-checked.
+    Unhealthy,
+}
+
+impl WorkerHealth {
+    pub fn name(self) -> &'static str {
+        match self {
+            WorkerHealth::Unknown => "unknown",
+            WorkerHealth::Healthy => "healthy",
+            WorkerHealth::Unhealthy => "unhealthy",
+        }
+    }
+}
+
+/// One worker as an operator sees it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WorkerStatus {
+    pub address: String,
+    pub health: WorkerHealth,
+    /// Why it is unhealthy.
+    pub reason: Option<String>,
+    /// Calls in flight to it now, over all jobs, and the most it takes.
+    pub busy_slots: usize,
+    pub slots: usize,
 }
 
 impl PooledWorker {
-    /// Whether the worker answers its gRPC health check with SERVING, and if not, why.
+    fn set_health(&self, health: WorkerHealth, reason: Option<String>) {
+        *self
+            .last_health
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner()) = (health, reason);
+    }
+
+    /// It answered a shard.
+    pub fn answered(&self) {
+        self.set_health(WorkerHealth::Healthy, None);
+    }
+
+    /// It failed shards until it is to be health-checked.
+    pub fn failed(&self, reason: &str) {
+        self.set_health(WorkerHealth::Unhealthy, Some(reason.to_owned()));
+    }
+
+    fn status(&self, slots: usize) -> WorkerStatus {
+        let (health, reason) = self
+            .last_health
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .clone();
+        WorkerStatus {
+            address: self.address.clone(),
+            health,
+            reason,
+            busy_slots: slots.saturating_sub(self.slots.available_permits()),
+            slots,
+        }
+    }
+
+    /// Whether the worker answers its gRPC health check with SERVING, and if not, why (its
+    /// health is updated either way).
     pub async fn check_health(&self) -> Result<(), String> {
+        let checked = self.ask_health().await;
+        match &checked {
+            Ok(()) => self.set_health(WorkerHealth::Healthy, None),
+            Err(reason) => self.set_health(WorkerHealth::Unhealthy, Some(reason.clone())),
+        }
+        checked
+    }
+
+    async fn ask_health(&self) -> Result<(), String> {
         let mut request = tonic::Request::new(HealthCheckRequest::default());
         request.set_timeout(HEALTH_TIMEOUT);
         let mut health = self.health.clone();
@@ -136,6 +213,17 @@ impl WorkerPool {
         let worker = Arc::new(connect(address, &self.config)?);
         workers.insert(address.to_owned(), worker.clone());
         Ok(worker)
+    }
+
+    /// Every worker connected so far, by address, with its last health.
+    pub fn statuses(&self) -> Vec<WorkerStatus> {
+        let slots = self.config.slots_per_worker.max(1);
+        self.workers
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .values()
+            .map(|worker| worker.status(slots))
+            .collect()
     }
 
     /// How many workers the pool knows of: the listed ones, or those a name has resolved to.
@@ -243,5 +331,6 @@ fn connect(address: &str, config: &ClusterConfig) -> Result<PooledWorker, Cluste
             .max_encoding_message_size(config.max_message_bytes),
         health: HealthClient::new(channel),
         slots: Arc::new(Semaphore::new(config.slots_per_worker.max(1))),
+        last_health: Mutex::new((WorkerHealth::Unknown, None)),
     })
 }

@@ -17,6 +17,8 @@ use grasp_sim::batch::{GraspTally, check_tallies, merge_tallies};
 
 use super::pool::{PooledWorker, describe};
 use super::round::{Foldable, ShardFailure};
+use crate::metrics::CoordinatorMetrics;
+use prometheus_client::metrics::counter::Counter;
 
 /// One kind of shard.
 pub trait ShardWork: Send + Sync + 'static {
@@ -28,13 +30,14 @@ pub trait ShardWork: Send + Sync + 'static {
     /// Grasps per answer (for the bytes a round's window may hold).
     fn grasps(&self) -> usize;
 
-    /// Ask `worker` for perturbations `[first, end)`, giving up after `deadline`.
+    /// The counter of the work a counted answer did (evaluations or simulations).
+    fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter;
+
+    /// Ask `worker` for the perturbations of `shard`.
     fn call(
         &self,
         worker: &PooledWorker,
-        first: u64,
-        end: u64,
-        deadline: Duration,
+        shard: &ShardCall<'_>,
     ) -> impl Future<Output = Result<Self::Answer, ShardFailure>> + Send;
 
     /// The answer as the job store keeps it (the worker's own message).
@@ -71,10 +74,25 @@ async fn answer_within<R>(
     }
 }
 
-fn with_deadline<T>(message: T, deadline: Duration) -> tonic::Request<T> {
-    let mut request = tonic::Request::new(message);
-    request.set_timeout(deadline);
-    request
+/// One call for one shard: its range, how long the worker has, and (for the worker's logs)
+/// the job and the attempt.
+#[derive(Debug, Clone, Copy)]
+pub struct ShardCall<'a> {
+    pub first: u64,
+    pub end: u64,
+    pub deadline: Duration,
+    pub job: &'a str,
+    pub attempt: u32,
+}
+
+impl ShardCall<'_> {
+    /// The request carrying `message`, with the deadline and the call's tags.
+    fn request<T>(&self, message: T) -> tonic::Request<T> {
+        let mut request = tonic::Request::new(message);
+        request.set_timeout(self.deadline);
+        grasp_proto::observe::tag_call(&mut request, self.job, self.first, self.attempt);
+        request
+    }
 }
 
 /// One round of a planning job: the active grasps on a range of perturbations.
@@ -100,25 +118,27 @@ impl ShardWork for PlanWork {
         self.template.active.len()
     }
 
+    fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter {
+        &metrics.evaluations
+    }
+
     async fn call(
         &self,
         worker: &PooledWorker,
-        first: u64,
-        end: u64,
-        deadline: Duration,
+        shard: &ShardCall<'_>,
     ) -> Result<ShardResult, ShardFailure> {
         let request = v2::EvaluateShardRequest {
-            first_index: first,
-            end_index: end,
+            first_index: shard.first,
+            end_index: shard.end,
             ..self.template.clone()
         };
         let mut client = worker.client.clone();
         let response = answer_within(
-            deadline,
-            client.evaluate_shard(with_deadline(request, deadline)),
+            shard.deadline,
+            client.evaluate_shard(shard.request(request)),
         )
         .await?;
-        self.checked(&response, first, end)
+        self.checked(&response, shard.first, shard.end)
     }
 
     fn encode(&self, answer: &ShardResult) -> Vec<u8> {
@@ -188,25 +208,27 @@ impl ShardWork for SimulationWork {
         self.template.grasps.len()
     }
 
+    fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter {
+        &metrics.simulations
+    }
+
     async fn call(
         &self,
         worker: &PooledWorker,
-        first: u64,
-        end: u64,
-        deadline: Duration,
+        shard: &ShardCall<'_>,
     ) -> Result<Vec<GraspTally>, ShardFailure> {
         let request = v2::SimulateShardRequest {
-            first_index: first,
-            end_index: end,
+            first_index: shard.first,
+            end_index: shard.end,
             ..self.template.clone()
         };
         let mut client = worker.client.clone();
         let response = answer_within(
-            deadline,
-            client.simulate_shard(with_deadline(request, deadline)),
+            shard.deadline,
+            client.simulate_shard(shard.request(request)),
         )
         .await?;
-        self.checked(&response, first, end)
+        self.checked(&response, shard.first, shard.end)
     }
 
     fn encode(&self, answer: &Vec<GraspTally>) -> Vec<u8> {

@@ -62,10 +62,12 @@ use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
 use tonic::Status;
 
+use crate::metrics::HealthLabels;
 use crate::render::whisker::whisker;
 use crate::report::{Distributed, result_file};
 use crate::scheduler::{
     ClusterConfig, ClusterError, ClusterOutcome, JobShape, Scheduler, ShardJournal, ShardWriter,
+    WorkerHealth,
 };
 use crate::store::{
     JobFilter, JobRecord, JobSummary, NewJob, Store, StoreError, StoredShard, now_ms,
@@ -278,6 +280,80 @@ impl FinishedSimulation {
 pub(crate) enum Finished {
     Plan(Box<FinishedPlan>),
     Simulation(FinishedSimulation),
+}
+
+/// One job as the job page shows it: where it is, and (finished) its files.
+#[derive(Debug, Clone, serde::Serialize)]
+pub(crate) struct JobView {
+    pub(crate) id: String,
+    /// `queued`, `running`, `done`, `failed` or `cancelled`.
+    pub(crate) state: &'static str,
+    pub(crate) evaluated: u64,
+    pub(crate) total: u64,
+    /// Why a failed or cancelled job has no result.
+    pub(crate) error: Option<String>,
+    /// Which files it has: `result.json`, `whisker.svg`, `matrix`, `simulation.json`.
+    pub(crate) files: Vec<&'static str>,
+    #[serde(skip)]
+    finished: Option<Arc<Finished>>,
+}
+
+impl JobView {
+    fn of(id: &str, state: &JobState) -> JobView {
+        let progress = state.progress();
+        let name = match state {
+            JobState::Queued { .. } => "queued",
+            JobState::Running { .. } => "running",
+            JobState::Done { .. } => "done",
+            JobState::Failed { .. } => "failed",
+            JobState::Cancelled { .. } => "cancelled",
+        };
+        let finished = state.result().cloned();
+        let files = match finished.as_deref() {
+            Some(Finished::Plan(plan)) if plan.matrix.is_some() => {
+                vec!["result.json", "whisker.svg", "matrix"]
+            }
+            Some(Finished::Plan(_)) => vec!["result.json", "whisker.svg"],
+            Some(Finished::Simulation(_)) => vec!["simulation.json"],
+            None => Vec::new(),
+        };
+        JobView {
+            id: id.to_owned(),
+            state: name,
+            evaluated: progress.evaluated,
+            total: progress.total,
+            error: state.failure().map(|failure| failure.message),
+            files,
+            finished,
+        }
+    }
+
+    fn plan(&self) -> Option<&FinishedPlan> {
+        match self.finished.as_deref()? {
+            Finished::Plan(plan) => Some(plan),
+            Finished::Simulation(_) => None,
+        }
+    }
+
+    pub(crate) fn result_json(&self) -> Option<&str> {
+        Some(&self.plan()?.result_json)
+    }
+
+    pub(crate) fn whisker_svg(&self) -> Option<&str> {
+        Some(&self.plan()?.whisker_svg)
+    }
+
+    /// The success matrix file (as `grasp plan --out` writes it).
+    pub(crate) fn matrix_file(&self) -> Option<Vec<u8>> {
+        Some(crate::report::matrix_bytes(self.plan()?.matrix.as_ref()?))
+    }
+
+    pub(crate) fn simulation_json(&self) -> Option<&str> {
+        match self.finished.as_deref()? {
+            Finished::Simulation(simulation) => Some(&simulation.simulation_json),
+            Finished::Plan(_) => None,
+        }
+    }
 }
 
 /// The Coordinator service, shared by both API versions.
@@ -494,6 +570,7 @@ impl CoordinatorService {
         let cache_key = use_cache.then_some(stored.cache_key.as_str());
         if let Some((existing, view)) = self.existing(&mut jobs, request.as_ref(), cache_key)? {
             drop(jobs);
+            self.scheduler.metrics().job("followed");
             return Ok(self.follow(render, existing, view));
         }
         jobs.admit(bytes, &self.limits)?;
@@ -523,6 +600,8 @@ impl CoordinatorService {
         };
         let view = self.launch(&mut jobs, job_id.clone(), entry, total, Vec::new(), task);
         drop(jobs);
+        self.scheduler.metrics().job("admitted");
+        tracing::info!(job = %job_id, perturbations = total, "job admitted");
         Ok(self.follow(render, job_id, view))
     }
 
@@ -620,11 +699,20 @@ impl CoordinatorService {
         ));
         let work = task(view.clone(), journal);
         let store = self.store.clone();
+        let metrics = self.scheduler.metrics().clone();
         let (id, job_view) = (job_id.clone(), view.clone());
         let handle = tokio::spawn(async move {
             let ended = work.await;
             let evaluated = job_view.borrow().progress().evaluated;
-            publish_end(&job_view, conclude(&store, &id, ended, evaluated));
+            let ended = conclude(&store, &id, ended, evaluated);
+            let state = match &ended {
+                Ok(_) => "done",
+                Err(failure) if failure.code == FailureCode::Cancelled => "cancelled",
+                Err(_) => "failed",
+            };
+            metrics.job(state);
+            tracing::info!(job = %id, state, evaluated, "job ended");
+            publish_end(&job_view, ended);
         });
         let abort = handle.abort_handle();
         // Record the end in the table once the task is over, however it ended.
@@ -686,7 +774,10 @@ impl CoordinatorService {
                 Err(reason) => Err(reason),
             };
             match started {
-                Ok(()) => resumed += 1,
+                Ok(()) => {
+                    resumed += 1;
+                    self.scheduler.metrics().job("resumed");
+                }
                 Err(reason) => {
                     tracing::warn!(job = %id, %reason, "cannot resume a stored job");
                     let failure = JobFailure::new(
@@ -766,6 +857,48 @@ impl CoordinatorService {
         Ok(self.load(&mut jobs, record)?.1)
     }
 
+    /// A job as the job page shows it, or NOT_FOUND.
+    pub(crate) fn job_view(&self, job_id: &str) -> Result<JobView, Status> {
+        Ok(JobView::of(job_id, &self.view(job_id)?))
+    }
+
+    /// The workers and their last health.
+    pub fn workers(&self) -> Vec<crate::scheduler::WorkerStatus> {
+        self.scheduler.workers()
+    }
+
+    /// The metrics text a scrape gets: the counters as they stand, and the gauges of the job
+    /// table and the workers read now.
+    pub fn metrics_text(&self) -> String {
+        let metrics = self.scheduler.metrics();
+        {
+            let jobs = lock(&self.jobs);
+            let running = jobs
+                .jobs
+                .values()
+                .filter(|job| !job.view.borrow().is_over());
+            metrics.running_jobs.set(running.count() as i64);
+            metrics
+                .admitted_memory
+                .set(i64::try_from(jobs.held_bytes).unwrap_or(i64::MAX));
+        }
+        let workers = self.workers();
+        for health in [
+            WorkerHealth::Healthy,
+            WorkerHealth::Unhealthy,
+            WorkerHealth::Unknown,
+        ] {
+            let count = workers.iter().filter(|w| w.health == health).count();
+            metrics
+                .workers
+                .get_or_create(&HealthLabels {
+                    health: health.name(),
+                })
+                .set(count as i64);
+        }
+        metrics.encode()
+    }
+
     /// The stored jobs `filter` selects, newest first, with the live progress of those
     /// running here.
     pub(crate) fn list(&self, filter: &JobFilter) -> Result<Vec<JobSummary>, Status> {
@@ -804,6 +937,7 @@ impl CoordinatorService {
         let evaluated = job.view.borrow().progress().evaluated;
         drop(jobs);
         if cancelled {
+            self.scheduler.metrics().job("cancelled");
             let ending = record::ending(&Err(JobFailure::cancelled()));
             if let Err(error) = self.store.finish(job_id, &ending, evaluated) {
                 tracing::error!(job = job_id, %error, "cannot record a cancellation");
@@ -966,7 +1100,22 @@ pub struct ServeConfig {
     pub shutdown_grace: Duration,
     /// Ended jobs are deleted from the store this long after they ended (checked hourly).
     pub retention: Option<Duration>,
+    /// What operators see beside the API.
+    pub observe: Observe,
 }
+
+/// The HTTP listeners a coordinator serves beside its gRPC API (none by default).
+#[derive(Debug, Default)]
+pub struct Observe {
+    /// Prometheus metrics at `/metrics`.
+    pub metrics: Option<TcpListener>,
+    /// The job page ([`crate::web`]).
+    pub page: Option<TcpListener>,
+}
+
+/// How often the workers' health is checked for the metrics and the page while no job calls
+/// them.
+const WORKER_HEALTH_SWEEP: Duration = Duration::from_secs(5);
 
 /// How often the store is swept of jobs past their retention.
 const RETENTION_SWEEP: Duration = Duration::from_secs(3600);
@@ -1005,12 +1154,14 @@ pub async fn run(
         store,
         shutdown_grace,
         retention,
+        observe,
     } = config;
     let sweeper = retention.map(|retention| tokio::spawn(sweep(store.clone(), retention)));
     let token = RequireToken::new(cluster.token.as_deref());
     let max_message = cluster.max_message_bytes;
     let service = CoordinatorService::new(cluster, limits, store);
     service.resume()?;
+    let observers = service.observe(observe, token.clone());
     let current = v2::server(service.clone(), max_message);
     let legacy = v1::server(service.clone(), max_message);
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
@@ -1020,7 +1171,7 @@ pub async fn run(
         grasp_proto::serve::reflection_services(&["grasp.v2.Coordinator", "grasp.v1.Coordinator"])?;
     use tonic::service::interceptor::InterceptedService;
     let stopped = service.stopping.clone();
-    let server = grasp_proto::serve::server(tls.as_ref())?
+    let server = grasp_proto::serve::server(tls.as_ref(), service.scheduler.metrics().rejected())?
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
@@ -1047,5 +1198,48 @@ pub async fn run(
     if let Some(sweeper) = sweeper {
         sweeper.abort();
     }
+    for observer in observers {
+        observer.abort();
+    }
     Ok(())
+}
+
+impl CoordinatorService {
+    /// Start the metrics endpoint and the job page on their listeners (each stops with the
+    /// service), and, with either, a sweep of the workers' health; the tasks started.
+    fn observe(&self, observe: Observe, token: RequireToken) -> Vec<tokio::task::JoinHandle<()>> {
+        let mut tasks = Vec::new();
+        if let Some(listener) = observe.metrics {
+            let service = self.clone();
+            let scrape = Arc::new(move || service.metrics_text());
+            let stopping = self.stopping.clone().cancelled_owned();
+            tasks.push(tokio::spawn(async move {
+                if let Err(error) =
+                    grasp_proto::observe::serve_metrics(listener, scrape, stopping).await
+                {
+                    tracing::error!(%error, "the metrics endpoint stopped");
+                }
+            }));
+        }
+        if let Some(listener) = observe.page {
+            let stopping = self.stopping.clone().cancelled_owned();
+            let page = crate::web::serve(listener, self.clone(), token, stopping);
+            tasks.push(tokio::spawn(async move {
+                if let Err(error) = page.await {
+                    tracing::error!(%error, "the job page stopped");
+                }
+            }));
+        }
+        if !tasks.is_empty() {
+            let scheduler = self.scheduler.clone();
+            tasks.push(tokio::spawn(async move {
+                let mut every = tokio::time::interval(WORKER_HEALTH_SWEEP);
+                loop {
+                    every.tick().await;
+                    scheduler.check_workers().await;
+                }
+            }));
+        }
+        tasks
+    }
 }

@@ -265,6 +265,11 @@ impl<A> RoundState<A> {
         self.rows_completed
     }
 
+    /// Shards not handed to any worker yet: never issued, or queued again.
+    pub fn waiting(&self) -> u64 {
+        (self.count - self.fresh) as u64 + self.queue.len() as u64
+    }
+
     pub fn backups(&self) -> u64 {
         self.backups
     }
@@ -324,7 +329,9 @@ impl<A> RoundState<A> {
             };
             if let Some(index) = candidate {
                 self.backups += 1;
-                return Take::Work(self.add_copy(index, worker, now));
+                let mut copy = self.add_copy(index, worker, now);
+                copy.backup = true;
+                return Take::Work(copy);
             }
         }
         Take::Wait
@@ -378,7 +385,9 @@ impl<A> RoundState<A> {
         let copy = self.next_copy;
         self.next_copy += 1;
         let cancel = CancellationToken::new();
-        if let Some(Shard::Running { copies, .. }) = self.shards.get_mut(&index) {
+        let mut attempt = 1;
+        if let Some(Shard::Running { copies, attempts }) = self.shards.get_mut(&index) {
+            attempt = *attempts + 1;
             copies.push(RunningCopy {
                 copy,
                 worker,
@@ -395,6 +404,8 @@ impl<A> RoundState<A> {
             },
             first,
             end,
+            attempt,
+            backup: false,
             cancel,
         }
     }

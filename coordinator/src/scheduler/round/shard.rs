@@ -22,6 +22,10 @@ pub struct Assignment {
     pub ticket: Ticket,
     pub first: u64,
     pub end: u64,
+    /// Which attempt at the shard this is, from 1 (failed attempts before it, plus one).
+    pub attempt: u32,
+    /// A second copy of a shard still running elsewhere (a backup or a straggler's copy).
+    pub backup: bool,
     /// Cancelled when another copy wins or the round ends without this one.
     pub cancel: CancellationToken,
 }

@@ -1,0 +1,181 @@
+//! A real browser for the tests: Debian's headless Chromium, driven over the Chrome DevTools
+//! protocol (a WebSocket of JSON commands) to read a live page and photograph it.
+
+use std::io::BufRead;
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+/// The Chromium binary: `$CHROMIUM`, else the first of Debian's names on the path.
+pub fn chromium() -> Option<std::path::PathBuf> {
+    if let Some(path) = std::env::var_os("CHROMIUM") {
+        return Some(path.into());
+    }
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .flat_map(|dir| ["chromium", "chromium-browser", "google-chrome"].map(|n| dir.join(n)))
+        .find(|candidate| candidate.is_file())
+}
+
+type Socket = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>;
+
+/// One headless Chromium showing one page.
+pub struct Browser {
+    child: Child,
+    socket: Socket,
+    next_id: u64,
+    _profile: tempfile::TempDir,
+}
+
+impl Browser {
+    /// Start Chromium on `url` and connect to its page (bounded: 30 s).
+    pub fn open(binary: &std::path::Path, url: &str) -> Browser {
+        use std::os::unix::process::CommandExt;
+        let profile = tempfile::tempdir().expect("a profile folder");
+        let mut child = Command::new(binary)
+            // Its own process group: its helper processes go with it.
+            .process_group(0)
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-dev-shm-usage",
+                "--no-first-run",
+                "--no-default-browser-check",
+                "--hide-scrollbars",
+                "--window-size=1280,1400",
+                "--remote-debugging-port=0",
+                "--remote-allow-origins=*",
+            ])
+            .arg(format!("--user-data-dir={}", profile.path().display()))
+            .arg(url)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{} does not start: {e}", binary.display()));
+        // "DevTools listening on ws://127.0.0.1:PORT/devtools/browser/ID" on standard error.
+        let stderr = child.stderr.take().expect("piped stderr");
+        let (sender, receiver) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                if let Some(rest) = line.split("DevTools listening on ws://").nth(1) {
+                    let _ = sender.send(rest.split('/').next().unwrap_or_default().to_owned());
+                }
+            }
+        });
+        let Ok(host) = receiver.recv_timeout(Duration::from_secs(30)) else {
+            let _ = child.kill();
+            panic!("chromium did not open its DevTools port within 30 s");
+        };
+        let page = page_socket_url(&host, url);
+        let (socket, _) = tungstenite::connect(page.as_str()).expect("the page's DevTools socket");
+        if let tungstenite::stream::MaybeTlsStream::Plain(stream) = socket.get_ref() {
+            stream
+                .set_read_timeout(Some(Duration::from_secs(30)))
+                .expect("a read timeout");
+        }
+        Browser {
+            child,
+            socket,
+            next_id: 1,
+            _profile: profile,
+        }
+    }
+
+    /// Send one DevTools command and wait for its answer's `result`.
+    pub fn command(&mut self, method: &str, params: Value) -> Value {
+        let id = self.next_id;
+        self.next_id += 1;
+        let message = json!({"id": id, "method": method, "params": params});
+        self.socket
+            .send(tungstenite::Message::text(message.to_string()))
+            .expect("a DevTools command sent");
+        loop {
+            let answer = self.socket.read().expect("a DevTools answer within 30 s");
+            let tungstenite::Message::Text(text) = answer else {
+                continue;
+            };
+            let value: Value = serde_json::from_str(text.as_str()).expect("DevTools JSON");
+            if value["id"] == id {
+                if let Some(error) = value.get("error") {
+                    panic!("DevTools {method} failed: {error}");
+                }
+                return value["result"].clone();
+            }
+        }
+    }
+
+    /// The value of a JavaScript expression in the page (a promise is awaited).
+    pub fn eval(&mut self, expression: &str) -> Value {
+        let result = self.command(
+            "Runtime.evaluate",
+            json!({"expression": expression, "returnByValue": true, "awaitPromise": true}),
+        );
+        if let Some(exception) = result.get("exceptionDetails") {
+            panic!("{expression} threw: {exception}");
+        }
+        result["result"]["value"].clone()
+    }
+
+    /// Evaluate `expression` until it is true (bounded by `within`): whether it became so.
+    pub fn wait_for(&mut self, expression: &str, within: Duration) -> bool {
+        let deadline = Instant::now() + within;
+        while Instant::now() < deadline {
+            if self.eval(expression) == Value::Bool(true) {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        false
+    }
+
+    /// A PNG of the whole page.
+    pub fn screenshot(&mut self) -> Vec<u8> {
+        use base64::Engine;
+        let shot = self.command(
+            "Page.captureScreenshot",
+            json!({"format": "png", "captureBeyondViewport": true}),
+        );
+        base64::engine::general_purpose::STANDARD
+            .decode(shot["data"].as_str().expect("screenshot data"))
+            .expect("base64 PNG")
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        // The whole group: the browser and its renderer, GPU and network processes.
+        let _ = Command::new("kill")
+            .arg("-KILL")
+            .arg(format!("-{}", self.child.id()))
+            .stderr(Stdio::null())
+            .status();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The DevTools socket of the page showing `url`, from `http://HOST/json/list` (bounded).
+fn page_socket_url(host: &str, url: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let listed = crate::http::get(host, "/json/list", None).body;
+        let targets: Value = serde_json::from_str(&listed).unwrap_or(Value::Null);
+        let page = targets.as_array().into_iter().flatten().find(|target| {
+            target["type"] == "page" && target["url"].as_str().is_some_and(|u| u.starts_with(url))
+        });
+        if let Some(socket) = page.and_then(|p| p["webSocketDebuggerUrl"].as_str()) {
+            return socket.to_owned();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "chromium shows no page at {url}: {listed}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
