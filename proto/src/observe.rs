@@ -212,14 +212,65 @@ pub const HTTP_CONCURRENT_REQUESTS: usize = 32;
 /// The longest one HTTP request may take before it is answered 408.
 pub const HTTP_REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// Requests one HTTP server of the system answers per second, in bursts of up to as many;
+/// more get 503 at once. A job page polls twice a second: a hundred open pages fit.
+pub const HTTP_REQUESTS_PER_SECOND: f64 = 200.0;
+
+/// A token bucket: [`HTTP_REQUESTS_PER_SECOND`] tokens a second, as many at most.
+#[derive(Debug)]
+struct Bucket {
+    tokens: f64,
+    filled: std::time::Instant,
+}
+
+impl Bucket {
+    fn take(&mut self) -> bool {
+        let now = std::time::Instant::now();
+        let refill = now.duration_since(self.filled).as_secs_f64() * HTTP_REQUESTS_PER_SECOND;
+        self.tokens = (self.tokens + refill).min(HTTP_REQUESTS_PER_SECOND);
+        self.filled = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// `router` with the bounds every HTTP server of the system keeps: at most
-/// [`HTTP_CONCURRENT_REQUESTS`] at once (the rest shed with 503), each within
-/// [`HTTP_REQUEST_TIMEOUT`].
+/// [`HTTP_REQUESTS_PER_SECOND`] requests a second and [`HTTP_CONCURRENT_REQUESTS`] at once
+/// (the rest answered 503 at once), each within [`HTTP_REQUEST_TIMEOUT`]. A flood of requests
+/// thus costs the gRPC service beside it a bounded share of the machine.
 pub fn bounded(router: axum::Router) -> axum::Router {
     use axum::error_handling::HandleErrorLayer;
     use axum::http::StatusCode;
+    use axum::response::IntoResponse;
     use tower::ServiceBuilder;
-    router.layer(
+    let bucket = Arc::new(std::sync::Mutex::new(Bucket {
+        tokens: HTTP_REQUESTS_PER_SECOND,
+        filled: std::time::Instant::now(),
+    }));
+    let rate = axum::middleware::from_fn(
+        move |request: axum::extract::Request, next: axum::middleware::Next| {
+            let admitted = bucket
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+                .take();
+            async move {
+                if admitted {
+                    next.run(request).await
+                } else {
+                    (
+                        StatusCode::SERVICE_UNAVAILABLE,
+                        "too many requests: try again shortly\n",
+                    )
+                        .into_response()
+                }
+            }
+        },
+    );
+    router.layer(rate).layer(
         ServiceBuilder::new()
             .layer(HandleErrorLayer::new(|error: tower::BoxError| async move {
                 if error.is::<tower::timeout::error::Elapsed>() {

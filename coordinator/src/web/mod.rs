@@ -20,6 +20,7 @@
 //! 503s, not the gRPC service's share of the machine.
 
 use std::future::Future;
+use std::sync::{Arc, Mutex};
 
 use axum::Json;
 use axum::extract::{Path, Request, State};
@@ -47,7 +48,12 @@ const MAX_JOB_ID_BYTES: usize = 64;
 struct Page {
     service: CoordinatorService,
     token: RequireToken,
+    /// The last overview's body, and when it was made.
+    overview: Arc<Mutex<Option<(std::time::Instant, axum::body::Bytes)>>>,
 }
+
+/// How long one overview answers every poller.
+const OVERVIEW_FRESH: std::time::Duration = std::time::Duration::from_millis(250);
 
 /// Serve the job page on `listener` until `shutdown`.
 pub async fn serve(
@@ -63,7 +69,11 @@ pub async fn serve(
 
 /// The page's routes, bounded.
 pub fn router(service: CoordinatorService, token: RequireToken) -> axum::Router {
-    let page = Page { service, token };
+    let page = Page {
+        service,
+        token,
+        overview: Arc::default(),
+    };
     let api = axum::Router::new()
         .route("/api/overview", get(overview))
         .route("/api/jobs/{id}", get(job))
@@ -193,6 +203,33 @@ struct Overview {
 }
 
 async fn overview(State(page): State<Page>) -> Response {
+    // One answer serves every poller for a moment: a hundred open pages (or a flood) cost
+    // the store one listing per OVERVIEW_FRESH, not one per request.
+    let cached = page
+        .overview
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .as_ref()
+        .filter(|(made, _)| made.elapsed() < OVERVIEW_FRESH)
+        .map(|(_, body)| body.clone());
+    let body = match cached {
+        Some(body) => body,
+        None => match fresh_overview(&page).await {
+            Ok(body) => {
+                *page
+                    .overview
+                    .lock()
+                    .unwrap_or_else(|poisoned| poisoned.into_inner()) =
+                    Some((std::time::Instant::now(), body.clone()));
+                body
+            }
+            Err(response) => return response,
+        },
+    };
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+async fn fresh_overview(page: &Page) -> Result<axum::body::Bytes, Response> {
     let filter = JobFilter {
         limit: Some(LISTED_JOBS),
         ..JobFilter::default()
@@ -202,8 +239,13 @@ async fn overview(State(page): State<Page>) -> Response {
     let listed = tokio::task::spawn_blocking(move || service.list(&filter)).await;
     let jobs = match listed {
         Ok(Ok(jobs)) => jobs,
-        Ok(Err(status)) => return from_status(status),
-        Err(error) => return problem(StatusCode::INTERNAL_SERVER_ERROR, error.to_string()),
+        Ok(Err(status)) => return Err(from_status(status)),
+        Err(error) => {
+            return Err(problem(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                error.to_string(),
+            ));
+        }
     };
     let workers = page
         .service
@@ -217,12 +259,14 @@ async fn overview(State(page): State<Page>) -> Response {
             slots: worker.slots,
         })
         .collect();
-    Json(Overview {
+    let overview = Overview {
         version: env!("CARGO_PKG_VERSION"),
         jobs: jobs.into_iter().map(JobRow::from).collect(),
         workers,
-    })
-    .into_response()
+    };
+    serde_json::to_vec(&overview)
+        .map(axum::body::Bytes::from)
+        .map_err(|error| problem(StatusCode::INTERNAL_SERVER_ERROR, error.to_string()))
 }
 
 /// The job `id` names, or the answer saying why there is none.
