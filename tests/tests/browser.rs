@@ -43,6 +43,17 @@ fn the_job_page_follows_a_running_job_and_shows_its_result() {
     ]);
     let page = coordinator.page.clone().expect("a page");
 
+    // The page first, live before the job exists (Chromium may take seconds to start).
+    let mut browser = Browser::open(&binary, &format!("{page}#token={TOKEN}"));
+    let loaded = browser.wait_for(
+        "document.getElementById('status')?.textContent.includes('updated')",
+        Duration::from_secs(60),
+    );
+    assert!(
+        loaded,
+        "the page never loaded its overview: {}",
+        browser.eval("document.body.innerText")
+    );
     // A job of some seconds, in small shards: its progress moves many times.
     let out = dir.path().join("out");
     let job = std::thread::spawn({
@@ -71,13 +82,14 @@ fn the_job_page_follows_a_running_job_and_shows_its_result() {
         }
     });
 
-    let mut browser = Browser::open(&binary, &format!("{page}#token={TOKEN}"));
+    let running = browser.wait_for(
+        "document.getElementById('job-state')?.dataset.state === 'running'",
+        Duration::from_secs(60),
+    );
     assert!(
-        browser.wait_for(
-            "document.getElementById('job-state')?.dataset.state === 'running'",
-            Duration::from_secs(60)
-        ),
-        "the page never showed the job running"
+        running,
+        "the page never showed the job running: {}",
+        browser.eval("document.body.innerText")
     );
     // Progress as the page shows it, read from the same page load: it must rise.
     let mut seen: Vec<u64> = Vec::new();

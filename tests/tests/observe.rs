@@ -284,10 +284,10 @@ fn json_logs_follow_a_job_from_the_coordinator_into_its_worker() {
     assert_eq!(firsts, expected);
 }
 
-#[test]
-fn the_page_api_needs_its_token_and_answers_bad_requests_plainly() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let token = token_file(dir.path());
+/// A worker and a coordinator with a token and the job page: the token file, both
+/// processes and the page's host.
+fn with_page(dir: &std::path::Path) -> (String, WorkerProcess, WorkerProcess, String) {
+    let token = token_file(dir);
     let worker = WorkerProcess::start(&["--token-file", &token]);
     let coordinator = WorkerProcess::coordinator(&[
         "--workers",
@@ -298,6 +298,13 @@ fn the_page_api_needs_its_token_and_answers_bad_requests_plainly() {
         "127.0.0.1:0",
     ]);
     let page = host_of(coordinator.page.as_deref().expect("a page")).to_owned();
+    (token, worker, coordinator, page)
+}
+
+#[test]
+fn the_page_api_needs_its_token_and_answers_bad_requests_plainly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (token, _worker, coordinator, page) = with_page(dir.path());
 
     // The page and its assets hold no data: no token needed.
     for (path, kind) in [
@@ -398,17 +405,7 @@ fn the_page_api_needs_its_token_and_answers_bad_requests_plainly() {
 #[test]
 fn a_flood_of_page_requests_is_bounded_and_jobs_go_on() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let token = token_file(dir.path());
-    let worker = WorkerProcess::start(&["--token-file", &token]);
-    let coordinator = WorkerProcess::coordinator(&[
-        "--workers",
-        &worker.address,
-        "--token-file",
-        &token,
-        "--http-listen",
-        "127.0.0.1:0",
-    ]);
-    let page = host_of(coordinator.page.as_deref().expect("a page")).to_owned();
+    let (token, _worker, coordinator, page) = with_page(dir.path());
     let quiet = plan_through(
         &coordinator.address,
         &token,

@@ -77,10 +77,7 @@ pub fn router(service: CoordinatorService, token: RequireToken) -> axum::Router 
     let api = axum::Router::new()
         .route("/api/overview", get(overview))
         .route("/api/jobs/{id}", get(job))
-        .route("/api/jobs/{id}/result.json", get(result_json))
-        .route("/api/jobs/{id}/whisker.svg", get(whisker_svg))
-        .route("/api/jobs/{id}/matrix", get(matrix))
-        .route("/api/jobs/{id}/simulation.json", get(simulation_json))
+        .route("/api/jobs/{id}/{file}", get(job_file))
         .route_layer(axum::middleware::from_fn_with_state(
             page.clone(),
             authorize,
@@ -292,73 +289,48 @@ async fn job(State(page): State<Page>, Path(id): Path<String>) -> Response {
     }
 }
 
-/// One of a finished job's files, for download.
-fn file(id: &str, name: &str, content_type: &'static str, body: Vec<u8>) -> Response {
-    let disposition = format!("attachment; filename=\"{id}-{name}\"");
+/// One of a finished job's files (`result.json`, `whisker.svg`, `matrix`,
+/// `simulation.json`), for download.
+async fn job_file(State(page): State<Page>, Path((id, name)): Path<(String, String)>) -> Response {
+    let view = match find(&page, id.clone()).await {
+        Ok(view) => view,
+        Err(response) => return response,
+    };
+    let (content_type, download, body, missing) = match name.as_str() {
+        "result.json" => (
+            "application/json",
+            "result.json",
+            view.result_json().map(|text| text.as_bytes().to_vec()),
+            "result (yet)",
+        ),
+        "whisker.svg" => (
+            "image/svg+xml",
+            "whisker.svg",
+            view.whisker_svg().map(|text| text.as_bytes().to_vec()),
+            "whisker diagram (yet)",
+        ),
+        "matrix" => (
+            "application/octet-stream",
+            "matrix.bin",
+            view.matrix_file(),
+            "success matrix (it is kept when a plan asks for it)",
+        ),
+        "simulation.json" => (
+            "application/json",
+            "simulation.json",
+            view.simulation_json().map(|text| text.as_bytes().to_vec()),
+            "simulation result (yet)",
+        ),
+        _ => return problem(StatusCode::NOT_FOUND, format!("jobs have no file {name:?}")),
+    };
+    let Some(body) = body else {
+        return problem(StatusCode::NOT_FOUND, format!("job {id} has no {missing}"));
+    };
     let mut response = ([(header::CONTENT_TYPE, content_type)], body).into_response();
-    if let Ok(value) = HeaderValue::from_str(&disposition) {
+    if let Ok(value) = HeaderValue::from_str(&format!("attachment; filename=\"{id}-{download}\"")) {
         response
             .headers_mut()
             .insert(header::CONTENT_DISPOSITION, value);
     }
     response
-}
-
-fn missing(id: &str, what: &str) -> Response {
-    problem(StatusCode::NOT_FOUND, format!("job {id} has no {what}"))
-}
-
-async fn result_json(State(page): State<Page>, Path(id): Path<String>) -> Response {
-    match find(&page, id.clone()).await {
-        Ok(view) => match view.result_json() {
-            Some(text) => file(
-                &id,
-                "result.json",
-                "application/json",
-                text.as_bytes().to_vec(),
-            ),
-            None => missing(&id, "result (yet)"),
-        },
-        Err(response) => response,
-    }
-}
-
-async fn whisker_svg(State(page): State<Page>, Path(id): Path<String>) -> Response {
-    match find(&page, id.clone()).await {
-        Ok(view) => match view.whisker_svg() {
-            Some(text) => file(
-                &id,
-                "whisker.svg",
-                "image/svg+xml",
-                text.as_bytes().to_vec(),
-            ),
-            None => missing(&id, "whisker diagram (yet)"),
-        },
-        Err(response) => response,
-    }
-}
-
-async fn matrix(State(page): State<Page>, Path(id): Path<String>) -> Response {
-    match find(&page, id.clone()).await {
-        Ok(view) => match view.matrix_file() {
-            Some(bytes) => file(&id, "matrix.bin", "application/octet-stream", bytes),
-            None => missing(&id, "success matrix (it is kept when a plan asks for it)"),
-        },
-        Err(response) => response,
-    }
-}
-
-async fn simulation_json(State(page): State<Page>, Path(id): Path<String>) -> Response {
-    match find(&page, id.clone()).await {
-        Ok(view) => match view.simulation_json() {
-            Some(text) => file(
-                &id,
-                "simulation.json",
-                "application/json",
-                text.as_bytes().to_vec(),
-            ),
-            None => missing(&id, "simulation result (yet)"),
-        },
-        Err(response) => response,
-    }
 }
