@@ -122,6 +122,24 @@ pub async fn bind(address: std::net::SocketAddr) -> Result<tokio::net::TcpListen
         .map_err(|source| BadFlags::CannotListen { address, source }.into())
 }
 
+/// A listener on `address` when one is asked for, announced on standard output as
+/// `WHAT http://ADDRESS PATH` (before the gRPC address, which tests and scripts wait for).
+async fn bind_announced(
+    address: Option<std::net::SocketAddr>,
+    what: &str,
+    path: &str,
+) -> Result<Option<tokio::net::TcpListener>, CliError> {
+    let Some(address) = address else {
+        return Ok(None);
+    };
+    let listener = bind(address).await?;
+    let bound = listener
+        .local_addr()
+        .context("the listener has no address")?;
+    println!("{what} http://{bound}{path}");
+    Ok(Some(listener))
+}
+
 pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
     let limits = args.limits()?;
     let shutdown_grace = seconds("shutdown-grace", args.shutdown_grace, 3600.0)?;
@@ -143,27 +161,10 @@ pub fn run(args: CoordinatorArgs) -> Result<(), CliError> {
         let address = listener
             .local_addr()
             .context("the listener has no address")?;
-        let mut observe = Observe::default();
-        if let Some(metrics) = args.metrics_listen {
-            let listener = bind(metrics).await?;
-            println!(
-                "metrics on http://{}/metrics",
-                listener
-                    .local_addr()
-                    .context("the listener has no address")?
-            );
-            observe.metrics = Some(listener);
-        }
-        if let Some(page) = args.http_listen {
-            let listener = bind(page).await?;
-            println!(
-                "job page on http://{}/",
-                listener
-                    .local_addr()
-                    .context("the listener has no address")?
-            );
-            observe.page = Some(listener);
-        }
+        let observe = Observe {
+            metrics: bind_announced(args.metrics_listen, "metrics on", "/metrics").await?,
+            page: bind_announced(args.http_listen, "job page on", "/").await?,
+        };
         println!("listening on {address}");
         tracing::info!(%address, "coordinator serving");
         let tls = args.tls_cert.clone().zip(args.tls_key.clone());

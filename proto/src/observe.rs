@@ -288,12 +288,13 @@ pub fn bounded(router: axum::Router) -> axum::Router {
     )
 }
 
-/// Serve `GET /metrics` on `listener` until `shutdown`: `scrape` renders the text each time.
-pub async fn serve_metrics(
+/// Serve `GET /metrics` on `listener` until `shutdown`, in a task of its own (a failure is
+/// logged): `scrape` renders the text each time.
+pub fn spawn_metrics(
     listener: tokio::net::TcpListener,
     scrape: Arc<dyn Fn() -> String + Send + Sync>,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> std::io::Result<()> {
+) -> tokio::task::JoinHandle<()> {
     use axum::http::header::CONTENT_TYPE;
     let router = axum::Router::new().route(
         "/metrics",
@@ -302,9 +303,14 @@ pub async fn serve_metrics(
             async move { ([(CONTENT_TYPE, METRICS_CONTENT_TYPE)], scrape()) }
         }),
     );
-    axum::serve(listener, bounded(router))
-        .with_graceful_shutdown(shutdown)
-        .await
+    tokio::spawn(async move {
+        let served = axum::serve(listener, bounded(router))
+            .with_graceful_shutdown(shutdown)
+            .await;
+        if let Err(error) = served {
+            tracing::error!(%error, "the metrics endpoint stopped");
+        }
+    })
 }
 
 /// Whether a server may listen on `address` as configured: a non-loopback address needs a

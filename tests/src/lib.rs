@@ -90,6 +90,13 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
+/// A file `dir/token` holding `token`, for `--token-file`: its path.
+pub fn token_file(dir: &Path, token: &str) -> String {
+    let path = dir.join("token");
+    std::fs::write(&path, token).expect("token written");
+    path.to_str().expect("utf-8 path").to_owned()
+}
+
 /// Run `grasp` with arguments in a working folder.
 pub fn grasp(args: &[&str], cwd: &Path) -> Output {
     Command::new(binary("grasp"))

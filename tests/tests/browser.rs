@@ -25,9 +25,7 @@ fn the_job_page_follows_a_running_job_and_shows_its_result() {
         return;
     };
     let dir = tempfile::tempdir().expect("tempdir");
-    let token = dir.path().join("token");
-    std::fs::write(&token, TOKEN).expect("token written");
-    let token = token.to_str().expect("utf-8").to_owned();
+    let token = grasp_tests::token_file(dir.path(), TOKEN);
     let workers = [
         WorkerProcess::start(&["--token-file", &token, "--threads", "1"]),
         WorkerProcess::start(&["--token-file", &token, "--threads", "1"]),

@@ -12,9 +12,7 @@ use serde_json::Value;
 const TOKEN: &str = "observe-secret-token";
 
 fn token_file(dir: &std::path::Path) -> String {
-    let path = dir.join("token");
-    std::fs::write(&path, TOKEN).expect("token written");
-    path.to_str().expect("utf-8").to_owned()
+    grasp_tests::token_file(dir, TOKEN)
 }
 
 fn scrape(process: &WorkerProcess) -> String {
@@ -492,9 +490,11 @@ fn the_coordinator_serves_a_network_only_with_a_token_or_an_explicit_opt_out() {
     }
     // With a token, or told to, it serves.
     let token = token_file(dir.path());
-    let guarded = WorkerProcess::spawn_with_env(
-        "grasp",
-        &[
+    for allowed in [
+        &["--token-file", token.as_str()][..],
+        &["--insecure-no-auth"],
+    ] {
+        let mut arguments = vec![
             "coordinator",
             "--listen",
             "0.0.0.0:0",
@@ -502,29 +502,13 @@ fn the_coordinator_serves_a_network_only_with_a_token_or_an_explicit_opt_out() {
             "127.0.0.1:1",
             "--store",
             ":memory:",
-            "--token-file",
-            &token,
-        ],
-        &[],
-    );
-    assert!(
-        guarded.address.starts_with("0.0.0.0:"),
-        "{}",
-        guarded.address
-    );
-    let open = WorkerProcess::spawn_with_env(
-        "grasp",
-        &[
-            "coordinator",
-            "--listen",
-            "0.0.0.0:0",
-            "--workers",
-            "127.0.0.1:1",
-            "--store",
-            ":memory:",
-            "--insecure-no-auth",
-        ],
-        &[],
-    );
-    assert!(open.address.starts_with("0.0.0.0:"), "{}", open.address);
+        ];
+        arguments.extend_from_slice(allowed);
+        let serving = WorkerProcess::spawn_with_env("grasp", &arguments, &[]);
+        assert!(
+            serving.address.starts_with("0.0.0.0:"),
+            "{allowed:?}: {}",
+            serving.address
+        );
+    }
 }

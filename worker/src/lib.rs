@@ -212,11 +212,8 @@ impl WorkerService {
         &self,
         request: Result<ShardRequest, Status>,
     ) -> Result<v2::EvaluateShardResponse, Status> {
-        let started = Instant::now();
-        let answer = self.evaluate_counted(request).await;
-        let seconds = started.elapsed().as_secs_f64();
-        self.metrics.shard(ShardKind::evaluate, &answer, seconds);
-        answer
+        self.counted(ShardKind::evaluate, self.evaluate_counted(request))
+            .await
     }
 
     async fn evaluate_counted(
@@ -259,10 +256,20 @@ impl WorkerService {
         &self,
         request: Result<SimulationShard, Status>,
     ) -> Result<v2::SimulateShardResponse, Status> {
+        self.counted(ShardKind::simulate, self.simulate_counted(request))
+            .await
+    }
+
+    /// A shard call's answer, counted in the metrics with how long it took.
+    async fn counted<T>(
+        &self,
+        kind: ShardKind,
+        call: impl Future<Output = Result<T, Status>>,
+    ) -> Result<T, Status> {
         let started = Instant::now();
-        let answer = self.simulate_counted(request).await;
-        let seconds = started.elapsed().as_secs_f64();
-        self.metrics.shard(ShardKind::simulate, &answer, seconds);
+        let answer = call.await;
+        self.metrics
+            .shard(kind, &answer, started.elapsed().as_secs_f64());
         answer
     }
 

@@ -96,14 +96,7 @@ async fn main() -> ExitCode {
             println!("metrics on http://{}/metrics", listener.local_addr()?);
             let metrics = config.metrics.clone();
             let scrape = std::sync::Arc::new(move || metrics.encode());
-            tokio::spawn(async move {
-                let forever = std::future::pending::<()>();
-                if let Err(error) =
-                    grasp_proto::observe::serve_metrics(listener, scrape, forever).await
-                {
-                    tracing::error!(%error, "the metrics endpoint stopped");
-                }
-            });
+            grasp_proto::observe::spawn_metrics(listener, scrape, std::future::pending());
         }
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await

@@ -1213,13 +1213,9 @@ impl CoordinatorService {
             let service = self.clone();
             let scrape = Arc::new(move || service.metrics_text());
             let stopping = self.stopping.clone().cancelled_owned();
-            tasks.push(tokio::spawn(async move {
-                if let Err(error) =
-                    grasp_proto::observe::serve_metrics(listener, scrape, stopping).await
-                {
-                    tracing::error!(%error, "the metrics endpoint stopped");
-                }
-            }));
+            tasks.push(grasp_proto::observe::spawn_metrics(
+                listener, scrape, stopping,
+            ));
         }
         if let Some(listener) = observe.page {
             let stopping = self.stopping.clone().cancelled_owned();
