@@ -20,6 +20,16 @@ pub struct JobLabels {
     pub state: &'static str,
 }
 
+/// Every `state` of `grasp_jobs_total`.
+const JOB_STATES: [&str; 6] = [
+    "admitted",
+    "resumed",
+    "followed",
+    "done",
+    "failed",
+    "cancelled",
+];
+
 /// `grasp_shards_total{outcome}`: what became of each shard copy sent to a worker.
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct ShardLabels {
@@ -190,6 +200,15 @@ impl Default for CoordinatorMetrics {
 impl CoordinatorMetrics {
     pub(crate) fn job(&self, state: &'static str) {
         self.jobs.get_or_create(&JobLabels { state }).inc();
+    }
+
+    /// Every job event counted so far (admissions, resumptions, follows, endings): it
+    /// changes whenever the list of jobs or a job's state does.
+    pub(crate) fn job_events(&self) -> u64 {
+        JOB_STATES
+            .iter()
+            .map(|&state| self.jobs.get_or_create(&JobLabels { state }).get())
+            .sum()
     }
 
     pub(crate) fn shard(&self, outcome: ShardOutcome) {

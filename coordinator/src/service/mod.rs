@@ -862,6 +862,11 @@ impl CoordinatorService {
         Ok(JobView::of(job_id, &self.view(job_id)?))
     }
 
+    /// A number that changes whenever a job is admitted, resumed, followed or ends.
+    pub(crate) fn job_events(&self) -> u64 {
+        self.scheduler.metrics().job_events()
+    }
+
     /// The workers and their last health.
     pub fn workers(&self) -> Vec<crate::scheduler::WorkerStatus> {
         self.scheduler.workers()

@@ -48,8 +48,15 @@ const MAX_JOB_ID_BYTES: usize = 64;
 struct Page {
     service: CoordinatorService,
     token: RequireToken,
-    /// The last overview's body, and when it was made.
-    overview: Arc<Mutex<Option<(std::time::Instant, axum::body::Bytes)>>>,
+    /// The last overview made.
+    overview: Arc<Mutex<Option<MadeOverview>>>,
+}
+
+/// An overview's body, when it was made, and the service's job events then.
+struct MadeOverview {
+    at: std::time::Instant,
+    events: u64,
+    body: axum::body::Bytes,
 }
 
 /// How long one overview answers every poller.
@@ -202,13 +209,16 @@ struct Overview {
 async fn overview(State(page): State<Page>) -> Response {
     // One answer serves every poller for a moment: a hundred open pages (or a flood) cost
     // the store one listing per OVERVIEW_FRESH, not one per request.
+    // A job admitted or ended since makes it stale at once: a client that has just
+    // submitted a job, or seen it end, finds it so in the next overview.
+    let events = page.service.job_events();
     let cached = page
         .overview
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
         .as_ref()
-        .filter(|(made, _)| made.elapsed() < OVERVIEW_FRESH)
-        .map(|(_, body)| body.clone());
+        .filter(|made| made.events == events && made.at.elapsed() < OVERVIEW_FRESH)
+        .map(|made| made.body.clone());
     let body = match cached {
         Some(body) => body,
         None => match fresh_overview(&page).await {
@@ -216,8 +226,11 @@ async fn overview(State(page): State<Page>) -> Response {
                 *page
                     .overview
                     .lock()
-                    .unwrap_or_else(|poisoned| poisoned.into_inner()) =
-                    Some((std::time::Instant::now(), body.clone()));
+                    .unwrap_or_else(|poisoned| poisoned.into_inner()) = Some(MadeOverview {
+                    at: std::time::Instant::now(),
+                    events,
+                    body: body.clone(),
+                });
                 body
             }
             Err(response) => return response,
