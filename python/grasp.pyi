@@ -18,26 +18,56 @@ class InvalidPart(ValueError):
 class InvalidParameter(ValueError):
     """A planning parameter is out of its range or contradicts another."""
 
+class InvalidResult(ValueError):
+    """A file or text that is not a plan's result (result.json, matrix.bin)."""
+
+class Stopped(RuntimeError):
+    """A run stopped before its end by its progress callback (it returned False)."""
+
 class ClusterError(RuntimeError):
     """A run through workers failed (no worker reachable, refused token, a shard out of
     attempts, ...)."""
 
+ArrayLike2 = Union[npt.ArrayLike, Sequence[Sequence[float]]]
+"""Any (n, 2) array-like of numbers: a numpy array, a list of (x, y) or [x, y]."""
+
+Tolerance = dict[str, Any]
+"""`{"vertex_sigma": s, "com_sigma": s}`, each s a fraction of R_max (a number or
+`{"fraction_of_r_max": f}`) or `{"absolute": length}`; a key left out keeps its default."""
+
 class Part:
-    """A part: an extruded polygon, its centre of mass and its tolerance."""
+    """A part: an extruded polygon, its centre of mass and its tolerance. Equal parts are the
+    same part file; parts pickle and copy."""
 
     def __init__(
         self,
-        vertices: Sequence[Tuple[float, float]],
+        vertices: ArrayLike2,
         *,
-        com: Optional[Tuple[float, float]] = None,
-        tolerance: Optional[dict[str, Any]] = None,
+        com: Optional[Sequence[float]] = None,
+        tolerance: Optional[Tolerance] = None,
         name: str = "part",
         units: str = "mm",
         description: Optional[str] = None,
     ) -> None:
         """A part as a part file gives it (docs/part-format.md): `com` defaults to the area
-        centroid, `tolerance` (`{"vertex_sigma": {"fraction_of_r_max": 0.02}, "com_sigma":
-        {"absolute": 1.5}}`) to 0.02 and 0.07 R_max. Raises InvalidPart."""
+        centroid, `tolerance` to 0.02 and 0.07 R_max. Raises InvalidPart naming the problem
+        (a vertex that is not finite, by its index), InvalidParameter for a bad tolerance,
+        TypeError for what is not an outline."""
+
+    @staticmethod
+    def from_json(text: str) -> Part:
+        """A part from the text of a part file (as `to_json` gives it)."""
+    def to_json(self) -> str:
+        """The part file (JSON) of this part."""
+    def with_tolerance(self, tolerance: Tolerance) -> Part:
+        """The same part with another tolerance (missing keys kept from this part's)."""
+    @property
+    def tolerance(self) -> Tolerance:
+        """The tolerance as the part file states it."""
+    @property
+    def sigmas(self) -> Tuple[float, float]:
+        """The tolerance's standard deviations in part units: (vertex, com)."""
+    def __eq__(self, other: object) -> bool: ...
 
     @staticmethod
     def from_file(
@@ -48,7 +78,7 @@ class Part:
         units: Optional[str] = None,
         arc_tolerance: Optional[float] = None,
         join_gap: Optional[float] = None,
-        tolerance: Optional[dict[str, Any]] = None,
+        tolerance: Optional[Tolerance] = None,
     ) -> Part:
         """Read a part file (JSON) or import a drawing (.dxf, .svg; docs/drawings.md) with
         the keywords of `grasp import`. Raises OSError if it cannot be read, InvalidPart if it
@@ -69,38 +99,153 @@ class Part:
     def com(self) -> Tuple[float, float]: ...
     @property
     def r_max(self) -> float:
-        """The largest distance from the COM to a vertex: the model's length scale."""
+        """The largest distance from the nominal outline's area centroid to a vertex: the
+        model's length scale (fractional sigmas are fractions of it)."""
 
 class PlanOutcome:
-    """A plan's result."""
+    """A plan's result, made from the files `grasp plan` writes (result.json, whisker.svg,
+    matrix.bin) however it ran; it pickles, copies and loads back."""
 
+    @staticmethod
+    def from_json(text: str) -> PlanOutcome:
+        """A result from a result.json's text (without its whisker diagram). Raises
+        InvalidResult."""
+    @staticmethod
+    def load(path: Union[str, PathLike[str]]) -> PlanOutcome:
+        """A result saved by `save` or `grasp plan --out`: a folder or its result.json."""
     @property
     def best(self) -> Optional[int]:
         """g*: the id of the grasp with the highest Q (lowest id on ties)."""
     @property
     def q_star(self) -> float: ...
     @property
+    def strategy(self) -> str:
+        """"uniform", "elimination", "race" or "thompson"."""
+    @property
     def q(self) -> npt.NDArray[np.float64]:
-        """Q per candidate grasp, shape (grasps,)."""
+        """Q per candidate grasp, shape (grasps,): successes / trials."""
     @property
     def q_lower95(self) -> npt.NDArray[np.float64]:
         """The 95% Wilson lower bound of each Q."""
     @property
-    def successes(self) -> npt.NDArray[np.uint64]: ...
+    def successes(self) -> npt.NDArray[np.int64]: ...
     @property
-    def trials(self) -> npt.NDArray[np.uint64]: ...
+    def trials(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def contact(self) -> npt.NDArray[np.float64]:
+        """Each grasp's contact point on the nominal part, shape (grasps, 2)."""
+    @property
+    def approach(self) -> npt.NDArray[np.float64]:
+        """Each grasp's approach direction, a unit vector, shape (grasps, 2)."""
+    @property
+    def phi_deg(self) -> npt.NDArray[np.float64]:
+        """Each grasp's approach angle to its edge's normal, degrees."""
+    @property
+    def edge(self) -> npt.NDArray[np.int64]:
+        """The nominal edge each grasp's contact lies on."""
+    @property
+    def nominal_success(self) -> npt.NDArray[np.bool_]: ...
     @property
     def matrix(self) -> npt.NDArray[np.bool_]:
-        """The success matrix, shape (perturbations, grasps). Raises InvalidParameter when
-        the plan ran with matrix=False."""
+        """The success matrix, shape (perturbations, grasps), read-only and the same array on
+        every access. Raises InvalidParameter when the plan ran with matrix=False."""
+    @property
+    def evaluated(self) -> npt.NDArray[np.bool_]:
+        """Which cells of `matrix` were evaluated (k < trials[g]). Raises InvalidParameter
+        after Thompson sampling."""
+    def to_pandas(self) -> Any:
+        """The grasps as a pandas DataFrame indexed by grasp id (needs pandas)."""
     def to_json(self) -> str:
         """result.json as `grasp plan` writes it."""
     def to_dict(self) -> dict[str, Any]:
         """result.json as a dict."""
     def save(self, folder: Union[str, PathLike[str]]) -> None:
-        """Write result.json and whisker.svg into `folder`, all or nothing."""
-    def _repr_svg_(self) -> str:
+        """Write result.json, whisker.svg and (when kept) matrix.bin into `folder`, all or
+        nothing."""
+    def _repr_svg_(self) -> Optional[str]:
         """The whisker diagram (shown by Jupyter)."""
+
+def load(path: Union[str, PathLike[str]]) -> PlanOutcome:
+    """A saved result: `PlanOutcome.load(path)`."""
+
+class SimulationOutcome:
+    """A simulation's result: simulation.json as `grasp simulate` writes it."""
+
+    @staticmethod
+    def from_json(text: str) -> SimulationOutcome: ...
+    @property
+    def ids(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def rate(self) -> npt.NDArray[np.float64]:
+        """Each grasp's physics success rate."""
+    @property
+    def interval95(self) -> npt.NDArray[np.float64]:
+        """Each rate's 95% Wilson interval, shape (grasps, 2)."""
+    @property
+    def successes(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def trials(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def nominal_held(self) -> npt.NDArray[np.bool_]: ...
+    def to_json(self) -> str: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    def save(self, folder: Union[str, PathLike[str]]) -> None:
+        """Write simulation.json (and a single grasp's motion pictures), all or nothing."""
+    def _repr_svg_(self) -> Optional[str]: ...
+
+def simulate(
+    part: Part,
+    *,
+    grasps: Optional[Sequence[int]] = None,
+    perturbations: int = 20,
+    max_attempts: int = 32,
+    threads: int = 0,
+    sim_config: Optional[dict[str, Any]] = None,
+    time_step: Optional[float] = None,
+    progress: Optional[Callable[[int, int], object]] = None,
+    seed: Optional[int] = None,
+    dc: Optional[float] = None,
+    rho: Optional[float] = None,
+    angles: Optional[int] = None,
+    max_angle: Optional[float] = None,
+    angle_list: Optional[Sequence[float]] = None,
+    jaw_width: Optional[float] = None,
+    jaw_width_abs: Optional[float] = None,
+    mu: Optional[float] = None,
+    vertex_sigma: Optional[float] = None,
+    com_sigma: Optional[float] = None,
+    vertex_sigma_abs: Optional[float] = None,
+    com_sigma_abs: Optional[float] = None,
+    length_tolerance: Optional[float] = None,
+    length_margin: Optional[float] = None,
+    angle_margin: Optional[float] = None,
+    slip_closure: bool = False,
+    strict_vertex_closure: bool = False,
+) -> SimulationOutcome:
+    """The candidates pushed in rigid-body physics on the plan's perturbed parts, as `grasp
+    simulate`. Stoppable like `plan`. Raises InvalidParameter, InvalidPart, Stopped."""
+
+class LocalCluster:
+    """Worker processes on this machine, on loopback with a token of their own:
+    `with LocalCluster(4) as cluster: plan(part, **cluster.keywords)`."""
+
+    def __init__(
+        self,
+        n_workers: int = 2,
+        *,
+        threads: int = 1,
+        binary: Optional[Union[str, PathLike[str]]] = None,
+    ) -> None: ...
+    @property
+    def workers(self) -> list[str]: ...
+    @property
+    def token_file(self) -> str: ...
+    @property
+    def keywords(self) -> dict[str, Any]:
+        """`workers` and `token_file`, as `plan`'s keywords."""
+    def close(self) -> None: ...
+    def __enter__(self) -> LocalCluster: ...
+    def __exit__(self, *exc: object) -> bool: ...
 
 def plan(
     part: Part,
@@ -119,6 +264,8 @@ def plan(
     mu: Optional[float] = None,
     vertex_sigma: Optional[float] = None,
     com_sigma: Optional[float] = None,
+    vertex_sigma_abs: Optional[float] = None,
+    com_sigma_abs: Optional[float] = None,
     length_tolerance: Optional[float] = None,
     length_margin: Optional[float] = None,
     angle_margin: Optional[float] = None,
@@ -151,20 +298,11 @@ def plan(
     tls_ca: Optional[Union[str, PathLike[str]]] = None,
     tls_domain: Optional[str] = None,
 ) -> PlanOutcome:
-    """Plan grasps in-process; through `workers` ("host:port") or `workers_dns`; or submitted
-    to a running `grasp coordinator` (`coordinator="http://host:port"`). `strategy` is
-    "uniform", "elimination", "race" (certified best-grasp search with `epsilon`, `delta`,
-    `batch`, `max_perturbations`; its certificate is `to_dict()["search"]`) or "thompson"
-    (Thompson sampling with `top`, `batch`, `max_perturbations`; no guarantee). `mode` is "sync"
-    (default: the same numbers everywhere), "async" (the first `first` shards; the result
-    records which) or "backup". The GIL is released while it runs; `progress(evaluated,
-    total)` is called as perturbations finish (an exception it raises is raised when the plan
-    ends). Keywords are `grasp plan`'s flags; what is not given keeps the CLI's default
-    (N = 100, seed 1, shard size 25, ...); the token comes from `token_file` or GRASP_TOKEN.
-    With a coordinator: a result its store holds for the same job comes back at once unless
-    `no_cache`; a coordinator that goes away mid-job is tried again for `reconnect_for`
-    seconds (default 60), following the resumed job to the same result.
-    Raises InvalidParameter, InvalidPart or ClusterError."""
+    """Plan grasps for a toleranced part (help(grasp.plan) documents every keyword).
+    Ctrl-C stops it within a second (through a coordinator, cancelling the job); so does a
+    `progress` returning False (raising Stopped) or raising (its exception is raised). For a
+    search, a last progress call (used, used) completes a bar. Raises InvalidParameter,
+    InvalidPart, ClusterError, Stopped."""
 
 def jobs(
     *,

@@ -531,14 +531,14 @@ fn follow(args: FollowArgs) -> Result<(), CliError> {
     .reconnect_for()?;
     let settings = args.access.settings();
     let (token, tls) = (settings.token()?, settings.tls()?);
-    let followed = grasp_coordinator::client::watch_and_follow(
-        &args.coordinator,
-        token.as_deref(),
-        tls.as_ref(),
-        &args.job,
-        &|_| {},
+    let following = grasp_coordinator::client::Following {
+        url: &args.coordinator,
+        token: token.as_deref(),
+        tls: tls.as_ref(),
         reconnect_for,
-    )?;
+        stop: &grasp_core::plan::Stop::default(),
+    };
+    let followed = grasp_coordinator::client::watch_and_follow(following, &args.job, &|_| {})?;
     let ended = match followed.ended {
         Ended::Plan { result, matrix } => StoredResult::Plan { result, matrix },
         Ended::Simulation(result) => StoredResult::Simulation(result),

@@ -16,11 +16,10 @@
 //! ```
 
 use std::future::Future;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use grasp_core::plan::{Progress, SuccessMatrix};
+use grasp_core::plan::{Progress, Stop, SuccessMatrix};
 use grasp_proto::auth::{AddToken, BadToken};
 use grasp_proto::convert::InvalidMessage;
 use grasp_proto::convert::v2::MatrixAssembly;
@@ -70,6 +69,23 @@ pub enum ClientError {
     },
     #[error("cannot start the async runtime")]
     Runtime(#[source] std::io::Error),
+    /// The caller stopped following ([`Stop`]); the job, if it had been named, was cancelled
+    /// when `cancelled` says so (it may have ended first, or the coordinator been away).
+    #[error("{}", stopped_message(job_id.as_deref(), *cancelled))]
+    Stopped {
+        job_id: Option<String>,
+        cancelled: bool,
+    },
+}
+
+fn stopped_message(job_id: Option<&str>, cancelled: bool) -> String {
+    match (job_id, cancelled) {
+        (Some(id), true) => format!("stopped: job {id} was cancelled"),
+        (Some(id), false) => format!(
+            "stopped: job {id} could not be cancelled (it had ended, or the coordinator was away)"
+        ),
+        (None, _) => "stopped before the coordinator named the job".to_owned(),
+    }
 }
 
 impl ClientError {
@@ -319,25 +335,38 @@ pub const DEFAULT_RECONNECT_FOR: Duration = Duration::from_secs(60);
 /// The pause between two attempts to reach a coordinator that went away: growing to 2 s.
 const RECONNECT_PAUSE: Duration = Duration::from_millis(250);
 
+/// A coordinator to follow a job on from a program that is not async: where it is, how to
+/// reach it, how long to keep trying it after it went away, and what stops the following.
+#[derive(Clone, Copy)]
+pub struct Following<'a> {
+    pub url: &'a str,
+    pub token: Option<&'a str>,
+    pub tls: Option<&'a ClientTls>,
+    /// How long to keep trying a coordinator that went away (from when it went).
+    pub reconnect_for: Duration,
+    /// When requested, the job is cancelled and the call ends with [`ClientError::Stopped`].
+    pub stop: &'a Stop,
+}
+
 /// Connect, submit and follow to the end on a runtime of its own: for programs that are not
 /// async (the command line, the Python package). A coordinator that goes away (restarted,
 /// say) is tried again for up to `reconnect_for` from when it went: the same submission goes
 /// again, and its request id (give one) makes it follow the same job, resumed from the
 /// coordinator's store, to the same result.
 pub fn submit_and_follow(
-    url: &str,
-    token: Option<&str>,
-    tls: Option<&ClientTls>,
+    following: Following<'_>,
     submission: Submission,
     on_progress: &(dyn Fn(Progress) + Sync),
-    reconnect_for: Duration,
 ) -> Result<Followed, ClientError> {
-    reconnecting(reconnect_for, |reached| {
+    let Following {
+        url, token, tls, ..
+    } = following;
+    reconnecting(following, |named| {
         let submission = submission.clone();
         async move {
             let mut client = Client::connect(url, token, tls).await?;
             let job = client.submit(submission).await?;
-            reached.store(true, Ordering::Relaxed);
+            name(&named, job.id());
             client.follow(job, on_progress).await
         }
     })
@@ -346,28 +375,45 @@ pub fn submit_and_follow(
 /// Follow a job by its id to its end on a runtime of its own (`grasp jobs follow`), trying a
 /// coordinator that went away again for up to `reconnect_for`.
 pub fn watch_and_follow(
-    url: &str,
-    token: Option<&str>,
-    tls: Option<&ClientTls>,
+    following: Following<'_>,
     job_id: &str,
     on_progress: &(dyn Fn(Progress) + Sync),
-    reconnect_for: Duration,
 ) -> Result<Followed, ClientError> {
-    reconnecting(reconnect_for, |reached| async move {
+    let Following {
+        url, token, tls, ..
+    } = following;
+    reconnecting(following, |named| async move {
         let mut client = Client::connect(url, token, tls).await?;
         let job = client.watch(job_id).await?;
-        reached.store(true, Ordering::Relaxed);
+        name(&named, job_id);
         client.follow(job, on_progress).await
     })
 }
 
+/// The job an attempt reached, once the coordinator named it.
+type Named = Arc<Mutex<Option<String>>>;
+
+fn name(named: &Named, job_id: &str) {
+    *named.lock().unwrap_or_else(|e| e.into_inner()) = Some(job_id.to_owned());
+}
+
+/// How often a stop request is looked at while waiting.
+const STOP_POLL: Duration = Duration::from_millis(20);
+
+/// Resolves once `stop` is requested (looked at every 20 ms).
+pub async fn requested(stop: &Stop) {
+    while !stop.is_requested() {
+        tokio::time::sleep(STOP_POLL).await;
+    }
+}
+
 /// Run `attempt` on a runtime of its own until it ends other than with a lost coordinator,
 /// or the coordinator has been lost for `reconnect_for` (counted from when it went; an
-/// attempt that reached it, saying so through its flag, starts the count again). One never
-/// reached fails at once.
+/// attempt that reached it, naming its job, starts the count again), or the stop is
+/// requested (the named job is then cancelled). One never reached fails at once.
 fn reconnecting<F: Future<Output = Result<Followed, ClientError>>>(
-    reconnect_for: Duration,
-    attempt: impl Fn(Arc<AtomicBool>) -> F,
+    following: Following<'_>,
+    attempt: impl Fn(Named) -> F,
 ) -> Result<Followed, ClientError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -376,29 +422,65 @@ fn reconnecting<F: Future<Output = Result<Followed, ClientError>>>(
     runtime.block_on(async {
         let mut lost_since: Option<tokio::time::Instant> = None;
         let mut pause = RECONNECT_PAUSE;
-        let mut ever_reached = false;
+        let mut job_id: Option<String> = None;
         loop {
-            let reached = Arc::new(AtomicBool::new(false));
-            let ended = attempt(reached.clone()).await;
-            if reached.load(Ordering::Relaxed) {
+            let named: Named = Arc::default();
+            let ended = tokio::select! {
+                ended = attempt(named.clone()) => ended,
+                () = requested(following.stop) => {
+                    let id = named.lock().unwrap_or_else(|e| e.into_inner()).take().or(job_id);
+                    return Err(cancel_stopped(following, id).await);
+                }
+            };
+            if let Some(id) = named.lock().unwrap_or_else(|e| e.into_inner()).take() {
                 // It was back: a later outage has its own time.
-                ever_reached = true;
+                job_id = Some(id);
                 lost_since = None;
                 pause = RECONNECT_PAUSE;
             }
             match ended {
                 // A coordinator never reached did not go away: it is not there (a wrong
                 // address, say), and waiting would only hide it.
-                Err(error) if error.is_lost() && ever_reached => {
+                Err(error) if error.is_lost() && job_id.is_some() => {
                     let since = *lost_since.get_or_insert_with(tokio::time::Instant::now);
-                    if since.elapsed() >= reconnect_for {
+                    if since.elapsed() >= following.reconnect_for {
                         return Err(error);
                     }
-                    tokio::time::sleep(pause).await;
+                    tokio::select! {
+                        () = tokio::time::sleep(pause) => {}
+                        () = requested(following.stop) => {
+                            return Err(cancel_stopped(following, job_id).await);
+                        }
+                    }
                     pause = (pause * 2).min(Duration::from_secs(2));
                 }
                 ended => return ended,
             }
         }
     })
+}
+
+/// How long cancelling a stopped job may take.
+const CANCEL_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Cancel the job a stopped caller followed, if it was named (bounded by [`CANCEL_TIMEOUT`]).
+async fn cancel_stopped(following: Following<'_>, job_id: Option<String>) -> ClientError {
+    let Some(id) = job_id else {
+        return ClientError::Stopped {
+            job_id: None,
+            cancelled: false,
+        };
+    };
+    let cancel = async {
+        let mut client = Client::connect(following.url, following.token, following.tls).await?;
+        client.cancel(&id).await
+    };
+    let cancelled = matches!(
+        tokio::time::timeout(CANCEL_TIMEOUT, cancel).await,
+        Ok(Ok(true))
+    );
+    ClientError::Stopped {
+        job_id: Some(id),
+        cancelled,
+    }
 }

@@ -5,12 +5,14 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use grasp_coordinator::client::{Client, ClientError, Ended, Submission, submit_and_follow};
+use grasp_coordinator::client::{
+    Client, ClientError, Ended, Following, Submission, submit_and_follow,
+};
 use grasp_coordinator::scheduler::{ClusterConfig, WorkerSource};
 use grasp_coordinator::service::{ServeConfig, ServiceLimits};
 use grasp_coordinator::store::{Store, StoreLocation};
 use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, PlanOutputs, plan};
+use grasp_core::plan::{PlanConfig, PlanOutputs, Stop, plan};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire};
 use grasp_proto::v2;
 use grasp_worker::WorkerConfig;
@@ -114,6 +116,43 @@ async fn a_followed_plan_is_the_in_process_plan_with_its_matrix() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stopped_follower_cancels_its_job() {
+    let (url, _stop) = coordinator().await;
+    // Long enough to be running when the follower stops.
+    let config = PlanConfig {
+        schedule: vec![2_000_000],
+        ..PlanConfig::default()
+    };
+    let request = plan_request(&config, false);
+    let address = url.clone();
+    let stopped = tokio::task::spawn_blocking(move || {
+        let stop = Stop::default();
+        let following = Following {
+            url: &address,
+            token: None,
+            tls: None,
+            reconnect_for: Duration::ZERO,
+            stop: &stop,
+        };
+        // Stopped at the first progress event: the job is named and under way.
+        submit_and_follow(following, Submission::Plan(Box::new(request)), &|_| {
+            stop.request()
+        })
+    });
+    let ended = stopped.await.expect("joins");
+    let Err(ClientError::Stopped {
+        job_id: Some(id),
+        cancelled: true,
+    }) = ended
+    else {
+        panic!("a stopped follower cancels its job: {:?}", ended.err());
+    };
+    let mut client = Client::connect(&url, None, None).await.expect("connects");
+    let state = client.get(&id).await.expect("known job");
+    assert_eq!(state.state, v2::JobState::Cancelled as i32, "{state:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cancelled_job_ends_cancelled_and_says_so() {
     let (url, _stop) = coordinator().await;
     // Long enough to be running when it is cancelled.
@@ -202,14 +241,14 @@ async fn each_failure_has_its_kind() {
             ..PlanConfig::default()
         };
         let request = plan_request(&config, false);
-        submit_and_follow(
-            &url,
-            None,
-            None,
-            Submission::Plan(Box::new(request)),
-            &|_| {},
-            Duration::ZERO,
-        )
+        let following = Following {
+            url: &url,
+            token: None,
+            tls: None,
+            reconnect_for: Duration::ZERO,
+            stop: &Stop::default(),
+        };
+        submit_and_follow(following, Submission::Plan(Box::new(request)), &|_| {})
     });
     let followed = blocking.await.expect("joins").expect("finishes");
     assert!(matches!(followed.ended, Ended::Plan { matrix: None, .. }));

@@ -230,19 +230,26 @@ pub fn follow<'py>(
     let Source::Coordinator { url, token } = source(None, Some(coordinator), token_file)? else {
         return Err(invalid_parameter("follow needs a coordinator"));
     };
-    let callback = super::ProgressCallback::new(progress);
+    let interruption = crate::run::Interruption::new();
+    let callback = crate::run::ProgressCallback::new(progress, &interruption);
     let report = |p: grasp_core::plan::Progress| callback.call(p);
-    let followed = py.detach(|| {
-        grasp_coordinator::client::watch_and_follow(
-            &url,
-            token.as_deref(),
-            None,
-            &job_id,
-            &report,
-            reconnect_for,
-        )
+    let following = grasp_coordinator::client::Following {
+        url: &url,
+        token: token.as_deref(),
+        tls: None,
+        reconnect_for,
+        stop: interruption.stop(),
+    };
+    let followed = interruption.run(py, || {
+        grasp_coordinator::client::watch_and_follow(following, &job_id, &report)
     });
-    callback.finish()?;
+    // Stopping a follower cancels the job it follows, as for a plan.
+    if let Some(error) = interruption.raised("following the job") {
+        return Err(error);
+    }
+    if followed.is_ok() {
+        callback.complete(py)?;
+    }
     let dict = PyDict::new(py);
     dict.set_item("job_id", &job_id)?;
     match followed {

@@ -13,32 +13,38 @@
 //! else, and stands on the libraries only, never on the command line's crate; a number it
 //! returns is one the CLI would write for the same part, parameters and seed.
 
+mod cluster;
+mod inputs;
 mod jobs;
+mod outcome;
+mod run;
+mod simulate;
 
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use grasp_coordinator::client::{self, Ended, Submission};
-use grasp_coordinator::files::{MAX_PART_FILE_BYTES, check_output_dir, read_bounded_text};
+use grasp_coordinator::files::{MAX_PART_FILE_BYTES, read_bounded_text};
 use grasp_coordinator::render::whisker::whisker;
-use grasp_coordinator::report::{Distributed, result_file, write_plan_outputs};
+use grasp_coordinator::report::{Distributed, result_file};
 use grasp_coordinator::scheduler::{ClusterConfig, ClusterSettings, plan_on_cluster};
-use grasp_core::part::Part as CorePart;
+use grasp_core::part::{Part as CorePart, PartSpec};
 use grasp_core::plan::{
     PlanConfig, PlanError, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
-    ReductionKind, StrategyKind, SuccessMatrix, SuccessRate, plan as run_plan,
+    ReductionKind, Stop, StrategyKind, SuccessMatrix, plan_until,
 };
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v2;
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use numpy::{IntoPyArray, PyArray2};
+use outcome::PlanOutcome;
 use pyo3::conversion::FromPyObjectOwned;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use run::{Interruption, ProgressCallback};
 
 create_exception!(
     grasp,
@@ -54,6 +60,18 @@ create_exception!(
 );
 create_exception!(
     grasp,
+    InvalidResult,
+    PyValueError,
+    "A file or text that is not a plan's result (result.json, matrix.bin)."
+);
+create_exception!(
+    grasp,
+    Stopped,
+    pyo3::exceptions::PyRuntimeError,
+    "A run stopped before its end by its progress callback (it returned False)."
+);
+create_exception!(
+    grasp,
     ClusterError,
     pyo3::exceptions::PyRuntimeError,
     "A run through workers failed (no worker reachable, a shard out of attempts, ...)."
@@ -64,17 +82,28 @@ fn invalid_part(error: impl std::fmt::Display) -> PyErr {
 }
 
 fn invalid_parameter(error: impl std::fmt::Display) -> PyErr {
-    InvalidParameter::new_err(error.to_string())
+    InvalidParameter::new_err(keyword_names(&error.to_string()))
 }
 
-/// A tolerance in the part file format's own shape (`{"vertex_sigma": {"fraction_of_r_max":
-/// 0.02}, ...}`), read by the file format's own parser.
-fn tolerance_spec(py: Python<'_>, tolerance: &Bound<'_, PyAny>) -> PyResult<ToleranceSpec> {
-    let text: String = py
-        .import("json")?
-        .call_method1("dumps", (tolerance,))?
-        .extract()?;
-    serde_json::from_str(&text).map_err(|e| invalid_part(format!("invalid tolerance: {e}")))
+/// The library's messages name the command line's flags (`--max-perturbations`); Python's
+/// keywords are the same names with underscores (`max_perturbations`).
+fn keyword_names(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(at) = rest.find("--") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 2..];
+        let length = after
+            .find(|c: char| !(c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-'))
+            .unwrap_or(after.len());
+        match length {
+            0 => out.push_str("--"),
+            _ => out.push_str(&after[..length].replace('-', "_")),
+        }
+        rest = &after[length..];
+    }
+    out.push_str(rest);
+    out
 }
 
 /// A part: an extruded polygon, its centre of mass and its tolerance.
@@ -85,42 +114,91 @@ struct Part {
 
 #[pymethods]
 impl Part {
-    /// A part from its outline (a sequence of (x, y)), as a part file would give it: `com`
-    /// defaults to the area centroid, `tolerance` to the file format's default, in the file
-    /// format's shape (`{"vertex_sigma": {"fraction_of_r_max": 0.02}, ...}`).
+    /// A part from its outline: any (n, 2) array-like of numbers (a numpy array, a list of
+    /// (x, y) or of [x, y]; numpy scalars too), in either order, as a part file gives it.
+    /// `com` (x, y) defaults to the area centroid; `tolerance` is a dict `{"vertex_sigma":
+    /// ..., "com_sigma": ...}`, each a fraction of R_max (a number or `{"fraction_of_r_max":
+    /// f}`) or `{"absolute": length}`, a key left out keeping its default (0.02 and 0.07
+    /// R_max). Raises InvalidPart naming the problem (a vertex that is not finite, a
+    /// self-crossing outline, ...), InvalidParameter for a bad tolerance, TypeError for what
+    /// is not an outline.
     #[new]
     #[pyo3(signature = (vertices, *, com=None, tolerance=None, name="part".to_owned(), units="mm".to_owned(), description=None))]
     fn new(
-        py: Python<'_>,
-        vertices: Vec<(f64, f64)>,
-        com: Option<(f64, f64)>,
-        tolerance: Option<Bound<'_, PyAny>>,
+        vertices: &Bound<'_, PyAny>,
+        com: Option<&Bound<'_, PyAny>>,
+        tolerance: Option<&Bound<'_, PyAny>>,
         name: String,
         units: String,
         description: Option<String>,
     ) -> PyResult<Self> {
-        let mut spec = serde_json::Map::new();
-        spec.insert("name".into(), name.into());
-        spec.insert("units".into(), units.into());
-        if let Some(description) = description {
-            spec.insert("description".into(), description.into());
-        }
-        let points = |(x, y): (f64, f64)| serde_json::json!([x, y]);
-        spec.insert(
-            "vertices".into(),
-            vertices.into_iter().map(points).collect(),
-        );
-        if let Some(com) = com {
-            spec.insert("com".into(), points(com));
-        }
-        if let Some(tolerance) = tolerance {
-            let value =
-                serde_json::to_value(tolerance_spec(py, &tolerance)?).map_err(invalid_part)?;
-            spec.insert("tolerance".into(), value);
-        }
-        let text = serde_json::Value::Object(spec).to_string();
-        let inner = CorePart::from_json_str(&text).map_err(invalid_part)?;
+        let spec = PartSpec {
+            name,
+            units,
+            description,
+            vertices: inputs::outline(vertices)?,
+            com: com.map(|c| inputs::point(c, "com")).transpose()?,
+            tolerance: tolerance
+                .map(|t| inputs::tolerance(t, ToleranceSpec::default()))
+                .transpose()?,
+            drawing: None,
+        };
+        let inner = CorePart::from_spec(spec).map_err(invalid_part)?;
         Ok(Part { inner })
+    }
+
+    /// A part from the text of a part file (JSON, docs/part-format.md), as `to_json` gives it.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Part> {
+        let inner = CorePart::from_json_str(text).map_err(invalid_part)?;
+        Ok(Part { inner })
+    }
+
+    /// The part file (JSON) of this part: outline, COM, tolerance, drawing; `from_json` and
+    /// `grasp plan` read it back as this part.
+    fn to_json(&self) -> PyResult<String> {
+        serde_json::to_string_pretty(&self.inner.to_spec()).map_err(formatting_failed)
+    }
+
+    /// The same part with another tolerance (a dict as `Part` takes, missing keys kept from
+    /// this part's).
+    fn with_tolerance(&self, tolerance: &Bound<'_, PyAny>) -> PyResult<Part> {
+        let spec = inputs::tolerance(tolerance, self.inner.tolerance())?;
+        let inner = self
+            .inner
+            .clone()
+            .with_tolerance(spec)
+            .map_err(invalid_parameter)?;
+        Ok(Part { inner })
+    }
+
+    /// The tolerance as the part file states it: `{"vertex_sigma": {"fraction_of_r_max":
+    /// 0.02}, "com_sigma": {...}}`.
+    #[getter]
+    fn tolerance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text = serde_json::to_string(&self.inner.tolerance()).map_err(formatting_failed)?;
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
+    /// The tolerance's standard deviations in part units: (vertex, com).
+    #[getter]
+    fn sigmas(&self) -> (f64, f64) {
+        let sigmas = self.inner.tolerance().resolve(self.inner.r_max());
+        (sigmas.vertex, sigmas.com)
+    }
+
+    /// Equal parts are the same part file: outline, COM, tolerance, name, units, drawing (how
+    /// the outline was given, in which order, does not count).
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        other
+            .cast::<Part>()
+            .is_ok_and(|other| other.get().inner.to_spec() == self.inner.to_spec())
+    }
+
+    /// Pickling and copying: the part file, read back by `Part.from_json`.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let rebuild = py.get_type::<Part>().getattr("from_json")?;
+        Ok((rebuild, (self.to_json()?,)))
     }
 
     /// Read a part file (JSON, docs/part-format.md) or import a drawing (.dxf, .svg;
@@ -168,7 +246,9 @@ impl Part {
             units,
             arc_tolerance,
             join_gap,
-            tolerance: tolerance.map(|t| tolerance_spec(py, &t)).transpose()?,
+            tolerance: tolerance
+                .map(|t| inputs::tolerance(&t, ToleranceSpec::default()))
+                .transpose()?,
         };
         if !is_drawing {
             // A part file takes a tolerance too; the rest applies to drawings only.
@@ -229,7 +309,8 @@ impl Part {
         (c.x, c.y)
     }
 
-    /// R_max: the largest distance from the COM to a vertex (the model's length scale).
+    /// R_max: the largest distance from the area centroid of the nominal outline to a vertex
+    /// (the model's length scale; fractional sigmas are fractions of it).
     #[getter]
     fn r_max(&self) -> f64 {
         self.inner.r_max()
@@ -245,193 +326,32 @@ impl Part {
     }
 }
 
-/// A plan's result: per-grasp Q with its counts, the best grasp, the success matrix if kept,
-/// and the CLI's files, whichever way the plan ran.
-#[pyclass(frozen, module = "grasp")]
-struct PlanOutcome {
-    name: String,
-    perturbations: u64,
-    best: Option<usize>,
-    q_star: f64,
-    /// Per grasp id: successes over trials.
-    rates: Vec<SuccessRate>,
-    matrix: Option<SuccessMatrix>,
-    result_json: String,
-    whisker_svg: String,
-}
-
 fn formatting_failed(error: impl std::fmt::Display) -> PyErr {
     pyo3::exceptions::PyRuntimeError::new_err(format!("cannot format the result: {error}"))
 }
 
-impl PlanOutcome {
-    /// The outcome of a plan run here or through workers: `grasp plan`'s files made from it.
-    fn from_result(
-        part: &CorePart,
-        config: &PlanConfig,
-        mut result: PlanResult,
-        distributed: Option<&Distributed>,
-        (evaluation, total): (Duration, Duration),
-    ) -> PyResult<PlanOutcome> {
-        let file = result_file(part, config, &result, distributed, evaluation, total);
-        let result_json = serde_json::to_string_pretty(&file).map_err(formatting_failed)?;
-        Ok(PlanOutcome {
-            name: part.name().to_owned(),
-            perturbations: config.perturbations(),
-            best: result.best,
-            q_star: result.q_star,
-            rates: result.grasps.iter().map(|g| g.rate()).collect(),
-            whisker_svg: whisker(part, &result),
-            matrix: result.matrix.take(),
-            result_json,
-        })
-    }
-
-    /// The outcome of a plan a coordinator ran: its typed result and the files it sent.
-    fn from_wire(
-        part: &CorePart,
-        config: &PlanConfig,
-        result: v2::PlanResult,
-        matrix: Option<SuccessMatrix>,
-    ) -> PyResult<PlanOutcome> {
-        let (Some(result_json), Some(whisker_svg)) = (result.result_json, result.whisker_svg)
-        else {
-            return Err(ClusterError::new_err(
-                "the coordinator's result came without its files",
-            ));
-        };
-        Ok(PlanOutcome {
-            name: part.name().to_owned(),
-            perturbations: config.perturbations(),
-            best: result.best.map(|b| b.id as usize),
-            q_star: result.q_star,
-            rates: result
-                .grasps
-                .iter()
-                .map(|g| SuccessRate {
-                    successes: g.successes,
-                    trials: g.trials,
-                })
-                .collect(),
-            matrix,
-            result_json,
-            whisker_svg,
-        })
-    }
-
-    fn per_grasp<'py, T: numpy::Element>(
-        &self,
-        py: Python<'py>,
-        value: impl Fn(&SuccessRate) -> T,
-    ) -> Bound<'py, PyArray1<T>> {
-        let values: Vec<T> = self.rates.iter().map(value).collect();
-        values.into_pyarray(py)
-    }
+/// The outcome of a plan run here or through workers: `grasp plan`'s files made from it.
+fn outcome_of_result(
+    part: &CorePart,
+    config: &PlanConfig,
+    mut result: PlanResult,
+    distributed: Option<&Distributed>,
+    (evaluation, total): (Duration, Duration),
+) -> PyResult<PlanOutcome> {
+    let file = result_file(part, config, &result, distributed, evaluation, total);
+    let result_json = serde_json::to_string_pretty(&file).map_err(formatting_failed)?;
+    let whisker_svg = whisker(part, &result);
+    PlanOutcome::from_files(result_json, whisker_svg, result.matrix.take())
 }
 
-#[pymethods]
-impl PlanOutcome {
-    /// g*: the id of the grasp with the highest Q (lowest id on ties), or None.
-    #[getter]
-    fn best(&self) -> Option<usize> {
-        self.best
-    }
-
-    /// Q*: the best grasp's Q.
-    #[getter]
-    fn q_star(&self) -> f64 {
-        self.q_star
-    }
-
-    /// Q per candidate grasp (float64, one per grasp id).
-    #[getter]
-    fn q<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.per_grasp(py, |g| g.q())
-    }
-
-    /// The 95% Wilson lower bound of each grasp's Q (float64).
-    #[getter]
-    fn q_lower95<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        self.per_grasp(py, |g| g.q_lower95())
-    }
-
-    /// Successes per grasp (uint64).
-    #[getter]
-    fn successes<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
-        self.per_grasp(py, |g| g.successes)
-    }
-
-    /// Perturbations each grasp was evaluated on (uint64; fewer than N after elimination).
-    #[getter]
-    fn trials<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
-        self.per_grasp(py, |g| g.trials)
-    }
-
-    /// The success matrix as a bool array (perturbations x grasps); a grasp eliminated before
-    /// a row has False there. Raises if the plan ran with `matrix=False`.
-    #[getter]
-    fn matrix<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<bool>>> {
-        let Some(matrix) = &self.matrix else {
-            return Err(InvalidParameter::new_err(
-                "this plan ran with matrix=False: plan again with matrix=True to keep it",
-            ));
-        };
-        let rows = usize::try_from(matrix.rows()).map_err(invalid_parameter)?;
-        let grasps = matrix.grasps();
-        let mut cells = Vec::with_capacity(rows * grasps);
-        for row in 0..matrix.rows() {
-            cells.extend((0..grasps).map(|g| matrix.get(row, g)));
-        }
-        let array = Array2::from_shape_vec((rows, grasps), cells).map_err(invalid_parameter)?;
-        Ok(array.into_pyarray(py))
-    }
-
-    /// `result.json` as `grasp plan` writes it.
-    fn to_json(&self) -> String {
-        self.result_json.clone()
-    }
-
-    /// `result.json` as a dict.
-    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        py.import("json")?
-            .call_method1("loads", (self.result_json.as_str(),))?
-            .cast_into::<PyDict>()
-            .map_err(PyErr::from)
-    }
-
-    /// Write `result.json` and `whisker.svg` into `folder` (created if missing), all or
-    /// nothing, as `grasp plan --out folder` does.
-    fn save(&self, folder: PathBuf) -> PyResult<()> {
-        check_output_dir(&folder).map_err(|e| PyOSError::new_err(e.to_string()))?;
-        write_plan_outputs(
-            &folder,
-            self.result_json.as_bytes(),
-            self.whisker_svg.as_bytes(),
-            None,
-        )
-        .map_err(|e| PyOSError::new_err(format!("{e:#}")))
-    }
-
-    /// The whisker diagram, so that a notebook shows the result.
-    fn _repr_svg_(&self) -> String {
-        self.whisker_svg.clone()
-    }
-
-    fn __repr__(&self) -> String {
-        match self.best {
-            Some(best) => format!(
-                "PlanOutcome({:?}: {} grasps, N = {}, best #{best} with Q* = {:.3})",
-                self.name,
-                self.rates.len(),
-                self.perturbations,
-                self.q_star
-            ),
-            None => format!(
-                "PlanOutcome({:?}: no grasp, N = {})",
-                self.name, self.perturbations
-            ),
-        }
-    }
+/// The outcome of a plan a coordinator ran: the files it sent.
+fn outcome_of_wire(result: v2::PlanResult, matrix: Option<SuccessMatrix>) -> PyResult<PlanOutcome> {
+    let (Some(result_json), Some(whisker_svg)) = (result.result_json, result.whisker_svg) else {
+        return Err(ClusterError::new_err(
+            "the coordinator's result came without its files",
+        ));
+    };
+    PlanOutcome::from_files(result_json, whisker_svg, matrix)
 }
 
 fn plan_error(error: PlanError) -> PyErr {
@@ -441,19 +361,112 @@ fn plan_error(error: PlanError) -> PyErr {
     }
 }
 
-/// Plan grasps for `part`: in-process; with `workers` (`["host:port", ...]`) or
-/// `workers_dns`, through those workers; with `coordinator` (`"http://host:port"`), submitted
-/// to a running `grasp coordinator`. `strategy` is `"uniform"`, `"elimination"`, `"race"`
-/// (certified search: `epsilon`, `delta`, `batch`, `max_perturbations`; the certificate is
-/// in `to_dict()["search"]`) or `"thompson"` (Thompson sampling: `top`, `batch`,
-/// `max_perturbations`). `mode` is `"sync"` (the same numbers everywhere),
-/// `"async"` (with `first` shards) or `"backup"`. The GIL is released while it runs;
-/// `progress(evaluated, total)` is called as perturbations finish. The keywords are `grasp
-/// plan`'s flags (python/grasp.pyi lists them); what is not given keeps the CLI's default.
-/// `vertex_sigma` and `com_sigma` (fractions of R_max) replace the part's tolerance. The
-/// bearer token comes from `token_file` or `GRASP_TOKEN`, as for the CLI.
+/// Plan grasps for a toleranced part: per candidate grasp, Q, the share of perturbed parts on
+/// which the model proves the push-grasp succeeds (a lower bound on its success probability).
+///
+/// Runs in-process; through workers (`workers` or `workers_dns`); or as a job of a running
+/// `grasp coordinator` (`coordinator`). Every keyword is `grasp plan`'s flag of the same name
+/// (`grasp-plan --help`, docs/model.md); what is not given keeps its default. The GIL is
+/// released while it runs. Ctrl-C (KeyboardInterrupt) stops it within a second, and through a
+/// coordinator cancels the job; so does a `progress` that returns False (raising
+/// grasp.Stopped) or raises (its exception is raised).
+///
+/// Parameters
+/// ----------
+/// part : Part
+/// perturbations : int, default 100
+///     N, the perturbed parts per grasp (1 to 10^9); or `schedule`, N per round.
+/// seed : int, default 1
+///     The job seed: the same seed, part and parameters give the same numbers everywhere.
+/// schedule : list of int
+///     Perturbations per round for elimination (sums to N).
+/// elimination : float, default 0
+///     R, the share of grasps dropped after each round, in [0, 1).
+/// strategy : str, default "uniform"
+///     "uniform", "elimination", "race" (certified best-grasp search: `epsilon`, `delta`,
+///     `batch`, `max_perturbations`; its certificate is `to_dict()["search"]`) or "thompson"
+///     (Thompson sampling: `top`, `batch`, `max_perturbations`; no guarantee).
+/// epsilon, delta : float
+///     A race's indifference zone and error probability (defaults 0 and 0.05).
+/// batch : int
+///     Perturbations per round of a race or Thompson sampling.
+/// max_perturbations : int
+///     A search's budget of perturbations.
+/// top : int
+///     Grasps Thompson sampling evaluates per batch.
+/// dc : float, default 0.05
+///     Candidate filter distance, a fraction of R_max.
+/// rho : float
+///     Candidate density along the outline (per R_max).
+/// angles : int / max_angle : float / angle_list : list of float
+///     The approach angles: a count up to `max_angle` degrees, or the list itself.
+/// jaw_width, jaw_width_abs : float
+///     The jaw width, a fraction of R_max or in part units (one of the two).
+/// mu : float
+///     Friction coefficient at the jaws.
+/// vertex_sigma, com_sigma : float
+///     The part's tolerance replaced: standard deviations as fractions of R_max (R_max is
+///     measured from the area centroid of the nominal outline).
+/// vertex_sigma_abs, com_sigma_abs : float
+///     The same in part units (each excludes its fractional twin).
+/// length_tolerance, length_margin, angle_margin : float
+///     The model's numerical margins (docs/model.md).
+/// slip_closure, strict_vertex_closure : bool, default False
+///     The model's optional closure rules.
+/// max_attempts : int, default 32
+///     Draws tried per perturbation before it counts as invalid.
+/// threads : int, default 0
+///     Threads in-process (0: all cores); results do not depend on it.
+/// matrix : bool, default True
+///     Keep the success matrix (`PlanOutcome.matrix`).
+/// progress : callable(evaluated, total), optional
+///     Told as perturbations finish, from any thread. For a search, `total` is the budget
+///     until the search ends early, when a last call gives (used, used).
+/// mode : str, default "sync"
+///     Through workers: "sync" (the same numbers everywhere), "async" (the first `first`
+///     shards; the result records which) or "backup" (speculative copies of stragglers).
+/// first : int
+///     With mode="async": the shards that make the result.
+/// workers : list of str
+///     Worker addresses "host:port".
+/// workers_dns : str
+///     A DNS name whose addresses are the workers ("name:port").
+/// resolve_timeout, shard_deadline : float
+///     Seconds to wait for the name to resolve, and for one shard.
+/// shard_size, shard_attempts, worker_slots, max_message_bytes : int
+///     How the job is cut and sent (defaults: 25, 3, the worker's, 64 MiB).
+/// token_file : path
+///     The bearer token's file (else the GRASP_TOKEN variable).
+/// tls_ca : path / tls_domain : str
+///     TLS to the workers or coordinator.
+/// coordinator : str
+///     "http://host:port" of a running `grasp coordinator`.
+/// no_cache : bool, default False
+///     With a coordinator: compute even if its store holds this job's result.
+/// reconnect_for : float, default 60
+///     With a coordinator: seconds to keep trying one that went away mid-job.
+///
+/// Returns
+/// -------
+/// PlanOutcome
+///
+/// Raises
+/// ------
+/// InvalidParameter
+///     A keyword out of its range or contradicting another (the message names it).
+/// InvalidPart
+///     A part the planner cannot use.
+/// ClusterError
+///     A run through workers or a coordinator failed.
+/// Stopped
+///     The progress callback returned False.
+/// KeyboardInterrupt
+///     Ctrl-C while it ran.
 #[pyfunction]
 #[pyo3(signature = (part, *, progress=None, **keywords))]
+#[pyo3(
+    text_signature = "(part, *, perturbations=100, seed=1, schedule=None, elimination=0.0, strategy='uniform', epsilon=None, delta=None, batch=None, max_perturbations=None, top=None, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, length_tolerance=None, length_margin=None, angle_margin=None, slip_closure=False, strict_vertex_closure=False, max_attempts=32, threads=0, matrix=True, progress=None, mode='sync', first=None, workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0)"
+)]
 fn plan(
     py: Python<'_>,
     part: &Part,
@@ -469,8 +482,10 @@ fn plan(
         .cluster
         .resolve()
         .map_err(|e| invalid_parameter(format!("{e:#}")))?;
-    let callback = ProgressCallback::new(progress);
+    let interruption = Interruption::new();
+    let callback = ProgressCallback::new(progress, &interruption);
     let report = |p: Progress| callback.call(p);
+    let stopped = |error: PyErr| interruption.raised("the plan").unwrap_or(error);
     let evaluation_started = Instant::now();
     let outcome = match (&request.coordinator, cluster) {
         (Some(_), Some(_)) => {
@@ -480,13 +495,17 @@ fn plan(
         }
         (Some(url), None) => {
             let submission = request.submission(&part, &config, reduction);
-            let ended = py.detach(|| submit(url, &request, submission, &report))?;
+            let ended = interruption
+                .run(py, || {
+                    submit(url, &request, submission, &report, interruption.stop())
+                })
+                .map_err(stopped)?;
             let Ended::Plan { result, matrix } = ended else {
                 return Err(ClusterError::new_err(
                     "the coordinator answered a plan with a simulation",
                 ));
             };
-            PlanOutcome::from_wire(&part, &config, *result, matrix)?
+            outcome_of_wire(*result, matrix)?
         }
         (None, Some(cluster)) => {
             let run = ClusterRun {
@@ -494,7 +513,11 @@ fn plan(
                 reduction,
                 outputs: request.outputs(),
             };
-            let outcome = py.detach(|| run.plan(&part, &config, &report))?;
+            let outcome = interruption
+                .run(py, || {
+                    run.plan(&part, &config, &report, interruption.stop())
+                })
+                .map_err(stopped)?;
             let distributed = Distributed {
                 mode: reduction.name(),
                 shard_size: cluster.shard_size,
@@ -502,7 +525,7 @@ fn plan(
                 async_report: outcome.async_report.as_ref(),
             };
             let times = (evaluation_started.elapsed(), started.elapsed());
-            PlanOutcome::from_result(&part, &config, outcome.result, Some(&distributed), times)?
+            outcome_of_result(&part, &config, outcome.result, Some(&distributed), times)?
         }
         (None, None) => {
             if reduction != Reduction::Sync {
@@ -510,36 +533,45 @@ fn plan(
                     "mode and first need workers or a coordinator (an in-process run is always complete)",
                 ));
             }
-            let result = py
-                .detach(|| run_plan(&part, &config, request.outputs(), &report))
-                .map_err(plan_error)?;
+            let outputs = request.outputs();
+            let result = interruption
+                .run(py, || {
+                    plan_until(&part, &config, outputs, &report, interruption.stop())
+                })
+                .map_err(|e| stopped(plan_error(e)))?;
             let times = (evaluation_started.elapsed(), started.elapsed());
-            PlanOutcome::from_result(&part, &config, result, None, times)?
+            outcome_of_result(&part, &config, result, None, times)?
         }
     };
-    callback.finish()?;
+    // A callback that raised or declined on the last step stops nothing but is still heard.
+    if let Some(error) = interruption.raised("the plan") {
+        return Err(error);
+    }
+    callback.complete(py)?;
     Ok(outcome)
 }
 
-/// Submit to a coordinator and follow the job to its end with the library's client.
+/// Submit to a coordinator and follow the job to its end with the library's client; a stop
+/// cancels the job.
 fn submit(
     url: &str,
     request: &PlanRequest,
     submission: Submission,
     report: &(dyn Fn(Progress) + Sync),
+    stop: &Stop,
 ) -> PyResult<Ended> {
     let settings = &request.cluster;
     let token = settings.token().map_err(invalid_parameter)?;
     let tls = settings.tls().map_err(invalid_parameter)?;
-    let followed = client::submit_and_follow(
+    let following = client::Following {
         url,
-        token.as_deref(),
-        tls.as_ref(),
-        submission,
-        report,
-        request.reconnect_for,
-    )
-    .map_err(|e| ClusterError::new_err(anyhow_chain(&e)))?;
+        token: token.as_deref(),
+        tls: tls.as_ref(),
+        reconnect_for: request.reconnect_for,
+        stop,
+    };
+    let followed = client::submit_and_follow(following, submission, report)
+        .map_err(|e| ClusterError::new_err(anyhow_chain(&e)))?;
     Ok(followed.ended)
 }
 
@@ -568,6 +600,7 @@ impl ClusterRun<'_> {
         part: &CorePart,
         config: &PlanConfig,
         report: &(dyn Fn(Progress) + Sync),
+        stop: &Stop,
     ) -> PyResult<grasp_coordinator::scheduler::ClusterOutcome> {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .enable_all()
@@ -581,7 +614,17 @@ impl ClusterRun<'_> {
             self.reduction,
             report,
         );
-        runtime.block_on(planned).map_err(|e| match e {
+        // A stop drops the plan: its shard calls are cancelled with it.
+        let planned = runtime.block_on(async {
+            tokio::select! {
+                planned = planned => Some(planned),
+                () = client::requested(stop) => None,
+            }
+        });
+        let Some(planned) = planned else {
+            return Err(Stopped::new_err("the plan stopped"));
+        };
+        planned.map_err(|e| match e {
             grasp_coordinator::scheduler::ClusterError::Plan(e) => plan_error(e),
             other => ClusterError::new_err(anyhow_chain(&other)),
         })
@@ -593,9 +636,9 @@ impl ClusterRun<'_> {
 struct PlanRequest {
     settings: PlanSettings,
     cluster: ClusterSettings,
-    /// Fractions of R_max replacing the part's tolerance.
-    vertex_sigma: Option<f64>,
-    com_sigma: Option<f64>,
+    /// Sigmas replacing the part's tolerance (a fraction of R_max or a length).
+    vertex_sigma: Option<Sigma>,
+    com_sigma: Option<Sigma>,
     matrix: bool,
     mode: Option<String>,
     first: Option<usize>,
@@ -609,12 +652,12 @@ struct PlanRequest {
 impl PlanRequest {
     /// Read every keyword; one that `plan` does not take is a TypeError, as Python's own.
     fn from_keywords(py: Python<'_>, keywords: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let mut kw = Keywords::new(py, keywords)?;
+        let mut kw = Keywords::new(py, keywords, "plan")?;
         let request = PlanRequest {
             settings: plan_settings(&mut kw)?,
             cluster: cluster_settings(&mut kw)?,
-            vertex_sigma: kw.take("vertex_sigma")?,
-            com_sigma: kw.take("com_sigma")?,
+            vertex_sigma: sigma_keywords(&mut kw, "vertex_sigma")?,
+            com_sigma: sigma_keywords(&mut kw, "com_sigma")?,
             matrix: kw.take("matrix")?.unwrap_or(true),
             mode: kw.take("mode")?,
             first: kw.take("first")?,
@@ -626,16 +669,9 @@ impl PlanRequest {
         Ok(request)
     }
 
-    /// The part with `vertex_sigma` and `com_sigma` in place of its tolerance.
+    /// The part with the sigma keywords in place of its tolerance.
     fn part(&self, part: &CorePart) -> PyResult<CorePart> {
-        let mut tolerance = part.tolerance();
-        if let Some(f) = self.vertex_sigma {
-            tolerance.vertex_sigma = Sigma::FractionOfRMax(f);
-        }
-        if let Some(f) = self.com_sigma {
-            tolerance.com_sigma = Sigma::FractionOfRMax(f);
-        }
-        part.clone().with_tolerance(tolerance).map_err(invalid_part)
+        apply_sigmas(part, self.vertex_sigma, self.com_sigma)
     }
 
     fn reduction(&self, config: &PlanConfig) -> PyResult<Reduction> {
@@ -673,6 +709,41 @@ impl PlanRequest {
     }
 }
 
+/// A sigma from its keyword (a fraction of R_max) or its `_abs` twin (part units), not both.
+fn sigma_keywords(kw: &mut Keywords<'_>, name: &str) -> PyResult<Option<Sigma>> {
+    let fraction: Option<f64> = kw.take(name)?;
+    let absolute: Option<f64> = kw.take(&format!("{name}_abs"))?;
+    match (fraction, absolute) {
+        (Some(_), Some(_)) => Err(invalid_parameter(format!(
+            "{name} and {name}_abs exclude each other: give the sigma as a fraction of R_max or in part units"
+        ))),
+        (Some(f), None) => Ok(Some(Sigma::FractionOfRMax(f))),
+        (None, Some(a)) => Ok(Some(Sigma::Absolute(a))),
+        (None, None) => Ok(None),
+    }
+}
+
+/// The tolerance's message under the keywords' names: `vertex_sigma_abs` for a length.
+fn sigma_keyword_message(
+    error: grasp_core::tolerance::InvalidTolerance,
+    tolerance: &ToleranceSpec,
+) -> String {
+    use grasp_core::tolerance::InvalidTolerance;
+    let (InvalidTolerance::AbsoluteTooLarge { field, .. }
+    | InvalidTolerance::NotANonNegativeNumber { field, .. }
+    | InvalidTolerance::FractionTooLarge { field, .. }) = error;
+    let sigma = match field {
+        "vertex_sigma" => tolerance.vertex_sigma,
+        _ => tolerance.com_sigma,
+    };
+    match sigma {
+        Sigma::Absolute(_) => error
+            .to_string()
+            .replacen(field, &format!("{field}_abs"), 1),
+        Sigma::FractionOfRMax(_) => error.to_string(),
+    }
+}
+
 /// `reconnect_for` in seconds (default a minute), checked.
 fn reconnect_for(seconds: Option<f64>) -> PyResult<Duration> {
     match seconds {
@@ -688,6 +759,29 @@ fn reconnect_for(seconds: Option<f64>) -> PyResult<Duration> {
 fn plan_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
     let strategy: Option<String> = kw.take("strategy")?;
     Ok(PlanSettings {
+        perturbations: kw.take("perturbations")?,
+        schedule: kw.take("schedule")?,
+        elimination: kw.take("elimination")?,
+        max_attempts: kw.take("max_attempts")?,
+        threads: Some(kw.take("threads")?.unwrap_or(0)),
+        strategy: strategy
+            .as_deref()
+            .map(str::parse::<StrategyKind>)
+            .transpose()
+            .map_err(invalid_parameter)?,
+        epsilon: kw.take("epsilon")?,
+        delta: kw.take("delta")?,
+        batch: kw.take("batch")?,
+        max_perturbations: kw.take("max_perturbations")?,
+        top: kw.take("top")?,
+        ..model_settings(kw)?
+    })
+}
+
+/// The candidates', gripper's, model rules' and seed's keywords, shared by `plan` and
+/// `simulate` under `grasp plan`'s flag names; the rest of the settings left unset.
+fn model_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
+    Ok(PlanSettings {
         dc: kw.take("dc")?,
         rho: kw.take("rho")?,
         angles: kw.take("angles")?,
@@ -702,23 +796,33 @@ fn plan_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
         // Python's bools default to off, as the CLI's switches.
         slip_closure: Some(kw.take("slip_closure")?.unwrap_or(false)),
         strict_vertex_closure: Some(kw.take("strict_vertex_closure")?.unwrap_or(false)),
-        perturbations: kw.take("perturbations")?,
-        schedule: kw.take("schedule")?,
-        elimination: kw.take("elimination")?,
         seed: kw.take("seed")?,
-        max_attempts: kw.take("max_attempts")?,
-        threads: Some(kw.take("threads")?.unwrap_or(0)),
-        strategy: strategy
-            .as_deref()
-            .map(str::parse::<StrategyKind>)
-            .transpose()
-            .map_err(invalid_parameter)?,
-        epsilon: kw.take("epsilon")?,
-        delta: kw.take("delta")?,
-        batch: kw.take("batch")?,
-        max_perturbations: kw.take("max_perturbations")?,
-        top: kw.take("top")?,
+        ..PlanSettings::default()
     })
+}
+
+/// The part with the sigma keywords (`vertex_sigma`, `com_sigma` and their `_abs` twins) in
+/// place of its tolerance.
+fn with_sigmas(kw: &mut Keywords<'_>, part: &CorePart) -> PyResult<CorePart> {
+    let vertex = sigma_keywords(kw, "vertex_sigma")?;
+    let com = sigma_keywords(kw, "com_sigma")?;
+    apply_sigmas(part, vertex, com)
+}
+
+/// `part` with these sigmas in place of its own, checked against the part (a bad one names
+/// its keyword).
+fn apply_sigmas(part: &CorePart, vertex: Option<Sigma>, com: Option<Sigma>) -> PyResult<CorePart> {
+    let mut tolerance = part.tolerance();
+    if let Some(sigma) = vertex {
+        tolerance.vertex_sigma = sigma;
+    }
+    if let Some(sigma) = com {
+        tolerance.com_sigma = sigma;
+    }
+    tolerance
+        .validate_for(part.r_max())
+        .map_err(|e| invalid_parameter(sigma_keyword_message(e, &tolerance)))?;
+    part.clone().with_tolerance(tolerance).map_err(invalid_part)
 }
 
 /// The workers' keywords, under `grasp plan`'s cluster flags' names.
@@ -742,15 +846,21 @@ fn cluster_settings(kw: &mut Keywords<'_>) -> PyResult<ClusterSettings> {
 /// keyword named, and a keyword nobody took is a TypeError, as for any Python function.
 struct Keywords<'py> {
     left: Bound<'py, PyDict>,
+    /// The function taking them, for Python's own message on an unknown keyword.
+    function: &'static str,
 }
 
 impl<'py> Keywords<'py> {
-    fn new(py: Python<'py>, given: Option<&Bound<'py, PyDict>>) -> PyResult<Self> {
+    fn new(
+        py: Python<'py>,
+        given: Option<&Bound<'py, PyDict>>,
+        function: &'static str,
+    ) -> PyResult<Self> {
         let left = match given {
             Some(given) => given.copy()?,
             None => PyDict::new(py),
         };
-        Ok(Keywords { left })
+        Ok(Keywords { left, function })
     }
 
     /// The keyword `name`, if given and not None.
@@ -767,7 +877,18 @@ impl<'py> Keywords<'py> {
             Err(error) => {
                 let error: PyErr = error.into();
                 let py = self.left.py();
-                let message = format!("{name}: {}", error.value(py));
+                let shown = value.repr().map(|r| r.to_string()).unwrap_or_default();
+                // A number out of the type's range (-1 for a count) is a bad value; anything
+                // else a wrong type.
+                if error.is_instance_of::<pyo3::exceptions::PyOverflowError>(py)
+                    || error.is_instance_of::<pyo3::exceptions::PyValueError>(py)
+                {
+                    return Err(invalid_parameter(format!(
+                        "invalid {name} = {shown}: {}",
+                        error.value(py)
+                    )));
+                }
+                let message = format!("{name}: {} (got {shown})", error.value(py));
                 Err(PyErr::from_type(error.get_type(py), message))
             }
         }
@@ -777,44 +898,10 @@ impl<'py> Keywords<'py> {
     fn finish(self) -> PyResult<()> {
         match self.left.keys().iter().next() {
             Some(name) => Err(PyTypeError::new_err(format!(
-                "plan() got an unexpected keyword argument {}",
+                "{}() got an unexpected keyword argument {}",
+                self.function,
                 name.repr()?
             ))),
-            None => Ok(()),
-        }
-    }
-}
-
-/// A Python callable told each progress step, from whichever thread reports it; the first
-/// exception it raises is kept and raised when the plan ends (the plan itself goes on).
-struct ProgressCallback {
-    callable: Option<Py<PyAny>>,
-    raised: Mutex<Option<PyErr>>,
-}
-
-impl ProgressCallback {
-    fn new(callable: Option<Py<PyAny>>) -> ProgressCallback {
-        ProgressCallback {
-            callable,
-            raised: Mutex::new(None),
-        }
-    }
-
-    fn call(&self, p: Progress) {
-        let Some(callable) = &self.callable else {
-            return;
-        };
-        Python::attach(|py| {
-            if let Err(error) = callable.call1(py, (p.evaluated, p.total)) {
-                let mut raised = self.raised.lock().unwrap_or_else(|e| e.into_inner());
-                raised.get_or_insert(error);
-            }
-        });
-    }
-
-    fn finish(self) -> PyResult<()> {
-        match self.raised.into_inner().unwrap_or_else(|e| e.into_inner()) {
-            Some(error) => Err(error),
             None => Ok(()),
         }
     }
@@ -827,12 +914,21 @@ fn grasp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Part>()?;
     m.add_class::<PlanOutcome>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add_function(wrap_pyfunction!(outcome::load, m)?)?;
+    m.add_class::<cluster::LocalCluster>()?;
+    m.add_function(wrap_pyfunction!(cluster::_serve_worker, m)?)?;
+    m.add_class::<simulate::SimulationOutcome>()?;
+    m.add_function(wrap_pyfunction!(simulate::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate::_simulation_from_files, m)?)?;
+    m.add_function(wrap_pyfunction!(outcome::_outcome_from_files, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::jobs, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::job, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::follow, m)?)?;
     m.add("InvalidPart", py.get_type::<InvalidPart>())?;
     m.add("InvalidParameter", py.get_type::<InvalidParameter>())?;
     m.add("ClusterError", py.get_type::<ClusterError>())?;
+    m.add("InvalidResult", py.get_type::<InvalidResult>())?;
+    m.add("Stopped", py.get_type::<Stopped>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

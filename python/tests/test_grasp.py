@@ -61,8 +61,8 @@ def test_arrays_have_the_documented_shapes_and_dtypes():
     for name, dtype in [
         ("q", np.float64),
         ("q_lower95", np.float64),
-        ("successes", np.uint64),
-        ("trials", np.uint64),
+        ("successes", np.int64),
+        ("trials", np.int64),
     ]:
         values = getattr(result, name)
         assert values.shape == (grasps,), name
@@ -119,7 +119,7 @@ def test_bad_parts_raise_invalid_part(tmp_path):
         grasp.Part([(0, 0), (1, 0)])
     with pytest.raises(grasp.InvalidPart, match="self-intersect|simple|intersect"):
         grasp.Part([(0, 0), (1, 1), (1, 0), (0, 1)])
-    with pytest.raises(grasp.InvalidPart, match="vertex_sigma"):
+    with pytest.raises(grasp.InvalidParameter, match="vertex_sigma"):
         grasp.Part(
             [(0, 0), (1, 0), (0, 1)],
             tolerance={"vertex_sigma": {"fraction_of_r_max": -1}, "com_sigma": {"absolute": 0}},
@@ -148,11 +148,11 @@ def test_bad_parts_raise_invalid_part(tmp_path):
         ({"mode": "backup"}, "need workers or a coordinator"),
         ({"mode": "async"}, "first"),
         ({"coordinator": "http://127.0.0.1:1", "workers": ["a:1"]}, "exclude each other"),
-        ({"strategy": "race", "perturbations": 100}, "goes with --strategy uniform"),
+        ({"strategy": "race", "perturbations": 100}, "goes with strategy uniform"),
         ({"strategy": "race", "epsilon": 0.0}, "epsilon"),
-        ({"epsilon": 0.1}, "goes with --strategy race"),
+        ({"epsilon": 0.1}, "goes with strategy race"),
         ({"strategy": "bandit"}, "one of uniform, elimination, race, thompson"),
-        ({"strategy": "race", "top": 3}, "goes with --strategy thompson"),
+        ({"strategy": "race", "top": 3}, "goes with strategy thompson"),
         ({"strategy": "thompson", "top": 0}, "top"),
         ({"elimination": 1.5}, "elimination"),
         ({"length_margin": -1.0}, "length-margin"),
@@ -173,7 +173,8 @@ def test_keywords_are_checked_by_name_and_type():
     # A value of the wrong type names its keyword.
     with pytest.raises(TypeError, match="perturbations"):
         grasp.plan(part, perturbations="ten")
-    with pytest.raises(OverflowError, match="perturbations"):
+    # A value out of its type's range is a bad parameter, named.
+    with pytest.raises(grasp.InvalidParameter, match="perturbations = -1"):
         grasp.plan(part, perturbations=-1)
     with pytest.raises(TypeError, match="workers"):
         grasp.plan(part, perturbations=5, workers="127.0.0.1:1")
@@ -186,27 +187,6 @@ def test_a_plan_without_its_matrix_says_how_to_keep_it():
     with pytest.raises(grasp.InvalidParameter, match="matrix=True"):
         result.matrix
     assert result.q.shape[0] > 0
-
-
-@pytest.fixture
-def worker(tmp_path):
-    """A real grasp-worker process on a free loopback port, with a bearer token; yields its
-    address and the token file, and stops it afterwards."""
-    token_file = tmp_path / "token"
-    token_file.write_text("python-test-token\n")
-    process = subprocess.Popen(
-        [str(WORKER_BIN), "--listen", "127.0.0.1:0", "--token-file", str(token_file)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        line = process.stdout.readline()
-        assert line.startswith("listening on "), line
-        yield line.split()[-1], token_file
-    finally:
-        process.kill()
-        process.wait(timeout=10)
 
 
 def test_a_race_is_the_command_lines_race(tmp_path, coordinator):
@@ -289,7 +269,7 @@ def test_cluster_failures_raise_cluster_error(worker, tmp_path):
         ({"workers": []}, "at least one host:port"),
         ({"workers": ["127.0.0.1:1"], "shard_size": 0}, "shard-size"),
         ({"workers": ["127.0.0.1:1"], "resolve_timeout": -1.0}, "resolve-timeout"),
-        ({"workers": ["a:1"], "workers_dns": "b:1"}, "workers-dns"),
+        ({"workers": ["a:1"], "workers_dns": "b:1"}, "workers_dns"),
     ],
 )
 def test_bad_cluster_keywords_raise_with_the_flag_named(keywords, message):
@@ -314,30 +294,6 @@ def test_async_and_backup_modes_through_a_worker(worker):
     used = first_two.to_dict()["run"]["distributed"]["async"]["used"]
     assert len(used) == 2, used
     assert int(first_two.trials.max()) == 20
-
-
-@pytest.fixture
-def coordinator(worker):
-    """A real `grasp coordinator` in front of the worker fixture's process, with its token;
-    yields its URL and the token file."""
-    address, token_file = worker
-    process = subprocess.Popen(
-        [
-            str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
-            "--store", ":memory:",
-            "--token-file", str(token_file),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        line = process.stdout.readline()
-        assert line.startswith("listening on "), line
-        yield "http://" + line.split()[-1], token_file
-    finally:
-        process.kill()
-        process.wait(timeout=10)
 
 
 def test_a_job_through_a_coordinator_gives_the_in_process_numbers(coordinator, tmp_path):

@@ -40,8 +40,16 @@ impl Browser {
             .args([
                 "--headless",
                 "--no-sandbox",
+                "--no-zygote",
                 "--disable-gpu",
                 "--disable-dev-shm-usage",
+                "--disable-extensions",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-breakpad",
+                "--disable-crash-reporter",
+                "--disable-sync",
+                "--mute-audio",
                 "--no-first-run",
                 "--no-default-browser-check",
                 "--hide-scrollbars",
@@ -73,12 +81,8 @@ impl Browser {
             panic!("chromium did not open its DevTools port within 30 s");
         };
         let page = page_socket_url(&host, url);
-        let (socket, _) = tungstenite::connect(page.as_str()).expect("the page's DevTools socket");
-        if let tungstenite::stream::MaybeTlsStream::Plain(stream) = socket.get_ref() {
-            stream
-                .set_read_timeout(Some(Duration::from_secs(30)))
-                .expect("a read timeout");
-        }
+        let socket = connect_bounded(&host, &page);
+        watchdog(child.id());
         Browser {
             child,
             socket,
@@ -158,6 +162,55 @@ impl Drop for Browser {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// The page's DevTools WebSocket, every step bounded: the TCP connection, the handshake and each
+/// later read and write (30 s each), so that a browser that stops answering fails the test.
+fn connect_bounded(host: &str, page: &str) -> Socket {
+    use std::net::ToSocketAddrs;
+    let limit = Duration::from_secs(30);
+    let address = host
+        .to_socket_addrs()
+        .ok()
+        .and_then(|mut a| a.next())
+        .unwrap_or_else(|| panic!("chromium's DevTools address {host} does not resolve"));
+    let stream = TcpStream::connect_timeout(&address, limit)
+        .unwrap_or_else(|e| panic!("cannot reach chromium's DevTools at {host}: {e}"));
+    stream
+        .set_read_timeout(Some(limit))
+        .expect("a read timeout");
+    stream
+        .set_write_timeout(Some(limit))
+        .expect("a write timeout");
+    let (socket, _) = tungstenite::client(page, tungstenite::stream::MaybeTlsStream::Plain(stream))
+        .unwrap_or_else(|e| panic!("the page's DevTools handshake at {page}: {e}"));
+    socket
+}
+
+/// How long one browser test may take in all, start to end.
+const BROWSER_TEST_LIMIT: Duration = Duration::from_secs(300);
+
+/// End the test process, after killing the browser's process group, if it is still running
+/// after [`BROWSER_TEST_LIMIT`]: a browser that hangs in a way no single timeout sees (a page
+/// that never settles, a helper process that holds on) fails the run with a message instead
+/// of stalling it.
+fn watchdog(browser_pid: u32) {
+    std::thread::spawn(move || {
+        std::thread::sleep(BROWSER_TEST_LIMIT);
+        // Straight to standard error: the test harness captures eprintln! and would drop it.
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "the browser test is still running after {} s: killing chromium and failing",
+            BROWSER_TEST_LIMIT.as_secs()
+        );
+        let _ = Command::new("kill")
+            .arg("-KILL")
+            .arg(format!("-{browser_pid}"))
+            .stderr(Stdio::null())
+            .status();
+        std::process::exit(101);
+    });
 }
 
 /// The DevTools socket of the page showing `url`, from `http://HOST/json/list` (bounded).

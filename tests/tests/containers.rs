@@ -196,7 +196,6 @@ fn a_worker_cut_off_from_the_network_mid_job_is_backed_up() {
     };
     let expected = in_process("curved-arm", &dir.path().join("local"), &LONG_JOB);
     let network = project.network();
-    let started = Instant::now();
     // Its calls hang rather than fail (no one answers for the address any more): only a copy
     // on another worker, or the 60 s shard deadline, can finish its shard.
     let (out, cut_off) = long_job_with(dir.path(), &project, &["--mode", "backup"], |c| {
@@ -210,10 +209,16 @@ fn a_worker_cut_off_from_the_network_mid_job_is_backed_up() {
             String::from_utf8_lossy(&output.stderr)
         );
     });
+    // The job's own time, from its result: had it waited for the cut-off shard's deadline
+    // (60 s, the default), it would have taken longer than that.
+    let result: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("result.json")).expect("result.json"),
+    )
+    .expect("JSON");
+    let total_ms = result["run"]["total_ms"].as_f64().expect("run.total_ms");
     assert!(
-        started.elapsed() < Duration::from_secs(50),
-        "the job waited for the deadline: {:?}",
-        started.elapsed()
+        total_ms < 60_000.0,
+        "the job waited for the shard deadline: {total_ms} ms"
     );
     assert_eq!(reproducible_result(&out), expected);
     let report = report_of(&out, &cut_off);

@@ -1,8 +1,8 @@
 //! The Python package's own tests (`python/tests`, pytest), run as part of `cargo test` so that
 //! the README's one test command covers them.
 //!
-//! A virtual environment in `target/python-venv` gets maturin, numpy and pytest from the
-//! package index; the package is built from `python/` into it with `maturin develop` (this
+//! A virtual environment in `target/python-venv` gets maturin, numpy, pytest, hypothesis and
+//! pandas from the package index; the package is built from `python/` into it with `maturin develop` (this
 //! test's profile and target folder, so the engine's crates are not compiled twice); pytest
 //! then runs against the `grasp` and `grasp-worker` binaries the other tests use. Without `python3` the test
 //! skips with its reason, except under CI (`CI` set), where that is a failure.
@@ -71,9 +71,11 @@ fn the_python_package_passes_its_tests() {
             "maturin>=1.5,<2",
             "numpy",
             "pytest",
+            "hypothesis",
+            "pandas",
         ],
         &[],
-        "installing maturin, numpy and pytest",
+        "installing maturin, numpy, pytest, hypothesis and pandas",
     );
     let mut develop = vec!["develop", "--quiet", "--manifest-path", "python/Cargo.toml"];
     if profile_dir.file_name().is_some_and(|p| p == "release") {

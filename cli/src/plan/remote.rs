@@ -8,7 +8,7 @@ use anyhow::Context;
 use grasp_coordinator::client::{self, ClientError, Ended, Followed, Submission};
 use grasp_coordinator::report::{ResultFile, matrix_bytes, write_plan_outputs};
 use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, Progress};
+use grasp_core::plan::{PlanConfig, Progress, Stop};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v2;
 
@@ -95,14 +95,14 @@ pub fn submit_and_follow(
             bar.set_position(p.evaluated);
         }
     };
-    let followed = client::submit_and_follow(
+    let following = client::Following {
         url,
-        token.as_deref(),
-        tls.as_ref(),
-        submission,
-        &moved,
+        token: token.as_deref(),
+        tls: tls.as_ref(),
         reconnect_for,
-    );
+        stop: &Stop::default(),
+    };
+    let followed = client::submit_and_follow(following, submission, &moved);
     if let Some(bar) = &bar {
         bar.finish_and_clear();
     }

@@ -272,6 +272,55 @@ pub fn matrix_bytes(matrix: &SuccessMatrix) -> Vec<u8> {
     out
 }
 
+/// Why bytes are not a success matrix file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BadMatrixFile {
+    #[error("not a success matrix file (it does not start with GRASPMX1)")]
+    Magic,
+    #[error(
+        "a success matrix of {rows} rows of {grasps} grasps needs {expected} bytes, not {found}"
+    )]
+    Length {
+        rows: u64,
+        grasps: u64,
+        expected: u128,
+        found: usize,
+    },
+}
+
+/// A success matrix from the bytes [`matrix_bytes`] writes, checked whole (header, then
+/// exactly the rows it announces, no more than [`grasp_core::plan::MAX_MATRIX_BYTES`]).
+pub fn matrix_from_bytes(bytes: &[u8]) -> Result<SuccessMatrix, BadMatrixFile> {
+    let (magic, rest) = bytes.split_at_checked(8).ok_or(BadMatrixFile::Magic)?;
+    if magic != MATRIX_MAGIC {
+        return Err(BadMatrixFile::Magic);
+    }
+    let header = |at: usize| -> u64 {
+        rest.get(at..at + 8)
+            .and_then(|b| b.try_into().ok())
+            .map_or(u64::MAX, u64::from_le_bytes)
+    };
+    let (rows, grasps) = (header(0), header(8));
+    let body = rest.get(16..).unwrap_or_default();
+    let row_bytes = (grasps as u128).div_ceil(8);
+    let expected = row_bytes * rows as u128;
+    let too_long = |found| BadMatrixFile::Length {
+        rows,
+        grasps,
+        expected,
+        found,
+    };
+    if rest.len() < 16
+        || expected != body.len() as u128
+        || expected > grasp_core::plan::MAX_MATRIX_BYTES
+    {
+        return Err(too_long(body.len()));
+    }
+    let bits = grasp_core::bits::BitRows::from_bytes(rows, grasps as usize, body.to_vec())
+        .map_err(|_| too_long(body.len()))?;
+    Ok(SuccessMatrix { bits })
+}
+
 /// Write `result.json`, `whisker.svg` and the matrix file, if any, into `out_dir`, all or
 /// nothing: what `grasp plan --out` and the Python package's `save` write.
 pub fn write_plan_outputs(
@@ -292,6 +341,39 @@ pub fn write_plan_outputs(
 mod tests {
     use super::*;
     use grasp_core::plan::{PlanOutputs, plan};
+
+    #[test]
+    fn a_matrix_file_reads_back_and_a_broken_one_is_named() {
+        let mut matrix = SuccessMatrix::zeroed(3, 11);
+        matrix.bits.set(2, 10);
+        matrix.bits.set(0, 3);
+        let bytes = matrix_bytes(&matrix);
+        assert_eq!(matrix_from_bytes(&bytes), Ok(matrix));
+        assert_eq!(matrix_from_bytes(b"GRASPMX"), Err(BadMatrixFile::Magic));
+        assert_eq!(matrix_from_bytes(b"NOTAMTRX"), Err(BadMatrixFile::Magic));
+        let short = &bytes[..bytes.len() - 1];
+        assert!(matches!(
+            matrix_from_bytes(short),
+            Err(BadMatrixFile::Length {
+                rows: 3,
+                grasps: 11,
+                expected: 6,
+                found: 5
+            })
+        ));
+        // A header announcing more than memory allows is refused before anything is made.
+        let mut huge = MATRIX_MAGIC.to_vec();
+        huge.extend_from_slice(&u64::MAX.to_le_bytes());
+        huge.extend_from_slice(&u64::MAX.to_le_bytes());
+        assert!(matches!(
+            matrix_from_bytes(&huge),
+            Err(BadMatrixFile::Length { .. })
+        ));
+        assert!(matches!(
+            matrix_from_bytes(&huge[..12]),
+            Err(BadMatrixFile::Length { .. })
+        ));
+    }
 
     #[test]
     fn the_result_file_reads_back_as_written() {

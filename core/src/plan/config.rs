@@ -208,6 +208,23 @@ pub struct Progress {
     pub total: u64,
 }
 
+/// A request to stop a run before its end, shared by the run and whoever may end it (a
+/// signal, a progress callback, a user's cancel): cheap to ask, and once made it stays made.
+/// A stopped run returns [`PlanError::Stopped`], never a partial result.
+#[derive(Debug, Clone, Default)]
+pub struct Stop(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Stop {
+    /// Ask the run to stop: it does within one perturbation per thread.
+    pub fn request(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    pub fn is_requested(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
 /// What to keep besides the counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PlanOutputs {
@@ -223,4 +240,7 @@ pub enum PlanError {
     Threads { threads: usize, message: String },
     #[error("internal error: {0}")]
     Internal(String),
+    /// The run was asked to stop ([`Stop`]) after `evaluated` of its perturbations.
+    #[error("stopped after {evaluated} of {total} perturbations")]
+    Stopped { evaluated: u64, total: u64 },
 }

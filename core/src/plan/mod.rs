@@ -24,8 +24,8 @@ mod shard;
 pub mod thompson;
 
 pub use config::{
-    MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, PlanConfig, PlanError, PlanOutputs, Progress, Strategy,
-    StrategyKind,
+    MAX_DRAW_ATTEMPTS, MAX_MATRIX_BYTES, PlanConfig, PlanError, PlanOutputs, Progress, Stop,
+    Strategy, StrategyKind,
 };
 pub use reduction::{InvalidReduction, Reduction, ReductionKind};
 pub use result::{
@@ -387,6 +387,18 @@ pub fn plan(
     outputs: PlanOutputs,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult, PlanError> {
+    plan_until(part, config, outputs, progress, &Stop::default())
+}
+
+/// [`plan`], ending with [`PlanError::Stopped`] as soon as `stop` is requested (every thread
+/// asks before each perturbation it draws). A run never stopped is [`plan`]'s, bit for bit.
+pub fn plan_until(
+    part: &Part,
+    config: &PlanConfig,
+    outputs: PlanOutputs,
+    progress: &(dyn Fn(Progress) + Sync),
+    stop: &Stop,
+) -> Result<PlanResult, PlanError> {
     let mut planner = Planner::new(part, config, outputs)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.threads)
@@ -407,16 +419,20 @@ pub fn plan(
                 .map(|lo| (lo, (lo + CHUNK).min(batch_end)))
                 .collect();
             let context = planner.context();
+            let evaluate = |&(lo, hi): &(u64, u64)| {
+                context.evaluate_shard_unless(lo, hi, &work.active, || stop.is_requested())
+            };
             // One chunk (a search's round of a few dozen rows) runs on this thread: handing
             // it to the pool and waking a worker cost more than the search's own bookkeeping.
-            let shards: Vec<ShardResult> = match chunks.as_slice() {
-                [(lo, hi)] => vec![context.evaluate_shard(*lo, *hi, &work.active)],
-                _ => pool.install(|| {
-                    chunks
-                        .par_iter()
-                        .map(|&(lo, hi)| context.evaluate_shard(lo, hi, &work.active))
-                        .collect()
-                }),
+            let shards: Option<Vec<ShardResult>> = match chunks.as_slice() {
+                [chunk] => evaluate(chunk).map(|shard| vec![shard]),
+                _ => pool.install(|| chunks.par_iter().map(evaluate).collect()),
+            };
+            let Some(shards) = shards.filter(|_| !stop.is_requested()) else {
+                return Err(PlanError::Stopped {
+                    evaluated,
+                    total: n,
+                });
             };
             for shard in &shards {
                 planner
@@ -661,6 +677,39 @@ mod tests {
         );
         planner.absorb(&shard).expect("fits");
         assert!(matches!(planner.end_round(), Err(PlanError::Internal(_))));
+    }
+
+    #[test]
+    fn a_stopped_plan_ends_with_stopped_and_an_unstopped_one_is_unchanged() {
+        let part = part();
+        let config = PlanConfig {
+            schedule: vec![40_000],
+            threads: 2,
+            ..PlanConfig::default()
+        };
+        let outputs = PlanOutputs { matrix: true };
+        let stop = Stop::default();
+        let whole = plan(&part, &config, outputs, &|_| {}).expect("plan");
+        let unstopped = plan_until(&part, &config, outputs, &|_| {}, &stop).expect("plan");
+        assert_eq!(unstopped, whole);
+        // Asked from the first progress report: the run ends there, with no result.
+        let stopped = plan_until(&part, &config, outputs, &|_| stop.request(), &stop);
+        match stopped {
+            Err(PlanError::Stopped { evaluated, total }) => {
+                assert_eq!(total, 40_000);
+                assert!(0 < evaluated && evaluated < total, "{evaluated}");
+            }
+            other => panic!("not stopped: {other:?}"),
+        }
+        // Asked before it starts: not one batch is counted.
+        let stopped = plan_until(&part, &config, outputs, &|_| {}, &stop);
+        assert_eq!(
+            stopped,
+            Err(PlanError::Stopped {
+                evaluated: 0,
+                total: 40_000
+            })
+        );
     }
 
     #[test]

@@ -1,0 +1,394 @@
+//! `grasp.simulate`: the candidates of `grasp plan` pushed in rigid-body physics (grasp-sim)
+//! on the same perturbed parts, in-process, as `grasp simulate` does: each grasp's physics
+//! success rate with its 95% interval and its failure phases, and the motion pictures of a
+//! single grasp. Stoppable like a plan.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use grasp_coordinator::files::{check_output_dir, write_all_or_nothing};
+use grasp_coordinator::render::motion::motion_pictures;
+use grasp_coordinator::report::simulation::{SimulationFile, SimulationReport};
+use grasp_core::candidates::generate_candidates;
+use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS, PlanSettings, Progress};
+use grasp_core::sampling::SamplerConfig;
+use grasp_sim::batch::{GraspTally, SimulationJob, check_size, merge_tallies};
+use grasp_sim::config::SimConfig;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::exceptions::PyOSError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::run::{Interruption, ProgressCallback};
+use crate::{Keywords, Part, invalid_parameter, invalid_part, model_settings, with_sigmas};
+
+/// The physics of candidate grasps on perturbed parts: the same grasps, perturbations and
+/// numbers as `grasp simulate` for the same part, parameters and seed.
+///
+/// Parameters
+/// ----------
+/// part : Part
+/// grasps : list of int, optional
+///     Candidate ids as `plan` numbers them (default: every candidate).
+/// perturbations : int, default 20
+///     Perturbed parts per grasp: the plan's first N, from the same streams.
+/// max_attempts : int, default 32
+///     Draws tried per perturbation before it counts as invalid.
+/// threads : int, default 0
+///     Threads (0: all cores); results do not depend on it.
+/// sim_config : dict, optional
+///     The simulation's constants (any fields of docs/model.md's table).
+/// time_step : float, optional
+///     The time step in seconds (overrides sim_config's).
+/// progress : callable(evaluated, total), optional
+///     Told as perturbations finish; returning False or raising stops the run.
+/// seed, dc, rho, angles, max_angle, angle_list, jaw_width, jaw_width_abs, mu,
+/// vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
+///     The candidates, gripper, tolerance and seed, as for `plan`.
+///
+/// Returns
+/// -------
+/// SimulationOutcome
+///
+/// Raises
+/// ------
+/// InvalidParameter, InvalidPart, Stopped, KeyboardInterrupt
+#[pyfunction]
+#[pyo3(signature = (part, *, grasps=None, sim_config=None, progress=None, **keywords))]
+#[pyo3(
+    text_signature = "(part, *, grasps=None, perturbations=20, max_attempts=32, threads=0, sim_config=None, time_step=None, progress=None, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+)]
+pub fn simulate(
+    py: Python<'_>,
+    part: &Part,
+    grasps: Option<Vec<usize>>,
+    sim_config: Option<&Bound<'_, PyDict>>,
+    progress: Option<Py<PyAny>>,
+    keywords: Option<&Bound<'_, PyDict>>,
+) -> PyResult<SimulationOutcome> {
+    let started = Instant::now();
+    let mut kw = Keywords::new(py, keywords, "simulate")?;
+    let perturbations: u64 = kw.take("perturbations")?.unwrap_or(20);
+    let max_attempts: u32 = kw.take("max_attempts")?.unwrap_or(32);
+    let threads: usize = kw.take("threads")?.unwrap_or(0);
+    let time_step: Option<f64> = kw.take("time_step")?;
+    let settings = PlanSettings {
+        perturbations: Some(perturbations),
+        max_attempts: Some(max_attempts),
+        threads: Some(threads),
+        ..model_settings(&mut kw)?
+    };
+    let part = with_sigmas(&mut kw, &part.inner)?;
+    kw.finish()?;
+    if !(1..=MAX_PERTURBATIONS).contains(&perturbations) {
+        return Err(invalid_parameter(format!(
+            "invalid perturbations = {perturbations}: from 1 to {MAX_PERTURBATIONS}"
+        )));
+    }
+    if !(1..=MAX_DRAW_ATTEMPTS).contains(&max_attempts) {
+        return Err(invalid_parameter(format!(
+            "invalid max_attempts = {max_attempts}: from 1 to {MAX_DRAW_ATTEMPTS}"
+        )));
+    }
+    let config = settings.resolve().map_err(invalid_parameter)?;
+    let sim = sim_constants(py, sim_config, time_step)?;
+    let all = generate_candidates(&part, &config.candidates)
+        .map_err(invalid_part)?
+        .grasps;
+    let chosen = match &grasps {
+        None => all.clone(),
+        Some(ids) => pick(&all, ids)?,
+    };
+    check_size(chosen.len(), perturbations).map_err(invalid_parameter)?;
+    let job = SimulationJob::new(
+        &part,
+        chosen,
+        &config.gripper,
+        config.seed,
+        SamplerConfig { max_attempts },
+        sim,
+    )
+    .map_err(invalid_parameter)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| invalid_parameter(format!("cannot start {threads} threads: {e}")))?;
+    let interruption = Interruption::new();
+    let callback = ProgressCallback::new(progress, &interruption);
+    let ran = interruption.run(py, || {
+        pool.install(|| {
+            let nominal: Vec<_> = {
+                use rayon::prelude::*;
+                (0..job.grasps().len())
+                    .into_par_iter()
+                    .map(|i| job.simulate_nominal(i, None))
+                    .collect()
+            };
+            simulated(&job, perturbations, &|p| callback.call(p), &interruption)
+                .map(|tallies| (nominal, tallies))
+        })
+    });
+    if let Some(error) = interruption.raised("the simulation") {
+        return Err(error);
+    }
+    let Some((nominal, tallies)) = ran else {
+        return Err(crate::Stopped::new_err("the simulation stopped"));
+    };
+    callback.complete(py)?;
+    let file = SimulationReport {
+        part: &part,
+        job: &job,
+        candidates: &config.candidates,
+        gripper: &config.gripper,
+        seed: config.seed,
+        max_attempts,
+        perturbations,
+        from_plan: None,
+        nominal: &nominal,
+        tallies: &tallies,
+        model: None,
+        threads: pool.current_num_threads(),
+        elapsed: started.elapsed(),
+        workers: 0,
+    }
+    .file();
+    let json = serde_json::to_string_pretty(&file).map_err(crate::formatting_failed)?;
+    let pictures = motion_pictures(&job, &part);
+    Ok(SimulationOutcome {
+        file,
+        json,
+        pictures,
+    })
+}
+
+/// Every grasp on the perturbations in chunks of two per thread (for progress and stopping;
+/// tallies add up the same however the range is cut); `None` once stopped.
+fn simulated(
+    job: &SimulationJob,
+    perturbations: u64,
+    report: &(dyn Fn(Progress) + Sync),
+    interruption: &Interruption,
+) -> Option<Vec<GraspTally>> {
+    let chunk = (2 * rayon::current_num_threads()) as u64;
+    let mut tallies = vec![GraspTally::default(); job.grasps().len()];
+    let mut first = 0;
+    while first < perturbations {
+        let end = (first + chunk).min(perturbations);
+        let stop = interruption.stop();
+        let part = job
+            .simulate_range(first, end, &|| stop.is_requested())
+            .ok()?;
+        merge_tallies(&mut tallies, &part);
+        report(Progress {
+            evaluated: end,
+            total: perturbations,
+        });
+        if stop.is_requested() {
+            return None;
+        }
+        first = end;
+    }
+    Some(tallies)
+}
+
+/// The simulation's constants: defaults, then the dict's fields, then `time_step`; checked.
+fn sim_constants(
+    py: Python<'_>,
+    given: Option<&Bound<'_, PyDict>>,
+    time_step: Option<f64>,
+) -> PyResult<SimConfig> {
+    let mut config = match given {
+        None => SimConfig::default(),
+        Some(dict) => {
+            let text: String = py
+                .import("json")?
+                .call_method1("dumps", (crate::inputs::plain(dict)?,))?
+                .extract()?;
+            serde_json::from_str(&text)
+                .map_err(|e| invalid_parameter(format!("invalid sim_config: {e}")))?
+        }
+    };
+    if let Some(step) = time_step {
+        config.time_step = step;
+    }
+    // The constants' messages name the command line's flags (`sim-time-step`): here the
+    // keyword `time_step` and the dict's fields.
+    config.validate().map_err(|e| {
+        let message = e.to_string().replace("sim-time-step", "time_step");
+        invalid_parameter(message.replace("sim-", "sim_config."))
+    })?;
+    Ok(config)
+}
+
+/// The candidates with these ids, each once, in the order given.
+fn pick(
+    all: &[grasp_core::candidates::Grasp],
+    ids: &[usize],
+) -> PyResult<Vec<grasp_core::candidates::Grasp>> {
+    let mut picked: Vec<grasp_core::candidates::Grasp> = Vec::with_capacity(ids.len());
+    for &id in ids {
+        let grasp = all.get(id).ok_or_else(|| {
+            invalid_parameter(format!(
+                "invalid grasps: {id} is not a candidate id (0 to {})",
+                all.len().saturating_sub(1)
+            ))
+        })?;
+        if !picked.iter().any(|g| g.id == id) {
+            picked.push(*grasp);
+        }
+    }
+    if picked.is_empty() {
+        return Err(invalid_parameter(
+            "invalid grasps: an empty list (give None for every candidate)",
+        ));
+    }
+    Ok(picked)
+}
+
+/// A simulation's result: per simulated grasp its physics success rate, 95% interval and
+/// nominal outcome; simulation.json as `grasp simulate` writes it.
+#[pyclass(frozen, module = "grasp")]
+pub struct SimulationOutcome {
+    file: SimulationFile,
+    json: String,
+    /// motion.svg and motion-animated.svg, for a single grasp.
+    pictures: Option<(String, String)>,
+}
+
+impl SimulationOutcome {
+    fn per_grasp<'py, T: numpy::Element>(
+        &self,
+        py: Python<'py>,
+        value: impl Fn(&grasp_coordinator::report::simulation::SimulatedGrasp) -> T,
+    ) -> Bound<'py, PyArray1<T>> {
+        let values: Vec<T> = self.file.grasps.iter().map(value).collect();
+        values.into_pyarray(py)
+    }
+}
+
+#[pymethods]
+impl SimulationOutcome {
+    /// A result from the text of a simulation.json. Raises InvalidResult.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<SimulationOutcome> {
+        from_files(text.to_owned(), None, None)
+    }
+
+    /// The simulated grasps' candidate ids (int64), in the order asked.
+    #[getter]
+    fn ids<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        self.per_grasp(py, |g| g.id as i64)
+    }
+
+    /// Each grasp's physics success rate over the perturbations (float64).
+    #[getter]
+    fn rate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.per_grasp(py, |g| g.rate)
+    }
+
+    /// Each rate's 95% Wilson interval, shape (grasps, 2).
+    #[getter]
+    fn interval95<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = self.file.grasps.iter().flat_map(|g| g.interval95).collect();
+        let array = Array2::from_shape_vec((self.file.grasps.len(), 2), flat)
+            .map_err(|e| invalid_parameter(e.to_string()))?;
+        Ok(array.into_pyarray(py))
+    }
+
+    /// Successes per grasp (int64).
+    #[getter]
+    fn successes<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        self.per_grasp(py, |g| i64::try_from(g.successes).unwrap_or(i64::MAX))
+    }
+
+    /// Perturbations each grasp was simulated on (int64).
+    #[getter]
+    fn trials<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        self.per_grasp(py, |g| i64::try_from(g.trials).unwrap_or(i64::MAX))
+    }
+
+    /// Whether each grasp holds the nominal part in physics (bool).
+    #[getter]
+    fn nominal_held<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        self.per_grasp(py, |g| g.nominal_failure.is_none())
+    }
+
+    /// simulation.json as `grasp simulate` writes it.
+    fn to_json(&self) -> String {
+        self.json.clone()
+    }
+
+    /// simulation.json as a dict.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("json")?
+            .call_method1("loads", (self.json.as_str(),))
+    }
+
+    /// Write simulation.json (and, for a single grasp, motion.svg and motion-animated.svg)
+    /// into `folder`, all or nothing, as `grasp simulate --out folder` does.
+    fn save(&self, folder: PathBuf) -> PyResult<()> {
+        check_output_dir(&folder).map_err(|e| PyOSError::new_err(e.to_string()))?;
+        let json_path = folder.join("simulation.json");
+        let still_path = folder.join("motion.svg");
+        let animation_path = folder.join("motion-animated.svg");
+        let mut files: Vec<(&std::path::Path, &[u8])> = vec![(&json_path, self.json.as_bytes())];
+        if let Some((still, animation)) = &self.pictures {
+            files.push((&still_path, still.as_bytes()));
+            files.push((&animation_path, animation.as_bytes()));
+        }
+        write_all_or_nothing(&files).map_err(|e| PyOSError::new_err(format!("{e:#}")))
+    }
+
+    /// Pickling and copying: the files, rebuilt by `grasp._simulation_from_files`.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let rebuild = py.import("grasp")?.getattr("_simulation_from_files")?;
+        let (still, animation) = self.pictures.clone().unzip();
+        let args = (self.json.as_str(), still, animation)
+            .into_pyobject(py)?
+            .into_any();
+        Ok((rebuild, args))
+    }
+
+    /// The motion of a single simulated grasp (shown by Jupyter); None for several.
+    fn _repr_svg_(&self) -> Option<String> {
+        self.pictures.as_ref().map(|(still, _)| still.clone())
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "SimulationOutcome({:?}: {} grasps x {} perturbations)",
+            self.file.part,
+            self.file.grasps.len(),
+            self.file.parameters.perturbations
+        )
+    }
+}
+
+fn from_files(
+    json: String,
+    still: Option<String>,
+    animation: Option<String>,
+) -> PyResult<SimulationOutcome> {
+    let file: SimulationFile = serde_json::from_str(&json).map_err(|e| {
+        crate::InvalidResult::new_err(format!(
+            "not a simulation.json (docs/result-format.md): {e}"
+        ))
+    })?;
+    Ok(SimulationOutcome {
+        file,
+        json,
+        pictures: still.zip(animation),
+    })
+}
+
+/// Unpickling: a SimulationOutcome from its files.
+#[pyfunction]
+#[pyo3(signature = (json, still=None, animation=None))]
+pub fn _simulation_from_files(
+    json: String,
+    still: Option<String>,
+    animation: Option<String>,
+) -> PyResult<SimulationOutcome> {
+    from_files(json, still, animation)
+}
