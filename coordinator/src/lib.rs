@@ -24,6 +24,8 @@ pub mod metrics;
 pub mod render;
 pub mod report;
 pub mod scheduler;
+#[cfg(feature = "service")]
 pub mod service;
 pub mod store;
+#[cfg(feature = "service")]
 pub mod web;

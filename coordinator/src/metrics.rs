@@ -3,6 +3,10 @@
 //! (workers, memory, running jobs), when scraped. docs/operations.md says what each one means
 //! and what to alert on.
 
+// The job and worker series are counted by the service; a build without it (the Python
+// package's) registers them and never moves them.
+#![cfg_attr(not(feature = "service"), allow(dead_code))]
+
 use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;

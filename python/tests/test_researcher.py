@@ -506,3 +506,14 @@ def test_the_stub_names_what_the_module_has():
         missing = {m for m in members if not hasattr(getattr(grasp, name), m)}
         assert not missing, f"{name} lacks {missing}"
     assert aliases.isdisjoint(public)
+
+
+def test_the_notebook_example_runs(tmp_path):
+    pytest.importorskip("matplotlib")
+    example = ROOT / "docs" / "python-example.py"
+    done = subprocess.run(
+        [sys.executable, str(example), str(tmp_path)], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "python-whisker.png").read_bytes().startswith(b"\x89PNG")
+    assert grasp.load(tmp_path / "l-bracket-plan").best is not None

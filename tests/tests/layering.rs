@@ -170,15 +170,48 @@ fn no_library_and_no_other_program_stands_on_the_command_line() {
             "{name} depends on the command line's crate"
         );
     }
-    let python = graph.closure("grasp-python");
+    // What the wheel builds: the package's own dependencies with its own features (the
+    // service and the worker's flag parser left out), as `cargo build -p grasp-python` has them.
+    let built = python_build();
     assert!(
-        !python.contains("clap"),
-        "Python depends on clap: {python:?}"
+        !built.contains("clap"),
+        "the Python package builds clap: {built:?}"
     );
+    let python = graph.closure("grasp-python");
     assert!(
         python.contains("grasp-coordinator"),
         "Python stands on the library"
     );
+}
+
+/// The packages `cargo build -p grasp-python` compiles (normal dependencies, its features).
+fn python_build() -> BTreeSet<String> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let output = Command::new(cargo)
+        .args([
+            "tree",
+            "--locked",
+            "-p",
+            "grasp-python",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .args(["--format", "{p}", "--manifest-path"])
+        .arg(workspace_root().join("Cargo.toml"))
+        .output()
+        .expect("cargo tree runs");
+    assert!(
+        output.status.success(),
+        "cargo tree failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .filter_map(|line| line.split_whitespace().next())
+        .map(str::to_owned)
+        .collect()
 }
 
 #[test]

@@ -1,11 +1,12 @@
 //! The Python package's own tests (`python/tests`, pytest), run as part of `cargo test` so that
 //! the README's one test command covers them.
 //!
-//! A virtual environment in `target/python-venv` gets maturin, numpy, pytest, hypothesis and
-//! pandas from the package index; the package is built from `python/` into it with `maturin develop` (this
-//! test's profile and target folder, so the engine's crates are not compiled twice); pytest
-//! then runs against the `grasp` and `grasp-worker` binaries the other tests use. Without `python3` the test
-//! skips with its reason, except under CI (`CI` set), where that is a failure.
+//! A virtual environment in `target/python-venv` gets maturin, numpy, pytest, hypothesis,
+//! pandas and matplotlib from the package index; the package is built from `python/` into it
+//! with `maturin develop` (this test's profile and target folder, so the engine's crates are
+//! not compiled twice); pytest then runs against the `grasp` and `grasp-worker` binaries the
+//! other tests use. Without `python3` the test skips with its reason, except under CI (`CI`
+//! set), where that is a failure.
 
 use std::path::Path;
 use std::process::Command;
@@ -73,9 +74,10 @@ fn the_python_package_passes_its_tests() {
             "pytest",
             "hypothesis",
             "pandas",
+            "matplotlib",
         ],
         &[],
-        "installing maturin, numpy, pytest, hypothesis and pandas",
+        "installing maturin, numpy, pytest, hypothesis, pandas and matplotlib",
     );
     let mut develop = vec!["develop", "--quiet", "--manifest-path", "python/Cargo.toml"];
     if profile_dir.file_name().is_some_and(|p| p == "release") {
