@@ -225,6 +225,58 @@ def simulate(
     """The candidates pushed in rigid-body physics on the plan's perturbed parts, as `grasp
     simulate`. Stoppable like `plan`. Raises InvalidParameter, InvalidPart, Stopped."""
 
+def inspect(
+    part: Part,
+    *,
+    samples: int = 100,
+    max_attempts: Optional[int] = None,
+    seed: Optional[int] = None,
+    dc: Optional[float] = None,
+    rho: Optional[float] = None,
+    angles: Optional[int] = None,
+    max_angle: Optional[float] = None,
+    angle_list: Optional[Sequence[float]] = None,
+    jaw_width: Optional[float] = None,
+    jaw_width_abs: Optional[float] = None,
+    mu: Optional[float] = None,
+    vertex_sigma: Optional[float] = None,
+    com_sigma: Optional[float] = None,
+    vertex_sigma_abs: Optional[float] = None,
+    com_sigma_abs: Optional[float] = None,
+) -> dict[str, Any]:
+    """What `grasp inspect` shows, as numbers and arrays: area, r_max, d_max, centroid, com,
+    sigmas, jaw_width, filtered_vertices, candidates (contact, approach, phi_deg, edge per
+    grasp) and samples (K, n, 2), sample_com (K, 2), valid (K,): the plan's perturbations
+    0 to K - 1 for this seed."""
+
+def tolerance(
+    part: Part,
+    *,
+    grasp: Optional[int] = None,
+    threshold: float = 0.9,
+    perturbations: int = 500,
+    plan_perturbations: int = 100,
+    com: str = "centroid",
+    max_scale: float = 64.0,
+    sweep_max: Optional[float] = None,
+    sweep_steps: int = 16,
+    seed: Optional[int] = None,
+    dc: Optional[float] = None,
+    rho: Optional[float] = None,
+    angles: Optional[int] = None,
+    max_angle: Optional[float] = None,
+    angle_list: Optional[Sequence[float]] = None,
+    jaw_width: Optional[float] = None,
+    jaw_width_abs: Optional[float] = None,
+    mu: Optional[float] = None,
+    vertex_sigma: Optional[float] = None,
+    com_sigma: Optional[float] = None,
+    vertex_sigma_abs: Optional[float] = None,
+    com_sigma_abs: Optional[float] = None,
+) -> dict[str, Any]:
+    """The tolerance bounds of one grasp (Section V-E): tolerance.json as `grasp tolerance`
+    writes it. Raises InvalidParameter."""
+
 class LocalCluster:
     """Worker processes on this machine, on loopback with a token of their own:
     `with LocalCluster(4) as cluster: plan(part, **cluster.keywords)`."""

@@ -7,9 +7,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan};
-use grasp_core::tolerance_bounding::{
-    Bound, BoundConfig, BoundKind, ComModel, Group, Scales, ToleranceProbe,
-};
+use grasp_core::tolerance_bounding::{BoundConfig, BoundKind, ComModel, Group, ToleranceProbe};
 
 use crate::args::{ModelArgs, PartArg};
 use crate::{BadFlags, CliError, load_part_with_tolerance};
@@ -17,7 +15,8 @@ use grasp_coordinator::files::{check_output_dir, ensure_dir, safe_folder_name, w
 use grasp_coordinator::render::tolerance::{sweep_chart, tolerance_figure};
 use grasp_coordinator::report::table::{csv_text, fixed};
 use grasp_coordinator::report::tolerance::{
-    Sweep, ToleranceFindings, ToleranceRequest, tolerance_json,
+    SearchSpan, Sweep, ToleranceFindings, ToleranceRequest, find_bounds, findings_scales,
+    tolerance_json,
 };
 
 /// The COM during the search.
@@ -110,7 +109,13 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         },
     };
     let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)?;
-    let findings = find_bounds(&args, &probe, &config)?;
+    let span = SearchSpan {
+        with_com: args.com == ComChoice::Gaussian,
+        max_scale: args.max_scale,
+        sweep_max: args.sweep_max,
+        sweep_steps: args.sweep_steps,
+    };
+    let findings = find_bounds(&probe, &config, span)?;
     ensure_dir(&out)?;
     let report = tolerance_json(&part, &probe, &request_of(&args), &findings);
     let found = findings_scales(&findings.bounds);
@@ -174,63 +179,6 @@ fn choose_grasp(
             BadFlags::combination("no candidate grasp succeeds on any perturbation: give --grasp")
                 .into()
         })
-}
-
-/// The bound of every group, Q with all at their bounds, and the sweep of Q against either
-/// vertex group's tolerance.
-fn find_bounds(
-    args: &ToleranceArgs,
-    probe: &ToleranceProbe,
-    config: &BoundConfig,
-) -> Result<ToleranceFindings, CliError> {
-    let mut groups = vec![Group::NearEdge, Group::Other];
-    if args.com == ComChoice::Gaussian {
-        groups.push(Group::Com);
-    }
-    let bounds: Vec<Bound> = groups
-        .iter()
-        .map(|&g| probe.bound(g, config))
-        .collect::<Result<_, _>>()?;
-    let combined = probe.quality(
-        findings_scales(&bounds),
-        config.perturbations,
-        config.max_attempts,
-    );
-    let sweep_max = args.sweep_max.unwrap_or_else(|| {
-        1.5 * bounds
-            .iter()
-            .map(|b| b.scale)
-            .fold(1.0, f64::max)
-            .min(args.max_scale)
-    });
-    let scales: Vec<f64> = (0..=args.sweep_steps)
-        .map(|i| sweep_max * i as f64 / args.sweep_steps as f64)
-        .collect();
-    let sweep = Sweep {
-        near: probe.sweep(Group::NearEdge, &scales, config),
-        other: probe.sweep(Group::Other, &scales, config),
-        scales,
-    };
-    Ok(ToleranceFindings {
-        bounds,
-        combined,
-        sweep,
-    })
-}
-
-/// The scale each group was bounded at (1 for a group not searched).
-fn findings_scales(bounds: &[Bound]) -> Scales {
-    let scale_of = |group| {
-        bounds
-            .iter()
-            .find(|b| b.group == group)
-            .map_or(1.0, |b| b.scale)
-    };
-    Scales {
-        near_edge: scale_of(Group::NearEdge),
-        other: scale_of(Group::Other),
-        com: scale_of(Group::Com),
-    }
 }
 
 fn sweep_table(sweep: &Sweep) -> Result<String, CliError> {

@@ -15,10 +15,12 @@
 
 mod cluster;
 mod inputs;
+mod inspect;
 mod jobs;
 mod outcome;
 mod run;
 mod simulate;
+mod tolerance;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -107,6 +109,18 @@ fn keyword_names(message: &str) -> String {
 }
 
 /// A part: an extruded polygon, its centre of mass and its tolerance.
+///
+/// Part(vertices, *, com=None, tolerance=None, name="part", units="mm", description=None)
+///
+/// vertices : any (n, 2) array-like of numbers (a numpy array, a list of (x, y)), in either
+///     order, the polygon closing itself. A vertex that is not finite is refused by its index.
+/// com : (x, y), default the area centroid.
+/// tolerance : dict, `{"vertex_sigma": s, "com_sigma": s}`, each a fraction of R_max (a number
+///     or `{"fraction_of_r_max": f}`) or `{"absolute": length}`; a key left out keeps its
+///     default (0.02 and 0.07 R_max).
+///
+/// Also `Part.from_file(path, ...)` (a part file or a drawing) and `Part.from_json(text)`.
+/// Equal parts are the same part file; parts pickle and copy.
 #[pyclass(frozen, module = "grasp")]
 struct Part {
     inner: CorePart,
@@ -915,6 +929,8 @@ fn grasp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PlanOutcome>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(outcome::load, m)?)?;
+    m.add_function(wrap_pyfunction!(inspect::inspect, m)?)?;
+    m.add_function(wrap_pyfunction!(tolerance::tolerance, m)?)?;
     m.add_class::<cluster::LocalCluster>()?;
     m.add_function(wrap_pyfunction!(cluster::_serve_worker, m)?)?;
     m.add_class::<simulate::SimulationOutcome>()?;

@@ -517,3 +517,62 @@ def test_the_notebook_example_runs(tmp_path):
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "python-whisker.png").read_bytes().startswith(b"\x89PNG")
     assert grasp.load(tmp_path / "l-bracket-plan").best is not None
+
+
+# Inspection --------------------------------------------------------------------------------
+
+
+def test_inspect_is_the_command_lines_and_its_samples_are_the_plans(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    seen = grasp.inspect(part, samples=100, seed=4)
+    done = subprocess.run(
+        [str(GRASP_BIN), "inspect", str(L_BRACKET), "--json", "--seed", "4", "--out",
+         str(tmp_path / "inspect")],
+        check=True, capture_output=True, text=True,
+    )
+    expected = json.loads(done.stdout)
+    for key in ["area", "r_max", "d_max", "jaw_width"]:
+        assert seen[key] == expected[key], key
+    assert list(seen["com"]) == expected["com"] and list(seen["centroid"]) == expected["centroid"]
+    assert seen["sigmas"] == (expected["vertex_sigma"], expected["com_sigma"])
+    assert len(seen["candidates"]["contact"]) == expected["candidates"]
+    assert int(seen["valid"].sum()) == expected["perturbations"]["valid"]
+    assert seen["samples"].shape == (100, 6, 2) and seen["sample_com"].shape == (100, 2)
+    # The candidates are the plan's; the samples spread about the nominal outline by sigma.
+    result = grasp.plan(part, perturbations=10, seed=4)
+    assert seen["candidates"]["contact"].tolist() == result.contact.tolist()
+    assert seen["candidates"]["phi_deg"].tolist() == result.phi_deg.tolist()
+    spread = (seen["samples"] - part.vertices).std()
+    assert 0.5 * part.sigmas[0] < spread < 2 * part.sigmas[0]
+    # A different seed, different samples; the same seed, the same.
+    assert not np.array_equal(grasp.inspect(part, samples=5, seed=5)["samples"], seen["samples"][:5])
+    assert np.array_equal(grasp.inspect(part, samples=5, seed=4)["samples"], seen["samples"][:5])
+    with pytest.raises(grasp.InvalidParameter, match="invalid samples = 1000000"):
+        grasp.inspect(part, samples=1_000_000)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'perturbations'"):
+        grasp.inspect(part, perturbations=5)
+
+
+def test_tolerance_bounds_are_the_command_lines(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    bounds = grasp.tolerance(part, grasp=7, perturbations=200, sweep_steps=4)
+    out = tmp_path / "cli"
+    subprocess.run(
+        [str(GRASP_BIN), "tolerance", str(L_BRACKET), "--grasp", "7", "-n", "200",
+         "--sweep-steps", "4", "--out", str(out)],
+        check=True, capture_output=True,
+    )
+    assert bounds == json.loads((out / "tolerance.json").read_text())
+    # Without a grasp, the best of a plan of plan_perturbations; a Gaussian COM is bounded too.
+    best = grasp.tolerance(part, perturbations=100, plan_perturbations=50, com="gaussian", sweep_steps=2)
+    planned = grasp.plan(part, perturbations=50)
+    assert json.dumps(best).count('"com"') >= 1
+    assert str(planned.best) in json.dumps(best)
+    for keywords, message in [
+        ({"threshold": 1.5}, "threshold"),
+        ({"com": "median"}, 'invalid com = "median"'),
+        ({"sweep_steps": 0}, "sweep_steps 0 at least 1"),
+        ({"grasp": 10_000}, "10000"),
+    ]:
+        with pytest.raises(grasp.InvalidParameter, match=message):
+            grasp.tolerance(part, **keywords)

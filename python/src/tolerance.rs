@@ -1,0 +1,142 @@
+//! `grasp.tolerance`: the largest near-edge, other-vertex (and with a Gaussian COM, COM)
+//! tolerances that keep one grasp's Q at or above a threshold (the paper's Section V-E), by the
+//! library's own search (`report::tolerance::find_bounds`), as `grasp tolerance` runs it.
+
+use grasp_coordinator::report::tolerance::{
+    SearchSpan, ToleranceRequest, find_bounds, tolerance_json,
+};
+use grasp_core::plan::{JobContext, PlanOutputs, PlanSettings, plan_until};
+use grasp_core::tolerance_bounding::{BoundConfig, ComModel, ToleranceProbe};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::run::Interruption;
+use crate::{Keywords, Part, invalid_parameter, model_settings, plan_error, with_sigmas};
+
+/// The tolerance bounds of one grasp: per vertex group (near its contact edges, the others,
+/// and with `com="gaussian"` the COM), the largest multiple of the part's tolerance at which
+/// Q stays at or above `threshold`, Q with every group at its bound, and the sweep of Q
+/// against each vertex group's scale (Fig. 12).
+///
+/// Parameters
+/// ----------
+/// part : Part
+/// grasp : int, optional
+///     The grasp, by id (default: the best grasp of a plan of `plan_perturbations`).
+/// threshold : float, default 0.9
+///     Q must stay at or above this, in (0, 1].
+/// perturbations : int, default 500
+///     Perturbations per Q estimate.
+/// plan_perturbations : int, default 100
+///     The plan that picks the grasp when none is given.
+/// com : str, default "centroid"
+///     "centroid" (each perturbation's area centroid, the paper's choice) or "gaussian" (the
+///     part's COM tolerance; its bound is searched too).
+/// max_scale : float, default 64
+///     The largest multiple of the base tolerance tried.
+/// sweep_max : float, optional / sweep_steps : int, default 16
+///     The sweep's range (default 1.5 times the largest bound, at least 1) and steps.
+/// seed, dc, rho, angles, ..., vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
+///     As for `plan`.
+///
+/// Returns
+/// -------
+/// dict
+///     tolerance.json as `grasp tolerance` writes it.
+#[pyfunction]
+#[pyo3(signature = (part, *, grasp=None, **keywords))]
+#[pyo3(
+    text_signature = "(part, *, grasp=None, threshold=0.9, perturbations=500, plan_perturbations=100, com='centroid', max_scale=64.0, sweep_max=None, sweep_steps=16, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+)]
+pub fn tolerance<'py>(
+    py: Python<'py>,
+    part: &Part,
+    grasp: Option<usize>,
+    keywords: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let mut kw = Keywords::new(py, keywords, "tolerance")?;
+    let defaults = BoundConfig::default();
+    let config = BoundConfig {
+        threshold: kw.take("threshold")?.unwrap_or(defaults.threshold),
+        perturbations: kw.take("perturbations")?.unwrap_or(defaults.perturbations),
+        max_scale: kw.take("max_scale")?.unwrap_or(defaults.max_scale),
+        ..defaults
+    };
+    let plan_perturbations: u64 = kw.take("plan_perturbations")?.unwrap_or(100);
+    let com: String = kw.take("com")?.unwrap_or_else(|| "centroid".to_owned());
+    let span = SearchSpan {
+        with_com: false,
+        max_scale: config.max_scale,
+        sweep_max: kw.take("sweep_max")?,
+        sweep_steps: kw.take("sweep_steps")?.unwrap_or(16),
+    };
+    let settings = PlanSettings {
+        perturbations: Some(plan_perturbations),
+        ..model_settings(&mut kw)?
+    };
+    let part = with_sigmas(&mut kw, &part.inner)?;
+    kw.finish()?;
+    config.validate().map_err(invalid_parameter)?;
+    if span.sweep_max.is_some_and(|m| !(m.is_finite() && m > 0.0)) || span.sweep_steps == 0 {
+        return Err(invalid_parameter(format!(
+            "invalid sweep: sweep_max {:?} must be > 0 and sweep_steps {} at least 1",
+            span.sweep_max, span.sweep_steps
+        )));
+    }
+    let (com_model, com_name) = match com.as_str() {
+        "centroid" => (ComModel::Centroid, "centroid"),
+        "gaussian" => (
+            ComModel::Gaussian {
+                sigma: part.tolerance().resolve(part.r_max()).com,
+            },
+            "gaussian",
+        ),
+        other => {
+            return Err(invalid_parameter(format!(
+                "invalid com = {other:?}: \"centroid\" or \"gaussian\""
+            )));
+        }
+    };
+    let span = SearchSpan {
+        with_com: matches!(com_model, ComModel::Gaussian { .. }),
+        ..span
+    };
+    let plan_config = settings.resolve().map_err(invalid_parameter)?;
+    let context = JobContext::new(&part, &plan_config).map_err(plan_error)?;
+    let grasp = match grasp {
+        Some(id) => id,
+        None => {
+            // The best grasp of a plan, stoppable like any plan.
+            let interruption = Interruption::new();
+            let planned = interruption.run(py, || {
+                plan_until(
+                    &part,
+                    &plan_config,
+                    PlanOutputs::default(),
+                    &|_| {},
+                    interruption.stop(),
+                )
+            });
+            if let Some(error) = interruption.raised("the plan") {
+                return Err(error);
+            }
+            planned.map_err(plan_error)?.best.ok_or_else(|| {
+                invalid_parameter("no candidate grasp succeeds on any perturbation: give grasp=ID")
+            })?
+        }
+    };
+    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, plan_config.seed)
+        .map_err(invalid_parameter)?;
+    let findings = py
+        .detach(|| find_bounds(&probe, &config, span))
+        .map_err(invalid_parameter)?;
+    let request = ToleranceRequest {
+        threshold: config.threshold,
+        perturbations: config.perturbations,
+        seed: plan_config.seed,
+        com_model: com_name,
+    };
+    let report = tolerance_json(&part, &probe, &request, &findings);
+    let text = serde_json::to_string(&report).map_err(crate::formatting_failed)?;
+    py.import("json")?.call_method1("loads", (text,))
+}
