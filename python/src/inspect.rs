@@ -39,17 +39,17 @@ const MAX_SAMPLES: u64 = 100_000;
 ///     outlines, their centres of mass, and whether each draw gave a valid polygon (an invalid
 ///     one's cells are NaN).
 #[pyfunction]
-#[pyo3(signature = (part, *, samples=None, **keywords))]
+#[pyo3(signature = (part, **keywords))]
 #[pyo3(
     text_signature = "(part, *, samples=100, max_attempts=32, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
 )]
 pub fn inspect<'py>(
     py: Python<'py>,
     part: &Part,
-    samples: Option<u64>,
     keywords: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut kw = Keywords::new(py, keywords, "inspect")?;
+    let samples: Option<u64> = kw.take("samples")?;
     let max_attempts: Option<u32> = kw.take("max_attempts")?;
     let settings = PlanSettings {
         max_attempts,

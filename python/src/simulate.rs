@@ -55,20 +55,20 @@ use crate::{Keywords, Part, invalid_parameter, invalid_part, model_settings, wit
 /// ------
 /// InvalidParameter, InvalidPart, Stopped, KeyboardInterrupt
 #[pyfunction]
-#[pyo3(signature = (part, *, grasps=None, sim_config=None, progress=None, **keywords))]
+#[pyo3(signature = (part, *, sim_config=None, progress=None, **keywords))]
 #[pyo3(
     text_signature = "(part, *, grasps=None, perturbations=20, max_attempts=32, threads=0, sim_config=None, time_step=None, progress=None, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
 )]
 pub fn simulate(
     py: Python<'_>,
     part: &Part,
-    grasps: Option<Vec<usize>>,
     sim_config: Option<&Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
     keywords: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<SimulationOutcome> {
     let started = Instant::now();
     let mut kw = Keywords::new(py, keywords, "simulate")?;
+    let grasps: Option<Vec<usize>> = kw.take("grasps")?;
     let perturbations: u64 = kw.take("perturbations")?.unwrap_or(20);
     let max_attempts: u32 = kw.take("max_attempts")?.unwrap_or(32);
     let threads: usize = kw.take("threads")?.unwrap_or(0);

@@ -44,17 +44,17 @@ use crate::{Keywords, Part, invalid_parameter, model_settings, plan_error, with_
 /// dict
 ///     tolerance.json as `grasp tolerance` writes it.
 #[pyfunction]
-#[pyo3(signature = (part, *, grasp=None, **keywords))]
+#[pyo3(signature = (part, **keywords))]
 #[pyo3(
     text_signature = "(part, *, grasp=None, threshold=0.9, perturbations=500, plan_perturbations=100, com='centroid', max_scale=64.0, sweep_max=None, sweep_steps=16, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
 )]
 pub fn tolerance<'py>(
     py: Python<'py>,
     part: &Part,
-    grasp: Option<usize>,
     keywords: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut kw = Keywords::new(py, keywords, "tolerance")?;
+    let grasp: Option<usize> = kw.take("grasp")?;
     let defaults = BoundConfig::default();
     let config = BoundConfig {
         threshold: kw.take("threshold")?.unwrap_or(defaults.threshold),

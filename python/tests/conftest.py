@@ -1,6 +1,7 @@
 """Fixtures shared by the package's tests: a real worker and a real coordinator, the binaries
 the other tests use (GRASP_BIN, GRASP_WORKER_BIN), on free loopback ports."""
 
+import contextlib
 import os
 import subprocess
 from pathlib import Path
@@ -14,25 +15,38 @@ WORKER_BIN = Path(
 )
 
 
+@contextlib.contextmanager
+def announced(*command: str):
+    """A server process that prints "listening on ADDR" first: yields ADDR, kills it after."""
+    process = subprocess.Popen(
+        list(command), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        line = process.stdout.readline()
+        assert line.startswith("listening on "), line
+        yield line.split()[-1]
+    finally:
+        process.kill()
+        process.wait(timeout=10)
+
+
+def coordinator_command(address: str, token_file: Path, store: str = ":memory:") -> list:
+    """`grasp coordinator` on a free loopback port over the worker at `address`."""
+    return [
+        str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
+        "--store", store, "--token-file", str(token_file),
+    ]
+
+
 @pytest.fixture
 def worker(tmp_path):
     """A real grasp-worker process on a free loopback port, with a bearer token; yields its
     address and the token file, and stops it afterwards."""
     token_file = tmp_path / "token"
     token_file.write_text("python-test-token\n")
-    process = subprocess.Popen(
-        [str(WORKER_BIN), "--listen", "127.0.0.1:0", "--token-file", str(token_file)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        line = process.stdout.readline()
-        assert line.startswith("listening on "), line
-        yield line.split()[-1], token_file
-    finally:
-        process.kill()
-        process.wait(timeout=10)
+    command = [str(WORKER_BIN), "--listen", "127.0.0.1:0", "--token-file", str(token_file)]
+    with announced(*command) as address:
+        yield address, token_file
 
 
 @pytest.fixture
@@ -40,20 +54,5 @@ def coordinator(worker):
     """A real `grasp coordinator` in front of the worker fixture's process, with its token;
     yields its URL and the token file."""
     address, token_file = worker
-    process = subprocess.Popen(
-        [
-            str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
-            "--store", ":memory:",
-            "--token-file", str(token_file),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        line = process.stdout.readline()
-        assert line.startswith("listening on "), line
-        yield "http://" + line.split()[-1], token_file
-    finally:
-        process.kill()
-        process.wait(timeout=10)
+    with announced(*coordinator_command(address, token_file)) as listening:
+        yield "http://" + listening, token_file

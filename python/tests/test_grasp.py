@@ -10,13 +10,11 @@ import numpy as np
 import pytest
 
 import grasp
+from conftest import announced, coordinator_command
 
 ROOT = Path(__file__).resolve().parents[2]
 L_BRACKET = ROOT / "examples" / "parts" / "l-bracket.json"
 GRASP_BIN = Path(os.environ.get("GRASP_BIN", ROOT / "target" / "release" / "grasp"))
-WORKER_BIN = Path(
-    os.environ.get("GRASP_WORKER_BIN", ROOT / "target" / "release" / "grasp-worker")
-)
 
 
 def without_run(result: dict) -> dict:
@@ -360,19 +358,8 @@ def test_bad_drawings_and_drawing_keywords_raise_naming_the_problem(tmp_path):
 def test_the_grasp_database_lists_and_shows_jobs_from_a_store_and_a_coordinator(tmp_path, worker):
     address, token_file = worker
     store = tmp_path / "jobs.sqlite"
-    process = subprocess.Popen(
-        [
-            str(GRASP_BIN), "coordinator", "--listen", "127.0.0.1:0", "--workers", address,
-            "--store", str(store), "--token-file", str(token_file),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        line = process.stdout.readline()
-        assert line.startswith("listening on "), line
-        url = "http://" + line.split()[-1]
+    with announced(*coordinator_command(address, token_file, str(store))) as listening:
+        url = "http://" + listening
         part = grasp.Part.from_file(L_BRACKET)
         local = grasp.plan(part, perturbations=40, seed=5)
         remote = grasp.plan(part, perturbations=40, seed=5, coordinator=url, token_file=token_file)
@@ -405,6 +392,3 @@ def test_the_grasp_database_lists_and_shows_jobs_from_a_store_and_a_coordinator(
             grasp.jobs(store=tmp_path / "absent.sqlite")
         with pytest.raises(grasp.InvalidParameter, match="reconnect_for"):
             grasp.plan(part, perturbations=5, coordinator=url, reconnect_for=-1)
-    finally:
-        process.terminate()
-        process.wait(timeout=30)

@@ -576,3 +576,15 @@ def test_tolerance_bounds_are_the_command_lines(tmp_path):
     ]:
         with pytest.raises(grasp.InvalidParameter, match=message):
             grasp.tolerance(part, **keywords)
+
+
+def test_negative_counts_and_ids_are_invalid_parameters_everywhere():
+    part = grasp.Part(L_OUTLINE)
+    for call, message in [
+        (lambda: grasp.inspect(part, samples=-1), "invalid samples = -1"),
+        (lambda: grasp.simulate(part, grasps=[-1]), "invalid grasps = \\[-1\\]"),
+        (lambda: grasp.tolerance(part, grasp=-2), "invalid grasp = -2"),
+        (lambda: grasp.simulate(part, threads=-1), "invalid threads = -1"),
+    ]:
+        with pytest.raises(grasp.InvalidParameter, match=message):
+            call()
