@@ -379,8 +379,9 @@ fn plan_error(error: PlanError) -> PyErr {
 /// which the model proves the push-grasp succeeds (a lower bound on its success probability).
 ///
 /// Runs in-process; through workers (`workers` or `workers_dns`); or as a job of a running
-/// `grasp coordinator` (`coordinator`). Every keyword is `grasp plan`'s flag of the same name
-/// (`grasp-plan --help`, docs/model.md); what is not given keeps its default. The GIL is
+/// `grasp coordinator` (`coordinator`). Every keyword is the command line's `grasp plan` flag
+/// of the same name, with its default; each is described below (docs/model.md explains the
+/// model's). The GIL is
 /// released while it runs. Ctrl-C (KeyboardInterrupt) stops it within a second, and through a
 /// coordinator cancels the job; so does a `progress` that returns False (raising
 /// grasp.Stopped) or raises (its exception is raised).

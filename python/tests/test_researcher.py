@@ -374,6 +374,17 @@ def test_ctrl_c_stops_a_plan_within_a_second():
     assert interrupt("plan(part, perturbations=50_000_000, matrix=False)") < 1.0
 
 
+def test_ctrl_c_stops_a_plan_on_workers_within_a_second():
+    with grasp.LocalCluster(2) as cluster:
+        call = (
+            f"plan(part, perturbations=50_000_000, matrix=False, workers={cluster.workers!r}, "
+            f"token_file={str(cluster.token_file)!r})"
+        )
+        assert interrupt(call) < 1.0
+        # The workers are free again: the dropped plan's shards were cancelled.
+        assert grasp.plan(grasp.Part(L_OUTLINE), perturbations=20, **cluster.keywords).best is not None
+
+
 def test_ctrl_c_stops_a_simulation_within_a_second():
     assert interrupt("simulate(part, perturbations=100_000, threads=1)") < 1.0
 
