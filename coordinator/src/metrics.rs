@@ -162,14 +162,7 @@ impl Default for CoordinatorMetrics {
         );
         let process = ProcessMetrics::register(&mut registry);
         // Every series an alert may name exists from the start, at 0.
-        for state in [
-            "admitted",
-            "resumed",
-            "followed",
-            "done",
-            "failed",
-            "cancelled",
-        ] {
+        for state in JOB_STATES {
             let _ = jobs.get_or_create(&JobLabels { state });
         }
         for outcome in [

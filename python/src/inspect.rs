@@ -10,6 +10,7 @@ use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::arrays::{column, pairs};
 use crate::{Keywords, Part, invalid_parameter, invalid_part, model_settings, with_sigmas};
 
 /// The most perturbed samples one call draws.
@@ -108,23 +109,17 @@ pub fn inspect<'py>(
         candidates.filtered.clone().into_pyarray(py),
     )?;
     let grasps = &candidates.grasps;
-    let pairs = |value: &dyn Fn(&grasp_core::candidates::Grasp) -> [f64; 2]| {
-        let flat: Vec<f64> = grasps.iter().flat_map(value).collect();
-        Array2::from_shape_vec((grasps.len(), 2), flat).map_err(shape_error)
-    };
     let table = PyDict::new(py);
     table.set_item(
         "contact",
-        pairs(&|g| [g.contact.x, g.contact.y])?.into_pyarray(py),
+        pairs(py, grasps, |g| [g.contact.x, g.contact.y])?,
     )?;
     table.set_item(
         "approach",
-        pairs(&|g| [g.approach.x, g.approach.y])?.into_pyarray(py),
+        pairs(py, grasps, |g| [g.approach.x, g.approach.y])?,
     )?;
-    let phi: Vec<f64> = grasps.iter().map(|g| g.phi.to_degrees()).collect();
-    table.set_item("phi_deg", PyArray1::from_vec(py, phi))?;
-    let edges: Vec<i64> = grasps.iter().map(|g| g.edge as i64).collect();
-    table.set_item("edge", PyArray1::from_vec(py, edges))?;
+    table.set_item("phi_deg", column(py, grasps, |g| g.phi.to_degrees()))?;
+    table.set_item("edge", column(py, grasps, |g| g.edge as i64))?;
     out.set_item("candidates", table)?;
     let k = samples as usize;
     out.set_item(

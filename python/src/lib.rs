@@ -13,6 +13,7 @@
 //! else, and stands on the libraries only, never on the command line's crate; a number it
 //! returns is one the CLI would write for the same part, parameters and seed.
 
+mod arrays;
 mod cluster;
 mod inputs;
 mod inspect;

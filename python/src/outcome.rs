@@ -16,6 +16,7 @@ use pyo3::exceptions::{PyImportError, PyOSError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
+use crate::arrays::{column, count, pairs};
 use crate::{InvalidParameter, InvalidResult};
 
 /// A plan's result: per-grasp Q with its counts, the best grasp, the success matrix if kept,
@@ -78,19 +79,7 @@ impl PlanOutcome {
         py: Python<'py>,
         value: impl Fn(&GraspEntry) -> T,
     ) -> Bound<'py, PyArray1<T>> {
-        let values: Vec<T> = self.file.grasps.iter().map(value).collect();
-        values.into_pyarray(py)
-    }
-
-    fn pairs<'py>(
-        &self,
-        py: Python<'py>,
-        value: impl Fn(&GraspEntry) -> [f64; 2],
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let flat: Vec<f64> = self.file.grasps.iter().flat_map(value).collect();
-        let array = Array2::from_shape_vec((self.file.grasps.len(), 2), flat)
-            .map_err(|e| invalid_result(e.to_string()))?;
-        Ok(array.into_pyarray(py))
+        column(py, &self.file.grasps, value)
     }
 
     fn kept_matrix(&self) -> PyResult<&SuccessMatrix> {
@@ -207,26 +196,26 @@ impl PlanOutcome {
     /// Successes per grasp (int64).
     #[getter]
     fn successes<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        self.per_grasp(py, |g| i64::try_from(g.successes).unwrap_or(i64::MAX))
+        self.per_grasp(py, |g| count(g.successes))
     }
 
     /// Perturbations each grasp was evaluated on (int64; fewer than N after elimination or in
     /// a search).
     #[getter]
     fn trials<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        self.per_grasp(py, |g| i64::try_from(g.trials).unwrap_or(i64::MAX))
+        self.per_grasp(py, |g| count(g.trials))
     }
 
     /// Each grasp's contact point on the nominal part, shape (grasps, 2).
     #[getter]
     fn contact<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        self.pairs(py, |g| g.contact)
+        pairs(py, &self.file.grasps, |g| g.contact)
     }
 
     /// Each grasp's approach direction (a unit vector), shape (grasps, 2).
     #[getter]
     fn approach<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        self.pairs(py, |g| g.approach)
+        pairs(py, &self.file.grasps, |g| g.approach)
     }
 
     /// Each grasp's approach angle to its edge's normal, in degrees (float64).

@@ -14,12 +14,12 @@ use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS, PlanSettings, Progr
 use grasp_core::sampling::SamplerConfig;
 use grasp_sim::batch::{GraspTally, SimulationJob, check_size, merge_tallies};
 use grasp_sim::config::SimConfig;
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::PyOSError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::arrays::{column, count, pairs};
 use crate::run::{Interruption, ProgressCallback};
 use crate::{Keywords, Part, invalid_parameter, invalid_part, model_settings, with_sigmas};
 
@@ -262,8 +262,7 @@ impl SimulationOutcome {
         py: Python<'py>,
         value: impl Fn(&grasp_coordinator::report::simulation::SimulatedGrasp) -> T,
     ) -> Bound<'py, PyArray1<T>> {
-        let values: Vec<T> = self.file.grasps.iter().map(value).collect();
-        values.into_pyarray(py)
+        column(py, &self.file.grasps, value)
     }
 }
 
@@ -290,22 +289,19 @@ impl SimulationOutcome {
     /// Each rate's 95% Wilson interval, shape (grasps, 2).
     #[getter]
     fn interval95<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let flat: Vec<f64> = self.file.grasps.iter().flat_map(|g| g.interval95).collect();
-        let array = Array2::from_shape_vec((self.file.grasps.len(), 2), flat)
-            .map_err(|e| invalid_parameter(e.to_string()))?;
-        Ok(array.into_pyarray(py))
+        pairs(py, &self.file.grasps, |g| g.interval95)
     }
 
     /// Successes per grasp (int64).
     #[getter]
     fn successes<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        self.per_grasp(py, |g| i64::try_from(g.successes).unwrap_or(i64::MAX))
+        self.per_grasp(py, |g| count(g.successes))
     }
 
     /// Perturbations each grasp was simulated on (int64).
     #[getter]
     fn trials<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        self.per_grasp(py, |g| i64::try_from(g.trials).unwrap_or(i64::MAX))
+        self.per_grasp(py, |g| count(g.trials))
     }
 
     /// Whether each grasp holds the nominal part in physics (bool).
