@@ -333,6 +333,7 @@ pub fn import_bytes(
         vertices: outline.polygon.points.iter().map(|p| [p.x, p.y]).collect(),
         com: None,
         tolerance: settings.tolerance,
+        gripper: None,
         drawing: Some(origin),
     };
     let part = check_outline(

@@ -4,9 +4,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 use grasp_core::candidates::{CandidateConfig, DEFAULT_ANGLE_COUNT, DEFAULT_MAX_ANGLE_DEG};
-use grasp_core::gripper::{DEFAULT_JAW_WIDTH_FRACTION, GripperConfig};
+use grasp_core::gripper::GripperSpec;
 use grasp_core::model::Margins;
-use grasp_core::params::InvalidParameter;
+use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanSettings};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 
@@ -145,28 +145,109 @@ pub struct ModelArgs {
     )]
     pub angle_list: Option<Vec<f64>>,
 
-    /// Jaw width as a fraction of D_max (the largest vertex-to-vertex distance).
+    /// The gripper (JSON, docs/part-format.md "The gripper"): its fields override the part
+    /// file's gripper, and the gripper flags override both.
+    #[arg(long, value_name = "FILE", help_heading = "Gripper")]
+    pub gripper: Option<PathBuf>,
+
+    /// Jaw width as a fraction of D_max, the largest vertex-to-vertex distance [default: 0.25].
     #[arg(
         long,
         allow_negative_numbers = true,
         value_name = "FRACTION",
-        default_value_t = DEFAULT_JAW_WIDTH_FRACTION,
-        conflicts_with = "jaw_width_abs"
+        conflicts_with = "jaw_width_abs",
+        help_heading = "Gripper"
     )]
-    pub jaw_width: f64,
+    pub jaw_width: Option<f64>,
 
     /// Jaw width in part units (instead of --jaw-width).
-    #[arg(long, allow_negative_numbers = true, value_name = "LENGTH")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
     pub jaw_width_abs: Option<f64>,
 
-    /// Friction coefficient mu between jaws and part.
+    /// Friction coefficient mu between jaws and part [default: 0.7].
     #[arg(
         long,
         allow_negative_numbers = true,
         value_name = "MU",
-        default_value_t = GripperConfig::default().mu
+        help_heading = "Gripper"
     )]
-    pub mu: f64,
+    pub mu: Option<f64>,
+
+    /// Stroke: jaw 1's longest push after first touching the part, as a fraction of R_max;
+    /// a push that needs more fails (the model's long_push, the simulator's push_unsettled)
+    /// [default: 2].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "stroke_abs",
+        help_heading = "Gripper"
+    )]
+    pub stroke: Option<f64>,
+
+    /// Stroke in part units (instead of --stroke).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub stroke_abs: Option<f64>,
+
+    /// The jaws' thickness behind their faces, as a fraction of R_max (the simulator's)
+    /// [default: 0.25].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "jaw_depth_abs",
+        help_heading = "Gripper"
+    )]
+    pub jaw_depth: Option<f64>,
+
+    /// Jaw depth in part units (instead of --jaw-depth).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub jaw_depth_abs: Option<f64>,
+
+    /// Gap between jaw 1 and the part when the push starts, as a fraction of R_max (the
+    /// simulator's) [default: 0.02].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "approach_gap_abs",
+        help_heading = "Gripper"
+    )]
+    pub approach_gap: Option<f64>,
+
+    /// Approach gap in part units (instead of --approach-gap).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub approach_gap_abs: Option<f64>,
+
+    /// Jaw 2's closing force, in units of the force that slides the part on the table (the
+    /// simulator's) [default: 5].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FORCE",
+        help_heading = "Gripper"
+    )]
+    pub closing_force: Option<f64>,
 
     /// Vertex standard deviation as a fraction of R_max (default: the part file's, else 0.02).
     #[arg(
@@ -200,28 +281,43 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
-    /// The plan settings these flags give (`PlanSettings::resolve` applies the rules: one
-    /// angle grid, one jaw width).
-    pub fn settings(&self) -> PlanSettings {
+    /// The plan settings these flags give for `part` (`PlanSettings::resolve` applies the
+    /// rules: one angle grid, one jaw width): the gripper flags, then the `--gripper` file's
+    /// fields, then the part file's gripper.
+    pub fn settings_for(&self, part: &Part) -> Result<PlanSettings, CliError> {
         let listed = self.angle_list.is_some();
-        PlanSettings {
+        let mut settings = PlanSettings {
             dc: Some(self.filter_distance),
             rho: Some(self.rho),
             angles: (!listed).then_some(self.angles),
             max_angle: (!listed).then_some(self.max_angle),
             angle_list: self.angle_list.clone(),
-            jaw_width: self.jaw_width_abs.is_none().then_some(self.jaw_width),
+            jaw_width: self.jaw_width,
             jaw_width_abs: self.jaw_width_abs,
-            mu: Some(self.mu),
+            mu: self.mu,
+            jaw_depth: self.jaw_depth,
+            jaw_depth_abs: self.jaw_depth_abs,
+            stroke: self.stroke,
+            stroke_abs: self.stroke_abs,
+            approach_gap: self.approach_gap,
+            approach_gap_abs: self.approach_gap_abs,
+            closing_force: self.closing_force,
             seed: Some(self.seed),
             ..PlanSettings::default()
+        };
+        if let Some(path) = &self.gripper {
+            settings.fill_gripper_from(&read_gripper_file(path)?);
         }
+        if let Some(gripper) = part.gripper() {
+            settings.fill_gripper_from(gripper);
+        }
+        Ok(settings)
     }
 
-    /// The plan configuration these flags give (everything else at its default), resolved
-    /// and checked once: its candidates, gripper and seed are the commands' model.
-    pub fn config(&self) -> Result<PlanConfig, InvalidParameter> {
-        self.settings().resolve()
+    /// The plan configuration these flags give for `part` (everything else at its default),
+    /// resolved and checked once: its candidates, gripper and seed are the commands' model.
+    pub fn config_for(&self, part: &Part) -> Result<PlanConfig, CliError> {
+        Ok(self.settings_for(part)?.resolve()?)
     }
 
     /// The part's own tolerance with any flags applied on top.
@@ -419,4 +515,22 @@ impl RemoteArgs {
         }
         Ok(std::time::Duration::from_secs_f64(self.reconnect_for))
     }
+}
+
+/// The largest gripper file read: a few numbers, with room for a description.
+const MAX_GRIPPER_FILE_BYTES: u64 = 64 * 1024;
+
+/// A gripper file (every field optional), checked: the error names the file and the field.
+pub fn read_gripper_file(path: &std::path::Path) -> Result<GripperSpec, CliError> {
+    let text = grasp_coordinator::files::read_bounded_text(path, MAX_GRIPPER_FILE_BYTES)?;
+    let gripper: GripperSpec = serde_json::from_str(&text).map_err(|e| {
+        grasp_coordinator::files::BadInput(anyhow::anyhow!(
+            "{} is not a gripper file (docs/part-format.md, \"The gripper\"): {e}",
+            path.display()
+        ))
+    })?;
+    gripper.validate().map_err(|e| {
+        grasp_coordinator::files::BadInput(anyhow::anyhow!("{}: {e}", path.display()))
+    })?;
+    Ok(gripper)
 }

@@ -115,6 +115,8 @@ pub struct InspectSummary {
     pub candidates: usize,
     pub jaw_width: f64,
     pub mu: f64,
+    /// The gripper's stroke, in part units.
+    pub stroke: f64,
     pub vertex_sigma: f64,
     pub com_sigma: f64,
     pub seed: u64,
@@ -126,7 +128,7 @@ pub struct InspectSummary {
 
 pub fn run(args: InspectArgs) -> Result<(), CliError> {
     let part = load_part_with_tolerance(&args.part, &args.model)?;
-    let model = args.model.config()?;
+    let model = args.model.config_for(&part)?;
     let (candidate_config, gripper) = (&model.candidates, model.gripper);
     let candidates = generate_candidates(&part, candidate_config)?;
     let jaw_width = gripper.jaw_width.resolve(part.d_max());
@@ -169,6 +171,7 @@ pub fn run(args: InspectArgs) -> Result<(), CliError> {
         candidates: candidates.grasps.len(),
         jaw_width,
         mu: gripper.mu,
+        stroke: gripper.stroke.resolve(part.r_max()),
         vertex_sigma: sigmas.vertex,
         com_sigma: sigmas.com,
         seed: args.model.seed,
@@ -299,10 +302,12 @@ fn print_summary(s: &InspectSummary) {
         s.angles_deg
     );
     println!(
-        "jaw             width {:.4} {u} ({:.3} D_max), mu = {}",
+        "jaw             width {:.4} {u} ({:.3} D_max), mu = {}, stroke {:.4} {u} ({:.3} R_max)",
         s.jaw_width,
         s.jaw_width / s.d_max,
-        s.mu
+        s.mu,
+        s.stroke,
+        s.stroke / s.r_max
     );
     println!(
         "tolerance       sigma_v = {:.4} {u} ({:.4} R_max), sigma_c = {:.4} {u} ({:.4} R_max)",

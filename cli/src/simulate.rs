@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{ArgGroup, Args};
 use grasp_core::candidates::{CandidateConfig, Grasp, generate_candidates};
-use grasp_core::gripper::{GripperConfig, JawWidth};
+use grasp_core::gripper::{Gripper, JawWidth};
 use grasp_core::params::check_threads;
 use grasp_core::part::{Part, PartSpec};
 use grasp_core::plan::{MAX_DRAW_ATTEMPTS, MAX_PERTURBATIONS, PlanConfig, Progress, Reduction};
@@ -64,9 +64,10 @@ pub struct SimulateArgs {
         long,
         value_name = "FILE",
         conflicts_with_all = [
-            "filter_distance", "rho", "angles", "max_angle", "angle_list", "jaw_width",
-            "jaw_width_abs", "mu", "vertex_sigma", "vertex_sigma_abs", "com_sigma",
-            "com_sigma_abs", "seed",
+            "filter_distance", "rho", "angles", "max_angle", "angle_list", "gripper",
+            "jaw_width", "jaw_width_abs", "mu", "stroke", "stroke_abs", "jaw_depth",
+            "jaw_depth_abs", "approach_gap", "approach_gap_abs", "closing_force",
+            "vertex_sigma", "vertex_sigma_abs", "com_sigma", "com_sigma_abs", "seed",
         ]
     )]
     pub from_plan: Option<PathBuf>,
@@ -115,7 +116,7 @@ pub struct SimulateArgs {
 struct Selection {
     part: Part,
     candidates: CandidateConfig,
-    gripper: GripperConfig,
+    gripper: Gripper,
     seed: u64,
     /// How many candidates the part has under these parameters (workers check it).
     candidate_count: usize,
@@ -303,7 +304,23 @@ fn sim_config(args: &SimulateArgs) -> Result<SimConfig, CliError> {
         Some(path) => {
             let text = read_bounded_text(path, 1024 * 1024)?;
             serde_json::from_str(&text)
-                .with_context(|| format!("{} is not a simulation configuration", path.display()))
+                .with_context(|| {
+                    // The gripper's numbers were simulation constants before they were the
+                    // gripper's: say where they went.
+                    let moved = ["approach_gap", "max_push_travel", "grip_force"]
+                        .iter()
+                        .any(|name| text.contains(name));
+                    format!(
+                        "{} is not a simulation configuration{}",
+                        path.display(),
+                        if moved {
+                            " (approach_gap, max_push_travel and grip_force are the gripper's \
+                             now: --approach-gap, --stroke, --closing-force or --gripper FILE)"
+                        } else {
+                            ""
+                        }
+                    )
+                })
                 .map_err(BadInput)?
         }
     };
@@ -318,7 +335,7 @@ fn sim_config(args: &SimulateArgs) -> Result<SimConfig, CliError> {
 fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
     let Some(plan_path) = &args.from_plan else {
         let part = load_part_with_tolerance(&args.part, &args.model)?;
-        let model = args.model.config()?;
+        let model = args.model.config_for(&part)?;
         let all = generate_candidates(&part, &model.candidates)?.grasps;
         let grasps = match &args.grasp {
             Some(ids) => pick(&all, ids)?,
@@ -370,10 +387,13 @@ fn select(args: &SimulateArgs) -> Result<Selection, CliError> {
     Ok(Selection {
         part,
         candidates,
-        gripper: GripperConfig {
+        // The plan's own gripper; a plan written before result.json recorded the whole
+        // gripper had its jaw width and mu, and the defaults for the rest.
+        gripper: parameters.gripper.unwrap_or(Gripper {
             jaw_width,
             mu: parameters.mu,
-        },
+            ..Gripper::default()
+        }),
         seed: parameters.seed,
         candidate_count: all.len(),
         grasps,

@@ -84,7 +84,7 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
     }
     let plan_config = PlanSettings {
         perturbations: Some(args.plan_perturbations),
-        ..args.model.settings()
+        ..args.model.settings_for(&part)?
     }
     .resolve()?;
     let context = JobContext::new(&part, &plan_config)?;

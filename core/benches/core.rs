@@ -8,7 +8,7 @@ use grasp_core::LENGTH_TOLERANCE_FRACTION;
 use grasp_core::candidates::{CandidateConfig, generate_candidates};
 use grasp_core::contact::{Jaw, first_contact};
 use grasp_core::evaluate::{Evaluator, Scratch};
-use grasp_core::gripper::GripperConfig;
+use grasp_core::gripper::Gripper;
 use grasp_core::model::{ClosureOptions, Margins, ModelConfig};
 use grasp_core::part::Part;
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
@@ -21,7 +21,7 @@ fn bench(c: &mut Criterion) {
     let grasps = generate_candidates(&part, &CandidateConfig::default())
         .expect("defaults")
         .grasps;
-    let width = GripperConfig::default().jaw_width.resolve(part.d_max());
+    let width = Gripper::default().jaw_width.resolve(part.d_max());
     let tolerance = LENGTH_TOLERANCE_FRACTION * part.r_max();
     let sampler = PerturbationSampler::new(&part, 1, SamplerConfig::default());
     let (perturbed, _) = sampler.draw(0);
@@ -76,7 +76,7 @@ fn bench_evaluation(c: &mut Criterion) {
             .grasps;
         let config = ModelConfig::new(
             &part,
-            &GripperConfig::default(),
+            &Gripper::default(),
             &Margins::default(),
             ClosureOptions::default(),
         )

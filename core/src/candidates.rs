@@ -285,6 +285,7 @@ mod tests {
             vertices: vertices.to_vec(),
             com: None,
             tolerance: None,
+            gripper: None,
             drawing: None,
         })
         .expect("valid")

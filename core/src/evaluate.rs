@@ -9,12 +9,12 @@
 //! ```
 //! use grasp_core::candidates::{CandidateConfig, generate_candidates};
 //! use grasp_core::evaluate::{Evaluator, Scratch};
-//! use grasp_core::gripper::GripperConfig;
+//! use grasp_core::gripper::Gripper;
 //! use grasp_core::model::{ClosureOptions, Margins, ModelConfig};
 //! use grasp_core::part::Part;
 //! let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#).unwrap();
 //! let grasps = generate_candidates(&part, &CandidateConfig::default()).unwrap().grasps;
-//! let config = ModelConfig::new(&part, &GripperConfig::default(), &Margins::default(),
+//! let config = ModelConfig::new(&part, &Gripper::default(), &Margins::default(),
 //!                               ClosureOptions::default()).unwrap();
 //! let evaluator = Evaluator::new(&grasps, config);
 //! let active: Vec<usize> = (0..grasps.len()).collect();

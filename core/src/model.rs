@@ -11,7 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Point, cross};
-use crate::gripper::GripperConfig;
+use crate::gripper::Gripper;
 use crate::params::{InvalidParameter, check_range};
 use crate::part::Part;
 
@@ -92,14 +92,10 @@ pub struct ModelConfig {
     /// The mean distance of the nominal part's area from its COM: the spread of a uniform table
     /// pressure, which sets how fast a push turns the part (see `push::travel`).
     pub support_radius: f64,
-    /// The most jaw travel a push may take to align: a gripper stroke
-    /// ([`PUSH_TRAVEL_LIMIT_FRACTION`] R_max).
+    /// The most jaw travel a push may take to align: the gripper's stroke, the same limit
+    /// the simulator's jaw 1 has.
     pub push_travel_limit: f64,
 }
-
-/// The push travel limit as a fraction of R_max: the physics yardstick's stroke
-/// (`grasp-sim`'s `max_push_travel`), a part's diameter.
-pub const PUSH_TRAVEL_LIMIT_FRACTION: f64 = 2.0;
 
 /// The mean distance from `com` of the area of the simple polygon `vertices` (counter-clockwise),
 /// exactly: the polygon is a fan of signed triangles `(com, v_i, v_i+1)`, and over each, in
@@ -141,21 +137,22 @@ impl ModelConfig {
     /// Resolve relative settings against a part's scale.
     pub fn new(
         part: &Part,
-        gripper: &GripperConfig,
+        gripper: &Gripper,
         margins: &Margins,
         closure: ClosureOptions,
     ) -> Result<ModelConfig, InvalidParameter> {
         gripper.validate()?;
         margins.validate()?;
+        let jaws = gripper.resolve(part.d_max(), part.r_max());
         Ok(ModelConfig {
-            mu: gripper.mu,
-            jaw_width: gripper.jaw_width.resolve(part.d_max()),
+            mu: jaws.mu,
+            jaw_width: jaws.width,
             length_tolerance: margins.length_tolerance * part.r_max(),
             length_margin: margins.length_margin * part.r_max(),
             angle_margin: margins.angle_margin_deg.to_radians(),
             closure,
             support_radius: mean_distance_of_area(part.vertices(), part.com()),
-            push_travel_limit: PUSH_TRAVEL_LIMIT_FRACTION * part.r_max(),
+            push_travel_limit: jaws.stroke,
         })
     }
 

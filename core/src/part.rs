@@ -19,6 +19,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Point, area_centroid, cross, first_self_intersection, orient, signed_area};
+use crate::gripper::GripperSpec;
+use crate::params::InvalidParameter;
 use crate::tolerance::{InvalidTolerance, ToleranceSpec};
 
 /// The most vertices a part may have. Candidate generation, the nominal analysis and the
@@ -72,6 +74,14 @@ pub struct PartSpec {
         deserialize_with = "present"
     )]
     pub tolerance: Option<ToleranceSpec>,
+    /// The gripper this part is handled with (`crate::gripper`: every field optional); a
+    /// gripper file and the command line's gripper flags override it field by field.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "present"
+    )]
+    pub gripper: Option<GripperSpec>,
     /// The drawing the outline was imported from (`grasp import`); the model never reads it.
     #[serde(
         default,
@@ -185,6 +195,8 @@ pub enum InvalidPart {
     // Not `#[from]`, which would also make it the error's source and print it twice.
     #[error("invalid tolerance: {0}")]
     Tolerance(InvalidTolerance),
+    #[error("invalid gripper: {0}")]
+    Gripper(InvalidParameter),
 }
 
 impl From<InvalidTolerance> for InvalidPart {
@@ -219,6 +231,7 @@ pub struct Part {
     r_max: f64,
     d_max: f64,
     tolerance: ToleranceSpec,
+    gripper: Option<GripperSpec>,
     drawing: Option<DrawingOrigin>,
 }
 
@@ -302,6 +315,9 @@ impl Part {
             .map(|v| (v - centroid).norm())
             .fold(0.0, f64::max);
         tolerance.validate_for(r_max)?;
+        if let Some(gripper) = &spec.gripper {
+            gripper.validate().map_err(InvalidPart::Gripper)?;
+        }
         let d_max = max_vertex_distance(&vertices);
         Ok(Part {
             name: spec.name,
@@ -318,6 +334,7 @@ impl Part {
             r_max,
             d_max,
             tolerance,
+            gripper: spec.gripper,
             drawing: spec.drawing,
         })
     }
@@ -332,12 +349,17 @@ impl Part {
             vertices: self.vertices.iter().map(|v| [v.x, v.y]).collect(),
             com: Some([self.com.x, self.com.y]),
             tolerance: Some(self.tolerance),
+            gripper: self.gripper,
             drawing: self.drawing.clone(),
         }
     }
 
     pub fn name(&self) -> &str {
         &self.name
+    }
+    /// The part file's gripper, if it names one.
+    pub fn gripper(&self) -> Option<&GripperSpec> {
+        self.gripper.as_ref()
     }
     pub fn units(&self) -> &str {
         &self.units
@@ -540,6 +562,7 @@ mod tests {
             vertices: vertices.to_vec(),
             com: None,
             tolerance: None,
+            gripper: None,
             drawing: None,
         }
     }

@@ -201,6 +201,7 @@ mod tests {
                 vertex_sigma: Sigma::FractionOfRMax(vertex_sigma),
                 com_sigma: Sigma::FractionOfRMax(com_sigma),
             }),
+            gripper: None,
             drawing: None,
         })
         .expect("valid")
@@ -259,6 +260,7 @@ mod tests {
                 vertex_sigma: Sigma::FractionOfRMax(1.0),
                 com_sigma: Sigma::FractionOfRMax(0.0),
             }),
+            gripper: None,
             drawing: None,
         })
         .expect("valid");

@@ -5,7 +5,7 @@
 use grasp_core::candidates::{CandidateConfig, Grasp, generate_candidates};
 use grasp_core::evaluate::{Evaluator, Scratch};
 use grasp_core::geometry::{Point, Vector, rotate};
-use grasp_core::gripper::GripperConfig;
+use grasp_core::gripper::Gripper;
 use grasp_core::model::{ClosureOptions, Margins, ModelConfig};
 use grasp_core::outcome::{FailureReason, Outcome};
 use grasp_core::part::{Part, PartSpec};
@@ -66,6 +66,7 @@ fn part_from(vertices: &[Point], com: Point) -> Part {
         vertices: vertices.iter().map(|v| [v.x, v.y]).collect(),
         com: Some([com.x, com.y]),
         tolerance: Some(ToleranceSpec::default()),
+        gripper: None,
         drawing: None,
     })
     .expect("star polygons are valid")
@@ -102,7 +103,7 @@ proptest! {
         let centroid = grasp_core::geometry::area_centroid(&outline);
         let part = part_from(&outline, centroid + Vector::new(1.0, -0.5));
         let grasps = generate_candidates(&part, &CandidateConfig::default()).expect("defaults").grasps;
-        let gripper = GripperConfig { mu, ..GripperConfig::default() };
+        let gripper = Gripper { mu, ..Gripper::default() };
         let closure = ClosureOptions { slip, ..ClosureOptions::default() };
         let config = ModelConfig::new(&part, &gripper, &Margins::default(), closure).expect("valid");
         let sampler = PerturbationSampler::new(&part, seed, SamplerConfig::default());
@@ -148,7 +149,7 @@ fn the_property_cases_contain_successes() {
         .grasps;
     let config = ModelConfig::new(
         &part,
-        &GripperConfig::default(),
+        &Gripper::default(),
         &Margins::default(),
         ClosureOptions::default(),
     )
@@ -194,9 +195,9 @@ fn more_friction_never_lowers_q_without_slip_closure() {
         let mut previous: Option<Vec<(u64, u64)>> = None;
         for mu in [0.2, 0.35, 0.5, 0.7, 0.9, 1.3] {
             let config = PlanConfig {
-                gripper: GripperConfig {
+                gripper: Gripper {
                     mu,
-                    ..GripperConfig::default()
+                    ..Gripper::default()
                 },
                 schedule: vec![60],
                 ..PlanConfig::default()

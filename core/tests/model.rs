@@ -5,7 +5,7 @@ use grasp_core::candidates::{Grasp, JawSide};
 use grasp_core::contact::{ContactKind, Jaw, JawCorner, first_contact};
 use grasp_core::evaluate::{Evaluator, Scratch};
 use grasp_core::geometry::{Point, Vector, rotate};
-use grasp_core::gripper::{GripperConfig, JawWidth};
+use grasp_core::gripper::{Gripper, JawWidth};
 use grasp_core::model::{ClosureOptions, Margins, ModelConfig};
 use grasp_core::outcome::{ClosureMode, FailureReason, Outcome};
 use grasp_core::part::{Part, PartSpec};
@@ -24,6 +24,7 @@ fn part(vertices: &[(f64, f64)], com: Option<(f64, f64)>, sigma: f64) -> Part {
             vertex_sigma: Sigma::FractionOfRMax(sigma),
             com_sigma: Sigma::FractionOfRMax(sigma),
         }),
+        gripper: None,
         drawing: None,
     })
     .expect("valid part")
@@ -44,9 +45,10 @@ fn grasp(contact: (f64, f64), inward: (f64, f64), phi_deg: f64, side: JawSide) -
 }
 
 fn config(part: &Part, mu: f64, width: Option<f64>, closure: ClosureOptions) -> ModelConfig {
-    let gripper = GripperConfig {
+    let gripper = Gripper {
         jaw_width: width.map_or(JawWidth::FractionOfDMax(0.25), JawWidth::Absolute),
         mu,
+        ..Gripper::default()
     };
     ModelConfig::new(part, &gripper, &Margins::default(), closure).expect("valid config")
 }

@@ -28,6 +28,7 @@ fn part_from(vertices: &[Point], vertex_sigma: f64) -> Part {
             vertex_sigma: Sigma::FractionOfRMax(vertex_sigma),
             com_sigma: Sigma::FractionOfRMax(0.07),
         }),
+        gripper: None,
         drawing: None,
     })
     .expect("star polygons are valid parts")

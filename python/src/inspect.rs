@@ -11,7 +11,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::arrays::{column, pairs};
-use crate::{Keywords, Part, invalid_parameter, invalid_part, model_settings, with_sigmas};
+use crate::{
+    Keywords, Part, invalid_parameter, invalid_part, model_settings, resolve_for, with_sigmas,
+};
 
 /// The most perturbed samples one call draws.
 const MAX_SAMPLES: u64 = 100_000;
@@ -25,8 +27,9 @@ const MAX_SAMPLES: u64 = 100_000;
 ///     Perturbed parts to draw (0 to 100000): the plan's perturbations 0 to samples - 1.
 /// max_attempts : int, default 32
 ///     Draws tried per sample before it counts as invalid.
-/// seed, dc, rho, angles, max_angle, angle_list, jaw_width, jaw_width_abs, mu,
-/// vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
+/// seed, dc, rho, angles, max_angle, angle_list, jaw_width, jaw_width_abs, mu, gripper,
+/// stroke, stroke_abs, jaw_depth, jaw_depth_abs, approach_gap, approach_gap_abs,
+/// closing_force, vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
 ///     As for `plan`.
 ///
 /// Returns
@@ -42,7 +45,7 @@ const MAX_SAMPLES: u64 = 100_000;
 #[pyfunction]
 #[pyo3(signature = (part, **keywords))]
 #[pyo3(
-    text_signature = "(part, *, samples=100, max_attempts=32, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+    text_signature = "(part, *, samples=100, max_attempts=32, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
 )]
 pub fn inspect<'py>(
     py: Python<'py>,
@@ -64,7 +67,7 @@ pub fn inspect<'py>(
             "invalid samples = {samples}: from 0 to {MAX_SAMPLES}"
         )));
     }
-    let config = settings.resolve().map_err(invalid_parameter)?;
+    let config = resolve_for(settings, &part)?;
     let candidates = generate_candidates(&part, &config.candidates).map_err(invalid_part)?;
     let n = part.vertices().len();
     let sampler = PerturbationSampler::new(

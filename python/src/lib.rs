@@ -31,6 +31,7 @@ use grasp_coordinator::files::{MAX_PART_FILE_BYTES, read_bounded_text};
 use grasp_coordinator::render::whisker::whisker;
 use grasp_coordinator::report::{Distributed, result_file};
 use grasp_coordinator::scheduler::{ClusterConfig, ClusterSettings, plan_on_cluster};
+use grasp_core::gripper::GripperSpec;
 use grasp_core::part::{Part as CorePart, PartSpec};
 use grasp_core::plan::{
     PlanConfig, PlanError, PlanOutputs, PlanResult, PlanSettings, Progress, Reduction,
@@ -156,6 +157,7 @@ impl Part {
             tolerance: tolerance
                 .map(|t| inputs::tolerance(t, ToleranceSpec::default()))
                 .transpose()?,
+            gripper: None,
             drawing: None,
         };
         let inner = CorePart::from_spec(spec).map_err(invalid_part)?;
@@ -418,9 +420,22 @@ fn plan_error(error: PlanError) -> PyErr {
 /// angles : int / max_angle : float / angle_list : list of float
 ///     The approach angles: a count up to `max_angle` degrees, or the list itself.
 /// jaw_width, jaw_width_abs : float
-///     The jaw width, a fraction of R_max or in part units (one of the two).
+///     The jaw width, a fraction of D_max or in part units (one of the two; default 0.25
+///     D_max).
 /// mu : float
-///     Friction coefficient at the jaws.
+///     Friction coefficient at the jaws (default 0.7).
+/// gripper : dict, optional
+///     Any fields of a gripper file (docs/part-format.md, "The gripper"), over the part
+///     file's own gripper; the gripper keywords override both.
+/// stroke, stroke_abs : float
+///     Jaw 1's longest push after first touching the part, a fraction of R_max or in part
+///     units (default 2 R_max): the model's long_push rule and the simulator's push limit.
+/// jaw_depth, jaw_depth_abs, approach_gap, approach_gap_abs : float
+///     The jaws' thickness (default 0.25 R_max) and the gap before the push (default 0.02
+///     R_max), for the simulator.
+/// closing_force : float
+///     Jaw 2's force in units of the force that slides the part on the table (default 5),
+///     for the simulator.
 /// vertex_sigma, com_sigma : float
 ///     The part's tolerance replaced: standard deviations as fractions of R_max (R_max is
 ///     measured from the area centroid of the nominal outline).
@@ -482,7 +497,7 @@ fn plan_error(error: PlanError) -> PyErr {
 #[pyfunction]
 #[pyo3(signature = (part, *, progress=None, **keywords))]
 #[pyo3(
-    text_signature = "(part, *, perturbations=100, seed=1, schedule=None, elimination=0.0, strategy='uniform', epsilon=None, delta=None, batch=None, max_perturbations=None, top=None, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, length_tolerance=None, length_margin=None, angle_margin=None, slip_closure=False, strict_vertex_closure=False, max_attempts=32, threads=0, matrix=True, progress=None, mode='sync', first=None, workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0)"
+    text_signature = "(part, *, perturbations=100, seed=1, schedule=None, elimination=0.0, strategy='uniform', epsilon=None, delta=None, batch=None, max_perturbations=None, top=None, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, length_tolerance=None, length_margin=None, angle_margin=None, slip_closure=False, strict_vertex_closure=False, max_attempts=32, threads=0, matrix=True, progress=None, mode='sync', first=None, workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0)"
 )]
 fn plan(
     py: Python<'_>,
@@ -492,7 +507,7 @@ fn plan(
 ) -> PyResult<PlanOutcome> {
     let started = Instant::now();
     let request = PlanRequest::from_keywords(py, keywords)?;
-    let config = request.settings.resolve().map_err(invalid_parameter)?;
+    let config = resolve_for(request.settings.clone(), &part.inner)?;
     let part = request.part(&part.inner)?;
     let reduction = request.reduction(&config)?;
     let cluster = request
@@ -829,7 +844,7 @@ fn plan_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
 /// names; the rest of the settings left unset (the model's margins and closure rules are
 /// `plan`'s alone, as on the command line).
 fn model_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
-    Ok(PlanSettings {
+    let mut settings = PlanSettings {
         dc: kw.take("dc")?,
         rho: kw.take("rho")?,
         angles: kw.take("angles")?,
@@ -838,9 +853,44 @@ fn model_settings(kw: &mut Keywords<'_>) -> PyResult<PlanSettings> {
         jaw_width: kw.take("jaw_width")?,
         jaw_width_abs: kw.take("jaw_width_abs")?,
         mu: kw.take("mu")?,
+        jaw_depth: kw.take("jaw_depth")?,
+        jaw_depth_abs: kw.take("jaw_depth_abs")?,
+        stroke: kw.take("stroke")?,
+        stroke_abs: kw.take("stroke_abs")?,
+        approach_gap: kw.take("approach_gap")?,
+        approach_gap_abs: kw.take("approach_gap_abs")?,
+        closing_force: kw.take("closing_force")?,
         seed: kw.take("seed")?,
         ..PlanSettings::default()
-    })
+    };
+    if let Some(gripper) = kw.take::<Bound<'_, PyDict>>("gripper")? {
+        settings.fill_gripper_from(&gripper_from_dict(&gripper)?);
+    }
+    Ok(settings)
+}
+
+/// A gripper dict (the fields of a gripper file, docs/part-format.md), checked.
+fn gripper_from_dict(dict: &Bound<'_, PyDict>) -> PyResult<GripperSpec> {
+    let text: String = dict
+        .py()
+        .import("json")?
+        .call_method1("dumps", (inputs::plain(dict)?,))?
+        .extract()?;
+    let gripper: GripperSpec = serde_json::from_str(&text)
+        .map_err(|e| invalid_parameter(format!("invalid gripper: {e}")))?;
+    gripper
+        .validate()
+        .map_err(|e| invalid_parameter(format!("invalid gripper: {e}")))?;
+    Ok(gripper)
+}
+
+/// The settings completed with the part file's gripper (keywords and the `gripper` dict keep
+/// precedence), resolved.
+fn resolve_for(mut settings: PlanSettings, part: &CorePart) -> PyResult<PlanConfig> {
+    if let Some(gripper) = part.gripper() {
+        settings.fill_gripper_from(gripper);
+    }
+    settings.resolve().map_err(invalid_parameter)
 }
 
 /// The part with the sigma keywords (`vertex_sigma`, `com_sigma` and their `_abs` twins) in

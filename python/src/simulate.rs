@@ -32,7 +32,7 @@ use crate::arrays::{column, count, pairs};
 use crate::run::{Interruption, ProgressCallback};
 use crate::{
     ClusterError, Keywords, Part, Remote, anyhow_chain, cluster_settings, invalid_parameter,
-    invalid_part, model_settings, on_runtime, reconnect_for, submit, with_sigmas,
+    invalid_part, model_settings, on_runtime, reconnect_for, resolve_for, submit, with_sigmas,
 };
 
 /// The physics of candidate grasps on perturbed parts: the same grasps, perturbations and
@@ -57,8 +57,9 @@ use crate::{
 ///     The time step in seconds (overrides sim_config's).
 /// progress : callable(evaluated, total), optional
 ///     Told as perturbations finish; returning False or raising stops the run.
-/// seed, dc, rho, angles, max_angle, angle_list, jaw_width, jaw_width_abs, mu,
-/// vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
+/// seed, dc, rho, angles, max_angle, angle_list, jaw_width, jaw_width_abs, mu, gripper,
+/// stroke, stroke_abs, jaw_depth, jaw_depth_abs, approach_gap, approach_gap_abs,
+/// closing_force, vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
 ///     The candidates, gripper, tolerance and seed, as for `plan`.
 /// mode : str, default "sync"
 ///     Through workers or a coordinator: "sync", or "backup" (speculative copies of
@@ -79,7 +80,7 @@ use crate::{
 #[pyfunction]
 #[pyo3(signature = (part, *, sim_config=None, progress=None, **keywords))]
 #[pyo3(
-    text_signature = "(part, *, grasps=None, perturbations=20, max_attempts=32, threads=0, sim_config=None, time_step=None, progress=None, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, mode='sync', workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0)"
+    text_signature = "(part, *, grasps=None, perturbations=20, max_attempts=32, threads=0, sim_config=None, time_step=None, progress=None, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, mode='sync', workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0)"
 )]
 pub fn simulate(
     py: Python<'_>,
@@ -119,7 +120,7 @@ pub fn simulate(
         )));
     }
     let backup = backup_mode(mode.as_deref())?;
-    let config = settings.resolve().map_err(invalid_parameter)?;
+    let config = resolve_for(settings, &part)?;
     let cluster = cluster_settings
         .resolve()
         .map_err(|e| invalid_parameter(format!("{e:#}")))?;

@@ -11,7 +11,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::run::Interruption;
-use crate::{Keywords, Part, invalid_parameter, model_settings, plan_error, with_sigmas};
+use crate::{
+    Keywords, Part, invalid_parameter, model_settings, plan_error, resolve_for, with_sigmas,
+};
 
 /// The tolerance bounds of one grasp: per vertex group (near its contact edges, the others,
 /// and with `com="gaussian"` the COM), the largest multiple of the part's tolerance at which
@@ -46,7 +48,7 @@ use crate::{Keywords, Part, invalid_parameter, model_settings, plan_error, with_
 #[pyfunction]
 #[pyo3(signature = (part, **keywords))]
 #[pyo3(
-    text_signature = "(part, *, grasp=None, threshold=0.9, perturbations=500, plan_perturbations=100, com='centroid', max_scale=64.0, sweep_max=None, sweep_steps=16, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+    text_signature = "(part, *, grasp=None, threshold=0.9, perturbations=500, plan_perturbations=100, com='centroid', max_scale=64.0, sweep_max=None, sweep_steps=16, seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
 )]
 pub fn tolerance<'py>(
     py: Python<'py>,
@@ -101,7 +103,7 @@ pub fn tolerance<'py>(
         with_com: matches!(com_model, ComModel::Gaussian { .. }),
         ..span
     };
-    let plan_config = settings.resolve().map_err(invalid_parameter)?;
+    let plan_config = resolve_for(settings, &part)?;
     let context = JobContext::new(&part, &plan_config).map_err(plan_error)?;
     let grasp = match grasp {
         Some(id) => id,

@@ -44,6 +44,28 @@ def test_results_are_the_command_lines_for_the_same_seed(tmp_path):
     assert without_run(grasp.plan(part).to_dict()) == without_run(cli_plan(tmp_path))
 
 
+def test_the_gripper_is_the_command_lines_and_its_stroke_reaches_the_model(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    short = grasp.plan(part, perturbations=30, stroke=0.3, jaw_depth_abs=3.0)
+    expected = cli_plan(tmp_path, "-n", "30", "--stroke", "0.3", "--jaw-depth-abs", "3")
+    assert without_run(short.to_dict()) == without_run(expected)
+    recorded = short.to_dict()["parameters"]["gripper"]
+    assert recorded["stroke"] == {"fraction_of_r_max": 0.3}
+    assert recorded["jaw_depth"] == {"absolute": 3.0}
+    # A shorter stroke fails pushes the default one makes (docs/model.md, "The gripper").
+    default = grasp.plan(part, perturbations=30)
+    assert short.successes.sum() < default.successes.sum()
+    # A gripper dict, a part file's gripper and the keywords, field by field.
+    spec = json.loads(L_BRACKET.read_text())
+    spec["gripper"] = {"stroke": {"fraction_of_r_max": 0.3}, "mu": 0.5}
+    gripped = tmp_path / "gripped.json"
+    gripped.write_text(json.dumps(spec))
+    from_part = grasp.plan(grasp.Part.from_file(gripped), perturbations=30, mu=0.7,
+                           gripper={"jaw_depth": {"absolute": 3.0}})
+    assert np.array_equal(from_part.successes, short.successes)
+    assert from_part.to_dict()["parameters"]["gripper"] == recorded
+
+
 def test_results_do_not_depend_on_threads():
     part = grasp.Part.from_file(L_BRACKET)
     one = grasp.plan(part, perturbations=40, threads=1)
@@ -155,6 +177,13 @@ def test_bad_parts_raise_invalid_part(tmp_path):
         ({"elimination": 1.5}, "elimination"),
         ({"length_margin": -1.0}, "length-margin"),
         ({"vertex_sigma": -0.1}, "vertex_sigma"),
+        ({"stroke": 0.0}, "invalid stroke = 0"),
+        ({"stroke_abs": -1.0}, "invalid stroke-abs = -1"),
+        ({"stroke": 1.0, "stroke_abs": 2.0}, "stroke.*not both"),
+        ({"closing_force": float("nan")}, "closing-force"),
+        ({"jaw_depth": 0.0}, "jaw-depth"),
+        ({"gripper": {"strok": {"absolute": 1.0}}}, "unknown field `strok`"),
+        ({"gripper": {"mu": -1.0}}, "invalid gripper: invalid mu = -1"),
     ],
 )
 def test_bad_parameters_raise_with_the_problem_named(keywords, message):

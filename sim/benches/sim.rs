@@ -7,7 +7,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use grasp_core::candidates::{CandidateConfig, generate_candidates};
-use grasp_core::gripper::GripperConfig;
+use grasp_core::gripper::Gripper;
 use grasp_core::part::Part;
 use grasp_core::sampling::SamplerConfig;
 use grasp_sim::batch::SimulationJob;
@@ -43,7 +43,7 @@ fn bench(c: &mut Criterion) {
         let job = SimulationJob::new(
             &part,
             grasps,
-            &GripperConfig::default(),
+            &Gripper::default(),
             1,
             SamplerConfig::default(),
             SimConfig::default(),

@@ -8,14 +8,14 @@
 //!
 //! ```
 //! use grasp_core::candidates::{CandidateConfig, generate_candidates};
-//! use grasp_core::gripper::GripperConfig;
+//! use grasp_core::gripper::Gripper;
 //! use grasp_core::part::Part;
 //! use grasp_core::sampling::SamplerConfig;
 //! use grasp_sim::batch::{SimulationJob, merge_tallies};
 //! use grasp_sim::config::SimConfig;
 //! let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#).unwrap();
 //! let grasps = generate_candidates(&part, &CandidateConfig::default()).unwrap().grasps;
-//! let job = SimulationJob::new(&part, grasps[..2].to_vec(), &GripperConfig::default(), 7,
+//! let job = SimulationJob::new(&part, grasps[..2].to_vec(), &Gripper::default(), 7,
 //!                              SamplerConfig::default(), SimConfig::default()).unwrap();
 //! let whole = job.simulate_range(0, 4, &|| false).unwrap();
 //! let mut halves = job.simulate_range(0, 1, &|| false).unwrap();
@@ -25,7 +25,7 @@
 
 use grasp_core::candidates::Grasp;
 use grasp_core::geometry::Point;
-use grasp_core::gripper::GripperConfig;
+use grasp_core::gripper::{Gripper, Jaws};
 use grasp_core::params::InvalidParameter;
 use grasp_core::part::Part;
 use grasp_core::plan::SuccessRate;
@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::SimConfig;
 use crate::outcome::{FailurePhase, SimOutcome};
-use crate::simulate::{GraspSetup, Trace, simulate};
+use crate::simulate::{GraspSetup, JawSetup, Trace, simulate};
 
 /// One grasp's simulated outcomes over a set of perturbations.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -201,8 +201,8 @@ pub fn check_tallies(
 pub struct SimulationJob {
     grasps: Vec<Grasp>,
     nominal: PerturbedPart,
-    jaw_width: f64,
-    mu: f64,
+    gripper: Gripper,
+    jaws: Jaws,
     r_max: f64,
     sampler: PerturbationSampler,
     config: SimConfig,
@@ -214,21 +214,22 @@ impl SimulationJob {
     pub fn new(
         part: &Part,
         grasps: Vec<Grasp>,
-        gripper: &GripperConfig,
+        gripper: &Gripper,
         seed: u64,
         sampler: SamplerConfig,
         config: SimConfig,
     ) -> Result<SimulationJob, InvalidParameter> {
         gripper.validate()?;
-        config.validate()?;
+        let jaws = gripper.resolve(part.d_max(), part.r_max());
+        config.validate_with(&JawSetup::new(&jaws, part.r_max()))?;
         Ok(SimulationJob {
             grasps,
             nominal: PerturbedPart {
                 vertices: part.vertices().to_vec(),
                 com: part.com(),
             },
-            jaw_width: gripper.jaw_width.resolve(part.d_max()),
-            mu: gripper.mu,
+            gripper: *gripper,
+            jaws,
             r_max: part.r_max(),
             sampler: PerturbationSampler::new(part, seed, sampler),
             config,
@@ -243,14 +244,22 @@ impl SimulationJob {
         &self.config
     }
 
+    /// The gripper as given, and its numbers for this part (part units).
+    pub fn gripper(&self) -> &Gripper {
+        &self.gripper
+    }
+
+    pub fn jaws(&self) -> &Jaws {
+        &self.jaws
+    }
+
     /// The simulation's view of grasp `grasp`.
     pub fn setup(&self, grasp: &Grasp) -> GraspSetup {
         GraspSetup::new(
             grasp.contact,
             grasp.approach,
             grasp.jaw_direction(),
-            self.jaw_width,
-            self.mu,
+            &self.jaws,
             self.r_max,
         )
     }
@@ -340,7 +349,7 @@ mod tests {
         SimulationJob::new(
             &part,
             grasps.into_iter().step_by(7).collect(),
-            &GripperConfig::default(),
+            &Gripper::default(),
             seed,
             SamplerConfig::default(),
             SimConfig::default(),

@@ -13,6 +13,8 @@
 //! ```
 
 use grasp_core::params::{InvalidParameter, check_range};
+
+use crate::simulate::JawSetup;
 use serde::{Deserialize, Serialize};
 
 /// The simulation's parameters. Lengths are in R_max, times in seconds at a push speed of one
@@ -34,8 +36,6 @@ pub struct SimConfig {
     /// instead of being full Coulomb friction (the regularisation that keeps explicit friction
     /// stable).
     pub friction_smoothing: f64,
-    /// Gap between a jaw's face and the part when the jaw starts moving, R_max.
-    pub approach_gap: f64,
     /// Travel over which the push must be steady to count as settled, R_max.
     pub settle_travel: f64,
     /// Steady: the part turns by at most this much per R_max of jaw travel, radians.
@@ -43,10 +43,6 @@ pub struct SimConfig {
     /// Steady: the part slides along the face, or lags the jaw, by at most this fraction of the
     /// push speed.
     pub settle_slip: f64,
-    /// Jaw 1's longest push after first touching the part, R_max.
-    pub max_push_travel: f64,
-    /// Jaw 2's grip force, in units of the force that slides the part on the table.
-    pub grip_force: f64,
     /// Jaw 2's largest closing speed, R_max / s.
     pub close_speed: f64,
     /// The longest squeeze before it counts as not settled, seconds.
@@ -76,12 +72,9 @@ impl Default for SimConfig {
             support_points: 32,
             table_friction: 20.0,
             friction_smoothing: 0.1,
-            approach_gap: 0.02,
             settle_travel: 0.15,
             settle_rotation: 0.02,
             settle_slip: 0.02,
-            max_push_travel: 2.0,
-            grip_force: 5.0,
             close_speed: 1.0,
             max_squeeze_time: 1.0,
             disturbance: 0.25,
@@ -118,7 +111,34 @@ impl SimConfig {
             "from 0 to 360",
         )?;
         check_ranges(&self.hold_ranges())?;
-        if self.step_budget() > MAX_STEPS {
+        Ok(())
+    }
+
+    /// Check the configuration with a gripper (R_max units): within the simulator's ranges
+    /// of the gripper's lengths, and at most [`MAX_STEPS`] steps for one grasp.
+    pub fn validate_with(&self, jaws: &JawSetup) -> Result<(), InvalidParameter> {
+        self.validate()?;
+        check_ranges(&[
+            (
+                "jaw-depth",
+                jaws.depth,
+                (1e-3, 10.0),
+                "the simulator takes a jaw depth of 0.001 to 10 R_max",
+            ),
+            (
+                "stroke",
+                jaws.stroke,
+                (1e-2, 100.0),
+                "the simulator takes a stroke of 0.01 to 100 R_max",
+            ),
+            (
+                "approach-gap",
+                jaws.approach_gap,
+                (0.0, 1.0),
+                "the simulator takes an approach gap of 0 to 1 R_max",
+            ),
+        ])?;
+        if self.step_budget(jaws) > MAX_STEPS {
             return Err(InvalidParameter::new(
                 "sim-time-step",
                 self.time_step,
@@ -129,7 +149,7 @@ impl SimConfig {
     }
 
     /// The table's and the push's settings with their ranges, in the order they are checked.
-    fn push_ranges(&self) -> [RangeCheck; 7] {
+    fn push_ranges(&self) -> [RangeCheck; 5] {
         [
             (
                 "sim-table-friction",
@@ -142,12 +162,6 @@ impl SimConfig {
                 self.friction_smoothing,
                 (1e-6, 1.0),
                 "in [1e-6, 1]",
-            ),
-            (
-                "sim-approach-gap",
-                self.approach_gap,
-                (0.0, 1.0),
-                "R_max in [0, 1]",
             ),
             (
                 "sim-settle-travel",
@@ -167,25 +181,13 @@ impl SimConfig {
                 (1e-6, 1.0),
                 "in [1e-6, 1]",
             ),
-            (
-                "sim-max-push-travel",
-                self.max_push_travel,
-                (1e-2, 100.0),
-                "R_max in [0.01, 100]",
-            ),
         ]
     }
 
     /// The squeeze's and the disturbances' settings with their ranges.
-    fn squeeze_ranges(&self) -> [RangeCheck; 6] {
+    fn squeeze_ranges(&self) -> [RangeCheck; 5] {
         let squeeze_time = self.max_squeeze_time;
         [
-            (
-                "sim-grip-force",
-                self.grip_force,
-                (1e-2, 1e4),
-                "in [0.01, 10000]",
-            ),
             (
                 "sim-close-speed",
                 self.close_speed,
@@ -245,9 +247,9 @@ impl SimConfig {
         ]
     }
 
-    /// The most steps one grasp can take under this configuration.
-    pub fn step_budget(&self) -> u64 {
-        let travel = self.max_push_travel + 4.0 + self.approach_gap;
+    /// The most steps one grasp can take under this configuration with these jaws.
+    pub fn step_budget(&self, jaws: &JawSetup) -> u64 {
+        let travel = jaws.stroke + 4.0 + jaws.approach_gap;
         let hold = (self.disturbance_directions + 2) as f64 * self.disturbance_time;
         ((travel + self.max_squeeze_time + hold) / self.time_step).ceil() as u64
     }

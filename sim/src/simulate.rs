@@ -17,52 +17,79 @@
 //!
 //! ```
 //! use grasp_core::geometry::{Point, Vector};
+//! use grasp_core::gripper::{Gripper, JawWidth};
 //! use grasp_sim::config::SimConfig;
 //! use grasp_sim::simulate::{GraspSetup, simulate};
-//! // A 4 x 2 rectangle pushed square on its long side, through its COM, by a jaw of width 2.
+//! // A 4 x 2 rectangle (R_max 2) pushed square on its long side, through its COM, by a jaw of
+//! // width 2.
 //! let rect = [Point::new(-2.0, 0.0), Point::new(2.0, 0.0), Point::new(2.0, 2.0), Point::new(-2.0, 2.0)];
-//! let setup = GraspSetup::new(Point::new(-1.0, 0.0), Vector::new(0.0, 1.0), Vector::new(1.0, 0.0), 2.0, 0.7, 2.0);
+//! let gripper = Gripper { jaw_width: JawWidth::Absolute(2.0), ..Gripper::default() };
+//! let jaws = gripper.resolve(4.5, 2.0);
+//! let setup = GraspSetup::new(Point::new(-1.0, 0.0), Vector::new(0.0, 1.0), Vector::new(1.0, 0.0), &jaws, 2.0);
 //! let outcome = simulate(&setup, &rect, Point::new(0.0, 1.0), &SimConfig::default(), None);
 //! assert!(outcome.is_success(), "{outcome:?}");
 //! ```
 
 use grasp_core::geometry::{Point, Vector};
+use grasp_core::gripper::Jaws;
 use rapier2d_f64::prelude::*;
 
 use crate::body::{GraspFrame, PartBody};
 use crate::config::SimConfig;
 use crate::outcome::{FailurePhase, SimOutcome};
 
-/// Jaw thickness behind its face, R_max: thick enough that no step can pass a feature through
-/// it, thin enough not to reach features the real jaw would not.
-pub const JAW_THICKNESS: f64 = 0.25;
+/// The gripper in the simulation's units: lengths in R_max (`grasp_core::gripper`: what
+/// each number is).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JawSetup {
+    /// Width of each jaw face.
+    pub width: f64,
+    /// Thickness of each jaw behind its face.
+    pub depth: f64,
+    /// Jaw 1's longest push after first touching the part.
+    pub stroke: f64,
+    /// Gap between jaw 1's face and the part when it starts, and jaw 2's when it starts.
+    pub approach_gap: f64,
+    /// Jaw 2's closing force, in units of the force that slides the part on the table.
+    pub closing_force: f64,
+    /// Coulomb friction coefficient between jaws and part.
+    pub mu: f64,
+}
+
+impl JawSetup {
+    /// The gripper's numbers (part units) for a part of nominal size `r_max`.
+    pub fn new(jaws: &Jaws, r_max: f64) -> JawSetup {
+        JawSetup {
+            width: jaws.width / r_max,
+            depth: jaws.depth / r_max,
+            stroke: jaws.stroke / r_max,
+            approach_gap: jaws.approach_gap / r_max,
+            closing_force: jaws.closing_force,
+            mu: jaws.mu,
+        }
+    }
+}
 
 /// The grasp, in the frame the simulation runs in.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GraspSetup {
     pub frame: GraspFrame,
-    /// Jaw width in R_max.
-    pub jaw_width: f64,
-    /// Coulomb friction coefficient between jaws and part (the gripper's mu).
-    pub mu: f64,
+    pub jaws: JawSetup,
 }
 
 impl GraspSetup {
     /// A grasp at `contact` along `approach` with its jaw toward `jaw_side` (part coordinates,
-    /// unit vectors), jaws `jaw_width` wide (part units), jaw friction coefficient `mu`, for a part of
-    /// nominal size `r_max`.
+    /// unit vectors), with the gripper `jaws` (part units), for a part of nominal size `r_max`.
     pub fn new(
         contact: Point,
         approach: Vector,
         jaw_side: Vector,
-        jaw_width: f64,
-        mu: f64,
+        jaws: &Jaws,
         r_max: f64,
     ) -> GraspSetup {
         GraspSetup {
             frame: GraspFrame::new(contact, approach, jaw_side, r_max),
-            jaw_width: jaw_width / r_max,
-            mu,
+            jaws: JawSetup::new(jaws, r_max),
         }
     }
 }
@@ -93,6 +120,9 @@ pub struct TraceFrame {
 pub struct Trace {
     /// The part's outline relative to its COM, in the grasp frame at the start.
     pub outline: Vec<Vector>,
+    /// The jaws' width and depth, R_max.
+    pub jaw_width: f64,
+    pub jaw_depth: f64,
     pub frames: Vec<TraceFrame>,
 }
 
@@ -166,16 +196,14 @@ impl<'a> Scene<'a> {
                 .can_sleep(false),
             ColliderBuilder::new(body.shape.clone())
                 .density(0.0)
-                .friction(setup.mu),
+                .friction(setup.jaws.mu),
         );
-        let start = band_extent(&body.outline, setup.jaw_width).map_or(0.0, |(lo, _)| lo);
-        let face = start - config.approach_gap;
+        let jaws = &setup.jaws;
+        let start = band_extent(&body.outline, jaws.width).map_or(0.0, |(lo, _)| lo);
+        let face = start - jaws.approach_gap;
         let (jaw1, jaw1_collider) = world.insert(
             RigidBodyBuilder::kinematic_velocity_based()
-                .translation(Vector2::new(
-                    setup.jaw_width / 2.0,
-                    face - JAW_THICKNESS / 2.0,
-                ))
+                .translation(Vector2::new(jaws.width / 2.0, face - jaws.depth / 2.0))
                 .linvel(Vector2::new(0.0, PUSH_SPEED)),
             jaw_collider(setup),
         );
@@ -186,6 +214,7 @@ impl<'a> Scene<'a> {
                 .iter()
                 .map(|&v| to_vector(v - body.com))
                 .collect();
+            (t.jaw_width, t.jaw_depth) = (jaws.width, jaws.depth);
             t.frames.clear();
         }
         Scene {
@@ -207,7 +236,7 @@ impl<'a> Scene<'a> {
     }
 
     fn run(&mut self) -> Option<FailurePhase> {
-        if band_extent(&self.body.outline, self.setup.jaw_width).is_none() {
+        if band_extent(&self.body.outline, self.setup.jaws.width).is_none() {
             return Some(FailurePhase::NoContact);
         }
         self.phases().err()
@@ -224,10 +253,11 @@ impl<'a> Scene<'a> {
 
     /// Phase 1: push until settled.
     fn push(&mut self) -> Result<(), FailurePhase> {
+        let jaws = self.setup.jaws;
         let (lo, hi) =
-            band_extent(&self.body.outline, self.setup.jaw_width).ok_or(FailurePhase::NoContact)?;
+            band_extent(&self.body.outline, jaws.width).ok_or(FailurePhase::NoContact)?;
         let window = self.config.steps(self.config.settle_travel / PUSH_SPEED);
-        let pass_travel = hi - lo + self.config.approach_gap + JAW_THICKNESS;
+        let pass_travel = hi - lo + jaws.approach_gap + jaws.depth;
         let mut first_contact: Option<f64> = None;
         let (mut steady, mut apart) = (0, 0);
         loop {
@@ -256,7 +286,7 @@ impl<'a> Scene<'a> {
             if steady >= window {
                 return Ok(());
             }
-            if first_contact.is_some_and(|at| self.push_travel - at > self.config.max_push_travel) {
+            if first_contact.is_some_and(|at| self.push_travel - at > jaws.stroke) {
                 return Err(FailurePhase::PushUnsettled);
             }
         }
@@ -266,12 +296,13 @@ impl<'a> Scene<'a> {
     fn squeeze(&mut self) -> Result<(), FailurePhase> {
         self.phase = Phase::Squeeze;
         self.world.bodies[self.jaw1].set_linvel(Vector2::ZERO, true);
-        let top = band_top(&self.outline_now(), self.setup.jaw_width);
+        let jaws = self.setup.jaws;
+        let top = band_top(&self.outline_now(), jaws.width);
         let jaw2 = self.world.insert(
             RigidBodyBuilder::dynamic()
                 .translation(Vector2::new(
-                    self.setup.jaw_width / 2.0,
-                    top + self.config.approach_gap + JAW_THICKNESS / 2.0,
+                    jaws.width / 2.0,
+                    top + jaws.approach_gap + jaws.depth / 2.0,
                 ))
                 .lock_rotations()
                 .enabled_translations(false, true)
@@ -317,7 +348,7 @@ impl<'a> Scene<'a> {
         self.phase = Phase::Hold;
         let grip = self.grip_force();
         let force =
-            (self.config.disturbance * self.setup.mu).max(self.config.min_disturbance) * grip;
+            (self.config.disturbance * self.setup.jaws.mu).max(self.config.min_disturbance) * grip;
         let torque = force * self.config.disturbance_arm;
         let start = *self.world.bodies[self.part].position();
         let directions = self.config.disturbance_directions;
@@ -347,7 +378,7 @@ impl<'a> Scene<'a> {
     }
 
     fn grip_force(&self) -> f64 {
-        self.config.grip_force * self.config.table_friction
+        self.setup.jaws.closing_force * self.config.table_friction
     }
 
     /// Jaw 2's grip force toward jaw 1, its speed capped.
@@ -375,29 +406,30 @@ impl<'a> Scene<'a> {
     fn step(&mut self) {
         self.world.step();
         self.steps += 1;
+        if self.trace.is_none() {
+            return;
+        }
+        let part = &self.world.bodies[self.part];
+        let frame = TraceFrame {
+            time: self.steps as f64 * self.config.time_step,
+            phase: self.phase,
+            com: to_vector(part.translation()),
+            angle: part.rotation().angle(),
+            jaw1_face: self.jaw1_face(),
+            jaw2_face: self.jaw2.map(|_| self.jaw2_face()),
+        };
         if let Some(trace) = self.trace.as_deref_mut() {
-            let part = &self.world.bodies[self.part];
-            let jaw2_face = self
-                .jaw2
-                .map(|(jaw, _)| self.world.bodies[jaw].translation().y - JAW_THICKNESS / 2.0);
-            trace.frames.push(TraceFrame {
-                time: self.steps as f64 * self.config.time_step,
-                phase: self.phase,
-                com: to_vector(part.translation()),
-                angle: part.rotation().angle(),
-                jaw1_face: self.world.bodies[self.jaw1].translation().y + JAW_THICKNESS / 2.0,
-                jaw2_face,
-            });
+            trace.frames.push(frame);
         }
     }
 
     fn jaw1_face(&self) -> f64 {
-        self.world.bodies[self.jaw1].translation().y + JAW_THICKNESS / 2.0
+        self.world.bodies[self.jaw1].translation().y + self.setup.jaws.depth / 2.0
     }
 
     fn jaw2_face(&self) -> f64 {
         self.jaw2.map_or(f64::INFINITY, |(jaw, _)| {
-            self.world.bodies[jaw].translation().y - JAW_THICKNESS / 2.0
+            self.world.bodies[jaw].translation().y - self.setup.jaws.depth / 2.0
         })
     }
 
@@ -426,7 +458,8 @@ fn to_vector(v: Vector2) -> Vector {
 }
 
 fn jaw_collider(setup: &GraspSetup) -> ColliderBuilder {
-    ColliderBuilder::cuboid(setup.jaw_width / 2.0, JAW_THICKNESS / 2.0).friction(setup.mu)
+    let jaws = &setup.jaws;
+    ColliderBuilder::cuboid(jaws.width / 2.0, jaws.depth / 2.0).friction(jaws.mu)
 }
 
 /// Table friction on the part: at each support point, Coulomb friction of its share of the
@@ -490,6 +523,7 @@ fn clip_to_band(a: f64, b: f64, width: f64) -> Option<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use grasp_core::gripper::{Gripper, JawWidth};
 
     fn rect(width: f64, height: f64) -> Vec<Point> {
         vec![
@@ -506,13 +540,18 @@ mod tests {
 
     /// A push straight up (d = +y) with jaw 1 from `left` to `left + jaw` along the bottom edge.
     fn push_up(left: f64, jaw: f64, mu: f64, size: (f64, f64)) -> GraspSetup {
+        let r_max = r_max(size.0, size.1);
+        let gripper = Gripper {
+            jaw_width: JawWidth::Absolute(jaw),
+            mu,
+            ..Gripper::default()
+        };
         GraspSetup::new(
             Point::new(left, 0.0),
             Vector::new(0.0, 1.0),
             Vector::new(1.0, 0.0),
-            jaw,
-            mu,
-            r_max(size.0, size.1),
+            &gripper.resolve(2.0 * r_max, r_max),
+            r_max,
         )
     }
 

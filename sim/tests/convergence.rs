@@ -2,7 +2,7 @@
 //! of the grasps. Every candidate of every example part, on the nominal part.
 
 use grasp_core::candidates::{CandidateConfig, generate_candidates};
-use grasp_core::gripper::GripperConfig;
+use grasp_core::gripper::Gripper;
 use grasp_core::part::Part;
 use grasp_core::sampling::SamplerConfig;
 use grasp_sim::batch::SimulationJob;
@@ -38,7 +38,7 @@ fn halving_the_time_step_changes_few_outcomes_on_the_example_parts() {
             SimulationJob::new(
                 &part,
                 candidates.clone(),
-                &GripperConfig::default(),
+                &Gripper::default(),
                 1,
                 SamplerConfig::default(),
                 config,

@@ -360,3 +360,156 @@ fn a_best_grasp_of_q_zero_draws_without_nan() {
     let svg = fs::read_to_string(out.join("whisker.svg")).expect("svg");
     assert!(!svg.contains("NaN"), "NaN in the whisker diagram");
 }
+
+#[test]
+fn bad_gripper_values_are_refused_with_status_2_naming_them() {
+    expect_plan_refused(&["--stroke", "0"], "invalid stroke = 0");
+    expect_plan_refused(&["--stroke-abs", "-3"], "invalid stroke-abs = -3");
+    expect_plan_refused(&["--stroke", "NaN"], "invalid stroke = NaN");
+    expect_plan_refused(&["--jaw-width", "0"], "invalid jaw-width = 0");
+    expect_plan_refused(&["--mu", "-0.1"], "invalid mu = -0.1");
+    expect_plan_refused(&["--jaw-depth", "0"], "invalid jaw-depth = 0");
+    expect_plan_refused(
+        &["--approach-gap-abs", "-1"],
+        "invalid approach-gap-abs = -1",
+    );
+    expect_plan_refused(&["--closing-force", "0"], "invalid closing-force = 0");
+    expect_plan_refused(
+        &["--stroke", "2", "--stroke-abs", "5"],
+        "cannot be used with",
+    );
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = |name: &str, text: &str| {
+        let path = dir.path().join(name);
+        fs::write(&path, text).expect("write");
+        path.to_str().expect("utf-8").to_owned()
+    };
+    let negative = file("negative.json", r#"{"mu": -1}"#);
+    expect_plan_refused(&["--gripper", &negative], "invalid mu = -1");
+    let unknown = file("unknown.json", r#"{"strok": {"absolute": 1}}"#);
+    expect_plan_refused(&["--gripper", &unknown], "unknown field `strok`");
+    let not_json = file("text.json", "stroke = 3");
+    expect_plan_refused(&["--gripper", &not_json], "is not a gripper file");
+    expect_plan_refused(&["--gripper", "/nonexistent/gripper.json"], "cannot open");
+    // A part file's gripper is checked with the part.
+    let part = file(
+        "part.json",
+        r#"{"name": "p", "vertices": [[0,0],[40,0],[40,20],[0,20]], "gripper": {"stroke": {"fraction_of_r_max": -2}}}"#,
+    );
+    let output = grasp(&["plan", &part], dir.path());
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("invalid gripper: invalid stroke = -2"),
+        "{}",
+        stderr(&output)
+    );
+}
+
+/// The gripper comes from the flags, then a gripper file, then the part file, then the
+/// defaults, field by field; result.json records it as given and in part units.
+#[test]
+fn the_gripper_is_recorded_and_flags_override_the_file_which_overrides_the_part() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut spec: Value =
+        serde_json::from_str(&fs::read_to_string(example_part("l-bracket")).expect("read"))
+            .expect("JSON");
+    spec["gripper"] = serde_json::json!({
+        "stroke": {"absolute": 30.0},
+        "mu": 0.5,
+        "closing_force": 2.0,
+    });
+    let part = dir.path().join("gripped.json");
+    fs::write(&part, spec.to_string()).expect("write");
+    let gripper = dir.path().join("gripper.json");
+    fs::write(&gripper, r#"{"mu": 0.6, "jaw_depth": {"absolute": 4.0}}"#).expect("write");
+    let gripper = gripper.to_str().expect("utf-8");
+
+    let from_part = plan(&part, &dir.path().join("a"), &["-n", "20"]);
+    let recorded = &from_part["parameters"]["gripper"];
+    assert_eq!(recorded["stroke"], serde_json::json!({"absolute": 30.0}));
+    assert_eq!(
+        (
+            recorded["mu"].as_f64(),
+            from_part["parameters"]["mu"].as_f64()
+        ),
+        (Some(0.5), Some(0.5))
+    );
+    assert_eq!(from_part["parameters"]["jaws"]["stroke"], 30.0);
+    assert_eq!(from_part["parameters"]["jaws"]["closing_force"], 2.0);
+    assert_eq!(
+        recorded["jaw_depth"],
+        serde_json::json!({"fraction_of_r_max": 0.25})
+    );
+
+    let with_file = plan(
+        &part,
+        &dir.path().join("b"),
+        &["-n", "20", "--gripper", gripper],
+    );
+    let recorded = &with_file["parameters"]["gripper"];
+    assert_eq!(recorded["mu"], 0.6, "the file over the part");
+    assert_eq!(recorded["jaw_depth"], serde_json::json!({"absolute": 4.0}));
+    assert_eq!(
+        recorded["stroke"],
+        serde_json::json!({"absolute": 30.0}),
+        "the part's, kept"
+    );
+
+    let with_flags = plan(
+        &part,
+        &dir.path().join("c"),
+        &[
+            "-n",
+            "20",
+            "--gripper",
+            gripper,
+            "--mu",
+            "0.7",
+            "--stroke",
+            "2",
+        ],
+    );
+    let recorded = &with_flags["parameters"]["gripper"];
+    assert_eq!(recorded["mu"], 0.7, "the flags over the file");
+    assert_eq!(
+        recorded["stroke"],
+        serde_json::json!({"fraction_of_r_max": 2.0})
+    );
+    // The plain l-bracket at the same gripper: the same numbers (the part's gripper entered
+    // only through its fields).
+    let plain = plan(
+        &example_part("l-bracket"),
+        &dir.path().join("d"),
+        &[
+            "-n",
+            "20",
+            "--mu",
+            "0.7",
+            "--jaw-depth-abs",
+            "4",
+            "--closing-force",
+            "2",
+        ],
+    );
+    assert_eq!(plain["grasps"], with_flags["grasps"]);
+    // A shorter stroke fails more pushes as long_push (docs/model.md, "The gripper").
+    let long_pushes = |result: &Value| -> u64 {
+        result["grasps"]
+            .as_array()
+            .expect("grasps")
+            .iter()
+            .map(|g| g["failures"]["long_push"].as_u64().unwrap_or(0))
+            .sum()
+    };
+    let short = plan(
+        &example_part("l-bracket"),
+        &dir.path().join("e"),
+        &["-n", "20", "--stroke", "0.3"],
+    );
+    assert!(
+        long_pushes(&short) > long_pushes(&plain),
+        "{} against {}",
+        long_pushes(&short),
+        long_pushes(&plain)
+    );
+}

@@ -770,6 +770,7 @@ fn hopeless_part() -> Part {
         vertices,
         com: None,
         tolerance: None,
+        gripper: None,
         drawing: None,
     })
     .expect("valid")

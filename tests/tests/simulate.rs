@@ -182,7 +182,22 @@ fn bad_input_is_refused_with_exit_2_and_nothing_written() {
     let config = dir.path().join("sim.json");
     fs::write(&config, r#"{"time_step": 0.005, "warp_speed": 9}"#).unwrap();
     let bad_config = config.to_str().unwrap();
+    let moved = dir.path().join("moved.json");
+    fs::write(&moved, r#"{"max_push_travel": 7}"#).unwrap();
+    let moved = moved.to_str().unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--all", "--sim-config", moved], "--stroke"),
+        (vec!["--all", "--stroke", "500"], "invalid stroke = 500"),
+        (vec!["--all", "--stroke-abs", "0"], "invalid stroke-abs = 0"),
+        (
+            vec![
+                "--from-plan",
+                foreign_plan.to_str().unwrap(),
+                "--stroke",
+                "3",
+            ],
+            "cannot be used with",
+        ),
         (vec!["--grasp", "999"], "invalid grasp = 999"),
         (vec!["--all", "-n", "0"], "invalid perturbations = 0"),
         (vec!["--all", "--time-step", "NaN"], "sim-time-step"),
@@ -221,4 +236,51 @@ fn bad_input_is_refused_with_exit_2_and_nothing_written() {
         assert!(!out.exists(), "{extra:?} wrote {}", out.display());
         assert!(stdout(&output).is_empty() || !stdout(&output).contains("wrote"));
     }
+}
+
+/// The gripper's numbers reach the simulator, the same in-process and through a worker (they
+/// travel as the v2 parameters): a stroke shorter than a push needs to settle fails every push
+/// as `push_unsettled`.
+#[test]
+fn the_gripper_reaches_the_simulator_in_process_and_through_a_worker() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let grasps = ["--grasp", "0,3,6,9", "-n", "3"];
+    let default = simulate(&part, &dir.path().join("default"), &grasps);
+    let short_flags = [&grasps[..], &["--stroke", "0.05", "--closing-force", "3"]].concat();
+    let short = simulate(&part, &dir.path().join("short"), &short_flags);
+    let successes = |file: &Value| -> u64 {
+        file["grasps"]
+            .as_array()
+            .expect("grasps")
+            .iter()
+            .map(|g| g["successes"].as_u64().expect("count"))
+            .sum()
+    };
+    assert!(successes(&default) > 0, "{default}");
+    assert_eq!(successes(&short), 0, "{short}");
+    for grasp in short["grasps"].as_array().expect("grasps") {
+        let failures = grasp["failures"].as_object().expect("failures");
+        let other: u64 = failures
+            .iter()
+            .filter(|(phase, _)| !matches!(phase.as_str(), "push_unsettled" | "no_contact"))
+            .map(|(_, n)| n.as_u64().expect("count"))
+            .sum();
+        assert_eq!(other, 0, "{grasp}");
+    }
+    let parameters = &short["parameters"];
+    assert_eq!(
+        parameters["gripper"]["stroke"],
+        serde_json::json!({"fraction_of_r_max": 0.05})
+    );
+    assert_eq!(parameters["jaws"]["closing_force"], 3.0);
+    let worker = grasp_tests::WorkerProcess::start(&[]);
+    let remote_flags = [&short_flags[..], &["--workers", &worker.address]].concat();
+    let remote = simulate(&part, &dir.path().join("remote"), &remote_flags);
+    assert_eq!(without_run(remote), without_run(short));
+    let validator = schema_validator("simulation.schema.json");
+    assert!(
+        validator.is_valid(&default),
+        "the schema takes the new parameters"
+    );
 }

@@ -314,6 +314,7 @@ fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
             vertices: ring,
             com: None,
             tolerance: None,
+            gripper: None,
             drawing: None,
         })
         .expect("valid");

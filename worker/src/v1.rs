@@ -36,12 +36,15 @@ fn shard_request(request: &v1::EvaluateShardRequest) -> Result<ShardRequest, Sta
 }
 
 fn simulation_shard(request: &v1::SimulateShardRequest) -> Result<SimulationShard, Status> {
-    let (part, config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
+    let (part, mut config) = job_from_wire(request.part.as_ref(), request.parameters.as_ref())
         .map_err(invalid_argument)?;
     // v1 has no "unset" for numbers: the constants are required.
-    let sim = sim_config_from_wire(request.config.as_ref().ok_or_else(|| {
-        invalid_argument("config: missing: the simulation's constants are required")
-    })?)
+    let sim = sim_config_from_wire(
+        request.config.as_ref().ok_or_else(|| {
+            invalid_argument("config: missing: the simulation's constants are required")
+        })?,
+        &mut config.gripper,
+    )
     .map_err(invalid_argument)?;
     Ok(SimulationShard {
         part,

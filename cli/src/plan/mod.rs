@@ -139,10 +139,10 @@ fn parse_strategy(text: &str) -> Result<StrategyKind, InvalidParameter> {
 }
 
 impl PlanArgs {
-    /// The settings these flags give, for `PlanSettings::resolve`.
-    pub fn settings(&self) -> PlanSettings {
-        let model = self.model.settings();
-        PlanSettings {
+    /// The settings these flags give for `part`, for `PlanSettings::resolve`.
+    pub fn settings_for(&self, part: &Part) -> Result<PlanSettings, CliError> {
+        let model = self.model.settings_for(part)?;
+        Ok(PlanSettings {
             perturbations: self.perturbations,
             schedule: self.schedule.clone(),
             elimination: self.elimination,
@@ -155,19 +155,19 @@ impl PlanArgs {
             max_attempts: Some(self.max_attempts),
             threads: Some(self.threads),
             ..self.rules.apply(model)
-        }
+        })
     }
 
-    /// The configuration these flags give, checked.
-    pub fn config(&self) -> Result<PlanConfig, InvalidParameter> {
-        self.settings().resolve()
+    /// The configuration these flags give for `part`, checked.
+    pub fn config_for(&self, part: &Part) -> Result<PlanConfig, CliError> {
+        Ok(self.settings_for(part)?.resolve()?)
     }
 }
 
 pub fn run(args: PlanArgs) -> Result<(), CliError> {
     let started = Instant::now();
     let part = load_part_with_tolerance(&args.part, &args.model)?;
-    let config = args.config()?;
+    let config = args.config_for(&part)?;
     let out_dir = args
         .out
         .clone()

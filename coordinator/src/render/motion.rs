@@ -6,7 +6,7 @@ use grasp_core::geometry::{Point, Vector, rotate};
 use grasp_core::part::Part;
 use grasp_sim::batch::SimulationJob;
 use grasp_sim::outcome::FailurePhase;
-use grasp_sim::simulate::{JAW_THICKNESS, Phase, Trace, TraceFrame};
+use grasp_sim::simulate::{Phase, Trace, TraceFrame};
 
 use super::svg::{Style, Svg, part_bounds};
 
@@ -29,7 +29,7 @@ pub fn motion_pictures(job: &SimulationJob, part: &Part) -> Option<(String, Stri
     );
     let scale = MotionScale {
         r_max: part.r_max(),
-        jaw_width: job.setup(grasp).jaw_width,
+        jaw_width: trace.jaw_width,
     };
     motion_figure(&trace, scale, &title).zip(motion_animation(&trace, scale, &title))
 }
@@ -55,7 +55,7 @@ pub fn motion_figure(trace: &Trace, scale: MotionScale, title: &str) -> Option<S
         Style::stroke("#888", line).with_dash("1.5,1"),
     );
     svg.polygon(
-        &jaw(first.jaw1_face, -JAW_THICKNESS, scale),
+        &jaw(first.jaw1_face, -trace.jaw_depth, scale),
         Style::filled("#bbb").with_opacity(0.5),
     );
     svg.polygon(
@@ -63,11 +63,11 @@ pub fn motion_figure(trace: &Trace, scale: MotionScale, title: &str) -> Option<S
         Style::stroke("#1f77b4", line).with_fill("#d6e6f4"),
     );
     svg.polygon(
-        &jaw(last.jaw1_face, -JAW_THICKNESS, scale),
+        &jaw(last.jaw1_face, -trace.jaw_depth, scale),
         Style::filled("#444"),
     );
     if let Some(face) = last.jaw2_face {
-        svg.polygon(&jaw(face, JAW_THICKNESS, scale), Style::filled("#444"));
+        svg.polygon(&jaw(face, trace.jaw_depth, scale), Style::filled("#444"));
     }
     let path: Vec<Point> = trace.frames.iter().map(|f| at(f.com, scale)).collect();
     svg.polyline(&path, Style::stroke("#d62728", line));
@@ -104,7 +104,7 @@ pub fn motion_animation(trace: &Trace, scale: MotionScale, title: &str) -> Optio
     );
     let jaw1: Vec<Vec<Point>> = kept
         .iter()
-        .map(|f| jaw(f.jaw1_face, -JAW_THICKNESS, scale))
+        .map(|f| jaw(f.jaw1_face, -trace.jaw_depth, scale))
         .collect();
     svg.animated_polygon(&jaw1, &every, seconds, Style::filled("#444"));
     let jaw2_start = kept
@@ -113,7 +113,7 @@ pub fn motion_animation(trace: &Trace, scale: MotionScale, title: &str) -> Optio
         .unwrap_or(first.jaw1_face);
     let jaw2: Vec<Vec<Point>> = kept
         .iter()
-        .map(|f| jaw(f.jaw2_face.unwrap_or(jaw2_start), JAW_THICKNESS, scale))
+        .map(|f| jaw(f.jaw2_face.unwrap_or(jaw2_start), trace.jaw_depth, scale))
         .collect();
     let shown: Vec<bool> = kept.iter().map(|f| f.jaw2_face.is_some()).collect();
     svg.animated_polygon(&jaw2, &shown, seconds, Style::filled("#444"));
@@ -161,9 +161,9 @@ fn bounds(trace: &Trace, scale: MotionScale) -> (Point, Point) {
         .into_iter()
         .flatten()
     {
-        points.extend(jaw(f.jaw1_face, -JAW_THICKNESS, scale));
+        points.extend(jaw(f.jaw1_face, -trace.jaw_depth, scale));
         if let Some(face) = f.jaw2_face {
-            points.extend(jaw(face, JAW_THICKNESS, scale));
+            points.extend(jaw(face, trace.jaw_depth, scale));
         }
     }
     part_bounds(&points)
@@ -194,6 +194,8 @@ mod tests {
                 Vector::new(0.5, 0.5),
                 Vector::new(-0.5, 0.5),
             ],
+            jaw_width: 0.5,
+            jaw_depth: 0.25,
             frames: vec![
                 frame(0.0, Phase::Push, 0.0, None),
                 frame(0.1, Phase::Push, 0.1, None),

@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 
 use grasp_core::candidates::JawSide;
+use grasp_core::gripper::{Gripper, Jaws};
 use grasp_core::plan::race::Certificate;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -232,8 +233,15 @@ pub struct ParametersEntry {
     pub com_sigma: f64,
     pub dc: f64,
     pub elimination: f64,
+    /// The gripper as given (relative or absolute lengths); absent from files written before
+    /// the gripper had more than a jaw width and mu.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper: Option<Gripper>,
     pub jaw_width: f64,
     pub jaw_width_spec: Value,
+    /// The gripper's numbers for this part, in part units.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jaws: Option<Jaws>,
     pub margins: Value,
     pub max_attempts: u32,
     pub mu: f64,

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use grasp_core::candidates::{CandidateConfig, Grasp, JawSide};
-use grasp_core::gripper::GripperConfig;
+use grasp_core::gripper::{Gripper, Jaws};
 use grasp_core::part::Part;
 use grasp_sim::batch::{GraspTally, SimulationJob};
 use grasp_sim::config::SimConfig;
@@ -72,7 +72,14 @@ pub struct SimulationParameters {
     pub dc: f64,
     /// The plan the grasps and parameters came from, if any.
     pub from_plan: Option<String>,
+    /// The gripper as given; absent from files written before it had more than a jaw width
+    /// and mu.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper: Option<Gripper>,
     pub jaw_width: f64,
+    /// The gripper's numbers for this part, in part units.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jaws: Option<Jaws>,
     pub max_attempts: u32,
     pub mu: f64,
     pub perturbations: u64,
@@ -133,7 +140,7 @@ pub struct SimulationReport<'a> {
     pub part: &'a Part,
     pub job: &'a SimulationJob,
     pub candidates: &'a CandidateConfig,
-    pub gripper: &'a GripperConfig,
+    pub gripper: &'a Gripper,
     pub seed: u64,
     pub max_attempts: u32,
     pub perturbations: u64,
@@ -173,7 +180,9 @@ impl SimulationReport<'_> {
                 com_sigma: sigmas.com,
                 dc: self.candidates.filter_distance,
                 from_plan: self.from_plan.map(str::to_owned),
-                jaw_width: self.gripper.jaw_width.resolve(self.part.d_max()),
+                gripper: Some(*self.gripper),
+                jaw_width: self.job.jaws().width,
+                jaws: Some(*self.job.jaws()),
                 max_attempts: self.max_attempts,
                 mu: self.gripper.mu,
                 perturbations: self.perturbations,

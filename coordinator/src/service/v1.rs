@@ -124,13 +124,15 @@ impl Coordinator for V1Coordinator {
         request: Request<wire::SubmitSimulationRequest>,
     ) -> Result<Response<EventStream>, Status> {
         let request = request.into_inner();
-        let (part, config) =
+        let (part, mut config) =
             job_from_wire(request.part.as_ref(), request.parameters.as_ref()).map_err(invalid)?;
-        let sim =
-            sim_config_from_wire(request.config.as_ref().ok_or_else(|| {
+        let sim = sim_config_from_wire(
+            request.config.as_ref().ok_or_else(|| {
                 invalid("config: missing: the simulation's constants are required")
-            })?)
-            .map_err(invalid)?;
+            })?,
+            &mut config.gripper,
+        )
+        .map_err(invalid)?;
         let submission = SimulationSubmission {
             part,
             config,

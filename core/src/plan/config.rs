@@ -1,7 +1,7 @@
 //! A planning job's configuration: what it evaluates, its limits, and how it reports.
 
 use crate::candidates::CandidateConfig;
-use crate::gripper::GripperConfig;
+use crate::gripper::Gripper;
 use crate::model::{ClosureOptions, Margins};
 use crate::params::{InvalidParameter, check_threads};
 use crate::sampling::SamplerConfig;
@@ -80,7 +80,7 @@ impl std::str::FromStr for StrategyKind {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanConfig {
     pub candidates: CandidateConfig,
-    pub gripper: GripperConfig,
+    pub gripper: Gripper,
     pub margins: Margins,
     pub closure: ClosureOptions,
     /// Perturbations per round, M = (M_1, ..., M_m); N is their sum.
@@ -99,7 +99,7 @@ impl Default for PlanConfig {
     fn default() -> Self {
         PlanConfig {
             candidates: CandidateConfig::default(),
-            gripper: GripperConfig::default(),
+            gripper: Gripper::default(),
             margins: Margins::default(),
             closure: ClosureOptions::default(),
             schedule: vec![super::defaults::PERTURBATIONS],

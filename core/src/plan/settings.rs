@@ -16,7 +16,7 @@
 //! ```
 
 use crate::candidates::{CandidateConfig, MAX_ANGLES, evenly_spaced_angles};
-use crate::gripper::{GripperConfig, JawWidth};
+use crate::gripper::{Gripper, GripperSpec, JawWidth, Length};
 use crate::model::{ClosureOptions, Margins};
 use crate::params::InvalidParameter;
 use crate::sampling::SamplerConfig;
@@ -56,6 +56,15 @@ pub struct PlanSettings {
     pub jaw_width_abs: Option<f64>,
     /// Friction coefficient mu (default 0.7).
     pub mu: Option<f64>,
+    /// The gripper's other numbers ([`crate::gripper`]): each length a fraction of R_max or,
+    /// in its `_abs` form, a length in part units (not both).
+    pub jaw_depth: Option<f64>,
+    pub jaw_depth_abs: Option<f64>,
+    pub stroke: Option<f64>,
+    pub stroke_abs: Option<f64>,
+    pub approach_gap: Option<f64>,
+    pub approach_gap_abs: Option<f64>,
+    pub closing_force: Option<f64>,
     /// Contact-detection length tolerance, fraction of R_max (default 1e-9, at most 1e-3).
     pub length_tolerance: Option<f64>,
     /// Length margin, fraction of R_max (default 0.01).
@@ -102,10 +111,7 @@ impl PlanSettings {
                 density: self.rho.unwrap_or(defaults.candidates.density),
                 angles_deg: self.angles_deg()?,
             },
-            gripper: GripperConfig {
-                jaw_width: self.jaw_width()?,
-                mu: self.mu.unwrap_or(defaults.gripper.mu),
-            },
+            gripper: self.gripper()?,
             margins: Margins {
                 length_tolerance: self
                     .length_tolerance
@@ -270,8 +276,47 @@ impl PlanSettings {
         Ok(evenly_spaced_angles(count, max_angle))
     }
 
-    fn jaw_width(&self) -> Result<JawWidth, InvalidParameter> {
-        match (self.jaw_width, self.jaw_width_abs) {
+    /// Fill every gripper setting left unset from the fields `gripper` gives (a gripper
+    /// file's, or a part file's `gripper`): what was set keeps precedence over the file, the
+    /// file over the defaults.
+    pub fn fill_gripper_from(&mut self, gripper: &GripperSpec) {
+        /// A relative-or-absolute pair of settings, filled when neither is set.
+        fn fill(pair: (&mut Option<f64>, &mut Option<f64>), given: Option<(f64, bool)>) {
+            if let (None, None, Some((number, absolute))) = (&pair.0, &pair.1, given) {
+                *if absolute { pair.1 } else { pair.0 } = Some(number);
+            }
+        }
+        let length = |length: Length| match length {
+            Length::FractionOfRMax(f) => (f, false),
+            Length::Absolute(a) => (a, true),
+        };
+        fill(
+            (&mut self.jaw_width, &mut self.jaw_width_abs),
+            gripper.jaw_width.map(|width| match width {
+                JawWidth::FractionOfDMax(f) => (f, false),
+                JawWidth::Absolute(a) => (a, true),
+            }),
+        );
+        fill(
+            (&mut self.jaw_depth, &mut self.jaw_depth_abs),
+            gripper.jaw_depth.map(length),
+        );
+        fill(
+            (&mut self.stroke, &mut self.stroke_abs),
+            gripper.stroke.map(length),
+        );
+        fill(
+            (&mut self.approach_gap, &mut self.approach_gap_abs),
+            gripper.approach_gap.map(length),
+        );
+        self.closing_force = self.closing_force.or(gripper.closing_force);
+        self.mu = self.mu.or(gripper.mu);
+    }
+
+    /// The gripper: what was set, the defaults for the rest, checked whole.
+    fn gripper(&self) -> Result<Gripper, InvalidParameter> {
+        let defaults = Gripper::default();
+        let jaw_width = match (self.jaw_width, self.jaw_width_abs) {
             (Some(fraction), Some(_)) => Err(InvalidParameter::new(
                 "jaw-width",
                 fraction,
@@ -279,8 +324,42 @@ impl PlanSettings {
             )),
             (_, Some(length)) => Ok(JawWidth::Absolute(length)),
             (Some(fraction), None) => Ok(JawWidth::FractionOfDMax(fraction)),
-            (None, None) => Ok(GripperConfig::default().jaw_width),
-        }
+            (None, None) => Ok(defaults.jaw_width),
+        }?;
+        let length = |(fraction, absolute): (Option<f64>, Option<f64>),
+                      name: &'static str,
+                      both: &'static str,
+                      default: Length| match (fraction, absolute) {
+            (Some(fraction), Some(_)) => Err(InvalidParameter::new(name, fraction, both)),
+            (_, Some(absolute)) => Ok(Length::Absolute(absolute)),
+            (Some(fraction), None) => Ok(Length::FractionOfRMax(fraction)),
+            (None, None) => Ok(default),
+        };
+        let gripper = Gripper {
+            jaw_width,
+            jaw_depth: length(
+                (self.jaw_depth, self.jaw_depth_abs),
+                "jaw-depth",
+                "a jaw depth is a fraction of R_max or a length (jaw-depth-abs), not both",
+                defaults.jaw_depth,
+            )?,
+            stroke: length(
+                (self.stroke, self.stroke_abs),
+                "stroke",
+                "a stroke is a fraction of R_max or a length (stroke-abs), not both",
+                defaults.stroke,
+            )?,
+            approach_gap: length(
+                (self.approach_gap, self.approach_gap_abs),
+                "approach-gap",
+                "an approach gap is a fraction of R_max or a length (approach-gap-abs), not both",
+                defaults.approach_gap,
+            )?,
+            closing_force: self.closing_force.unwrap_or(defaults.closing_force),
+            mu: self.mu.unwrap_or(defaults.mu),
+        };
+        gripper.validate()?;
+        Ok(gripper)
     }
 
     fn schedule(&self) -> Result<Vec<u64>, InvalidParameter> {

@@ -3,13 +3,14 @@
 //! wire, so a v1 server answers with [`super::transcode`] of its v2 answer.
 
 use grasp_core::candidates::CandidateConfig;
-use grasp_core::gripper::{GripperConfig, JawWidth};
+use grasp_core::gripper::{Gripper, JawWidth, Length};
 use grasp_core::model::{ClosureOptions, Margins};
 use grasp_core::part::{Part, PartSpec};
 use grasp_core::plan::{PlanConfig, Reduction, ReductionKind, Strategy};
 use grasp_core::sampling::SamplerConfig;
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_sim::config::SimConfig;
+use grasp_sim::simulate::JawSetup;
 
 use super::{InvalidMessage, invalid, missing};
 use crate::v1;
@@ -69,6 +70,7 @@ pub fn part_from_wire(part: &v1::Part) -> Result<Part, InvalidMessage> {
             com_sigma: sigma_from_wire(tolerance.com_sigma.as_ref(), "part.tolerance.com_sigma")?,
         }),
         // The wire carries the geometry only: a drawing's record stays with its client.
+        gripper: None,
         drawing: None,
     };
     Part::from_spec(spec).map_err(|e| invalid("part", e))
@@ -152,9 +154,12 @@ pub fn parameters_from_wire(p: &v1::Parameters) -> Result<PlanConfig, InvalidMes
             density: p.density,
             angles_deg: p.angles_deg.clone(),
         },
-        gripper: GripperConfig {
+        // v1's gripper is its jaw width and mu here, and its stroke, approach gap and
+        // closing force in the simulation's constants (`sim_config_from_wire`).
+        gripper: Gripper {
             jaw_width,
             mu: p.friction,
+            ..Gripper::default()
         },
         margins: Margins {
             length_tolerance: p.length_tolerance,
@@ -200,8 +205,9 @@ fn invalid_parameter_field(name: &str, error: impl ToString) -> InvalidMessage {
     invalid(field, error)
 }
 
-/// The simulation's constants on the wire: every field, always.
-pub fn sim_config_to_wire(c: &SimConfig) -> v1::SimConfig {
+/// The simulation's constants on the wire, with the gripper's numbers v1 keeps among them
+/// (R_max units): every field, always.
+pub fn sim_config_to_wire(c: &SimConfig, jaws: &JawSetup) -> v1::SimConfig {
     let count = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
     v1::SimConfig {
         time_step: c.time_step,
@@ -209,12 +215,12 @@ pub fn sim_config_to_wire(c: &SimConfig) -> v1::SimConfig {
         support_points: count(c.support_points),
         table_friction: c.table_friction,
         friction_smoothing: c.friction_smoothing,
-        approach_gap: c.approach_gap,
+        approach_gap: jaws.approach_gap,
         settle_travel: c.settle_travel,
         settle_rotation: c.settle_rotation,
         settle_slip: c.settle_slip,
-        max_push_travel: c.max_push_travel,
-        grip_force: c.grip_force,
+        max_push_travel: jaws.stroke,
+        grip_force: jaws.closing_force,
         close_speed: c.close_speed,
         max_squeeze_time: c.max_squeeze_time,
         disturbance: c.disturbance,
@@ -227,20 +233,25 @@ pub fn sim_config_to_wire(c: &SimConfig) -> v1::SimConfig {
     }
 }
 
-/// The simulation's constants from the wire, checked (the error names the field).
-pub fn sim_config_from_wire(c: &v1::SimConfig) -> Result<SimConfig, InvalidMessage> {
+/// The simulation's constants from the wire, checked (the error names the field); the
+/// gripper's numbers among them (R_max units) go into `gripper`.
+pub fn sim_config_from_wire(
+    c: &v1::SimConfig,
+    gripper: &mut Gripper,
+) -> Result<SimConfig, InvalidMessage> {
+    gripper.approach_gap = Length::FractionOfRMax(c.approach_gap);
+    gripper.stroke = Length::FractionOfRMax(c.max_push_travel);
+    gripper.closing_force = c.grip_force;
+    gripper.validate().map_err(|e| invalid("config", e))?;
     let config = SimConfig {
         time_step: c.time_step,
         solver_iterations: c.solver_iterations as usize,
         support_points: c.support_points as usize,
         table_friction: c.table_friction,
         friction_smoothing: c.friction_smoothing,
-        approach_gap: c.approach_gap,
         settle_travel: c.settle_travel,
         settle_rotation: c.settle_rotation,
         settle_slip: c.settle_slip,
-        max_push_travel: c.max_push_travel,
-        grip_force: c.grip_force,
         close_speed: c.close_speed,
         max_squeeze_time: c.max_squeeze_time,
         disturbance: c.disturbance,
@@ -321,15 +332,44 @@ mod tests {
             support_points: 40,
             ..grasp_sim::config::SimConfig::default()
         };
+        // The stroke, approach gap and closing force travel among v1's constants, in R_max.
+        let jaws = JawSetup {
+            width: 0.5,
+            depth: 0.25,
+            stroke: 7.0,
+            approach_gap: 0.05,
+            closing_force: 3.0,
+            mu: 0.7,
+        };
+        let mut gripper = Gripper::default();
         assert_eq!(
-            sim_config_from_wire(&sim_config_to_wire(&config)),
+            sim_config_from_wire(&sim_config_to_wire(&config, &jaws), &mut gripper),
             Ok(config)
         );
-        let zeroed = v1::SimConfig::default();
-        let error = sim_config_from_wire(&zeroed).unwrap_err().to_string();
+        assert_eq!(
+            (gripper.stroke, gripper.approach_gap, gripper.closing_force),
+            (
+                Length::FractionOfRMax(7.0),
+                Length::FractionOfRMax(0.05),
+                3.0
+            )
+        );
+        let zeroed = v1::SimConfig {
+            max_push_travel: 2.0,
+            grip_force: 5.0,
+            ..v1::SimConfig::default()
+        };
+        let error = sim_config_from_wire(&zeroed, &mut gripper)
+            .unwrap_err()
+            .to_string();
         assert!(
             error.contains("config") && error.contains("sim-time-step"),
             "{error}"
         );
+        let no_stroke = v1::SimConfig::default();
+        let error = sim_config_from_wire(&no_stroke, &mut gripper)
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("stroke"), "{error}");
     }
 }

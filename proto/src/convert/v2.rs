@@ -5,7 +5,7 @@
 
 use grasp_core::bits::BitRows;
 use grasp_core::candidates::{Grasp, JawSide};
-use grasp_core::gripper::JawWidth;
+use grasp_core::gripper::{JawWidth, Length};
 use grasp_core::outcome::{ClosureMode, FailureReason, OUTCOME_CODES, OutcomeCounts};
 use grasp_core::part::{DEFAULT_UNITS, Part, PartSpec};
 use grasp_core::plan::race::Certificate;
@@ -85,7 +85,9 @@ pub fn part_from_wire(part: &v2::Part) -> Result<Part, InvalidMessage> {
                 defaults.com_sigma,
             ),
         }),
-        // The wire carries the geometry only: a drawing's record stays with its client.
+        // The wire carries the geometry only: a drawing's record stays with its client, and
+        // a part file's gripper travels as the parameters' gripper fields.
+        gripper: None,
         drawing: None,
     };
     Part::from_spec(spec).map_err(|e| invalid("part", e))
@@ -112,6 +114,22 @@ pub fn settings_from_wire(p: &v2::Parameters) -> Result<PlanSettings, InvalidMes
         Some(v2::parameters::Jaw::JawWidthAbs(a)) => (None, Some(a)),
         None => (None, None),
     };
+    use v2::parameters::{ApproachGapLength, JawDepthLength, StrokeLength};
+    let (jaw_depth, jaw_depth_abs) = match p.jaw_depth_length {
+        Some(JawDepthLength::JawDepth(f)) => (Some(f), None),
+        Some(JawDepthLength::JawDepthAbs(a)) => (None, Some(a)),
+        None => (None, None),
+    };
+    let (stroke, stroke_abs) = match p.stroke_length {
+        Some(StrokeLength::Stroke(f)) => (Some(f), None),
+        Some(StrokeLength::StrokeAbs(a)) => (None, Some(a)),
+        None => (None, None),
+    };
+    let (approach_gap, approach_gap_abs) = match p.approach_gap_length {
+        Some(ApproachGapLength::ApproachGap(f)) => (Some(f), None),
+        Some(ApproachGapLength::ApproachGapAbs(a)) => (None, Some(a)),
+        None => (None, None),
+    };
     Ok(PlanSettings {
         dc: p.dc,
         rho: p.rho,
@@ -122,6 +140,13 @@ pub fn settings_from_wire(p: &v2::Parameters) -> Result<PlanSettings, InvalidMes
         jaw_width,
         jaw_width_abs,
         mu: p.mu,
+        jaw_depth,
+        jaw_depth_abs,
+        stroke,
+        stroke_abs,
+        approach_gap,
+        approach_gap_abs,
+        closing_force: p.closing_force,
         length_tolerance: p.length_tolerance,
         length_margin: p.length_margin,
         angle_margin: p.angle_margin,
@@ -175,6 +200,19 @@ pub fn parameters_to_wire(config: &PlanConfig) -> v2::Parameters {
             JawWidth::Absolute(a) => v2::parameters::Jaw::JawWidthAbs(a),
         }),
         mu: Some(config.gripper.mu),
+        jaw_depth_length: Some(match config.gripper.jaw_depth {
+            Length::FractionOfRMax(f) => v2::parameters::JawDepthLength::JawDepth(f),
+            Length::Absolute(a) => v2::parameters::JawDepthLength::JawDepthAbs(a),
+        }),
+        stroke_length: Some(match config.gripper.stroke {
+            Length::FractionOfRMax(f) => v2::parameters::StrokeLength::Stroke(f),
+            Length::Absolute(a) => v2::parameters::StrokeLength::StrokeAbs(a),
+        }),
+        approach_gap_length: Some(match config.gripper.approach_gap {
+            Length::FractionOfRMax(f) => v2::parameters::ApproachGapLength::ApproachGap(f),
+            Length::Absolute(a) => v2::parameters::ApproachGapLength::ApproachGapAbs(a),
+        }),
+        closing_force: Some(config.gripper.closing_force),
         length_tolerance: Some(config.margins.length_tolerance),
         length_margin: Some(config.margins.length_margin),
         angle_margin: Some(config.margins.angle_margin_deg),
@@ -322,12 +360,12 @@ pub fn sim_config_to_wire(c: &SimConfig) -> v2::SimConfig {
         support_points: count(c.support_points),
         table_friction: Some(c.table_friction),
         friction_smoothing: Some(c.friction_smoothing),
-        approach_gap: Some(c.approach_gap),
+        approach_gap: None,
         settle_travel: Some(c.settle_travel),
         settle_rotation: Some(c.settle_rotation),
         settle_slip: Some(c.settle_slip),
-        max_push_travel: Some(c.max_push_travel),
-        grip_force: Some(c.grip_force),
+        max_push_travel: None,
+        grip_force: None,
         close_speed: Some(c.close_speed),
         max_squeeze_time: Some(c.max_squeeze_time),
         disturbance: Some(c.disturbance),
@@ -347,6 +385,32 @@ pub fn sim_config_from_wire(c: Option<&v2::SimConfig>) -> Result<SimConfig, Inva
     let Some(c) = c else {
         return Ok(d);
     };
+    // The gripper's numbers left the simulation's constants: a client still sending them
+    // would otherwise see them ignored.
+    for (set, field, replacement) in [
+        (
+            c.approach_gap.is_some(),
+            "config.approach_gap",
+            "parameters.approach_gap",
+        ),
+        (
+            c.max_push_travel.is_some(),
+            "config.max_push_travel",
+            "parameters.stroke",
+        ),
+        (
+            c.grip_force.is_some(),
+            "config.grip_force",
+            "parameters.closing_force",
+        ),
+    ] {
+        if set {
+            return Err(invalid(
+                field,
+                format!("the gripper's numbers are parameters now: set {replacement}"),
+            ));
+        }
+    }
     let count = |n: Option<u32>, default: usize| n.map_or(default, |n| n as usize);
     let config = SimConfig {
         time_step: c.time_step.unwrap_or(d.time_step),
@@ -354,12 +418,9 @@ pub fn sim_config_from_wire(c: Option<&v2::SimConfig>) -> Result<SimConfig, Inva
         support_points: count(c.support_points, d.support_points),
         table_friction: c.table_friction.unwrap_or(d.table_friction),
         friction_smoothing: c.friction_smoothing.unwrap_or(d.friction_smoothing),
-        approach_gap: c.approach_gap.unwrap_or(d.approach_gap),
         settle_travel: c.settle_travel.unwrap_or(d.settle_travel),
         settle_rotation: c.settle_rotation.unwrap_or(d.settle_rotation),
         settle_slip: c.settle_slip.unwrap_or(d.settle_slip),
-        max_push_travel: c.max_push_travel.unwrap_or(d.max_push_travel),
-        grip_force: c.grip_force.unwrap_or(d.grip_force),
         close_speed: c.close_speed.unwrap_or(d.close_speed),
         max_squeeze_time: c.max_squeeze_time.unwrap_or(d.max_squeeze_time),
         disturbance: c.disturbance.unwrap_or(d.disturbance),
@@ -671,6 +732,15 @@ mod tests {
             schedule: vec![10, 20],
             elimination: 0.5,
             seed: 9,
+            // Every gripper number travels, relative or absolute.
+            gripper: grasp_core::gripper::Gripper {
+                jaw_width: JawWidth::Absolute(12.0),
+                stroke: Length::Absolute(140.0),
+                jaw_depth: Length::FractionOfRMax(0.3),
+                approach_gap: Length::Absolute(0.5),
+                closing_force: 2.5,
+                mu: 0.4,
+            },
             ..PlanConfig::default()
         };
         assert_eq!(
@@ -826,6 +896,26 @@ mod tests {
             ..Default::default()
         };
         assert!(sim_config_from_wire(Some(&zero_step)).is_err());
+        // The gripper's numbers left the simulation's constants: sent there, they are refused
+        // naming the parameter that took their place, not ignored.
+        let old_stroke = v2::SimConfig {
+            max_push_travel: Some(7.0),
+            ..Default::default()
+        };
+        let error = sim_config_from_wire(Some(&old_stroke)).expect_err("refused");
+        assert!(
+            error.to_string().contains("config.max_push_travel")
+                && error.to_string().contains("parameters.stroke"),
+            "{error}"
+        );
+        let zero_stroke = v2::Parameters {
+            stroke_length: Some(v2::parameters::StrokeLength::Stroke(0.0)),
+            ..Default::default()
+        };
+        assert!(matches!(
+            parameters_from_wire(&zero_stroke),
+            Err(InvalidMessage::Invalid { field, .. }) if field == "parameters.stroke"
+        ));
         assert!(matches!(
             reduction_from_wire(v2::Mode::Async as i32, None, &PlanConfig::default()),
             Err(InvalidMessage::Invalid { field, .. }) if field == "mode"
