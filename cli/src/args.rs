@@ -145,109 +145,8 @@ pub struct ModelArgs {
     )]
     pub angle_list: Option<Vec<f64>>,
 
-    /// The gripper (JSON, docs/part-format.md "The gripper"): its fields override the part
-    /// file's gripper, and the gripper flags override both.
-    #[arg(long, value_name = "FILE", help_heading = "Gripper")]
-    pub gripper: Option<PathBuf>,
-
-    /// Jaw width as a fraction of D_max, the largest vertex-to-vertex distance [default: 0.25].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "FRACTION",
-        conflicts_with = "jaw_width_abs",
-        help_heading = "Gripper"
-    )]
-    pub jaw_width: Option<f64>,
-
-    /// Jaw width in part units (instead of --jaw-width).
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "LENGTH",
-        help_heading = "Gripper"
-    )]
-    pub jaw_width_abs: Option<f64>,
-
-    /// Friction coefficient mu between jaws and part [default: 0.7].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "MU",
-        help_heading = "Gripper"
-    )]
-    pub mu: Option<f64>,
-
-    /// Stroke: jaw 1's longest push after first touching the part, as a fraction of R_max;
-    /// a push that needs more fails (the model's long_push, the simulator's push_unsettled)
-    /// [default: 2].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "FRACTION",
-        conflicts_with = "stroke_abs",
-        help_heading = "Gripper"
-    )]
-    pub stroke: Option<f64>,
-
-    /// Stroke in part units (instead of --stroke).
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "LENGTH",
-        help_heading = "Gripper"
-    )]
-    pub stroke_abs: Option<f64>,
-
-    /// The jaws' thickness behind their faces, as a fraction of R_max (the simulator's)
-    /// [default: 0.25].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "FRACTION",
-        conflicts_with = "jaw_depth_abs",
-        help_heading = "Gripper"
-    )]
-    pub jaw_depth: Option<f64>,
-
-    /// Jaw depth in part units (instead of --jaw-depth).
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "LENGTH",
-        help_heading = "Gripper"
-    )]
-    pub jaw_depth_abs: Option<f64>,
-
-    /// Gap between jaw 1 and the part when the push starts, as a fraction of R_max (the
-    /// simulator's) [default: 0.02].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "FRACTION",
-        conflicts_with = "approach_gap_abs",
-        help_heading = "Gripper"
-    )]
-    pub approach_gap: Option<f64>,
-
-    /// Approach gap in part units (instead of --approach-gap).
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "LENGTH",
-        help_heading = "Gripper"
-    )]
-    pub approach_gap_abs: Option<f64>,
-
-    /// Jaw 2's closing force, in units of the force that slides the part on the table (the
-    /// simulator's) [default: 5].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "FORCE",
-        help_heading = "Gripper"
-    )]
-    pub closing_force: Option<f64>,
+    #[command(flatten)]
+    pub gripper: GripperArgs,
 
     /// Vertex standard deviation as a fraction of R_max (default: the part file's, else 0.02).
     #[arg(
@@ -292,25 +191,10 @@ impl ModelArgs {
             angles: (!listed).then_some(self.angles),
             max_angle: (!listed).then_some(self.max_angle),
             angle_list: self.angle_list.clone(),
-            jaw_width: self.jaw_width,
-            jaw_width_abs: self.jaw_width_abs,
-            mu: self.mu,
-            jaw_depth: self.jaw_depth,
-            jaw_depth_abs: self.jaw_depth_abs,
-            stroke: self.stroke,
-            stroke_abs: self.stroke_abs,
-            approach_gap: self.approach_gap,
-            approach_gap_abs: self.approach_gap_abs,
-            closing_force: self.closing_force,
             seed: Some(self.seed),
             ..PlanSettings::default()
         };
-        if let Some(path) = &self.gripper {
-            settings.fill_gripper_from(&read_gripper_file(path)?);
-        }
-        if let Some(gripper) = part.gripper() {
-            settings.fill_gripper_from(gripper);
-        }
+        self.gripper.apply(&mut settings, part)?;
         Ok(settings)
     }
 
@@ -514,6 +398,139 @@ impl RemoteArgs {
             ));
         }
         Ok(std::time::Duration::from_secs_f64(self.reconnect_for))
+    }
+}
+
+/// The gripper's flags (docs/part-format.md, "The gripper"), shared by every command that
+/// judges grasps.
+#[derive(Debug, Clone, Default, Args)]
+pub struct GripperArgs {
+    /// The gripper (JSON, docs/part-format.md "The gripper"): its fields override the part
+    /// file's gripper, and the gripper flags override both.
+    #[arg(long, value_name = "FILE", help_heading = "Gripper")]
+    pub gripper: Option<PathBuf>,
+
+    /// Jaw width as a fraction of D_max, the largest vertex-to-vertex distance [default: 0.25].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "jaw_width_abs",
+        help_heading = "Gripper"
+    )]
+    pub jaw_width: Option<f64>,
+
+    /// Jaw width in part units (instead of --jaw-width).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub jaw_width_abs: Option<f64>,
+
+    /// Friction coefficient mu between jaws and part [default: 0.7].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "MU",
+        help_heading = "Gripper"
+    )]
+    pub mu: Option<f64>,
+
+    /// Stroke: jaw 1's longest push after first touching the part, as a fraction of R_max;
+    /// a push that needs more fails (the model's long_push, the simulator's push_unsettled)
+    /// [default: 2].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "stroke_abs",
+        help_heading = "Gripper"
+    )]
+    pub stroke: Option<f64>,
+
+    /// Stroke in part units (instead of --stroke).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub stroke_abs: Option<f64>,
+
+    /// The jaws' thickness behind their faces, as a fraction of R_max (the simulator's)
+    /// [default: 0.25].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "jaw_depth_abs",
+        help_heading = "Gripper"
+    )]
+    pub jaw_depth: Option<f64>,
+
+    /// Jaw depth in part units (instead of --jaw-depth).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub jaw_depth_abs: Option<f64>,
+
+    /// Gap between jaw 1 and the part when the push starts, as a fraction of R_max (the
+    /// simulator's) [default: 0.02].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FRACTION",
+        conflicts_with = "approach_gap_abs",
+        help_heading = "Gripper"
+    )]
+    pub approach_gap: Option<f64>,
+
+    /// Approach gap in part units (instead of --approach-gap).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "LENGTH",
+        help_heading = "Gripper"
+    )]
+    pub approach_gap_abs: Option<f64>,
+
+    /// Jaw 2's closing force, in units of the force that slides the part on the table (the
+    /// simulator's) [default: 5].
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "FORCE",
+        help_heading = "Gripper"
+    )]
+    pub closing_force: Option<f64>,
+}
+
+impl GripperArgs {
+    /// Set the gripper of `settings` for `part`: these flags, then the `--gripper` file's
+    /// fields, then the part file's gripper (the defaults stay for the rest).
+    pub fn apply(&self, settings: &mut PlanSettings, part: &Part) -> Result<(), CliError> {
+        settings.jaw_width = self.jaw_width;
+        settings.jaw_width_abs = self.jaw_width_abs;
+        settings.mu = self.mu;
+        settings.jaw_depth = self.jaw_depth;
+        settings.jaw_depth_abs = self.jaw_depth_abs;
+        settings.stroke = self.stroke;
+        settings.stroke_abs = self.stroke_abs;
+        settings.approach_gap = self.approach_gap;
+        settings.approach_gap_abs = self.approach_gap_abs;
+        settings.closing_force = self.closing_force;
+        if let Some(path) = &self.gripper {
+            settings.fill_gripper_from(&read_gripper_file(path)?);
+        }
+        if let Some(gripper) = part.gripper() {
+            settings.fill_gripper_from(gripper);
+        }
+        Ok(())
     }
 }
 

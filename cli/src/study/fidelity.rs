@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::*;
-use crate::args::RuleArgs;
+use crate::args::{GripperArgs, RuleArgs};
 use grasp_coordinator::report::table::{csv_text, fixed, fixed_or_empty};
 
 #[derive(Debug, Args)]
@@ -62,6 +62,10 @@ pub struct FidelityArgs {
     /// and save in broken bounds).
     #[command(flatten)]
     pub rules: RuleArgs,
+
+    /// The gripper both judges use (each part file's own, under these flags).
+    #[command(flatten)]
+    pub gripper: GripperArgs,
 }
 
 /// The four ways model and physics can answer one (grasp, part) pair.
@@ -216,9 +220,12 @@ pub(super) fn run(args: &FidelityArgs) -> Result<(), CliError> {
     let runner = Runner::new(&args.common, parts.len() as u64)?;
     let mut findings = Vec::new();
     for part in &parts {
+        let mut gripper = PlanSettings::default();
+        args.gripper.apply(&mut gripper, part)?;
         let config = PlanConfig {
             margins: rules.margins,
             closure: rules.closure,
+            gripper: gripper.resolve()?.gripper,
             ..base_config(args.common.seed, args.perturbations)
         };
         let (result, _) = runner.plan(part, &config, true)?;
@@ -544,6 +551,15 @@ fn write_findings(out: &Path, findings: &[PartFindings], trials: u64) -> Result<
         rates_clearly_below_q(&all_rates, trials),
         all_rates.len(),
     ));
+    let choice = best_grasp_choice(&rates);
+    summary.push_str(&format!(
+        "Among each part's simulated grasps, the grasp with the highest Q is not the one with the highest physics rate P on {} of {} parts; following Q gives up P by {:.3} on average over all parts and {:.3} at most{}.\n",
+        choice.differ,
+        choice.parts,
+        choice.mean_loss,
+        choice.worst_loss,
+        choice.worst_part.map_or(String::new(), |part| format!(" ({part})")),
+    ));
     print!("{summary}");
     write_all(
         out,
@@ -555,6 +571,51 @@ fn write_findings(out: &Path, findings: &[PartFindings], trials: u64) -> Result<
             ("fidelity.md", summary),
         ],
     )
+}
+
+/// How the model's choice of grasp compares with the physics' over each part's simulated
+/// grasps.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct BestGraspChoice<'a> {
+    parts: usize,
+    /// Parts whose highest-Q grasp has a lower physics rate than their highest-P grasp.
+    differ: usize,
+    /// P(highest-P grasp) - P(highest-Q grasp), averaged over the parts, and its largest.
+    mean_loss: f64,
+    worst_loss: f64,
+    worst_part: Option<&'a str>,
+}
+
+/// Per part (rows in part order): the highest-Q grasp (the first on ties) against the
+/// highest-P grasp. The top grasps by Q are always simulated, so the highest-Q grasp is the
+/// plan's g*; the highest-P grasp is the best physics found among those simulated.
+fn best_grasp_choice<'a>(rates: &[&RateRow<'a>]) -> BestGraspChoice<'a> {
+    let mut choice = BestGraspChoice::default();
+    let mut total_loss = 0.0;
+    for part_rows in rates.chunk_by(|a, b| a.part == b.part) {
+        let first_max = |key: fn(&RateRow) -> f64| {
+            part_rows
+                .iter()
+                .fold(None::<&RateRow>, |best, row| match best {
+                    Some(best) if key(best) >= key(row) => Some(best),
+                    _ => Some(row),
+                })
+        };
+        let (Some(by_q), Some(by_p)) = (first_max(|r| r.q), first_max(|r| r.physics_rate)) else {
+            continue;
+        };
+        let loss = by_p.physics_rate - by_q.physics_rate;
+        choice.parts += 1;
+        total_loss += loss;
+        if loss > 0.0 {
+            choice.differ += 1;
+        }
+        if loss > choice.worst_loss {
+            (choice.worst_loss, choice.worst_part) = (loss, Some(by_q.part));
+        }
+    }
+    choice.mean_loss = total_loss / choice.parts.max(1) as f64;
+    choice
 }
 
 fn summary_markdown(
@@ -658,5 +719,33 @@ mod tests {
         assert_eq!(a.pairs(), 5);
         assert_eq!(a.recall(), Some(1.0 / 3.0));
         assert_eq!(a.physics_only.get("rotation_away"), Some(&2));
+    }
+
+    #[test]
+    fn the_models_choice_is_compared_with_the_physics_best_part_by_part() {
+        let row = |part, grasp, q, physics_rate| RateRow {
+            part,
+            grasp,
+            selected_as: "top",
+            q,
+            physics_rate,
+        };
+        let rows = [
+            // a: Q picks grasp 0 (P 0.5), physics' best is grasp 1 (P 0.9): 0.4 lost.
+            row("a", 0, 0.8, 0.5),
+            row("a", 1, 0.7, 0.9),
+            // b: the two agree.
+            row("b", 0, 0.9, 0.95),
+            row("b", 1, 0.2, 0.3),
+            // c: a tie in Q keeps the first; its P is the best too.
+            row("c", 3, 0.6, 0.7),
+            row("c", 4, 0.6, 0.2),
+        ];
+        let refs: Vec<&RateRow> = rows.iter().collect();
+        let choice = best_grasp_choice(&refs);
+        assert_eq!((choice.parts, choice.differ), (3, 1));
+        assert!((choice.mean_loss - 0.4 / 3.0).abs() < 1e-12);
+        assert!((choice.worst_loss - 0.4).abs() < 1e-12);
+        assert_eq!(choice.worst_part, Some("a"));
     }
 }
