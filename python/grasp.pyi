@@ -45,14 +45,16 @@ class Part:
         *,
         com: Optional[Sequence[float]] = None,
         tolerance: Optional[Tolerance] = None,
+        gripper: Optional[dict[str, Any]] = None,
         name: str = "part",
         units: str = "mm",
         description: Optional[str] = None,
     ) -> None:
         """A part as a part file gives it (docs/part-format.md): `com` defaults to the area
-        centroid, `tolerance` to 0.02 and 0.07 R_max. Raises InvalidPart naming the problem
-        (a vertex that is not finite, by its index), InvalidParameter for a bad tolerance,
-        TypeError for what is not an outline."""
+        centroid, `tolerance` to 0.02 and 0.07 R_max, `gripper` (any fields of a gripper file)
+        to none. Raises InvalidPart naming the problem (a vertex that is not finite, by its
+        index), InvalidParameter for a bad tolerance or gripper, TypeError for what is not an
+        outline."""
 
     @staticmethod
     def from_json(text: str) -> Part:
@@ -64,6 +66,9 @@ class Part:
     @property
     def tolerance(self) -> Tolerance:
         """The tolerance as the part file states it."""
+    @property
+    def gripper(self) -> Optional[dict[str, Any]]:
+        """The part file's gripper: the fields it names, or None."""
     @property
     def sigmas(self) -> Tuple[float, float]:
         """The tolerance's standard deviations in part units: (vertex, com)."""

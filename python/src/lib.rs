@@ -135,15 +135,18 @@ impl Part {
     /// `com` (x, y) defaults to the area centroid; `tolerance` is a dict `{"vertex_sigma":
     /// ..., "com_sigma": ...}`, each a fraction of R_max (a number or `{"fraction_of_r_max":
     /// f}`) or `{"absolute": length}`, a key left out keeping its default (0.02 and 0.07
-    /// R_max). Raises InvalidPart naming the problem (a vertex that is not finite, a
-    /// self-crossing outline, ...), InvalidParameter for a bad tolerance, TypeError for what
-    /// is not an outline.
+    /// R_max). `gripper` is the part file's gripper, any fields of a gripper file
+    /// (docs/part-format.md, "The gripper"): every call on this part starts from it. Raises
+    /// InvalidPart naming the problem (a vertex that is not finite, a self-crossing outline,
+    /// ...), InvalidParameter for a bad tolerance or gripper, TypeError for what is not an
+    /// outline.
     #[new]
-    #[pyo3(signature = (vertices, *, com=None, tolerance=None, name="part".to_owned(), units="mm".to_owned(), description=None))]
+    #[pyo3(signature = (vertices, *, com=None, tolerance=None, gripper=None, name="part".to_owned(), units="mm".to_owned(), description=None))]
     fn new(
         vertices: &Bound<'_, PyAny>,
         com: Option<&Bound<'_, PyAny>>,
         tolerance: Option<&Bound<'_, PyAny>>,
+        gripper: Option<&Bound<'_, PyDict>>,
         name: String,
         units: String,
         description: Option<String>,
@@ -157,11 +160,23 @@ impl Part {
             tolerance: tolerance
                 .map(|t| inputs::tolerance(t, ToleranceSpec::default()))
                 .transpose()?,
-            gripper: None,
+            gripper: gripper.map(gripper_from_dict).transpose()?,
             drawing: None,
         };
         let inner = CorePart::from_spec(spec).map_err(invalid_part)?;
         Ok(Part { inner })
+    }
+
+    /// The part file's gripper as a dict of the fields it names, or None.
+    #[getter]
+    fn gripper<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        match self.inner.gripper() {
+            None => Ok(py.None().into_bound(py)),
+            Some(gripper) => {
+                let text = serde_json::to_string(gripper).map_err(formatting_failed)?;
+                py.import("json")?.call_method1("loads", (text,))
+            }
+        }
     }
 
     /// A part from the text of a part file (JSON, docs/part-format.md), as `to_json` gives it.

@@ -64,6 +64,15 @@ def test_the_gripper_is_the_command_lines_and_its_stroke_reaches_the_model(tmp_p
                            gripper={"jaw_depth": {"absolute": 3.0}})
     assert np.array_equal(from_part.successes, short.successes)
     assert from_part.to_dict()["parameters"]["gripper"] == recorded
+    # A part built in Python carries its gripper as a part file would, through pickling too.
+    import pickle
+    built = grasp.Part(np.array(spec["vertices"]), com=spec.get("com"), name="l-bracket",
+                       gripper={"stroke": {"fraction_of_r_max": 0.3}, "mu": 0.5})
+    assert built.gripper == {"stroke": {"fraction_of_r_max": 0.3}, "mu": 0.5}
+    assert pickle.loads(pickle.dumps(built)).gripper == built.gripper
+    assert grasp.Part.from_file(L_BRACKET).gripper is None
+    with pytest.raises(grasp.InvalidParameter, match="invalid gripper: invalid stroke = 0"):
+        grasp.Part(np.array(spec["vertices"]), gripper={"stroke": {"fraction_of_r_max": 0.0}})
 
 
 def test_results_do_not_depend_on_threads():
