@@ -212,7 +212,6 @@ fn simulate_here_or_on_workers(
         part: &selection.part,
         job,
         candidates: &selection.candidates,
-        gripper: &selection.gripper,
         seed: selection.seed,
         max_attempts: args.max_attempts,
         perturbations: args.perturbations,

@@ -238,7 +238,6 @@ pub fn simulate(
         part: &part,
         job: &job,
         candidates: &config.candidates,
-        gripper: &config.gripper,
         seed: config.seed,
         max_attempts,
         perturbations,

@@ -29,7 +29,6 @@ pub fn motion_pictures(job: &SimulationJob, part: &Part) -> Option<(String, Stri
     );
     let scale = MotionScale {
         r_max: part.r_max(),
-        jaw_width: trace.jaw_width,
     };
     motion_figure(&trace, scale, &title).zip(motion_animation(&trace, scale, &title))
 }
@@ -39,8 +38,6 @@ pub fn motion_pictures(job: &SimulationJob, part: &Part) -> Option<(String, Stri
 pub struct MotionScale {
     /// Part units per grasp-frame unit (R_max).
     pub r_max: f64,
-    /// Jaw width, grasp-frame units.
-    pub jaw_width: f64,
 }
 
 /// The still: the part at the start (dashed) and at the end, jaw 1 at both, jaw 2 at the end,
@@ -55,7 +52,7 @@ pub fn motion_figure(trace: &Trace, scale: MotionScale, title: &str) -> Option<S
         Style::stroke("#888", line).with_dash("1.5,1"),
     );
     svg.polygon(
-        &jaw(first.jaw1_face, -trace.jaw_depth, scale),
+        &jaw(trace, first.jaw1_face, -1.0, scale),
         Style::filled("#bbb").with_opacity(0.5),
     );
     svg.polygon(
@@ -63,11 +60,11 @@ pub fn motion_figure(trace: &Trace, scale: MotionScale, title: &str) -> Option<S
         Style::stroke("#1f77b4", line).with_fill("#d6e6f4"),
     );
     svg.polygon(
-        &jaw(last.jaw1_face, -trace.jaw_depth, scale),
+        &jaw(trace, last.jaw1_face, -1.0, scale),
         Style::filled("#444"),
     );
     if let Some(face) = last.jaw2_face {
-        svg.polygon(&jaw(face, trace.jaw_depth, scale), Style::filled("#444"));
+        svg.polygon(&jaw(trace, face, 1.0, scale), Style::filled("#444"));
     }
     let path: Vec<Point> = trace.frames.iter().map(|f| at(f.com, scale)).collect();
     svg.polyline(&path, Style::stroke("#d62728", line));
@@ -104,7 +101,7 @@ pub fn motion_animation(trace: &Trace, scale: MotionScale, title: &str) -> Optio
     );
     let jaw1: Vec<Vec<Point>> = kept
         .iter()
-        .map(|f| jaw(f.jaw1_face, -trace.jaw_depth, scale))
+        .map(|f| jaw(trace, f.jaw1_face, -1.0, scale))
         .collect();
     svg.animated_polygon(&jaw1, &every, seconds, Style::filled("#444"));
     let jaw2_start = kept
@@ -113,7 +110,7 @@ pub fn motion_animation(trace: &Trace, scale: MotionScale, title: &str) -> Optio
         .unwrap_or(first.jaw1_face);
     let jaw2: Vec<Vec<Point>> = kept
         .iter()
-        .map(|f| jaw(f.jaw2_face.unwrap_or(jaw2_start), trace.jaw_depth, scale))
+        .map(|f| jaw(trace, f.jaw2_face.unwrap_or(jaw2_start), 1.0, scale))
         .collect();
     let shown: Vec<bool> = kept.iter().map(|f| f.jaw2_face.is_some()).collect();
     svg.animated_polygon(&jaw2, &shown, seconds, Style::filled("#444"));
@@ -136,9 +133,10 @@ fn outline_at(trace: &Trace, frame: &TraceFrame, scale: MotionScale) -> Vec<Poin
         .collect()
 }
 
-/// A jaw spanning the band, its face at `face`, its body `depth` beyond it (negative: below).
-fn jaw(face: f64, depth: f64, scale: MotionScale) -> Vec<Point> {
-    let w = scale.jaw_width;
+/// A jaw of the trace's gripper spanning the band, its face at `face`, its body beyond it on
+/// `side` (+1 above, -1 below).
+fn jaw(trace: &Trace, face: f64, side: f64, scale: MotionScale) -> Vec<Point> {
+    let (w, depth) = (trace.jaw_width, side * trace.jaw_depth);
     [
         (0.0, face),
         (w, face),
@@ -161,9 +159,9 @@ fn bounds(trace: &Trace, scale: MotionScale) -> (Point, Point) {
         .into_iter()
         .flatten()
     {
-        points.extend(jaw(f.jaw1_face, -trace.jaw_depth, scale));
+        points.extend(jaw(trace, f.jaw1_face, -1.0, scale));
         if let Some(face) = f.jaw2_face {
-            points.extend(jaw(face, trace.jaw_depth, scale));
+            points.extend(jaw(trace, face, 1.0, scale));
         }
     }
     part_bounds(&points)
@@ -205,10 +203,7 @@ mod tests {
         }
     }
 
-    const SCALE: MotionScale = MotionScale {
-        r_max: 10.0,
-        jaw_width: 0.5,
-    };
+    const SCALE: MotionScale = MotionScale { r_max: 10.0 };
 
     #[test]
     fn the_still_shows_both_outlines_both_jaws_and_the_com_path() {

@@ -187,7 +187,6 @@ async fn run(
                 part: &spec.part,
                 job: &spec.job,
                 candidates,
-                gripper: &spec.config.gripper,
                 seed: spec.config.seed,
                 max_attempts: spec.config.sampler.max_attempts,
                 perturbations: spec.config.perturbations(),
