@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use grasp_core::candidates::{CandidateConfig, DEFAULT_ANGLE_COUNT, DEFAULT_MAX_ANGLE_DEG};
-use grasp_core::gripper::GripperSpec;
+use grasp_core::gripper::{GripperSpec, InvalidGripper};
 use grasp_core::model::Margins;
 use grasp_core::part::Part;
 use grasp_core::plan::{PlanConfig, PlanSettings};
@@ -540,14 +540,14 @@ const MAX_GRIPPER_FILE_BYTES: u64 = 64 * 1024;
 /// A gripper file (every field optional), checked: the error names the file and the field.
 pub fn read_gripper_file(path: &std::path::Path) -> Result<GripperSpec, CliError> {
     let text = grasp_coordinator::files::read_bounded_text(path, MAX_GRIPPER_FILE_BYTES)?;
-    let gripper: GripperSpec = serde_json::from_str(&text).map_err(|e| {
-        grasp_coordinator::files::BadInput(anyhow::anyhow!(
-            "{} is not a gripper file (docs/part-format.md, \"The gripper\"): {e}",
-            path.display()
-        ))
-    })?;
-    gripper.validate().map_err(|e| {
-        grasp_coordinator::files::BadInput(anyhow::anyhow!("{}: {e}", path.display()))
-    })?;
-    Ok(gripper)
+    GripperSpec::from_json_str(&text).map_err(|e| {
+        let problem = match e {
+            InvalidGripper::Json(e) => anyhow::anyhow!(
+                "{} is not a gripper file (docs/part-format.md, \"The gripper\"): {e}",
+                path.display()
+            ),
+            InvalidGripper::Parameter(e) => anyhow::anyhow!("{}: {e}", path.display()),
+        };
+        grasp_coordinator::files::BadInput(problem).into()
+    })
 }

@@ -172,6 +172,25 @@ impl GripperSpec {
     pub fn validate(&self) -> Result<(), InvalidParameter> {
         self.over(Gripper::default()).validate()
     }
+
+    /// Parse and check the text of a gripper file (a JSON object of any of the fields).
+    pub fn from_json_str(text: &str) -> Result<GripperSpec, InvalidGripper> {
+        let spec: GripperSpec =
+            serde_json::from_str(text).map_err(|e| InvalidGripper::Json(e.to_string()))?;
+        spec.validate()?;
+        Ok(spec)
+    }
+}
+
+/// Why a gripper file is not a gripper.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidGripper {
+    /// Not JSON, or not the gripper's fields (an unknown field, a length that is no length).
+    #[error("{0}")]
+    Json(String),
+    /// A field's value outside its domain.
+    #[error(transparent)]
+    Parameter(#[from] InvalidParameter),
 }
 
 /// A gripper's numbers for one part, in part units (the closing force and mu as given).

@@ -891,12 +891,8 @@ fn gripper_from_dict(dict: &Bound<'_, PyDict>) -> PyResult<GripperSpec> {
         .import("json")?
         .call_method1("dumps", (inputs::plain(dict)?,))?
         .extract()?;
-    let gripper: GripperSpec = serde_json::from_str(&text)
-        .map_err(|e| invalid_parameter(format!("invalid gripper: {e}")))?;
-    gripper
-        .validate()
-        .map_err(|e| invalid_parameter(format!("invalid gripper: {e}")))?;
-    Ok(gripper)
+    GripperSpec::from_json_str(&text)
+        .map_err(|e| invalid_parameter(format!("invalid gripper: {e}")))
 }
 
 /// The settings completed with the part file's gripper (keywords and the `gripper` dict keep
