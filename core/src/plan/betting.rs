@@ -96,21 +96,13 @@ pub struct Threshold {
 impl Threshold {
     pub fn new(c: f64) -> Threshold {
         Threshold {
-            factors: stakes(c).map(|lambda| {
-                [
-                    (-lambda * (1.0 - c)).ln_1p(),
-                    (lambda * c).ln_1p(),
-                    (lambda * (1.0 + c)).ln_1p(),
-                ]
-            }),
+            factors: stakes(c).map(|lambda| factors(lambda, c)),
         }
     }
 
     /// Each stake's log capital after `counts`.
     fn logs(&self, counts: SignCounts) -> [f64; BETS] {
-        let (up, zero, down) = (counts.up as f64, counts.zero as f64, counts.down as f64);
-        self.factors
-            .map(|[f_up, f_zero, f_down]| up * f_up + zero * f_zero + down * f_down)
+        self.factors.map(|factors| log_capital_of(counts, factors))
     }
 
     /// The log capital of the mixture of [`BETS`] stakes after `counts`.
@@ -131,6 +123,21 @@ impl Threshold {
     }
 }
 
+/// The logs of one stake's factors at threshold `c`: `ln(1 - lambda (1 - c))` for `D = +1`,
+/// `ln(1 + lambda c)` for `D = 0`, `ln(1 + lambda (1 + c))` for `D = -1`.
+fn factors(lambda: f64, c: f64) -> [f64; 3] {
+    [
+        (-lambda * (1.0 - c)).ln_1p(),
+        (lambda * c).ln_1p(),
+        (lambda * (1.0 + c)).ln_1p(),
+    ]
+}
+
+/// One stake's log capital after `counts`, from its factors' logs.
+fn log_capital_of(counts: SignCounts, [f_up, f_zero, f_down]: [f64; 3]) -> f64 {
+    counts.up as f64 * f_up + counts.zero as f64 * f_zero + counts.down as f64 * f_down
+}
+
 /// `ln` of the mean of `exp(logs)`, without overflow.
 fn mixture(logs: &[f64; BETS]) -> f64 {
     let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -146,9 +153,7 @@ pub fn log_capital(counts: SignCounts, c: f64) -> f64 {
 /// The log capital of one constant stake `lambda` (a test tuned to one alternative; the
 /// race's degenerate-part check bets 0.99 on "nothing succeeds").
 pub fn log_capital_constant(counts: SignCounts, c: f64, lambda: f64) -> f64 {
-    counts.up as f64 * (-lambda * (1.0 - c)).ln_1p()
-        + counts.zero as f64 * (lambda * c).ln_1p()
-        + counts.down as f64 * (lambda * (1.0 + c)).ln_1p()
+    log_capital_of(counts, factors(lambda, c))
 }
 
 /// Whether the mixture test rejects `H0: E[D] >= c` at level `exp(-log)`.
