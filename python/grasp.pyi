@@ -124,6 +124,18 @@ class PlanOutcome:
     @property
     def q_star(self) -> float: ...
     @property
+    def physics_best(self) -> Optional[int]:
+        """judge="physics": the physics' g* (None for a model-only plan)."""
+    @property
+    def p(self) -> Optional[npt.NDArray[np.float64]]:
+        """judge="physics": P per grasp, NaN where never simulated."""
+    @property
+    def p_interval95(self) -> Optional[npt.NDArray[np.float64]]:
+        """judge="physics": P's Wilson 95% interval per grasp (grasps x 2)."""
+    @property
+    def model_error(self) -> Optional[npt.NDArray[np.bool_]]:
+        """judge="physics": whether Q lies above P's 95% upper bound, per grasp."""
+    @property
     def strategy(self) -> str:
         """"uniform", "elimination", "race" or "thompson"."""
     @property
@@ -411,6 +423,9 @@ def plan(
     token_file: Optional[Union[str, PathLike[str]]] = None,
     tls_ca: Optional[Union[str, PathLike[str]]] = None,
     tls_domain: Optional[str] = None,
+    judge: str = "model",
+    sim_config: Optional[dict[str, Any]] = None,
+    time_step: Optional[float] = None,
 ) -> PlanOutcome:
     """Plan grasps for a toleranced part (help(grasp.plan) documents every keyword).
     Ctrl-C stops it within a second (through a coordinator, cancelling the job); so does a

@@ -13,11 +13,14 @@ use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::serve::ClientTls;
 
 use crate::CliError;
+use anyhow::Context;
+use grasp_coordinator::files::{BadInput, read_bounded_text};
 use grasp_coordinator::scheduler::{
     ClusterConfig, ClusterSettings, DEFAULT_MAX_MESSAGE_BYTES, DEFAULT_RESOLVE_TIMEOUT_SECS,
     DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS, read_ca,
 };
 use grasp_proto::limits::{DEFAULT_SHARD_ATTEMPTS, DEFAULT_SHARD_SIZE};
+use grasp_sim::config::SimConfig;
 
 /// The part argument: a part file, or a drawing imported on the way in.
 #[derive(Debug, Args)]
@@ -550,4 +553,58 @@ pub fn read_gripper_file(path: &std::path::Path) -> Result<GripperSpec, CliError
         };
         grasp_coordinator::files::BadInput(problem).into()
     })
+}
+
+/// The simulation's constants (`grasp simulate`, `grasp plan --judge physics`).
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// The simulation's constants as JSON (any fields of docs/model.md's table; the rest keep
+    /// their defaults).
+    #[arg(long, value_name = "FILE")]
+    pub sim_config: Option<PathBuf>,
+
+    /// The simulation's time step in seconds (overrides --sim-config's).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub time_step: Option<f64>,
+}
+
+impl SimArgs {
+    /// Whether any of these flags was given.
+    pub fn given(&self) -> bool {
+        self.sim_config.is_some() || self.time_step.is_some()
+    }
+
+    /// The simulation's constants: defaults, then `--sim-config`, then `--time-step`; checked.
+    pub fn config(&self) -> Result<SimConfig, CliError> {
+        let mut config = match &self.sim_config {
+            None => SimConfig::default(),
+            Some(path) => {
+                let text = read_bounded_text(path, 1024 * 1024)?;
+                serde_json::from_str(&text)
+                    .with_context(|| {
+                        // The gripper's numbers were simulation constants before they were the
+                        // gripper's: say where they went.
+                        let moved = ["approach_gap", "max_push_travel", "grip_force"]
+                            .iter()
+                            .any(|name| text.contains(name));
+                        format!(
+                            "{} is not a simulation configuration{}",
+                            path.display(),
+                            if moved {
+                                " (approach_gap, max_push_travel and grip_force are the gripper's \
+                                 now: --approach-gap, --stroke, --closing-force or --gripper FILE)"
+                            } else {
+                                ""
+                            }
+                        )
+                    })
+                    .map_err(BadInput)?
+            }
+        };
+        if let Some(step) = self.time_step {
+            config.time_step = step;
+        }
+        config.validate()?;
+        Ok(config)
+    }
 }

@@ -17,10 +17,9 @@ use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
 use grasp_proto::v2;
 use grasp_sim::batch::{GraspTally, SimulationJob, check_size, merge_tallies};
-use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::SimOutcome;
 
-use crate::args::{ClusterArgs, ModelArgs, PartArg};
+use crate::args::{ClusterArgs, ModelArgs, PartArg, SimArgs};
 use crate::plan::remote::submit_and_follow;
 use crate::{BadFlags, CliError, load_part_with_tolerance};
 use grasp_coordinator::client::{Ended, Submission};
@@ -84,14 +83,8 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "T", default_value_t = 0)]
     pub threads: usize,
 
-    /// The simulation's constants as JSON (any fields of docs/model.md's table; the rest keep
-    /// their defaults).
-    #[arg(long, value_name = "FILE")]
-    pub sim_config: Option<PathBuf>,
-
-    /// The simulation's time step in seconds (overrides --sim-config's).
-    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
-    pub time_step: Option<f64>,
+    #[command(flatten)]
+    pub sim: SimArgs,
 
     /// Output folder (default: grasp-out/<part name>/).
     #[arg(long, value_name = "DIR")]
@@ -127,7 +120,7 @@ struct Selection {
 
 pub fn run(args: SimulateArgs) -> Result<(), CliError> {
     let started = Instant::now();
-    let config = sim_config(&args)?;
+    let config = args.sim.config()?;
     if !(1..=MAX_PERTURBATIONS).contains(&args.perturbations) {
         return Err(BadFlags::out_of_range(
             "perturbations",
@@ -294,40 +287,6 @@ fn plan_config(selection: &Selection, args: &SimulateArgs) -> PlanConfig {
         },
         ..PlanConfig::default()
     }
-}
-
-/// The simulation's constants: defaults, then `--sim-config`, then `--time-step`; checked.
-fn sim_config(args: &SimulateArgs) -> Result<SimConfig, CliError> {
-    let mut config = match &args.sim_config {
-        None => SimConfig::default(),
-        Some(path) => {
-            let text = read_bounded_text(path, 1024 * 1024)?;
-            serde_json::from_str(&text)
-                .with_context(|| {
-                    // The gripper's numbers were simulation constants before they were the
-                    // gripper's: say where they went.
-                    let moved = ["approach_gap", "max_push_travel", "grip_force"]
-                        .iter()
-                        .any(|name| text.contains(name));
-                    format!(
-                        "{} is not a simulation configuration{}",
-                        path.display(),
-                        if moved {
-                            " (approach_gap, max_push_travel and grip_force are the gripper's \
-                             now: --approach-gap, --stroke, --closing-force or --gripper FILE)"
-                        } else {
-                            ""
-                        }
-                    )
-                })
-                .map_err(BadInput)?
-        }
-    };
-    if let Some(step) = args.time_step {
-        config.time_step = step;
-    }
-    config.validate()?;
-    Ok(config)
 }
 
 /// The part, candidates and grasps to simulate: from the flags, or from the plan.

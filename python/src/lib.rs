@@ -29,8 +29,11 @@ use std::time::{Duration, Instant};
 use grasp_coordinator::client::{self, Ended, Submission};
 use grasp_coordinator::files::{MAX_PART_FILE_BYTES, read_bounded_text};
 use grasp_coordinator::render::whisker::whisker;
+use grasp_coordinator::report::physics::with_physics;
 use grasp_coordinator::report::{Distributed, result_file};
-use grasp_coordinator::scheduler::{ClusterConfig, ClusterSettings, plan_on_cluster};
+use grasp_coordinator::scheduler::{
+    ClusterConfig, ClusterSettings, PhysicsPlanRequest, plan_by_physics_on_cluster, plan_on_cluster,
+};
 use grasp_core::gripper::GripperSpec;
 use grasp_core::part::{Part as CorePart, PartSpec};
 use grasp_core::plan::{
@@ -40,6 +43,8 @@ use grasp_core::plan::{
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v2;
+use grasp_sim::config::SimConfig;
+use grasp_sim::plan::{PhysicsPlan, physics_race_config, plan_by_physics};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2};
 use outcome::PlanOutcome;
@@ -369,11 +374,22 @@ fn outcome_of_result(
     mut result: PlanResult,
     distributed: Option<&Distributed>,
     (evaluation, total): (Duration, Duration),
+    physics: Option<&PhysicsRun>,
 ) -> PyResult<PlanOutcome> {
-    let file = result_file(part, config, &result, distributed, evaluation, total);
+    let mut file = result_file(part, config, &result, distributed, evaluation, total);
+    let whisker_svg = match physics {
+        None => whisker(part, &result),
+        Some(run) => with_physics(&mut file, part, &result, &run.plan, &run.sim, run.elapsed),
+    };
     let result_json = serde_json::to_string_pretty(&file).map_err(formatting_failed)?;
-    let whisker_svg = whisker(part, &result);
     PlanOutcome::from_files(result_json, whisker_svg, result.matrix.take())
+}
+
+/// A physics plan run beside the model's (judge="physics") and what it ran on.
+struct PhysicsRun {
+    plan: PhysicsPlan,
+    sim: SimConfig,
+    elapsed: Duration,
 }
 
 /// The outcome of a plan a coordinator ran: the files it sent.
@@ -492,6 +508,12 @@ fn plan_error(error: PlanError) -> PyErr {
 ///     With a coordinator: compute even if its store holds this job's result.
 /// reconnect_for : float, default 60
 ///     With a coordinator: seconds to keep trying one that went away mid-job.
+/// judge : str, default "model"
+///     "physics" also races the candidates in simulation on the same perturbations
+///     (docs/model.md, "Physics in the plan"): the outcome's `p`, `p_interval95`,
+///     `physics_best` and `model_error` then stand beside Q. Here or through workers.
+/// sim_config : dict / time_step : float
+///     With judge="physics": the simulation's constants, as for `simulate`.
 ///
 /// Returns
 /// -------
@@ -512,7 +534,7 @@ fn plan_error(error: PlanError) -> PyErr {
 #[pyfunction]
 #[pyo3(signature = (part, *, progress=None, **keywords))]
 #[pyo3(
-    text_signature = "(part, *, perturbations=100, seed=1, schedule=None, elimination=0.0, strategy='uniform', epsilon=None, delta=None, batch=None, max_perturbations=None, top=None, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, length_tolerance=None, length_margin=None, angle_margin=None, slip_closure=False, strict_vertex_closure=False, max_attempts=32, threads=0, matrix=True, progress=None, mode='sync', first=None, workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0)"
+    text_signature = "(part, *, perturbations=100, seed=1, schedule=None, elimination=0.0, strategy='uniform', epsilon=None, delta=None, batch=None, max_perturbations=None, top=None, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, length_tolerance=None, length_margin=None, angle_margin=None, slip_closure=False, strict_vertex_closure=False, max_attempts=32, threads=0, matrix=True, progress=None, mode='sync', first=None, workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, coordinator=None, no_cache=False, reconnect_for=60.0, judge='model', sim_config=None, time_step=None)"
 )]
 fn plan(
     py: Python<'_>,
@@ -540,6 +562,11 @@ fn plan(
                 "coordinator and workers exclude each other: a coordinator plans on its own workers",
             ));
         }
+        (Some(_), None) if request.physics.is_some() => {
+            return Err(invalid_parameter(
+                "judge=\"physics\" runs here or through workers, not through a coordinator",
+            ));
+        }
         (Some(url), None) => {
             let submission = request.submission(&part, &config, reduction);
             let ended = interruption
@@ -561,6 +588,11 @@ fn plan(
             outcome_of_wire(*result, matrix)?
         }
         (None, Some(cluster)) => {
+            if request.physics.is_some() && matches!(reduction, Reduction::Async { .. }) {
+                return Err(invalid_parameter(
+                    "judge=\"physics\" races on whole rounds: use mode=\"sync\" or \"backup\"",
+                ));
+            }
             let run = ClusterRun {
                 cluster: &cluster,
                 reduction,
@@ -571,14 +603,38 @@ fn plan(
                     run.plan(&part, &config, &report, interruption.stop())
                 })
                 .map_err(stopped)?;
+            let evaluation = evaluation_started.elapsed();
+            let physics = request
+                .physics
+                .map(|sim| {
+                    let started = Instant::now();
+                    interruption
+                        .run(py, || {
+                            run.physics(&part, &config, &sim, &report, interruption.stop())
+                        })
+                        .map_err(stopped)
+                        .map(|plan| PhysicsRun {
+                            plan,
+                            sim,
+                            elapsed: started.elapsed(),
+                        })
+                })
+                .transpose()?;
             let distributed = Distributed {
                 mode: reduction.name(),
                 shard_size: cluster.shard_size,
                 workers: &outcome.workers,
                 async_report: outcome.async_report.as_ref(),
             };
-            let times = (evaluation_started.elapsed(), started.elapsed());
-            outcome_of_result(&part, &config, outcome.result, Some(&distributed), times)?
+            let times = (evaluation, started.elapsed());
+            outcome_of_result(
+                &part,
+                &config,
+                outcome.result,
+                Some(&distributed),
+                times,
+                physics.as_ref(),
+            )?
         }
         (None, None) => {
             if reduction != Reduction::Sync {
@@ -592,8 +648,26 @@ fn plan(
                     plan_until(&part, &config, outputs, &report, interruption.stop())
                 })
                 .map_err(|e| stopped(plan_error(e)))?;
-            let times = (evaluation_started.elapsed(), started.elapsed());
-            outcome_of_result(&part, &config, result, None, times)?
+            let evaluation = evaluation_started.elapsed();
+            let physics = request
+                .physics
+                .map(|sim| {
+                    let started = Instant::now();
+                    let race = physics_race_config(&config);
+                    interruption
+                        .run(py, || {
+                            plan_by_physics(&part, &config, race, sim, &report, interruption.stop())
+                        })
+                        .map_err(|e| stopped(plan_error(e)))
+                        .map(|plan| PhysicsRun {
+                            plan,
+                            sim,
+                            elapsed: started.elapsed(),
+                        })
+                })
+                .transpose()?;
+            let times = (evaluation, started.elapsed());
+            outcome_of_result(&part, &config, result, None, times, physics.as_ref())?
         }
     };
     // A callback that raised or declined on the last step stops nothing but is still heard.
@@ -687,10 +761,58 @@ impl ClusterRun<'_> {
         let Some(planned) = on_runtime(planned, stop)? else {
             return Err(Stopped::new_err("the plan stopped"));
         };
-        planned.map_err(|e| match e {
-            grasp_coordinator::scheduler::ClusterError::Plan(e) => plan_error(e),
-            other => ClusterError::new_err(anyhow_chain(&other)),
-        })
+        planned.map_err(cluster_error)
+    }
+
+    /// The physics race of judge="physics" through the workers.
+    fn physics(
+        &self,
+        part: &CorePart,
+        config: &PlanConfig,
+        sim: &SimConfig,
+        report: &(dyn Fn(Progress) + Sync),
+        stop: &Stop,
+    ) -> PyResult<PhysicsPlan> {
+        let request = PhysicsPlanRequest {
+            part,
+            config,
+            race: physics_race_config(config),
+            sim,
+        };
+        let planned = plan_by_physics_on_cluster(request, self.cluster, self.reduction, report);
+        let Some(planned) = on_runtime(planned, stop)? else {
+            return Err(Stopped::new_err("the plan stopped"));
+        };
+        planned.map(|outcome| outcome.plan).map_err(cluster_error)
+    }
+}
+
+/// A run through workers that failed: a bad parameter as such, anything else a ClusterError.
+fn cluster_error(error: grasp_coordinator::scheduler::ClusterError) -> PyErr {
+    match error {
+        grasp_coordinator::scheduler::ClusterError::Plan(e) => plan_error(e),
+        other => ClusterError::new_err(anyhow_chain(&other)),
+    }
+}
+
+/// The `judge` keyword and the simulation's: the constants with judge="physics", `None` with
+/// the model alone (which takes no simulation keyword).
+fn physics_judge(py: Python<'_>, kw: &mut Keywords<'_>) -> PyResult<Option<SimConfig>> {
+    let judge: Option<String> = kw.take("judge")?;
+    let sim_config: Option<Py<PyDict>> = kw.take("sim_config")?;
+    let time_step: Option<f64> = kw.take("time_step")?;
+    match judge.as_deref().unwrap_or("model") {
+        "model" if sim_config.is_some() || time_step.is_some() => Err(invalid_parameter(
+            "sim_config and time_step go with judge=\"physics\"",
+        )),
+        "model" => Ok(None),
+        "physics" => {
+            let dict = sim_config.as_ref().map(|d| d.bind(py));
+            simulate::sim_constants(py, dict, time_step).map(Some)
+        }
+        other => Err(invalid_parameter(format!(
+            "invalid judge: {other:?} is not one of \"model\", \"physics\""
+        ))),
     }
 }
 
@@ -710,6 +832,8 @@ struct PlanRequest {
     no_cache: bool,
     /// With a coordinator: how long to keep trying one that went away mid-job.
     reconnect_for: Duration,
+    /// With judge="physics": the simulation's constants.
+    physics: Option<SimConfig>,
 }
 
 impl PlanRequest {
@@ -727,6 +851,7 @@ impl PlanRequest {
             coordinator: kw.take("coordinator")?,
             no_cache: kw.take("no_cache")?.unwrap_or(false),
             reconnect_for: reconnect_for(kw.take("reconnect_for")?)?,
+            physics: physics_judge(py, &mut kw)?,
         };
         kw.finish()?;
         Ok(request)

@@ -197,6 +197,49 @@ impl PlanOutcome {
         &self.file.search.strategy
     }
 
+    /// With judge="physics": the physics' g*, the grasp the race on simulated outcomes
+    /// picked (None for a model-only plan).
+    #[getter]
+    fn physics_best(&self) -> Option<usize> {
+        self.file.physics.as_ref().map(|p| p.best.id)
+    }
+
+    /// With judge="physics": P per candidate grasp (float64, one per grasp id), its
+    /// simulated success rate on the perturbations the race gave it (NaN where it simulated
+    /// none); None for a model-only plan.
+    #[getter]
+    fn p<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        let physics = self.file.physics.as_ref()?;
+        let rates: Vec<f64> = physics
+            .grasps
+            .iter()
+            .map(|g| if g.trials == 0 { f64::NAN } else { g.p })
+            .collect();
+        Some(rates.into_pyarray(py))
+    }
+
+    /// With judge="physics": P's Wilson 95% interval per candidate (float64, grasps x 2);
+    /// None for a model-only plan.
+    #[getter]
+    fn p_interval95<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray2<f64>>>> {
+        let Some(physics) = self.file.physics.as_ref() else {
+            return Ok(None);
+        };
+        let flat: Vec<f64> = physics.grasps.iter().flat_map(|g| g.p_interval95).collect();
+        let array =
+            Array2::from_shape_vec((physics.grasps.len(), 2), flat).map_err(invalid_result)?;
+        Ok(Some(array.into_pyarray(py)))
+    }
+
+    /// With judge="physics": per candidate whether Q lies above P's 95% upper bound (a model
+    /// error, bool); None for a model-only plan.
+    #[getter]
+    fn model_error<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<bool>>> {
+        let physics = self.file.physics.as_ref()?;
+        let flags: Vec<bool> = physics.grasps.iter().map(|g| g.model_error).collect();
+        Some(flags.into_pyarray(py))
+    }
+
     /// Q per candidate grasp (float64, one per grasp id): successes / trials.
     #[getter]
     fn q<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {

@@ -400,7 +400,7 @@ fn simulated(
 }
 
 /// The simulation's constants: defaults, then the dict's fields, then `time_step`; checked.
-fn sim_constants(
+pub(crate) fn sim_constants(
     py: Python<'_>,
     given: Option<&Bound<'_, PyDict>>,
     time_step: Option<f64>,

@@ -75,6 +75,37 @@ def test_the_gripper_is_the_command_lines_and_its_stroke_reaches_the_model(tmp_p
         grasp.Part(np.array(spec["vertices"]), gripper={"stroke": {"fraction_of_r_max": 0.0}})
 
 
+def test_a_physics_plan_is_the_command_lines_here_and_through_a_worker(tmp_path, worker):
+    part = grasp.Part.from_file(L_BRACKET)
+    flags = dict(strategy="race", max_perturbations=12, batch=4, rho=0.4)
+    physics = grasp.plan(part, judge="physics", **flags)
+    expected = cli_plan(tmp_path, "--judge", "physics", "--strategy", "race",
+                        "--max-perturbations", "12", "--batch", "4", "--rho", "0.4")
+    def reproducible(result: dict) -> dict:
+        result = without_run(result)
+        result["physics"] = {k: v for k, v in result["physics"].items() if k != "simulation_ms"}
+        return result
+    assert reproducible(physics.to_dict()) == reproducible(expected)
+    assert physics.physics_best == expected["physics"]["best"]["id"]
+    assert physics.p.shape == physics.q.shape and physics.p.dtype == np.float64
+    assert physics.p_interval95.shape == (len(physics.q), 2)
+    simulated = ~np.isnan(physics.p)
+    assert np.array_equal(physics.model_error,
+                          simulated & (physics.q > physics.p_interval95[:, 1]))
+    address, token_file = worker
+    remote = grasp.plan(part, judge="physics", workers=[address], token_file=token_file,
+                        shard_size=5, **flags)
+    assert reproducible(remote.to_dict()) == reproducible(physics.to_dict())
+    model_only = grasp.plan(part, perturbations=10, rho=0.4)
+    assert model_only.p is None and model_only.physics_best is None
+    with pytest.raises(grasp.InvalidParameter, match="invalid judge"):
+        grasp.plan(part, judge="oracle")
+    with pytest.raises(grasp.InvalidParameter, match="go with judge"):
+        grasp.plan(part, time_step=0.001)
+    with pytest.raises(grasp.InvalidParameter, match="time_step"):
+        grasp.plan(part, judge="physics", time_step=-1.0)
+
+
 def test_results_do_not_depend_on_threads():
     part = grasp.Part.from_file(L_BRACKET)
     one = grasp.plan(part, perturbations=40, threads=1)

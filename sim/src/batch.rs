@@ -23,6 +23,7 @@
 //! assert_eq!(whole, halves);
 //! ```
 
+use grasp_core::bits::BitRows;
 use grasp_core::candidates::Grasp;
 use grasp_core::geometry::Point;
 use grasp_core::gripper::{Gripper, Jaws};
@@ -162,6 +163,17 @@ pub enum InvalidTallies {
     },
     #[error("grasp {grasp}: successes and failures do not add up to its trials")]
     Inconsistent { grasp: usize },
+    #[error(
+        "success bits of {rows} rows x {width} grasps for a shard of {expected_rows} x {expected_width}"
+    )]
+    WrongBits {
+        rows: u64,
+        width: usize,
+        expected_rows: u64,
+        expected_width: usize,
+    },
+    #[error("grasp {grasp}: its success bits do not count its successes")]
+    BitsDisagree { grasp: usize },
 }
 
 /// Check a worker's tallies for a shard of `rows` perturbations on `grasps` grasps before they
@@ -304,32 +316,110 @@ impl SimulationJob {
         end: u64,
         cancelled: &(dyn Fn() -> bool + Sync),
     ) -> Result<Vec<GraspTally>, Cancelled> {
-        let empty = || vec![GraspTally::default(); self.grasps.len()];
-        (first..end.max(first))
+        self.simulate_shard(first, end, cancelled)
+            .map(|shard| shard.tallies)
+    }
+
+    /// [`SimulationJob::simulate_range`] with every outcome's success bit: row `k - first`,
+    /// column `i` for the job's grasp `i` (what a race decides on). The rows are computed in
+    /// parallel and laid out in index order, so the answer does not depend on the threads.
+    pub fn simulate_shard(
+        &self,
+        first: u64,
+        end: u64,
+        cancelled: &(dyn Fn() -> bool + Sync),
+    ) -> Result<SimulationShard, Cancelled> {
+        let rows: Vec<Vec<SimOutcome>> = (first..end.max(first))
             .into_par_iter()
-            .try_fold(
-                || (empty(), PerturbedPart::default()),
-                |(mut tallies, mut part), index| {
-                    if cancelled() {
-                        return Err(Cancelled);
-                    }
-                    let valid = self.sampler.draw_into(index, &mut part).is_valid();
-                    for (i, tally) in tallies.iter_mut().enumerate() {
-                        let outcome = if valid {
+            .map_init(PerturbedPart::default, |part, index| {
+                if cancelled() {
+                    return Err(Cancelled);
+                }
+                let valid = self.sampler.draw_into(index, part).is_valid();
+                Ok((0..self.grasps.len())
+                    .map(|i| {
+                        if valid {
                             self.simulate_on(i, &part.vertices, part.com, None)
                         } else {
                             INVALID_PART
-                        };
-                        tally.add(&outcome);
-                    }
-                    Ok((tallies, part))
-                },
-            )
-            .map(|folded| folded.map(|(tallies, _)| tallies))
-            .try_reduce(empty, |mut a, b| {
-                merge_tallies(&mut a, &b);
-                Ok(a)
+                        }
+                    })
+                    .collect())
             })
+            .collect::<Result<_, Cancelled>>()?;
+        let mut shard = SimulationShard::empty(first, self.grasps.len());
+        for outcomes in &rows {
+            shard.push_row(outcomes);
+        }
+        Ok(shard)
+    }
+}
+
+/// One shard's simulated outcomes: per grasp its tally, and per (perturbation, grasp) whether
+/// it held (the rows in index order, the columns in the job's grasp order).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SimulationShard {
+    /// The first perturbation index: the rows are `[first, first + rows)`.
+    pub first: u64,
+    pub tallies: Vec<GraspTally>,
+    pub success_bits: BitRows,
+}
+
+impl SimulationShard {
+    /// No rows yet, from index `first`, for `grasps` grasps.
+    pub fn empty(first: u64, grasps: usize) -> SimulationShard {
+        SimulationShard {
+            first,
+            tallies: vec![GraspTally::default(); grasps],
+            success_bits: BitRows::new(grasps),
+        }
+    }
+
+    /// Append one perturbation's outcomes, one per grasp.
+    pub fn push_row(&mut self, outcomes: &[SimOutcome]) {
+        let row = self.success_bits.push_row();
+        for (i, (tally, outcome)) in self.tallies.iter_mut().zip(outcomes).enumerate() {
+            tally.add(outcome);
+            if outcome.failure.is_none() {
+                self.success_bits.set(row, i);
+            }
+        }
+    }
+
+    /// Append the next shard's rows (the same grasps, `next.first` where this one ends).
+    pub fn extend(&mut self, next: &SimulationShard) {
+        debug_assert_eq!(next.first, self.end());
+        merge_tallies(&mut self.tallies, &next.tallies);
+        self.success_bits.extend(&next.success_bits);
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.success_bits.rows()
+    }
+
+    /// One past the last index.
+    pub fn end(&self) -> u64 {
+        self.first + self.rows()
+    }
+
+    /// Check a worker's answer for a shard of `rows` perturbations on `grasps` grasps before
+    /// it counts: the tallies add up, and the bits are as many and agree with them.
+    pub fn check(&self, grasps: usize, rows: u64) -> Result<(), InvalidTallies> {
+        check_tallies(&self.tallies, grasps, rows)?;
+        if (self.success_bits.rows(), self.success_bits.width()) != (rows, grasps) {
+            return Err(InvalidTallies::WrongBits {
+                rows: self.success_bits.rows(),
+                width: self.success_bits.width(),
+                expected_rows: rows,
+                expected_width: grasps,
+            });
+        }
+        for (grasp, tally) in self.tallies.iter().enumerate() {
+            if self.success_bits.count_in_column(grasp) != tally.successes {
+                return Err(InvalidTallies::BitsDisagree { grasp });
+            }
+        }
+        Ok(())
     }
 }
 
@@ -369,6 +459,22 @@ mod tests {
         };
         let one = on(1);
         assert_eq!(one, on(3));
+        let bits = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| job.simulate_shard(0, 6, &|| false).unwrap())
+        };
+        let shard = bits(1);
+        assert_eq!(shard, bits(3));
+        assert_eq!(shard.tallies, one, "the bits come with the same tallies");
+        assert_eq!(shard.check(one.len(), 6), Ok(()));
+        let successes: u64 = one.iter().map(|t| t.successes).sum();
+        let set: u64 = (0..one.len())
+            .map(|i| shard.success_bits.count_in_column(i))
+            .sum();
+        assert_eq!(set, successes);
         assert_eq!(
             one.iter().map(|t| t.trials).sum::<u64>(),
             6 * one.len() as u64

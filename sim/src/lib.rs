@@ -12,6 +12,7 @@
 //! - [`simulate`]: one grasp through the push, squeeze and hold phases.
 //! - [`outcome`]: what a simulated grasp ends in, by failure phase.
 //! - [`batch`]: many grasps over the planner's perturbation streams, tallied per grasp.
+//! - [`plan`]: the best grasp by physics, the certified race on simulated outcomes.
 //!
 //! Architecture Invariant: a simulated outcome depends only on (part, grasp, gripper,
 //! configuration, perturbation index, seed): never on threads, shards or machine.
@@ -20,6 +21,7 @@ pub mod batch;
 pub mod body;
 pub mod config;
 pub mod outcome;
+pub mod plan;
 pub mod simulate;
 
 /// The version of the physics (the rapier2d scene, its constants, the phases): bump it with

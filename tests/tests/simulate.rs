@@ -284,3 +284,146 @@ fn the_gripper_reaches_the_simulator_in_process_and_through_a_worker() {
         "the schema takes the new parameters"
     );
 }
+
+/// `grasp plan --judge physics` with `extra`, its result.json.
+fn plan_by_physics(part: &Path, out: &Path, extra: &[&str]) -> Value {
+    let mut args = vec![
+        "plan",
+        part.to_str().expect("utf-8"),
+        "--judge",
+        "physics",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    args.extend_from_slice(extra);
+    let output = grasp(&args, out.parent().expect("parent"));
+    assert!(output.status.success(), "{}", stderr(&output));
+    let printed = stdout(&output);
+    assert!(printed.contains("physics g*"), "{printed}");
+    assert!(printed.contains("model errors"), "{printed}");
+    let text = fs::read_to_string(out.join("result.json")).expect("result.json written");
+    serde_json::from_str(&text).expect("result.json is JSON")
+}
+
+#[test]
+fn a_physics_plan_is_the_same_on_any_threads_and_through_workers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("l-bracket");
+    let flags = [
+        "--max-perturbations",
+        "24",
+        "--rho",
+        "0.4",
+        "--batch",
+        "6",
+        "--strategy",
+        "race",
+    ];
+    let here = plan_by_physics(
+        &part,
+        &dir.path().join("one"),
+        &[&flags[..], &["--threads", "1"]].concat(),
+    );
+    let errors: Vec<String> = schema_validator("result.schema.json")
+        .iter_errors(&here)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:#?}");
+    let physics = &here["physics"];
+    let grasps = physics["grasps"].as_array().expect("grasps");
+    assert_eq!(
+        grasps.len(),
+        here["grasps"].as_array().expect("grasps").len()
+    );
+    // Q and P side by side, and every grasp with Q above P's upper bound flagged and counted.
+    let mut flagged = 0;
+    for (model, simulated) in here["grasps"].as_array().unwrap().iter().zip(grasps) {
+        let q = model["q"].as_f64().unwrap();
+        let upper = simulated["p_interval95"][1].as_f64().unwrap();
+        let error = simulated["model_error"].as_bool().unwrap();
+        assert_eq!(
+            error,
+            simulated["trials"].as_u64().unwrap() > 0 && q > upper,
+            "{simulated}"
+        );
+        flagged += usize::from(error);
+        assert!(simulated["trials"].as_u64().unwrap() <= 24);
+    }
+    assert_eq!(physics["model_errors"].as_u64(), Some(flagged as u64));
+    let best = physics["best"]["id"].as_u64().expect("physics g*") as usize;
+    assert_eq!(physics["race"]["leader"].as_u64(), Some(best as u64));
+    assert_eq!(physics["model_best"]["id"], here["best"]["id"]);
+    // The rounds hold every simulation the race ran.
+    let simulated: u64 = physics["rounds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["perturbations"].as_u64().unwrap() * r["active_grasps"].as_u64().unwrap())
+        .sum();
+    assert_eq!(physics["simulations"].as_u64(), Some(simulated));
+    let svg = fs::read_to_string(dir.path().join("one/whisker.svg")).expect("whisker");
+    assert!(
+        svg.contains(&format!("physics g* #{best}")),
+        "the whisker labels both choices"
+    );
+
+    let two = plan_by_physics(
+        &part,
+        &dir.path().join("two"),
+        &[&flags[..], &["--threads", "2"]].concat(),
+    );
+    let without_time = |mut file: Value| {
+        file["physics"]
+            .as_object_mut()
+            .expect("physics")
+            .remove("simulation_ms");
+        without_run(file)
+    };
+    assert_eq!(without_time(two), without_time(here.clone()));
+    let (a, b) = (
+        grasp_tests::WorkerProcess::start(&[]),
+        grasp_tests::WorkerProcess::start(&[]),
+    );
+    let workers = format!("{},{}", a.address, b.address);
+    let remote = plan_by_physics(
+        &part,
+        &dir.path().join("workers"),
+        &[&flags[..], &["--workers", &workers, "--shard-size", "5"]].concat(),
+    );
+    assert_eq!(without_time(remote), without_time(here));
+}
+
+#[test]
+fn a_physics_plan_refuses_what_it_cannot_do() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let part = part.to_str().expect("utf-8");
+    let refused = |args: &[&str], needle: &str| {
+        let out = dir.path().join("out");
+        let full = [&["plan", part, "--out", out.to_str().unwrap()][..], args].concat();
+        grasp_tests::expect_refused(&full, dir.path(), needle);
+        assert!(!out.join("result.json").exists(), "{args:?} wrote a result");
+    };
+    refused(&["--sim-config", "x.json"], "--judge physics");
+    refused(&["--time-step", "0.001"], "--judge physics");
+    refused(&["--judge", "physics", "--time-step", "-1"], "time-step");
+    refused(&["--judge", "oracle"], "--judge");
+    refused(
+        &["--judge", "physics", "--coordinator", "http://127.0.0.1:1"],
+        "--coordinator",
+    );
+    refused(
+        &[
+            "--judge",
+            "physics",
+            "--workers",
+            "127.0.0.1:1",
+            "--mode",
+            "async",
+            "--first",
+            "1",
+        ],
+        "--mode sync or backup",
+    );
+    refused(&["--judge", "physics", "--stroke", "0"], "stroke");
+}

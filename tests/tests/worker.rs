@@ -380,6 +380,8 @@ impl Worker for Liar {
             end_index: r.end_index,
             tallies: vec![tally; r.grasps.len()],
             compute_micros: 0,
+            // Every bit set, so only the trials give the lie away.
+            success_bits: vec![0xff; rows as usize * r.grasps.len().div_ceil(8)],
         }))
     }
 }

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig, ShardResult};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::v2::{job_from_wire, shard_to_wire, tallies_to_wire};
+use grasp_proto::convert::v2::{job_from_wire, shard_to_wire, simulation_shard_to_wire};
 use grasp_proto::v2;
 use grasp_proto::v2::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
@@ -282,17 +282,17 @@ impl WorkerService {
         let (first, end) = (request.first, request.end);
         let job = simulation::prepare(request)?;
         let started = Instant::now();
-        let tallies = self
+        let shard = self
             .run_until_abandoned(permit, move |stop| {
-                job.simulate_range(first, end, &stop).ok()
+                job.simulate_shard(first, end, &stop).ok()
             })
             .await?;
         let micros = started.elapsed().as_micros() as u64;
         tracing::debug!(first, end, micros, "simulated shard");
         self.metrics
             .simulations
-            .inc_by((end - first) * tallies.len() as u64);
-        Ok(tallies_to_wire(first, end, &tallies, micros))
+            .inc_by((end - first) * shard.tallies.len() as u64);
+        Ok(simulation_shard_to_wire(&shard, micros))
     }
 }
 

@@ -1,6 +1,7 @@
 //! `grasp plan`: run the planner in-process and write `result.json`, `whisker.svg` and,
 //! optionally, the success matrix.
 
+mod physics;
 pub mod remote;
 
 use std::path::{Path, PathBuf};
@@ -17,14 +18,16 @@ use grasp_core::plan::{
 use grasp_core::sampling::SamplerConfig;
 
 use crate::args::ClusterArgs;
-use crate::args::{ModelArgs, PartArg, RuleArgs};
+use crate::args::{ModelArgs, PartArg, RuleArgs, SimArgs};
 use crate::{BadFlags, CliError, load_part_with_tolerance};
 use grasp_coordinator::files::{check_output_dir, check_output_file, safe_folder_name};
 use grasp_coordinator::render::whisker::whisker;
+use grasp_coordinator::report::physics::with_physics;
 use grasp_coordinator::report::{
     Distributed, SearchEntry, matrix_bytes, result_file, write_plan_outputs,
 };
 use grasp_coordinator::scheduler::{AsyncReport, ClusterConfig, WorkerReport, plan_on_cluster};
+use grasp_sim::config::SimConfig;
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -93,6 +96,26 @@ pub struct PlanArgs {
     /// With --mode async: how many shards to wait for.
     #[arg(long, value_name = "SHARDS")]
     pub first: Option<usize>,
+
+    /// Who picks the grasp: model (Q, the model's lower bound, on every perturbation; the
+    /// default) or physics (also each candidate's simulated success rate P on the same
+    /// perturbations, the best found by the certified race on simulated outcomes, with Q
+    /// beside it: docs/model.md, "Physics in the plan").
+    #[arg(long, value_enum, default_value_t = Judge::Model)]
+    pub judge: Judge,
+
+    /// With --judge physics: the simulation's constants.
+    #[command(flatten)]
+    pub sim: SimArgs,
+}
+
+/// Who picks a plan's grasp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Judge {
+    /// The model's Q, a lower bound on the success rate.
+    Model,
+    /// Physics' P, a simulated success rate, with Q beside it.
+    Physics,
 }
 
 fn parse_mode(text: &str) -> Result<ReductionKind, InvalidReduction> {
@@ -187,19 +210,24 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         )
         .into());
     }
+    let sim = physics_settings(&args)?;
     if let Some(url) = &args.remote.coordinator {
         return remote::plan_remotely(url, &args, &part, &config, &out_dir);
     }
     let evaluation_start = Instant::now();
-    let (result, workers) = evaluate(&args, &part, &config, cluster)?;
+    let (result, workers) = evaluate(&args, &part, &config, cluster.clone())?;
     let evaluation = evaluation_start.elapsed();
+    let physics = match sim {
+        Some(sim) => Some(physics::judge(&args, &part, &config, &sim, cluster)?),
+        None => None,
+    };
     let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
         mode: args.mode.name(),
         shard_size: args.cluster.shard_size,
         workers: reports,
         async_report: async_report.as_ref(),
     });
-    let file = result_file(
+    let mut file = result_file(
         &part,
         &config,
         &result,
@@ -207,18 +235,53 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         evaluation,
         started.elapsed(),
     );
+    let picture = match &physics {
+        None => whisker(&part, &result),
+        Some(judged) => with_physics(
+            &mut file,
+            &part,
+            &result,
+            &judged.plan,
+            &judged.sim,
+            judged.elapsed,
+        ),
+    };
     let text = serde_json::to_string_pretty(&file).context("cannot format the result")?;
     let matrix = result.matrix.as_ref().map(matrix_bytes);
     write_plan_outputs(
         &out_dir,
         text.as_bytes(),
-        whisker(&part, &result).as_bytes(),
+        picture.as_bytes(),
         args.matrix.as_deref().zip(matrix.as_deref()),
     )?;
     if !args.quiet {
         print_summary(&part, &result, &file.search, evaluation, &out_dir);
+        if let Some(entry) = &file.physics {
+            physics::print_summary(entry, result.grasps.len());
+        }
     }
     Ok(())
+}
+
+/// The simulation's constants with `--judge physics` (checked before any work), `None` with
+/// the model alone; flags that only a physics judge reads are refused without it.
+fn physics_settings(args: &PlanArgs) -> Result<Option<SimConfig>, CliError> {
+    match args.judge {
+        Judge::Model if args.sim.given() => Err(BadFlags::combination(
+            "--sim-config and --time-step go with --judge physics",
+        )
+        .into()),
+        Judge::Model => Ok(None),
+        Judge::Physics if args.remote.coordinator.is_some() => Err(BadFlags::combination(
+            "--judge physics runs in this process or on --workers, not through --coordinator",
+        )
+        .into()),
+        Judge::Physics if args.mode == ReductionKind::Async => Err(BadFlags::combination(
+            "--judge physics races on whole rounds: use --mode sync or backup",
+        )
+        .into()),
+        Judge::Physics => Ok(Some(args.sim.config()?)),
+    }
 }
 
 /// What a run through workers adds to its result: each worker's report and, for async, the

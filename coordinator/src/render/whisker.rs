@@ -5,13 +5,27 @@ use grasp_core::contact::{Jaw, first_contact};
 use grasp_core::geometry::{Point, Vector};
 use grasp_core::part::Part;
 use grasp_core::plan::PlanResult;
+use grasp_sim::plan::PhysicsPlan;
 
 use super::svg::{Style, Svg, part_bounds};
+
+/// The colour of physics in every picture of a plan.
+const PHYSICS_COLOUR: &str = "#1f5fbf";
 
 /// The paper's whisker diagram: each candidate a segment from its contact point back along its
 /// approach line, length proportional to Q; eliminated grasps in red; the best grasp labelled,
 /// with both jaws drawn.
 pub fn whisker(part: &Part, result: &PlanResult) -> String {
+    whisker_with(part, result, None)
+}
+
+/// [`whisker`] with physics beside the model: each candidate's P a thin blue segment beside
+/// its Q, and the physics' g* labelled too.
+pub fn whisker_with_physics(part: &Part, result: &PlanResult, physics: &PhysicsPlan) -> String {
+    whisker_with(part, result, Some(physics))
+}
+
+fn whisker_with(part: &Part, result: &PlanResult, physics: Option<&PhysicsPlan>) -> String {
     let r = part.r_max();
     let longest = 0.6 * r;
     let (min, max) = part_bounds(part.vertices());
@@ -37,6 +51,30 @@ pub fn whisker(part: &Part, result: &PlanResult) -> String {
         let tip = g.contact - g.approach * (longest * outcome.q());
         svg.line(g.contact, tip, Style::stroke(colour, 1.6 * line));
         svg.circle(g.contact, 1.8 * line, Style::filled(colour));
+        if let Some(p) = physics.and_then(|physics| physics.simulated_rate(g.id)) {
+            // Beside the Q whisker, a few line widths along the jaw, so both stay readable.
+            let beside = g.jaw_direction() * (3.0 * line);
+            let from = g.contact + beside;
+            svg.line(
+                from,
+                from - g.approach * (longest * p),
+                Style::stroke(PHYSICS_COLOUR, 1.2 * line),
+            );
+        }
+    }
+    if let Some(physics) = physics {
+        let g = &result.candidates.grasps[physics.best];
+        let p = physics.simulated_rate(physics.best).unwrap_or(0.0);
+        let from = g.contact + g.jaw_direction() * (3.0 * line);
+        let tip = from - g.approach * (longest * p);
+        svg.line(from, tip, Style::stroke(PHYSICS_COLOUR, 3.0 * line));
+        let label = 0.07 * r;
+        svg.text(
+            tip - g.approach * (label * 0.5) + Vector::new(0.0, label / 2.0),
+            label,
+            PHYSICS_COLOUR,
+            &format!("physics g* #{}: P = {p:.2}", physics.best),
+        );
     }
     if let Some(best) = result.best {
         let g = &result.candidates.grasps[best];
@@ -63,11 +101,18 @@ pub fn whisker(part: &Part, result: &PlanResult) -> String {
         Point::new(min.x - longest, max.y + longest),
         label,
         "#000000",
-        &format!(
-            "{}: {} grasps, whisker length = Q (green kept, red eliminated)",
-            part.name(),
-            result.grasps.len()
-        ),
+        &match physics {
+            None => format!(
+                "{}: {} grasps, whisker length = Q (green kept, red eliminated)",
+                part.name(),
+                result.grasps.len()
+            ),
+            Some(_) => format!(
+                "{}: {} grasps, whisker length = Q (green kept, red eliminated), P in blue",
+                part.name(),
+                result.grasps.len()
+            ),
+        },
     );
     svg.finish(900.0)
 }

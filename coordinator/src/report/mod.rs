@@ -11,6 +11,7 @@ use serde_json::{Value, json};
 
 use crate::scheduler::{AsyncReport, WorkerReport};
 
+pub mod physics;
 mod result;
 pub mod simulation;
 pub mod table;
@@ -71,6 +72,7 @@ pub fn result_file(
         },
         parameters: parameters_entry(part, config, result),
         part: sorted(&part.to_spec()),
+        physics: None,
         perturbation_counts: CountsEntry {
             redraws: result.perturbations.redraws,
             requested: result.perturbations.requested,

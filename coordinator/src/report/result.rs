@@ -25,6 +25,9 @@ pub struct ResultFile {
     pub parameters: ParametersEntry,
     pub part: Value,
     pub perturbation_counts: CountsEntry,
+    /// A physics plan beside the model's (`grasp plan --judge physics`); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics: Option<super::physics::PhysicsEntry>,
     pub push_cases: BTreeMap<String, u64>,
     pub q_star: f64,
     pub rounds: Vec<RoundEntry>,

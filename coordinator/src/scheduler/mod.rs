@@ -65,7 +65,10 @@ pub use settings::{
     DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS, InvalidCluster, check_shard_size_setting,
     read_ca,
 };
-pub use simulation::{SimulationOutcome, SimulationRequest, simulate_on_cluster};
+pub use simulation::{
+    PhysicsOutcome, PhysicsPlanRequest, SimulationOutcome, SimulationRequest,
+    plan_by_physics_on_cluster, simulate_on_cluster,
+};
 use work::{PlanFold, PlanWork, ShardWork};
 
 /// How a scheduler reaches its workers and treats their failures.

@@ -1,21 +1,26 @@
 //! Simulation jobs through the workers: the chosen grasps in physics on `[0, N)`, in one
 //! synchronous or backup round of the same state machine and dispatch loops as a plan's
-//! rounds ([`super::work::SimulationWork`] says how a shard is asked and folded).
+//! rounds ([`super::work::SimulationWork`] says how a shard is asked and folded); and
+//! physics plans, the race's rounds of simulations one after another.
 
 use std::sync::{Arc, Mutex};
 
+use grasp_core::candidates::generate_candidates;
 use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, Progress, Reduction};
+use grasp_core::plan::race::RaceConfig;
+use grasp_core::plan::{PlanConfig, PlanError, Progress, Reduction};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
 use grasp_proto::v2;
 
 use super::dispatch::JobRun;
 use super::journal::ShardJournal;
-use super::work::SimulationWork;
+use super::work::{SimulationFold, SimulationWork};
 use super::{
     ClusterConfig, ClusterError, JobShape, Reporting, Scheduler, WorkerReport, close_round,
     into_run, lock,
 };
+use grasp_sim::batch::{SimulationJob, check_size};
+use grasp_sim::plan::{PhysicsPlan, PhysicsPlanner, simulate_nominal};
 
 /// A simulation job for [`Scheduler::simulate`].
 #[derive(Debug, Clone, Copy)]
@@ -101,7 +106,8 @@ impl Scheduler {
                 end_index: 0,
             },
         };
-        let fold = vec![grasp_sim::batch::GraspTally::default(); grasps.len()];
+        let fold =
+            SimulationFold::Tallies(vec![grasp_sim::batch::GraspTally::default(); grasps.len()]);
         let job = Arc::new(Mutex::new(JobRun::<SimulationWork>::new(
             fold,
             shape.reduction,
@@ -112,9 +118,153 @@ impl Scheduler {
         self.run_job_round(&job, work, (0, total), shape, &mut reporting)
             .await?;
         close_round(&mut lock(&job))?;
+        let SimulationFold::Tallies(tallies) = into_run(job)?.fold else {
+            return Err(ClusterError::Internal(
+                "a simulation job folded into a race".to_owned(),
+            ));
+        };
         Ok(SimulationOutcome {
-            tallies: into_run(job)?.fold,
+            tallies,
             workers: reporting.workers.into_values().collect(),
         })
     }
+
+    /// Run a physics plan: the certified race `race` over every candidate, each round's
+    /// contenders simulated through the workers on the round's perturbations (sync or backup:
+    /// a race decides on whole rounds in index order, so the result is the in-process one,
+    /// [`grasp_sim::plan::plan_by_physics`], bit for bit). `progress` counts perturbations of
+    /// the race's budget.
+    pub async fn plan_by_physics(
+        &self,
+        request: PhysicsPlanRequest<'_>,
+        shape: JobShape,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<PhysicsOutcome, ClusterError> {
+        let PhysicsPlanRequest {
+            part,
+            config,
+            race,
+            sim,
+        } = request;
+        if matches!(shape.reduction, Reduction::Async { .. }) {
+            return Err(ClusterError::Internal(
+                "a physics race decides on whole rounds: it has no asynchronous reduction"
+                    .to_owned(),
+            ));
+        }
+        config
+            .validate()
+            .map_err(|e| ClusterError::Plan(e.into()))?;
+        let candidates = generate_candidates(part, &config.candidates)
+            .map_err(|e| ClusterError::Plan(PlanError::from(e)))?
+            .grasps;
+        // The nominal part is simulated here (one simulation a candidate), as `grasp simulate`
+        // does with workers; it also checks the gripper and the simulation before any shard.
+        let everyone = SimulationJob::new(
+            part,
+            candidates.clone(),
+            &config.gripper,
+            config.seed,
+            config.sampler,
+            *sim,
+        )
+        .map_err(|e| ClusterError::Plan(e.into()))?;
+        check_size(candidates.len(), race.max_perturbations)
+            .map_err(|e| ClusterError::Plan(PlanError::Internal(e.to_string())))?;
+        let planner = PhysicsPlanner::new(candidates.len(), race)?;
+        let template = v2::SimulateShardRequest {
+            part: Some(part_to_wire(part)),
+            parameters: Some(parameters_to_wire(config)),
+            candidate_count: candidates.len() as u64,
+            grasps: Vec::new(),
+            config: Some(sim_config_to_wire(sim)),
+            first_index: 0,
+            end_index: 0,
+        };
+        let job = Arc::new(Mutex::new(JobRun::<SimulationWork>::new(
+            SimulationFold::Race(Box::new(planner)),
+            shape.reduction,
+            None,
+        )));
+        let mut reporting = Reporting::new(progress, race.max_perturbations);
+        loop {
+            let round = match &lock(&job).fold {
+                SimulationFold::Race(planner) => planner.next_round(),
+                SimulationFold::Tallies(_) => None,
+            };
+            let Some(round) = round else {
+                break;
+            };
+            let work = SimulationWork {
+                template: v2::SimulateShardRequest {
+                    grasps: round.grasps.iter().map(|&g| g as u32).collect(),
+                    ..template.clone()
+                },
+            };
+            let round_shape = shape.bounded(grasp_proto::limits::simulation_shard_rows(
+                round.grasps.len(),
+            ));
+            self.run_job_round(
+                &job,
+                work,
+                (round.first, round.end),
+                round_shape,
+                &mut reporting,
+            )
+            .await?;
+            let mut run = lock(&job);
+            close_round(&mut run)?;
+            if let SimulationFold::Race(planner) = &mut run.fold {
+                planner
+                    .end_round()
+                    .map_err(|e| ClusterError::Internal(e.to_string()))?;
+            }
+        }
+        let SimulationFold::Race(planner) = into_run(job)?.fold else {
+            return Err(ClusterError::Internal(
+                "a physics plan folded into tallies".to_owned(),
+            ));
+        };
+        let nominal = simulate_nominal(&everyone);
+        let plan = (*planner).finish(nominal).ok_or_else(|| {
+            ClusterError::Internal("the physics race ended without a report".to_owned())
+        })?;
+        Ok(PhysicsOutcome {
+            plan,
+            workers: reporting.workers.into_values().collect(),
+        })
+    }
+}
+
+/// A physics plan for [`Scheduler::plan_by_physics`].
+#[derive(Debug, Clone, Copy)]
+pub struct PhysicsPlanRequest<'a> {
+    pub part: &'a Part,
+    /// Candidates, gripper, seed and draws per perturbation.
+    pub config: &'a PlanConfig,
+    pub race: RaceConfig,
+    pub sim: &'a grasp_sim::config::SimConfig,
+}
+
+/// What a finished physics plan produced.
+#[derive(Debug)]
+pub struct PhysicsOutcome {
+    pub plan: PhysicsPlan,
+    pub workers: Vec<WorkerReport>,
+}
+
+/// Run a physics plan through the workers in `cluster`, with a scheduler of its own.
+pub async fn plan_by_physics_on_cluster(
+    request: PhysicsPlanRequest<'_>,
+    cluster: &ClusterConfig,
+    reduction: Reduction,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PhysicsOutcome, ClusterError> {
+    let shape = JobShape {
+        reduction,
+        shard_size: cluster.shard_size,
+    };
+    Scheduler::new(cluster.clone())
+        .plan_by_physics(request, shape, progress)
+        .await
 }

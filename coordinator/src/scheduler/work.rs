@@ -10,10 +10,11 @@ use std::time::Duration;
 
 use grasp_core::plan::{Planner, Reduction, ShardResult};
 use grasp_proto::convert::v2::{
-    shard_from_wire, shard_to_wire, tallies_from_wire, tallies_to_wire,
+    shard_from_wire, shard_to_wire, simulation_shard_from_wire, simulation_shard_to_wire,
 };
 use grasp_proto::v2;
-use grasp_sim::batch::{GraspTally, check_tallies, merge_tallies};
+use grasp_sim::batch::{GraspTally, SimulationShard, merge_tallies};
+use grasp_sim::plan::PhysicsPlanner;
 
 use super::pool::{PooledWorker, describe};
 use super::round::{Foldable, ShardFailure};
@@ -192,17 +193,26 @@ fn success_rate(result: &ShardResult) -> f64 {
     successes as f64 / cells as f64
 }
 
-/// A simulation job: the chosen grasps in physics on every perturbation of one range.
+/// A simulation job's round: the chosen grasps in physics on every perturbation of one
+/// range.
 #[derive(Debug, Clone)]
 pub struct SimulationWork {
-    /// Every request of the job, but for its index range.
+    /// Every request of the round, but for its index range.
     pub template: v2::SimulateShardRequest,
 }
 
+/// What simulation shards fold into.
+#[derive(Debug)]
+pub enum SimulationFold {
+    /// A simulation job: one tally per grasp, sums, so the fold order cannot change them.
+    Tallies(Vec<GraspTally>),
+    /// A physics plan: the race takes each round's shards in index order.
+    Race(Box<PhysicsPlanner>),
+}
+
 impl ShardWork for SimulationWork {
-    type Answer = Vec<GraspTally>;
-    /// One tally per grasp: sums, so the fold order cannot change them.
-    type Fold = Vec<GraspTally>;
+    type Answer = SimulationShard;
+    type Fold = SimulationFold;
 
     fn grasps(&self) -> usize {
         self.template.grasps.len()
@@ -216,7 +226,7 @@ impl ShardWork for SimulationWork {
         &self,
         worker: &PooledWorker,
         shard: &ShardCall<'_>,
-    ) -> Result<Vec<GraspTally>, ShardFailure> {
+    ) -> Result<SimulationShard, ShardFailure> {
         let request = v2::SimulateShardRequest {
             first_index: shard.first,
             end_index: shard.end,
@@ -231,33 +241,38 @@ impl ShardWork for SimulationWork {
         self.checked(&response, shard.first, shard.end)
     }
 
-    fn encode(&self, answer: &Vec<GraspTally>) -> Vec<u8> {
-        // The store keys the range itself: the message need not repeat it.
-        tallies_to_wire(0, 0, answer, 0).encode_to_vec()
+    fn encode(&self, answer: &SimulationShard) -> Vec<u8> {
+        simulation_shard_to_wire(answer, 0).encode_to_vec()
     }
 
-    fn decode(&self, bytes: &[u8], first: u64, end: u64) -> Result<Vec<GraspTally>, ShardFailure> {
+    fn decode(&self, bytes: &[u8], first: u64, end: u64) -> Result<SimulationShard, ShardFailure> {
         let mut response = v2::SimulateShardResponse::decode(bytes)
             .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        // The store keys the range itself: the key's range is the answer's.
         (response.first_index, response.end_index) = (first, end);
         self.checked(&response, first, end)
     }
 
     fn fold(
         &self,
-        into: &mut Vec<GraspTally>,
-        shard: Foldable<Vec<GraspTally>>,
+        into: &mut SimulationFold,
+        Foldable { result, .. }: Foldable<SimulationShard>,
         _reduction: Reduction,
     ) -> Result<(), String> {
-        if shard.result.len() != into.len() {
-            return Err(format!(
-                "{} tallies for {} grasps",
-                shard.result.len(),
-                into.len()
-            ));
+        match into {
+            SimulationFold::Tallies(tallies) => {
+                if result.tallies.len() != tallies.len() {
+                    return Err(format!(
+                        "{} tallies for {} grasps",
+                        result.tallies.len(),
+                        tallies.len()
+                    ));
+                }
+                merge_tallies(tallies, &result.tallies);
+                Ok(())
+            }
+            SimulationFold::Race(planner) => planner.absorb(&result).map_err(|e| e.to_string()),
         }
-        merge_tallies(into, &shard.result);
-        Ok(())
     }
 }
 
@@ -268,17 +283,18 @@ impl SimulationWork {
         response: &v2::SimulateShardResponse,
         first: u64,
         end: u64,
-    ) -> Result<Vec<GraspTally>, ShardFailure> {
+    ) -> Result<SimulationShard, ShardFailure> {
         if (response.first_index, response.end_index) != (first, end) {
             return Err(ShardFailure::Mismatch(format!(
                 "answered [{}, {}) for [{first}, {end})",
                 response.first_index, response.end_index
             )));
         }
-        let tallies =
-            tallies_from_wire(response).map_err(|e| ShardFailure::Malformed(e.to_string()))?;
-        check_tallies(&tallies, self.template.grasps.len(), end - first)
+        let shard = simulation_shard_from_wire(response)
+            .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        shard
+            .check(self.template.grasps.len(), end - first)
             .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
-        Ok(tallies)
+        Ok(shard)
     }
 }

@@ -104,10 +104,12 @@ mod tests {
                 steps: 900,
             }],
             compute_micros: 12,
+            success_bits: vec![0b1, 0, 0],
         };
         let old: w1::SimulateShardResponse = transcode(&simulated);
         assert_eq!(transcode::<w2::SimulateShardResponse>(&old), simulated);
         assert_eq!(old.tallies[0].failures, simulated.tallies[0].failures);
+        assert_eq!(old.success_bits, simulated.success_bits);
     }
 
     #[test]

@@ -15,7 +15,7 @@ use grasp_core::plan::{
 };
 use grasp_core::push::{PUSH_CASES, PushCase};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
-use grasp_sim::batch::GraspTally;
+use grasp_sim::batch::{GraspTally, SimulationShard};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::FailurePhase;
 
@@ -439,16 +439,16 @@ pub fn sim_config_from_wire(c: Option<&v2::SimConfig>) -> Result<SimConfig, Inva
     Ok(config)
 }
 
-pub fn tallies_to_wire(
-    first: u64,
-    end: u64,
-    tallies: &[GraspTally],
+/// A simulation shard's answer on the wire.
+pub fn simulation_shard_to_wire(
+    shard: &SimulationShard,
     compute_micros: u64,
 ) -> v2::SimulateShardResponse {
     v2::SimulateShardResponse {
-        first_index: first,
-        end_index: end,
-        tallies: tallies
+        first_index: shard.first,
+        end_index: shard.end(),
+        tallies: shard
+            .tallies
             .iter()
             .map(|t| v2::GraspTally {
                 trials: t.trials,
@@ -458,13 +458,18 @@ pub fn tallies_to_wire(
             })
             .collect(),
         compute_micros,
+        success_bits: shard.success_bits.as_bytes().to_vec(),
     }
 }
 
-/// A simulation shard's answer from the wire. Only the shapes are checked here;
-/// [`grasp_sim::batch::check_tallies`] checks it against the shard it answers.
-pub fn tallies_from_wire(r: &v2::SimulateShardResponse) -> Result<Vec<GraspTally>, InvalidMessage> {
-    r.tallies
+/// A simulation shard's answer from the wire, its bits as many rows as the message's range
+/// and one column per tally. Only the shapes are checked here;
+/// [`SimulationShard::check`] checks it against the shard it answers.
+pub fn simulation_shard_from_wire(
+    r: &v2::SimulateShardResponse,
+) -> Result<SimulationShard, InvalidMessage> {
+    let tallies = r
+        .tallies
         .iter()
         .map(|t| {
             let failures = t.failures.as_slice().try_into().map_err(|_| {
@@ -480,7 +485,18 @@ pub fn tallies_from_wire(r: &v2::SimulateShardResponse) -> Result<Vec<GraspTally
                 steps: t.steps,
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, InvalidMessage>>()?;
+    let rows = r
+        .end_index
+        .checked_sub(r.first_index)
+        .ok_or_else(|| invalid("end_index", "the range ends before it begins"))?;
+    let success_bits = BitRows::from_bytes(rows, tallies.len(), r.success_bits.clone())
+        .map_err(|e| invalid("success_bits", e))?;
+    Ok(SimulationShard {
+        first: r.first_index,
+        tallies,
+        success_bits,
+    })
 }
 
 /// Simulated grasps, typed: each candidate id with its tally over the job's perturbations and
