@@ -44,7 +44,7 @@ use grasp_core::tolerance::{Sigma, ToleranceSpec};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, reduction_to_wire};
 use grasp_proto::v2;
 use grasp_sim::config::SimConfig;
-use grasp_sim::plan::{PhysicsPlan, physics_race_config, plan_by_physics};
+use grasp_sim::plan::{PhysicsJob, PhysicsPlan, physics_race_config, plan_by_physics};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2};
 use outcome::PlanOutcome;
@@ -547,6 +547,10 @@ fn plan(
     let config = resolve_for(request.settings.clone(), &part.inner)?;
     let part = request.part(&part.inner)?;
     let reduction = request.reduction(&config)?;
+    if let Some(sim) = request.physics {
+        // A physics plan that cannot run is refused before the model's plan runs.
+        PhysicsJob::new(&part, &config, &physics_race_config(&config), sim).map_err(plan_error)?;
+    }
     let cluster = request
         .cluster
         .resolve()

@@ -104,6 +104,8 @@ def test_a_physics_plan_is_the_command_lines_here_and_through_a_worker(tmp_path,
         grasp.plan(part, time_step=0.001)
     with pytest.raises(grasp.InvalidParameter, match="time_step"):
         grasp.plan(part, judge="physics", time_step=-1.0)
+    with pytest.raises(grasp.InvalidParameter, match="at most 20,000,000 simulations"):
+        grasp.plan(part, judge="physics", perturbations=1_000_000)
 
 
 def test_results_do_not_depend_on_threads():

@@ -23,7 +23,8 @@
 //! assert!(physics.best < physics.tallies.len());
 //! ```
 
-use grasp_core::candidates::generate_candidates;
+use grasp_core::candidates::{Grasp, generate_candidates};
+use grasp_core::params::InvalidParameter;
 use grasp_core::part::Part;
 use grasp_core::plan::race::{Race, RaceConfig, RaceReport};
 use grasp_core::plan::{InvalidRound, PlanConfig, PlanError, Progress, Stop, SuccessRate};
@@ -197,14 +198,79 @@ pub fn physics_race_config(config: &PlanConfig) -> RaceConfig {
     }
 }
 
-/// Every candidate of `part` (under `config`'s candidates and gripper) on the nominal part, in
-/// physics, on the current rayon pool.
-pub fn simulate_nominal(job: &SimulationJob) -> Vec<bool> {
-    use rayon::prelude::*;
-    (0..job.grasps().len())
-        .into_par_iter()
-        .map(|i| job.simulate_nominal(i, None).failure.is_none())
-        .collect()
+/// What every round of a physics plan simulates from: the candidates of the plan's part and
+/// the job of all of them (the nominal part's outcomes), checked before any round.
+#[derive(Debug, Clone)]
+pub struct PhysicsJob {
+    part: Part,
+    config: PlanConfig,
+    sim: SimConfig,
+    candidates: Vec<Grasp>,
+    everyone: SimulationJob,
+}
+
+impl PhysicsJob {
+    /// The job for `part` under `config` (its candidates, gripper, seed and draws) and `sim`,
+    /// within `race`'s budget.
+    pub fn new(
+        part: &Part,
+        config: &PlanConfig,
+        race: &RaceConfig,
+        sim: SimConfig,
+    ) -> Result<PhysicsJob, PlanError> {
+        config.validate()?;
+        let candidates = generate_candidates(part, &config.candidates)?.grasps;
+        let everyone = SimulationJob::new(
+            part,
+            candidates.clone(),
+            &config.gripper,
+            config.seed,
+            config.sampler,
+            sim,
+        )?;
+        if check_size(candidates.len(), race.max_perturbations).is_err() {
+            return Err(PlanError::Parameter(InvalidParameter::new(
+                "perturbations",
+                race.max_perturbations,
+                "at most 20,000,000 simulations (candidates x perturbations) in a physics plan: ask for fewer perturbations or candidates",
+            )));
+        }
+        Ok(PhysicsJob {
+            part: part.clone(),
+            config: config.clone(),
+            sim,
+            candidates,
+            everyone,
+        })
+    }
+
+    /// How many candidates the race runs over.
+    pub fn candidates(&self) -> usize {
+        self.candidates.len()
+    }
+
+    /// The simulation of one round: its grasps, in its order.
+    pub fn round(&self, round: &PhysicsRound) -> Result<SimulationJob, PlanError> {
+        let grasps = select_grasps(&self.candidates, &round.grasps)
+            .map_err(|e| PlanError::Internal(e.to_string()))?;
+        Ok(SimulationJob::new(
+            &self.part,
+            grasps,
+            &self.config.gripper,
+            self.config.seed,
+            self.config.sampler,
+            self.sim,
+        )?)
+    }
+
+    /// Whether each candidate holds on the nominal part, on the current rayon pool.
+    pub fn nominal(&self) -> Vec<bool> {
+        use rayon::prelude::*;
+        (0..self.candidates.len())
+            .into_par_iter()
+            .map(|i| self.everyone.simulate_nominal(i, None).failure.is_none())
+            .collect()
+    }
 }
 
 /// The physics race for `part` in this process, on `config.threads` threads: the candidates,
@@ -218,18 +284,7 @@ pub fn plan_by_physics(
     progress: &(dyn Fn(Progress) + Sync),
     stop: &Stop,
 ) -> Result<PhysicsPlan, PlanError> {
-    config.validate()?;
-    let candidates = generate_candidates(part, &config.candidates)?.grasps;
-    let everyone = SimulationJob::new(
-        part,
-        candidates.clone(),
-        &config.gripper,
-        config.seed,
-        config.sampler,
-        sim,
-    )?;
-    check_size(candidates.len(), race.max_perturbations)
-        .map_err(|e| PlanError::Internal(e.to_string()))?;
+    let job = PhysicsJob::new(part, config, &race, sim)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.threads)
         .build()
@@ -237,25 +292,16 @@ pub fn plan_by_physics(
             threads: config.threads,
             message: e.to_string(),
         })?;
-    let mut planner = PhysicsPlanner::new(candidates.len(), race)?;
+    let mut planner = PhysicsPlanner::new(job.candidates(), race)?;
     let internal = |e: InvalidPhysicsShard| PlanError::Internal(e.to_string());
     while let Some(round) = planner.next_round() {
-        let grasps = select_grasps(&candidates, &round.grasps)
-            .map_err(|e| PlanError::Internal(e.to_string()))?;
-        let job = SimulationJob::new(
-            part,
-            grasps,
-            &config.gripper,
-            config.seed,
-            config.sampler,
-            sim,
-        )?;
+        let simulation = job.round(&round)?;
         let stopped = || PlanError::Stopped {
             evaluated: round.first,
             total: race.max_perturbations,
         };
         let shard = pool
-            .install(|| job.simulate_shard(round.first, round.end, &|| stop.is_requested()))
+            .install(|| simulation.simulate_shard(round.first, round.end, &|| stop.is_requested()))
             .map_err(|_| stopped())?;
         if stop.is_requested() {
             return Err(stopped());
@@ -267,7 +313,7 @@ pub fn plan_by_physics(
             total: race.max_perturbations,
         });
     }
-    let nominal = pool.install(|| simulate_nominal(&everyone));
+    let nominal = pool.install(|| job.nominal());
     planner
         .finish(nominal)
         .ok_or_else(|| PlanError::Internal("the physics race ended without a report".to_owned()))

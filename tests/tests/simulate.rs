@@ -426,4 +426,9 @@ fn a_physics_plan_refuses_what_it_cannot_do() {
         "--mode sync or backup",
     );
     refused(&["--judge", "physics", "--stroke", "0"], "stroke");
+    // 30 candidates x 1,000,000 perturbations: refused before the model's plan runs.
+    refused(
+        &["--judge", "physics", "-n", "1000000"],
+        "at most 20,000,000 simulations",
+    );
 }

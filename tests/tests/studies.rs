@@ -367,10 +367,14 @@ fn the_fidelity_study_counts_every_pair_once_and_is_deterministic() {
     // of the grasps in q-against-physics.csv.
     let nominal_broken: u64 = table.iter().map(|r| number(r, 3)).sum();
     let nominal_proved: u64 = table.iter().map(|r| number(r, 2) + number(r, 3)).sum();
+    let toleranced_broken: u64 = table.iter().map(|r| number(r, 9)).sum();
+    let toleranced_proved: u64 = table.iter().map(|r| number(r, 8) + number(r, 9)).sum();
     let summary = read(&one.join("fidelity.md"));
     let share = format!(
-        "Nominal model successes that physics fails: {nominal_broken} of {nominal_proved} ("
+        "Model successes that physics fails: nominal {nominal_broken} of {nominal_proved} ("
     );
+    assert!(summary.contains(&share), "{summary}");
+    let share = format!("toleranced pairs {toleranced_broken} of {toleranced_proved} (");
     assert!(summary.contains(&share), "{summary}");
     let rated = rows(&read(&one.join("q-against-physics.csv"))).len();
     assert!(

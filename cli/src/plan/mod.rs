@@ -28,6 +28,7 @@ use grasp_coordinator::report::{
 };
 use grasp_coordinator::scheduler::{AsyncReport, ClusterConfig, WorkerReport, plan_on_cluster};
 use grasp_sim::config::SimConfig;
+use grasp_sim::plan::{PhysicsJob, physics_race_config};
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -211,6 +212,9 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         .into());
     }
     let sim = physics_settings(&args)?;
+    if let Some(sim) = &sim {
+        check_physics(&part, &config, sim)?;
+    }
     if let Some(url) = &args.remote.coordinator {
         return remote::plan_remotely(url, &args, &part, &config, &out_dir);
     }
@@ -282,6 +286,13 @@ fn physics_settings(args: &PlanArgs) -> Result<Option<SimConfig>, CliError> {
         .into()),
         Judge::Physics => Ok(Some(args.sim.config()?)),
     }
+}
+
+/// Refuse, before the model's plan runs, a physics plan that cannot run (its gripper or
+/// simulation, its size).
+fn check_physics(part: &Part, config: &PlanConfig, sim: &SimConfig) -> Result<(), CliError> {
+    PhysicsJob::new(part, config, &physics_race_config(config), *sim)?;
+    Ok(())
 }
 
 /// What a run through workers adds to its result: each worker's report and, for async, the

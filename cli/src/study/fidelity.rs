@@ -542,12 +542,21 @@ fn write_findings(out: &Path, findings: &[PartFindings], trials: u64) -> Result<
     }
     let all_rates: Vec<(f64, f64)> = rates.iter().map(|r| (r.q, r.physics_rate)).collect();
     let mut summary = summary_markdown(findings, &nominal, &toleranced, spearman(&all_rates));
-    let model_successes = nominal.both + nominal.model_only;
+    // Violations as a share of model successes (the bound for a model-rule change:
+    // at most 2%), at nominal and under tolerance.
+    let violations = |a: &Agreement| {
+        let model_successes = a.both + a.model_only;
+        format!(
+            "{} of {} ({:.1}%)",
+            a.model_only,
+            model_successes,
+            100.0 * a.model_only as f64 / model_successes.max(1) as f64
+        )
+    };
     summary.push_str(&format!(
-        "\nNominal model successes that physics fails: {} of {} ({:.1}%). Grasps whose physics rate lies more than two standard errors (of a rate Q over {trials} trials) below Q: {} of {}.\n",
-        nominal.model_only,
-        model_successes,
-        100.0 * nominal.model_only as f64 / model_successes.max(1) as f64,
+        "\nModel successes that physics fails: nominal {}, toleranced pairs {}. Grasps whose physics rate lies more than two standard errors (of a rate Q over {trials} trials) below Q: {} of {}.\n",
+        violations(&nominal),
+        violations(&toleranced),
         rates_clearly_below_q(&all_rates, trials),
         all_rates.len(),
     ));

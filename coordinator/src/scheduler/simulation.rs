@@ -5,10 +5,9 @@
 
 use std::sync::{Arc, Mutex};
 
-use grasp_core::candidates::generate_candidates;
 use grasp_core::part::Part;
 use grasp_core::plan::race::RaceConfig;
-use grasp_core::plan::{PlanConfig, PlanError, Progress, Reduction};
+use grasp_core::plan::{PlanConfig, Progress, Reduction};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
 use grasp_proto::v2;
 
@@ -19,8 +18,7 @@ use super::{
     ClusterConfig, ClusterError, JobShape, Reporting, Scheduler, WorkerReport, close_round,
     into_run, lock,
 };
-use grasp_sim::batch::{SimulationJob, check_size};
-use grasp_sim::plan::{PhysicsPlan, PhysicsPlanner, simulate_nominal};
+use grasp_sim::plan::{PhysicsJob, PhysicsPlan, PhysicsPlanner};
 
 /// A simulation job for [`Scheduler::simulate`].
 #[derive(Debug, Clone, Copy)]
@@ -152,30 +150,15 @@ impl Scheduler {
                     .to_owned(),
             ));
         }
-        config
-            .validate()
-            .map_err(|e| ClusterError::Plan(e.into()))?;
-        let candidates = generate_candidates(part, &config.candidates)
-            .map_err(|e| ClusterError::Plan(PlanError::from(e)))?
-            .grasps;
-        // The nominal part is simulated here (one simulation a candidate), as `grasp simulate`
-        // does with workers; it also checks the gripper and the simulation before any shard.
-        let everyone = SimulationJob::new(
-            part,
-            candidates.clone(),
-            &config.gripper,
-            config.seed,
-            config.sampler,
-            *sim,
-        )
-        .map_err(|e| ClusterError::Plan(e.into()))?;
-        check_size(candidates.len(), race.max_perturbations)
-            .map_err(|e| ClusterError::Plan(PlanError::Internal(e.to_string())))?;
-        let planner = PhysicsPlanner::new(candidates.len(), race)?;
+        // Checks the parameters, the gripper and the simulation before any shard; the nominal
+        // part is simulated here (one simulation a candidate), as `grasp simulate` does with
+        // workers.
+        let physics = PhysicsJob::new(part, config, &race, *sim)?;
+        let planner = PhysicsPlanner::new(physics.candidates(), race)?;
         let template = v2::SimulateShardRequest {
             part: Some(part_to_wire(part)),
             parameters: Some(parameters_to_wire(config)),
-            candidate_count: candidates.len() as u64,
+            candidate_count: physics.candidates() as u64,
             grasps: Vec::new(),
             config: Some(sim_config_to_wire(sim)),
             first_index: 0,
@@ -225,7 +208,7 @@ impl Scheduler {
                 "a physics plan folded into tallies".to_owned(),
             ));
         };
-        let nominal = simulate_nominal(&everyone);
+        let nominal = physics.nominal();
         let plan = (*planner).finish(nominal).ok_or_else(|| {
             ClusterError::Internal("the physics race ended without a report".to_owned())
         })?;
