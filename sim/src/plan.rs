@@ -285,13 +285,7 @@ pub fn plan_by_physics(
     stop: &Stop,
 ) -> Result<PhysicsPlan, PlanError> {
     let job = PhysicsJob::new(part, config, &race, sim)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads)
-        .build()
-        .map_err(|e| PlanError::Threads {
-            threads: config.threads,
-            message: e.to_string(),
-        })?;
+    let pool = config.thread_pool()?;
     let mut planner = PhysicsPlanner::new(job.candidates(), race)?;
     let internal = |e: InvalidPhysicsShard| PlanError::Internal(e.to_string());
     while let Some(round) = planner.next_round() {

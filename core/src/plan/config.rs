@@ -113,6 +113,17 @@ impl Default for PlanConfig {
 }
 
 impl PlanConfig {
+    /// The pool of `threads` threads (0: one per core) a run in this process computes on.
+    pub fn thread_pool(&self) -> Result<rayon::ThreadPool, PlanError> {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(self.threads)
+            .build()
+            .map_err(|e| PlanError::Threads {
+                threads: self.threads,
+                message: e.to_string(),
+            })
+    }
+
     /// N, the total number of perturbations: the schedule's sum, or a search's budget.
     pub fn perturbations(&self) -> u64 {
         match self.strategy {

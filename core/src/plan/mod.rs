@@ -403,13 +403,7 @@ pub fn plan_until(
     stop: &Stop,
 ) -> Result<PlanResult, PlanError> {
     let mut planner = Planner::new(part, config, outputs)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads)
-        .build()
-        .map_err(|e| PlanError::Threads {
-            threads: config.threads,
-            message: e.to_string(),
-        })?;
+    let pool = config.thread_pool()?;
     let n = config.perturbations();
     let mut evaluated = 0;
     while let Some(work) = planner.next_round() {
