@@ -74,6 +74,13 @@ impl GraspTally {
             trials: self.trials,
         }
     }
+
+    /// The failures by phase name, in [`FailurePhase::ALL`] order (for files and the wire).
+    pub fn failures_by_phase(&self) -> impl Iterator<Item = (String, u64)> + '_ {
+        FailurePhase::ALL
+            .iter()
+            .map(|phase| (phase.name().to_owned(), self.failures[phase.index()]))
+    }
 }
 
 /// The outcome of every grasp on a perturbation index that yields no valid part.

@@ -121,18 +121,7 @@ fn search_entry(config: &PlanConfig, result: &PlanResult) -> SearchEntry {
     let (batch, max_perturbations) = search.batch_budget();
     match search {
         SearchReport::Race(race) => {
-            entry.race = Some(RaceEntry {
-                epsilon: race.config.epsilon,
-                delta: race.config.delta,
-                batch,
-                max_perturbations,
-                certified: search.certified(),
-                certificate: race.end.certificate(),
-                leader,
-                rounds,
-                perturbations,
-                evaluations: result.eta,
-            });
+            entry.race = Some(RaceEntry::new(race, result.eta));
         }
         SearchReport::Thompson(thompson) => {
             entry.thompson = Some(ThompsonEntry {
@@ -171,11 +160,7 @@ fn grasp_entries(result: &PlanResult) -> Vec<GraspEntry> {
             phi_deg: g.phi.to_degrees(),
             q: r.q(),
             q_lower95: r.q_lower95(),
-            ruled_out: result.ruled_out(g.id).map(|out| RuledOutEntry {
-                round: out.round,
-                by: out.by,
-                margin_lower_bound: out.margin_lower_bound,
-            }),
+            ruled_out: result.ruled_out(g.id).map(RuledOutEntry::from),
             successes: r.successes,
             successes_by_mode: ClosureMode::ALL
                 .iter()

@@ -9,7 +9,6 @@ use std::time::Duration;
 
 use grasp_core::plan::PlanResult;
 use grasp_sim::config::SimConfig;
-use grasp_sim::outcome::FailurePhase;
 use grasp_sim::plan::PhysicsPlan;
 use serde::{Deserialize, Serialize};
 
@@ -99,27 +98,18 @@ impl PhysicsEntry {
                 let rate = tally.rate();
                 let (lo, hi) = rate.interval95();
                 PhysicsGrasp {
-                    failures: FailurePhase::ALL
-                        .iter()
-                        .map(|phase| (phase.name().to_owned(), tally.failures[phase.index()]))
-                        .collect(),
+                    failures: tally.failures_by_phase().collect(),
                     id,
                     model_error: is_model_error(result.grasps[id].q(), hi),
                     nominal_success: physics.nominal_success[id],
                     p: rate.q(),
                     p_interval95: [lo, hi],
-                    ruled_out: physics.report.ruled_out[id].map(|out| RuledOutEntry {
-                        round: out.round,
-                        by: out.by,
-                        margin_lower_bound: out.margin_lower_bound,
-                    }),
+                    ruled_out: physics.report.ruled_out[id].map(RuledOutEntry::from),
                     successes: tally.successes,
                     trials: tally.trials,
                 }
             })
             .collect();
-        let (leader, rounds, perturbations) = physics.report.end.leader_rounds_perturbations();
-        let race = physics.report.config;
         PhysicsEntry {
             best: choice(physics.best),
             config: *config,
@@ -127,18 +117,7 @@ impl PhysicsEntry {
             model_errors: grasps.iter().filter(|g| g.model_error).count(),
             grasps,
             physics_version: grasp_sim::PHYSICS_VERSION,
-            race: RaceEntry {
-                epsilon: race.epsilon,
-                delta: race.delta,
-                batch: race.batch,
-                max_perturbations: race.max_perturbations,
-                certified: physics.report.end.certified(),
-                certificate: physics.report.end.certificate(),
-                leader,
-                rounds,
-                perturbations,
-                evaluations: physics.simulations,
-            },
+            race: RaceEntry::new(&physics.report, physics.simulations),
             rounds: physics
                 .rounds
                 .iter()

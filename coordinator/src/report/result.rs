@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use grasp_core::candidates::JawSide;
 use grasp_core::gripper::{Gripper, Jaws};
-use grasp_core::plan::race::Certificate;
+use grasp_core::plan::race::{Certificate, RaceReport, RuledOut};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -163,6 +163,25 @@ pub struct RaceEntry {
     pub evaluations: u64,
 }
 
+impl RaceEntry {
+    /// What a finished race did, with the `evaluations` it performed.
+    pub fn new(report: &RaceReport, evaluations: u64) -> RaceEntry {
+        let (leader, rounds, perturbations) = report.end.leader_rounds_perturbations();
+        RaceEntry {
+            epsilon: report.config.epsilon,
+            delta: report.config.delta,
+            batch: report.config.batch,
+            max_perturbations: report.config.max_perturbations,
+            certified: report.end.certified(),
+            certificate: report.end.certificate(),
+            leader,
+            rounds,
+            perturbations,
+            evaluations,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ThompsonEntry {
@@ -186,6 +205,16 @@ pub struct RuledOutEntry {
     pub by: usize,
     /// The lower confidence bound on how much better the leader is.
     pub margin_lower_bound: f64,
+}
+
+impl From<RuledOut> for RuledOutEntry {
+    fn from(out: RuledOut) -> RuledOutEntry {
+        RuledOutEntry {
+            round: out.round,
+            by: out.by,
+            margin_lower_bound: out.margin_lower_bound,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -116,10 +116,7 @@ impl SimulatedGrasp {
         SimulatedGrasp {
             approach: [grasp.approach.x, grasp.approach.y],
             contact: [grasp.contact.x, grasp.contact.y],
-            failures: FailurePhase::ALL
-                .iter()
-                .map(|phase| (phase.name().to_owned(), tally.failures[phase.index()]))
-                .collect(),
+            failures: tally.failures_by_phase().collect(),
             id: grasp.id,
             interval95: [lo, hi],
             jaw_side: grasp.jaw_side,

@@ -513,10 +513,7 @@ pub fn simulated_grasps_to_wire(
             id: id as u32,
             trials: t.trials,
             successes: t.successes,
-            failures: FailurePhase::ALL
-                .iter()
-                .map(|&phase| (phase.name().to_owned(), t.failures[phase.index()]))
-                .collect(),
+            failures: t.failures_by_phase().collect(),
             nominal_success,
         })
         .collect()
