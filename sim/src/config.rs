@@ -67,11 +67,11 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
-            time_step: 1.0 / 200.0,
+            time_step: 1.0 / 100.0,
             solver_iterations: 4,
             support_points: 32,
             table_friction: 20.0,
-            friction_smoothing: 0.1,
+            friction_smoothing: 0.2,
             settle_travel: 0.15,
             settle_rotation: 0.02,
             settle_slip: 0.02,

@@ -27,4 +27,4 @@ pub mod simulate;
 /// The version of the physics (the rapier2d scene, its constants, the phases): bump it with
 /// any change that can change a simulated outcome, so cached simulations of the old physics
 /// are not taken for new ones.
-pub const PHYSICS_VERSION: u32 = 1;
+pub const PHYSICS_VERSION: u32 = 2;
