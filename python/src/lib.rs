@@ -32,7 +32,7 @@ use grasp_coordinator::render::whisker::whisker;
 use grasp_coordinator::report::physics::with_physics;
 use grasp_coordinator::report::{Distributed, result_file};
 use grasp_coordinator::scheduler::{
-    ClusterConfig, ClusterSettings, PhysicsPlanRequest, plan_by_physics_on_cluster, plan_on_cluster,
+    ClusterConfig, ClusterSettings, plan_by_physics_on_cluster, plan_on_cluster,
 };
 use grasp_core::gripper::GripperSpec;
 use grasp_core::part::{Part as CorePart, PartSpec};
@@ -547,10 +547,12 @@ fn plan(
     let config = resolve_for(request.settings.clone(), &part.inner)?;
     let part = request.part(&part.inner)?;
     let reduction = request.reduction(&config)?;
-    if let Some(sim) = request.physics {
-        // A physics plan that cannot run is refused before the model's plan runs.
-        PhysicsJob::new(&part, &config, &physics_race_config(&config), sim).map_err(plan_error)?;
-    }
+    // A physics plan that cannot run is refused before the model's plan runs.
+    let physics_job = request
+        .physics
+        .map(|sim| PhysicsJob::new(&part, &config, physics_race_config(&config), sim))
+        .transpose()
+        .map_err(plan_error)?;
     let cluster = request
         .cluster
         .resolve()
@@ -566,7 +568,7 @@ fn plan(
                 "coordinator and workers exclude each other: a coordinator plans on its own workers",
             ));
         }
-        (Some(_), None) if request.physics.is_some() => {
+        (Some(_), None) if physics_job.is_some() => {
             return Err(invalid_parameter(
                 "judge=\"physics\" runs here or through workers, not through a coordinator",
             ));
@@ -592,7 +594,7 @@ fn plan(
             outcome_of_wire(*result, matrix)?
         }
         (None, Some(cluster)) => {
-            if request.physics.is_some() && matches!(reduction, Reduction::Async { .. }) {
+            if physics_job.is_some() && matches!(reduction, Reduction::Async { .. }) {
                 return Err(invalid_parameter(
                     "judge=\"physics\" races on whole rounds: use mode=\"sync\" or \"backup\"",
                 ));
@@ -608,18 +610,16 @@ fn plan(
                 })
                 .map_err(stopped)?;
             let evaluation = evaluation_started.elapsed();
-            let physics = request
-                .physics
-                .map(|sim| {
+            let physics = physics_job
+                .as_ref()
+                .map(|job| {
                     let started = Instant::now();
                     interruption
-                        .run(py, || {
-                            run.physics(&part, &config, &sim, &report, interruption.stop())
-                        })
+                        .run(py, || run.physics(job, &report, interruption.stop()))
                         .map_err(stopped)
                         .map(|plan| PhysicsRun {
                             plan,
-                            sim,
+                            sim: *job.sim(),
                             elapsed: started.elapsed(),
                         })
                 })
@@ -653,19 +653,16 @@ fn plan(
                 })
                 .map_err(|e| stopped(plan_error(e)))?;
             let evaluation = evaluation_started.elapsed();
-            let physics = request
-                .physics
-                .map(|sim| {
+            let physics = physics_job
+                .as_ref()
+                .map(|job| {
                     let started = Instant::now();
-                    let race = physics_race_config(&config);
                     interruption
-                        .run(py, || {
-                            plan_by_physics(&part, &config, race, sim, &report, interruption.stop())
-                        })
+                        .run(py, || plan_by_physics(job, &report, interruption.stop()))
                         .map_err(|e| stopped(plan_error(e)))
                         .map(|plan| PhysicsRun {
                             plan,
-                            sim,
+                            sim: *job.sim(),
                             elapsed: started.elapsed(),
                         })
                 })
@@ -771,19 +768,11 @@ impl ClusterRun<'_> {
     /// The physics race of judge="physics" through the workers.
     fn physics(
         &self,
-        part: &CorePart,
-        config: &PlanConfig,
-        sim: &SimConfig,
+        job: &PhysicsJob,
         report: &(dyn Fn(Progress) + Sync),
         stop: &Stop,
     ) -> PyResult<PhysicsPlan> {
-        let request = PhysicsPlanRequest {
-            part,
-            config,
-            race: physics_race_config(config),
-            sim,
-        };
-        let planned = plan_by_physics_on_cluster(request, self.cluster, self.reduction, report);
+        let planned = plan_by_physics_on_cluster(job, self.cluster, self.reduction, report);
         let Some(planned) = on_runtime(planned, stop)? else {
             return Err(Stopped::new_err("the plan stopped"));
         };

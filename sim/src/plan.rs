@@ -6,19 +6,20 @@
 //! `Planner`: [`PhysicsPlanner::next_round`] says which grasps to simulate on which indices,
 //! [`PhysicsPlanner::absorb`] takes the round's shards in index order (from this process or
 //! from workers), [`PhysicsPlanner::end_round`] lets the race decide,
-//! [`PhysicsPlanner::finish`] says what it found. [`plan_by_physics`] drives it in-process.
+//! [`PhysicsPlanner::finish`] says what it found. [`PhysicsJob`] prepares and checks a plan
+//! once; [`plan_by_physics`] drives it in-process.
 //!
 //! ```
 //! use grasp_core::part::Part;
 //! use grasp_core::plan::{PlanConfig, Progress, Stop};
 //! use grasp_core::plan::race::RaceConfig;
 //! use grasp_sim::config::SimConfig;
-//! use grasp_sim::plan::plan_by_physics;
+//! use grasp_sim::plan::{PhysicsJob, plan_by_physics};
 //! let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#).unwrap();
 //! let config = PlanConfig { schedule: vec![4], threads: 1, ..PlanConfig::default() };
 //! let race = RaceConfig { batch: 2, max_perturbations: 4, ..RaceConfig::default() };
-//! let physics = plan_by_physics(&part, &config, race, SimConfig::default(), &|_: Progress| {},
-//!                               &Stop::default()).unwrap();
+//! let job = PhysicsJob::new(&part, &config, race, SimConfig::default()).unwrap();
+//! let physics = plan_by_physics(&job, &|_: Progress| {}, &Stop::default()).unwrap();
 //! assert_eq!(physics.tallies.len(), physics.nominal_success.len());
 //! assert!(physics.best < physics.tallies.len());
 //! ```
@@ -198,12 +199,14 @@ pub fn physics_race_config(config: &PlanConfig) -> RaceConfig {
     }
 }
 
-/// What every round of a physics plan simulates from: the candidates of the plan's part and
-/// the job of all of them (the nominal part's outcomes), checked before any round.
+/// A physics plan, prepared and checked before any round: the plan's part and settings, its
+/// race and simulation, the candidates, and the job of all of them (the nominal part's
+/// outcomes). Built once, by whoever refuses a plan that cannot run, and run from there.
 #[derive(Debug, Clone)]
 pub struct PhysicsJob {
     part: Part,
     config: PlanConfig,
+    race: RaceConfig,
     sim: SimConfig,
     candidates: Vec<Grasp>,
     everyone: SimulationJob,
@@ -215,7 +218,7 @@ impl PhysicsJob {
     pub fn new(
         part: &Part,
         config: &PlanConfig,
-        race: &RaceConfig,
+        race: RaceConfig,
         sim: SimConfig,
     ) -> Result<PhysicsJob, PlanError> {
         config.validate()?;
@@ -238,10 +241,31 @@ impl PhysicsJob {
         Ok(PhysicsJob {
             part: part.clone(),
             config: config.clone(),
+            race,
             sim,
             candidates,
             everyone,
         })
+    }
+
+    /// The plan's part.
+    pub fn part(&self) -> &Part {
+        &self.part
+    }
+
+    /// The plan's settings: candidates, gripper, seed, draws and threads.
+    pub fn config(&self) -> &PlanConfig {
+        &self.config
+    }
+
+    /// The race over the candidates.
+    pub fn race(&self) -> RaceConfig {
+        self.race
+    }
+
+    /// The simulation's constants.
+    pub fn sim(&self) -> &SimConfig {
+        &self.sim
     }
 
     /// How many candidates the race runs over.
@@ -273,19 +297,15 @@ impl PhysicsJob {
     }
 }
 
-/// The physics race for `part` in this process, on `config.threads` threads: the candidates,
-/// gripper, seed and draws of `config`, the race `race`, the simulation `sim`. `progress`
-/// counts perturbations of the budget; `stop` ends it with [`PlanError::Stopped`].
+/// The physics race of `job` in this process, on its plan's threads. `progress` counts
+/// perturbations of the budget; `stop` ends it with [`PlanError::Stopped`].
 pub fn plan_by_physics(
-    part: &Part,
-    config: &PlanConfig,
-    race: RaceConfig,
-    sim: SimConfig,
+    job: &PhysicsJob,
     progress: &(dyn Fn(Progress) + Sync),
     stop: &Stop,
 ) -> Result<PhysicsPlan, PlanError> {
-    let job = PhysicsJob::new(part, config, &race, sim)?;
-    let pool = config.thread_pool()?;
+    let race = job.race;
+    let pool = job.config.thread_pool()?;
     let mut planner = PhysicsPlanner::new(job.candidates(), race)?;
     let internal = |e: InvalidPhysicsShard| PlanError::Internal(e.to_string());
     while let Some(round) = planner.next_round() {
@@ -348,15 +368,8 @@ mod tests {
     #[test]
     fn a_physics_plan_does_not_depend_on_the_thread_count() {
         let run = |threads| {
-            plan_by_physics(
-                &part(),
-                &config(threads),
-                race(),
-                SimConfig::default(),
-                &|_| {},
-                &Stop::default(),
-            )
-            .unwrap()
+            let job = PhysicsJob::new(&part(), &config(threads), race(), SimConfig::default());
+            plan_by_physics(&job.unwrap(), &|_| {}, &Stop::default()).unwrap()
         };
         let one = run(1);
         assert_eq!(one, run(2));
@@ -372,15 +385,8 @@ mod tests {
     fn the_race_sees_the_same_outcomes_as_a_plain_simulation() {
         let part = part();
         let config = config(1);
-        let physics = plan_by_physics(
-            &part,
-            &config,
-            race(),
-            SimConfig::default(),
-            &|_| {},
-            &Stop::default(),
-        )
-        .unwrap();
+        let job = PhysicsJob::new(&part, &config, race(), SimConfig::default()).unwrap();
+        let physics = plan_by_physics(&job, &|_| {}, &Stop::default()).unwrap();
         // Every candidate on every row of the budget, then each grasp's tally rebuilt from
         // the rows of the rounds the race gave it: the race's own tallies.
         let candidates = generate_candidates(&part, &config.candidates)
@@ -466,14 +472,8 @@ mod tests {
     fn a_stopped_physics_plan_says_so() {
         let stop = Stop::default();
         stop.request();
-        let stopped = plan_by_physics(
-            &part(),
-            &config(1),
-            race(),
-            SimConfig::default(),
-            &|_| {},
-            &stop,
-        );
+        let job = PhysicsJob::new(&part(), &config(1), race(), SimConfig::default()).unwrap();
+        let stopped = plan_by_physics(&job, &|_| {}, &stop);
         assert!(matches!(stopped, Err(PlanError::Stopped { .. })));
     }
 }

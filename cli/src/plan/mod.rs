@@ -211,18 +211,19 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         )
         .into());
     }
-    let sim = physics_settings(&args)?;
-    if let Some(sim) = &sim {
-        check_physics(&part, &config, sim)?;
-    }
+    // A physics plan that cannot run (its gripper or simulation, its size) is refused before
+    // the model's plan runs.
+    let physics_job = physics_settings(&args)?
+        .map(|sim| PhysicsJob::new(&part, &config, physics_race_config(&config), sim))
+        .transpose()?;
     if let Some(url) = &args.remote.coordinator {
         return remote::plan_remotely(url, &args, &part, &config, &out_dir);
     }
     let evaluation_start = Instant::now();
     let (result, workers) = evaluate(&args, &part, &config, cluster.clone())?;
     let evaluation = evaluation_start.elapsed();
-    let physics = match sim {
-        Some(sim) => Some(physics::judge(&args, &part, &config, &sim, cluster)?),
+    let physics = match &physics_job {
+        Some(job) => Some(physics::judge(&args, job, cluster)?),
         None => None,
     };
     let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
@@ -286,13 +287,6 @@ fn physics_settings(args: &PlanArgs) -> Result<Option<SimConfig>, CliError> {
         .into()),
         Judge::Physics => Ok(Some(args.sim.config()?)),
     }
-}
-
-/// Refuse, before the model's plan runs, a physics plan that cannot run (its gripper or
-/// simulation, its size).
-fn check_physics(part: &Part, config: &PlanConfig, sim: &SimConfig) -> Result<(), CliError> {
-    PhysicsJob::new(part, config, &physics_race_config(config), *sim)?;
-    Ok(())
 }
 
 /// What a run through workers adds to its result: each worker's report and, for async, the

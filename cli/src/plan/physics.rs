@@ -5,11 +5,10 @@
 use std::time::{Duration, Instant};
 
 use grasp_coordinator::report::physics::PhysicsEntry;
-use grasp_coordinator::scheduler::{ClusterConfig, PhysicsPlanRequest, plan_by_physics_on_cluster};
-use grasp_core::part::Part;
-use grasp_core::plan::{PlanConfig, Progress, Stop};
+use grasp_coordinator::scheduler::{ClusterConfig, plan_by_physics_on_cluster};
+use grasp_core::plan::{Progress, Stop};
 use grasp_sim::config::SimConfig;
-use grasp_sim::plan::{PhysicsPlan, physics_race_config, plan_by_physics};
+use grasp_sim::plan::{PhysicsJob, PhysicsPlan, plan_by_physics};
 
 use super::{PlanArgs, reduction};
 use crate::CliError;
@@ -21,16 +20,14 @@ pub struct Judged {
     pub elapsed: Duration,
 }
 
-/// Run the physics race for `part` under `config` (its candidates, gripper, seed and draws;
-/// the race of [`physics_race_config`]), here or on the workers of `cluster`.
+/// Run the physics race of `job` (the plan's candidates, gripper, seed and draws; the race
+/// of [`grasp_sim::plan::physics_race_config`]), here or on the workers of `cluster`.
 pub fn judge(
     args: &PlanArgs,
-    part: &Part,
-    config: &PlanConfig,
-    sim: &SimConfig,
+    job: &PhysicsJob,
     cluster: Option<ClusterConfig>,
 ) -> Result<Judged, CliError> {
-    let race = physics_race_config(config);
+    let race = job.race();
     let bar = crate::progress_bar(
         args.quiet,
         race.max_perturbations,
@@ -43,18 +40,12 @@ pub fn judge(
     };
     let started = Instant::now();
     let plan = match cluster {
-        None => plan_by_physics(part, config, race, *sim, &report, &Stop::default())?,
+        None => plan_by_physics(job, &report, &Stop::default())?,
         Some(cluster) => {
-            let request = PhysicsPlanRequest {
-                part,
-                config,
-                race,
-                sim,
-            };
-            let reduction = reduction(args, config)?;
+            let reduction = reduction(args, job.config())?;
             crate::runtime()?
                 .block_on(plan_by_physics_on_cluster(
-                    request, &cluster, reduction, &report,
+                    job, &cluster, reduction, &report,
                 ))?
                 .plan
         }
@@ -64,7 +55,7 @@ pub fn judge(
     }
     Ok(Judged {
         plan,
-        sim: *sim,
+        sim: *job.sim(),
         elapsed: started.elapsed(),
     })
 }

@@ -66,8 +66,8 @@ pub use settings::{
     read_ca,
 };
 pub use simulation::{
-    PhysicsOutcome, PhysicsPlanRequest, SimulationOutcome, SimulationRequest,
-    plan_by_physics_on_cluster, simulate_on_cluster,
+    PhysicsOutcome, SimulationOutcome, SimulationRequest, plan_by_physics_on_cluster,
+    simulate_on_cluster,
 };
 use work::{PlanFold, PlanWork, ShardWork};
 

@@ -6,7 +6,6 @@
 use std::sync::{Arc, Mutex};
 
 use grasp_core::part::Part;
-use grasp_core::plan::race::RaceConfig;
 use grasp_core::plan::{PlanConfig, Progress, Reduction};
 use grasp_proto::convert::v2::{parameters_to_wire, part_to_wire, sim_config_to_wire};
 use grasp_proto::v2;
@@ -127,33 +126,32 @@ impl Scheduler {
         })
     }
 
-    /// Run a physics plan: the certified race `race` over every candidate, each round's
-    /// contenders simulated through the workers on the round's perturbations (sync or backup:
-    /// a race decides on whole rounds in index order, so the result is the in-process one,
-    /// [`grasp_sim::plan::plan_by_physics`], bit for bit). `progress` counts perturbations of
-    /// the race's budget.
+    /// Run a physics plan: the certified race of `physics` over every candidate, each
+    /// round's contenders simulated through the workers on the round's perturbations (sync or
+    /// backup: a race decides on whole rounds in index order, so the result is the in-process
+    /// one, [`grasp_sim::plan::plan_by_physics`], bit for bit). `progress` counts
+    /// perturbations of the race's budget.
     pub async fn plan_by_physics(
         &self,
-        request: PhysicsPlanRequest<'_>,
+        physics: &PhysicsJob,
         shape: JobShape,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<PhysicsOutcome, ClusterError> {
-        let PhysicsPlanRequest {
-            part,
-            config,
-            race,
-            sim,
-        } = request;
+        let (part, config, race, sim) = (
+            physics.part(),
+            physics.config(),
+            physics.race(),
+            physics.sim(),
+        );
         if matches!(shape.reduction, Reduction::Async { .. }) {
             return Err(ClusterError::Internal(
                 "a physics race decides on whole rounds: it has no asynchronous reduction"
                     .to_owned(),
             ));
         }
-        // Checks the parameters, the gripper and the simulation before any shard; the nominal
-        // part is simulated here (one simulation a candidate), as `grasp simulate` does with
-        // workers.
-        let physics = PhysicsJob::new(part, config, &race, *sim)?;
+        // The job checked the parameters, the gripper and the simulation before any shard;
+        // the nominal part is simulated here (one simulation a candidate), as `grasp
+        // simulate` does with workers.
         let planner = PhysicsPlanner::new(physics.candidates(), race)?;
         let template = v2::SimulateShardRequest {
             part: Some(part_to_wire(part)),
@@ -219,16 +217,6 @@ impl Scheduler {
     }
 }
 
-/// A physics plan for [`Scheduler::plan_by_physics`].
-#[derive(Debug, Clone, Copy)]
-pub struct PhysicsPlanRequest<'a> {
-    pub part: &'a Part,
-    /// Candidates, gripper, seed and draws per perturbation.
-    pub config: &'a PlanConfig,
-    pub race: RaceConfig,
-    pub sim: &'a grasp_sim::config::SimConfig,
-}
-
 /// What a finished physics plan produced.
 #[derive(Debug)]
 pub struct PhysicsOutcome {
@@ -238,7 +226,7 @@ pub struct PhysicsOutcome {
 
 /// Run a physics plan through the workers in `cluster`, with a scheduler of its own.
 pub async fn plan_by_physics_on_cluster(
-    request: PhysicsPlanRequest<'_>,
+    physics: &PhysicsJob,
     cluster: &ClusterConfig,
     reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
@@ -248,6 +236,6 @@ pub async fn plan_by_physics_on_cluster(
         shard_size: cluster.shard_size,
     };
     Scheduler::new(cluster.clone())
-        .plan_by_physics(request, shape, progress)
+        .plan_by_physics(physics, shape, progress)
         .await
 }
