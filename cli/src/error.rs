@@ -8,6 +8,7 @@ use grasp_core::params::InvalidParameter;
 use grasp_core::part::InvalidPart;
 use grasp_core::plan::{InvalidReduction, PlanError};
 
+use grasp_core::tolerance_allocation::InvalidAllocation;
 use grasp_core::tolerance_bounding::InvalidBound;
 
 use grasp_coordinator::files::{BadInput, WriteFailed};
@@ -208,6 +209,12 @@ impl From<grasp_coordinator::scheduler::InvalidCluster> for CliError {
 
 impl From<InvalidBound> for CliError {
     fn from(error: InvalidBound) -> Self {
+        CliError::Input(error.into())
+    }
+}
+
+impl From<InvalidAllocation> for CliError {
+    fn from(error: InvalidAllocation) -> Self {
         CliError::Input(error.into())
     }
 }

@@ -51,8 +51,9 @@ enum Command {
     /// whisker diagram.
     Plan(Box<plan::PlanArgs>),
     /// Bound part tolerances for a grasp: the largest near-edge, other-vertex (and COM)
-    /// tolerances keeping its Q at or above a threshold, with the sweep of Q against them.
-    Tolerance(Box<tolerance::ToleranceArgs>),
+    /// tolerances keeping its Q at or above a threshold, with the sweep of Q against them;
+    /// `tolerance optimise`: the least-cost tolerance of every vertex for a target Q.
+    Tolerance(Box<tolerance::ToleranceCommand>),
     /// Simulate grasps in rigid-body physics on the same perturbed parts as `plan`: the
     /// physics success rate with its 95% interval and failure phases, beside the model's Q.
     Simulate(Box<simulate::SimulateArgs>),
@@ -171,7 +172,7 @@ pub fn main() -> ExitCode {
         Command::Jobs(command) => jobs::run(*command),
         Command::Inspect(args) => inspect::run(*args),
         Command::Plan(args) => plan::run(*args),
-        Command::Tolerance(args) => tolerance::run(*args),
+        Command::Tolerance(command) => tolerance::run_command(*command),
         Command::Simulate(args) => simulate::run(*args),
         Command::Study(command) => study::run(*command),
         Command::Coordinator(args) => serve::run(*args),

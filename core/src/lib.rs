@@ -19,6 +19,10 @@
 //! - [`outcome`]: success modes and failure reasons.
 //! - [`plan`]: Algorithm 2 in-process: rounds, adaptive elimination, Q, g*, the nominal baseline.
 //! - [`gripper`]: jaw width and friction.
+//! - [`tolerance_bounding`]: the largest tolerance per vertex group keeping a grasp's Q
+//!   (Section V-E), on common random numbers.
+//! - [`tolerance_allocation`]: least-cost tolerances per vertex for a grasp's Q (the paper's
+//!   future work).
 //! - [`params`]: typed parameter errors.
 
 pub mod bits;
@@ -38,6 +42,7 @@ pub mod sampling;
 pub mod simplify;
 pub mod studies;
 pub mod tolerance;
+pub mod tolerance_allocation;
 pub mod tolerance_bounding;
 
 /// The numerical length tolerance of the model, as a fraction of R_max (model notes: "about

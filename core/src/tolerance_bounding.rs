@@ -88,6 +88,15 @@ impl Scales {
     }
 }
 
+/// Standard deviations in part units, one per vertex (in the part's order) and the COM's: any
+/// tolerance the probe can draw, of which [`Scales`] are the three-group special case.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tolerances {
+    pub vertex: Vec<f64>,
+    /// Used by [`ComModel::Gaussian`]; with [`ComModel::Centroid`] the COM follows the outline.
+    pub com: f64,
+}
+
 /// How a bound is searched.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoundConfig {
@@ -171,6 +180,7 @@ pub struct ToleranceProbe<'a> {
     grasp: usize,
     nominal: Vec<Point>,
     com: Point,
+    r_max: f64,
     /// Per vertex: whether it belongs to the near-edge group.
     near_edge: Vec<bool>,
     vertex_sigma: f64,
@@ -205,6 +215,7 @@ impl<'a> ToleranceProbe<'a> {
             grasp,
             nominal,
             com: part.com(),
+            r_max: part.r_max(),
             near_edge,
             vertex_sigma: context.sampler.sigmas().vertex,
             com_model,
@@ -231,6 +242,35 @@ impl<'a> ToleranceProbe<'a> {
         }
     }
 
+    /// The part's vertex count.
+    pub fn vertex_count(&self) -> usize {
+        self.nominal.len()
+    }
+
+    /// The nominal part's R_max.
+    pub fn r_max(&self) -> f64 {
+        self.r_max
+    }
+
+    /// The nominal outline (the part's vertices, in its order).
+    pub fn nominal(&self) -> &[Point] {
+        &self.nominal
+    }
+
+    /// The tolerances `scales` stand for: each group's base sigma times its scale.
+    pub fn tolerances_at(&self, scales: Scales) -> Tolerances {
+        let near = self.vertex_sigma * scales.near_edge;
+        let other = self.vertex_sigma * scales.other;
+        Tolerances {
+            vertex: self
+                .near_edge
+                .iter()
+                .map(|&is_near| if is_near { near } else { other })
+                .collect(),
+            com: self.base_sigma(Group::Com) * scales.com,
+        }
+    }
+
     /// Draw perturbation `index` at `scales` into `out`; `false` if no attempt was valid.
     pub fn draw_into(
         &self,
@@ -239,20 +279,30 @@ impl<'a> ToleranceProbe<'a> {
         max_attempts: u32,
         out: &mut PerturbedPart,
     ) -> bool {
+        self.draw_with(index, &self.tolerances_at(scales), max_attempts, out)
+    }
+
+    /// Draw perturbation `index` with `tolerances` into `out`: the same standard normal draws
+    /// at any tolerances, only scaled; `false` if no attempt was valid.
+    pub fn draw_with(
+        &self,
+        index: u64,
+        tolerances: &Tolerances,
+        max_attempts: u32,
+        out: &mut PerturbedPart,
+    ) -> bool {
         let mut rng = ChaCha8Rng::from_seed(self.key);
         rng.set_stream(index);
-        let near = self.vertex_sigma * scales.near_edge;
-        let other = self.vertex_sigma * scales.other;
         out.vertices.clear();
         out.vertices.extend_from_slice(&self.nominal);
         for _ in 0..max_attempts.max(1) {
-            for ((v, nominal), &is_near) in out
+            for ((v, nominal), &sigma) in out
                 .vertices
                 .iter_mut()
                 .zip(&self.nominal)
-                .zip(&self.near_edge)
+                .zip(&tolerances.vertex)
             {
-                *v = nominal + standard_normal(&mut rng) * if is_near { near } else { other };
+                *v = nominal + standard_normal(&mut rng) * sigma;
             }
             // Drawn at every scale and in both COM models, so the vertex draws of later
             // attempts stay common too.
@@ -260,7 +310,7 @@ impl<'a> ToleranceProbe<'a> {
             if is_valid_outline(&out.vertices) {
                 out.com = match self.com_model {
                     ComModel::Centroid => area_centroid(&out.vertices),
-                    ComModel::Gaussian { sigma } => self.com + com_noise * (sigma * scales.com),
+                    ComModel::Gaussian { .. } => self.com + com_noise * tolerances.com,
                 };
                 return true;
             }
@@ -270,13 +320,24 @@ impl<'a> ToleranceProbe<'a> {
 
     /// Q of the grasp over perturbations `0..perturbations` at `scales`.
     pub fn quality(&self, scales: Scales, perturbations: u64, max_attempts: u32) -> SuccessRate {
+        self.quality_with(&self.tolerances_at(scales), 0..perturbations, max_attempts)
+    }
+
+    /// Q of the grasp over the perturbations `indices` with `tolerances`.
+    pub fn quality_with(
+        &self,
+        tolerances: &Tolerances,
+        indices: std::ops::Range<u64>,
+        max_attempts: u32,
+    ) -> SuccessRate {
         let mut scratch = Scratch::default();
         let mut perturbed = PerturbedPart::default();
         let mut outcomes = Vec::new();
         let active = [self.grasp];
         let mut successes = 0;
-        for k in 0..perturbations {
-            if !self.draw_into(k, scales, max_attempts, &mut perturbed) {
+        let trials = indices.end.saturating_sub(indices.start);
+        for k in indices {
+            if !self.draw_with(k, tolerances, max_attempts, &mut perturbed) {
                 continue;
             }
             self.evaluator.evaluate(
@@ -290,10 +351,7 @@ impl<'a> ToleranceProbe<'a> {
                 successes += 1;
             }
         }
-        SuccessRate {
-            successes,
-            trials: perturbations,
-        }
+        SuccessRate { successes, trials }
     }
 
     /// The largest scale of `group` (the others at their base) keeping Q at or above the

@@ -1,10 +1,11 @@
-//! The tolerance figure of `grasp tolerance` (the paper's Fig. 11).
+//! The tolerance figures: `grasp tolerance`'s (the paper's Fig. 11 and 12) and `grasp
+//! tolerance optimise`'s (each vertex's least-cost tolerance, coloured by its influence).
 
 use grasp_core::candidates::Grasp;
 use grasp_core::geometry::Point;
 use grasp_core::part::Part;
 use grasp_core::sampling::PerturbedPart;
-use grasp_core::tolerance_bounding::{Group, Scales, ToleranceProbe};
+use grasp_core::tolerance_bounding::{Group, Scales, ToleranceProbe, Tolerances};
 
 use grasp_core::plan::SuccessRate;
 
@@ -55,15 +56,7 @@ pub fn tolerance_figure(
         );
     }
     svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
-    // The grasp: its approach line into the contact point, and jaw 1 there.
-    let start = grasp.contact - grasp.approach * (0.35 * r);
-    svg.line(start, grasp.contact, Style::stroke("#000000", 3.0 * line));
-    let jaw_end = grasp.contact + grasp.jaw_direction() * jaw_width;
-    let back = grasp.approach * (-0.04 * r);
-    svg.polygon(
-        &[grasp.contact, jaw_end, jaw_end + back, grasp.contact + back],
-        Style::stroke("#222222", line).with_fill("#f2b134"),
-    );
+    draw_grasp(&mut svg, grasp, jaw_width, r, line);
     svg.text(
         Point::new(min.x - margin + 0.05 * r, max.y + margin - 0.1 * r),
         0.06 * r,
@@ -77,6 +70,88 @@ pub fn tolerance_figure(
         ),
     );
     svg.finish(900.0)
+}
+
+/// The grasp: its approach line into the contact point, and jaw 1 there.
+fn draw_grasp(svg: &mut Svg, grasp: &Grasp, jaw_width: f64, r: f64, line: f64) {
+    let start = grasp.contact - grasp.approach * (0.35 * r);
+    svg.line(start, grasp.contact, Style::stroke("#000000", 3.0 * line));
+    let jaw_end = grasp.contact + grasp.jaw_direction() * jaw_width;
+    let back = grasp.approach * (-0.04 * r);
+    svg.polygon(
+        &[grasp.contact, jaw_end, jaw_end + back, grasp.contact + back],
+        Style::stroke("#222222", line).with_fill("#f2b134"),
+    );
+}
+
+/// `grasp tolerance optimise`'s picture: the part, 100 perturbations at the tolerances found,
+/// each vertex's two-sigma circle to scale at its new tolerance, coloured by its influence on
+/// Q (red: Q falls most when it loosens; grey: no influence; blue: Q rises), the COM and the
+/// grasp.
+pub fn allocation_figure(
+    part: &Part,
+    probe: &ToleranceProbe,
+    grasp: &Grasp,
+    found: &Tolerances,
+    influence: &[f64],
+    jaw_width: f64,
+) -> String {
+    let r = part.r_max();
+    let widest = found.vertex.iter().copied().fold(0.0, f64::max);
+    let (min, max) = part_bounds(part.vertices());
+    let margin = 0.5 * r + 2.0 * widest.min(r);
+    let mut svg = Svg::new(min, max, margin);
+    let line = 0.004 * r;
+    let perturbations: Vec<PerturbedPart> = (0..100)
+        .filter_map(|k| {
+            let mut perturbed = PerturbedPart::default();
+            probe
+                .draw_with(k, found, 32, &mut perturbed)
+                .then_some(perturbed)
+        })
+        .collect();
+    draw_over_perturbations(&mut svg, part.vertices(), &perturbations, line);
+    let strongest = influence.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    for ((v, &sigma), &effect) in part.vertices().iter().zip(&found.vertex).zip(influence) {
+        let colour = influence_colour(effect, strongest);
+        svg.circle(*v, 2.0 * sigma, Style::stroke(&colour, 1.5 * line));
+        svg.circle(*v, 2.5 * line, Style::filled(&colour));
+    }
+    svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
+    draw_grasp(&mut svg, grasp, jaw_width, r, line);
+    svg.text(
+        Point::new(min.x - margin + 0.05 * r, max.y + margin - 0.1 * r),
+        0.06 * r,
+        "#000000",
+        &format!(
+            "{}: 2-sigma circles at the least-cost tolerances for grasp #{}; red: Q falls as the vertex loosens, grey: no effect",
+            part.name(),
+            probe.grasp(),
+        ),
+    );
+    svg.finish(900.0)
+}
+
+/// Red for the strongest fall of Q, grey for none, blue for a rise, in between linearly.
+fn influence_colour(effect: f64, strongest: f64) -> String {
+    let t = if strongest > 0.0 {
+        (effect / strongest).clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
+    let grey = (150.0, 150.0, 150.0);
+    let towards = if t >= 0.0 {
+        (214.0, 39.0, 40.0)
+    } else {
+        (31.0, 119.0, 180.0)
+    };
+    let mix = |a: f64, b: f64| (a + (b - a) * t.abs()).round() as u8;
+    format!(
+        "#{:02x}{:02x}{:02x}",
+        mix(grey.0, towards.0),
+        mix(grey.1, towards.1),
+        mix(grey.2, towards.2)
+    )
 }
 
 /// Fig. 12: Q against each vertex group's tolerance (as a multiple of the base), with the

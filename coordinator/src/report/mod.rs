@@ -11,6 +11,7 @@ use serde_json::{Value, json};
 
 use crate::scheduler::{AsyncReport, WorkerReport};
 
+pub mod allocation;
 pub mod physics;
 mod result;
 pub mod simulation;

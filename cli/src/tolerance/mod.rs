@@ -1,10 +1,13 @@
 //! `grasp tolerance`: the largest near-edge, other-vertex (and optionally COM) tolerances that
 //! keep one grasp's Q at or above a threshold (Section V-E), with the picture of Fig. 11 and the
-//! sweep of Fig. 12.
+//! sweep of Fig. 12; `grasp tolerance optimise` ([`optimise`]): the least-cost tolerance of
+//! every vertex for a target Q.
+
+pub mod optimise;
 
 use std::path::{Path, PathBuf};
 
-use clap::Args;
+use clap::{Args, Subcommand};
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan};
 use grasp_core::tolerance_bounding::{BoundConfig, BoundKind, ComModel, Group, ToleranceProbe};
@@ -26,6 +29,57 @@ pub enum ComChoice {
     Centroid,
     /// The nominal COM with the part's COM tolerance; also searches a COM bound.
     Gaussian,
+}
+
+/// `grasp tolerance PART ...` (the bounds), or `grasp tolerance optimise PART ...`. Parsed by
+/// hand: a derived struct with both would build the bounds' arguments (and miss their PART)
+/// under the subcommand too.
+#[derive(Debug)]
+pub enum ToleranceCommand {
+    Bound(Box<ToleranceArgs>),
+    Action(ToleranceAction),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ToleranceAction {
+    /// The least-cost tolerance of every vertex keeping one grasp's Q at or above a target,
+    /// with each vertex's influence on Q, a check on fresh perturbations, and the picture.
+    Optimise(Box<optimise::OptimiseArgs>),
+}
+
+impl clap::FromArgMatches for ToleranceCommand {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        if matches.subcommand().is_some() {
+            ToleranceAction::from_arg_matches(matches).map(ToleranceCommand::Action)
+        } else {
+            ToleranceArgs::from_arg_matches(matches).map(|a| ToleranceCommand::Bound(Box::new(a)))
+        }
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(matches)?;
+        Ok(())
+    }
+}
+
+impl Args for ToleranceCommand {
+    fn augment_args(command: clap::Command) -> clap::Command {
+        ToleranceAction::augment_subcommands(ToleranceArgs::augment_args(command))
+            .args_conflicts_with_subcommands(true)
+            .subcommand_negates_reqs(true)
+    }
+
+    fn augment_args_for_update(command: clap::Command) -> clap::Command {
+        Self::augment_args(command)
+    }
+}
+
+/// Run `grasp tolerance` or its `optimise`.
+pub fn run_command(command: ToleranceCommand) -> Result<(), CliError> {
+    match command {
+        ToleranceCommand::Bound(args) => run(*args),
+        ToleranceCommand::Action(ToleranceAction::Optimise(args)) => optimise::run(*args),
+    }
 }
 
 #[derive(Debug, Args)]
@@ -101,7 +155,7 @@ pub fn run(args: ToleranceArgs) -> Result<(), CliError> {
         Path::new("grasp-out").join(format!("{}-tolerance", safe_folder_name(part.name())))
     });
     check_output_dir(&out)?;
-    let grasp = choose_grasp(&args, &part, &context, &plan_config)?;
+    let grasp = choose_grasp(args.grasp, &part, &context, &plan_config)?;
     let com_model = match args.com {
         ComChoice::Centroid => ComModel::Centroid,
         ComChoice::Gaussian => ComModel::Gaussian {
@@ -162,14 +216,14 @@ fn request_of(args: &ToleranceArgs) -> ToleranceRequest {
     }
 }
 
-/// The grasp asked for (checked), or the best of a plan.
+/// The grasp asked for (checked), or the best of a plan under `plan_config`.
 fn choose_grasp(
-    args: &ToleranceArgs,
+    grasp: Option<usize>,
     part: &Part,
     context: &JobContext,
     plan_config: &PlanConfig,
 ) -> Result<usize, CliError> {
-    if let Some(id) = args.grasp {
+    if let Some(id) = grasp {
         ToleranceProbe::new(part, context, id, ComModel::Centroid, 0)?;
         return Ok(id);
     }

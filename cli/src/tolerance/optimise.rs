@@ -1,0 +1,288 @@
+//! `grasp tolerance optimise`: the least-cost tolerance of every vertex keeping one grasp's Q
+//! at or above a target (`grasp_core::tolerance_allocation`), from a cost file or the
+//! documented default, with each vertex's influence on Q, a check on fresh perturbations, a
+//! table, `allocation.json`, `allocation.csv` and `allocation.svg`.
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Instant;
+
+use clap::Args;
+use grasp_core::part::Part;
+use grasp_core::plan::{JobContext, PlanSettings, Progress};
+use grasp_core::tolerance_allocation::{
+    AllocationConfig, CostFile, VertexCosts, allocate, sensitivity,
+};
+use grasp_core::tolerance_bounding::{ComModel, Scales, ToleranceProbe, Tolerances};
+
+use super::{ComChoice, choose_grasp};
+use crate::args::{ModelArgs, PartArg};
+use crate::{BadFlags, CliError, load_part_with_tolerance};
+use grasp_coordinator::files::{
+    BadInput, check_output_dir, ensure_dir, read_bounded_text, safe_folder_name, write_files,
+};
+use grasp_coordinator::render::tolerance::allocation_figure;
+use grasp_coordinator::report::allocation::{AllocationFile, AllocationReport, AllocationRequest};
+use grasp_coordinator::report::table::csv_text;
+
+/// The largest cost file read: a model and a range per vertex.
+const MAX_COST_FILE_BYTES: u64 = 1024 * 1024;
+
+/// Which grasp: an id, or the best of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraspChoice {
+    Best,
+    Id(usize),
+}
+
+impl FromStr for GraspChoice {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<GraspChoice, String> {
+        match text {
+            "best" => Ok(GraspChoice::Best),
+            id => id
+                .parse()
+                .map(GraspChoice::Id)
+                .map_err(|_| format!("{id:?} is neither a grasp id (0, 1, ...) nor `best`")),
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct OptimiseArgs {
+    #[command(flatten)]
+    pub part: PartArg,
+
+    #[command(flatten)]
+    pub model: ModelArgs,
+
+    /// Q the grasp must keep, in [0, 1].
+    #[arg(long, allow_negative_numbers = true, value_name = "Q")]
+    pub target: f64,
+
+    /// Hold the target by Q's 95% lower bound instead of by Q.
+    #[arg(long)]
+    pub by_bound: bool,
+
+    /// The grasp: an id, or `best` (the best grasp of a plan with --plan-perturbations).
+    #[arg(long, value_name = "ID|best", default_value = "best")]
+    pub grasp: GraspChoice,
+
+    /// The cost file (docs/tolerance-costs.md). Default: a cost of 1 / sigma (sigma in R_max)
+    /// at every vertex, made to anywhere from a tenth to ten times the part's vertex
+    /// tolerance.
+    #[arg(long, value_name = "FILE")]
+    pub cost: Option<PathBuf>,
+
+    /// Perturbations per Q estimate during the search.
+    #[arg(long, short = 'n', value_name = "N", default_value_t = 500)]
+    pub perturbations: u64,
+
+    /// Perturbations of the validation after the search's, and as many again for the
+    /// certificate.
+    #[arg(long, value_name = "N", default_value_t = 5000)]
+    pub check_perturbations: u64,
+
+    /// Steps of each vertex's tolerance ladder from its tightest to its loosest.
+    #[arg(long, value_name = "COUNT", default_value_t = 16)]
+    pub rungs: usize,
+
+    /// Perturbations of the plan that picks the best grasp (with --grasp best).
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    pub plan_perturbations: u64,
+
+    /// The COM model: the part's COM tolerance around its COM (as the planner draws it), or
+    /// each perturbation's area centroid.
+    #[arg(long, value_enum, default_value_t = ComChoice::Gaussian)]
+    pub com: ComChoice,
+
+    /// No progress bar.
+    #[arg(long, short = 'q')]
+    pub quiet: bool,
+
+    /// Output folder (default: grasp-out/<part name>-allocation).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
+    let part = load_part_with_tolerance(&args.part, &args.model)?;
+    let config = AllocationConfig {
+        target: args.target,
+        by_lower_bound: args.by_bound,
+        perturbations: args.perturbations,
+        check_perturbations: args.check_perturbations,
+        rungs: args.rungs,
+        ..AllocationConfig::default()
+    };
+    // Everything the user gave is checked before the plan that picks the grasp.
+    config.validate()?;
+    let costs = match &args.cost {
+        Some(path) => read_cost_file(path, &part)?,
+        None if part.tolerance().resolve(part.r_max()).vertex <= 0.0 => {
+            return Err(BadFlags::combination(
+                "the part's vertex tolerance is zero, and the default costs range from a tenth to ten times it: give --cost with each vertex's range, or a --vertex-sigma",
+            )
+            .into());
+        }
+        None => VertexCosts::default_for(&part),
+    };
+    costs.validate(part.vertices().len(), part.r_max())?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        Path::new("grasp-out").join(format!("{}-allocation", safe_folder_name(part.name())))
+    });
+    check_output_dir(&out)?;
+    let plan_config = PlanSettings {
+        perturbations: Some(args.plan_perturbations),
+        ..args.model.settings_for(&part)?
+    }
+    .resolve()?;
+    let context = JobContext::new(&part, &plan_config)?;
+    let id = match args.grasp {
+        GraspChoice::Best => None,
+        GraspChoice::Id(id) => Some(id),
+    };
+    let grasp = choose_grasp(id, &part, &context, &plan_config)?;
+    let com_model = match args.com {
+        ComChoice::Centroid => ComModel::Centroid,
+        ComChoice::Gaussian => ComModel::Gaussian {
+            sigma: part.tolerance().resolve(part.r_max()).com,
+        },
+    };
+    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)?;
+    let started = Instant::now();
+    let base = probe.tolerances_at(Scales::BASE);
+    let influences = sensitivity(&probe, &base, config.perturbations, config.max_attempts);
+    let most_steps = costs.vertices.len() as u64 * config.rungs as u64;
+    let bar = crate::progress_bar(args.quiet, most_steps, "loosening steps (at most)");
+    let report = |p: Progress| {
+        if let Some(bar) = &bar {
+            bar.set_position(p.evaluated);
+        }
+    };
+    let allocation = allocate(&probe, &costs, &config, &report)?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+    let file = AllocationReport {
+        part: &part,
+        probe: &probe,
+        costs: &costs,
+        config: &config,
+        allocation: &allocation,
+        sensitivity: &influences,
+        request: AllocationRequest {
+            seed: args.model.seed,
+            com_model: match args.com {
+                ComChoice::Centroid => "centroid",
+                ComChoice::Gaussian => "gaussian",
+            },
+            cost_file: args.cost.as_ref().map(|p| p.display().to_string()),
+        },
+        elapsed_ms,
+    }
+    .file();
+    let found = Tolerances {
+        vertex: allocation.sigmas.clone(),
+        com: base.com,
+    };
+    let influence: Vec<f64> = file.vertices.iter().map(|v| v.influence).collect();
+    ensure_dir(&out)?;
+    let files = [
+        (
+            "allocation.json",
+            serde_json::to_string_pretty(&file)? + "\n",
+        ),
+        ("allocation.csv", csv_text(&file.vertices)?),
+        (
+            "allocation.svg",
+            allocation_figure(
+                &part,
+                &probe,
+                &context.candidates.grasps[grasp],
+                &found,
+                &influence,
+                context.model.jaw_width,
+            ),
+        ),
+    ];
+    write_files(&out, &files)?;
+    print_allocation(&file);
+    Ok(())
+}
+
+/// A cost file, checked against the part: the error names the file and the field.
+fn read_cost_file(path: &Path, part: &Part) -> Result<VertexCosts, CliError> {
+    let text = read_bounded_text(path, MAX_COST_FILE_BYTES)?;
+    let file: CostFile = serde_json::from_str(&text).map_err(|e| {
+        BadInput(anyhow::anyhow!(
+            "{} is not a cost file (docs/tolerance-costs.md): {e}",
+            path.display()
+        ))
+    })?;
+    file.resolve(part)
+        .map_err(|e| BadInput(anyhow::anyhow!("{}: {e}", path.display())).into())
+}
+
+fn print_allocation(file: &AllocationFile) {
+    let by = if file.by_lower_bound {
+        "Q's 95% lower bound"
+    } else {
+        "Q"
+    };
+    println!(
+        "grasp         #{} ({by} must stay >= {}), {} perturbations a step",
+        file.grasp, file.target, file.perturbations
+    );
+    println!(
+        "{:>6} {:>10} {:>10} {:>11} {:>11} {:>7} {:>10} {:>10}",
+        "vertex", "x", "y", "part sigma", "new sigma", "x part", "influence", "cost"
+    );
+    for v in &file.vertices {
+        println!(
+            "{:>6} {:>10.3} {:>10.3} {:>11.4} {:>11.4} {:>7.2} {:>10.3} {:>10.3}",
+            v.vertex,
+            v.x,
+            v.y,
+            v.base_sigma,
+            v.sigma,
+            v.sigma / v.base_sigma,
+            v.influence,
+            v.cost
+        );
+    }
+    let (cost, q) = (&file.cost, &file.quality);
+    println!(
+        "cost          {:.3} at the part's tolerance -> {:.3} (all tightest {:.3})",
+        cost.base, cost.found, cost.tightest
+    );
+    println!(
+        "Q             {:.3} at the part's tolerance -> {:.3} on the search's perturbations",
+        q.base.q, q.found.q
+    );
+    if file.backed_off > 0 {
+        println!(
+            "validation    Q {:.3} on {} fresh perturbations, after undoing the search's last {} of {} steps",
+            q.validation.q,
+            q.validation.trials,
+            file.backed_off,
+            file.steps + file.backed_off
+        );
+    }
+    println!(
+        "certificate   Q {:.3} (95% lower bound {:.3}) on {} more: {}",
+        q.certificate.q,
+        q.certificate.q_lower95,
+        q.certificate.trials,
+        match (file.reachable, file.certified) {
+            (false, _) => format!(
+                "target unreachable: the best Q found is {:.3} (tightest {:.3})",
+                q.found.q, q.tightest.q
+            ),
+            (true, true) => "certified".to_owned(),
+            (true, false) => format!("NOT certified: below the target by {by}"),
+        }
+    );
+}

@@ -1,0 +1,196 @@
+//! `allocation.json` and `allocation.csv` of `grasp tolerance optimise`: the least-cost
+//! tolerance of every vertex for one grasp, beside the part's own, with each vertex's cost
+//! and influence on Q, and Q with its check (docs/result-format.md, "Tolerance allocation").
+
+use grasp_core::part::Part;
+use grasp_core::plan::SuccessRate;
+use grasp_core::tolerance_allocation::{
+    Allocation, AllocationConfig, CostModel, Sensitivity, Start, VertexCosts,
+};
+use grasp_core::tolerance_bounding::{Scales, ToleranceProbe};
+use serde::Serialize;
+
+/// The format's name and version in `allocation.json`.
+pub const FORMAT: &str = "grasp-tolerance-allocation";
+pub const VERSION: u32 = 1;
+
+/// What was asked, beside the allocation's own settings.
+#[derive(Debug, Clone, Serialize)]
+pub struct AllocationRequest {
+    pub seed: u64,
+    /// `centroid` or `gaussian`.
+    pub com_model: &'static str,
+    /// The cost file read, or `None` for the documented default.
+    pub cost_file: Option<String>,
+}
+
+/// `allocation.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct AllocationFile {
+    pub format: &'static str,
+    pub version: u32,
+    pub part: String,
+    pub units: String,
+    pub grasp: usize,
+    pub target: f64,
+    /// The target holds for Q's 95% lower bound rather than for Q.
+    pub by_lower_bound: bool,
+    pub perturbations: u64,
+    pub check_perturbations: u64,
+    pub rungs: usize,
+    #[serde(flatten)]
+    pub request: AllocationRequest,
+    /// The COM's standard deviation during the search (part units; the part's, unchanged).
+    pub com_sigma: f64,
+    pub vertices: Vec<VertexRow>,
+    pub cost: Costs,
+    pub quality: Qualities,
+    /// The target is reached at either start; if not, the tolerances are the better start's.
+    pub reachable: bool,
+    /// The certificate, on perturbations neither the search nor the back-off saw, holds the
+    /// target too.
+    pub certified: bool,
+    /// Loosening steps kept, and the search's last steps undone on the validation set.
+    pub steps: usize,
+    pub backed_off: usize,
+    pub evaluations: u64,
+    pub elapsed_ms: f64,
+}
+
+/// One vertex: where it is, its tolerances, its cost and its influence.
+#[derive(Debug, Clone, Serialize)]
+pub struct VertexRow {
+    /// Its index in the part file.
+    pub vertex: usize,
+    pub x: f64,
+    pub y: f64,
+    /// The part's own tolerance, the one found, and the range the process can make (part
+    /// units).
+    pub base_sigma: f64,
+    pub sigma: f64,
+    pub min_sigma: f64,
+    pub max_sigma: f64,
+    #[serde(skip)]
+    pub model: CostModel,
+    pub base_cost: f64,
+    pub cost: f64,
+    /// How much Q falls when this vertex alone goes to twice its base tolerance.
+    pub influence: f64,
+}
+
+/// The part's cost at its own tolerances, at every vertex's tightest, and as found.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Costs {
+    pub base: f64,
+    pub tightest: f64,
+    pub found: f64,
+}
+
+/// Q (with its 95% lower bound) at each point the search knows.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Qualities {
+    pub base: Quality,
+    pub tightest: Quality,
+    /// On the search's perturbations.
+    pub found: Quality,
+    /// On the validation's (the `check_perturbations` after the search's).
+    pub validation: Quality,
+    /// On the certificate's (as many again, seen by neither).
+    pub certificate: Quality,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Quality {
+    pub successes: u64,
+    pub trials: u64,
+    pub q: f64,
+    pub q_lower95: f64,
+}
+
+impl From<SuccessRate> for Quality {
+    fn from(rate: SuccessRate) -> Quality {
+        Quality {
+            successes: rate.successes,
+            trials: rate.trials,
+            q: rate.q(),
+            q_lower95: rate.q_lower95(),
+        }
+    }
+}
+
+/// Everything `allocation.json` says, from the search's parts.
+pub struct AllocationReport<'a> {
+    pub part: &'a Part,
+    pub probe: &'a ToleranceProbe<'a>,
+    pub costs: &'a VertexCosts,
+    pub config: &'a AllocationConfig,
+    pub allocation: &'a Allocation,
+    pub sensitivity: &'a [Sensitivity],
+    pub request: AllocationRequest,
+    pub elapsed_ms: f64,
+}
+
+impl AllocationReport<'_> {
+    /// The file.
+    pub fn file(&self) -> AllocationFile {
+        let base = self.probe.tolerances_at(Scales::BASE);
+        let allocation = self.allocation;
+        let vertices = (0..self.costs.vertices.len())
+            .map(|i| {
+                let cost = &self.costs.vertices[i];
+                let at = self.part.vertices()[i];
+                VertexRow {
+                    vertex: self.part.source_index()[i],
+                    x: at.x,
+                    y: at.y,
+                    base_sigma: base.vertex[i],
+                    sigma: allocation.sigmas[i],
+                    min_sigma: cost.min_sigma,
+                    max_sigma: cost.max_sigma,
+                    model: cost.model,
+                    base_cost: cost.model.cost(base.vertex[i]),
+                    cost: cost.model.cost(allocation.sigmas[i]),
+                    influence: self.sensitivity.get(i).map_or(0.0, Sensitivity::influence),
+                }
+            })
+            .collect();
+        let start = |s: &Start| Quality::from(s.quality);
+        AllocationFile {
+            format: FORMAT,
+            version: VERSION,
+            part: self.part.name().to_owned(),
+            units: self.part.units().to_owned(),
+            grasp: self.probe.grasp(),
+            target: self.config.target,
+            by_lower_bound: self.config.by_lower_bound,
+            perturbations: self.config.perturbations,
+            check_perturbations: self.config.check_perturbations,
+            rungs: self.config.rungs,
+            request: self.request.clone(),
+            com_sigma: base.com,
+            vertices,
+            cost: Costs {
+                base: self.costs.total(&base.vertex),
+                tightest: allocation.tightest.cost,
+                found: allocation.cost,
+            },
+            quality: Qualities {
+                base: Quality::from(self.probe.quality_with(
+                    &base,
+                    0..self.config.perturbations,
+                    self.config.max_attempts,
+                )),
+                tightest: start(&allocation.tightest),
+                found: allocation.quality.into(),
+                validation: allocation.validation.into(),
+                certificate: allocation.certificate.into(),
+            },
+            reachable: allocation.reachable,
+            certified: allocation.certified(self.config),
+            steps: allocation.steps,
+            backed_off: allocation.backed_off,
+            evaluations: allocation.evaluations,
+            elapsed_ms: self.elapsed_ms,
+        }
+    }
+}

@@ -1,0 +1,273 @@
+//! `grasp tolerance optimise` as a user runs it: its files and their invariants, determinism,
+//! a cost file scaled, an unreachable target, and every bad input refused with exit status 2,
+//! naming the problem and writing nothing.
+
+use std::path::{Path, PathBuf};
+
+use grasp_tests::{example_part, expect_refused, grasp, stderr, stdout};
+use serde_json::Value;
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// `grasp tolerance optimise` on `part` at `target` with small settings and `extra` flags;
+/// the folder it wrote.
+fn optimise(dir: &Path, name: &str, part: &str, target: &str, extra: &[&str]) -> (PathBuf, String) {
+    let out = dir.join(name);
+    let part = example_part(part);
+    let mut args = vec![
+        "tolerance",
+        "optimise",
+        part.to_str().expect("utf-8"),
+        "--target",
+        target,
+        "-n",
+        "200",
+        "--check-perturbations",
+        "1000",
+        "--rungs",
+        "8",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
+    args.extend_from_slice(extra);
+    let output = grasp(&args, dir);
+    assert!(output.status.success(), "{args:?}: {}", stderr(&output));
+    (out, stdout(&output))
+}
+
+fn json(out: &Path) -> Value {
+    serde_json::from_str(&read(&out.join("allocation.json"))).expect("JSON")
+}
+
+fn sigmas(file: &Value) -> Vec<f64> {
+    file["vertices"]
+        .as_array()
+        .expect("vertices")
+        .iter()
+        .map(|v| v["sigma"].as_f64().expect("sigma"))
+        .collect()
+}
+
+#[test]
+fn an_allocation_saves_cost_keeps_the_target_and_is_the_same_every_time() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (out, printed) = optimise(dir.path(), "a", "l-bracket", "0.8", &[]);
+    let file = json(&out);
+    assert_eq!(file["format"], "grasp-tolerance-allocation");
+    assert_eq!(file["reachable"], true);
+    let vertices = file["vertices"].as_array().expect("vertices");
+    assert_eq!(vertices.len(), 6);
+    for v in vertices {
+        let (sigma, lo, hi) = (
+            v["sigma"].as_f64().unwrap(),
+            v["min_sigma"].as_f64().unwrap(),
+            v["max_sigma"].as_f64().unwrap(),
+        );
+        assert!(lo <= sigma && sigma <= hi, "{v}");
+    }
+    let cost = &file["cost"];
+    assert!(cost["found"].as_f64() < cost["base"].as_f64(), "{cost}");
+    let q = &file["quality"];
+    assert!(q["found"]["q"].as_f64().unwrap() >= 0.8, "{q}");
+    assert_eq!(q["certificate"]["trials"], 1000);
+    assert_eq!(
+        file["certified"],
+        q["certificate"]["q"].as_f64().unwrap() >= 0.8
+    );
+    // The table, the CSV (one row a vertex) and the picture.
+    assert!(printed.contains("certificate"), "{printed}");
+    let csv = read(&out.join("allocation.csv"));
+    assert_eq!(csv.lines().count(), 7, "{csv}");
+    assert!(csv.starts_with("vertex,x,y,base_sigma,sigma"), "{csv}");
+    assert!(read(&out.join("allocation.svg")).starts_with("<?xml"));
+    // Deterministic for a seed, apart from the time it took.
+    let (again, _) = optimise(dir.path(), "b", "l-bracket", "0.8", &[]);
+    let mut second = json(&again);
+    let mut first = file.clone();
+    for f in [&mut first, &mut second] {
+        f["elapsed_ms"] = Value::Null;
+    }
+    assert_eq!(first, second);
+}
+
+#[test]
+fn scaling_every_cost_leaves_the_tolerances_unchanged() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let costs = |b: f64| {
+        let path = dir.path().join(format!("cost-{b}.json"));
+        let text = format!(
+            r#"{{"default": {{"model": {{"reciprocal_power": {{"a": 0, "b": {b}, "k": 1.5}}}},
+                "min_sigma": {{"fraction_of_r_max": 0.002}}, "max_sigma": {{"fraction_of_r_max": 0.1}}}},
+              "vertices": [{{"vertex": 0, "model": {{"exponential": {{"a": {b}, "b": {b}, "c": 0.5}}}},
+                "min_sigma": {{"absolute": 0.1}}, "max_sigma": {{"absolute": 2}}}}]}}"#
+        );
+        std::fs::write(&path, text).expect("write");
+        path
+    };
+    let (one, four) = (costs(1.0), costs(4.0));
+    let run = |name: &str, file: &Path| {
+        let (out, _) = optimise(
+            dir.path(),
+            name,
+            "rectangle",
+            "0.9",
+            &["--cost", file.to_str().expect("utf-8")],
+        );
+        json(&out)
+    };
+    let (a, b) = (run("one", &one), run("four", &four));
+    assert_eq!(sigmas(&a), sigmas(&b));
+    let found = |f: &Value| f["cost"]["found"].as_f64().unwrap();
+    assert!((found(&b) - 4.0 * found(&a)).abs() <= 1e-9 * found(&b));
+    // The file's own vertex 0 took its exponential model and its range.
+    let zero = a["vertices"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["vertex"] == 0)
+        .expect("vertex 0");
+    assert_eq!(zero["max_sigma"], 2.0);
+}
+
+#[test]
+fn an_unreachable_target_is_reported_with_the_best_reachable_q() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The thin bar's best grasp is far from Q = 1 by its 95% lower bound on 200 perturbations.
+    let (out, printed) = optimise(dir.path(), "u", "thin-bar", "1", &["--by-bound"]);
+    let file = json(&out);
+    assert_eq!(file["reachable"], false);
+    assert_eq!(file["certified"], false);
+    assert!(
+        printed.contains("target unreachable: the best Q found is"),
+        "{printed}"
+    );
+}
+
+#[test]
+fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rectangle = example_part("rectangle");
+    let rectangle = rectangle.to_str().expect("utf-8");
+    let out = dir.path().join("never");
+    let out = out.to_str().expect("utf-8");
+    let cost = |name: &str, text: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).expect("write");
+        path.to_string_lossy().into_owned()
+    };
+    let entry = r#""model": {"reciprocal": {"a": 0, "b": 1}}, "min_sigma": {"absolute": 0.1}, "max_sigma": {"absolute": 1}"#;
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--target".into(), "1.5".into()], "invalid target"),
+        (vec!["--target".into(), "NaN".into()], "invalid target"),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--grasp".into(),
+                "first".into(),
+            ],
+            "neither a grasp id",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--grasp".into(),
+                "100000".into(),
+            ],
+            "grasp 100000 does not exist",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--rungs".into(),
+                "0".into(),
+            ],
+            "invalid rungs",
+        ),
+        (
+            vec!["--target".into(), "0.5".into(), "-n".into(), "0".into()],
+            "perturbations",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                "/nonexistent/cost.json".into(),
+            ],
+            "/nonexistent/cost.json",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                cost(
+                    "unknown.json",
+                    &format!(r#"{{"default": {{{entry}}}, "volume": 3}}"#),
+                ),
+            ],
+            "volume",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                cost(
+                    "missing.json",
+                    r#"{"default": {"model": {"reciprocal": {"a": 0, "b": 1}}, "min_sigma": {"absolute": 0.1}}}"#,
+                ),
+            ],
+            "max_sigma",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                cost(
+                    "negative.json",
+                    r#"{"default": {"model": {"reciprocal": {"a": 0, "b": -1}}, "min_sigma": {"absolute": 0.1}, "max_sigma": {"absolute": 1}}}"#,
+                ),
+            ],
+            "cost coefficient b = -1",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                cost(
+                    "range.json",
+                    r#"{"default": {"model": {"reciprocal": {"a": 0, "b": 1}}, "min_sigma": {"absolute": 2}, "max_sigma": {"absolute": 1}}}"#,
+                ),
+            ],
+            "tolerance range",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                cost(
+                    "vertex.json",
+                    &format!(
+                        r#"{{"default": {{{entry}}}, "vertices": [{{"vertex": 9, {entry}}}]}}"#
+                    ),
+                ),
+            ],
+            "vertex 9 is not a vertex of the part",
+        ),
+    ];
+    for (flags, needle) in cases {
+        let mut args = vec!["tolerance", "optimise", rectangle, "--out", out];
+        args.extend(flags.iter().map(String::as_str));
+        expect_refused(&args, dir.path(), needle);
+        assert!(!Path::new(out).exists(), "{flags:?} wrote results");
+    }
+}
