@@ -343,6 +343,45 @@ def tolerance(
     """The tolerance bounds of one grasp (Section V-E): tolerance.json as `grasp tolerance`
     writes it. Raises InvalidParameter."""
 
+def optimise_tolerances(
+    part: Part,
+    target: float,
+    *,
+    grasp: Optional[int] = None,
+    by_bound: bool = False,
+    cost: Optional[dict[str, Any]] = None,
+    perturbations: int = 500,
+    check_perturbations: int = 5000,
+    rungs: int = 16,
+    plan_perturbations: int = 100,
+    com: str = "gaussian",
+    seed: Optional[int] = None,
+    dc: Optional[float] = None,
+    rho: Optional[float] = None,
+    angles: Optional[int] = None,
+    max_angle: Optional[float] = None,
+    angle_list: Optional[Sequence[float]] = None,
+    jaw_width: Optional[float] = None,
+    jaw_width_abs: Optional[float] = None,
+    mu: Optional[float] = None,
+    gripper: Optional[dict[str, Any]] = None,
+    stroke: Optional[float] = None,
+    stroke_abs: Optional[float] = None,
+    jaw_depth: Optional[float] = None,
+    jaw_depth_abs: Optional[float] = None,
+    approach_gap: Optional[float] = None,
+    approach_gap_abs: Optional[float] = None,
+    closing_force: Optional[float] = None,
+    vertex_sigma: Optional[float] = None,
+    com_sigma: Optional[float] = None,
+    vertex_sigma_abs: Optional[float] = None,
+    com_sigma_abs: Optional[float] = None,
+) -> dict[str, Any]:
+    """The least-cost tolerance of every vertex keeping one grasp's Q (or its 95% lower bound,
+    by_bound=True) at or above target, with each vertex's influence, a validation and a
+    certificate (docs/tolerance-costs.md): allocation.json as `grasp tolerance optimise`
+    writes it. `cost` is the cost file's contents. Raises InvalidParameter."""
+
 class LocalCluster:
     """Worker processes on this machine, on loopback with a token of their own:
     `with LocalCluster(4) as cluster: plan(part, **cluster.keywords)`."""

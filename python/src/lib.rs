@@ -1138,6 +1138,7 @@ fn grasp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(outcome::load, m)?)?;
     m.add_function(wrap_pyfunction!(inspect::inspect, m)?)?;
     m.add_function(wrap_pyfunction!(tolerance::tolerance, m)?)?;
+    m.add_function(wrap_pyfunction!(tolerance::optimise_tolerances, m)?)?;
     m.add_class::<cluster::LocalCluster>()?;
     m.add_function(wrap_pyfunction!(cluster::_serve_worker, m)?)?;
     m.add_class::<simulate::SimulationOutcome>()?;

@@ -1,11 +1,16 @@
 //! `grasp.tolerance`: the largest near-edge, other-vertex (and with a Gaussian COM, COM)
 //! tolerances that keep one grasp's Q at or above a threshold (the paper's Section V-E), by the
-//! library's own search (`report::tolerance::find_bounds`), as `grasp tolerance` runs it.
+//! library's own search (`report::tolerance::find_bounds`), as `grasp tolerance` runs it;
+//! `grasp.optimise_tolerances`: the least-cost tolerance of every vertex for a target Q
+//! (`report::allocation::optimise`), as `grasp tolerance optimise` runs it.
 
+use grasp_coordinator::report::allocation::{AllocationRequest, optimise};
 use grasp_coordinator::report::tolerance::{
     SearchSpan, ToleranceRequest, find_bounds, tolerance_json,
 };
-use grasp_core::plan::{JobContext, PlanOutputs, PlanSettings, plan_until};
+use grasp_core::part::Part as CorePart;
+use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan_until};
+use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, VertexCosts};
 use grasp_core::tolerance_bounding::{BoundConfig, ComModel, ToleranceProbe};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -85,48 +90,14 @@ pub fn tolerance<'py>(
             span.sweep_max, span.sweep_steps
         )));
     }
-    let (com_model, com_name) = match com.as_str() {
-        "centroid" => (ComModel::Centroid, "centroid"),
-        "gaussian" => (
-            ComModel::Gaussian {
-                sigma: part.tolerance().resolve(part.r_max()).com,
-            },
-            "gaussian",
-        ),
-        other => {
-            return Err(invalid_parameter(format!(
-                "invalid com = {other:?}: \"centroid\" or \"gaussian\""
-            )));
-        }
-    };
+    let (com_model, com_name) = com_model(&com, &part)?;
     let span = SearchSpan {
         with_com: matches!(com_model, ComModel::Gaussian { .. }),
         ..span
     };
     let plan_config = resolve_for(settings, &part)?;
     let context = JobContext::new(&part, &plan_config).map_err(plan_error)?;
-    let grasp = match grasp {
-        Some(id) => id,
-        None => {
-            // The best grasp of a plan, stoppable like any plan.
-            let interruption = Interruption::new();
-            let planned = interruption.run(py, || {
-                plan_until(
-                    &part,
-                    &plan_config,
-                    PlanOutputs::default(),
-                    &|_| {},
-                    interruption.stop(),
-                )
-            });
-            if let Some(error) = interruption.raised("the plan") {
-                return Err(error);
-            }
-            planned.map_err(plan_error)?.best.ok_or_else(|| {
-                invalid_parameter("no candidate grasp succeeds on any perturbation: give grasp=ID")
-            })?
-        }
-    };
+    let grasp = choose_grasp(py, &part, &plan_config, grasp)?;
     let probe = ToleranceProbe::new(&part, &context, grasp, com_model, plan_config.seed)
         .map_err(invalid_parameter)?;
     let findings = py
@@ -140,5 +111,152 @@ pub fn tolerance<'py>(
     };
     let report = tolerance_json(&part, &probe, &request, &findings);
     let text = serde_json::to_string(&report).map_err(crate::formatting_failed)?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// The grasp given, or the best of a plan under `plan_config` (stoppable like any plan).
+fn choose_grasp(
+    py: Python<'_>,
+    part: &CorePart,
+    plan_config: &PlanConfig,
+    grasp: Option<usize>,
+) -> PyResult<usize> {
+    if let Some(id) = grasp {
+        return Ok(id);
+    }
+    let interruption = Interruption::new();
+    let planned = interruption.run(py, || {
+        plan_until(
+            part,
+            plan_config,
+            PlanOutputs::default(),
+            &|_| {},
+            interruption.stop(),
+        )
+    });
+    if let Some(error) = interruption.raised("the plan") {
+        return Err(error);
+    }
+    planned.map_err(plan_error)?.best.ok_or_else(|| {
+        invalid_parameter("no candidate grasp succeeds on any perturbation: give grasp=ID")
+    })
+}
+
+/// The COM model of a `com` keyword, and its name in the outputs.
+fn com_model(com: &str, part: &CorePart) -> PyResult<(ComModel, &'static str)> {
+    match com {
+        "centroid" => Ok((ComModel::Centroid, "centroid")),
+        "gaussian" => Ok((
+            ComModel::Gaussian {
+                sigma: part.tolerance().resolve(part.r_max()).com,
+            },
+            "gaussian",
+        )),
+        other => Err(invalid_parameter(format!(
+            "invalid com = {other:?}: \"centroid\" or \"gaussian\""
+        ))),
+    }
+}
+
+/// The least-cost tolerance of every vertex keeping one grasp's Q (or, with `by_bound`, its
+/// 95% lower bound) at or above `target`: each vertex's influence on Q, the search from the
+/// cheaper start that reaches the target, its validation and its certificate
+/// (docs/tolerance-costs.md).
+///
+/// Parameters
+/// ----------
+/// part : Part
+/// target : float
+///     Q the grasp must keep, in [0, 1].
+/// grasp : int, optional
+///     The grasp, by id (default: the best grasp of a plan of `plan_perturbations`).
+/// by_bound : bool, default False
+///     Hold the target by Q's 95% lower bound.
+/// cost : dict, optional
+///     The cost file's contents (docs/tolerance-costs.md); default 1 / sigma (sigma in R_max)
+///     at every vertex, from a tenth to ten times the part's vertex tolerance.
+/// perturbations : int, default 500 / check_perturbations : int, default 5000
+///     Per Q estimate of the search; of the validation and again of the certificate.
+/// rungs : int, default 16
+///     Steps of each vertex's tolerance ladder.
+/// plan_perturbations : int, default 100
+/// com : str, default "gaussian"
+///     "gaussian" (the part's COM tolerance, as the planner draws it) or "centroid".
+/// seed, dc, rho, angles, ..., vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
+///     As for `plan`.
+///
+/// Returns
+/// -------
+/// dict
+///     allocation.json as `grasp tolerance optimise` writes it.
+#[pyfunction]
+#[pyo3(signature = (part, target, **keywords))]
+#[pyo3(
+    text_signature = "(part, target, *, grasp=None, by_bound=False, cost=None, perturbations=500, check_perturbations=5000, rungs=16, plan_perturbations=100, com='gaussian', seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+)]
+pub fn optimise_tolerances<'py>(
+    py: Python<'py>,
+    part: &Part,
+    target: f64,
+    keywords: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let mut kw = Keywords::new(py, keywords, "optimise_tolerances")?;
+    let grasp: Option<usize> = kw.take("grasp")?;
+    let defaults = AllocationConfig::default();
+    let config = AllocationConfig {
+        target,
+        by_lower_bound: kw.take("by_bound")?.unwrap_or(false),
+        perturbations: kw.take("perturbations")?.unwrap_or(defaults.perturbations),
+        check_perturbations: kw
+            .take("check_perturbations")?
+            .unwrap_or(defaults.check_perturbations),
+        rungs: kw.take("rungs")?.unwrap_or(defaults.rungs),
+        ..defaults
+    };
+    let cost: Option<Bound<'py, PyAny>> = kw.take("cost")?;
+    let plan_perturbations: u64 = kw.take("plan_perturbations")?.unwrap_or(100);
+    let com: String = kw.take("com")?.unwrap_or_else(|| "gaussian".to_owned());
+    let settings = PlanSettings {
+        perturbations: Some(plan_perturbations),
+        ..model_settings(&mut kw)?
+    };
+    let part = with_sigmas(&mut kw, &part.inner)?;
+    kw.finish()?;
+    config.validate().map_err(invalid_parameter)?;
+    let costs = match cost {
+        Some(cost) => {
+            let text: String = py
+                .import("json")?
+                .call_method1("dumps", (cost,))?
+                .extract()?;
+            let file: CostFile = serde_json::from_str(&text)
+                .map_err(|e| invalid_parameter(format!("invalid cost: {e}")))?;
+            file.resolve(&part).map_err(invalid_parameter)?
+        }
+        None if part.tolerance().resolve(part.r_max()).vertex <= 0.0 => {
+            return Err(invalid_parameter(
+                "the part's vertex tolerance is zero, and the default costs range from a tenth to ten times it: give cost with each vertex's range, or a vertex_sigma",
+            ));
+        }
+        None => VertexCosts::default_for(&part),
+    };
+    costs
+        .validate(part.vertices().len(), part.r_max())
+        .map_err(invalid_parameter)?;
+    let (com_model, com_name) = com_model(&com, &part)?;
+    let plan_config = resolve_for(settings, &part)?;
+    let context = JobContext::new(&part, &plan_config).map_err(plan_error)?;
+    let grasp = choose_grasp(py, &part, &plan_config, grasp)?;
+    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, plan_config.seed)
+        .map_err(invalid_parameter)?;
+    let request = AllocationRequest {
+        seed: plan_config.seed,
+        com_model: com_name,
+        cost_file: None,
+    };
+    let optimised = py
+        .detach(|| optimise(&part, &probe, &costs, &config, request, &|_| {}))
+        .map_err(invalid_parameter)?;
+    let text = serde_json::to_string(&optimised.file).map_err(crate::formatting_failed)?;
     py.import("json")?.call_method1("loads", (text,))
 }

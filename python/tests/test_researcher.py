@@ -738,6 +738,43 @@ def test_tolerance_bounds_are_the_command_lines(tmp_path):
             grasp.tolerance(part, **keywords)
 
 
+def test_optimised_tolerances_are_the_command_lines(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    cost = {
+        "default": {"model": {"reciprocal": {"a": 0, "b": 1}},
+                    "min_sigma": {"fraction_of_r_max": 0.002}, "max_sigma": {"fraction_of_r_max": 0.2}},
+        "vertices": [{"vertex": 2, "model": {"exponential": {"a": 1, "b": 5, "c": 0.5}},
+                      "min_sigma": {"absolute": 0.1}, "max_sigma": {"absolute": 4}}],
+    }
+    small = {"perturbations": 200, "check_perturbations": 500, "rungs": 6}
+    found = grasp.optimise_tolerances(part, 0.8, grasp=7, cost=cost, **small)
+    cost_file = tmp_path / "cost.json"
+    cost_file.write_text(json.dumps(cost))
+    out = tmp_path / "cli"
+    subprocess.run(
+        [str(GRASP_BIN), "tolerance", "optimise", str(L_BRACKET), "--target", "0.8", "--grasp", "7",
+         "--cost", str(cost_file), "-n", "200", "--check-perturbations", "500", "--rungs", "6",
+         "--out", str(out)],
+        check=True, capture_output=True,
+    )
+    written = json.loads((out / "allocation.json").read_text())
+    for f in (found, written):
+        f.pop("elapsed_ms")
+        f.pop("cost_file")
+    assert found == written
+    assert found["reachable"] and found["cost"]["found"] <= found["cost"]["base"]
+    for keywords, message in [
+        ({"target": 1.5}, "invalid target"),
+        ({"target": 0.8, "rungs": 0}, "invalid rungs"),
+        ({"target": 0.8, "com": "median"}, 'invalid com = "median"'),
+        ({"target": 0.8, "cost": {"default": {}}}, "invalid cost: missing field `model`"),
+        ({"target": 0.8, "cost": {**cost, "volume": 1}}, "volume"),
+        ({"target": 0.8, "grasp": 10_000}, "10000"),
+    ]:
+        with pytest.raises(grasp.InvalidParameter, match=message):
+            grasp.optimise_tolerances(part, **keywords)
+
+
 def test_negative_counts_and_ids_are_invalid_parameters_everywhere():
     part = grasp.Part(L_OUTLINE)
     for call, message in [

@@ -5,15 +5,12 @@
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::time::Instant;
 
 use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanSettings, Progress};
-use grasp_core::tolerance_allocation::{
-    AllocationConfig, CostFile, VertexCosts, allocate, sensitivity,
-};
-use grasp_core::tolerance_bounding::{ComModel, Scales, ToleranceProbe, Tolerances};
+use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, VertexCosts};
+use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe};
 
 use super::{ComChoice, choose_grasp};
 use crate::args::{ModelArgs, PartArg};
@@ -22,7 +19,9 @@ use grasp_coordinator::files::{
     BadInput, check_output_dir, ensure_dir, read_bounded_text, safe_folder_name, write_files,
 };
 use grasp_coordinator::render::tolerance::allocation_figure;
-use grasp_coordinator::report::allocation::{AllocationFile, AllocationReport, AllocationRequest};
+use grasp_coordinator::report::allocation::{
+    AllocationFile, AllocationRequest, Optimised, optimise,
+};
 use grasp_coordinator::report::table::csv_text;
 
 /// The largest cost file read: a model and a range per vertex.
@@ -151,9 +150,6 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
         },
     };
     let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)?;
-    let started = Instant::now();
-    let base = probe.tolerances_at(Scales::BASE);
-    let influences = sensitivity(&probe, &base, config.perturbations, config.max_attempts);
     let most_steps = costs.vertices.len() as u64 * config.rungs as u64;
     let bar = crate::progress_bar(args.quiet, most_steps, "loosening steps (at most)");
     let report = |p: Progress| {
@@ -161,33 +157,18 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
             bar.set_position(p.evaluated);
         }
     };
-    let allocation = allocate(&probe, &costs, &config, &report)?;
+    let request = AllocationRequest {
+        seed: args.model.seed,
+        com_model: match args.com {
+            ComChoice::Centroid => "centroid",
+            ComChoice::Gaussian => "gaussian",
+        },
+        cost_file: args.cost.as_ref().map(|p| p.display().to_string()),
+    };
+    let Optimised { file, found } = optimise(&part, &probe, &costs, &config, request, &report)?;
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
-    let file = AllocationReport {
-        part: &part,
-        probe: &probe,
-        costs: &costs,
-        config: &config,
-        allocation: &allocation,
-        sensitivity: &influences,
-        request: AllocationRequest {
-            seed: args.model.seed,
-            com_model: match args.com {
-                ComChoice::Centroid => "centroid",
-                ComChoice::Gaussian => "gaussian",
-            },
-            cost_file: args.cost.as_ref().map(|p| p.display().to_string()),
-        },
-        elapsed_ms,
-    }
-    .file();
-    let found = Tolerances {
-        vertex: allocation.sigmas.clone(),
-        com: base.com,
-    };
     let influence: Vec<f64> = file.vertices.iter().map(|v| v.influence).collect();
     ensure_dir(&out)?;
     let files = [

@@ -26,19 +26,8 @@ pub fn tolerance_figure(
     let base = probe.base_sigma(Group::NearEdge);
     let near_sigma = found.near_edge * base;
     let other_sigma = found.other * base;
-    let (min, max) = part_bounds(part.vertices());
-    let margin = 0.5 * r + 2.0 * near_sigma.max(other_sigma).min(r);
-    let mut svg = Svg::new(min, max, margin);
-    let line = 0.004 * r;
-    let perturbations: Vec<PerturbedPart> = (0..100)
-        .filter_map(|k| {
-            let mut perturbed = PerturbedPart::default();
-            probe
-                .draw_into(k, found, 32, &mut perturbed)
-                .then_some(perturbed)
-        })
-        .collect();
-    draw_over_perturbations(&mut svg, part.vertices(), &perturbations, line);
+    let (mut svg, Canvas { line, caption }) =
+        part_under_perturbations(part, probe, &probe.tolerances_at(found));
     for (v, near) in part.vertices().iter().zip(probe.near_edge()) {
         let (sigma, colour) = if *near {
             (near_sigma, "#d62728")
@@ -58,7 +47,7 @@ pub fn tolerance_figure(
     svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
     draw_grasp(&mut svg, grasp, jaw_width, r, line);
     svg.text(
-        Point::new(min.x - margin + 0.05 * r, max.y + margin - 0.1 * r),
+        caption,
         0.06 * r,
         "#000000",
         &format!(
@@ -70,6 +59,38 @@ pub fn tolerance_figure(
         ),
     );
     svg.finish(900.0)
+}
+
+/// A tolerance picture's line width and where its caption goes.
+struct Canvas {
+    line: f64,
+    caption: Point,
+}
+
+/// The part under 100 of its perturbations at `tolerances`, in a frame with room for the
+/// vertices' two-sigma circles.
+fn part_under_perturbations(
+    part: &Part,
+    probe: &ToleranceProbe,
+    tolerances: &Tolerances,
+) -> (Svg, Canvas) {
+    let r = part.r_max();
+    let widest = tolerances.vertex.iter().copied().fold(0.0, f64::max);
+    let (min, max) = part_bounds(part.vertices());
+    let margin = 0.5 * r + 2.0 * widest.min(r);
+    let mut svg = Svg::new(min, max, margin);
+    let line = 0.004 * r;
+    let perturbations: Vec<PerturbedPart> = (0..100)
+        .filter_map(|k| {
+            let mut perturbed = PerturbedPart::default();
+            probe
+                .draw_with(k, tolerances, 32, &mut perturbed)
+                .then_some(perturbed)
+        })
+        .collect();
+    draw_over_perturbations(&mut svg, part.vertices(), &perturbations, line);
+    let caption = Point::new(min.x - margin + 0.05 * r, max.y + margin - 0.1 * r);
+    (svg, Canvas { line, caption })
 }
 
 /// The grasp: its approach line into the contact point, and jaw 1 there.
@@ -97,20 +118,7 @@ pub fn allocation_figure(
     jaw_width: f64,
 ) -> String {
     let r = part.r_max();
-    let widest = found.vertex.iter().copied().fold(0.0, f64::max);
-    let (min, max) = part_bounds(part.vertices());
-    let margin = 0.5 * r + 2.0 * widest.min(r);
-    let mut svg = Svg::new(min, max, margin);
-    let line = 0.004 * r;
-    let perturbations: Vec<PerturbedPart> = (0..100)
-        .filter_map(|k| {
-            let mut perturbed = PerturbedPart::default();
-            probe
-                .draw_with(k, found, 32, &mut perturbed)
-                .then_some(perturbed)
-        })
-        .collect();
-    draw_over_perturbations(&mut svg, part.vertices(), &perturbations, line);
+    let (mut svg, Canvas { line, caption }) = part_under_perturbations(part, probe, found);
     let strongest = influence.iter().map(|x| x.abs()).fold(0.0, f64::max);
     for ((v, &sigma), &effect) in part.vertices().iter().zip(&found.vertex).zip(influence) {
         let colour = influence_colour(effect, strongest);
@@ -120,7 +128,7 @@ pub fn allocation_figure(
     svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
     draw_grasp(&mut svg, grasp, jaw_width, r, line);
     svg.text(
-        Point::new(min.x - margin + 0.05 * r, max.y + margin - 0.1 * r),
+        caption,
         0.06 * r,
         "#000000",
         &format!(

@@ -2,13 +2,57 @@
 //! tolerance of every vertex for one grasp, beside the part's own, with each vertex's cost
 //! and influence on Q, and Q with its check (docs/result-format.md, "Tolerance allocation").
 
+use std::time::Instant;
+
 use grasp_core::part::Part;
-use grasp_core::plan::SuccessRate;
+use grasp_core::plan::{Progress, SuccessRate};
 use grasp_core::tolerance_allocation::{
-    Allocation, AllocationConfig, CostModel, Sensitivity, Start, VertexCosts,
+    Allocation, AllocationConfig, CostModel, InvalidAllocation, Sensitivity, Start, VertexCosts,
+    allocate, sensitivity,
 };
-use grasp_core::tolerance_bounding::{Scales, ToleranceProbe};
+use grasp_core::tolerance_bounding::{Scales, ToleranceProbe, Tolerances};
 use serde::Serialize;
+
+/// What `grasp tolerance optimise` found: the file, and the tolerances for its picture.
+pub struct Optimised {
+    pub file: AllocationFile,
+    /// The tolerances found, with the COM's as searched.
+    pub found: Tolerances,
+}
+
+/// `grasp tolerance optimise`'s run, for the CLI and Python alike: each vertex's sensitivity
+/// at the part's tolerance, the allocation, and its file. `progress` counts loosening steps.
+pub fn optimise(
+    part: &Part,
+    probe: &ToleranceProbe,
+    costs: &VertexCosts,
+    config: &AllocationConfig,
+    request: AllocationRequest,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Optimised, InvalidAllocation> {
+    let started = Instant::now();
+    let base = probe.tolerances_at(Scales::BASE);
+    let influences = sensitivity(probe, &base, config.perturbations, config.max_attempts);
+    let allocation = allocate(probe, costs, config, progress)?;
+    let file = AllocationReport {
+        part,
+        probe,
+        costs,
+        config,
+        allocation: &allocation,
+        sensitivity: &influences,
+        request,
+        elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
+    }
+    .file();
+    Ok(Optimised {
+        found: Tolerances {
+            vertex: allocation.sigmas,
+            com: base.com,
+        },
+        file,
+    })
+}
 
 /// The format's name and version in `allocation.json`.
 pub const FORMAT: &str = "grasp-tolerance-allocation";
