@@ -44,7 +44,7 @@
 //! ).unwrap();
 //! let context = JobContext::new(&part, &PlanConfig::default()).unwrap();
 //! let probe = ToleranceProbe::new(&part, &context, 0, ComModel::Centroid, 7).unwrap();
-//! let costs = VertexCosts::default_for(&part);
+//! let costs = VertexCosts::default_for(&part).unwrap();
 //! let config = AllocationConfig { target: 0.0, perturbations: 50, check_perturbations: 100, ..AllocationConfig::default() };
 //! let allocation = allocate(&probe, &costs, &config, &|_| {}).unwrap();
 //! // Any tolerance reaches a target of 0: every vertex ends at its loosest.
@@ -154,18 +154,24 @@ pub struct VertexCosts {
 impl VertexCosts {
     /// The documented default: cost 1 / sigma (sigma in R_max, so the numbers do not depend on
     /// the part's units) at every vertex, made to anywhere from a tenth to ten times the
-    /// part's vertex tolerance (at most R_max).
-    pub fn default_for(part: &Part) -> VertexCosts {
+    /// part's vertex tolerance (at most R_max). A part without a vertex tolerance has no such
+    /// range.
+    pub fn default_for(part: &Part) -> Result<VertexCosts, InvalidAllocation> {
         let r_max = part.r_max();
         let base = part.tolerance().resolve(r_max).vertex;
+        if base <= 0.0 {
+            return Err(InvalidAllocation::NoDefaultRange);
+        }
         let cost = VertexCost {
             model: CostModel::Reciprocal { a: 0.0, b: r_max },
             min_sigma: base / 10.0,
             max_sigma: (base * 10.0).min(r_max),
         };
-        VertexCosts {
+        let costs = VertexCosts {
             vertices: vec![cost; part.vertices().len()],
-        }
+        };
+        costs.validate(part.vertices().len(), r_max)?;
+        Ok(costs)
     }
 
     /// The part's cost at `sigmas`.
@@ -352,6 +358,10 @@ pub enum InvalidAllocation {
     NoPerturbations,
     #[error("invalid rungs = {0}: from 1 to {MAX_RUNGS}")]
     Rungs(usize),
+    #[error(
+        "the part's vertex tolerance is zero, and the default costs range from a tenth to ten times it: give costs with each vertex's range (docs/tolerance-costs.md), or a vertex tolerance"
+    )]
+    NoDefaultRange,
     #[error("the costs name {given} vertices but the part has {vertices}")]
     VertexCount { given: usize, vertices: usize },
     #[error(
@@ -826,7 +836,7 @@ mod tests {
         let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
         let probe =
             ToleranceProbe::new(&part, &context, best(&part), ComModel::Centroid, 1).unwrap();
-        let costs = VertexCosts::default_for(&part);
+        let costs = VertexCosts::default_for(&part).unwrap();
         let config = config(probe.quality(Scales::BASE, 200, 32).q().min(0.95));
         let allocation = allocate(&probe, &costs, &config, &|_| {}).expect("allocates");
         assert!(allocation.reachable);
@@ -872,7 +882,7 @@ mod tests {
         let sigma = part.tolerance().resolve(part.r_max()).com;
         let com = ComModel::Gaussian { sigma };
         let probe = ToleranceProbe::new(&part, &context, best(&part), com, 1).unwrap();
-        let costs = VertexCosts::default_for(&part);
+        let costs = VertexCosts::default_for(&part).unwrap();
         let config = AllocationConfig {
             target: 0.8,
             ..AllocationConfig::default()
@@ -894,7 +904,7 @@ mod tests {
         let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
         let probe =
             ToleranceProbe::new(&part, &context, best(&part), ComModel::Centroid, 2).unwrap();
-        let costs = VertexCosts::default_for(&part);
+        let costs = VertexCosts::default_for(&part).unwrap();
         let scaled = VertexCosts {
             vertices: costs
                 .vertices
@@ -920,7 +930,7 @@ mod tests {
         let part = rectangle();
         let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
         let probe = ToleranceProbe::new(&part, &context, 0, ComModel::Centroid, 1).unwrap();
-        let costs = VertexCosts::default_for(&part);
+        let costs = VertexCosts::default_for(&part).unwrap();
         let q_at =
             |vertex: Vec<f64>| probe.quality_with(&Tolerances { vertex, com: 0.0 }, 0..200, 32);
         let tightest = q_at(costs.vertices.iter().map(|c| c.min_sigma).collect());
@@ -951,7 +961,7 @@ mod tests {
         let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
         let probe =
             ToleranceProbe::new(&part, &context, best(&part), ComModel::Centroid, 1).unwrap();
-        let costs = VertexCosts::default_for(&part);
+        let costs = VertexCosts::default_for(&part).unwrap();
         // Few rungs and perturbations: 36 vertices, every step tries each.
         let config = |target| AllocationConfig {
             target,
@@ -974,7 +984,7 @@ mod tests {
         let part = rectangle();
         let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
         let probe = ToleranceProbe::new(&part, &context, 0, ComModel::Centroid, 1).unwrap();
-        let good = VertexCosts::default_for(&part);
+        let good = VertexCosts::default_for(&part).unwrap();
         let with = |vertex: usize, cost: VertexCost| {
             let mut costs = good.clone();
             costs.vertices[vertex] = cost;
@@ -1034,6 +1044,10 @@ mod tests {
             ),
             InvalidAllocation::Range { vertex: 3, .. }
         ));
+        assert_eq!(
+            VertexCosts::default_for(&self::part("[[0,0],[4,0],[4,2],[0,2]]", 0.0)),
+            Err(InvalidAllocation::NoDefaultRange)
+        );
         let short = VertexCosts {
             vertices: good.vertices[..3].to_vec(),
         };

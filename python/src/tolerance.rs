@@ -233,16 +233,8 @@ pub fn optimise_tolerances<'py>(
                 .map_err(|e| invalid_parameter(format!("invalid cost: {e}")))?;
             file.resolve(&part).map_err(invalid_parameter)?
         }
-        None if part.tolerance().resolve(part.r_max()).vertex <= 0.0 => {
-            return Err(invalid_parameter(
-                "the part's vertex tolerance is zero, and the default costs range from a tenth to ten times it: give cost with each vertex's range, or a vertex_sigma",
-            ));
-        }
-        None => VertexCosts::default_for(&part),
+        None => VertexCosts::default_for(&part).map_err(invalid_parameter)?,
     };
-    costs
-        .validate(part.vertices().len(), part.r_max())
-        .map_err(invalid_parameter)?;
     let (com_model, com_name) = com_model(&com, &part)?;
     let plan_config = resolve_for(settings, &part)?;
     let context = JobContext::new(&part, &plan_config).map_err(plan_error)?;

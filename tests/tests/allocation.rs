@@ -189,6 +189,15 @@ fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
             "invalid rungs",
         ),
         (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--vertex-sigma".into(),
+                "0".into(),
+            ],
+            "vertex tolerance is zero",
+        ),
+        (
             vec!["--target".into(), "0.5".into(), "-n".into(), "0".into()],
             "perturbations",
         ),

@@ -14,7 +14,7 @@ use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe};
 
 use super::{ComChoice, choose_grasp};
 use crate::args::{ModelArgs, PartArg};
-use crate::{BadFlags, CliError, load_part_with_tolerance};
+use crate::{CliError, load_part_with_tolerance};
 use grasp_coordinator::files::{
     BadInput, check_output_dir, ensure_dir, read_bounded_text, safe_folder_name, write_files,
 };
@@ -119,15 +119,8 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
     config.validate()?;
     let costs = match &args.cost {
         Some(path) => read_cost_file(path, &part)?,
-        None if part.tolerance().resolve(part.r_max()).vertex <= 0.0 => {
-            return Err(BadFlags::combination(
-                "the part's vertex tolerance is zero, and the default costs range from a tenth to ten times it: give --cost with each vertex's range, or a --vertex-sigma",
-            )
-            .into());
-        }
-        None => VertexCosts::default_for(&part),
+        None => VertexCosts::default_for(&part)?,
     };
-    costs.validate(part.vertices().len(), part.r_max())?;
     let out = args.out.clone().unwrap_or_else(|| {
         Path::new("grasp-out").join(format!("{}-allocation", safe_folder_name(part.name())))
     });
