@@ -68,6 +68,11 @@ pub const SENSITIVITY_FACTOR: f64 = 2.0;
 /// spare (one-sided 95%).
 pub const CERTIFICATE_Z: f64 = 1.645;
 
+/// The most perturbations per Q estimate of the search (every step estimates Q once per
+/// vertex: this bounds a run's time), and of the validation and the certificate each.
+pub const MAX_SEARCH_PERTURBATIONS: u64 = 100_000;
+pub const MAX_CHECK_PERTURBATIONS: u64 = 1_000_000;
+
 /// The most rungs of a vertex's ladder (bounds the search: at most vertices x rungs steps).
 pub const MAX_RUNGS: usize = 256;
 
@@ -333,6 +338,14 @@ impl AllocationConfig {
         if self.perturbations == 0 || self.check_perturbations == 0 {
             return Err(InvalidAllocation::NoPerturbations);
         }
+        if self.perturbations > MAX_SEARCH_PERTURBATIONS
+            || self.check_perturbations > MAX_CHECK_PERTURBATIONS
+        {
+            return Err(InvalidAllocation::TooManyPerturbations {
+                search: self.perturbations,
+                check: self.check_perturbations,
+            });
+        }
         if !(1..=MAX_RUNGS).contains(&self.rungs) {
             return Err(InvalidAllocation::Rungs(self.rungs));
         }
@@ -356,6 +369,10 @@ pub enum InvalidAllocation {
     Target(f64),
     #[error("invalid perturbations = 0: the search and the check need at least one each")]
     NoPerturbations,
+    #[error(
+        "invalid perturbations = {search} / check-perturbations = {check}: at most {MAX_SEARCH_PERTURBATIONS} per estimate of the search and {MAX_CHECK_PERTURBATIONS} for the validation and again the certificate"
+    )]
+    TooManyPerturbations { search: u64, check: u64 },
     #[error("invalid rungs = {0}: from 1 to {MAX_RUNGS}")]
     Rungs(usize),
     #[error(
@@ -1069,6 +1086,14 @@ mod tests {
             },
             AllocationConfig {
                 rungs: 0,
+                ..config(0.5)
+            },
+            AllocationConfig {
+                perturbations: u64::MAX,
+                ..config(0.5)
+            },
+            AllocationConfig {
+                check_perturbations: u64::MAX,
                 ..config(0.5)
             },
         ] {

@@ -192,6 +192,15 @@ fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
             vec![
                 "--target".into(),
                 "0.5".into(),
+                "--check-perturbations".into(),
+                "18446744073709551615".into(),
+            ],
+            "at most 100000 per estimate",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
                 "--vertex-sigma".into(),
                 "0".into(),
             ],
