@@ -530,9 +530,8 @@ pub fn allocate(
 ) -> Result<Allocation, InvalidAllocation> {
     config.validate()?;
     costs.validate(probe.vertex_count(), probe.r_max())?;
-    let com = probe
-        .tolerances_at(crate::tolerance_bounding::Scales::BASE)
-        .com;
+    let base_tolerances = probe.tolerances_at(crate::tolerance_bounding::Scales::BASE);
+    let com = base_tolerances.com;
     let ladders: Vec<Vec<f64>> = costs
         .vertices
         .iter()
@@ -540,17 +539,17 @@ pub fn allocate(
         .collect();
     let sigmas_at =
         |rungs: &[usize]| -> Vec<f64> { rungs.iter().zip(&ladders).map(|(&r, l)| l[r]).collect() };
-    let search = 0..config.perturbations;
-    let q_of = |rungs: &[usize]| {
+    // Q at `rungs` over the perturbations `range`; the search's are the first ones.
+    let at = |rungs: &[usize], range: std::ops::Range<u64>| {
         let tolerances = Tolerances {
             vertex: sigmas_at(rungs),
             com,
         };
-        probe.quality_with(&tolerances, search.clone(), config.max_attempts)
+        probe.quality_with(&tolerances, range, config.max_attempts)
     };
+    let q_of = |rungs: &[usize]| at(rungs, 0..config.perturbations);
     let tightest_rungs = vec![0; ladders.len()];
-    let base_rungs: Vec<usize> = probe
-        .tolerances_at(crate::tolerance_bounding::Scales::BASE)
+    let base_rungs: Vec<usize> = base_tolerances
         .vertex
         .iter()
         .zip(&ladders)
@@ -616,13 +615,6 @@ pub fn allocate(
     let (search_end, check) = (config.perturbations, config.check_perturbations);
     let validation_range = search_end..search_end + check;
     let certificate_range = search_end + check..search_end + 2 * check;
-    let at = |rungs: &[usize], range: std::ops::Range<u64>| {
-        let tolerances = Tolerances {
-            vertex: sigmas_at(rungs),
-            com,
-        };
-        probe.quality_with(&tolerances, range, config.max_attempts)
-    };
     // A margin of CERTIFICATE_Z standard errors of the certificate's estimate: a result whose
     // Q is the validation's passes its certificate 95% of the time, not half of it.
     let t = config.target;

@@ -143,10 +143,11 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
         },
     };
     let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)?;
-    let most_steps = costs.vertices.len() as u64 * config.rungs as u64;
-    let bar = crate::progress_bar(args.quiet, most_steps, "loosening steps (at most)");
+    // The length is the search's own bound on its steps, given with every step.
+    let bar = crate::progress_bar(args.quiet, 0, "loosening steps (at most)");
     let report = |p: Progress| {
         if let Some(bar) = &bar {
+            bar.set_length(p.total);
             bar.set_position(p.evaluated);
         }
     };
