@@ -80,23 +80,82 @@ fn the_job_page_follows_a_running_job_and_shows_its_result() {
         }
     });
 
-    let running = browser.wait_for(
-        "document.getElementById('job-state')?.dataset.state === 'running'",
-        Duration::from_secs(60),
-    );
-    assert!(
-        running,
-        "the page never showed the job running: {}",
-        browser.eval("document.body.innerText")
-    );
-    // Progress as the page shows it, read from the same page load: it must rise.
-    let mut seen: Vec<u64> = Vec::new();
-    for _ in 0..600 {
-        let state = browser.eval("document.getElementById('job-state').dataset.state");
+    // Progress as the page shows it, without a reload. The workers are paced so that the
+    // test does not depend on the machine's speed (a fast machine ran the whole job between
+    // two of the page's polls): both are stopped (SIGSTOP: their calls hang, the
+    // coordinator waits well inside its shard deadline), the page must then show exactly the
+    // coordinator's count, and they run again for a moment, until the page has shown two
+    // partial counts; then the job runs to its end.
+    let host = grasp_tests::http::host_of(&page).to_owned();
+    let job_now = |host: &str| -> Option<(String, String, u64)> {
+        let answer = grasp_tests::http::get(host, "/api/overview", Some(TOKEN));
+        let overview: Value = serde_json::from_str(&answer.body).ok()?;
+        let job = overview["jobs"].as_array()?.first()?;
+        Some((
+            job["id"].as_str()?.to_owned(),
+            job["state"].as_str()?.to_owned(),
+            job["evaluated"].as_u64()?,
+        ))
+    };
+    let started = std::time::Instant::now();
+    let job_id = loop {
+        match job_now(&host) {
+            Some((id, state, _)) if state == "running" => break id,
+            _ if started.elapsed() > Duration::from_secs(60) => {
+                panic!("the job never ran: {:?}", job_now(&host))
+            }
+            _ => std::thread::sleep(Duration::from_millis(5)),
+        }
+    };
+    let pace = |signal: &str| workers.iter().for_each(|w| w.signal(signal));
+    pace("STOP");
+    let evaluated_by_coordinator = |host: &str| -> u64 {
+        let answer = grasp_tests::http::get(host, &format!("/api/jobs/{job_id}"), Some(TOKEN));
+        let job: Value = serde_json::from_str(&answer.body).expect("the job's JSON");
+        job["evaluated"].as_u64().expect("a count")
+    };
+    let shown_by_page = |browser: &mut Browser| -> (String, u64) {
+        let state = browser.eval("document.getElementById('job-state')?.dataset.state");
         let evaluated = browser
-            .eval("Number(document.getElementById('job-evaluated').dataset.value)")
+            .eval("Number(document.getElementById('job-evaluated')?.dataset.value)")
             .as_u64()
-            .expect("a count");
+            .unwrap_or(0);
+        (state.as_str().unwrap_or_default().to_owned(), evaluated)
+    };
+    let mut seen: Vec<u64> = Vec::new();
+    for _ in 0..40 {
+        // The page catches up with the stopped job within a few of its polls.
+        let mut caught_up = None;
+        for _ in 0..50 {
+            let expected = evaluated_by_coordinator(&host);
+            let (state, shown) = shown_by_page(&mut browser);
+            if state == "running" && shown == expected {
+                caught_up = Some(shown);
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let Some(shown) = caught_up else {
+            pace("CONT");
+            panic!(
+                "the page did not show the stopped job's count {}: {:?}",
+                evaluated_by_coordinator(&host),
+                browser.eval("document.body.innerText")
+            );
+        };
+        if seen.last() != Some(&shown) {
+            seen.push(shown);
+        }
+        if seen.iter().filter(|&&k| 0 < k && k < 24000).count() >= 2 {
+            break;
+        }
+        pace("CONT");
+        std::thread::sleep(Duration::from_millis(100));
+        pace("STOP");
+    }
+    pace("CONT");
+    for _ in 0..600 {
+        let (state, evaluated) = shown_by_page(&mut browser);
         if seen.last() != Some(&evaluated) {
             seen.push(evaluated);
         }
@@ -105,6 +164,7 @@ fn the_job_page_follows_a_running_job_and_shows_its_result() {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+    eprintln!("the page showed {seen:?} in {:?}", started.elapsed());
     let output = job.join().expect("the job thread");
     assert!(output.status.success(), "{}", stderr(&output));
     assert!(
