@@ -345,8 +345,10 @@ def tolerance(
 
 def optimise_tolerances(
     part: Part,
-    target: float,
+    target: Optional[float] = None,
     *,
+    failure_cost: Optional[float] = None,
+    volume: int = 1,
     grasp: Optional[int] = None,
     by_bound: bool = False,
     cost: Optional[dict[str, Any]] = None,
@@ -378,9 +380,11 @@ def optimise_tolerances(
     com_sigma_abs: Optional[float] = None,
 ) -> dict[str, Any]:
     """The least-cost tolerance of every vertex keeping one grasp's Q (or its 95% lower bound,
-    by_bound=True) at or above target, with each vertex's influence, a validation and a
-    certificate (docs/tolerance-costs.md): allocation.json as `grasp tolerance optimise`
-    writes it. `cost` is the cost file's contents. Raises InvalidParameter."""
+    by_bound=True) at or above target, or (failure_cost instead of target) with the least
+    manufacturing plus expected failure cost per part, with each vertex's influence, a
+    validation and a certificate (docs/tolerance-costs.md): allocation.json as `grasp
+    tolerance optimise` writes it. `cost` is the cost file's contents. Raises
+    InvalidParameter."""
 
 class LocalCluster:
     """Worker processes on this machine, on loopback with a token of their own:

@@ -1,6 +1,8 @@
 //! Least-cost tolerance allocation (the paper's future work): for one grasp, a tolerance per
 //! vertex that minimises the part's manufacturing cost while the grasp's Q stays at or above
-//! a target.
+//! a target ([`Objective::Target`]), or that minimises manufacturing plus expected failure
+//! cost, `C(sigma) + c_F (1 - Q)` per part ([`Objective::FailureCost`], the paper's
+//! belief-space objective).
 //!
 //! Every estimate of Q uses common random numbers ([`ToleranceProbe`]): perturbation `k` is
 //! built from the same standard normal draws at any tolerances, only scaled per vertex, so
@@ -28,15 +30,23 @@
 //!   [`CERTIFICATE_Z`] standard errors to spare; the result is then estimated on as many
 //!   perturbations again that neither saw, with the 95% lower bound of that estimate: the
 //!   certificate, which a result at the validation's Q passes 95% of the time.
+//! - **Failure cost.** Without a target there is nothing to keep: from each start the search
+//!   loosens by the same marginal-cost rule to every vertex's loosest, a path along the
+//!   cost-Q frontier; the expected cost is estimated on the validation perturbations at
+//!   [`PATH_SAMPLES`] points spread along each path, then at every point near the best of
+//!   them, and the least is the result (its certificate as above). With `1 - Q` counted from
+//!   Q's lower bound the expected failure cost is an upper bound.
+//! - **The curve.** Each allocation carries points of its path with Q on the validation
+//!   perturbations ([`Allocation::path`]): what each level of Q costs.
 //!
-//! Scaling every cost by the same factor changes no choice (each step compares savings per
-//! unit of Q); an unreachable target (neither start reaches it) is reported with the better
+//! Scaling every cost (and the failure cost) by the same factor changes no choice (each step
+//! compares savings per unit of Q); an unreachable target (neither start reaches it) is reported with the better
 //! start's Q, the best reachable this way.
 //!
 //! ```
 //! use grasp_core::part::Part;
 //! use grasp_core::plan::{JobContext, PlanConfig};
-//! use grasp_core::tolerance_allocation::{AllocationConfig, VertexCosts, allocate};
+//! use grasp_core::tolerance_allocation::{AllocationConfig, Objective, VertexCosts, allocate};
 //! use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe};
 //! let part = Part::from_json_str(
 //!     r#"{"name":"r","vertices":[[0,0],[40,0],[40,20],[0,20]],
@@ -45,7 +55,7 @@
 //! let context = JobContext::new(&part, &PlanConfig::default()).unwrap();
 //! let probe = ToleranceProbe::new(&part, &context, 0, ComModel::Centroid, 7).unwrap();
 //! let costs = VertexCosts::default_for(&part).unwrap();
-//! let config = AllocationConfig { target: 0.0, perturbations: 50, check_perturbations: 100, ..AllocationConfig::default() };
+//! let config = AllocationConfig { objective: Objective::Target(0.0), perturbations: 50, check_perturbations: 100, ..AllocationConfig::default() };
 //! let allocation = allocate(&probe, &costs, &config, &|_| {}).unwrap();
 //! // Any tolerance reaches a target of 0: every vertex ends at its loosest.
 //! assert!(allocation.reachable);
@@ -59,6 +69,10 @@ use crate::part::Part;
 use crate::plan::{Progress, SuccessRate};
 use crate::tolerance::Sigma;
 use crate::tolerance_bounding::{ToleranceProbe, Tolerances};
+
+/// Path points whose Q is estimated on the validation perturbations, for the cost curve and
+/// (with a failure cost) the choice of the result.
+pub const PATH_SAMPLES: usize = 48;
 
 /// A vertex's sensitivity is the fall of Q when its sigma alone goes from the base tolerance
 /// to this many times it.
@@ -299,12 +313,22 @@ impl CostFile {
     }
 }
 
+/// What an allocation minimises.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Objective {
+    /// The part's manufacturing cost, with Q (or its bound) at or above this, in [0, 1].
+    Target(f64),
+    /// The part's manufacturing cost plus this cost per failed grasp times the failure rate
+    /// `1 - Q` (or `1 - ` its bound), per part: the paper's `c_F (1 - Q) + C_Sigma Sigma`. In
+    /// the cost file's currency; finite and at least 0.
+    FailureCost(f64),
+}
+
 /// How an allocation is searched.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AllocationConfig {
-    /// Q must stay at or above this, in [0, 1].
-    pub target: f64,
-    /// Hold the target by Q's 95% lower bound instead of by Q.
+    pub objective: Objective,
+    /// Hold the target, or count failures, by Q's 95% lower bound instead of by Q.
     pub by_lower_bound: bool,
     /// Perturbations per Q estimate during the search (indices `0..perturbations`).
     pub perturbations: u64,
@@ -320,7 +344,7 @@ pub struct AllocationConfig {
 impl Default for AllocationConfig {
     fn default() -> Self {
         AllocationConfig {
-            target: 0.9,
+            objective: Objective::Target(0.9),
             by_lower_bound: false,
             perturbations: 500,
             check_perturbations: 5000,
@@ -332,8 +356,14 @@ impl Default for AllocationConfig {
 
 impl AllocationConfig {
     pub fn validate(&self) -> Result<(), InvalidAllocation> {
-        if !(0.0..=1.0).contains(&self.target) {
-            return Err(InvalidAllocation::Target(self.target));
+        match self.objective {
+            Objective::Target(target) if !(0.0..=1.0).contains(&target) => {
+                return Err(InvalidAllocation::Target(target));
+            }
+            Objective::FailureCost(cost) if !(cost.is_finite() && cost >= 0.0) => {
+                return Err(InvalidAllocation::FailureCost(cost));
+            }
+            _ => {}
         }
         if self.perturbations == 0 || self.check_perturbations == 0 {
             return Err(InvalidAllocation::NoPerturbations);
@@ -352,12 +382,45 @@ impl AllocationConfig {
         Ok(())
     }
 
-    /// The number the target is held by: Q, or its 95% lower bound.
-    fn measure(&self, q: &SuccessRate) -> f64 {
+    /// The number the target is held by, and failures counted from: Q, or its 95% lower
+    /// bound.
+    pub fn measure(&self, q: &SuccessRate) -> f64 {
         if self.by_lower_bound {
             q.q_lower95()
         } else {
             q.q()
+        }
+    }
+
+    /// The validation's perturbations: the `check_perturbations` after the search's.
+    pub fn validation_range(&self) -> std::ops::Range<u64> {
+        let (search, check) = (self.perturbations, self.check_perturbations);
+        search..search + check
+    }
+
+    /// The certificate's perturbations: as many again after the validation's.
+    pub fn certificate_range(&self) -> std::ops::Range<u64> {
+        let (search, check) = (self.perturbations, self.check_perturbations);
+        search + check..search + 2 * check
+    }
+
+    /// The target, when the objective has one.
+    pub fn target(&self) -> Option<f64> {
+        match self.objective {
+            Objective::Target(target) => Some(target),
+            Objective::FailureCost(_) => None,
+        }
+    }
+
+    /// The expected cost per part of a part whose manufacturing costs `manufacturing` and whose
+    /// grasp succeeds at `q`: with a failure cost, `manufacturing + c_F (1 - Q)` (by
+    /// [`AllocationConfig::measure`]); with a target, the manufacturing cost alone.
+    pub fn expected_cost(&self, manufacturing: f64, q: &SuccessRate) -> f64 {
+        match self.objective {
+            Objective::Target(_) => manufacturing,
+            Objective::FailureCost(per_failure) => {
+                manufacturing + per_failure * (1.0 - self.measure(q))
+            }
         }
     }
 }
@@ -367,6 +430,8 @@ impl AllocationConfig {
 pub enum InvalidAllocation {
     #[error("invalid target = {0}: Q in [0, 1]")]
     Target(f64),
+    #[error("invalid failure cost = {0}: a finite cost per failed grasp, at least 0")]
+    FailureCost(f64),
     #[error("invalid perturbations = 0: the search and the check need at least one each")]
     NoPerturbations,
     #[error(
@@ -497,11 +562,29 @@ pub struct Allocation {
     /// Q at `sigmas` on the certificate's perturbations (the next `check_perturbations`),
     /// which neither the search nor the back-off saw.
     pub certificate: SuccessRate,
-    /// Loosening steps kept, and the search's last steps undone on the validation set.
+    /// Loosening steps kept from the start, and (with a target) the search's last steps
+    /// undone on the validation set.
     pub steps: usize,
     pub backed_off: usize,
+    /// The search started from the part's tolerance rather than from the tightest.
+    pub from_base: bool,
+    /// Points of the chosen start's loosening path, with Q on the validation perturbations:
+    /// cost against Q (at most about [`PATH_SAMPLES`] of them, in path order, the result's
+    /// among them).
+    pub path: Vec<PathPoint>,
     /// Q estimates spent.
     pub evaluations: u64,
+}
+
+/// One point of a loosening path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathPoint {
+    /// Loosening steps from the path's start.
+    pub steps: usize,
+    pub cost: f64,
+    /// Q on the search's perturbations and on the validation's.
+    pub search: SuccessRate,
+    pub validation: SuccessRate,
 }
 
 /// A starting point of the search: its tolerances' cost and Q.
@@ -512,16 +595,18 @@ pub struct Start {
 }
 
 impl Allocation {
-    /// Whether the certificate holds the target too (by Q or its bound, as the search did).
-    pub fn certified(&self, config: &AllocationConfig) -> bool {
-        self.reachable && config.measure(&self.certificate) >= config.target
+    /// Whether the certificate holds the target too (by Q or its bound, as the search did);
+    /// `None` for an objective without a target.
+    pub fn certified(&self, config: &AllocationConfig) -> Option<bool> {
+        let target = config.target()?;
+        Some(self.reachable && config.measure(&self.certificate) >= target)
     }
 }
 
-/// The least-cost tolerances of `probe`'s grasp under `costs` keeping Q at or above
-/// `config.target` (module documentation: the method). The COM keeps the probe's model and
-/// tolerance. `progress` counts loosening steps out of the most there can be (every vertex's
-/// rungs).
+/// The least-cost tolerances of `probe`'s grasp under `costs`: keeping Q at or above a
+/// target, or with the least manufacturing plus expected failure cost (`config.objective`;
+/// module documentation: the method). The COM keeps the probe's model and tolerance.
+/// `progress` counts loosening steps out of the most there can be.
 pub fn allocate(
     probe: &ToleranceProbe<'_>,
     costs: &VertexCosts,
@@ -530,133 +615,431 @@ pub fn allocate(
 ) -> Result<Allocation, InvalidAllocation> {
     config.validate()?;
     costs.validate(probe.vertex_count(), probe.r_max())?;
-    let base_tolerances = probe.tolerances_at(crate::tolerance_bounding::Scales::BASE);
-    let com = base_tolerances.com;
-    let ladders: Vec<Vec<f64>> = costs
-        .vertices
-        .iter()
-        .map(|c| ladder(c.min_sigma, c.max_sigma, config.rungs))
-        .collect();
-    let sigmas_at =
-        |rungs: &[usize]| -> Vec<f64> { rungs.iter().zip(&ladders).map(|(&r, l)| l[r]).collect() };
-    // Q at `rungs` over the perturbations `range`; the search's are the first ones.
-    let at = |rungs: &[usize], range: std::ops::Range<u64>| {
+    let search = Search::new(probe, costs, config);
+    Ok(match config.objective {
+        Objective::Target(target) => search.to_target(target, progress),
+        Objective::FailureCost(_) => search.by_expected_cost(progress),
+    })
+}
+
+/// A loosening move: the vertex, the cost it saves, and Q after it (search perturbations).
+type Move = (usize, f64, SuccessRate);
+
+/// A path of rung vectors from a start, each one rung looser at one vertex, with Q on the
+/// search's perturbations.
+struct Path {
+    rungs: Vec<Vec<usize>>,
+    quality: Vec<SuccessRate>,
+}
+
+/// One allocation's ladders, starts and Q estimates.
+struct Search<'a> {
+    probe: &'a ToleranceProbe<'a>,
+    costs: &'a VertexCosts,
+    config: &'a AllocationConfig,
+    ladders: Vec<Vec<f64>>,
+    com: f64,
+    /// The part's own tolerance, each vertex at its nearest rung.
+    base_rungs: Vec<usize>,
+    evaluations: std::sync::atomic::AtomicU64,
+}
+
+impl<'a> Search<'a> {
+    fn new(
+        probe: &'a ToleranceProbe<'a>,
+        costs: &'a VertexCosts,
+        config: &'a AllocationConfig,
+    ) -> Self {
+        let base = probe.tolerances_at(crate::tolerance_bounding::Scales::BASE);
+        let ladders: Vec<Vec<f64>> = costs
+            .vertices
+            .iter()
+            .map(|c| ladder(c.min_sigma, c.max_sigma, config.rungs))
+            .collect();
+        let base_rungs = base
+            .vertex
+            .iter()
+            .zip(&ladders)
+            .map(|(&sigma, ladder)| nearest_rung(ladder, sigma))
+            .collect();
+        Search {
+            probe,
+            costs,
+            config,
+            ladders,
+            com: base.com,
+            base_rungs,
+            evaluations: 0.into(),
+        }
+    }
+
+    fn sigmas_at(&self, rungs: &[usize]) -> Vec<f64> {
+        rungs
+            .iter()
+            .zip(&self.ladders)
+            .map(|(&r, l)| l[r])
+            .collect()
+    }
+
+    fn cost_at(&self, rungs: &[usize]) -> f64 {
+        self.costs.total(&self.sigmas_at(rungs))
+    }
+
+    /// Q at `rungs` over the perturbations `range`.
+    fn at(&self, rungs: &[usize], range: std::ops::Range<u64>) -> SuccessRate {
+        self.evaluations
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let tolerances = Tolerances {
-            vertex: sigmas_at(rungs),
-            com,
+            vertex: self.sigmas_at(rungs),
+            com: self.com,
         };
-        probe.quality_with(&tolerances, range, config.max_attempts)
-    };
-    let q_of = |rungs: &[usize]| at(rungs, 0..config.perturbations);
-    let tightest_rungs = vec![0; ladders.len()];
-    let base_rungs: Vec<usize> = base_tolerances
-        .vertex
-        .iter()
-        .zip(&ladders)
-        .map(|(&sigma, ladder)| nearest_rung(ladder, sigma))
-        .collect();
-    let start_of = |rungs: &[usize]| Start {
-        cost: costs.total(&sigmas_at(rungs)),
-        quality: q_of(rungs),
-    };
-    let (tightest, base) = (start_of(&tightest_rungs), start_of(&base_rungs));
-    let mut evaluations = 2;
-    let reaches = |start: &Start| config.measure(&start.quality) >= config.target;
-    let reachable = reaches(&tightest) || reaches(&base);
-    // The cheaper start that reaches the target; if neither does, the one with the higher Q.
-    let from_base = if reachable {
-        reaches(&base) && (!reaches(&tightest) || base.cost <= tightest.cost)
-    } else {
-        config.measure(&base.quality) > config.measure(&tightest.quality)
-    };
-    let (mut rungs, mut quality) = if from_base {
-        (base_rungs, base.quality)
-    } else {
-        (tightest_rungs, tightest.quality)
-    };
-    let mut path = vec![rungs.clone()];
-    let mut path_quality = vec![quality];
-    let most_steps: u64 = ladders.iter().map(|l| l.len() as u64 - 1).sum();
-    // An unreachable target takes no step: the better start is the answer.
-    while reachable && path.len() as u64 <= most_steps {
-        // Every vertex not yet at its loosest, loosened by one rung: its saving and its Q.
-        let moves: Vec<(usize, f64, SuccessRate)> = (0..rungs.len())
-            .into_par_iter()
-            .filter(|&v| rungs[v] + 1 < ladders[v].len())
+        self.probe
+            .quality_with(&tolerances, range, self.config.max_attempts)
+    }
+
+    /// Q on the search's perturbations, the first ones.
+    fn q_of(&self, rungs: &[usize]) -> SuccessRate {
+        self.at(rungs, 0..self.config.perturbations)
+    }
+
+    fn start(&self, rungs: &[usize]) -> Start {
+        Start {
+            cost: self.cost_at(rungs),
+            quality: self.q_of(rungs),
+        }
+    }
+
+    /// Loosening steps from `rungs` to every vertex at its loosest.
+    fn steps_left(&self, rungs: &[usize]) -> u64 {
+        rungs
+            .iter()
+            .zip(&self.ladders)
+            .map(|(&r, l)| (l.len() - 1 - r) as u64)
+            .sum()
+    }
+
+    /// Loosen from `start` (Q `quality`) one rung at a time: each step the best move (by
+    /// [`compare_moves`]) among those whose Q `keeps`, until none is left. `progress` is told
+    /// each step, after `done` steps of earlier paths out of `total`.
+    fn walk(
+        &self,
+        start: &[usize],
+        quality: SuccessRate,
+        keeps: impl Fn(&SuccessRate) -> bool,
+        (done, total): (u64, u64),
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Path {
+        let mut rungs = start.to_vec();
+        let mut path = Path {
+            rungs: vec![rungs.clone()],
+            quality: vec![quality],
+        };
+        loop {
+            let now = path.quality[path.quality.len() - 1];
+            let Some((vertex, q)) = self.best_move(&rungs, &now, &keeps) else {
+                return path;
+            };
+            rungs[vertex] += 1;
+            path.rungs.push(rungs.clone());
+            path.quality.push(q);
+            progress(Progress {
+                evaluated: (done + path.rungs.len() as u64 - 1).min(total),
+                total,
+            });
+        }
+    }
+
+    /// The best move from `rungs` (Q `now`) among those whose Q `keeps`, by
+    /// [`compare_moves`], and its Q. A move that loses no Q beats every move that loses some,
+    /// and among those the larger saving wins: so the moves are estimated in order of their
+    /// saving, a few at a time (in parallel), and the first that loses nothing is the answer
+    /// without estimating the rest; only when every move loses Q are all compared. The same
+    /// move as estimating every one (the saving does not depend on Q), for fewer estimates
+    /// where most vertices do not matter to the grasp.
+    fn best_move(
+        &self,
+        rungs: &[usize],
+        now: &SuccessRate,
+        keeps: &impl Fn(&SuccessRate) -> bool,
+    ) -> Option<(usize, SuccessRate)> {
+        // Every vertex not yet at its loosest, with what loosening it by one rung saves.
+        let mut candidates: Vec<(usize, f64)> = (0..rungs.len())
+            .filter(|&v| rungs[v] + 1 < self.ladders[v].len())
             .map(|v| {
-                let mut next = rungs.clone();
-                next[v] += 1;
-                let cost = &costs.vertices[v].model;
-                let saving = cost.cost(ladders[v][rungs[v]]) - cost.cost(ladders[v][next[v]]);
-                (v, saving, q_of(&next))
+                let (cost, ladder) = (&self.costs.vertices[v].model, &self.ladders[v]);
+                (
+                    v,
+                    cost.cost(ladder[rungs[v]]) - cost.cost(ladder[rungs[v] + 1]),
+                )
             })
             .collect();
-        evaluations += moves.len() as u64;
-        let best = moves
-            .iter()
-            .filter(|(_, _, q)| config.measure(q) >= config.target)
-            .max_by(|a, b| compare_moves(a, b, &quality));
-        let Some(&(vertex, _, q)) = best else {
-            break;
-        };
-        rungs[vertex] += 1;
-        quality = q;
-        path.push(rungs.clone());
-        path_quality.push(q);
-        progress(Progress {
-            evaluated: path.len() as u64 - 1,
-            total: most_steps,
-        });
-    }
-    // Back off along the path on the validation perturbations: the search chose each step for
-    // passing on its own perturbations, so its last point is optimistic there (the winner's
-    // curse). Q falls along the path nearly monotonically: bisect for the last point that holds
-    // the target on the validation set.
-    let (search_end, check) = (config.perturbations, config.check_perturbations);
-    let validation_range = search_end..search_end + check;
-    let certificate_range = search_end + check..search_end + 2 * check;
-    // A margin of CERTIFICATE_Z standard errors of the certificate's estimate: a result whose
-    // Q is the validation's passes its certificate 95% of the time, not half of it.
-    let t = config.target;
-    let margin = CERTIFICATE_Z * (t * (1.0 - t) / check as f64).sqrt();
-    let holds = |q: &SuccessRate| config.measure(q) >= t + margin;
-    let last = path.len() - 1;
-    let mut chosen = last;
-    let mut validation = at(&path[last], validation_range.clone());
-    evaluations += 1;
-    if reachable && !holds(&validation) {
-        // path[lo] holds (or is the start), path[hi] does not.
-        let (mut lo, mut hi) = (0, last);
-        let mut at_lo = at(&path[0], validation_range.clone());
-        evaluations += 1;
-        while hi - lo > 1 {
-            let mid = (lo + hi) / 2;
-            let q = at(&path[mid], validation_range.clone());
-            evaluations += 1;
-            if holds(&q) {
-                (lo, at_lo) = (mid, q);
-            } else {
-                hi = mid;
+        // compare_moves' order among moves that lose nothing: the larger saving, then the
+        // lower vertex.
+        candidates.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        let batch = rayon::current_num_threads().max(1) * 2;
+        let mut moves: Vec<Move> = Vec::with_capacity(candidates.len());
+        for chunk in candidates.chunks(batch) {
+            let estimated: Vec<Move> = chunk
+                .par_iter()
+                .map(|&(v, saving)| {
+                    let mut next = rungs.to_vec();
+                    next[v] += 1;
+                    (v, saving, self.q_of(&next))
+                })
+                .collect();
+            let free = estimated
+                .iter()
+                .find(|(_, _, q)| q.successes >= now.successes && keeps(q));
+            if let Some(&(v, _, q)) = free {
+                return Some((v, q));
             }
+            moves.extend(estimated);
         }
-        (chosen, validation) = (lo, at_lo);
+        moves
+            .iter()
+            .filter(|(_, _, q)| keeps(q))
+            .max_by(|a, b| compare_moves(a, b, now))
+            .map(|&(v, _, q)| (v, q))
     }
-    let rungs = &path[chosen];
-    let certificate = at(rungs, certificate_range);
-    let sigmas = sigmas_at(rungs);
-    Ok(Allocation {
-        cost: costs.total(&sigmas),
-        sigmas,
-        quality: path_quality[chosen],
-        tightest,
-        base,
-        reachable,
-        validation,
-        certificate,
-        steps: chosen,
-        backed_off: last - chosen,
-        evaluations: evaluations + 1,
-    })
+
+    /// Q on the validation perturbations at `indices` of `path` (in parallel), by index.
+    fn validate_at(
+        &self,
+        path: &Path,
+        indices: impl IntoIterator<Item = usize>,
+    ) -> std::collections::BTreeMap<usize, SuccessRate> {
+        let wanted: Vec<usize> = indices.into_iter().collect();
+        wanted
+            .into_par_iter()
+            .map(|i| (i, self.at(&path.rungs[i], self.config.validation_range())))
+            .collect()
+    }
+
+    /// The cost curve: `validated` points of `path`.
+    fn curve(
+        &self,
+        path: &Path,
+        validated: &std::collections::BTreeMap<usize, SuccessRate>,
+    ) -> Vec<PathPoint> {
+        validated
+            .iter()
+            .map(|(&i, &validation)| PathPoint {
+                steps: i,
+                cost: self.cost_at(&path.rungs[i]),
+                search: path.quality[i],
+                validation,
+            })
+            .collect()
+    }
+
+    /// The least cost keeping Q at or above `target`: the cheaper start that reaches it,
+    /// loosened while the target holds on the search's perturbations, then backed off along
+    /// the path until it holds on the validation's.
+    fn to_target(&self, target: f64, progress: &(dyn Fn(Progress) + Sync)) -> Allocation {
+        let config = self.config;
+        let tightest_rungs = vec![0; self.ladders.len()];
+        let (tightest, base) = (self.start(&tightest_rungs), self.start(&self.base_rungs));
+        let reaches = |start: &Start| config.measure(&start.quality) >= target;
+        let reachable = reaches(&tightest) || reaches(&base);
+        // The cheaper start that reaches the target; if neither does, the one with the higher Q.
+        let from_base = if reachable {
+            reaches(&base) && (!reaches(&tightest) || base.cost <= tightest.cost)
+        } else {
+            config.measure(&base.quality) > config.measure(&tightest.quality)
+        };
+        let (start, start_quality) = if from_base {
+            (&self.base_rungs, base.quality)
+        } else {
+            (&tightest_rungs, tightest.quality)
+        };
+        let most_steps = self.steps_left(start);
+        let path = if reachable {
+            self.walk(
+                start,
+                start_quality,
+                |q| config.measure(q) >= target,
+                (0, most_steps),
+                progress,
+            )
+        } else {
+            // An unreachable target takes no step: the better start is the answer.
+            Path {
+                rungs: vec![start.clone()],
+                quality: vec![start_quality],
+            }
+        };
+        // Back off along the path on the validation perturbations: the search chose each step
+        // for passing on its own perturbations, so its last point is optimistic there (the
+        // winner's curse). Q falls along the path nearly monotonically: bisect for the last
+        // point that holds the target on the validation set. A margin of CERTIFICATE_Z
+        // standard errors of the certificate's estimate: a result whose Q is the validation's
+        // passes its certificate 95% of the time, not half of it.
+        let check = config.check_perturbations;
+        let margin = CERTIFICATE_Z * (target * (1.0 - target) / check as f64).sqrt();
+        let holds = |q: &SuccessRate| config.measure(q) >= target + margin;
+        let last = path.rungs.len() - 1;
+        // The curve's points first (in parallel); the bisection reads them where it can, the
+        // same estimates (common random numbers) as it would make.
+        let mut validated = self.validate_at(&path, spread(path.rungs.len(), PATH_SAMPLES));
+        let mut validation_at = |i: usize| {
+            *validated
+                .entry(i)
+                .or_insert_with(|| self.at(&path.rungs[i], self.config.validation_range()))
+        };
+        let mut chosen = last;
+        if reachable && !holds(&validation_at(last)) {
+            // path[lo] holds (or is the start), path[hi] does not.
+            let (mut lo, mut hi) = (0, last);
+            while hi - lo > 1 {
+                let mid = (lo + hi) / 2;
+                if holds(&validation_at(mid)) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            chosen = lo;
+        }
+        let validation = validation_at(chosen);
+        let curve = self.curve(&path, &validated);
+        self.finish(
+            &path,
+            Choice {
+                chosen,
+                validation,
+                starts: (tightest, base),
+                from_base,
+                reachable,
+                backed_off: last - chosen,
+                curve,
+            },
+        )
+    }
+
+    /// The least manufacturing plus expected failure cost: from each start, loosen by the
+    /// marginal-cost rule (the most saving per unit of Q lost) to every vertex's loosest,
+    /// then take the path point with the least expected cost on the validation
+    /// perturbations (on spread points, then every point near the best of them).
+    fn by_expected_cost(&self, progress: &(dyn Fn(Progress) + Sync)) -> Allocation {
+        let tightest_rungs = vec![0; self.ladders.len()];
+        let (tightest, base) = (self.start(&tightest_rungs), self.start(&self.base_rungs));
+        let total = self.steps_left(&tightest_rungs) + self.steps_left(&self.base_rungs);
+        let from_tightest = self.walk(
+            &tightest_rungs,
+            tightest.quality,
+            |_| true,
+            (0, total),
+            progress,
+        );
+        let done = from_tightest.rungs.len() as u64 - 1;
+        let from_base = self.walk(
+            &self.base_rungs,
+            base.quality,
+            |_| true,
+            (done, total),
+            progress,
+        );
+        let expected = |path: &Path, i: usize, q: &SuccessRate| {
+            self.config.expected_cost(self.cost_at(&path.rungs[i]), q)
+        };
+        // Per path, its best point on the validation perturbations and the points validated.
+        let best_of = |path: &Path| {
+            let len = path.rungs.len();
+            let mut validated = self.validate_at(path, spread(len, PATH_SAMPLES));
+            let least = |validated: &std::collections::BTreeMap<usize, SuccessRate>| {
+                validated
+                    .iter()
+                    .map(|(&i, q)| (expected(path, i, q), i))
+                    .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+                    .map_or(0, |(_, i)| i)
+            };
+            let stride = len.div_ceil(PATH_SAMPLES);
+            let around = least(&validated);
+            let near: Vec<usize> = (around.saturating_sub(stride)..(around + stride + 1).min(len))
+                .filter(|i| !validated.contains_key(i))
+                .collect();
+            validated.extend(self.validate_at(path, near));
+            let chosen = least(&validated);
+            (
+                chosen,
+                expected(path, chosen, &validated[&chosen]),
+                validated,
+            )
+        };
+        let (a, b) = (best_of(&from_tightest), best_of(&from_base));
+        // The tightest's path wins ties (it holds Q at least as well at its start).
+        let (path, (chosen, _, validated), from_base) = if b.1 < a.1 {
+            (&from_base, b, true)
+        } else {
+            (&from_tightest, a, false)
+        };
+        self.finish(
+            path,
+            Choice {
+                chosen,
+                validation: validated[&chosen],
+                starts: (tightest, base),
+                from_base,
+                reachable: true,
+                backed_off: 0,
+                curve: self.curve(path, &validated),
+            },
+        )
+    }
+
+    /// The allocation at `path`'s point `choice.chosen`, with its certificate.
+    fn finish(&self, path: &Path, choice: Choice) -> Allocation {
+        let Choice {
+            chosen,
+            validation,
+            starts: (tightest, base),
+            from_base,
+            reachable,
+            backed_off,
+            curve,
+        } = choice;
+        let rungs = &path.rungs[chosen];
+        let certificate = self.at(rungs, self.config.certificate_range());
+        let sigmas = self.sigmas_at(rungs);
+        Allocation {
+            cost: self.costs.total(&sigmas),
+            sigmas,
+            quality: path.quality[chosen],
+            tightest,
+            base,
+            reachable,
+            validation,
+            certificate,
+            steps: chosen,
+            backed_off,
+            from_base,
+            path: curve,
+            evaluations: self.evaluations.load(std::sync::atomic::Ordering::Relaxed),
+        }
+    }
+}
+
+/// Which point of a path a search chose, and what it knows there.
+struct Choice {
+    chosen: usize,
+    validation: SuccessRate,
+    starts: (Start, Start),
+    from_base: bool,
+    reachable: bool,
+    backed_off: usize,
+    curve: Vec<PathPoint>,
+}
+
+/// About `count` indices of `0..len` spread evenly, with its first and last.
+fn spread(len: usize, count: usize) -> Vec<usize> {
+    if len <= count {
+        return (0..len).collect();
+    }
+    let mut indices: Vec<usize> = (0..count)
+        .map(|k| k * (len - 1) / (count - 1).max(1))
+        .collect();
+    indices.dedup();
+    indices
 }
 
 /// Which of two moves is better from Q `now`: one that loses no Q before one that does; among
@@ -730,7 +1113,7 @@ mod tests {
 
     fn config(target: f64) -> AllocationConfig {
         AllocationConfig {
-            target,
+            objective: Objective::Target(target),
             perturbations: 200,
             check_perturbations: 400,
             rungs: 8,
@@ -849,7 +1232,8 @@ mod tests {
         let config = config(probe.quality(Scales::BASE, 200, 32).q().min(0.95));
         let allocation = allocate(&probe, &costs, &config, &|_| {}).expect("allocates");
         assert!(allocation.reachable);
-        assert!(allocation.quality.q() >= config.target);
+        let target = config.target().expect("a target");
+        assert!(allocation.quality.q() >= target);
         assert!(allocation.cost <= allocation.tightest.cost.min(allocation.base.cost));
         // The rule holds where the search stopped; a back-off ends earlier on its path.
         assert_eq!(allocation.backed_off, 0, "{allocation:?}");
@@ -872,10 +1256,7 @@ mod tests {
                 0..config.perturbations,
                 32,
             );
-            assert!(
-                q.q() < config.target,
-                "vertex {v} could be looser: {allocation:?}"
-            );
+            assert!(q.q() < target, "vertex {v} could be looser: {allocation:?}");
         }
     }
 
@@ -893,7 +1274,7 @@ mod tests {
         let probe = ToleranceProbe::new(&part, &context, best(&part), com, 1).unwrap();
         let costs = VertexCosts::default_for(&part).unwrap();
         let config = AllocationConfig {
-            target: 0.8,
+            objective: Objective::Target(0.8),
             ..AllocationConfig::default()
         };
         let allocation = allocate(&probe, &costs, &config, &|_| {}).unwrap();
@@ -948,7 +1329,7 @@ mod tests {
         unreachable.by_lower_bound = true; // a 95% bound of 1 needs infinitely many trials
         let allocation = allocate(&probe, &costs, &unreachable, &|_| {}).unwrap();
         assert!(!allocation.reachable);
-        assert!(!allocation.certified(&unreachable));
+        assert_eq!(allocation.certified(&unreachable), Some(false));
         assert_eq!(
             (allocation.tightest.quality, allocation.base.quality),
             (tightest, base)
@@ -973,7 +1354,7 @@ mod tests {
         let costs = VertexCosts::default_for(&part).unwrap();
         // Few rungs and perturbations: 36 vertices, every step tries each.
         let config = |target| AllocationConfig {
-            target,
+            objective: Objective::Target(target),
             perturbations: 100,
             check_perturbations: 100,
             rungs: 2,
@@ -986,6 +1367,131 @@ mod tests {
         assert!(allocation.reachable);
         assert!(allocation.quality.q() >= base.q());
         assert!(allocation.cost <= allocation.base.cost);
+    }
+
+    /// `test` on the l-bracket's best grasp (its Q falls as its tolerances loosen) with the
+    /// default costs.
+    fn on_the_l_bracket(test: impl FnOnce(&ToleranceProbe<'_>, &VertexCosts)) {
+        let part = Part::from_json_str(include_str!("../../examples/parts/l-bracket.json"))
+            .expect("example part");
+        let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
+        let probe =
+            ToleranceProbe::new(&part, &context, best(&part), ComModel::Centroid, 3).unwrap();
+        test(&probe, &VertexCosts::default_for(&part).unwrap());
+    }
+
+    fn by_failure_cost(
+        probe: &ToleranceProbe<'_>,
+        costs: &VertexCosts,
+        per_failure: f64,
+    ) -> (AllocationConfig, Allocation) {
+        let config = AllocationConfig {
+            objective: Objective::FailureCost(per_failure),
+            ..config(0.0)
+        };
+        (config, allocate(probe, costs, &config, &|_| {}).unwrap())
+    }
+
+    #[test]
+    fn the_best_move_is_the_one_estimating_every_move_finds() {
+        // best_move stops at the first move (by saving) that loses no Q; estimating every
+        // move and taking compare_moves' best must agree, at many points, with and without
+        // a target to keep.
+        on_the_l_bracket(|probe, costs| {
+            let config = config(0.0);
+            let search = Search::new(probe, costs, &config);
+            for k in 0..40usize {
+                // Points all over the ladders, some with every vertex free to move.
+                let rungs: Vec<usize> = (search.ladders.iter().enumerate())
+                    .map(|(v, l)| (k * 7 + v * v * 3 + k * v) % l.len())
+                    .collect();
+                let now = search.q_of(&rungs);
+                let floor = now.q() - 0.05;
+                let keeps = |q: &SuccessRate| q.q() >= floor;
+                let every: Vec<Move> = (0..rungs.len())
+                    .filter(|&v| rungs[v] + 1 < search.ladders[v].len())
+                    .map(|v| {
+                        let mut next = rungs.clone();
+                        next[v] += 1;
+                        let (cost, l) = (&costs.vertices[v].model, &search.ladders[v]);
+                        (
+                            v,
+                            cost.cost(l[rungs[v]]) - cost.cost(l[rungs[v] + 1]),
+                            search.q_of(&next),
+                        )
+                    })
+                    .collect();
+                let brute = every
+                    .iter()
+                    .filter(|(_, _, q)| keeps(q))
+                    .max_by(|a, b| compare_moves(a, b, &now))
+                    .map(|&(v, _, q)| (v, q));
+                assert_eq!(search.best_move(&rungs, &now, &keeps), brute, "{rungs:?}");
+            }
+        });
+    }
+
+    #[test]
+    fn a_free_failure_leaves_every_vertex_at_its_loosest() {
+        on_the_l_bracket(|probe, costs| {
+            let (config, allocation) = by_failure_cost(probe, costs, 0.0);
+            assert!(allocation.reachable);
+            assert_eq!(allocation.certified(&config), None);
+            let loosest: Vec<f64> = costs.vertices.iter().map(|c| c.max_sigma).collect();
+            assert_eq!(allocation.sigmas, loosest);
+        });
+    }
+
+    #[test]
+    fn the_failure_cost_trades_manufacturing_against_failures() {
+        on_the_l_bracket(|probe, costs| {
+            let (_, free) = by_failure_cost(probe, costs, 0.0);
+            // A failure costing as much as the tightest part: the result's expected cost on
+            // the validation perturbations is below both starts'.
+            let (config, priced) = by_failure_cost(probe, costs, free.tightest.cost);
+            let expected_at = |vertex: Vec<f64>| {
+                let cost = costs.total(&vertex);
+                let q = probe.quality_with(&Tolerances { vertex, com: 0.0 }, 200..600, 32);
+                config.expected_cost(cost, &q)
+            };
+            let found = config.expected_cost(priced.cost, &priced.validation);
+            let tightest = expected_at(costs.vertices.iter().map(|c| c.min_sigma).collect());
+            let base = expected_at(probe.tolerances_at(Scales::BASE).vertex);
+            assert!(found <= tightest.min(base), "{found} {tightest} {base}");
+            assert!(
+                priced.cost > free.cost,
+                "failures cost: some vertex is tighter"
+            );
+            assert!(priced.validation.q() > free.validation.q());
+            // The curve: spread points of the chosen path, in order, the result among them.
+            assert!(priced.path.windows(2).all(|w| w[0].steps < w[1].steps));
+            assert!(priced.path.iter().any(|p| p.steps == priced.steps));
+            assert!(priced.path.len() <= 3 * PATH_SAMPLES);
+            // A failure dearer than any saving: the most Q among the validated points.
+            let (_, dear) = by_failure_cost(probe, costs, 1e9);
+            let most = dear.path.iter().map(|p| p.validation.successes).max();
+            assert_eq!(Some(dear.validation.successes), most);
+        });
+    }
+
+    #[test]
+    fn scaling_every_cost_and_the_failure_cost_leaves_the_tolerances_unchanged() {
+        on_the_l_bracket(|probe, costs| {
+            let scaled = VertexCosts {
+                vertices: costs
+                    .vertices
+                    .iter()
+                    .map(|c| VertexCost {
+                        model: c.model.scaled(8.0),
+                        ..*c
+                    })
+                    .collect(),
+            };
+            let (_, a) = by_failure_cost(probe, costs, 50.0);
+            let (_, b) = by_failure_cost(probe, &scaled, 400.0);
+            assert_eq!(a.sigmas, b.sigmas);
+            assert_eq!((a.certificate, a.steps), (b.certificate, b.steps));
+        });
     }
 
     #[test]
@@ -1069,7 +1575,19 @@ mod tests {
         );
         for bad in [
             AllocationConfig {
-                target: 1.5,
+                objective: Objective::Target(1.5),
+                ..config(0.5)
+            },
+            AllocationConfig {
+                objective: Objective::FailureCost(-1.0),
+                ..config(0.5)
+            },
+            AllocationConfig {
+                objective: Objective::FailureCost(f64::NAN),
+                ..config(0.5)
+            },
+            AllocationConfig {
+                objective: Objective::FailureCost(f64::INFINITY),
                 ..config(0.5)
             },
             AllocationConfig {

@@ -10,7 +10,7 @@ use grasp_coordinator::report::tolerance::{
 };
 use grasp_core::part::Part as CorePart;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan_until};
-use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, VertexCosts};
+use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, Objective, VertexCosts};
 use grasp_core::tolerance_bounding::{BoundConfig, ComModel, ToleranceProbe};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -159,15 +159,19 @@ fn com_model(com: &str, part: &CorePart) -> PyResult<(ComModel, &'static str)> {
 }
 
 /// The least-cost tolerance of every vertex keeping one grasp's Q (or, with `by_bound`, its
-/// 95% lower bound) at or above `target`: each vertex's influence on Q, the search from the
-/// cheaper start that reaches the target, its validation and its certificate
-/// (docs/tolerance-costs.md).
+/// 95% lower bound) at or above `target`, or, with `failure_cost` instead, the least
+/// manufacturing plus expected failure cost: each vertex's influence on Q, the search, its
+/// validation and its certificate (docs/tolerance-costs.md).
 ///
 /// Parameters
 /// ----------
 /// part : Part
-/// target : float
-///     Q the grasp must keep, in [0, 1].
+/// target : float, optional
+///     Q the grasp must keep, in [0, 1]; give it or `failure_cost`.
+/// failure_cost : float, optional
+///     The cost of one failed grasp (the cost file's currency), at least 0.
+/// volume : int, default 1
+///     Parts made, each grasped once: the expected costs' totals (with `failure_cost`).
 /// grasp : int, optional
 ///     The grasp, by id (default: the best grasp of a plan of `plan_perturbations`).
 /// by_bound : bool, default False
@@ -190,21 +194,37 @@ fn com_model(com: &str, part: &CorePart) -> PyResult<(ComModel, &'static str)> {
 /// dict
 ///     allocation.json as `grasp tolerance optimise` writes it.
 #[pyfunction]
-#[pyo3(signature = (part, target, **keywords))]
+#[pyo3(signature = (part, target=None, **keywords))]
 #[pyo3(
-    text_signature = "(part, target, *, grasp=None, by_bound=False, cost=None, perturbations=500, check_perturbations=5000, rungs=16, plan_perturbations=100, com='gaussian', seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+    text_signature = "(part, target=None, *, failure_cost=None, volume=1, grasp=None, by_bound=False, cost=None, perturbations=500, check_perturbations=5000, rungs=16, plan_perturbations=100, com='gaussian', seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
 )]
 pub fn optimise_tolerances<'py>(
     py: Python<'py>,
     part: &Part,
-    target: f64,
+    target: Option<f64>,
     keywords: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut kw = Keywords::new(py, keywords, "optimise_tolerances")?;
     let grasp: Option<usize> = kw.take("grasp")?;
+    let failure_cost: Option<f64> = kw.take("failure_cost")?;
+    let volume: Option<u64> = kw.take("volume")?;
+    let objective = match (target, failure_cost) {
+        (Some(target), None) => Objective::Target(target),
+        (None, Some(cost)) => Objective::FailureCost(cost),
+        _ => {
+            return Err(invalid_parameter(
+                "give a target or a failure_cost, not both nor neither",
+            ));
+        }
+    };
+    let volume = match (volume, failure_cost) {
+        (Some(0), _) => return Err(invalid_parameter("invalid volume = 0: at least one part")),
+        (Some(_), None) => return Err(invalid_parameter("volume needs a failure_cost")),
+        (volume, _) => volume.unwrap_or(1),
+    };
     let defaults = AllocationConfig::default();
     let config = AllocationConfig {
-        target,
+        objective,
         by_lower_bound: kw.take("by_bound")?.unwrap_or(false),
         perturbations: kw.take("perturbations")?.unwrap_or(defaults.perturbations),
         check_perturbations: kw
@@ -245,6 +265,7 @@ pub fn optimise_tolerances<'py>(
         seed: plan_config.seed,
         com_model: com_name,
         cost_file: None,
+        volume,
     };
     let optimised = py
         .detach(|| optimise(&part, &probe, &costs, &config, request, &|_| {}))

@@ -770,9 +770,40 @@ def test_optimised_tolerances_are_the_command_lines(tmp_path):
         ({"target": 0.8, "cost": {"default": {}}}, "invalid cost: missing field `model`"),
         ({"target": 0.8, "cost": {**cost, "volume": 1}}, "volume"),
         ({"target": 0.8, "grasp": 10_000}, "10000"),
+        ({}, "a target or a failure_cost"),
+        ({"target": 0.8, "failure_cost": 3}, "a target or a failure_cost"),
+        ({"failure_cost": -1}, "invalid failure cost = -1"),
+        ({"failure_cost": 3, "volume": 0}, "invalid volume = 0"),
+        ({"target": 0.8, "volume": 10}, "volume needs a failure_cost"),
     ]:
         with pytest.raises(grasp.InvalidParameter, match=message):
             grasp.optimise_tolerances(part, **keywords)
+
+
+def test_the_failure_cost_optimum_is_the_command_lines(tmp_path):
+    part = grasp.Part.from_file(L_BRACKET)
+    small = {"perturbations": 200, "check_perturbations": 500, "rungs": 6}
+    found = grasp.optimise_tolerances(part, failure_cost=20.0, volume=1000, grasp=7, **small)
+    out = tmp_path / "cli"
+    subprocess.run(
+        [str(GRASP_BIN), "tolerance", "optimise", str(L_BRACKET), "--failure-cost", "20",
+         "--volume", "1000", "--grasp", "7", "-n", "200", "--check-perturbations", "500",
+         "--rungs", "6", "--out", str(out)],
+        check=True, capture_output=True,
+    )
+    written = json.loads((out / "allocation.json").read_text())
+    for f in (found, written):
+        f.pop("elapsed_ms")
+    assert found == written
+    assert found["objective"] == "failure_cost" and found["target"] is None
+    assert found["certified"] is None
+    expected = found["expected"]
+    assert expected["volume"] == 1000
+    # The result is no dearer per part than either start (on the certificate's perturbations,
+    # up to the noise of an estimate the search did not choose on).
+    assert expected["found"]["total"] <= 1.05 * min(expected["base"]["total"], expected["tightest"]["total"])
+    assert expected["found"]["batch_total"] == pytest.approx(1000 * expected["found"]["total"])
+    assert [p["steps"] for p in found["path"]] == sorted(p["steps"] for p in found["path"])
 
 
 def test_negative_counts_and_ids_are_invalid_parameters_everywhere():

@@ -1,5 +1,6 @@
 //! `grasp tolerance optimise` as a user runs it: its files and their invariants, determinism,
-//! a cost file scaled, an unreachable target, and every bad input refused with exit status 2,
+//! a cost file scaled, an unreachable target, a failure cost in place of a target, and every
+//! bad input refused with exit status 2,
 //! naming the problem and writing nothing.
 
 use std::path::{Path, PathBuf};
@@ -14,14 +15,22 @@ fn read(path: &Path) -> String {
 /// `grasp tolerance optimise` on `part` at `target` with small settings and `extra` flags;
 /// the folder it wrote.
 fn optimise(dir: &Path, name: &str, part: &str, target: &str, extra: &[&str]) -> (PathBuf, String) {
+    optimise_for(dir, name, part, &["--target", target], extra)
+}
+
+/// The same for an `objective` (`--target Q` or `--failure-cost C`).
+fn optimise_for(
+    dir: &Path,
+    name: &str,
+    part: &str,
+    objective: &[&str],
+    extra: &[&str],
+) -> (PathBuf, String) {
     let out = dir.join(name);
     let part = example_part(part);
-    let mut args = vec![
-        "tolerance",
-        "optimise",
-        part.to_str().expect("utf-8"),
-        "--target",
-        target,
+    let mut args = vec!["tolerance", "optimise", part.to_str().expect("utf-8")];
+    args.extend_from_slice(objective);
+    args.extend_from_slice(&[
         "-n",
         "200",
         "--check-perturbations",
@@ -30,7 +39,7 @@ fn optimise(dir: &Path, name: &str, part: &str, target: &str, extra: &[&str]) ->
         "8",
         "--out",
         out.to_str().expect("utf-8"),
-    ];
+    ]);
     args.extend_from_slice(extra);
     let output = grasp(&args, dir);
     assert!(output.status.success(), "{args:?}: {}", stderr(&output));
@@ -82,6 +91,17 @@ fn an_allocation_saves_cost_keeps_the_target_and_is_the_same_every_time() {
     assert_eq!(csv.lines().count(), 7, "{csv}");
     assert!(csv.starts_with("vertex,x,y,base_sigma,sigma"), "{csv}");
     assert!(read(&out.join("allocation.svg")).starts_with("<?xml"));
+    // The path: cost against Q, in order, the result on it; its curve with the target.
+    assert_eq!(file["objective"], "target");
+    assert_eq!(file["expected"], Value::Null);
+    let path = file["path"].as_array().expect("path");
+    let steps: Vec<u64> = path.iter().map(|p| p["steps"].as_u64().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    assert!(steps.contains(&file["steps"].as_u64().unwrap()));
+    let csv = read(&out.join("allocation-path.csv"));
+    assert!(csv.starts_with("steps,cost,q_search,q_validation"), "{csv}");
+    assert_eq!(csv.lines().count(), path.len() + 1);
+    assert!(read(&out.join("allocation-curve.svg")).contains("target 0.8"));
     // Deterministic for a seed, apart from the time it took.
     let (again, _) = optimise(dir.path(), "b", "l-bracket", "0.8", &[]);
     let mut second = json(&again);
@@ -90,6 +110,59 @@ fn an_allocation_saves_cost_keeps_the_target_and_is_the_same_every_time() {
         f["elapsed_ms"] = Value::Null;
     }
     assert_eq!(first, second);
+}
+
+#[test]
+fn a_failure_cost_trades_manufacturing_against_expected_failures() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = |name: &str, cost: &str, extra: &[&str]| {
+        let (out, printed) = optimise_for(
+            dir.path(),
+            name,
+            "l-bracket",
+            &["--failure-cost", cost],
+            extra,
+        );
+        (json(&out), printed, out)
+    };
+    // Failures that cost nothing: every vertex at its loosest.
+    let (free, _, _) = run("free", "0", &[]);
+    let loosest: Vec<f64> = free["vertices"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["max_sigma"].as_f64().unwrap())
+        .collect();
+    assert_eq!(sigmas(&free), loosest);
+    // A failure costing a third of the tightest part: tighter, fewer failures, and cheaper
+    // in expectation than either start.
+    let (file, printed, out) = run("priced", "1000", &["--volume", "1000"]);
+    assert_eq!(file["objective"], "failure_cost");
+    assert_eq!(
+        (&file["target"], &file["certified"]),
+        (&Value::Null, &Value::Null)
+    );
+    let expected = &file["expected"];
+    assert_eq!(expected["volume"], 1000);
+    let total = |at: &str| expected[at]["total"].as_f64().unwrap();
+    assert!(
+        total("found") < total("base").min(total("tightest")),
+        "{expected}"
+    );
+    let found = &expected["found"];
+    let per_part =
+        found["manufacturing"].as_f64().unwrap() + 1000.0 * found["failure_rate"].as_f64().unwrap();
+    assert!((per_part - total("found")).abs() < 1e-9 * per_part);
+    assert!((found["batch_total"].as_f64().unwrap() - 1000.0 * total("found")).abs() < 1e-6);
+    let cost = |f: &Value| f["cost"]["found"].as_f64().unwrap();
+    assert!(cost(&file) > cost(&free));
+    let q = |f: &Value| f["quality"]["certificate"]["q"].as_f64().unwrap();
+    assert!(q(&file) > q(&free));
+    assert!(printed.contains("expected cost per part"), "{printed}");
+    assert!(read(&out.join("allocation-curve.svg")).contains("expected cost (failure 1000)"));
+    // The volume scales the totals and changes no tolerance.
+    let (one, _, _) = run("one", "1000", &[]);
+    assert_eq!(sigmas(&one), sigmas(&file));
 }
 
 #[test]
@@ -159,6 +232,42 @@ fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
     };
     let entry = r#""model": {"reciprocal": {"a": 0, "b": 1}}, "min_sigma": {"absolute": 0.1}, "max_sigma": {"absolute": 1}"#;
     let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec![], "--target"),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--failure-cost".into(),
+                "3".into(),
+            ],
+            "cannot be used with",
+        ),
+        (
+            vec!["--failure-cost".into(), "-1".into()],
+            "invalid failure cost = -1",
+        ),
+        (
+            vec!["--failure-cost".into(), "NaN".into()],
+            "invalid failure cost = NaN",
+        ),
+        (
+            vec![
+                "--failure-cost".into(),
+                "3".into(),
+                "--volume".into(),
+                "0".into(),
+            ],
+            "--volume",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--volume".into(),
+                "10".into(),
+            ],
+            "--failure-cost",
+        ),
         (vec!["--target".into(), "1.5".into()], "invalid target"),
         (vec!["--target".into(), "NaN".into()], "invalid target"),
         (

@@ -9,7 +9,7 @@ use std::str::FromStr;
 use clap::Args;
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanSettings, Progress};
-use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, VertexCosts};
+use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, Objective, VertexCosts};
 use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe};
 
 use super::{ComChoice, choose_grasp};
@@ -18,7 +18,7 @@ use crate::{CliError, load_part_with_tolerance};
 use grasp_coordinator::files::{
     BadInput, check_output_dir, ensure_dir, read_bounded_text, safe_folder_name, write_files,
 };
-use grasp_coordinator::render::tolerance::allocation_figure;
+use grasp_coordinator::render::tolerance::{allocation_curve, allocation_figure};
 use grasp_coordinator::report::allocation::{
     AllocationFile, AllocationRequest, Optimised, optimise,
 };
@@ -56,11 +56,28 @@ pub struct OptimiseArgs {
     #[command(flatten)]
     pub model: ModelArgs,
 
-    /// Q the grasp must keep, in [0, 1].
-    #[arg(long, allow_negative_numbers = true, value_name = "Q")]
-    pub target: f64,
+    /// Q the grasp must keep, in [0, 1]: the least manufacturing cost that keeps it.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "Q",
+        required_unless_present = "failure_cost",
+        conflicts_with = "failure_cost"
+    )]
+    pub target: Option<f64>,
 
-    /// Hold the target by Q's 95% lower bound instead of by Q.
+    /// Instead of a target, the cost of one failed grasp (the cost file's currency): the
+    /// least manufacturing plus expected failure cost, per part.
+    #[arg(long, allow_negative_numbers = true, value_name = "COST")]
+    pub failure_cost: Option<f64>,
+
+    /// Parts made, each grasped once: the expected costs' totals with --failure-cost
+    /// (default 1).
+    #[arg(long, value_name = "PARTS", requires = "failure_cost",
+          value_parser = clap::value_parser!(u64).range(1..))]
+    pub volume: Option<u64>,
+
+    /// Hold the target (count failures) by Q's 95% lower bound instead of by Q.
     #[arg(long)]
     pub by_bound: bool,
 
@@ -107,8 +124,21 @@ pub struct OptimiseArgs {
 
 pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
     let part = load_part_with_tolerance(&args.part, &args.model)?;
+    // clap's `requires` is not checked when a conflicting argument is given
+    // (clap-rs/clap#4520): `--target Q --volume N` reaches here.
+    if args.volume.is_some() && args.failure_cost.is_none() {
+        return Err(BadInput(anyhow::anyhow!(
+            "--volume counts the parts of --failure-cost's expected costs: give --failure-cost, not --target"
+        ))
+        .into());
+    }
+    // clap asks for one of the two; a missing target would be refused as NaN.
+    let objective = match args.failure_cost {
+        Some(cost) => Objective::FailureCost(cost),
+        None => Objective::Target(args.target.unwrap_or(f64::NAN)),
+    };
     let config = AllocationConfig {
-        target: args.target,
+        objective,
         by_lower_bound: args.by_bound,
         perturbations: args.perturbations,
         check_perturbations: args.check_perturbations,
@@ -158,6 +188,7 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
             ComChoice::Gaussian => "gaussian",
         },
         cost_file: args.cost.as_ref().map(|p| p.display().to_string()),
+        volume: args.volume.unwrap_or(1),
     };
     let Optimised { file, found } = optimise(&part, &probe, &costs, &config, request, &report)?;
     if let Some(bar) = bar {
@@ -171,6 +202,8 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
             serde_json::to_string_pretty(&file)? + "\n",
         ),
         ("allocation.csv", csv_text(&file.vertices)?),
+        ("allocation-path.csv", csv_text(&file.path)?),
+        ("allocation-curve.svg", allocation_curve(&file)),
         (
             "allocation.svg",
             allocation_figure(
@@ -207,9 +240,14 @@ fn print_allocation(file: &AllocationFile) {
     } else {
         "Q"
     };
+    let objective = match (file.target, file.failure_cost) {
+        (Some(target), _) => format!("{by} must stay >= {target}"),
+        (None, Some(cost)) => format!("least cost plus {cost} a failed grasp by {by}"),
+        (None, None) => String::new(),
+    };
     println!(
-        "grasp         #{} ({by} must stay >= {}), {} perturbations a step",
-        file.grasp, file.target, file.perturbations
+        "grasp         #{} ({objective}), {} perturbations a step",
+        file.grasp, file.perturbations
     );
     println!(
         "{:>6} {:>10} {:>10} {:>11} {:>11} {:>7} {:>10} {:>10}",
@@ -247,17 +285,39 @@ fn print_allocation(file: &AllocationFile) {
         );
     }
     println!(
-        "certificate   Q {:.3} (95% lower bound {:.3}) on {} more: {}",
+        "certificate   Q {:.3} (95% lower bound {:.3}) on {} more{}",
         q.certificate.q,
         q.certificate.q_lower95,
         q.certificate.trials,
         match (file.reachable, file.certified) {
+            (_, None) => String::new(),
             (false, _) => format!(
-                "target unreachable: the best Q found is {:.3} (tightest {:.3})",
+                ": target unreachable: the best Q found is {:.3} (tightest {:.3})",
                 q.found.q, q.tightest.q
             ),
-            (true, true) => "certified".to_owned(),
-            (true, false) => format!("NOT certified: below the target by {by}"),
+            (true, Some(true)) => ": certified".to_owned(),
+            (true, Some(false)) => format!(": NOT certified: below the target by {by}"),
         }
     );
+    if let Some(expected) = &file.expected {
+        println!(
+            "expected cost per part (manufacturing + failures, on the certificate's perturbations):"
+        );
+        for (name, e) in [
+            ("part's", &expected.base),
+            ("tightest", &expected.tightest),
+            ("found", &expected.found),
+        ] {
+            println!(
+                "  {name:<9} {:>10.3} = {:.3} + {:.4} x {} ({:.1} failures in {} parts, {:.1} in all)",
+                e.total,
+                e.manufacturing,
+                e.failure_rate,
+                expected.failure_cost,
+                e.batch_failures,
+                expected.volume,
+                e.batch_total
+            );
+        }
+    }
 }

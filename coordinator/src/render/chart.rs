@@ -75,6 +75,39 @@ impl Series {
     }
 }
 
+/// Values in `lo..=hi` to `0..=length` chart units: linearly, or by log10 (of positive
+/// values) with `log`.
+fn scale((lo, hi): (f64, f64), log: bool, length: f64) -> impl Fn(f64) -> f64 {
+    let (lo, hi) = if log {
+        let lo = lo.max(f64::MIN_POSITIVE).log10();
+        let hi = hi.max(f64::MIN_POSITIVE).log10();
+        if hi - lo < 1e-12 {
+            (lo - 0.5, hi + 0.5)
+        } else {
+            (lo, hi)
+        }
+    } else {
+        (lo, hi)
+    };
+    move |v: f64| {
+        let v = if log {
+            v.max(f64::MIN_POSITIVE).log10()
+        } else {
+            v
+        };
+        (v - lo) / (hi - lo) * length
+    }
+}
+
+/// An axis' ticks over `lo..=hi`.
+fn axis_ticks((lo, hi): (f64, f64), log: bool) -> Vec<f64> {
+    if log {
+        log_ticks(lo, hi)
+    } else {
+        ticks(lo, hi)
+    }
+}
+
 /// Colours for series, in order.
 pub const PALETTE: [&str; 8] = [
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
@@ -89,8 +122,9 @@ pub struct Chart {
     pub series: Vec<Series>,
     pub x_range: Option<(f64, f64)>,
     pub y_range: Option<(f64, f64)>,
-    /// x on a log10 scale, with ticks at 1, 2 and 5 of every decade.
+    /// x (y) on a log10 scale, with ticks at 1, 2 and 5 of every decade.
     pub x_log: bool,
+    pub y_log: bool,
 }
 
 /// The plot area, in chart units; labels go around it.
@@ -112,6 +146,7 @@ impl Chart {
             x_range: None,
             y_range: None,
             x_log: false,
+            y_log: false,
         }
     }
 
@@ -138,45 +173,28 @@ impl Chart {
 
     /// x in chart units: linear, or log10 (of positive values) with `x_log`.
     fn x_scale(&self) -> impl Fn(f64) -> f64 {
-        let (lo, hi) = self.range(|p| p.0, self.x_range);
-        let log = self.x_log;
-        let (lo, hi) = if log {
-            let lo = lo.max(f64::MIN_POSITIVE).log10();
-            let hi = hi.max(f64::MIN_POSITIVE).log10();
-            if hi - lo < 1e-12 {
-                (lo - 0.5, hi + 0.5)
-            } else {
-                (lo, hi)
-            }
-        } else {
-            (lo, hi)
-        };
-        move |v: f64| {
-            let v = if log {
-                v.max(f64::MIN_POSITIVE).log10()
-            } else {
-                v
-            };
-            (v - lo) / (hi - lo) * PLOT_WIDTH
-        }
+        scale(self.range(|p| p.0, self.x_range), self.x_log, PLOT_WIDTH)
+    }
+
+    /// y in chart units: linear, or log10 with `y_log`.
+    fn y_scale(&self) -> impl Fn(f64) -> f64 {
+        scale(self.range(|p| p.1, self.y_range), self.y_log, PLOT_HEIGHT)
     }
 
     fn x_ticks(&self) -> Vec<f64> {
-        let (lo, hi) = self.range(|p| p.0, self.x_range);
-        if self.x_log {
-            log_ticks(lo, hi)
-        } else {
-            ticks(lo, hi)
-        }
+        axis_ticks(self.range(|p| p.0, self.x_range), self.x_log)
+    }
+
+    fn y_ticks(&self) -> Vec<f64> {
+        axis_ticks(self.range(|p| p.1, self.y_range), self.y_log)
     }
 
     /// The chart as an SVG document: ticks and labels on both axes, grid lines, the series,
     /// and the legend inside the plot's upper left corner.
     pub fn to_svg(&self) -> String {
-        let (y0, y1) = self.range(|p| p.1, self.y_range);
         let (w, h) = (PLOT_WIDTH, PLOT_HEIGHT);
         let x = self.x_scale();
-        let y = |v: f64| (v - y0) / (y1 - y0) * h;
+        let y = self.y_scale();
         let mut svg = Svg::new(Point::new(-14.0, -14.0), Point::new(w + 2.0, h + 8.0), 2.0);
         let axis = Style::stroke("#000", 0.3);
         let grid = Style::stroke("#ddd", 0.15);
@@ -196,8 +214,11 @@ impl Chart {
                 &tick_label(tick),
             );
         }
-        for tick in ticks(y0, y1) {
+        for tick in self.y_ticks() {
             let at = y(tick);
+            if !(-1e-9..=h + 1e-9).contains(&at) {
+                continue;
+            }
             svg.line(Point::new(0.0, at), Point::new(-1.2, at), axis);
             svg.line(Point::new(0.0, at), Point::new(w, at), grid);
             svg.text(

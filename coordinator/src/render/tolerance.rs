@@ -11,6 +11,7 @@ use grasp_core::plan::SuccessRate;
 
 use super::chart::{Chart, PALETTE, Series};
 use super::svg::{Style, Svg, draw_over_perturbations, part_bounds};
+use crate::report::allocation::AllocationFile;
 use crate::report::tolerance::Sweep;
 
 /// The paper's Fig. 11: the part, 100 perturbations at the found tolerances, two-sigma circles
@@ -132,12 +133,87 @@ pub fn allocation_figure(
         0.06 * r,
         "#000000",
         &format!(
-            "{}: 2-sigma circles at the least-cost tolerances for grasp #{}; red: Q falls as the vertex loosens, grey: no effect",
+            "{}: 2-sigma circles at the least-cost tolerances for grasp #{}; red: Q falls as the vertex loosens, grey: no effect, blue: Q rises",
             part.name(),
             probe.grasp(),
         ),
     );
     svg.finish(900.0)
+}
+
+/// `grasp tolerance optimise`'s curve: the manufacturing cost against Q (on the validation's
+/// perturbations) along the search's loosening path, with the result marked; with a target,
+/// the target; with a failure cost, the expected cost per part beside the manufacturing cost.
+pub fn allocation_curve(file: &AllocationFile) -> String {
+    let by = if file.by_lower_bound {
+        "Q's 95% lower bound"
+    } else {
+        "Q"
+    };
+    let mut chart = Chart::new(
+        format!("{}, grasp #{}: cost against {by}", file.part, file.grasp),
+        format!("{by} on {} fresh perturbations", file.check_perturbations),
+        "cost per part",
+    );
+    // The costs span decades from the tightest to the loosest.
+    chart.y_log = true;
+    let q = |row: &crate::report::allocation::PathRow| {
+        if file.by_lower_bound {
+            row.q_validation_lower95
+        } else {
+            row.q_validation
+        }
+    };
+    chart.series.push(
+        Series::line(
+            format!("manufacturing cost, loosening from the {}", file.start),
+            PALETTE[0],
+            file.path.iter().map(|row| (q(row), row.cost)).collect(),
+        )
+        .with_marks(),
+    );
+    let expected: Vec<(f64, f64)> = file
+        .path
+        .iter()
+        .filter_map(|row| Some((q(row), row.expected?)))
+        .collect();
+    if !expected.is_empty() {
+        chart.series.push(
+            Series::line(
+                format!(
+                    "expected cost (failure {})",
+                    file.failure_cost.unwrap_or_default()
+                ),
+                PALETTE[4],
+                expected,
+            )
+            .dashed(),
+        );
+    }
+    let result = file.path.iter().find(|row| row.steps == file.steps);
+    if let Some(row) = result {
+        let cost = row.expected.unwrap_or(row.cost);
+        chart
+            .series
+            .push(Series::dots("result", PALETTE[1], vec![(q(row), cost)]));
+    }
+    if let Some(target) = file.target {
+        let costs = file.path.iter().map(|row| row.cost);
+        let (lo, hi) = costs.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
+            (lo.min(c), hi.max(c))
+        });
+        if lo.is_finite() {
+            chart.series.push(
+                Series::line(
+                    format!("target {target}"),
+                    "#777777",
+                    vec![(target, lo), (target, hi)],
+                )
+                .with_dash(super::chart::Dash::Dotted),
+            );
+        }
+    }
+    chart.to_svg()
 }
 
 /// Red for the strongest fall of Q, grey for none, blue for a rise, in between linearly.

@@ -7,8 +7,8 @@ use std::time::Instant;
 use grasp_core::part::Part;
 use grasp_core::plan::{Progress, SuccessRate};
 use grasp_core::tolerance_allocation::{
-    Allocation, AllocationConfig, CostModel, InvalidAllocation, Sensitivity, Start, VertexCosts,
-    allocate, sensitivity,
+    Allocation, AllocationConfig, CostModel, InvalidAllocation, Objective, Sensitivity, Start,
+    VertexCosts, allocate, sensitivity,
 };
 use grasp_core::tolerance_bounding::{Scales, ToleranceProbe, Tolerances};
 use serde::Serialize;
@@ -56,7 +56,7 @@ pub fn optimise(
 
 /// The format's name and version in `allocation.json`.
 pub const FORMAT: &str = "grasp-tolerance-allocation";
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// What was asked, beside the allocation's own settings.
 #[derive(Debug, Clone, Serialize)]
@@ -66,6 +66,9 @@ pub struct AllocationRequest {
     pub com_model: &'static str,
     /// The cost file read, or `None` for the documented default.
     pub cost_file: Option<String>,
+    /// Parts made, for the expected costs' totals with a failure cost (at least 1).
+    #[serde(skip)]
+    pub volume: u64,
 }
 
 /// `allocation.json`.
@@ -76,8 +79,12 @@ pub struct AllocationFile {
     pub part: String,
     pub units: String,
     pub grasp: usize,
-    pub target: f64,
-    /// The target holds for Q's 95% lower bound rather than for Q.
+    /// `target` (the least cost keeping Q at or above `target`) or `failure_cost` (the least
+    /// manufacturing plus expected failure cost, `failure_cost` per failed grasp).
+    pub objective: &'static str,
+    pub target: Option<f64>,
+    pub failure_cost: Option<f64>,
+    /// The target holds (failures are counted) by Q's 95% lower bound rather than by Q.
     pub by_lower_bound: bool,
     pub perturbations: u64,
     pub check_perturbations: u64,
@@ -89,11 +96,18 @@ pub struct AllocationFile {
     pub vertices: Vec<VertexRow>,
     pub cost: Costs,
     pub quality: Qualities,
-    /// The target is reached at either start; if not, the tolerances are the better start's.
+    /// With a failure cost: each point's expected cost on the certificate's perturbations.
+    pub expected: Option<ExpectedCosts>,
+    /// The target is reached at either start (always, with a failure cost); if not, the
+    /// tolerances are the better start's.
     pub reachable: bool,
     /// The certificate, on perturbations neither the search nor the back-off saw, holds the
-    /// target too.
-    pub certified: bool,
+    /// target too (`None` with a failure cost: there is no target).
+    pub certified: Option<bool>,
+    /// The start the search loosened from: `tightest` or `base` (the part's tolerance).
+    pub start: &'static str,
+    /// Points of that start's loosening path: what each level of Q costs.
+    pub path: Vec<PathRow>,
     /// Loosening steps kept, and the search's last steps undone on the validation set.
     pub steps: usize,
     pub backed_off: usize,
@@ -128,6 +142,45 @@ pub struct Costs {
     pub base: f64,
     pub tightest: f64,
     pub found: f64,
+}
+
+/// The expected cost per part at the part's tolerance, at the tightest and as found, on the
+/// certificate's perturbations, and over `volume` parts.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ExpectedCosts {
+    pub failure_cost: f64,
+    pub volume: u64,
+    pub base: Expected,
+    pub tightest: Expected,
+    pub found: Expected,
+}
+
+/// One point's expected cost (the cost file's currency).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Expected {
+    /// Per part: its manufacturing cost, its failure rate `1 - Q` (or `1 -` Q's bound), that
+    /// times the failure cost, and the sum.
+    pub manufacturing: f64,
+    pub failure_rate: f64,
+    pub failure: f64,
+    pub total: f64,
+    /// Over the volume: the expected failed grasps and the total cost.
+    pub batch_failures: f64,
+    pub batch_total: f64,
+}
+
+/// One point of the search's path (also `allocation-path.csv`).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PathRow {
+    /// Loosening steps from the start.
+    pub steps: usize,
+    pub cost: f64,
+    /// Q on the search's perturbations, and on the validation's with its bound.
+    pub q_search: f64,
+    pub q_validation: f64,
+    pub q_validation_lower95: f64,
+    /// The expected cost per part on the validation's perturbations (with a failure cost).
+    pub expected: Option<f64>,
 }
 
 /// Q (with its 95% lower bound) at each point the search knows.
@@ -199,13 +252,67 @@ impl AllocationReport<'_> {
             })
             .collect();
         let start = |s: &Start| Quality::from(s.quality);
+        let config = self.config;
+        let (target, failure_cost) = match config.objective {
+            Objective::Target(target) => (Some(target), None),
+            Objective::FailureCost(cost) => (None, Some(cost)),
+        };
+        let volume = self.request.volume.max(1);
+        let expected = |manufacturing: f64, q: &SuccessRate| {
+            let total = config.expected_cost(manufacturing, q);
+            let failure_rate = 1.0 - config.measure(q);
+            Expected {
+                manufacturing,
+                failure_rate,
+                failure: total - manufacturing,
+                total,
+                batch_failures: failure_rate * volume as f64,
+                batch_total: total * volume as f64,
+            }
+        };
+        let tightest_vertex: Vec<f64> = self.costs.vertices.iter().map(|c| c.min_sigma).collect();
+        let on_certificate = |vertex: &[f64]| {
+            let tolerances = Tolerances {
+                vertex: vertex.to_vec(),
+                com: base.com,
+            };
+            self.probe
+                .quality_with(&tolerances, config.certificate_range(), config.max_attempts)
+        };
+        let expected = failure_cost.map(|failure_cost| ExpectedCosts {
+            failure_cost,
+            volume,
+            base: expected(
+                self.costs.total(&base.vertex),
+                &on_certificate(&base.vertex),
+            ),
+            tightest: expected(allocation.tightest.cost, &on_certificate(&tightest_vertex)),
+            found: expected(allocation.cost, &allocation.certificate),
+        });
+        let path = allocation
+            .path
+            .iter()
+            .map(|point| PathRow {
+                steps: point.steps,
+                cost: point.cost,
+                q_search: point.search.q(),
+                q_validation: point.validation.q(),
+                q_validation_lower95: point.validation.q_lower95(),
+                expected: failure_cost.map(|_| config.expected_cost(point.cost, &point.validation)),
+            })
+            .collect();
         AllocationFile {
             format: FORMAT,
             version: VERSION,
             part: self.part.name().to_owned(),
             units: self.part.units().to_owned(),
             grasp: self.probe.grasp(),
-            target: self.config.target,
+            objective: match config.objective {
+                Objective::Target(_) => "target",
+                Objective::FailureCost(_) => "failure_cost",
+            },
+            target,
+            failure_cost,
             by_lower_bound: self.config.by_lower_bound,
             perturbations: self.config.perturbations,
             check_perturbations: self.config.check_perturbations,
@@ -229,8 +336,15 @@ impl AllocationReport<'_> {
                 validation: allocation.validation.into(),
                 certificate: allocation.certificate.into(),
             },
+            expected,
             reachable: allocation.reachable,
             certified: allocation.certified(self.config),
+            start: if allocation.from_base {
+                "base"
+            } else {
+                "tightest"
+            },
+            path,
             steps: allocation.steps,
             backed_off: allocation.backed_off,
             evaluations: allocation.evaluations,
