@@ -193,6 +193,20 @@ impl VertexCosts {
         Ok(costs)
     }
 
+    /// Every vertex's cost times `factor` (another currency), the ranges unchanged.
+    pub fn scaled(&self, factor: f64) -> VertexCosts {
+        VertexCosts {
+            vertices: self
+                .vertices
+                .iter()
+                .map(|c| VertexCost {
+                    model: c.model.scaled(factor),
+                    ..*c
+                })
+                .collect(),
+        }
+    }
+
     /// The part's cost at `sigmas`.
     pub fn total(&self, sigmas: &[f64]) -> f64 {
         self.vertices
@@ -1295,16 +1309,7 @@ mod tests {
         let probe =
             ToleranceProbe::new(&part, &context, best(&part), ComModel::Centroid, 2).unwrap();
         let costs = VertexCosts::default_for(&part).unwrap();
-        let scaled = VertexCosts {
-            vertices: costs
-                .vertices
-                .iter()
-                .map(|c| VertexCost {
-                    model: c.model.scaled(8.0),
-                    ..*c
-                })
-                .collect(),
-        };
+        let scaled = costs.scaled(8.0);
         let a = allocate(&probe, &costs, &config(0.8), &|_| {}).unwrap();
         let b = allocate(&probe, &scaled, &config(0.8), &|_| {}).unwrap();
         assert_eq!(a.sigmas, b.sigmas);
@@ -1477,16 +1482,7 @@ mod tests {
     #[test]
     fn scaling_every_cost_and_the_failure_cost_leaves_the_tolerances_unchanged() {
         on_the_l_bracket(|probe, costs| {
-            let scaled = VertexCosts {
-                vertices: costs
-                    .vertices
-                    .iter()
-                    .map(|c| VertexCost {
-                        model: c.model.scaled(8.0),
-                        ..*c
-                    })
-                    .collect(),
-            };
+            let scaled = costs.scaled(8.0);
             let (_, a) = by_failure_cost(probe, costs, 50.0);
             let (_, b) = by_failure_cost(probe, &scaled, 400.0);
             assert_eq!(a.sigmas, b.sigmas);
