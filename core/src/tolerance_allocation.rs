@@ -40,8 +40,8 @@
 //!   perturbations ([`Allocation::path`]): what each level of Q costs.
 //!
 //! Scaling every cost (and the failure cost) by the same factor changes no choice (each step
-//! compares savings per unit of Q); an unreachable target (neither start reaches it) is reported with the better
-//! start's Q, the best reachable this way.
+//! compares savings per unit of Q); an unreachable target (neither start reaches it) is
+//! reported with the better start's Q, the best reachable this way.
 //!
 //! ```
 //! use grasp_core::part::Part;
@@ -653,7 +653,9 @@ struct Search<'a> {
     config: &'a AllocationConfig,
     ladders: Vec<Vec<f64>>,
     com: f64,
-    /// The part's own tolerance, each vertex at its nearest rung.
+    /// The two starts: every vertex at its tightest, and the part's own tolerance, each vertex
+    /// at its nearest rung.
+    tightest_rungs: Vec<usize>,
     base_rungs: Vec<usize>,
     evaluations: std::sync::atomic::AtomicU64,
 }
@@ -682,6 +684,7 @@ impl<'a> Search<'a> {
             config,
             ladders,
             com: base.com,
+            tightest_rungs: vec![0; costs.vertices.len()],
             base_rungs,
             evaluations: 0.into(),
         }
@@ -716,11 +719,13 @@ impl<'a> Search<'a> {
         self.at(rungs, 0..self.config.perturbations)
     }
 
-    fn start(&self, rungs: &[usize]) -> Start {
-        Start {
+    /// The two starts' costs and Q: the tightest, and the part's own tolerance.
+    fn starts(&self) -> (Start, Start) {
+        let start = |rungs: &[usize]| Start {
             cost: self.cost_at(rungs),
             quality: self.q_of(rungs),
-        }
+        };
+        (start(&self.tightest_rungs), start(&self.base_rungs))
     }
 
     /// Loosening steps from `rungs` to every vertex at its loosest.
@@ -851,8 +856,7 @@ impl<'a> Search<'a> {
     /// the path until it holds on the validation's.
     fn to_target(&self, target: f64, progress: &(dyn Fn(Progress) + Sync)) -> Allocation {
         let config = self.config;
-        let tightest_rungs = vec![0; self.ladders.len()];
-        let (tightest, base) = (self.start(&tightest_rungs), self.start(&self.base_rungs));
+        let (tightest, base) = self.starts();
         let reaches = |start: &Start| config.measure(&start.quality) >= target;
         let reachable = reaches(&tightest) || reaches(&base);
         // The cheaper start that reaches the target; if neither does, the one with the higher Q.
@@ -864,7 +868,7 @@ impl<'a> Search<'a> {
         let (start, start_quality) = if from_base {
             (&self.base_rungs, base.quality)
         } else {
-            (&tightest_rungs, tightest.quality)
+            (&self.tightest_rungs, tightest.quality)
         };
         let most_steps = self.steps_left(start);
         let path = if reachable {
@@ -935,11 +939,10 @@ impl<'a> Search<'a> {
     /// then take the path point with the least expected cost on the validation
     /// perturbations (on spread points, then every point near the best of them).
     fn by_expected_cost(&self, progress: &(dyn Fn(Progress) + Sync)) -> Allocation {
-        let tightest_rungs = vec![0; self.ladders.len()];
-        let (tightest, base) = (self.start(&tightest_rungs), self.start(&self.base_rungs));
-        let total = self.steps_left(&tightest_rungs) + self.steps_left(&self.base_rungs);
+        let (tightest, base) = self.starts();
+        let total = self.steps_left(&self.tightest_rungs) + self.steps_left(&self.base_rungs);
         let from_tightest = self.walk(
-            &tightest_rungs,
+            &self.tightest_rungs,
             tightest.quality,
             |_| true,
             (0, total),

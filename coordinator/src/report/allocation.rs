@@ -253,9 +253,9 @@ impl AllocationReport<'_> {
             .collect();
         let start = |s: &Start| Quality::from(s.quality);
         let config = self.config;
-        let (target, failure_cost) = match config.objective {
-            Objective::Target(target) => (Some(target), None),
-            Objective::FailureCost(cost) => (None, Some(cost)),
+        let (objective, target, failure_cost) = match config.objective {
+            Objective::Target(target) => ("target", Some(target), None),
+            Objective::FailureCost(cost) => ("failure_cost", None, Some(cost)),
         };
         let volume = self.request.volume.max(1);
         let expected = |manufacturing: f64, q: &SuccessRate| {
@@ -307,10 +307,7 @@ impl AllocationReport<'_> {
             part: self.part.name().to_owned(),
             units: self.part.units().to_owned(),
             grasp: self.probe.grasp(),
-            objective: match config.objective {
-                Objective::Target(_) => "target",
-                Objective::FailureCost(_) => "failure_cost",
-            },
+            objective,
             target,
             failure_cost,
             by_lower_bound: self.config.by_lower_bound,
