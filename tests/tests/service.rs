@@ -831,16 +831,22 @@ fn cancelled_and_abandoned_shards_free_the_worker_quickly() {
             .expect("stream")
             .expect("first")
             .job_id;
-        tokio::time::sleep(Duration::from_millis(1500)).await;
-        let busy = worker_client
-            .evaluate_shard(probe.clone())
-            .await
-            .expect_err("busy");
-        assert_eq!(
-            busy.code(),
-            Code::ResourceExhausted,
-            "the job holds the worker"
-        );
+        // Until the job holds the worker: how soon the coordinator's first shard reaches it
+        // depends on the machine's load (a fixed wait was once too short under CI's load), and
+        // once there the shard holds the worker for minutes.
+        let started = Instant::now();
+        loop {
+            match worker_client.evaluate_shard(probe.clone()).await {
+                Err(s) if s.code() == Code::ResourceExhausted => break,
+                Err(s) => panic!("probe failed: {s:?}"),
+                Ok(_) => {}
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "the job never held the worker"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
         client
             .cancel_job(v2::CancelJobRequest { job_id })
             .await
