@@ -8,7 +8,7 @@ use grasp_core::params::InvalidParameter;
 use grasp_core::part::InvalidPart;
 use grasp_core::plan::{InvalidReduction, PlanError};
 
-use grasp_core::tolerance_allocation::InvalidAllocation;
+use grasp_core::tolerance_allocation::{AllocationError, InvalidAllocation};
 use grasp_core::tolerance_bounding::InvalidBound;
 
 use grasp_coordinator::files::{BadInput, WriteFailed};
@@ -216,6 +216,27 @@ impl From<InvalidBound> for CliError {
 impl From<InvalidAllocation> for CliError {
     fn from(error: InvalidAllocation) -> Self {
         CliError::Input(error.into())
+    }
+}
+
+/// Bad input is the user's; an estimate that failed is whatever its own error says (a
+/// cluster's, or none in this process).
+impl<E> From<AllocationError<E>> for CliError
+where
+    E: std::error::Error + Send + Sync + 'static,
+    CliError: From<E>,
+{
+    fn from(error: AllocationError<E>) -> Self {
+        match error {
+            AllocationError::Invalid(invalid) => invalid.into(),
+            AllocationError::Estimate(e) => e.into(),
+        }
+    }
+}
+
+impl From<std::convert::Infallible> for CliError {
+    fn from(never: std::convert::Infallible) -> Self {
+        match never {}
     }
 }
 

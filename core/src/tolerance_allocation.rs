@@ -62,13 +62,12 @@
 //! assert!(allocation.sigmas.iter().zip(&costs.vertices).all(|(s, c)| *s == c.max_sigma));
 //! ```
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::part::Part;
 use crate::plan::{Progress, SuccessRate};
 use crate::tolerance::Sigma;
-use crate::tolerance_bounding::{ToleranceProbe, Tolerances};
+use crate::tolerance_bounding::{QualityEstimator, ToleranceProbe, Tolerances};
 
 /// Path points whose Q is estimated on the validation perturbations, for the cost curve and
 /// (with a failure cost) the choice of the result.
@@ -533,26 +532,38 @@ impl Sensitivity {
 }
 
 /// Per vertex, Q with that vertex alone loosened from `base` to [`SENSITIVITY_FACTOR`]
-/// times it, over perturbations `0..perturbations` (common random numbers).
+/// times it, over perturbations `0..perturbations` (common random numbers), in this process.
 pub fn sensitivity(
     probe: &ToleranceProbe<'_>,
     base: &Tolerances,
     perturbations: u64,
     max_attempts: u32,
 ) -> Vec<Sensitivity> {
-    let q_base = probe.quality_with(base, 0..perturbations, max_attempts);
-    (0..base.vertex.len())
-        .into_par_iter()
-        .map(|vertex| {
-            let mut loosened = base.clone();
-            loosened.vertex[vertex] *= SENSITIVITY_FACTOR;
-            Sensitivity {
-                vertex,
-                base: q_base,
-                loosened: probe.quality_with(&loosened, 0..perturbations, max_attempts),
-            }
+    let Ok(found) = sensitivity_with(probe, base, perturbations, max_attempts);
+    found
+}
+
+/// [`sensitivity`] with its estimates made by `estimator` (one batch).
+pub fn sensitivity_with<E: QualityEstimator>(
+    estimator: &E,
+    base: &Tolerances,
+    perturbations: u64,
+    max_attempts: u32,
+) -> Result<Vec<Sensitivity>, E::Error> {
+    let mut asked = vec![base.clone()];
+    asked.extend((0..base.vertex.len()).map(|vertex| {
+        let mut loosened = base.clone();
+        loosened.vertex[vertex] *= SENSITIVITY_FACTOR;
+        loosened
+    }));
+    let q = estimator.qualities(&asked, 0..perturbations, max_attempts)?;
+    Ok((0..base.vertex.len())
+        .map(|vertex| Sensitivity {
+            vertex,
+            base: q[0],
+            loosened: q[vertex + 1],
         })
-        .collect()
+        .collect())
 }
 
 /// The tolerances found, their cost and their Q.
@@ -620,20 +631,46 @@ impl Allocation {
 /// The least-cost tolerances of `probe`'s grasp under `costs`: keeping Q at or above a
 /// target, or with the least manufacturing plus expected failure cost (`config.objective`;
 /// module documentation: the method). The COM keeps the probe's model and tolerance.
-/// `progress` counts loosening steps out of the most there can be.
+/// `progress` counts loosening steps out of the most there can be. In this process.
 pub fn allocate(
     probe: &ToleranceProbe<'_>,
     costs: &VertexCosts,
     config: &AllocationConfig,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Allocation, InvalidAllocation> {
+    allocate_with(probe, probe, costs, config, progress).map_err(|e| match e {
+        AllocationError::Invalid(invalid) => invalid,
+        AllocationError::Estimate(never) => match never {},
+    })
+}
+
+/// [`allocate`] with every estimate of Q made by `estimator` (the probe's own, or workers'):
+/// the same allocation wherever the estimates are made; only `evaluations` depends on the
+/// estimator's batch.
+pub fn allocate_with<E: QualityEstimator>(
+    probe: &ToleranceProbe<'_>,
+    estimator: &E,
+    costs: &VertexCosts,
+    config: &AllocationConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Allocation, AllocationError<E::Error>> {
     config.validate()?;
     costs.validate(probe.vertex_count(), probe.r_max())?;
-    let search = Search::new(probe, costs, config);
-    Ok(match config.objective {
+    let search = Search::new(probe, estimator, costs, config);
+    match config.objective {
         Objective::Target(target) => search.to_target(target, progress),
         Objective::FailureCost(_) => search.by_expected_cost(progress),
-    })
+    }
+    .map_err(AllocationError::Estimate)
+}
+
+/// Why an allocation did not finish: bad input, or an estimate that could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum AllocationError<E: std::error::Error + 'static> {
+    #[error(transparent)]
+    Invalid(#[from] InvalidAllocation),
+    #[error("a Q estimate failed: {0}")]
+    Estimate(#[source] E),
 }
 
 /// A loosening move: the vertex, the cost it saves, and Q after it (search perturbations).
@@ -647,8 +684,8 @@ struct Path {
 }
 
 /// One allocation's ladders, starts and Q estimates.
-struct Search<'a> {
-    probe: &'a ToleranceProbe<'a>,
+struct Search<'a, E: QualityEstimator> {
+    estimator: &'a E,
     costs: &'a VertexCosts,
     config: &'a AllocationConfig,
     ladders: Vec<Vec<f64>>,
@@ -660,9 +697,10 @@ struct Search<'a> {
     evaluations: std::sync::atomic::AtomicU64,
 }
 
-impl<'a> Search<'a> {
+impl<'a, E: QualityEstimator> Search<'a, E> {
     fn new(
-        probe: &'a ToleranceProbe<'a>,
+        probe: &ToleranceProbe<'_>,
+        estimator: &'a E,
         costs: &'a VertexCosts,
         config: &'a AllocationConfig,
     ) -> Self {
@@ -679,7 +717,7 @@ impl<'a> Search<'a> {
             .map(|(&sigma, ladder)| nearest_rung(ladder, sigma))
             .collect();
         Search {
-            probe,
+            estimator,
             costs,
             config,
             ladders,
@@ -702,30 +740,43 @@ impl<'a> Search<'a> {
         self.costs.total(&self.sigmas_at(rungs))
     }
 
+    /// Q at each of `points` (rung vectors) over the perturbations `range`: one batch of
+    /// the estimator's.
+    fn at_each<'r>(
+        &self,
+        points: impl IntoIterator<Item = &'r [usize]>,
+        range: std::ops::Range<u64>,
+    ) -> Result<Vec<SuccessRate>, E::Error> {
+        let tolerances: Vec<Tolerances> = points
+            .into_iter()
+            .map(|rungs| Tolerances {
+                vertex: self.sigmas_at(rungs),
+                com: self.com,
+            })
+            .collect();
+        self.evaluations.fetch_add(
+            tolerances.len() as u64,
+            std::sync::atomic::Ordering::Relaxed,
+        );
+        self.estimator
+            .qualities(&tolerances, range, self.config.max_attempts)
+    }
+
     /// Q at `rungs` over the perturbations `range`.
-    fn at(&self, rungs: &[usize], range: std::ops::Range<u64>) -> SuccessRate {
-        self.evaluations
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let tolerances = Tolerances {
-            vertex: self.sigmas_at(rungs),
-            com: self.com,
-        };
-        self.probe
-            .quality_with(&tolerances, range, self.config.max_attempts)
+    fn at(&self, rungs: &[usize], range: std::ops::Range<u64>) -> Result<SuccessRate, E::Error> {
+        Ok(self.at_each([rungs], range)?[0])
     }
 
-    /// Q on the search's perturbations, the first ones.
-    fn q_of(&self, rungs: &[usize]) -> SuccessRate {
-        self.at(rungs, 0..self.config.perturbations)
-    }
-
-    /// The two starts' costs and Q: the tightest, and the part's own tolerance.
-    fn starts(&self) -> (Start, Start) {
-        let start = |rungs: &[usize]| Start {
+    /// The two starts' costs and Q on the search's perturbations: the tightest, and the
+    /// part's own tolerance.
+    fn starts(&self) -> Result<(Start, Start), E::Error> {
+        let (tightest, base) = (&self.tightest_rungs[..], &self.base_rungs[..]);
+        let q = self.at_each([tightest, base], 0..self.config.perturbations)?;
+        let start = |rungs: &[usize], quality| Start {
             cost: self.cost_at(rungs),
-            quality: self.q_of(rungs),
+            quality,
         };
-        (start(&self.tightest_rungs), start(&self.base_rungs))
+        Ok((start(tightest, q[0]), start(base, q[1])))
     }
 
     /// Loosening steps from `rungs` to every vertex at its loosest.
@@ -747,7 +798,7 @@ impl<'a> Search<'a> {
         keeps: impl Fn(&SuccessRate) -> bool,
         (done, total): (u64, u64),
         progress: &(dyn Fn(Progress) + Sync),
-    ) -> Path {
+    ) -> Result<Path, E::Error> {
         let mut rungs = start.to_vec();
         let mut path = Path {
             rungs: vec![rungs.clone()],
@@ -755,8 +806,8 @@ impl<'a> Search<'a> {
         };
         loop {
             let now = path.quality[path.quality.len() - 1];
-            let Some((vertex, q)) = self.best_move(&rungs, &now, &keeps) else {
-                return path;
+            let Some((vertex, q)) = self.best_move(&rungs, &now, &keeps)? else {
+                return Ok(path);
             };
             rungs[vertex] += 1;
             path.rungs.push(rungs.clone());
@@ -771,7 +822,7 @@ impl<'a> Search<'a> {
     /// The best move from `rungs` (Q `now`) among those whose Q `keeps`, by
     /// [`compare_moves`], and its Q. A move that loses no Q beats every move that loses some,
     /// and among those the larger saving wins: so the moves are estimated in order of their
-    /// saving, a few at a time (in parallel), and the first that loses nothing is the answer
+    /// saving, a batch at a time, and the first that loses nothing is the answer
     /// without estimating the rest; only when every move loses Q are all compared. The same
     /// move as estimating every one (the saving does not depend on Q), for fewer estimates
     /// where most vertices do not matter to the grasp.
@@ -780,7 +831,7 @@ impl<'a> Search<'a> {
         rungs: &[usize],
         now: &SuccessRate,
         keeps: &impl Fn(&SuccessRate) -> bool,
-    ) -> Option<(usize, SuccessRate)> {
+    ) -> Result<Option<(usize, SuccessRate)>, E::Error> {
         // Every vertex not yet at its loosest, with what loosening it by one rung saves.
         let mut candidates: Vec<(usize, f64)> = (0..rungs.len())
             .filter(|&v| rungs[v] + 1 < self.ladders[v].len())
@@ -795,51 +846,53 @@ impl<'a> Search<'a> {
         // compare_moves' order among moves that lose nothing: the larger saving, then the
         // lower vertex.
         candidates.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-        let batch = rayon::current_num_threads().max(1) * 2;
         let mut moves: Vec<Move> = Vec::with_capacity(candidates.len());
-        for chunk in candidates.chunks(batch) {
-            let estimated: Vec<Move> = chunk
-                .par_iter()
-                .map(|&(v, saving)| {
+        for chunk in candidates.chunks(self.estimator.batch().max(1)) {
+            let next: Vec<Vec<usize>> = chunk
+                .iter()
+                .map(|&(v, _)| {
                     let mut next = rungs.to_vec();
                     next[v] += 1;
-                    (v, saving, self.q_of(&next))
+                    next
                 })
+                .collect();
+            let q = self.at_each(next.iter().map(Vec::as_slice), 0..self.config.perturbations)?;
+            let estimated: Vec<Move> = chunk
+                .iter()
+                .zip(q)
+                .map(|(&(v, saving), q)| (v, saving, q))
                 .collect();
             let free = estimated
                 .iter()
                 .find(|(_, _, q)| q.successes >= now.successes && keeps(q));
             if let Some(&(v, _, q)) = free {
-                return Some((v, q));
+                return Ok(Some((v, q)));
             }
             moves.extend(estimated);
         }
-        moves
+        Ok(moves
             .iter()
             .filter(|(_, _, q)| keeps(q))
             .max_by(|a, b| compare_moves(a, b, now))
-            .map(|&(v, _, q)| (v, q))
+            .map(|&(v, _, q)| (v, q)))
     }
 
-    /// Q on the validation perturbations at `indices` of `path` (in parallel), by index.
+    /// Q on the validation perturbations at `indices` of `path` (one batch), by index.
     fn validate_at(
         &self,
         path: &Path,
         indices: impl IntoIterator<Item = usize>,
-    ) -> std::collections::BTreeMap<usize, SuccessRate> {
+    ) -> Result<Validated, E::Error> {
         let wanted: Vec<usize> = indices.into_iter().collect();
-        wanted
-            .into_par_iter()
-            .map(|i| (i, self.at(&path.rungs[i], self.config.validation_range())))
-            .collect()
+        let q = self.at_each(
+            wanted.iter().map(|&i| path.rungs[i].as_slice()),
+            self.config.validation_range(),
+        )?;
+        Ok(wanted.into_iter().zip(q).collect())
     }
 
     /// The cost curve: `validated` points of `path`.
-    fn curve(
-        &self,
-        path: &Path,
-        validated: &std::collections::BTreeMap<usize, SuccessRate>,
-    ) -> Vec<PathPoint> {
+    fn curve(&self, path: &Path, validated: &Validated) -> Vec<PathPoint> {
         validated
             .iter()
             .map(|(&i, &validation)| PathPoint {
@@ -854,9 +907,13 @@ impl<'a> Search<'a> {
     /// The least cost keeping Q at or above `target`: the cheaper start that reaches it,
     /// loosened while the target holds on the search's perturbations, then backed off along
     /// the path until it holds on the validation's.
-    fn to_target(&self, target: f64, progress: &(dyn Fn(Progress) + Sync)) -> Allocation {
+    fn to_target(
+        &self,
+        target: f64,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<Allocation, E::Error> {
         let config = self.config;
-        let (tightest, base) = self.starts();
+        let (tightest, base) = self.starts()?;
         let reaches = |start: &Start| config.measure(&start.quality) >= target;
         let reachable = reaches(&tightest) || reaches(&base);
         // The cheaper start that reaches the target; if neither does, the one with the higher Q.
@@ -878,7 +935,7 @@ impl<'a> Search<'a> {
                 |q| config.measure(q) >= target,
                 (0, most_steps),
                 progress,
-            )
+            )?
         } else {
             // An unreachable target takes no step: the better start is the answer.
             Path {
@@ -898,19 +955,22 @@ impl<'a> Search<'a> {
         let last = path.rungs.len() - 1;
         // The curve's points first (in parallel); the bisection reads them where it can, the
         // same estimates (common random numbers) as it would make.
-        let mut validated = self.validate_at(&path, spread(path.rungs.len(), PATH_SAMPLES));
-        let mut validation_at = |i: usize| {
-            *validated
-                .entry(i)
-                .or_insert_with(|| self.at(&path.rungs[i], self.config.validation_range()))
+        let mut validated = self.validate_at(&path, spread(path.rungs.len(), PATH_SAMPLES))?;
+        let mut validation_at = |i: usize| -> Result<SuccessRate, E::Error> {
+            if let Some(&q) = validated.get(&i) {
+                return Ok(q);
+            }
+            let q = self.at(&path.rungs[i], self.config.validation_range())?;
+            validated.insert(i, q);
+            Ok(q)
         };
         let mut chosen = last;
-        if reachable && !holds(&validation_at(last)) {
+        if reachable && !holds(&validation_at(last)?) {
             // path[lo] holds (or is the start), path[hi] does not.
             let (mut lo, mut hi) = (0, last);
             while hi - lo > 1 {
                 let mid = (lo + hi) / 2;
-                if holds(&validation_at(mid)) {
+                if holds(&validation_at(mid)?) {
                     lo = mid;
                 } else {
                     hi = mid;
@@ -918,7 +978,7 @@ impl<'a> Search<'a> {
             }
             chosen = lo;
         }
-        let validation = validation_at(chosen);
+        let validation = validation_at(chosen)?;
         let curve = self.curve(&path, &validated);
         self.finish(
             &path,
@@ -938,8 +998,11 @@ impl<'a> Search<'a> {
     /// marginal-cost rule (the most saving per unit of Q lost) to every vertex's loosest,
     /// then take the path point with the least expected cost on the validation
     /// perturbations (on spread points, then every point near the best of them).
-    fn by_expected_cost(&self, progress: &(dyn Fn(Progress) + Sync)) -> Allocation {
-        let (tightest, base) = self.starts();
+    fn by_expected_cost(
+        &self,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<Allocation, E::Error> {
+        let (tightest, base) = self.starts()?;
         let total = self.steps_left(&self.tightest_rungs) + self.steps_left(&self.base_rungs);
         let from_tightest = self.walk(
             &self.tightest_rungs,
@@ -947,7 +1010,7 @@ impl<'a> Search<'a> {
             |_| true,
             (0, total),
             progress,
-        );
+        )?;
         let done = from_tightest.rungs.len() as u64 - 1;
         let from_base = self.walk(
             &self.base_rungs,
@@ -955,15 +1018,15 @@ impl<'a> Search<'a> {
             |_| true,
             (done, total),
             progress,
-        );
+        )?;
         let expected = |path: &Path, i: usize, q: &SuccessRate| {
             self.config.expected_cost(self.cost_at(&path.rungs[i]), q)
         };
         // Per path, its best point on the validation perturbations and the points validated.
-        let best_of = |path: &Path| {
+        let best_of = |path: &Path| -> Result<_, E::Error> {
             let len = path.rungs.len();
-            let mut validated = self.validate_at(path, spread(len, PATH_SAMPLES));
-            let least = |validated: &std::collections::BTreeMap<usize, SuccessRate>| {
+            let mut validated = self.validate_at(path, spread(len, PATH_SAMPLES))?;
+            let least = |validated: &Validated| {
                 validated
                     .iter()
                     .map(|(&i, q)| (expected(path, i, q), i))
@@ -975,15 +1038,15 @@ impl<'a> Search<'a> {
             let near: Vec<usize> = (around.saturating_sub(stride)..(around + stride + 1).min(len))
                 .filter(|i| !validated.contains_key(i))
                 .collect();
-            validated.extend(self.validate_at(path, near));
+            validated.extend(self.validate_at(path, near)?);
             let chosen = least(&validated);
-            (
+            Ok((
                 chosen,
                 expected(path, chosen, &validated[&chosen]),
                 validated,
-            )
+            ))
         };
-        let (a, b) = (best_of(&from_tightest), best_of(&from_base));
+        let (a, b) = (best_of(&from_tightest)?, best_of(&from_base)?);
         // The tightest's path wins ties (it holds Q at least as well at its start).
         let (path, (chosen, _, validated), from_base) = if b.1 < a.1 {
             (&from_base, b, true)
@@ -1005,7 +1068,7 @@ impl<'a> Search<'a> {
     }
 
     /// The allocation at `path`'s point `choice.chosen`, with its certificate.
-    fn finish(&self, path: &Path, choice: Choice) -> Allocation {
+    fn finish(&self, path: &Path, choice: Choice) -> Result<Allocation, E::Error> {
         let Choice {
             chosen,
             validation,
@@ -1016,9 +1079,9 @@ impl<'a> Search<'a> {
             curve,
         } = choice;
         let rungs = &path.rungs[chosen];
-        let certificate = self.at(rungs, self.config.certificate_range());
+        let certificate = self.at(rungs, self.config.certificate_range())?;
         let sigmas = self.sigmas_at(rungs);
-        Allocation {
+        Ok(Allocation {
             cost: self.costs.total(&sigmas),
             sigmas,
             quality: path.quality[chosen],
@@ -1032,9 +1095,12 @@ impl<'a> Search<'a> {
             from_base,
             path: curve,
             evaluations: self.evaluations.load(std::sync::atomic::Ordering::Relaxed),
-        }
+        })
     }
 }
+
+/// Q on the validation perturbations at some points of a path, by index.
+type Validated = std::collections::BTreeMap<usize, SuccessRate>;
 
 /// Which point of a path a search chose, and what it knows there.
 struct Choice {
@@ -1407,13 +1473,14 @@ mod tests {
         // a target to keep.
         on_the_l_bracket(|probe, costs| {
             let config = config(0.0);
-            let search = Search::new(probe, costs, &config);
+            let search = Search::new(probe, probe, costs, &config);
+            let q_of = |rungs: &[usize]| search.at(rungs, 0..config.perturbations).unwrap();
             for k in 0..40usize {
                 // Points all over the ladders, some with every vertex free to move.
                 let rungs: Vec<usize> = (search.ladders.iter().enumerate())
                     .map(|(v, l)| (k * 7 + v * v * 3 + k * v) % l.len())
                     .collect();
-                let now = search.q_of(&rungs);
+                let now = q_of(&rungs);
                 let floor = now.q() - 0.05;
                 let keeps = |q: &SuccessRate| q.q() >= floor;
                 let every: Vec<Move> = (0..rungs.len())
@@ -1425,7 +1492,7 @@ mod tests {
                         (
                             v,
                             cost.cost(l[rungs[v]]) - cost.cost(l[rungs[v] + 1]),
-                            search.q_of(&next),
+                            q_of(&next),
                         )
                     })
                     .collect();
@@ -1434,7 +1501,11 @@ mod tests {
                     .filter(|(_, _, q)| keeps(q))
                     .max_by(|a, b| compare_moves(a, b, &now))
                     .map(|&(v, _, q)| (v, q));
-                assert_eq!(search.best_move(&rungs, &now, &keeps), brute, "{rungs:?}");
+                assert_eq!(
+                    search.best_move(&rungs, &now, &keeps),
+                    Ok(brute),
+                    "{rungs:?}"
+                );
             }
         });
     }

@@ -172,6 +172,59 @@ pub enum InvalidBound {
     ComIsCentroid,
 }
 
+/// Where Q estimates at given tolerances are computed: in this process (a
+/// [`ToleranceProbe`], over its threads) or elsewhere (the coordinator's workers). Searches
+/// ask for estimates in batches on one range of perturbations, so that an estimator can
+/// compute a batch at once; every estimate is a count of the same per-perturbation outcomes
+/// (common random numbers), so wherever it is computed, and however its range is cut, it is
+/// the same.
+pub trait QualityEstimator: Sync {
+    /// Why an estimate could not be made (the in-process estimator cannot fail).
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// Q at each of `tolerances` over perturbations `indices`, in order.
+    fn qualities(
+        &self,
+        tolerances: &[Tolerances],
+        indices: std::ops::Range<u64>,
+        max_attempts: u32,
+    ) -> Result<Vec<SuccessRate>, Self::Error>;
+
+    /// Estimates worth asking for at once where fewer might do (a search that stops at the
+    /// first good move): enough to keep every thread busy.
+    fn batch(&self) -> usize;
+}
+
+/// In this process: the estimates of a batch in parallel on the current thread pool.
+impl QualityEstimator for ToleranceProbe<'_> {
+    type Error = std::convert::Infallible;
+
+    fn qualities(
+        &self,
+        tolerances: &[Tolerances],
+        indices: std::ops::Range<u64>,
+        max_attempts: u32,
+    ) -> Result<Vec<SuccessRate>, Self::Error> {
+        use rayon::prelude::*;
+        Ok(tolerances
+            .par_iter()
+            .map(|t| self.quality_with(t, indices.clone(), max_attempts))
+            .collect())
+    }
+
+    fn batch(&self) -> usize {
+        rayon::current_num_threads().max(1) * 2
+    }
+}
+
+/// What estimating Q on one thread reuses from one perturbation to the next.
+#[derive(Default)]
+struct ProbeBuffers {
+    scratch: Scratch,
+    perturbed: PerturbedPart,
+    outcomes: Vec<crate::outcome::Outcome>,
+}
+
 /// One grasp of a job and the tolerance model around it, ready to estimate Q at any scales.
 #[derive(Debug)]
 pub struct ToleranceProbe<'a> {
@@ -330,28 +383,65 @@ impl<'a> ToleranceProbe<'a> {
         indices: std::ops::Range<u64>,
         max_attempts: u32,
     ) -> SuccessRate {
-        let mut scratch = Scratch::default();
-        let mut perturbed = PerturbedPart::default();
-        let mut outcomes = Vec::new();
-        let active = [self.grasp];
-        let mut successes = 0;
+        let mut buffers = ProbeBuffers::default();
         let trials = indices.end.saturating_sub(indices.start);
+        let successes = indices
+            .filter(|&k| self.succeeds(k, tolerances, max_attempts, &mut buffers))
+            .count() as u64;
+        SuccessRate { successes, trials }
+    }
+
+    /// Q of the grasp at each of `tolerances` over the perturbations `indices`, asking
+    /// `abandoned` before each index: `None` as soon as it says yes (a worker's caller went
+    /// away). The counts are those of [`Self::quality_with`] at each.
+    pub fn qualities_unless(
+        &self,
+        tolerances: &[Tolerances],
+        indices: std::ops::Range<u64>,
+        max_attempts: u32,
+        abandoned: impl Fn() -> bool,
+    ) -> Option<Vec<SuccessRate>> {
+        let mut buffers = ProbeBuffers::default();
+        let trials = indices.end.saturating_sub(indices.start);
+        let mut successes = vec![0; tolerances.len()];
         for k in indices {
-            if !self.draw_with(k, tolerances, max_attempts, &mut perturbed) {
-                continue;
+            if abandoned() {
+                return None;
             }
-            self.evaluator.evaluate(
-                &perturbed.vertices,
-                perturbed.com,
-                &active,
-                &mut scratch,
-                &mut outcomes,
-            );
-            if outcomes[0].is_success() {
-                successes += 1;
+            for (count, t) in successes.iter_mut().zip(tolerances) {
+                if self.succeeds(k, t, max_attempts, &mut buffers) {
+                    *count += 1;
+                }
             }
         }
-        SuccessRate { successes, trials }
+        Some(
+            successes
+                .into_iter()
+                .map(|successes| SuccessRate { successes, trials })
+                .collect(),
+        )
+    }
+
+    /// Whether the grasp succeeds on perturbation `k` drawn with `tolerances` (an index with
+    /// no valid draw fails).
+    fn succeeds(
+        &self,
+        k: u64,
+        tolerances: &Tolerances,
+        max_attempts: u32,
+        buffers: &mut ProbeBuffers,
+    ) -> bool {
+        if !self.draw_with(k, tolerances, max_attempts, &mut buffers.perturbed) {
+            return false;
+        }
+        self.evaluator.evaluate(
+            &buffers.perturbed.vertices,
+            buffers.perturbed.com,
+            &[self.grasp],
+            &mut buffers.scratch,
+            &mut buffers.outcomes,
+        );
+        buffers.outcomes[0].is_success()
     }
 
     /// The largest scale of `group` (the others at their base) keeping Q at or above the

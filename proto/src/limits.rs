@@ -11,6 +11,14 @@ pub const MAX_SHARD_ROWS: u64 = 10_000_000;
 /// it sooner).
 pub const MAX_SHARD_SIMULATIONS: u64 = 100_000;
 
+/// The most tolerances one tolerance shard may estimate Q at.
+pub const MAX_SHARD_TOLERANCES: usize = 4096;
+
+/// The last perturbation index (exclusive) a tolerance shard may ask for: an allocation's
+/// search, validation and certificate at their largest.
+pub const MAX_TOLERANCE_INDEX: u64 = grasp_core::tolerance_allocation::MAX_SEARCH_PERTURBATIONS
+    + 2 * grasp_core::tolerance_allocation::MAX_CHECK_PERTURBATIONS;
+
 /// Perturbation rows per shard unless a job or the coordinator says otherwise.
 pub const DEFAULT_SHARD_SIZE: u64 = 25;
 
@@ -54,6 +62,15 @@ pub fn plan_shard_rows(active: usize, max_attempts: u32, vertices: usize) -> u64
     let draw = (vertices as u64 / 2).max(1);
     let row = (active as u64).saturating_add(u64::from(max_attempts.max(1)).saturating_mul(draw));
     (SHARD_WORK_UNITS / row.max(1)).clamp(1, MAX_SHARD_ROWS)
+}
+
+/// The most rows a coordinator puts in one tolerance shard estimating Q at `tolerances`
+/// tolerances of a part of `vertices` vertices drawn up to `max_attempts` times per row
+/// (each tolerance draws its own): [`SHARD_WORK_UNITS`] of work, one row at least.
+pub fn tolerance_shard_rows(tolerances: usize, max_attempts: u32, vertices: usize) -> u64 {
+    plan_shard_rows(1, max_attempts, vertices)
+        .saturating_div(tolerances.max(1) as u64)
+        .max(1)
 }
 
 /// The most rows a coordinator puts in one simulation shard over `grasps` grasps:

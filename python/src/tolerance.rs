@@ -268,7 +268,7 @@ pub fn optimise_tolerances<'py>(
         volume,
     };
     let optimised = py
-        .detach(|| optimise(&part, &probe, &costs, &config, request, &|_| {}))
+        .detach(|| optimise(&part, &probe, &probe, &costs, &config, request, &|_| {}))
         .map_err(invalid_parameter)?;
     let text = serde_json::to_string(&optimised.file).map_err(crate::formatting_failed)?;
     py.import("json")?.call_method1("loads", (text,))

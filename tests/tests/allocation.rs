@@ -1,11 +1,11 @@
 //! `grasp tolerance optimise` as a user runs it: its files and their invariants, determinism,
-//! a cost file scaled, an unreachable target, a failure cost in place of a target, and every
-//! bad input refused with exit status 2,
-//! naming the problem and writing nothing.
+//! a cost file scaled, an unreachable target, a failure cost in place of a target, the same
+//! allocation through workers (one of them stopped and resumed mid-run), and every bad input
+//! refused with exit status 2, naming the problem and writing nothing.
 
 use std::path::{Path, PathBuf};
 
-use grasp_tests::{example_part, expect_refused, grasp, stderr, stdout};
+use grasp_tests::{WorkerProcess, example_part, expect_refused, grasp, stderr, stdout};
 use serde_json::Value;
 
 fn read(path: &Path) -> String {
@@ -218,6 +218,107 @@ fn an_unreachable_target_is_reported_with_the_best_reachable_q() {
     );
 }
 
+/// allocation.json without what depends on where and how fast it ran.
+fn reproducible(out: &Path) -> Value {
+    let mut file = json(out);
+    for key in ["elapsed_ms", "evaluations", "workers"] {
+        file.as_object_mut().expect("object").remove(key);
+    }
+    file
+}
+
+#[test]
+fn through_workers_the_allocation_is_the_in_process_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let workers = [
+        WorkerProcess::start(&["--threads", "1"]),
+        WorkerProcess::start(&["--threads", "1"]),
+    ];
+    let list = format!("{},{}", workers[0].address, workers[1].address);
+    for (name, objective) in [
+        ("target", ["--target", "0.8"]),
+        ("failure", ["--failure-cost", "30"]),
+    ] {
+        let (local, _) = optimise_for(
+            dir.path(),
+            &format!("{name}-local"),
+            "l-bracket",
+            &objective,
+            &["-q"],
+        );
+        // Shards of 64 rows: each estimate of the search cut in four, over both workers.
+        let (remote, printed) = optimise_for(
+            dir.path(),
+            &format!("{name}-remote"),
+            "l-bracket",
+            &objective,
+            &["-q", "--workers", &list, "--shard-size", "64"],
+        );
+        assert_eq!(reproducible(&remote), reproducible(&local), "{name}");
+        assert_eq!(json(&remote)["workers"], 2, "{name}");
+        assert_eq!(json(&local)["workers"], 0, "{name}");
+        assert!(printed.contains("certificate"), "{printed}");
+        for file in ["allocation.csv", "allocation-path.csv"] {
+            assert_eq!(
+                read(&remote.join(file)),
+                read(&local.join(file)),
+                "{name} {file}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_worker_stopped_mid_run_delays_the_allocation_but_does_not_change_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let objective = ["--target", "0.8"];
+    let (local, _) = optimise_for(dir.path(), "local", "l-bracket", &objective, &["-q"]);
+    let steady = WorkerProcess::start(&["--threads", "1"]);
+    let paused = WorkerProcess::start(&["--threads", "1"]);
+    let list = format!("{},{}", steady.address, paused.address);
+    let out = dir.path().join("remote");
+    let part = example_part("l-bracket");
+    let child = std::process::Command::new(grasp_tests::binary("grasp"))
+        .args([
+            "tolerance",
+            "optimise",
+            part.to_str().expect("utf-8"),
+            "--target",
+            "0.8",
+            "-n",
+            "200",
+            "--check-perturbations",
+            "1000",
+            "--rungs",
+            "8",
+            "-q",
+            "--workers",
+            &list,
+            "--shard-size",
+            "64",
+            "--shard-deadline",
+            "2",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("grasp runs");
+    // Stopped for three shard deadlines: its shards are retried on the other worker.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    paused.signal("STOP");
+    let mut child = child;
+    assert!(
+        child.try_wait().expect("wait works").is_none(),
+        "the run ended before the worker was stopped; make it longer"
+    );
+    std::thread::sleep(std::time::Duration::from_secs(6));
+    paused.signal("CONT");
+    let output = child.wait_with_output().expect("grasp finishes");
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible(&out), reproducible(&local));
+}
+
 #[test]
 fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -233,6 +334,21 @@ fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
     let entry = r#""model": {"reciprocal": {"a": 0, "b": 1}}, "min_sigma": {"absolute": 0.1}, "max_sigma": {"absolute": 1}"#;
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec![], "--target"),
+        (
+            vec!["--target".into(), "0.5".into(), "--backup".into()],
+            "--backup copies straggling shards between workers",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--workers".into(),
+                "127.0.0.1:1".into(),
+                "--shard-size".into(),
+                "0".into(),
+            ],
+            "shard",
+        ),
         (
             vec![
                 "--target".into(),

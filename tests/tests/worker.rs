@@ -336,8 +336,8 @@ fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
     });
 }
 
-/// A worker that answers every shard with a bitmap one byte short, and every simulation with a
-/// trial missing.
+/// A worker that answers every shard with a bitmap one byte short, every simulation with a
+/// trial missing, and every tolerance estimate with a success too many.
 struct Liar;
 
 #[tonic::async_trait]
@@ -382,6 +382,20 @@ impl Worker for Liar {
             compute_micros: 0,
             // Every bit set, so only the trials give the lie away.
             success_bits: vec![0xff; rows as usize * r.grasps.len().div_ceil(8)],
+        }))
+    }
+
+    /// Claims one success more than the shard has perturbations.
+    async fn evaluate_tolerances(
+        &self,
+        request: Request<v2::EvaluateTolerancesRequest>,
+    ) -> Result<Response<v2::EvaluateTolerancesResponse>, Status> {
+        let r = request.into_inner();
+        Ok(Response::new(v2::EvaluateTolerancesResponse {
+            first_index: r.first_index,
+            end_index: r.end_index,
+            successes: vec![r.end_index - r.first_index + 1; r.tolerances.len()],
+            compute_micros: 0,
         }))
     }
 }
@@ -592,4 +606,169 @@ fn bad_simulation_requests_are_refused_naming_the_field() {
             );
         }
     });
+}
+
+#[test]
+fn tolerance_estimates_are_the_in_process_ones_and_bad_requests_are_refused_naming_the_field() {
+    use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe, Tolerances};
+    let worker = WorkerProcess::start(&["--threads", "2"]);
+    let part = load("l-bracket");
+    let config = PlanConfig::default();
+    let context = JobContext::new(&part, &config).expect("valid");
+    let g = context.candidates.grasps.len();
+    let n = part.vertices().len();
+    let r_max = part.r_max();
+    // Two tolerances: the part's, and every vertex four times looser with a tighter COM.
+    let base = Tolerances {
+        vertex: vec![0.02 * r_max; n],
+        com: 0.07 * r_max,
+    };
+    let loose = Tolerances {
+        vertex: vec![0.08 * r_max; n],
+        com: 0.01 * r_max,
+    };
+    let good = v2::EvaluateTolerancesRequest {
+        part: Some(part_to_wire(&part)),
+        parameters: Some(parameters_to_wire(&config)),
+        candidate_count: g as u64,
+        grasp: 7,
+        com_centroid: false,
+        max_attempts: 32,
+        tolerances: convert::v2::tolerances_to_wire(&[base.clone(), loose.clone()]),
+        first_index: 100,
+        end_index: 400,
+    };
+    runtime().block_on(async {
+        let mut client = connect(&worker.address).await;
+        let answer = client
+            .evaluate_tolerances(good.clone())
+            .await
+            .expect("valid")
+            .into_inner();
+        assert_eq!((answer.first_index, answer.end_index), (100, 400));
+        for (com_centroid, model) in [
+            (false, ComModel::Gaussian { sigma: 0.0 }),
+            (true, ComModel::Centroid),
+        ] {
+            let answer = client
+                .evaluate_tolerances(v2::EvaluateTolerancesRequest {
+                    com_centroid,
+                    ..good.clone()
+                })
+                .await
+                .expect("valid")
+                .into_inner();
+            let probe = ToleranceProbe::new(&part, &context, 7, model, config.seed).expect("probe");
+            let here: Vec<u64> = [&base, &loose]
+                .iter()
+                .map(|t| probe.quality_with(t, 100..400, 32).successes)
+                .collect();
+            assert_eq!(answer.successes, here, "centroid {com_centroid}");
+            assert!(
+                here[0] != here[1],
+                "the two tolerances differ in Q: {here:?}"
+            );
+        }
+        let bad = |change: &dyn Fn(&mut v2::EvaluateTolerancesRequest)| {
+            let mut request = good.clone();
+            change(&mut request);
+            request
+        };
+        let cases: Vec<(v2::EvaluateTolerancesRequest, &str)> = vec![
+            (bad(&|r| r.tolerances.clear()), "tolerances"),
+            (
+                bad(&|r| r.tolerances[1].vertex_sigma.pop().map_or((), drop)),
+                "tolerances[1].vertex_sigma",
+            ),
+            (
+                bad(&|r| r.tolerances[0].vertex_sigma[3] = -1.0),
+                "tolerances[0].vertex_sigma[3]",
+            ),
+            (
+                bad(&|r| r.tolerances[1].com_sigma = f64::NAN),
+                "tolerances[1].com_sigma",
+            ),
+            (
+                bad(&|r| r.tolerances[0].vertex_sigma[0] = 2.0 * r_max),
+                "tolerances[0].vertex_sigma[0]",
+            ),
+            (
+                bad(&|r| r.tolerances = vec![r.tolerances[0].clone(); 5000]),
+                "tolerances",
+            ),
+            (bad(&|r| r.grasp = g as u32), "grasp"),
+            (bad(&|r| r.max_attempts = 0), "max_attempts"),
+            (bad(&|r| r.max_attempts = 257), "max_attempts"),
+            (bad(&|r| r.candidate_count += 1), "candidate_count"),
+            (bad(&|r| r.first_index = 400), "first_index"),
+            (bad(&|r| r.end_index = 3_000_000), "end_index"),
+            (
+                bad(&|r| {
+                    r.tolerances = vec![r.tolerances[0].clone(); 4000];
+                    r.end_index = 100 + 5000;
+                }),
+                "evaluations per shard",
+            ),
+            (bad(&|r| r.part = None), "part"),
+        ];
+        for (request, field) in cases {
+            let status = client.evaluate_tolerances(request).await.expect_err(field);
+            assert_eq!(status.code(), Code::InvalidArgument, "{field}: {status:?}");
+            assert!(
+                status.message().contains(field),
+                "{field}: {}",
+                status.message()
+            );
+        }
+    });
+}
+
+#[test]
+fn a_lying_tolerance_answer_is_rejected_and_the_allocation_is_the_local_one() {
+    let runtime = runtime();
+    let liar = start_liar(&runtime);
+    let honest = WorkerProcess::start(&["--threads", "1"]);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("rectangle");
+    let optimise = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "tolerance",
+            "optimise",
+            part.to_str().expect("utf-8"),
+            "--target",
+            "0.8",
+            "-n",
+            "100",
+            "--check-perturbations",
+            "200",
+            "--rungs",
+            "4",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let output = grasp(&args, dir.path());
+        assert!(output.status.success(), "{name}: {}", stderr(&output));
+        let mut file: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("allocation.json")).expect("written"),
+        )
+        .expect("JSON");
+        let object = file.as_object_mut().expect("object");
+        for key in ["elapsed_ms", "evaluations"] {
+            object.remove(key);
+        }
+        let answered = object.remove("workers").and_then(|w| w.as_u64());
+        assert_eq!(
+            answered,
+            Some(if extra.is_empty() { 0 } else { 1 }),
+            "{name}"
+        );
+        file
+    };
+    let local = optimise("local", &[]);
+    let list = format!("{liar},{}", honest.address);
+    let mixed = optimise("mixed", &["--workers", &list, "--shard-size", "50"]);
+    assert_eq!(mixed, local);
 }

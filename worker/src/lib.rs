@@ -1,5 +1,6 @@
-//! The stateless worker: serves `grasp.v2.Worker/EvaluateShard` (the model) and
-//! `SimulateShard` (the physics, [`simulation`]), plus gRPC health and server reflection.
+//! The stateless worker: serves `grasp.v2.Worker/EvaluateShard` (the model),
+//! `SimulateShard` (the physics, [`simulation`]) and `EvaluateTolerances` (one grasp's Q at
+//! several tolerances, [`tolerance`]), plus gRPC health and server reflection.
 //! `grasp.v1.Worker` is served beside it for existing callers ([`v1`]): its requests convert
 //! to the same [`ShardRequest`] and its answers are the v2 answers re-read as v1 messages.
 //!
@@ -27,13 +28,16 @@ use std::time::{Duration, Instant};
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig, ShardResult};
 use grasp_proto::auth::RequireToken;
-use grasp_proto::convert::v2::{job_from_wire, shard_to_wire, simulation_shard_to_wire};
+use grasp_proto::convert::v2::{
+    job_from_wire, shard_to_wire, simulation_shard_to_wire, tolerance_shard_to_wire,
+};
 use grasp_proto::v2;
 use grasp_proto::v2::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
 
 pub mod metrics;
 mod simulation;
+mod tolerance;
 mod v1;
 
 use metrics::ShardKind;
@@ -42,6 +46,7 @@ pub use metrics::WorkerMetrics;
 use simulation::SimulationShard;
 use tokio::net::TcpListener;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use tolerance::ToleranceShard;
 use tonic::{Request, Response, Status};
 
 use grasp_proto::limits::MAX_SHARD_ROWS;
@@ -296,6 +301,55 @@ impl WorkerService {
     }
 }
 
+impl WorkerService {
+    /// Estimate one grasp's Q at a shard's tolerances: the request is checked only once a
+    /// slot is held (a busy worker answers RESOURCE_EXHAUSTED first, as for `evaluate`).
+    async fn tolerances_counted(
+        &self,
+        request: &v2::EvaluateTolerancesRequest,
+    ) -> Result<v2::EvaluateTolerancesResponse, Status> {
+        let permit = self.permit()?;
+        let shard = ToleranceShard::from_v2(request)?;
+        let (first, end) = (shard.first, shard.end);
+        let started = Instant::now();
+        let qualities = self
+            .run_until_abandoned(permit, move |stop| {
+                let probe = match shard.probe() {
+                    Ok(probe) => probe,
+                    Err(status) => return Some(Err(status)),
+                };
+                let chunks: Vec<(u64, u64)> = (first..end)
+                    .step_by(CHUNK as usize)
+                    .map(|lo| (lo, (lo + CHUNK).min(end)))
+                    .collect();
+                let parts: Vec<Option<Vec<grasp_core::plan::SuccessRate>>> = chunks
+                    .par_iter()
+                    .map(|&(lo, hi)| {
+                        probe.qualities_unless(&shard.tolerances, lo..hi, shard.max_attempts, stop)
+                    })
+                    .collect();
+                let mut whole = vec![0; shard.tolerances.len()];
+                for part in parts {
+                    for (sum, q) in whole.iter_mut().zip(part?) {
+                        *sum += q.successes;
+                    }
+                }
+                let trials = end - first;
+                Some(Ok(whole
+                    .into_iter()
+                    .map(|successes| grasp_core::plan::SuccessRate { successes, trials })
+                    .collect::<Vec<_>>()))
+            })
+            .await??;
+        let micros = started.elapsed().as_micros() as u64;
+        tracing::debug!(first, end, micros, "estimated tolerances");
+        self.metrics
+            .evaluations
+            .inc_by((end - first) * qualities.len() as u64);
+        Ok(tolerance_shard_to_wire((first, end), &qualities, micros))
+    }
+}
+
 #[tonic::async_trait]
 impl Worker for WorkerService {
     async fn evaluate_shard(
@@ -312,6 +366,18 @@ impl Worker for WorkerService {
     ) -> Result<Response<v2::SimulateShardResponse>, Status> {
         let request = SimulationShard::from_v2(request.get_ref());
         self.simulate(request).await.map(Response::new)
+    }
+
+    async fn evaluate_tolerances(
+        &self,
+        request: Request<v2::EvaluateTolerancesRequest>,
+    ) -> Result<Response<v2::EvaluateTolerancesResponse>, Status> {
+        self.counted(
+            ShardKind::tolerance,
+            self.tolerances_counted(request.get_ref()),
+        )
+        .await
+        .map(Response::new)
     }
 }
 

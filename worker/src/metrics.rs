@@ -24,6 +24,8 @@ pub enum ShardKind {
     evaluate,
     /// The physics.
     simulate,
+    /// One grasp's Q at several tolerances.
+    tolerance,
 }
 
 #[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelValue)]

@@ -84,6 +84,16 @@ impl Worker for EmulatedNode {
         tokio::time::sleep(self.per_shard).await;
         answer
     }
+
+    async fn evaluate_tolerances(
+        &self,
+        request: Request<v2::EvaluateTolerancesRequest>,
+    ) -> Result<Response<v2::EvaluateTolerancesResponse>, Status> {
+        tokio::time::sleep_until(self.ready_at.into()).await;
+        let answer = self.inner.evaluate_tolerances(request).await;
+        tokio::time::sleep(self.per_shard).await;
+        answer
+    }
 }
 
 /// The emulated nodes of one run: how they are made.

@@ -13,7 +13,7 @@ use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, Objective, Ve
 use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe};
 
 use super::{ComChoice, choose_grasp};
-use crate::args::{ModelArgs, PartArg};
+use crate::args::{ClusterArgs, ModelArgs, PartArg};
 use crate::{CliError, load_part_with_tolerance};
 use grasp_coordinator::files::{
     BadInput, check_output_dir, ensure_dir, read_bounded_text, safe_folder_name, write_files,
@@ -23,6 +23,7 @@ use grasp_coordinator::report::allocation::{
     AllocationFile, AllocationRequest, Optimised, optimise,
 };
 use grasp_coordinator::report::table::csv_text;
+use grasp_coordinator::scheduler::{ClusterEstimator, Reduction, ToleranceJob};
 
 /// The largest cost file read: a model and a range per vertex.
 const MAX_COST_FILE_BYTES: u64 = 1024 * 1024;
@@ -113,6 +114,13 @@ pub struct OptimiseArgs {
     #[arg(long, value_enum, default_value_t = ComChoice::Gaussian)]
     pub com: ComChoice,
 
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+
+    /// With --workers: send a speculative copy of a straggling shard to an idle worker.
+    #[arg(long)]
+    pub backup: bool,
+
     /// No progress bar.
     #[arg(long, short = 'q')]
     pub quiet: bool,
@@ -147,6 +155,13 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
     };
     // Everything the user gave is checked before the plan that picks the grasp.
     config.validate()?;
+    let cluster = args.cluster.config()?;
+    if args.backup && cluster.is_none() {
+        return Err(BadInput(anyhow::anyhow!(
+            "--backup copies straggling shards between workers: give --workers or --workers-dns"
+        ))
+        .into());
+    }
     let costs = match &args.cost {
         Some(path) => read_cost_file(path, &part)?,
         None => VertexCosts::default_for(&part)?,
@@ -172,7 +187,7 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
             sigma: part.tolerance().resolve(part.r_max()).com,
         },
     };
-    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, args.model.seed)?;
+    let probe = ToleranceProbe::new(&part, &context, grasp, com_model, plan_config.seed)?;
     // The length is the search's own bound on its steps, given with every step.
     let bar = crate::progress_bar(args.quiet, 0, "loosening steps (at most)");
     let report = |p: Progress| {
@@ -190,7 +205,37 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
         cost_file: args.cost.as_ref().map(|p| p.display().to_string()),
         volume: args.volume.unwrap_or(1),
     };
-    let Optimised { file, found } = optimise(&part, &probe, &costs, &config, request, &report)?;
+    let Optimised { file, found } = match cluster {
+        None => optimise(&part, &probe, &probe, &costs, &config, request, &report)?,
+        Some(cluster) => {
+            // Every estimate on the workers: the same allocation (counts of the same
+            // perturbations' outcomes), with each round's shards spread over them.
+            let runtime = crate::runtime()?;
+            let job = ToleranceJob {
+                part: &part,
+                config: &plan_config,
+                candidate_count: context.candidates.grasps.len(),
+                grasp,
+                com_centroid: matches!(args.com, ComChoice::Centroid),
+            };
+            let reduction = if args.backup {
+                Reduction::Backup
+            } else {
+                Reduction::Sync
+            };
+            let estimator =
+                ClusterEstimator::new(job, &cluster, reduction, runtime.handle().clone());
+            let optimised = optimise(&part, &probe, &estimator, &costs, &config, request, &report)?;
+            let answered = estimator.workers().iter().filter(|w| w.shards > 0).count();
+            Optimised {
+                file: AllocationFile {
+                    workers: answered as u64,
+                    ..optimised.file
+                },
+                ..optimised
+            }
+        }
+    };
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }

@@ -7,10 +7,10 @@ use std::time::Instant;
 use grasp_core::part::Part;
 use grasp_core::plan::{Progress, SuccessRate};
 use grasp_core::tolerance_allocation::{
-    Allocation, AllocationConfig, CostModel, InvalidAllocation, Objective, Sensitivity, Start,
-    VertexCosts, allocate, sensitivity,
+    Allocation, AllocationConfig, AllocationError, CostModel, Objective, Sensitivity, Start,
+    VertexCosts, allocate_with, sensitivity_with,
 };
-use grasp_core::tolerance_bounding::{Scales, ToleranceProbe, Tolerances};
+use grasp_core::tolerance_bounding::{QualityEstimator, Scales, ToleranceProbe, Tolerances};
 use serde::Serialize;
 
 /// What `grasp tolerance optimise` found: the file, and the tolerances for its picture.
@@ -21,19 +21,42 @@ pub struct Optimised {
 }
 
 /// `grasp tolerance optimise`'s run, for the CLI and Python alike: each vertex's sensitivity
-/// at the part's tolerance, the allocation, and its file. `progress` counts loosening steps.
-pub fn optimise(
+/// at the part's tolerance, the allocation, and its file, every Q estimated by `estimator`
+/// (the probe itself, in this process, or the workers: the same file but for `evaluations`
+/// and `elapsed_ms`). `progress` counts loosening steps.
+pub fn optimise<E: QualityEstimator>(
     part: &Part,
     probe: &ToleranceProbe,
+    estimator: &E,
     costs: &VertexCosts,
     config: &AllocationConfig,
     request: AllocationRequest,
     progress: &(dyn Fn(Progress) + Sync),
-) -> Result<Optimised, InvalidAllocation> {
+) -> Result<Optimised, AllocationError<E::Error>> {
     let started = Instant::now();
     let base = probe.tolerances_at(Scales::BASE);
-    let influences = sensitivity(probe, &base, config.perturbations, config.max_attempts);
-    let allocation = allocate(probe, costs, config, progress)?;
+    let influences = sensitivity_with(estimator, &base, config.perturbations, config.max_attempts)
+        .map_err(AllocationError::Estimate)?;
+    let allocation = allocate_with(probe, estimator, costs, config, progress)?;
+    // With a failure cost, the part's and the tightest tolerances' expected costs on the
+    // certificate's perturbations, beside the result's.
+    let starts_on_certificate = match config.objective {
+        Objective::Target(_) => None,
+        Objective::FailureCost(_) => {
+            let tightest = Tolerances {
+                vertex: costs.vertices.iter().map(|c| c.min_sigma).collect(),
+                com: base.com,
+            };
+            let q = estimator
+                .qualities(
+                    &[base.clone(), tightest],
+                    config.certificate_range(),
+                    config.max_attempts,
+                )
+                .map_err(AllocationError::Estimate)?;
+            Some((q[0], q[1]))
+        }
+    };
     let file = AllocationReport {
         part,
         probe,
@@ -41,6 +64,7 @@ pub fn optimise(
         config,
         allocation: &allocation,
         sensitivity: &influences,
+        starts_on_certificate,
         request,
         elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
     }
@@ -113,6 +137,8 @@ pub struct AllocationFile {
     pub backed_off: usize,
     pub evaluations: u64,
     pub elapsed_ms: f64,
+    /// Workers whose estimates were used (0: every estimate in this process).
+    pub workers: u64,
 }
 
 /// One vertex: where it is, its tolerances, its cost and its influence.
@@ -222,7 +248,12 @@ pub struct AllocationReport<'a> {
     pub costs: &'a VertexCosts,
     pub config: &'a AllocationConfig,
     pub allocation: &'a Allocation,
+    /// Per vertex; each one's `base` is Q at the part's tolerance on the search's
+    /// perturbations.
     pub sensitivity: &'a [Sensitivity],
+    /// With a failure cost: Q of the part's tolerance and of the tightest on the
+    /// certificate's perturbations.
+    pub starts_on_certificate: Option<(SuccessRate, SuccessRate)>,
     pub request: AllocationRequest,
     pub elapsed_ms: f64,
 }
@@ -270,25 +301,15 @@ impl AllocationReport<'_> {
                 batch_total: total * volume as f64,
             }
         };
-        let tightest_vertex: Vec<f64> = self.costs.vertices.iter().map(|c| c.min_sigma).collect();
-        let on_certificate = |vertex: &[f64]| {
-            let tolerances = Tolerances {
-                vertex: vertex.to_vec(),
-                com: base.com,
-            };
-            self.probe
-                .quality_with(&tolerances, config.certificate_range(), config.max_attempts)
-        };
-        let expected = failure_cost.map(|failure_cost| ExpectedCosts {
-            failure_cost,
-            volume,
-            base: expected(
-                self.costs.total(&base.vertex),
-                &on_certificate(&base.vertex),
-            ),
-            tightest: expected(allocation.tightest.cost, &on_certificate(&tightest_vertex)),
-            found: expected(allocation.cost, &allocation.certificate),
-        });
+        let expected = failure_cost.zip(self.starts_on_certificate).map(
+            |(failure_cost, (base_q, tightest_q))| ExpectedCosts {
+                failure_cost,
+                volume,
+                base: expected(self.costs.total(&base.vertex), &base_q),
+                tightest: expected(allocation.tightest.cost, &tightest_q),
+                found: expected(allocation.cost, &allocation.certificate),
+            },
+        );
         let path = allocation
             .path
             .iter()
@@ -323,11 +344,11 @@ impl AllocationReport<'_> {
                 found: allocation.cost,
             },
             quality: Qualities {
-                base: Quality::from(self.probe.quality_with(
-                    &base,
-                    0..self.config.perturbations,
-                    self.config.max_attempts,
-                )),
+                base: Quality::from(
+                    self.sensitivity
+                        .first()
+                        .map_or(allocation.base.quality, |s| s.base),
+                ),
                 tightest: start(&allocation.tightest),
                 found: allocation.quality.into(),
                 validation: allocation.validation.into(),
@@ -346,6 +367,7 @@ impl AllocationReport<'_> {
             backed_off: allocation.backed_off,
             evaluations: allocation.evaluations,
             elapsed_ms: self.elapsed_ms,
+            workers: 0,
         }
     }
 }

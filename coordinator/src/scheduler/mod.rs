@@ -38,6 +38,7 @@ mod pool;
 mod round;
 mod settings;
 mod simulation;
+mod tolerance;
 mod work;
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -69,6 +70,7 @@ pub use simulation::{
     PhysicsOutcome, SimulationOutcome, SimulationRequest, plan_by_physics_on_cluster,
     simulate_on_cluster,
 };
+pub use tolerance::{ClusterEstimator, ToleranceJob};
 use work::{PlanFold, PlanWork, ShardWork};
 
 /// How a scheduler reaches its workers and treats their failures.

@@ -1,5 +1,5 @@
-//! What a job's shards compute: the model's evaluation ([`PlanWork`]) or the physics
-//! ([`SimulationWork`]). The round state machine and the dispatch loops are the same for both;
+//! What a job's shards compute: the model's evaluation ([`PlanWork`]), the physics
+//! ([`SimulationWork`]) or one grasp's Q at several tolerances ([`ToleranceWork`]). The round state machine and the dispatch loops are the same for both;
 //! a work says how one shard is asked of a worker, how its answer is checked before it counts,
 //! and how answers fold into the job.
 
@@ -8,9 +8,11 @@ use std::future::Future;
 use prost::Message;
 use std::time::Duration;
 
+use grasp_core::plan::SuccessRate;
 use grasp_core::plan::{Planner, Reduction, ShardResult};
 use grasp_proto::convert::v2::{
     shard_from_wire, shard_to_wire, simulation_shard_from_wire, simulation_shard_to_wire,
+    tolerance_shard_from_wire, tolerance_shard_to_wire,
 };
 use grasp_proto::v2;
 use grasp_sim::batch::{GraspTally, SimulationShard, merge_tallies};
@@ -296,5 +298,91 @@ impl SimulationWork {
             .check(self.template.grasps.len(), end - first)
             .map_err(|e| ShardFailure::Mismatch(e.to_string()))?;
         Ok(shard)
+    }
+}
+
+/// One batch of tolerance estimates: one grasp at several tolerances on every perturbation of
+/// one range.
+#[derive(Debug, Clone)]
+pub struct ToleranceWork {
+    /// Every request of the round, but for its index range.
+    pub template: v2::EvaluateTolerancesRequest,
+}
+
+impl ShardWork for ToleranceWork {
+    type Answer = Vec<SuccessRate>;
+    /// Successes per tolerance: sums, so the fold order cannot change them.
+    type Fold = Vec<u64>;
+
+    /// One column per tolerance.
+    fn grasps(&self) -> usize {
+        self.template.tolerances.len()
+    }
+
+    fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter {
+        &metrics.evaluations
+    }
+
+    async fn call(
+        &self,
+        worker: &PooledWorker,
+        shard: &ShardCall<'_>,
+    ) -> Result<Vec<SuccessRate>, ShardFailure> {
+        let request = v2::EvaluateTolerancesRequest {
+            first_index: shard.first,
+            end_index: shard.end,
+            ..self.template.clone()
+        };
+        let mut client = worker.client.clone();
+        let response = answer_within(
+            shard.deadline,
+            client.evaluate_tolerances(shard.request(request)),
+        )
+        .await?;
+        self.checked(&response, shard.first, shard.end)
+    }
+
+    fn encode(&self, answer: &Vec<SuccessRate>) -> Vec<u8> {
+        // The store keys the range itself.
+        tolerance_shard_to_wire((0, 0), answer, 0).encode_to_vec()
+    }
+
+    fn decode(&self, bytes: &[u8], first: u64, end: u64) -> Result<Vec<SuccessRate>, ShardFailure> {
+        let mut response = v2::EvaluateTolerancesResponse::decode(bytes)
+            .map_err(|e| ShardFailure::Malformed(e.to_string()))?;
+        (response.first_index, response.end_index) = (first, end);
+        self.checked(&response, first, end)
+    }
+
+    fn fold(
+        &self,
+        into: &mut Vec<u64>,
+        Foldable { result, .. }: Foldable<Vec<SuccessRate>>,
+        _reduction: Reduction,
+    ) -> Result<(), String> {
+        if result.len() != into.len() {
+            return Err(format!(
+                "{} estimates for {} tolerances",
+                result.len(),
+                into.len()
+            ));
+        }
+        for (sum, q) in into.iter_mut().zip(&result) {
+            *sum += q.successes;
+        }
+        Ok(())
+    }
+}
+
+impl ToleranceWork {
+    /// A worker's (or the store's) answer to `[first, end)`, checked before it counts.
+    fn checked(
+        &self,
+        response: &v2::EvaluateTolerancesResponse,
+        first: u64,
+        end: u64,
+    ) -> Result<Vec<SuccessRate>, ShardFailure> {
+        tolerance_shard_from_wire(response, (first, end), self.template.tolerances.len())
+            .map_err(|e| ShardFailure::Mismatch(e.to_string()))
     }
 }

@@ -11,15 +11,17 @@ use grasp_core::part::{DEFAULT_UNITS, Part, PartSpec};
 use grasp_core::plan::race::Certificate;
 use grasp_core::plan::{
     GraspResult, PlanConfig, PlanResult, PlanSettings, Reduction, ReductionKind, SearchReport,
-    ShardResult, Strategy, StrategyKind, SuccessMatrix,
+    ShardResult, Strategy, StrategyKind, SuccessMatrix, SuccessRate,
 };
 use grasp_core::push::{PUSH_CASES, PushCase};
 use grasp_core::tolerance::{Sigma, ToleranceSpec};
+use grasp_core::tolerance_bounding::Tolerances;
 use grasp_sim::batch::{GraspTally, SimulationShard};
 use grasp_sim::config::SimConfig;
 use grasp_sim::outcome::FailurePhase;
 
 use super::{InvalidMessage, invalid, missing};
+use crate::limits::MAX_SHARD_TOLERANCES;
 use crate::v2;
 
 fn sigma_to_wire(s: Sigma) -> v2::Sigma {
@@ -497,6 +499,116 @@ pub fn simulation_shard_from_wire(
         tallies,
         success_bits,
     })
+}
+
+/// Tolerances on the wire (vertices in the part's normalised order, absolute sigmas).
+pub fn tolerances_to_wire(tolerances: &[Tolerances]) -> Vec<v2::ToleranceSet> {
+    tolerances
+        .iter()
+        .map(|t| v2::ToleranceSet {
+            vertex_sigma: t.vertex.clone(),
+            com_sigma: t.com,
+        })
+        .collect()
+}
+
+/// Tolerances from the wire for a part of `vertices` vertices and radius `r_max`: at least
+/// one and at most [`MAX_SHARD_TOLERANCES`], each with a sigma per vertex, every sigma
+/// finite, at least 0 and at most R_max.
+pub fn tolerances_from_wire(
+    sets: &[v2::ToleranceSet],
+    vertices: usize,
+    r_max: f64,
+) -> Result<Vec<Tolerances>, InvalidMessage> {
+    if sets.is_empty() || sets.len() > MAX_SHARD_TOLERANCES {
+        return Err(invalid(
+            "tolerances",
+            format!(
+                "{} given: at least 1, at most {MAX_SHARD_TOLERANCES}",
+                sets.len()
+            ),
+        ));
+    }
+    let in_range = |sigma: f64| sigma.is_finite() && (0.0..=r_max).contains(&sigma);
+    sets.iter()
+        .enumerate()
+        .map(|(i, set)| {
+            if set.vertex_sigma.len() != vertices {
+                return Err(invalid(
+                    format!("tolerances[{i}].vertex_sigma"),
+                    format!(
+                        "{} sigmas for a part of {vertices} vertices",
+                        set.vertex_sigma.len()
+                    ),
+                ));
+            }
+            if let Some(v) = set.vertex_sigma.iter().position(|&s| !in_range(s)) {
+                return Err(invalid(
+                    format!("tolerances[{i}].vertex_sigma[{v}]"),
+                    format!(
+                        "{} is not a sigma in [0, R_max = {r_max}]",
+                        set.vertex_sigma[v]
+                    ),
+                ));
+            }
+            if !in_range(set.com_sigma) {
+                return Err(invalid(
+                    format!("tolerances[{i}].com_sigma"),
+                    format!("{} is not a sigma in [0, R_max = {r_max}]", set.com_sigma),
+                ));
+            }
+            Ok(Tolerances {
+                vertex: set.vertex_sigma.clone(),
+                com: set.com_sigma,
+            })
+        })
+        .collect()
+}
+
+/// A tolerance shard's answer on the wire: the successes at each tolerance.
+pub fn tolerance_shard_to_wire(
+    (first, end): (u64, u64),
+    qualities: &[SuccessRate],
+    compute_micros: u64,
+) -> v2::EvaluateTolerancesResponse {
+    v2::EvaluateTolerancesResponse {
+        first_index: first,
+        end_index: end,
+        successes: qualities.iter().map(|q| q.successes).collect(),
+        compute_micros,
+    }
+}
+
+/// A tolerance shard's answer to `[first, end)` at `tolerances` tolerances, checked: its
+/// range, one count per tolerance, none above the range's rows.
+pub fn tolerance_shard_from_wire(
+    r: &v2::EvaluateTolerancesResponse,
+    (first, end): (u64, u64),
+    tolerances: usize,
+) -> Result<Vec<SuccessRate>, InvalidMessage> {
+    if (r.first_index, r.end_index) != (first, end) {
+        return Err(invalid(
+            "end_index",
+            format!(
+                "answered [{}, {}) for [{first}, {end})",
+                r.first_index, r.end_index
+            ),
+        ));
+    }
+    let trials = end.saturating_sub(first);
+    if r.successes.len() != tolerances || r.successes.iter().any(|&s| s > trials) {
+        return Err(invalid(
+            "successes",
+            format!(
+                "needs {tolerances} counts of at most {trials}, got {:?}",
+                r.successes
+            ),
+        ));
+    }
+    Ok(r.successes
+        .iter()
+        .map(|&successes| SuccessRate { successes, trials })
+        .collect())
 }
 
 /// Simulated grasps, typed: each candidate id with its tally over the job's perturbations and
