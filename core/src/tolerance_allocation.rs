@@ -11,7 +11,8 @@
 //! - **Cost.** Each vertex has a cost model from the tolerance-allocation literature
 //!   ([`CostModel`]: reciprocal a + b / sigma, reciprocal power a + b / sigma^k, exponential
 //!   a + b e^(-c sigma), with sigma in part units) and the range the process can make,
-//!   `[min_sigma, max_sigma]`. The part's cost is the sum over its vertices.
+//!   `[min_sigma, max_sigma]`; so may the centre of mass ([`VertexCosts::com`], its
+//!   tolerance then chosen like a vertex's). The part's cost is the sum.
 //! - **Sensitivity.** [`sensitivity`]: per vertex, how much Q falls when that vertex alone is
 //!   loosened from the base tolerance to [`SENSITIVITY_FACTOR`] times it: the vertices that
 //!   matter for this grasp, and the ones that can be left loose.
@@ -67,7 +68,7 @@ use serde::{Deserialize, Serialize};
 use crate::part::Part;
 use crate::plan::{Progress, SuccessRate};
 use crate::tolerance::Sigma;
-use crate::tolerance_bounding::{QualityEstimator, ToleranceProbe, Tolerances};
+use crate::tolerance_bounding::{ComModel, QualityEstimator, ToleranceProbe, Tolerances};
 
 /// Path points whose Q is estimated on the validation perturbations, for the cost curve and
 /// (with a failure cost) the choice of the result.
@@ -133,7 +134,7 @@ impl CostModel {
 
     /// Every coefficient finite, `b` and the exponents >= 0: a cost that does not grow as the
     /// tolerance tightens is no cost model.
-    fn validate(&self, vertex: usize) -> Result<(), InvalidAllocation> {
+    fn validate(&self, of: CostOf) -> Result<(), InvalidAllocation> {
         let (a, b, exponent) = match *self {
             CostModel::Reciprocal { a, b } => (a, b, ("b", b)),
             CostModel::ReciprocalPower { a, b, k } => (a, b, ("k", k)),
@@ -144,18 +145,32 @@ impl CostModel {
             .chain([(exponent.0, exponent.1, true)])
         {
             if !value.is_finite() || (non_negative && value < 0.0) {
-                return Err(InvalidAllocation::Coefficient {
-                    vertex,
-                    field,
-                    value,
-                });
+                return Err(InvalidAllocation::Coefficient { of, field, value });
             }
         }
         Ok(())
     }
 }
 
-/// One vertex's cost model and the tolerances its process can make (part units).
+/// Whose tolerance a cost is: a vertex's (the part's order, or in errors the part file's), or
+/// the centre of mass'.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CostOf {
+    Vertex(usize),
+    Com,
+}
+
+impl std::fmt::Display for CostOf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CostOf::Vertex(v) => write!(f, "vertex {v}"),
+            CostOf::Com => write!(f, "com"),
+        }
+    }
+}
+
+/// One vertex's (or the COM's) cost model and the tolerances its process can make (part
+/// units).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VertexCost {
     pub model: CostModel,
@@ -163,10 +178,12 @@ pub struct VertexCost {
     pub max_sigma: f64,
 }
 
-/// The cost of every vertex of a part, in the part's vertex order.
+/// The cost of every vertex of a part, in the part's vertex order, and of its centre of mass
+/// when the COM's tolerance is chosen too (`None`: it keeps the part's, at no cost).
 #[derive(Debug, Clone, PartialEq)]
 pub struct VertexCosts {
     pub vertices: Vec<VertexCost>,
+    pub com: Option<VertexCost>,
 }
 
 impl VertexCosts {
@@ -187,32 +204,44 @@ impl VertexCosts {
         };
         let costs = VertexCosts {
             vertices: vec![cost; part.vertices().len()],
+            com: None,
         };
         costs.validate(part.vertices().len(), r_max)?;
         Ok(costs)
     }
 
-    /// Every vertex's cost times `factor` (another currency), the ranges unchanged.
+    /// Every cost times `factor` (another currency), the ranges unchanged.
     pub fn scaled(&self, factor: f64) -> VertexCosts {
+        let scaled = |c: &VertexCost| VertexCost {
+            model: c.model.scaled(factor),
+            ..*c
+        };
         VertexCosts {
-            vertices: self
-                .vertices
-                .iter()
-                .map(|c| VertexCost {
-                    model: c.model.scaled(factor),
-                    ..*c
-                })
-                .collect(),
+            vertices: self.vertices.iter().map(scaled).collect(),
+            com: self.com.as_ref().map(scaled),
         }
     }
 
-    /// The part's cost at `sigmas`.
-    pub fn total(&self, sigmas: &[f64]) -> f64 {
-        self.vertices
+    /// The part's cost at `tolerances`: every vertex's, and the COM's if it has a cost.
+    pub fn total(&self, tolerances: &Tolerances) -> f64 {
+        let vertices: f64 = self
+            .vertices
             .iter()
-            .zip(sigmas)
+            .zip(&tolerances.vertex)
             .map(|(c, &s)| c.model.cost(s))
-            .sum()
+            .sum();
+        vertices + self.com.map_or(0.0, |c| c.model.cost(tolerances.com))
+    }
+
+    /// Each vertex's (and the COM's) cost and range, in the search's order: the vertices,
+    /// then the COM if it has a cost.
+    pub fn groups(&self) -> impl Iterator<Item = (CostOf, &VertexCost)> {
+        let vertices = self
+            .vertices
+            .iter()
+            .enumerate()
+            .map(|(v, c)| (CostOf::Vertex(v), c));
+        vertices.chain(self.com.iter().map(|c| (CostOf::Com, c)))
     }
 
     /// Every model valid, every range `0 < min_sigma <= max_sigma <= r_max`, one per vertex.
@@ -223,12 +252,12 @@ impl VertexCosts {
                 vertices,
             });
         }
-        for (vertex, cost) in self.vertices.iter().enumerate() {
-            cost.model.validate(vertex)?;
+        for (of, cost) in self.groups() {
+            cost.model.validate(of)?;
             let (lo, hi) = (cost.min_sigma, cost.max_sigma);
             if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= r_max) {
                 return Err(InvalidAllocation::Range {
-                    vertex,
+                    of,
                     min_sigma: lo,
                     max_sigma: hi,
                     r_max,
@@ -240,8 +269,9 @@ impl VertexCosts {
 }
 
 /// The cost file (docs/tolerance-costs.md): a cost model and a range for every vertex, with
-/// per-vertex exceptions. Sigmas in a cost model are in part units; the ranges are
-/// [`Sigma`]s, a fraction of R_max or a length.
+/// per-vertex exceptions, and optionally for the centre of mass (its tolerance is then chosen
+/// too). Sigmas in a cost model are in part units; the ranges are [`Sigma`]s, a fraction of
+/// R_max or a length.
 ///
 /// ```
 /// use grasp_core::tolerance_allocation::CostFile;
@@ -260,6 +290,10 @@ pub struct CostFile {
     pub default: CostEntry,
     #[serde(default)]
     pub vertices: Vec<VertexEntry>,
+    /// The COM's cost and range (the Gaussian COM model only); without it the COM keeps the
+    /// part's tolerance.
+    #[serde(default)]
+    pub com: Option<CostEntry>,
 }
 
 /// A cost model and the tolerances the process can make.
@@ -298,6 +332,7 @@ impl CostFile {
         let (count, r_max) = (part.vertices().len(), part.r_max());
         let mut costs = VertexCosts {
             vertices: vec![self.default.resolve(r_max); count],
+            com: self.com.map(|entry| entry.resolve(r_max)),
         };
         let mut listed = vec![false; count];
         for entry in &self.vertices {
@@ -466,18 +501,22 @@ pub enum InvalidAllocation {
     #[error("vertices: vertex {vertex} is listed twice")]
     ListedTwice { vertex: usize },
     #[error(
-        "vertex {vertex}: cost coefficient {field} = {value} must be a finite number (and >= 0 but for a)"
+        "com: the costs choose the COM's tolerance, but with the centroid COM model (--com centroid) the COM follows the vertices: use the Gaussian model or give the COM no cost"
+    )]
+    ComIsCentroid,
+    #[error(
+        "{of}: cost coefficient {field} = {value} must be a finite number (and >= 0 but for a)"
     )]
     Coefficient {
-        vertex: usize,
+        of: CostOf,
         field: &'static str,
         value: f64,
     },
     #[error(
-        "vertex {vertex}: the tolerance range [{min_sigma}, {max_sigma}] must have 0 < min_sigma <= max_sigma <= R_max = {r_max}"
+        "{of}: the tolerance range [{min_sigma}, {max_sigma}] must have 0 < min_sigma <= max_sigma <= R_max = {r_max}"
     )]
     Range {
-        vertex: usize,
+        of: CostOf,
         min_sigma: f64,
         max_sigma: f64,
         r_max: f64,
@@ -487,24 +526,23 @@ pub enum InvalidAllocation {
 impl InvalidAllocation {
     /// The same error naming the part file's vertex index for the part's `vertex`-th.
     fn in_file_order(self, source_index: &[usize]) -> InvalidAllocation {
-        let file = |vertex: usize| source_index.get(vertex).copied().unwrap_or(vertex);
+        let file = |of: CostOf| match of {
+            CostOf::Vertex(v) => CostOf::Vertex(source_index.get(v).copied().unwrap_or(v)),
+            CostOf::Com => CostOf::Com,
+        };
         match self {
-            InvalidAllocation::Coefficient {
-                vertex,
-                field,
-                value,
-            } => InvalidAllocation::Coefficient {
-                vertex: file(vertex),
+            InvalidAllocation::Coefficient { of, field, value } => InvalidAllocation::Coefficient {
+                of: file(of),
                 field,
                 value,
             },
             InvalidAllocation::Range {
-                vertex,
+                of,
                 min_sigma,
                 max_sigma,
                 r_max,
             } => InvalidAllocation::Range {
-                vertex: file(vertex),
+                of: file(of),
                 min_sigma,
                 max_sigma,
                 r_max,
@@ -571,7 +609,9 @@ pub fn sensitivity_with<E: QualityEstimator>(
 pub struct Allocation {
     /// Per vertex, part units.
     pub sigmas: Vec<f64>,
-    /// The part's cost at `sigmas`.
+    /// The COM's, part units: chosen if the costs give it one, else the part's.
+    pub com_sigma: f64,
+    /// The part's cost at `sigmas` and `com_sigma`.
     pub cost: f64,
     /// Q at `sigmas` over the search's perturbations.
     pub quality: SuccessRate,
@@ -630,7 +670,9 @@ impl Allocation {
 
 /// The least-cost tolerances of `probe`'s grasp under `costs`: keeping Q at or above a
 /// target, or with the least manufacturing plus expected failure cost (`config.objective`;
-/// module documentation: the method). The COM keeps the probe's model and tolerance.
+/// module documentation: the method). The COM keeps the probe's model, and its tolerance
+/// unless `costs.com` gives it a cost (then it is chosen like a vertex's; the centroid model
+/// refuses it).
 /// `progress` counts loosening steps out of the most there can be. In this process.
 pub fn allocate(
     probe: &ToleranceProbe<'_>,
@@ -656,6 +698,9 @@ pub fn allocate_with<E: QualityEstimator>(
 ) -> Result<Allocation, AllocationError<E::Error>> {
     config.validate()?;
     costs.validate(probe.vertex_count(), probe.r_max())?;
+    if costs.com.is_some() && probe.com_model() == ComModel::Centroid {
+        return Err(InvalidAllocation::ComIsCentroid.into());
+    }
     let search = Search::new(probe, estimator, costs, config);
     match config.objective {
         Objective::Target(target) => search.to_target(target, progress),
@@ -688,9 +733,13 @@ struct Search<'a, E: QualityEstimator> {
     estimator: &'a E,
     costs: &'a VertexCosts,
     config: &'a AllocationConfig,
+    /// Each group's cost and ladder: every vertex, then the COM if its tolerance is chosen
+    /// (a rung vector has one rung per group).
+    groups: Vec<VertexCost>,
     ladders: Vec<Vec<f64>>,
+    /// The COM's sigma when it is not chosen: the part's.
     com: f64,
-    /// The two starts: every vertex at its tightest, and the part's own tolerance, each vertex
+    /// The two starts: every group at its tightest, and the part's own tolerance, each group
     /// at its nearest rung.
     tightest_rungs: Vec<usize>,
     base_rungs: Vec<usize>,
@@ -705,39 +754,41 @@ impl<'a, E: QualityEstimator> Search<'a, E> {
         config: &'a AllocationConfig,
     ) -> Self {
         let base = probe.tolerances_at(crate::tolerance_bounding::Scales::BASE);
-        let ladders: Vec<Vec<f64>> = costs
-            .vertices
+        let groups: Vec<VertexCost> = costs.groups().map(|(_, c)| *c).collect();
+        let ladders: Vec<Vec<f64>> = groups
             .iter()
             .map(|c| ladder(c.min_sigma, c.max_sigma, config.rungs))
             .collect();
-        let base_rungs = base
-            .vertex
-            .iter()
+        let base_sigmas = base.vertex.iter().copied().chain([base.com]);
+        let base_rungs = base_sigmas
             .zip(&ladders)
-            .map(|(&sigma, ladder)| nearest_rung(ladder, sigma))
+            .map(|(sigma, ladder)| nearest_rung(ladder, sigma))
             .collect();
         Search {
             estimator,
             costs,
             config,
+            tightest_rungs: vec![0; groups.len()],
+            groups,
             ladders,
             com: base.com,
-            tightest_rungs: vec![0; costs.vertices.len()],
             base_rungs,
             evaluations: 0.into(),
         }
     }
 
-    fn sigmas_at(&self, rungs: &[usize]) -> Vec<f64> {
-        rungs
-            .iter()
-            .zip(&self.ladders)
-            .map(|(&r, l)| l[r])
-            .collect()
+    /// The tolerances at `rungs`: each vertex's rung, and the COM's if it is chosen.
+    fn tolerances_at(&self, rungs: &[usize]) -> Tolerances {
+        let n = self.costs.vertices.len();
+        let sigma = |g: usize| self.ladders[g][rungs[g]];
+        Tolerances {
+            vertex: (0..n).map(sigma).collect(),
+            com: if rungs.len() > n { sigma(n) } else { self.com },
+        }
     }
 
     fn cost_at(&self, rungs: &[usize]) -> f64 {
-        self.costs.total(&self.sigmas_at(rungs))
+        self.costs.total(&self.tolerances_at(rungs))
     }
 
     /// Q at each of `points` (rung vectors) over the perturbations `range`: one batch of
@@ -749,10 +800,7 @@ impl<'a, E: QualityEstimator> Search<'a, E> {
     ) -> Result<Vec<SuccessRate>, E::Error> {
         let tolerances: Vec<Tolerances> = points
             .into_iter()
-            .map(|rungs| Tolerances {
-                vertex: self.sigmas_at(rungs),
-                com: self.com,
-            })
+            .map(|rungs| self.tolerances_at(rungs))
             .collect();
         self.evaluations.fetch_add(
             tolerances.len() as u64,
@@ -836,7 +884,7 @@ impl<'a, E: QualityEstimator> Search<'a, E> {
         let mut candidates: Vec<(usize, f64)> = (0..rungs.len())
             .filter(|&v| rungs[v] + 1 < self.ladders[v].len())
             .map(|v| {
-                let (cost, ladder) = (&self.costs.vertices[v].model, &self.ladders[v]);
+                let (cost, ladder) = (&self.groups[v].model, &self.ladders[v]);
                 (
                     v,
                     cost.cost(ladder[rungs[v]]) - cost.cost(ladder[rungs[v] + 1]),
@@ -1080,10 +1128,11 @@ impl<'a, E: QualityEstimator> Search<'a, E> {
         } = choice;
         let rungs = &path.rungs[chosen];
         let certificate = self.at(rungs, self.config.certificate_range())?;
-        let sigmas = self.sigmas_at(rungs);
+        let found = self.tolerances_at(rungs);
         Ok(Allocation {
-            cost: self.costs.total(&sigmas),
-            sigmas,
+            cost: self.costs.total(&found),
+            sigmas: found.vertex,
+            com_sigma: found.com,
             quality: path.quality[chosen],
             tightest,
             base,
@@ -1239,7 +1288,10 @@ mod tests {
         );
         assert!(matches!(
             bad.resolve(&part),
-            Err(InvalidAllocation::Range { vertex: 3, .. })
+            Err(InvalidAllocation::Range {
+                of: CostOf::Vertex(3),
+                ..
+            })
         ));
         // Unknown and missing fields are named by the parser.
         let unknown =
@@ -1467,6 +1519,110 @@ mod tests {
     }
 
     #[test]
+    fn a_com_cost_puts_the_com_on_the_ladder_too() {
+        let part = Part::from_json_str(include_str!("../../examples/parts/l-bracket.json"))
+            .expect("example part");
+        let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
+        let base_com = part.tolerance().resolve(part.r_max()).com;
+        let gaussian = ComModel::Gaussian { sigma: base_com };
+        let probe = ToleranceProbe::new(&part, &context, best(&part), gaussian, 3).unwrap();
+        let com = VertexCost {
+            model: CostModel::Reciprocal {
+                a: 0.0,
+                b: part.r_max(),
+            },
+            min_sigma: base_com / 10.0,
+            max_sigma: (base_com * 10.0).min(part.r_max()),
+        };
+        let costs = VertexCosts {
+            com: Some(com),
+            ..VertexCosts::default_for(&part).unwrap()
+        };
+        // A target of 0: every tolerance at its loosest, the COM's too, its cost counted.
+        let free = allocate(&probe, &costs, &config(0.0), &|_| {}).unwrap();
+        assert_eq!(free.com_sigma, com.max_sigma);
+        let found = Tolerances {
+            vertex: free.sigmas.clone(),
+            com: free.com_sigma,
+        };
+        assert!((free.cost - costs.total(&found)).abs() <= 1e-12 * free.cost);
+        assert!(
+            costs.total(&found)
+                > VertexCosts {
+                    com: None,
+                    ..costs.clone()
+                }
+                .total(&found)
+        );
+        // This grasp depends on the COM (loosening it alone to twice the part's loses Q):
+        // at a target of 0.8 it stays at most the part's while vertices are loosened.
+        let held = allocate(&probe, &costs, &config(0.8), &|_| {}).unwrap();
+        let loosened = probe.quality_with(
+            &Tolerances {
+                com: 2.0 * base_com,
+                ..probe.tolerances_at(Scales::BASE)
+            },
+            0..200,
+            32,
+        );
+        assert!(loosened.q() < held.base.quality.q() - 0.05, "{loosened:?}");
+        assert!(
+            held.com_sigma <= base_com * (1.0 + 1e-9),
+            "{}",
+            held.com_sigma
+        );
+        assert!(
+            held.sigmas
+                .iter()
+                .any(|&s| s > 2.0 * probe.base_sigma(crate::tolerance_bounding::Group::Other))
+        );
+        // Without a COM cost the COM keeps the part's tolerance.
+        let plain = VertexCosts {
+            com: None,
+            ..costs.clone()
+        };
+        assert_eq!(
+            allocate(&probe, &plain, &config(0.8), &|_| {})
+                .unwrap()
+                .com_sigma,
+            base_com
+        );
+        // Scaling every cost, the COM's too, changes no tolerance.
+        let scaled = allocate(&probe, &costs.scaled(8.0), &config(0.8), &|_| {}).unwrap();
+        assert_eq!(
+            (&scaled.sigmas, scaled.com_sigma),
+            (&held.sigmas, held.com_sigma)
+        );
+        // With the centroid model the COM follows the vertices: nothing to choose.
+        let centroid =
+            ToleranceProbe::new(&part, &context, best(&part), ComModel::Centroid, 3).unwrap();
+        assert_eq!(
+            allocate(&centroid, &costs, &config(0.8), &|_| {}).unwrap_err(),
+            InvalidAllocation::ComIsCentroid
+        );
+        // A cost file's COM entry is checked and named.
+        let file: CostFile = serde_json::from_str(
+            r#"{"default": {"model": {"reciprocal": {"a": 0, "b": 1}},
+                            "min_sigma": {"absolute": 0.1}, "max_sigma": {"absolute": 1}},
+                "com": {"model": {"reciprocal": {"a": 0, "b": 1}},
+                        "min_sigma": {"absolute": 2}, "max_sigma": {"absolute": 1}}}"#,
+        )
+        .unwrap();
+        let error = file.resolve(&part).unwrap_err();
+        assert!(matches!(
+            error,
+            InvalidAllocation::Range {
+                of: CostOf::Com,
+                ..
+            }
+        ));
+        assert!(
+            error.to_string().starts_with("com: the tolerance range"),
+            "{error}"
+        );
+    }
+
+    #[test]
     fn the_best_move_is_the_one_estimating_every_move_finds() {
         // best_move stops at the first move (by saving) that loses no Q; estimating every
         // move and taking compare_moves' best must agree, at many points, with and without
@@ -1529,8 +1685,9 @@ mod tests {
             // the validation perturbations is below both starts'.
             let (config, priced) = by_failure_cost(probe, costs, free.tightest.cost);
             let expected_at = |vertex: Vec<f64>| {
-                let cost = costs.total(&vertex);
-                let q = probe.quality_with(&Tolerances { vertex, com: 0.0 }, 200..600, 32);
+                let tolerances = Tolerances { vertex, com: 0.0 };
+                let cost = costs.total(&tolerances);
+                let q = probe.quality_with(&tolerances, 200..600, 32);
                 config.expected_cost(cost, &q)
             };
             let found = config.expected_cost(priced.cost, &priced.validation);
@@ -1585,7 +1742,7 @@ mod tests {
                 }
             ),
             InvalidAllocation::Coefficient {
-                vertex: 2,
+                of: CostOf::Vertex(2),
                 field: "b",
                 ..
             }
@@ -1603,7 +1760,7 @@ mod tests {
                 }
             ),
             InvalidAllocation::Coefficient {
-                vertex: 1,
+                of: CostOf::Vertex(1),
                 field: "a",
                 ..
             }
@@ -1616,7 +1773,10 @@ mod tests {
                     ..base
                 }
             ),
-            InvalidAllocation::Range { vertex: 0, .. }
+            InvalidAllocation::Range {
+                of: CostOf::Vertex(0),
+                ..
+            }
         ));
         assert!(matches!(
             with(
@@ -1627,7 +1787,10 @@ mod tests {
                     ..base
                 }
             ),
-            InvalidAllocation::Range { vertex: 3, .. }
+            InvalidAllocation::Range {
+                of: CostOf::Vertex(3),
+                ..
+            }
         ));
         assert_eq!(
             VertexCosts::default_for(&self::part("[[0,0],[4,0],[4,2],[0,2]]", 0.0)),
@@ -1635,6 +1798,7 @@ mod tests {
         );
         let short = VertexCosts {
             vertices: good.vertices[..3].to_vec(),
+            com: None,
         };
         assert_eq!(
             allocate(&probe, &short, &config(0.5), &|_| {}).unwrap_err(),

@@ -295,6 +295,11 @@ impl<'a> ToleranceProbe<'a> {
         }
     }
 
+    /// How each perturbation's COM is drawn.
+    pub fn com_model(&self) -> ComModel {
+        self.com_model
+    }
+
     /// The part's vertex count.
     pub fn vertex_count(&self) -> usize {
         self.nominal.len()

@@ -205,6 +205,62 @@ fn scaling_every_cost_leaves_the_tolerances_unchanged() {
 }
 
 #[test]
+fn a_com_cost_chooses_the_com_tolerance_and_counts_its_cost() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("com-cost.json");
+    std::fs::write(
+        &path,
+        r#"{"default": {"model": {"reciprocal": {"a": 0, "b": 1}},
+                        "min_sigma": {"fraction_of_r_max": 0.002}, "max_sigma": {"fraction_of_r_max": 0.2}},
+            "com": {"model": {"reciprocal": {"a": 0.5, "b": 2}},
+                    "min_sigma": {"fraction_of_r_max": 0.007}, "max_sigma": {"fraction_of_r_max": 0.7}}}"#,
+    )
+    .expect("write");
+    let cost = ["--cost", path.to_str().expect("utf-8")];
+    let (out, printed) = optimise(dir.path(), "with-com", "l-bracket", "0.8", &cost);
+    let file = json(&out);
+    assert_eq!(file["version"], 3);
+    let com = &file["com"];
+    let value = |v: &Value, key: &str| v[key].as_f64().unwrap_or_else(|| panic!("{key}: {v}"));
+    let (lo, hi, sigma) = (
+        value(com, "min_sigma"),
+        value(com, "max_sigma"),
+        value(com, "sigma"),
+    );
+    assert!(lo <= sigma && sigma <= hi, "{com}");
+    assert_eq!(value(&file, "com_sigma"), sigma);
+    // The cost model's own arithmetic, and the COM's cost in the part's.
+    assert!(
+        (value(com, "cost") - (0.5 + 2.0 / sigma)).abs() < 1e-9,
+        "{com}"
+    );
+    let vertices: f64 = file["vertices"]
+        .as_array()
+        .expect("vertices")
+        .iter()
+        .map(|v| value(v, "cost"))
+        .sum();
+    let found = value(&file["cost"], "found");
+    assert!(
+        (found - vertices - value(com, "cost")).abs() < 1e-9 * found,
+        "{found}"
+    );
+    assert!(printed.contains("COM"), "{printed}");
+    // A target of 0: every tolerance at its loosest, the COM's too.
+    let (free, _) = optimise(dir.path(), "free", "l-bracket", "0", &cost);
+    let free = json(&free);
+    assert_eq!(
+        value(&free["com"], "sigma"),
+        value(&free["com"], "max_sigma")
+    );
+    // Without a COM entry there is no COM row, and the COM keeps the part's tolerance.
+    let (plain, _) = optimise(dir.path(), "plain", "l-bracket", "0.8", &[]);
+    let plain = json(&plain);
+    assert_eq!(plain["com"], Value::Null);
+    assert_eq!(value(&plain, "com_sigma"), value(com, "base_sigma"));
+}
+
+#[test]
 fn an_unreachable_target_is_reported_with_the_best_reachable_q() {
     let dir = tempfile::tempdir().expect("tempdir");
     // The thin bar's best grasp is far from Q = 1 by its 95% lower bound on 200 perturbations.
@@ -505,6 +561,34 @@ fn bad_requests_and_cost_files_are_refused_naming_the_problem() {
                 ),
             ],
             "vertex 9 is not a vertex of the part",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--cost".into(),
+                cost(
+                    "com-range.json",
+                    &format!(
+                        r#"{{"default": {{{entry}}}, "com": {{"model": {{"reciprocal": {{"a": 0, "b": 1}}}}, "min_sigma": {{"absolute": 0}}, "max_sigma": {{"absolute": 1}}}}}}"#
+                    ),
+                ),
+            ],
+            "com: the tolerance range [0, 1]",
+        ),
+        (
+            vec![
+                "--target".into(),
+                "0.5".into(),
+                "--com".into(),
+                "centroid".into(),
+                "--cost".into(),
+                cost(
+                    "com-centroid.json",
+                    &format!(r#"{{"default": {{{entry}}}, "com": {{{entry}}}}}"#),
+                ),
+            ],
+            "com: the costs choose the COM's tolerance",
         ),
     ];
     for (flags, needle) in cases {

@@ -311,6 +311,19 @@ fn print_allocation(file: &AllocationFile) {
             v.cost
         );
     }
+    if let Some(com) = &file.com {
+        println!(
+            "{:>6} {:>10} {:>10} {:>11.4} {:>11.4} {:>7.2} {:>10.3} {:>10.3}",
+            "COM",
+            "",
+            "",
+            com.base_sigma,
+            com.sigma,
+            com.sigma / com.base_sigma,
+            com.influence,
+            com.cost
+        );
+    }
     let (cost, q) = (&file.cost, &file.quality);
     println!(
         "cost          {:.3} at the part's tolerance -> {:.3} (all tightest {:.3})",

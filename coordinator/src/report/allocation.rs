@@ -7,8 +7,8 @@ use std::time::Instant;
 use grasp_core::part::Part;
 use grasp_core::plan::{Progress, SuccessRate};
 use grasp_core::tolerance_allocation::{
-    Allocation, AllocationConfig, AllocationError, CostModel, Objective, Sensitivity, Start,
-    VertexCosts, allocate_with, sensitivity_with,
+    Allocation, AllocationConfig, AllocationError, CostModel, Objective, SENSITIVITY_FACTOR,
+    Sensitivity, Start, VertexCosts, allocate_with, sensitivity_with,
 };
 use grasp_core::tolerance_bounding::{QualityEstimator, Scales, ToleranceProbe, Tolerances};
 use serde::Serialize;
@@ -38,6 +38,20 @@ pub fn optimise<E: QualityEstimator>(
     let influences = sensitivity_with(estimator, &base, config.perturbations, config.max_attempts)
         .map_err(AllocationError::Estimate)?;
     let allocation = allocate_with(probe, estimator, costs, config, progress)?;
+    // With a COM cost, the COM's influence as each vertex's: Q with it alone loosened.
+    let com_loosened = match costs.com {
+        None => None,
+        Some(_) => {
+            let loosened = Tolerances {
+                com: base.com * SENSITIVITY_FACTOR,
+                ..base.clone()
+            };
+            let q = estimator
+                .qualities(&[loosened], 0..config.perturbations, config.max_attempts)
+                .map_err(AllocationError::Estimate)?;
+            Some(q[0])
+        }
+    };
     // With a failure cost, the part's and the tightest tolerances' expected costs on the
     // certificate's perturbations, beside the result's.
     let starts_on_certificate = match config.objective {
@@ -45,7 +59,7 @@ pub fn optimise<E: QualityEstimator>(
         Objective::FailureCost(_) => {
             let tightest = Tolerances {
                 vertex: costs.vertices.iter().map(|c| c.min_sigma).collect(),
-                com: base.com,
+                com: costs.com.map_or(base.com, |c| c.min_sigma),
             };
             let q = estimator
                 .qualities(
@@ -64,6 +78,7 @@ pub fn optimise<E: QualityEstimator>(
         config,
         allocation: &allocation,
         sensitivity: &influences,
+        com_loosened,
         starts_on_certificate,
         request,
         elapsed_ms: started.elapsed().as_secs_f64() * 1e3,
@@ -72,7 +87,7 @@ pub fn optimise<E: QualityEstimator>(
     Ok(Optimised {
         found: Tolerances {
             vertex: allocation.sigmas,
-            com: base.com,
+            com: allocation.com_sigma,
         },
         file,
     })
@@ -80,7 +95,7 @@ pub fn optimise<E: QualityEstimator>(
 
 /// The format's name and version in `allocation.json`.
 pub const FORMAT: &str = "grasp-tolerance-allocation";
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// What was asked, beside the allocation's own settings.
 #[derive(Debug, Clone, Serialize)]
@@ -115,9 +130,12 @@ pub struct AllocationFile {
     pub rungs: usize,
     #[serde(flatten)]
     pub request: AllocationRequest,
-    /// The COM's standard deviation during the search (part units; the part's, unchanged).
+    /// The COM's standard deviation found (part units): the part's, unless the costs give the
+    /// COM a cost and `com` says what was chosen.
     pub com_sigma: f64,
     pub vertices: Vec<VertexRow>,
+    /// With a COM cost in the cost file: the COM's row, as a vertex's.
+    pub com: Option<ComRow>,
     pub cost: Costs,
     pub quality: Qualities,
     /// With a failure cost: each point's expected cost on the certificate's perturbations.
@@ -159,6 +177,19 @@ pub struct VertexRow {
     pub base_cost: f64,
     pub cost: f64,
     /// How much Q falls when this vertex alone goes to twice its base tolerance.
+    pub influence: f64,
+}
+
+/// The COM's tolerance when the costs choose it: the part's, the one found, the range, the
+/// costs and its influence (how much Q falls when the COM alone goes to twice its base).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ComRow {
+    pub base_sigma: f64,
+    pub sigma: f64,
+    pub min_sigma: f64,
+    pub max_sigma: f64,
+    pub base_cost: f64,
+    pub cost: f64,
     pub influence: f64,
 }
 
@@ -251,6 +282,9 @@ pub struct AllocationReport<'a> {
     /// Per vertex; each one's `base` is Q at the part's tolerance on the search's
     /// perturbations.
     pub sensitivity: &'a [Sensitivity],
+    /// With a COM cost: Q with the COM alone at twice its base tolerance (search's
+    /// perturbations).
+    pub com_loosened: Option<SuccessRate>,
     /// With a failure cost: Q of the part's tolerance and of the tightest on the
     /// certificate's perturbations.
     pub starts_on_certificate: Option<(SuccessRate, SuccessRate)>,
@@ -305,7 +339,7 @@ impl AllocationReport<'_> {
             |(failure_cost, (base_q, tightest_q))| ExpectedCosts {
                 failure_cost,
                 volume,
-                base: expected(self.costs.total(&base.vertex), &base_q),
+                base: expected(self.costs.total(&base), &base_q),
                 tightest: expected(allocation.tightest.cost, &tightest_q),
                 found: expected(allocation.cost, &allocation.certificate),
             },
@@ -336,10 +370,22 @@ impl AllocationReport<'_> {
             check_perturbations: self.config.check_perturbations,
             rungs: self.config.rungs,
             request: self.request.clone(),
-            com_sigma: base.com,
+            com_sigma: allocation.com_sigma,
+            com: self.costs.com.map(|cost| ComRow {
+                base_sigma: base.com,
+                sigma: allocation.com_sigma,
+                min_sigma: cost.min_sigma,
+                max_sigma: cost.max_sigma,
+                base_cost: cost.model.cost(base.com),
+                cost: cost.model.cost(allocation.com_sigma),
+                influence: self.com_loosened.map_or(0.0, |loosened| {
+                    let base_q = self.sensitivity.first().map_or(loosened, |s| s.base);
+                    base_q.q() - loosened.q()
+                }),
+            }),
             vertices,
             cost: Costs {
-                base: self.costs.total(&base.vertex),
+                base: self.costs.total(&base),
                 tightest: allocation.tightest.cost,
                 found: allocation.cost,
             },
