@@ -378,13 +378,27 @@ def optimise_tolerances(
     com_sigma: Optional[float] = None,
     vertex_sigma_abs: Optional[float] = None,
     com_sigma_abs: Optional[float] = None,
+    workers: Optional[Sequence[str]] = None,
+    workers_dns: Optional[str] = None,
+    resolve_timeout: Optional[float] = None,
+    shard_size: Optional[int] = None,
+    shard_deadline: Optional[float] = None,
+    shard_attempts: Optional[int] = None,
+    worker_slots: Optional[int] = None,
+    max_message_bytes: Optional[int] = None,
+    token_file: Optional[Union[str, PathLike[str]]] = None,
+    tls_ca: Optional[Union[str, PathLike[str]]] = None,
+    tls_domain: Optional[str] = None,
+    mode: Optional[str] = None,
 ) -> dict[str, Any]:
     """The least-cost tolerance of every vertex keeping one grasp's Q (or its 95% lower bound,
     by_bound=True) at or above target, or (failure_cost instead of target) with the least
     manufacturing plus expected failure cost per part, with each vertex's influence, a
     validation and a certificate (docs/tolerance-costs.md): allocation.json as `grasp
-    tolerance optimise` writes it. `cost` is the cost file's contents. Raises
-    InvalidParameter."""
+    tolerance optimise` writes it. `cost` is the cost file's contents (a `com` entry chooses
+    the COM's tolerance too). Through workers (`workers`, `workers_dns`, mode "sync" or
+    "backup") every Q estimate runs on them and the allocation is the same. Raises
+    InvalidParameter (and ClusterError through workers)."""
 
 class LocalCluster:
     """Worker processes on this machine, on loopback with a token of their own:

@@ -4,20 +4,24 @@
 //! `grasp.optimise_tolerances`: the least-cost tolerance of every vertex for a target Q
 //! (`report::allocation::optimise`), as `grasp tolerance optimise` runs it.
 
-use grasp_coordinator::report::allocation::{AllocationRequest, optimise};
+use grasp_coordinator::report::allocation::{AllocationFile, AllocationRequest, optimise};
 use grasp_coordinator::report::tolerance::{
     SearchSpan, ToleranceRequest, find_bounds, tolerance_json,
 };
+use grasp_coordinator::scheduler::{ClusterEstimator, Reduction, ToleranceJob};
 use grasp_core::part::Part as CorePart;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan_until};
-use grasp_core::tolerance_allocation::{AllocationConfig, CostFile, Objective, VertexCosts};
+use grasp_core::tolerance_allocation::{
+    AllocationConfig, AllocationError, CostFile, Objective, VertexCosts,
+};
 use grasp_core::tolerance_bounding::{BoundConfig, ComModel, ToleranceProbe};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::run::Interruption;
 use crate::{
-    Keywords, Part, invalid_parameter, model_settings, plan_error, resolve_for, with_sigmas,
+    Keywords, Part, cluster_settings, invalid_parameter, model_settings, plan_error, resolve_for,
+    with_sigmas,
 };
 
 /// The tolerance bounds of one grasp: per vertex group (near its contact edges, the others,
@@ -188,6 +192,10 @@ fn com_model(com: &str, part: &CorePart) -> PyResult<(ComModel, &'static str)> {
 ///     "gaussian" (the part's COM tolerance, as the planner draws it) or "centroid".
 /// seed, dc, rho, angles, ..., vertex_sigma, com_sigma, vertex_sigma_abs, com_sigma_abs
 ///     As for `plan`.
+/// workers, workers_dns, shard_size, shard_deadline, ..., tls_ca, tls_domain
+///     As for `plan`: every Q estimate on the workers, the same allocation.
+/// mode : str, default "sync"
+///     Through workers: "sync", or "backup" (speculative copies of stragglers).
 ///
 /// Returns
 /// -------
@@ -196,7 +204,7 @@ fn com_model(com: &str, part: &CorePart) -> PyResult<(ComModel, &'static str)> {
 #[pyfunction]
 #[pyo3(signature = (part, target=None, **keywords))]
 #[pyo3(
-    text_signature = "(part, target=None, *, failure_cost=None, volume=1, grasp=None, by_bound=False, cost=None, perturbations=500, check_perturbations=5000, rungs=16, plan_perturbations=100, com='gaussian', seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None)"
+    text_signature = "(part, target=None, *, failure_cost=None, volume=1, grasp=None, by_bound=False, cost=None, perturbations=500, check_perturbations=5000, rungs=16, plan_perturbations=100, com='gaussian', seed=1, dc=None, rho=None, angles=None, max_angle=None, angle_list=None, jaw_width=None, jaw_width_abs=None, mu=None, gripper=None, stroke=None, stroke_abs=None, jaw_depth=None, jaw_depth_abs=None, approach_gap=None, approach_gap_abs=None, closing_force=None, vertex_sigma=None, com_sigma=None, vertex_sigma_abs=None, com_sigma_abs=None, workers=None, workers_dns=None, resolve_timeout=None, shard_size=None, shard_deadline=None, shard_attempts=None, worker_slots=None, max_message_bytes=None, token_file=None, tls_ca=None, tls_domain=None, mode='sync')"
 )]
 pub fn optimise_tolerances<'py>(
     py: Python<'py>,
@@ -241,8 +249,27 @@ pub fn optimise_tolerances<'py>(
         ..model_settings(&mut kw)?
     };
     let part = with_sigmas(&mut kw, &part.inner)?;
+    let cluster = cluster_settings(&mut kw)?;
+    let mode: Option<String> = kw.take("mode")?;
     kw.finish()?;
     config.validate().map_err(invalid_parameter)?;
+    let reduction = match mode.as_deref().unwrap_or("sync") {
+        "sync" => Reduction::Sync,
+        "backup" => Reduction::Backup,
+        other => {
+            return Err(invalid_parameter(format!(
+                "invalid mode = {other:?}: \"sync\" or \"backup\" (an allocation's estimates are counts over every perturbation)"
+            )));
+        }
+    };
+    let cluster = cluster
+        .resolve()
+        .map_err(|e| invalid_parameter(format!("{e:#}")))?;
+    if reduction == Reduction::Backup && cluster.is_none() {
+        return Err(invalid_parameter(
+            "mode=\"backup\" copies straggling shards between workers: give workers or workers_dns",
+        ));
+    }
     let costs = match cost {
         Some(cost) => {
             let text: String = py
@@ -267,9 +294,41 @@ pub fn optimise_tolerances<'py>(
         cost_file: None,
         volume,
     };
-    let optimised = py
-        .detach(|| optimise(&part, &probe, &probe, &costs, &config, request, &|_| {}))
-        .map_err(invalid_parameter)?;
-    let text = serde_json::to_string(&optimised.file).map_err(crate::formatting_failed)?;
+    let file = match cluster {
+        None => {
+            py.detach(|| optimise(&part, &probe, &probe, &costs, &config, request, &|_| {}))
+                .map_err(invalid_parameter)?
+                .file
+        }
+        Some(cluster) => {
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| {
+                    crate::ClusterError::new_err(format!("cannot start the async runtime: {e}"))
+                })?;
+            let job = ToleranceJob {
+                part: &part,
+                config: &plan_config,
+                candidate_count: context.candidates.grasps.len(),
+                grasp,
+                com_centroid: com_model == ComModel::Centroid,
+            };
+            let estimator =
+                ClusterEstimator::new(job, &cluster, reduction, runtime.handle().clone());
+            let optimised = py
+                .detach(|| optimise(&part, &probe, &estimator, &costs, &config, request, &|_| {}))
+                .map_err(|e| match e {
+                    AllocationError::Invalid(invalid) => invalid_parameter(invalid),
+                    AllocationError::Estimate(error) => crate::cluster_error(error),
+                })?;
+            let answered = estimator.workers().iter().filter(|w| w.shards > 0).count();
+            AllocationFile {
+                workers: answered as u64,
+                ..optimised.file
+            }
+        }
+    };
+    let text = serde_json::to_string(&file).map_err(crate::formatting_failed)?;
     py.import("json")?.call_method1("loads", (text,))
 }

@@ -780,6 +780,36 @@ def test_optimised_tolerances_are_the_command_lines(tmp_path):
             grasp.optimise_tolerances(part, **keywords)
 
 
+def test_optimised_tolerances_through_workers_are_the_in_process_ones():
+    part = grasp.Part.from_file(L_BRACKET)
+    # With a cost for the COM too: its tolerance is chosen beside the vertices'.
+    cost = {
+        "default": {"model": {"reciprocal": {"a": 0, "b": 1}},
+                    "min_sigma": {"fraction_of_r_max": 0.002}, "max_sigma": {"fraction_of_r_max": 0.2}},
+        "com": {"model": {"reciprocal": {"a": 0, "b": 10}},
+                "min_sigma": {"fraction_of_r_max": 0.007}, "max_sigma": {"fraction_of_r_max": 0.7}},
+    }
+    small = {"perturbations": 200, "check_perturbations": 500, "rungs": 6, "grasp": 7, "cost": cost}
+    here = grasp.optimise_tolerances(part, 0.8, **small)
+    assert here["workers"] == 0 and here["com"]["sigma"] == here["com_sigma"]
+    with grasp.LocalCluster(2) as cluster:
+        there = grasp.optimise_tolerances(part, 0.8, shard_size=64, **small, **cluster.keywords)
+        backup = grasp.optimise_tolerances(part, 0.8, shard_size=64, mode="backup", **small,
+                                           **cluster.keywords)
+    assert there["workers"] == 2
+    for f in (here, there, backup):
+        for key in ("elapsed_ms", "evaluations", "workers"):
+            f.pop(key)
+    assert there == here and backup == here
+    for keywords, message in [
+        ({"mode": "async"}, 'invalid mode = "async"'),
+        ({"mode": "backup"}, "give workers or workers_dns"),
+        ({"workers": ["127.0.0.1:1"], "shard_size": 0}, "shard"),
+    ]:
+        with pytest.raises(grasp.InvalidParameter, match=message):
+            grasp.optimise_tolerances(part, 0.8, **small, **keywords)
+
+
 def test_the_failure_cost_optimum_is_the_command_lines(tmp_path):
     part = grasp.Part.from_file(L_BRACKET)
     small = {"perturbations": 200, "check_perturbations": 500, "rungs": 6}

@@ -126,6 +126,14 @@ pub fn allocation_figure(
         svg.circle(*v, 2.0 * sigma, Style::stroke(&colour, 1.5 * line));
         svg.circle(*v, 2.5 * line, Style::filled(&colour));
     }
+    // The COM's own two-sigma circle where it has a tolerance (not with the centroid model).
+    if found.com > 0.0 && probe.com_model() != grasp_core::tolerance_bounding::ComModel::Centroid {
+        svg.circle(
+            part.com(),
+            2.0 * found.com,
+            Style::stroke("#c00000", 1.5 * line),
+        );
+    }
     svg.circle(part.com(), 5.0 * line, Style::filled("#c00000"));
     draw_grasp(&mut svg, grasp, jaw_width, r, line);
     svg.text(
@@ -133,7 +141,7 @@ pub fn allocation_figure(
         0.06 * r,
         "#000000",
         &format!(
-            "{}: 2-sigma circles at the least-cost tolerances for grasp #{}; red: Q falls as the vertex loosens, grey: no effect, blue: Q rises",
+            "{}: 2-sigma circles at the least-cost tolerances for grasp #{} (dark red: the COM's); red: Q falls as the vertex loosens, grey: no effect, blue: Q rises",
             part.name(),
             probe.grasp(),
         ),
