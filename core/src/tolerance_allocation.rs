@@ -1396,6 +1396,41 @@ mod tests {
     }
 
     #[test]
+    fn a_grasp_on_two_edges_leaves_every_other_vertex_at_its_loosest() {
+        // A bar with a tab on top (8 vertices): its best grasp squeezes the bar's bottom edge
+        // (vertices 0, 1) against the tab's top (4, 5). The body's top corners and the tab's
+        // base (2, 3, 6, 7) touch neither jaw: the allocation leaves each at its loosest.
+        let part = Part::from_json_str(
+            r#"{"name":"tab","vertices":[[0,0],[100,0],[100,20],[60,20],[55,60],[45,60],[40,20],[0,20]]}"#,
+        )
+        .expect("valid");
+        let context = JobContext::new(&part, &PlanConfig::default()).expect("context");
+        let grasp = best(&part);
+        let com = ComModel::Gaussian {
+            sigma: part.tolerance().resolve(part.r_max()).com,
+        };
+        let probe = ToleranceProbe::new(&part, &context, grasp, com, 1).unwrap();
+        assert_eq!(
+            context.candidates.grasps[grasp].edge, 0,
+            "the bottom edge first"
+        );
+        let costs = VertexCosts::default_for(&part).unwrap();
+        let allocation = allocate(&probe, &costs, &config(0.8), &|_| {}).expect("allocates");
+        assert!(allocation.certificate.q() >= 0.75, "{allocation:?}");
+        let tight: Vec<usize> = (0..8)
+            .filter(|&v| allocation.sigmas[v] < costs.vertices[v].max_sigma)
+            .collect();
+        assert!(
+            !tight.is_empty(),
+            "the grasp depends on some vertex: {allocation:?}"
+        );
+        assert!(
+            tight.iter().all(|v| [0, 1, 4, 5].contains(v)),
+            "grasp {grasp}: {tight:?} kept tighter than their loosest"
+        );
+    }
+
+    #[test]
     fn the_search_backs_off_until_fresh_perturbations_hold_the_target() {
         // The l-bracket's best grasp at a target of 0.8: the search's last steps pass on its
         // 500 perturbations by luck (Q 0.822 there, below 0.8 on the next 5,000), so they are
