@@ -27,23 +27,23 @@ fn optimise_for(
     extra: &[&str],
 ) -> (PathBuf, String) {
     let out = dir.join(name);
-    let part = example_part(part);
-    let mut args = vec!["tolerance", "optimise", part.to_str().expect("utf-8")];
-    args.extend_from_slice(objective);
-    args.extend_from_slice(&[
-        "-n",
-        "200",
-        "--check-perturbations",
-        "1000",
-        "--rungs",
-        "8",
-        "--out",
-        out.to_str().expect("utf-8"),
-    ]);
-    args.extend_from_slice(extra);
-    let output = grasp(&args, dir);
+    let args = small_run(part, objective, &out, extra);
+    let output = grasp(&args.iter().map(String::as_str).collect::<Vec<_>>(), dir);
     assert!(output.status.success(), "{args:?}: {}", stderr(&output));
     (out, stdout(&output))
+}
+
+/// The arguments of [`optimise_for`]'s run: the small settings, writing to `out`.
+fn small_run(part: &str, objective: &[&str], out: &Path, extra: &[&str]) -> Vec<String> {
+    let part = example_part(part);
+    ["tolerance", "optimise", part.to_str().expect("utf-8")]
+        .iter()
+        .chain(objective)
+        .chain(&["-n", "200", "--check-perturbations", "1000", "--rungs", "8"])
+        .chain(&["--out", out.to_str().expect("utf-8")])
+        .chain(extra)
+        .map(|s| s.to_string())
+        .collect()
 }
 
 fn json(out: &Path) -> Value {
@@ -333,30 +333,17 @@ fn a_worker_stopped_mid_run_delays_the_allocation_but_does_not_change_it() {
     let paused = WorkerProcess::start(&["--threads", "1"]);
     let list = format!("{},{}", steady.address, paused.address);
     let out = dir.path().join("remote");
-    let part = example_part("l-bracket");
+    let extra = [
+        "-q",
+        "--workers",
+        &list,
+        "--shard-size",
+        "64",
+        "--shard-deadline",
+        "2",
+    ];
     let child = std::process::Command::new(grasp_tests::binary("grasp"))
-        .args([
-            "tolerance",
-            "optimise",
-            part.to_str().expect("utf-8"),
-            "--target",
-            "0.8",
-            "-n",
-            "200",
-            "--check-perturbations",
-            "1000",
-            "--rungs",
-            "8",
-            "-q",
-            "--workers",
-            &list,
-            "--shard-size",
-            "64",
-            "--shard-deadline",
-            "2",
-            "--out",
-            out.to_str().expect("utf-8"),
-        ])
+        .args(small_run("l-bracket", &objective, &out, &extra))
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("grasp runs");

@@ -162,12 +162,7 @@ fn health_answers_without_a_token_and_invalid_requests_name_the_field() {
                 .evaluate_shard(authorized(request))
                 .await
                 .expect_err("refused");
-            assert_eq!(status.code(), Code::InvalidArgument, "{needle}: {status:?}");
-            assert!(
-                status.message().contains(needle),
-                "{needle}: {}",
-                status.message()
-            );
+            assert_invalid(&status, needle);
         }
         // The field at fault also comes as a google.rpc.BadRequest, for programs.
         let status = client
@@ -334,6 +329,16 @@ fn shards_beyond_the_cap_are_refused_and_oversized_requests_too() {
         // gRPC's convention for a message over the limit (tonic itself says OUT_OF_RANGE).
         assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
     });
+}
+
+/// An INVALID_ARGUMENT whose message names `field`.
+fn assert_invalid(status: &Status, field: &str) {
+    assert_eq!(status.code(), Code::InvalidArgument, "{field}: {status:?}");
+    assert!(
+        status.message().contains(field),
+        "{field}: {}",
+        status.message()
+    );
 }
 
 /// A worker that answers every shard with a bitmap one byte short, every simulation with a
@@ -598,12 +603,7 @@ fn bad_simulation_requests_are_refused_naming_the_field() {
         ];
         for (request, field) in cases {
             let status = client.simulate_shard(request).await.expect_err(field);
-            assert_eq!(status.code(), Code::InvalidArgument, "{field}: {status:?}");
-            assert!(
-                status.message().contains(field),
-                "{field}: {}",
-                status.message()
-            );
+            assert_invalid(&status, field);
         }
     });
 }
@@ -713,12 +713,7 @@ fn tolerance_estimates_are_the_in_process_ones_and_bad_requests_are_refused_nami
         ];
         for (request, field) in cases {
             let status = client.evaluate_tolerances(request).await.expect_err(field);
-            assert_eq!(status.code(), Code::InvalidArgument, "{field}: {status:?}");
-            assert!(
-                status.message().contains(field),
-                "{field}: {}",
-                status.message()
-            );
+            assert_invalid(&status, field);
         }
     });
 }
