@@ -715,7 +715,7 @@ pub enum AllocationError<E: std::error::Error + 'static> {
     #[error(transparent)]
     Invalid(#[from] InvalidAllocation),
     #[error("a Q estimate failed: {0}")]
-    Estimate(#[source] E),
+    Estimate(E),
 }
 
 /// A loosening move: the vertex, the cost it saves, and Q after it (search perturbations).
