@@ -11,6 +11,11 @@ pub const MAX_SHARD_ROWS: u64 = 10_000_000;
 /// it sooner).
 pub const MAX_SHARD_SIMULATIONS: u64 = 100_000;
 
+/// The most grasp evaluations (tolerances x rows) one tolerance shard may ask for: seconds of
+/// one core at worst, so no request holds a slot for long (the caller's deadline and
+/// abandonment stop it sooner).
+pub const MAX_SHARD_TOLERANCE_EVALUATIONS: u64 = 10_000_000;
+
 /// The most tolerances one tolerance shard may estimate Q at.
 pub const MAX_SHARD_TOLERANCES: usize = 4096;
 
@@ -105,5 +110,12 @@ mod tests {
         assert_eq!(plan_shard_rows(400, 256, 400), SHARD_WORK_UNITS / 51_600);
         assert_eq!(plan_shard_rows(0, 0, 0), SHARD_WORK_UNITS);
         assert_eq!(plan_shard_rows(usize::MAX, u32::MAX, usize::MAX), 1);
+        // Eight tolerances of a 20-vertex part, 32 draws each: rows of 8 x (1 + 32 x 10).
+        assert_eq!(tolerance_shard_rows(8, 32, 20), SHARD_WORK_UNITS / 321 / 8);
+        assert_eq!(tolerance_shard_rows(MAX_SHARD_TOLERANCES, 256, 400), 1);
+        for (tolerances, attempts, vertices) in [(1, 1, 3), (8, 32, 20), (4096, 1, 3)] {
+            let rows = tolerance_shard_rows(tolerances, attempts, vertices);
+            assert!(rows * tolerances as u64 <= MAX_SHARD_TOLERANCE_EVALUATIONS);
+        }
     }
 }

@@ -6,20 +6,15 @@
 use grasp_core::plan::{JobContext, MAX_DRAW_ATTEMPTS};
 use grasp_core::tolerance_bounding::{ComModel, ToleranceProbe, Tolerances};
 use grasp_proto::convert::v2::{job_from_wire, tolerances_from_wire};
-use grasp_proto::limits::{MAX_SHARD_ROWS, MAX_TOLERANCE_INDEX};
+use grasp_proto::limits::{MAX_SHARD_ROWS, MAX_SHARD_TOLERANCE_EVALUATIONS, MAX_TOLERANCE_INDEX};
 use grasp_proto::v2;
 use tonic::Status;
 
 use crate::invalid_argument;
 
-/// The most grasp evaluations (tolerances x rows) one tolerance shard may ask for: seconds of
-/// one core at worst, so no request holds a slot for long (the caller's deadline and
-/// abandonment stop it sooner).
-pub(crate) const MAX_SHARD_TOLERANCE_EVALUATIONS: u64 = 10_000_000;
-
 /// A checked tolerance shard: everything its probe needs, and what to estimate.
 pub(crate) struct ToleranceShard {
-    pub(crate) context: JobContext,
+    context: JobContext,
     part: grasp_core::part::Part,
     grasp: usize,
     com_model: ComModel,
