@@ -119,6 +119,38 @@ fn adjacent_edges_fold_back(a: Point, b: Point, c: Point) -> bool {
     orient(a, b, c) == 0.0 && (b - a).dot(&(c - b)) < 0.0
 }
 
+/// An edge's axis-aligned bounding box.
+#[derive(Debug, Clone, Copy, Default)]
+struct EdgeBox {
+    x_min: f64,
+    x_max: f64,
+    y_min: f64,
+    y_max: f64,
+}
+
+impl EdgeBox {
+    #[inline]
+    fn of(a: Point, b: Point) -> EdgeBox {
+        EdgeBox {
+            x_min: a.x.min(b.x),
+            x_max: a.x.max(b.x),
+            y_min: a.y.min(b.y),
+            y_max: a.y.max(b.y),
+        }
+    }
+
+    /// [`boxes_overlap`] of the two edges (closed boxes). Without short-circuits: on an
+    /// outline most pairs are apart, each for its own one of the four reasons, which a branch
+    /// per test would mispredict.
+    #[inline]
+    fn overlaps(&self, other: &EdgeBox) -> bool {
+        (self.x_max >= other.x_min)
+            & (other.x_max >= self.x_min)
+            & (self.y_max >= other.y_min)
+            & (other.y_max >= self.y_min)
+    }
+}
+
 #[inline]
 fn boxes_overlap(a: Point, b: Point, c: Point, d: Point) -> bool {
     a.x.max(b.x) >= c.x.min(d.x)
@@ -149,14 +181,24 @@ pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
         }
     }
     if n <= BRUTE_FORCE_EDGE_LIMIT {
+        // The same test as `boxes_overlap` then `segments_intersect` for each pair in order,
+        // each edge's box computed once (on the stack) instead of twice per pair: the box test
+        // is most of the work on an outline whose edges are apart.
+        let mut boxes = [EdgeBox::default(); BRUTE_FORCE_EDGE_LIMIT];
+        for (i, slot) in boxes.iter_mut().enumerate().take(n) {
+            let (a, b) = edge(i);
+            *slot = EdgeBox::of(a, b);
+        }
         for i in 0..n {
             let (a, b) = edge(i);
             // Skip j = i + 1 (adjacent), and for i = 0 skip the last edge (adjacent through v0).
             let last = if i == 0 { n - 1 } else { n };
             for j in i + 2..last {
-                let (c, d) = edge(j);
-                if boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d) {
-                    return Some((i, j));
+                if boxes[i].overlaps(&boxes[j]) {
+                    let (c, d) = edge(j);
+                    if segments_intersect(a, b, c, d) {
+                        return Some((i, j));
+                    }
                 }
             }
         }
@@ -416,6 +458,64 @@ mod tests {
             }
         }
         assert_eq!(swept, brute);
+    }
+
+    #[test]
+    fn the_brute_force_with_boxes_once_is_the_pairwise_test() {
+        // Random outlines of 3 to 64 vertices on a coarse integer grid (so edges touch, share
+        // lines and repeat points often): the first pair is the one the pairwise definition
+        // (both boxes, then the segments) names.
+        let mut rng_state = 11u64;
+        let mut next = |m: u64| {
+            rng_state = rng_state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (rng_state >> 33) % m
+        };
+        let pairwise = |v: &[Point]| {
+            let n = v.len();
+            for i in 0..n {
+                let (a, b, c) = (v[i], v[(i + 1) % n], v[(i + 2) % n]);
+                if adjacent_edges_fold_back(a, b, c) {
+                    let j = (i + 1) % n;
+                    return Some((i.min(j), i.max(j)));
+                }
+            }
+            for i in 0..n {
+                let last = if i == 0 { n - 1 } else { n };
+                for j in i + 2..last {
+                    let (a, b) = (v[i], v[(i + 1) % n]);
+                    let (c, d) = (v[j], v[(j + 1) % n]);
+                    if boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d) {
+                        return Some((i, j));
+                    }
+                }
+            }
+            None
+        };
+        let mut simple = 0;
+        for round in 0..4000 {
+            let n = 3 + next(62) as usize;
+            let grid = if round % 2 == 0 { 4 } else { 1000 };
+            let outline: Vec<Point> = (0..n)
+                .map(|_| Point::new(next(grid) as f64, next(grid) as f64))
+                .collect();
+            let expected = pairwise(&outline);
+            simple += usize::from(expected.is_none());
+            assert_eq!(first_self_intersection(&outline), expected, "{outline:?}");
+        }
+        // And on outlines that are simple (convex rings with jitter): no pair.
+        for n in 3..=64usize {
+            let ring: Vec<Point> = (0..n)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / n as f64;
+                    Point::new(100.0 * a.cos(), 100.0 * a.sin())
+                })
+                .collect();
+            assert_eq!(first_self_intersection(&ring), pairwise(&ring));
+            assert_eq!(first_self_intersection(&ring), None);
+        }
+        assert!(simple > 0, "the random outlines include simple ones");
     }
 
     #[test]
