@@ -4,11 +4,13 @@
 //! `grasp.optimise_tolerances`: the least-cost tolerance of every vertex for a target Q
 //! (`report::allocation::optimise`), as `grasp tolerance optimise` runs it.
 
-use grasp_coordinator::report::allocation::{AllocationFile, AllocationRequest, optimise};
+use grasp_coordinator::report::allocation::{
+    AllocationRequest, OnWorkers, optimise, optimise_on_workers,
+};
 use grasp_coordinator::report::tolerance::{
     SearchSpan, ToleranceRequest, find_bounds, tolerance_json,
 };
-use grasp_coordinator::scheduler::{ClusterEstimator, Reduction, ToleranceJob};
+use grasp_coordinator::scheduler::{Reduction, ToleranceJob};
 use grasp_core::part::Part as CorePart;
 use grasp_core::plan::{JobContext, PlanConfig, PlanOutputs, PlanSettings, plan_until};
 use grasp_core::tolerance_allocation::{
@@ -314,19 +316,20 @@ pub fn optimise_tolerances<'py>(
                 grasp,
                 com_centroid: com_model == ComModel::Centroid,
             };
-            let estimator =
-                ClusterEstimator::new(job, &cluster, reduction, runtime.handle().clone());
-            let optimised = py
-                .detach(|| optimise(&part, &probe, &estimator, &costs, &config, request, &|_| {}))
-                .map_err(|e| match e {
-                    AllocationError::Invalid(invalid) => invalid_parameter(invalid),
-                    AllocationError::Estimate(error) => crate::cluster_error(error),
-                })?;
-            let answered = estimator.workers().iter().filter(|w| w.shards > 0).count();
-            AllocationFile {
-                workers: answered as u64,
-                ..optimised.file
-            }
+            let workers = OnWorkers {
+                job,
+                cluster: &cluster,
+                reduction,
+                runtime: runtime.handle().clone(),
+            };
+            py.detach(|| {
+                optimise_on_workers(&part, &probe, workers, &costs, &config, request, &|_| {})
+            })
+            .map_err(|e| match e {
+                AllocationError::Invalid(invalid) => invalid_parameter(invalid),
+                AllocationError::Estimate(error) => crate::cluster_error(error),
+            })?
+            .file
         }
     };
     let text = serde_json::to_string(&file).map_err(crate::formatting_failed)?;

@@ -20,10 +20,10 @@ use grasp_coordinator::files::{
 };
 use grasp_coordinator::render::tolerance::{allocation_curve, allocation_figure};
 use grasp_coordinator::report::allocation::{
-    AllocationFile, AllocationRequest, Optimised, optimise,
+    AllocationFile, AllocationRequest, OnWorkers, Optimised, optimise, optimise_on_workers,
 };
 use grasp_coordinator::report::table::csv_text;
-use grasp_coordinator::scheduler::{ClusterEstimator, Reduction, ToleranceJob};
+use grasp_coordinator::scheduler::{Reduction, ToleranceJob};
 
 /// The largest cost file read: a model and a range per vertex.
 const MAX_COST_FILE_BYTES: u64 = 1024 * 1024;
@@ -218,22 +218,17 @@ pub fn run(args: OptimiseArgs) -> Result<(), CliError> {
                 grasp,
                 com_centroid: matches!(args.com, ComChoice::Centroid),
             };
-            let reduction = if args.backup {
-                Reduction::Backup
-            } else {
-                Reduction::Sync
-            };
-            let estimator =
-                ClusterEstimator::new(job, &cluster, reduction, runtime.handle().clone());
-            let optimised = optimise(&part, &probe, &estimator, &costs, &config, request, &report)?;
-            let answered = estimator.workers().iter().filter(|w| w.shards > 0).count();
-            Optimised {
-                file: AllocationFile {
-                    workers: answered as u64,
-                    ..optimised.file
+            let workers = OnWorkers {
+                job,
+                cluster: &cluster,
+                reduction: if args.backup {
+                    Reduction::Backup
+                } else {
+                    Reduction::Sync
                 },
-                ..optimised
-            }
+                runtime: runtime.handle().clone(),
+            };
+            optimise_on_workers(&part, &probe, workers, &costs, &config, request, &report)?
         }
     };
     if let Some(bar) = bar {

@@ -13,6 +13,8 @@ use grasp_core::tolerance_allocation::{
 use grasp_core::tolerance_bounding::{QualityEstimator, Scales, ToleranceProbe, Tolerances};
 use serde::Serialize;
 
+use crate::scheduler::{ClusterConfig, ClusterError, ClusterEstimator, Reduction, ToleranceJob};
+
 /// What `grasp tolerance optimise` found: the file, and the tolerances for its picture.
 pub struct Optimised {
     pub file: AllocationFile,
@@ -90,6 +92,44 @@ pub fn optimise<E: QualityEstimator>(
             com: allocation.com_sigma,
         },
         file,
+    })
+}
+
+/// Where [`optimise_on_workers`] makes its estimates: the grasp's job on the workers of
+/// `cluster` (`reduction` sync or backup), each round run on `runtime`.
+pub struct OnWorkers<'a> {
+    pub job: ToleranceJob<'a>,
+    pub cluster: &'a ClusterConfig,
+    pub reduction: Reduction,
+    pub runtime: tokio::runtime::Handle,
+}
+
+/// [`optimise`] with every estimate on the workers: the same file but for `evaluations`,
+/// `elapsed_ms` and `workers` (those whose estimates were used). Called from outside
+/// `runtime` (each batch blocks on it).
+pub fn optimise_on_workers(
+    part: &Part,
+    probe: &ToleranceProbe,
+    workers: OnWorkers<'_>,
+    costs: &VertexCosts,
+    config: &AllocationConfig,
+    request: AllocationRequest,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Optimised, AllocationError<ClusterError>> {
+    let estimator = ClusterEstimator::new(
+        workers.job,
+        workers.cluster,
+        workers.reduction,
+        workers.runtime,
+    );
+    let optimised = optimise(part, probe, &estimator, costs, config, request, progress)?;
+    let answered = estimator.workers().iter().filter(|w| w.shards > 0).count();
+    Ok(Optimised {
+        file: AllocationFile {
+            workers: answered as u64,
+            ..optimised.file
+        },
+        ..optimised
     })
 }
 
