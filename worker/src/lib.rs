@@ -54,6 +54,14 @@ use grasp_proto::limits::MAX_SHARD_ROWS;
 /// Rows per unit of parallel work inside one shard.
 const CHUNK: u64 = 32;
 
+/// `[first, end)` cut into the chunks one shard evaluates in parallel, in order.
+fn chunks_of(first: u64, end: u64) -> Vec<(u64, u64)> {
+    (first..end)
+        .step_by(CHUNK as usize)
+        .map(|lo| (lo, (lo + CHUNK).min(end)))
+        .collect()
+}
+
 /// How a worker runs.
 #[derive(Debug, Clone)]
 pub struct WorkerConfig {
@@ -232,10 +240,7 @@ impl WorkerService {
         let started = Instant::now();
         let shard = self
             .run_until_abandoned(permit, move |stop| {
-                let chunks: Vec<(u64, u64)> = (first..end)
-                    .step_by(CHUNK as usize)
-                    .map(|lo| (lo, (lo + CHUNK).min(end)))
-                    .collect();
+                let chunks = chunks_of(first, end);
                 let parts: Vec<Option<ShardResult>> = chunks
                     .par_iter()
                     .map(|&(lo, hi)| context.evaluate_shard_unless(lo, hi, &active, stop))
@@ -318,10 +323,7 @@ impl WorkerService {
                     Ok(probe) => probe,
                     Err(status) => return Some(Err(status)),
                 };
-                let chunks: Vec<(u64, u64)> = (first..end)
-                    .step_by(CHUNK as usize)
-                    .map(|lo| (lo, (lo + CHUNK).min(end)))
-                    .collect();
+                let chunks = chunks_of(first, end);
                 let parts: Vec<Option<Vec<grasp_core::plan::SuccessRate>>> = chunks
                     .par_iter()
                     .map(|&(lo, hi)| {
