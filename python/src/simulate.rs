@@ -119,7 +119,10 @@ pub fn simulate(
             "invalid max_attempts = {max_attempts}: from 1 to {MAX_DRAW_ATTEMPTS}"
         )));
     }
-    let backup = backup_mode(mode.as_deref())?;
+    let backup = backup_mode(
+        mode.as_deref(),
+        "a simulation runs \"sync\" or \"backup\" (its tallies are sums over every perturbation)",
+    )?;
     let config = resolve_for(settings, &part)?;
     let cluster = cluster_settings
         .resolve()
@@ -355,7 +358,8 @@ enum Ran {
 
 /// `mode`: a simulation runs "sync" or "backup" (its tallies are sums: nothing to gain from
 /// reading only the first shards); true for backup.
-fn backup_mode(mode: Option<&str>) -> PyResult<bool> {
+/// `why_not_async` says why a run of this kind has no asynchronous mode.
+pub(crate) fn backup_mode(mode: Option<&str>, why_not_async: &str) -> PyResult<bool> {
     match mode
         .map(str::parse::<ReductionKind>)
         .transpose()
@@ -363,9 +367,9 @@ fn backup_mode(mode: Option<&str>) -> PyResult<bool> {
     {
         None | Some(ReductionKind::Sync) => Ok(false),
         Some(ReductionKind::Backup) => Ok(true),
-        Some(ReductionKind::Async) => Err(invalid_parameter(
-            "invalid mode = \"async\": a simulation runs \"sync\" or \"backup\" (its tallies are sums over every perturbation)",
-        )),
+        Some(ReductionKind::Async) => Err(invalid_parameter(format!(
+            "invalid mode = \"async\": {why_not_async}"
+        ))),
     }
 }
 

@@ -255,14 +255,13 @@ pub fn optimise_tolerances<'py>(
     let mode: Option<String> = kw.take("mode")?;
     kw.finish()?;
     config.validate().map_err(invalid_parameter)?;
-    let reduction = match mode.as_deref().unwrap_or("sync") {
-        "sync" => Reduction::Sync,
-        "backup" => Reduction::Backup,
-        other => {
-            return Err(invalid_parameter(format!(
-                "invalid mode = {other:?}: \"sync\" or \"backup\" (an allocation's estimates are counts over every perturbation)"
-            )));
-        }
+    let reduction = if crate::simulate::backup_mode(
+        mode.as_deref(),
+        "an allocation runs \"sync\" or \"backup\" (its estimates are counts over every perturbation)",
+    )? {
+        Reduction::Backup
+    } else {
+        Reduction::Sync
     };
     let cluster = cluster
         .resolve()
