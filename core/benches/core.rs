@@ -6,11 +6,11 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use grasp_core::LENGTH_TOLERANCE_FRACTION;
 use grasp_core::candidates::{CandidateConfig, generate_candidates};
-use grasp_core::contact::{Jaw, first_contact};
-use grasp_core::evaluate::{Evaluator, Scratch};
+use grasp_core::contact::{ContactBounds, Jaw, first_contact, first_contact_near};
+use grasp_core::evaluate::Scratch;
 use grasp_core::gripper::Gripper;
-use grasp_core::model::{ClosureOptions, Margins, ModelConfig};
 use grasp_core::part::Part;
+use grasp_core::plan::{JobContext, PlanConfig};
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 
 const FLANGE_PLATE: &str = include_str!("../../examples/parts/flange-plate.json");
@@ -36,6 +36,30 @@ fn bench(c: &mut Criterion) {
                     black_box(&perturbed.vertices),
                     jaw,
                     tolerance,
+                ));
+            }
+        })
+    });
+    // The planner's f_C: from each jaw's bounds on the nominal outline.
+    let bounds: Vec<ContactBounds> = jaws
+        .iter()
+        .map(|jaw| ContactBounds::new(part.vertices(), jaw))
+        .collect();
+    let displacement = perturbed
+        .vertices
+        .iter()
+        .zip(part.vertices())
+        .map(|(v, n)| (v - n).norm())
+        .fold(0.0, f64::max);
+    group.bench_function("first_contact_near/flange-plate-20-edges", |b| {
+        b.iter(|| {
+            for (jaw, bounds) in jaws.iter().zip(&bounds) {
+                black_box(first_contact_near(
+                    black_box(&perturbed.vertices),
+                    jaw,
+                    tolerance,
+                    bounds,
+                    displacement,
                 ));
             }
         })
@@ -71,19 +95,12 @@ fn bench_evaluation(c: &mut Criterion) {
         ),
     ] {
         let part = Part::from_json_str(text).expect("example part is valid");
-        let grasps = generate_candidates(&part, &CandidateConfig::default())
-            .expect("defaults")
-            .grasps;
-        let config = ModelConfig::new(
-            &part,
-            &Gripper::default(),
-            &Margins::default(),
-            ClosureOptions::default(),
-        )
-        .expect("defaults");
-        let evaluator = Evaluator::new(&grasps, config);
-        let sampler = PerturbationSampler::new(&part, 1, SamplerConfig::default());
-        let perturbations: Vec<PerturbedPart> = (0..64).map(|k| sampler.draw(k).0).collect();
+        // The planner's evaluator, as every shard of `grasp plan` builds it.
+        let context = JobContext::new(&part, &PlanConfig::default()).expect("defaults");
+        let grasps = &context.candidates.grasps;
+        let evaluator = context.evaluator();
+        let perturbations: Vec<PerturbedPart> =
+            (0..64).map(|k| context.sampler.draw(k).0).collect();
         let active: Vec<usize> = (0..grasps.len()).collect();
         let mut scratch = Scratch::default();
         let mut outcomes = Vec::new();

@@ -231,6 +231,120 @@ pub fn first_contact(vertices: &[Point], jaw: &Jaw, length_tolerance: f64) -> Op
     classify(vertices, jaw, travel, tol, records.iter())
 }
 
+/// What bounds one jaw's first contact on any outline near a nominal one: every nominal edge's
+/// extent across the jaw (`u`) and its nearest travel (`s`), the edges ordered by that travel.
+///
+/// A vertex moved by at most `D` from its nominal place moves by at most `D` in each jaw
+/// coordinate, and an edge's in-band travel is never below its nearer end's, so an edge whose
+/// nominal extent lies more than `D` outside the band is not in it, and one whose nearest
+/// nominal travel lies more than `D` beyond a travel already found cannot touch. With these
+/// bounds [`first_contact_near`] visits the few edges that can touch instead of all of them:
+/// a candidate set's jaws are fixed, so the bounds are worked out once per job.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactBounds {
+    /// Nominal edges in increasing order of `s_low`.
+    edges: Vec<EdgeBounds>,
+    /// A length beyond the rounding of any jaw coordinate of the nominal outline.
+    slack: f64,
+}
+
+/// One nominal edge (from vertex `edge` to the next) in jaw coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct EdgeBounds {
+    edge: usize,
+    u_low: f64,
+    u_high: f64,
+    s_low: f64,
+}
+
+impl ContactBounds {
+    /// The bounds of `jaw` on the outline `nominal`.
+    pub fn new(nominal: &[Point], jaw: &Jaw) -> ContactBounds {
+        let n = nominal.len();
+        let coordinates: Vec<(f64, f64)> = nominal.iter().map(|&v| jaw.coordinates(v)).collect();
+        let mut edges: Vec<EdgeBounds> = (0..n)
+            .map(|edge| {
+                let (ua, sa) = coordinates[edge];
+                let (ub, sb) = coordinates[(edge + 1) % n];
+                EdgeBounds {
+                    edge,
+                    u_low: ua.min(ub),
+                    u_high: ua.max(ub),
+                    s_low: sa.min(sb),
+                }
+            })
+            .collect();
+        edges.sort_by(|a, b| a.s_low.total_cmp(&b.s_low).then(a.edge.cmp(&b.edge)));
+        // Jaw coordinates are rounded to about 1e-16 of the lengths involved; a billionth of
+        // the outline's reach from the jaw's origin is far beyond that and far below any
+        // tolerance the model uses.
+        let reach = coordinates
+            .iter()
+            .map(|&(u, s)| u.abs() + s.abs())
+            .fold(jaw.width, f64::max);
+        ContactBounds {
+            edges,
+            slack: 1e-9 * (1.0 + reach),
+        }
+    }
+}
+
+/// [`first_contact`] on an outline whose every vertex lies within `displacement` of the nominal
+/// outline `bounds` were made on (vertex for vertex): the same contact to the last bit, from the
+/// edges that can touch. `first_contact`'s result depends only on the smallest in-band travel
+/// and on the edges that touch within the tolerance of it, in edge order; the edges skipped
+/// are out of the band or beyond that travel by more than the tolerance (see
+/// [`ContactBounds`]), and the edges kept are put back in `first_contact`'s order.
+pub fn first_contact_near(
+    vertices: &[Point],
+    jaw: &Jaw,
+    length_tolerance: f64,
+    bounds: &ContactBounds,
+    displacement: f64,
+) -> Option<Contact> {
+    let n = vertices.len();
+    if n < 3 || n != bounds.edges.len() || !displacement.is_finite() {
+        return first_contact(vertices, jaw, length_tolerance);
+    }
+    let w = jaw.width;
+    let tol = length_tolerance;
+    let reach = displacement * (1.0 + 1e-9) + bounds.slack;
+    let mut records: ArrayVec<Record, MAX_RECORDS> = ArrayVec::new();
+    let mut travel = f64::INFINITY;
+    for edge in &bounds.edges {
+        if edge.s_low - reach > travel + tol {
+            // This edge and every later one lie beyond the travel found.
+            break;
+        }
+        if edge.u_high + reach < 0.0 || edge.u_low - reach > w {
+            continue;
+        }
+        let (i, j) = (edge.edge, (edge.edge + 1) % n);
+        let (a, b) = (jaw.coordinates(vertices[i]), jaw.coordinates(vertices[j]));
+        // The tests of first_contact's pass, on this edge.
+        if a.1.min(b.1) <= travel + tol
+            && let Some(ends) = clip_edge(a, b, i, j, w)
+        {
+            let low = ends[0].1.min(ends[1].1);
+            if low <= travel + tol {
+                if low < travel - tol {
+                    records.retain(|r| r.low() <= low + tol);
+                }
+                travel = travel.min(low);
+                if records.try_push(Record { edge: i, ends }).is_err() {
+                    return first_contact(vertices, jaw, length_tolerance);
+                }
+            }
+        }
+    }
+    if !travel.is_finite() {
+        return None;
+    }
+    // first_contact visits edge n - 1 (closing the outline) first, then 0, 1, ...
+    records.sort_unstable_by_key(|r| (r.edge + 1) % n);
+    classify(vertices, jaw, travel, tol, records.iter())
+}
+
 /// Most clipped edges kept near the best travel in the single pass of [`first_contact`].
 const MAX_RECORDS: usize = 16;
 

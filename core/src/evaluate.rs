@@ -25,7 +25,7 @@
 
 use crate::candidates::Grasp;
 use crate::closure::{ClosureSpans, EdgeView, closure_spans, slip_closure_at, two_point_closure};
-use crate::contact::{Jaw, first_contact};
+use crate::contact::{ContactBounds, Jaw, first_contact, first_contact_near};
 use crate::geometry::Point;
 use crate::model::ModelConfig;
 use crate::outcome::{ClosureMode, FailureReason, Outcome};
@@ -43,12 +43,48 @@ pub struct Scratch {
     pub push_cases: [u32; PUSH_CASES],
 }
 
+/// Every candidate's [`ContactBounds`] on the nominal outline, so that f_C on a perturbation
+/// visits only the edges that can touch. Built once per job (it costs about one f_C per
+/// candidate), shared by every shard.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NominalContacts {
+    nominal: Vec<Point>,
+    bounds: Vec<ContactBounds>,
+}
+
+impl NominalContacts {
+    /// The bounds of `grasps`' first jaws (of width `jaw_width`) on `nominal`.
+    pub fn new(nominal: &[Point], grasps: &[Grasp], jaw_width: f64) -> NominalContacts {
+        NominalContacts {
+            nominal: nominal.to_vec(),
+            bounds: grasps
+                .iter()
+                .map(|g| ContactBounds::new(nominal, &Jaw::new(g, jaw_width)))
+                .collect(),
+        }
+    }
+
+    /// How far the farthest vertex of `vertices` lies from its nominal place; `None` for an
+    /// outline of another vertex count.
+    fn displacement(&self, vertices: &[Point]) -> Option<f64> {
+        (vertices.len() == self.nominal.len()).then(|| {
+            vertices
+                .iter()
+                .zip(&self.nominal)
+                .map(|(v, nominal)| (v - nominal).norm())
+                .fold(0.0, f64::max)
+        })
+    }
+}
+
 /// Evaluates a fixed candidate set under one model configuration.
 #[derive(Debug, Clone)]
 pub struct Evaluator<'a> {
     grasps: &'a [Grasp],
     jaws: Vec<Jaw>,
     config: ModelConfig,
+    /// The candidates' first-contact bounds on the nominal outline, when known.
+    nominal: Option<&'a NominalContacts>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -61,6 +97,18 @@ impl<'a> Evaluator<'a> {
             grasps,
             jaws,
             config,
+            nominal: None,
+        }
+    }
+
+    /// The same evaluator, finding first contacts from `nominal`'s bounds (the same outcomes,
+    /// sooner, on outlines near the nominal one). `nominal` must belong to these grasps under
+    /// this configuration's jaw width; one of another candidate count is ignored.
+    pub fn near(self, nominal: &'a NominalContacts) -> Self {
+        let fits = nominal.bounds.len() == self.grasps.len();
+        Evaluator {
+            nominal: fits.then_some(nominal),
+            ..self
         }
     }
 
@@ -88,9 +136,22 @@ impl<'a> Evaluator<'a> {
         scratch.aligned.clear();
         scratch.push_cases = [0; PUSH_CASES];
         let part = PushedPart::new(vertices, com);
+        let near = self
+            .nominal
+            .and_then(|nominal| Some((nominal, nominal.displacement(vertices)?)));
         for (slot, &g) in active.iter().enumerate() {
             let jaw = &self.jaws[g];
-            let Some(contact) = first_contact(vertices, jaw, config.length_tolerance) else {
+            let contact = match near {
+                Some((nominal, displacement)) => first_contact_near(
+                    vertices,
+                    jaw,
+                    config.length_tolerance,
+                    &nominal.bounds[g],
+                    displacement,
+                ),
+                None => first_contact(vertices, jaw, config.length_tolerance),
+            };
+            let Some(contact) = contact else {
                 outcomes[slot] = Outcome::Failure(FailureReason::NoContact);
                 continue;
             };

@@ -207,6 +207,94 @@ pub fn first_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
     sweep_self_intersection(vertices)
 }
 
+/// The non-adjacent edge pairs of a simple nominal outline, nearest first, for testing displaced
+/// copies of it: a vertex moved by at most `D` moves every point of its edges by at most `D`
+/// (each is a mean of its ends), so two edges more than `2 D` apart on the nominal outline
+/// cannot touch on the copy, and only the pairs nearer than that need the exact test.
+/// [`NearbyEdges::crosses_itself`] is [`has_self_intersection`], to the last answer, at a
+/// fraction of its cost for the small tolerances of real parts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NearbyEdges {
+    nominal: Vec<Point>,
+    /// `(distance apart on the nominal outline, i, j)`, `i < j` non-adjacent, nearest first.
+    pairs: Vec<(f64, u16, u16)>,
+    /// A length beyond the rounding of any distance computed here.
+    slack: f64,
+}
+
+impl NearbyEdges {
+    /// The pairs of `nominal`, or `None` for an outline beyond the all-pairs limit (there the
+    /// sweep of [`has_self_intersection`] is the faster test) or of fewer than 4 vertices.
+    pub fn new(nominal: &[Point]) -> Option<NearbyEdges> {
+        let n = nominal.len();
+        if !(4..=BRUTE_FORCE_EDGE_LIMIT).contains(&n) {
+            return None;
+        }
+        let edge = |i: usize| (nominal[i], nominal[(i + 1) % n]);
+        let mut pairs = Vec::with_capacity(n * (n - 3) / 2);
+        for i in 0..n {
+            let last = if i == 0 { n - 1 } else { n };
+            for j in i + 2..last {
+                let ((a, b), (c, d)) = (edge(i), edge(j));
+                let apart = if segments_intersect(a, b, c, d) {
+                    0.0
+                } else {
+                    [
+                        closest_on_segment(a, c, d).0,
+                        closest_on_segment(b, c, d).0,
+                        closest_on_segment(c, a, b).0,
+                        closest_on_segment(d, a, b).0,
+                    ]
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min)
+                };
+                // n <= 64 fits in u16.
+                pairs.push((apart, i as u16, j as u16));
+            }
+        }
+        pairs.sort_by(|p, q| p.0.total_cmp(&q.0).then((p.1, p.2).cmp(&(q.1, q.2))));
+        let reach = nominal
+            .iter()
+            .map(|v| v.x.abs() + v.y.abs())
+            .fold(0.0, f64::max);
+        Some(NearbyEdges {
+            nominal: nominal.to_vec(),
+            pairs,
+            slack: 1e-9 * (1.0 + reach),
+        })
+    }
+
+    /// Whether `vertices`, vertex for vertex a displaced copy of the nominal outline, is not
+    /// simple: [`has_self_intersection`]'s answer, testing only the pairs its displacement
+    /// lets touch (every pair, if the copy has another vertex count).
+    pub fn crosses_itself(&self, vertices: &[Point]) -> bool {
+        let n = vertices.len();
+        if n != self.nominal.len() {
+            return has_self_intersection(vertices);
+        }
+        let edge = |i: usize| (vertices[i], vertices[(i + 1) % n]);
+        let folds = (0..n).any(|i| {
+            adjacent_edges_fold_back(vertices[i], vertices[(i + 1) % n], vertices[(i + 2) % n])
+        });
+        if folds {
+            return true;
+        }
+        let displacement = vertices
+            .iter()
+            .zip(&self.nominal)
+            .map(|(v, nominal)| (v - nominal).norm())
+            .fold(0.0, f64::max);
+        let reach = 2.0 * displacement * (1.0 + 1e-9) + self.slack;
+        self.pairs
+            .iter()
+            .take_while(|&&(apart, _, _)| apart <= reach)
+            .any(|&(_, i, j)| {
+                let ((a, b), (c, d)) = (edge(usize::from(i)), edge(usize::from(j)));
+                boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d)
+            })
+    }
+}
+
 /// Sort-and-sweep over x-extents: near-linear on real outlines, where few edges overlap in x.
 /// Returns the lexicographically first intersecting pair, like the brute-force loop.
 fn sweep_self_intersection(vertices: &[Point]) -> Option<(usize, usize)> {
@@ -321,6 +409,13 @@ impl HalfPlane {
     pub fn contains(&self, point: Point) -> bool {
         self.normal.dot(&point.coords) <= self.offset
     }
+
+    /// `point`'s signed offset from the boundary, scaled by the normal's length: at most 0
+    /// inside.
+    #[inline]
+    pub fn side(&self, point: Point) -> f64 {
+        self.normal.dot(&point.coords) - self.offset
+    }
 }
 
 /// The parameter range `[t0, t1]` of segment `a + t (b - a)`, `t in [0, 1]`, that lies inside
@@ -331,11 +426,54 @@ pub fn clip_segment(
     half_planes: &[HalfPlane],
     disk: Option<(Point, f64)>,
 ) -> Option<(f64, f64)> {
-    let ab = b - a;
+    clip_between(
+        a,
+        b,
+        half_planes.iter().map(|h| (h.side(a), h.side(b))),
+        disk,
+    )
+}
+
+/// [`clip_segment`] of every edge of the closed outline `vertices` (edge `i` from vertex `i` to
+/// the next), in edge order, to the last bit, handing each non-empty range to `each` until it
+/// breaks. Each vertex's side of each half-plane is worked out once, not once per edge it ends:
+/// the scans of the push analysis clip whole outlines, and half their arithmetic was that.
+pub fn clip_outline<const K: usize>(
+    vertices: &[Point],
+    half_planes: &[HalfPlane; K],
+    disk: Option<(Point, f64)>,
+    mut each: impl FnMut(usize, (f64, f64)) -> ControlFlow<()>,
+) -> ControlFlow<()> {
+    let Some(&first) = vertices.first() else {
+        return ControlFlow::Continue(());
+    };
+    let sides_of = |p: Point| half_planes.map(|h| h.side(p));
+    let first_sides = sides_of(first);
+    let mut a = (first, first_sides);
+    for i in 0..vertices.len() {
+        let b = match vertices.get(i + 1) {
+            Some(&next) => (next, sides_of(next)),
+            None => (first, first_sides),
+        };
+        let sides = a.1.into_iter().zip(b.1);
+        if let Some(range) = clip_between(a.0, b.0, sides, disk) {
+            each(i, range)?;
+        }
+        a = b;
+    }
+    ControlFlow::Continue(())
+}
+
+/// The clipping of [`clip_segment`] from each half-plane's `(side of a, side of b)`.
+#[inline]
+fn clip_between(
+    a: Point,
+    b: Point,
+    sides: impl Iterator<Item = (f64, f64)>,
+    disk: Option<(Point, f64)>,
+) -> Option<(f64, f64)> {
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    for h in half_planes {
-        let start = h.normal.dot(&a.coords) - h.offset;
-        let end = h.normal.dot(&b.coords) - h.offset;
+    for (start, end) in sides {
         // Most edges lie wholly on one side of a plane: no division needed.
         if start > 0.0 && end > 0.0 {
             return None;
@@ -355,6 +493,7 @@ pub fn clip_segment(
     }
     if let Some((centre, radius)) = disk {
         // |a - centre + t ab|^2 <= radius^2
+        let ab = b - a;
         let r0 = a - centre;
         let qa = ab.norm_squared();
         let qb = 2.0 * r0.dot(&ab);

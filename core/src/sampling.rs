@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::geometry::{Point, Vector, has_self_intersection, signed_area};
+use crate::geometry::{NearbyEdges, Point, Vector, has_self_intersection, signed_area};
 use crate::part::Part;
 use crate::tolerance::Sigmas;
 
@@ -80,6 +80,8 @@ pub struct PerturbationSampler {
     sigmas: Sigmas,
     key: [u8; 32],
     config: SamplerConfig,
+    /// The nominal outline's edge pairs by distance, for the simple-polygon test of each draw.
+    nearby: Option<NearbyEdges>,
 }
 
 impl PerturbationSampler {
@@ -100,6 +102,7 @@ impl PerturbationSampler {
         // The key is a pure function of the seed (PCG expansion inside `seed_from_u64`).
         let key = ChaCha8Rng::seed_from_u64(seed).get_seed();
         PerturbationSampler {
+            nearby: NearbyEdges::new(&nominal),
             nominal,
             com,
             sigmas,
@@ -150,7 +153,7 @@ impl PerturbationSampler {
                 *v = nominal + gaussian(&mut rng, self.sigmas.vertex);
             }
             out.com = self.com + gaussian(&mut rng, self.sigmas.com);
-            if is_valid_outline(&out.vertices) {
+            if self.is_valid(&out.vertices) {
                 return Some(Draw::Valid { redraws: attempt });
             }
         }
@@ -158,6 +161,17 @@ impl PerturbationSampler {
         Some(Draw::Invalid {
             attempts: self.config.max_attempts,
         })
+    }
+
+    /// [`is_valid_outline`] of a draw of this sampler, the simple-polygon test from the nominal
+    /// outline's nearby edge pairs.
+    fn is_valid(&self, vertices: &[Point]) -> bool {
+        match &self.nearby {
+            Some(nearby) => {
+                distinct_and_counter_clockwise(vertices) && !nearby.crosses_itself(vertices)
+            }
+            None => is_valid_outline(vertices),
+        }
     }
 
     /// Draw perturbation `index` into a new buffer.
@@ -178,10 +192,13 @@ fn gaussian(rng: &mut ChaCha8Rng, sigma: f64) -> Vector {
 /// A perturbed outline is a part only if it is still a simple, counter-clockwise polygon with
 /// distinct consecutive vertices: otherwise its edges no longer correspond to the nominal ones.
 pub fn is_valid_outline(vertices: &[Point]) -> bool {
+    distinct_and_counter_clockwise(vertices) && !has_self_intersection(vertices)
+}
+
+/// The first two tests of [`is_valid_outline`]: consecutive vertices distinct, positive area.
+fn distinct_and_counter_clockwise(vertices: &[Point]) -> bool {
     let n = vertices.len();
-    (0..n).all(|i| vertices[i] != vertices[(i + 1) % n])
-        && signed_area(vertices) > 0.0
-        && !has_self_intersection(vertices)
+    (0..n).all(|i| vertices[i] != vertices[(i + 1) % n]) && signed_area(vertices) > 0.0
 }
 
 #[cfg(test)]

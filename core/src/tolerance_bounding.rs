@@ -264,7 +264,7 @@ impl<'a> ToleranceProbe<'a> {
         near_edge[edge % n] = true;
         near_edge[(edge + 1) % n] = true;
         Ok(ToleranceProbe {
-            evaluator: Evaluator::new(&context.candidates.grasps, context.model),
+            evaluator: context.evaluator(),
             grasp,
             nominal,
             com: part.com(),

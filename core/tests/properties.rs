@@ -2,8 +2,12 @@
 //! streams, and filtering.
 
 use grasp_core::candidates::{CandidateConfig, Grasp, generate_candidates};
-use grasp_core::contact::{Contact, ContactKind, Jaw, first_contact};
-use grasp_core::geometry::{Point, Vector, closest_on_segment, rotate};
+use grasp_core::contact::{
+    Contact, ContactBounds, ContactKind, Jaw, first_contact, first_contact_near,
+};
+use grasp_core::geometry::{
+    NearbyEdges, Point, Vector, closest_on_segment, has_self_intersection, rotate,
+};
 use grasp_core::part::{Part, PartSpec};
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
 use grasp_core::simplify::filter_outline;
@@ -72,8 +76,76 @@ fn assert_same_contact(a: &Contact, b: &Contact, kind_b: ContactKind, scale: f64
     }
 }
 
+/// A nominal outline, an outline near it (every vertex moved by up to `scale`, often by
+/// nothing, sometimes far), one of the nominal's candidate grasps, a jaw width and a length
+/// tolerance (at times large, so that many features touch at once).
+#[allow(clippy::type_complexity)]
+fn near_nominal_case() -> impl Strategy<Value = (Vec<Point>, Vec<Point>, Grasp, f64, f64)> {
+    (
+        3usize..30,
+        prop_oneof![Just(0.0), 0.0f64..0.5, 0.0f64..5.0, 0.0f64..60.0],
+        prop_oneof![Just(5e-8), 0.0f64..0.5, 0.5f64..8.0],
+        0.05f64..1.2,
+    )
+        .prop_flat_map(|(n, scale, tol, width_fraction)| {
+            (
+                star_polygon(n),
+                prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), n),
+            )
+                .prop_flat_map(move |(nominal, offsets)| {
+                    let part = part_from(&nominal, 0.02);
+                    let grasps = generate_candidates(&part, &CandidateConfig::default())
+                        .expect("defaults are valid")
+                        .grasps;
+                    let near: Vec<Point> = nominal
+                        .iter()
+                        .zip(&offsets)
+                        .map(|(v, o)| v + Vector::new(o.0, o.1) * scale)
+                        .collect();
+                    let width = width_fraction * part.d_max();
+                    let nominal = nominal.clone();
+                    (0..grasps.len())
+                        .prop_map(move |g| (nominal.clone(), near.clone(), grasps[g], width, tol))
+                })
+        })
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 256, .. ProptestConfig::default() })]
+
+    /// The simple-polygon test from the nominal outline's nearby pairs is the full test, on
+    /// copies displaced by nothing, a little, or enough to cross themselves everywhere.
+    #[test]
+    fn nearby_pairs_answer_as_every_pair(
+        (nominal, near, _grasp, _width, _tol) in near_nominal_case(),
+    ) {
+        if let Some(nearby) = NearbyEdges::new(&nominal) {
+            prop_assert_eq!(nearby.crosses_itself(&near), has_self_intersection(&near));
+            prop_assert!(!nearby.crosses_itself(&nominal));
+        } else {
+            prop_assert!(nominal.len() < 4);
+        }
+    }
+
+    /// The bounded f_C is f_C, to the last bit, whatever the displacement it is told is at
+    /// least the true one (and falls back to it when told nothing useful).
+    #[test]
+    fn contact_from_nominal_bounds_is_the_full_contact(
+        (nominal, near, grasp, width, tol) in near_nominal_case(),
+        extra in prop_oneof![Just(0.0), 0.0f64..10.0],
+    ) {
+        let jaw = Jaw::new(&grasp, width);
+        let bounds = ContactBounds::new(&nominal, &jaw);
+        let displacement = near
+            .iter()
+            .zip(&nominal)
+            .map(|(v, n)| (v - n).norm())
+            .fold(0.0, f64::max);
+        let full = first_contact(&near, &jaw, tol);
+        prop_assert_eq!(first_contact_near(&near, &jaw, tol, &bounds, displacement + extra), full);
+        prop_assert_eq!(first_contact_near(&near, &jaw, tol, &bounds, f64::INFINITY), full);
+        prop_assert_eq!(first_contact_near(&nominal, &jaw, tol, &bounds, 0.0), first_contact(&nominal, &jaw, tol));
+    }
 
     #[test]
     fn contact_is_invariant_under_rigid_motion(

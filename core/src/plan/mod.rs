@@ -52,7 +52,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::bits::BitRows;
-use crate::evaluate::{Evaluator, Scratch};
+use crate::evaluate::Scratch;
 use crate::outcome::OutcomeCounts;
 use crate::params::InvalidParameter;
 use crate::part::Part;
@@ -337,7 +337,7 @@ impl Planner {
         let n = self.config.perturbations();
         let all: Vec<usize> = (0..g).collect();
         let mut nominal_outcomes = Vec::new();
-        Evaluator::new(&self.context.candidates.grasps, self.context.model).evaluate(
+        self.context.evaluator().evaluate(
             part.vertices(),
             part.com(),
             &all,

@@ -4,7 +4,7 @@
 use super::config::{PlanConfig, PlanError};
 use crate::bits::BitRows;
 use crate::candidates::{CandidateSet, generate_candidates};
-use crate::evaluate::{Evaluator, Scratch};
+use crate::evaluate::{Evaluator, NominalContacts, Scratch};
 use crate::model::ModelConfig;
 use crate::outcome::{FailureReason, Outcome, OutcomeCounts};
 use crate::part::Part;
@@ -18,6 +18,8 @@ pub struct JobContext {
     pub candidates: CandidateSet,
     pub model: ModelConfig,
     pub sampler: PerturbationSampler,
+    /// The candidates' first-contact bounds on the nominal part, for every shard's evaluator.
+    pub nominal_contacts: NominalContacts,
 }
 
 impl JobContext {
@@ -26,11 +28,19 @@ impl JobContext {
         let candidates = generate_candidates(part, &config.candidates)?;
         let model = ModelConfig::new(part, &config.gripper, &config.margins, config.closure)?;
         let sampler = PerturbationSampler::new(part, config.seed, config.sampler);
+        let nominal_contacts =
+            NominalContacts::new(part.vertices(), &candidates.grasps, model.jaw_width);
         Ok(JobContext {
             candidates,
             model,
             sampler,
+            nominal_contacts,
         })
+    }
+
+    /// The evaluator of this job's candidates, with their nominal first-contact bounds.
+    pub fn evaluator(&self) -> Evaluator<'_> {
+        Evaluator::new(&self.candidates.grasps, self.model).near(&self.nominal_contacts)
     }
 
     /// Evaluate perturbation indices `[first, end)` on the grasps `active` (sorted indices into
@@ -50,7 +60,7 @@ impl JobContext {
         active: &[usize],
         abandoned: impl Fn() -> bool,
     ) -> Option<ShardResult> {
-        let evaluator = Evaluator::new(&self.candidates.grasps, self.model);
+        let evaluator = self.evaluator();
         let mut scratch = Scratch::default();
         let mut perturbed = PerturbedPart::default();
         let mut outcomes = Vec::new();

@@ -8,7 +8,9 @@ use super::{
     interval_start, perp_toward, settle, sticks_behind, travel,
 };
 use crate::contact::{Contact, Jaw, JawCorner};
-use crate::geometry::{HalfPlane, Point, Vector, clip_segment, perp_ccw};
+use std::ops::ControlFlow;
+
+use crate::geometry::{HalfPlane, Point, Vector, clip_outline, perp_ccw};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
@@ -232,15 +234,12 @@ fn first_block(
         HalfPlane::through(apex, -x_axis),
     ];
     let mut best: Option<(f64, Block)> = None;
-    for i in 0..n {
+    let _ = clip_outline(vertices, &region, Some((apex, radius)), |i, (t0, t1)| {
         if i == skip {
-            continue;
+            return ControlFlow::Continue(());
         }
         let a = vertices[i];
         let b = vertices[(i + 1) % n];
-        let Some((t0, t1)) = clip_segment(a, b, &region, Some((apex, radius))) else {
-            continue;
-        };
         for t in [t0, t1] {
             let p = a + (b - a) * t;
             let r = p - apex;
@@ -263,7 +262,8 @@ fn first_block(
                 ));
             }
         }
-    }
+        ControlFlow::Continue(())
+    });
     best.map(|(_, block)| block)
 }
 

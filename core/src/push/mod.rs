@@ -38,7 +38,9 @@ mod vertex;
 use std::cell::OnceCell;
 
 use crate::contact::{Contact, ContactKind, Jaw};
-use crate::geometry::{HalfPlane, Point, Vector, clip_segment, perp_ccw};
+use std::ops::ControlFlow;
+
+use crate::geometry::{HalfPlane, Point, Vector, clip_outline, perp_ccw};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
@@ -370,17 +372,20 @@ pub(super) fn perp_toward(ray: Vector, toward: Vector) -> Vector {
 }
 
 /// Does any edge (other than `skip`) enter the convex region?
-pub(super) fn boundary_enters(
+pub(super) fn boundary_enters<const K: usize>(
     vertices: &[Point],
-    region: &[HalfPlane],
+    region: &[HalfPlane; K],
     disk: Option<(Point, f64)>,
     skip: &[usize],
 ) -> bool {
-    let n = vertices.len();
-    (0..n).any(|i| {
-        !skip.contains(&i)
-            && clip_segment(vertices[i], vertices[(i + 1) % n], region, disk).is_some()
+    clip_outline(vertices, region, disk, |i, _| {
+        if skip.contains(&i) {
+            ControlFlow::Continue(())
+        } else {
+            ControlFlow::Break(())
+        }
     })
+    .is_break()
 }
 
 /// Whether a contact with the COM behind it sticks for every support (see

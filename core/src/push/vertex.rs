@@ -16,7 +16,9 @@ use super::{
     EdgeFrame, Push, PushCase, PushedPart, TwoPointPush, after_turn, boundary_enters, perp_toward,
     settle, sticks_behind, travel,
 };
-use crate::geometry::{HalfPlane, Point, Vector, clip_segment};
+use std::ops::ControlFlow;
+
+use crate::geometry::{HalfPlane, Point, Vector, clip_outline};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
@@ -274,7 +276,7 @@ fn first_vertex_met(
     v: Point,
     x_axis: Vector,
     up: Vector,
-    wedge: &[HalfPlane],
+    wedge: &[HalfPlane; 2],
     (reach, tol): (f64, f64),
     vertex: usize,
 ) -> Option<Landing> {
@@ -298,9 +300,9 @@ fn first_vertex_met(
             angle: angle_of(u).max(0.0),
         })
         .collect();
-    for i in (0..n).filter(|&i| i != previous && i != vertex) {
-        let (a, b) = (vertices[i], vertices[(i + 1) % n]);
-        if let Some((t0, t1)) = clip_segment(a, b, wedge, Some((v, reach))) {
+    let _ = clip_outline(vertices, wedge, Some((v, reach)), |i, (t0, t1)| {
+        if i != previous && i != vertex {
+            let (a, b) = (vertices[i], vertices[(i + 1) % n]);
             for t in [t0, t1] {
                 let point = a + (b - a) * t;
                 candidates.push(Landing {
@@ -310,7 +312,8 @@ fn first_vertex_met(
                 });
             }
         }
-    }
+        ControlFlow::Continue(())
+    });
     let first = candidates
         .iter()
         .copied()
