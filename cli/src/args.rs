@@ -19,7 +19,7 @@ use grasp_coordinator::scheduler::{
     ClusterConfig, ClusterSettings, DEFAULT_MAX_MESSAGE_BYTES, DEFAULT_RESOLVE_TIMEOUT_SECS,
     DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS, read_ca,
 };
-use grasp_proto::limits::{DEFAULT_SHARD_ATTEMPTS, DEFAULT_SHARD_SIZE};
+use grasp_proto::limits::DEFAULT_SHARD_ATTEMPTS;
 use grasp_sim::config::SimConfig;
 
 /// The part argument: a part file, or a drawing imported on the way in.
@@ -304,9 +304,10 @@ pub struct ClusterArgs {
     #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_RESOLVE_TIMEOUT_SECS)]
     pub resolve_timeout: f64,
 
-    /// Perturbation indices per shard sent to a worker.
-    #[arg(long, value_name = "ROWS", default_value_t = DEFAULT_SHARD_SIZE)]
-    pub shard_size: u64,
+    /// Perturbation indices per shard sent to a worker (default: chosen for each round, shards
+    /// of about 70,000 evaluations but at least 4 per worker; async: 25).
+    #[arg(long, value_name = "ROWS")]
+    pub shard_size: Option<u64>,
 
     /// Seconds a worker may take for one shard before it is retried elsewhere.
     #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_SHARD_DEADLINE_SECS)]
@@ -346,7 +347,7 @@ impl ClusterArgs {
             workers: self.workers.clone(),
             workers_dns: self.workers_dns.clone(),
             resolve_timeout: Some(self.resolve_timeout),
-            shard_size: Some(self.shard_size),
+            shard_size: self.shard_size,
             shard_deadline: Some(self.shard_deadline),
             shard_attempts: Some(self.shard_attempts),
             worker_slots: Some(self.worker_slots),

@@ -234,7 +234,7 @@ fn simulate_remotely(
         grasps: selection.grasps.iter().map(|g| g.id as u32).collect(),
         config: Some(sim_config_to_wire(job.config())),
         backup: args.backup,
-        shard_size: Some(args.cluster.shard_size),
+        shard_size: args.cluster.shard_size,
         request_id: uuid::Uuid::new_v4().to_string(),
         no_cache: args.remote.no_cache,
     };

@@ -53,10 +53,7 @@ async fn a_scheduler_over_in_process_workers_folds_the_in_process_result() {
         (7, Reduction::Backup),
         (50, Reduction::Sync),
     ] {
-        let shape = JobShape {
-            reduction,
-            shard_size,
-        };
+        let shape = JobShape::new(reduction, Some(shard_size));
         let outcome = tokio::time::timeout(
             Duration::from_secs(120),
             scheduler.plan(&part, &config, outputs, shape, &|_| {}, None),
@@ -78,10 +75,7 @@ async fn a_scheduler_over_in_process_workers_folds_the_in_process_result() {
             &part,
             &config,
             outputs,
-            JobShape {
-                reduction: Reduction::Sync,
-                shard_size: 10,
-            },
+            JobShape::new(Reduction::Sync, Some(10)),
             &|_| {},
             None,
         )
@@ -135,10 +129,7 @@ async fn a_job_resumed_from_its_journal_asks_only_for_the_missing_shards() {
                 submitted_ms: now_ms(),
             })
             .expect("records the job");
-        let shape = JobShape {
-            reduction,
-            shard_size: 10,
-        };
+        let shape = JobShape::new(reduction, Some(10));
         let journal = Arc::new(ShardJournal::new(
             writer.clone(),
             job.to_owned(),

@@ -117,6 +117,15 @@ fn bench_evaluation(c: &mut Criterion) {
         });
     }
     group.finish();
+
+    // What a worker rebuilds for every shard it is sent: the candidates, the model, the
+    // sampler's nearby edge pairs and the first-contact bounds.
+    let mut group = c.benchmark_group("job_context");
+    let part = Part::from_json_str(FLANGE_PLATE).expect("example part is valid");
+    group.bench_function("new/flange-plate-20-edges", |b| {
+        b.iter(|| black_box(JobContext::new(black_box(&part), &PlanConfig::default())))
+    });
+    group.finish();
 }
 
 /// The race's own work per round (issues 15, 28): absorbing a round and deciding, with every

@@ -43,9 +43,13 @@ pub struct Scratch {
     pub push_cases: [u32; PUSH_CASES],
 }
 
+/// The most (candidate, edge) entries [`NominalContacts`] holds (32 bytes each): 32 MiB.
+pub const MAX_CONTACT_BOUND_EDGES: usize = 1 << 20;
+
 /// Every candidate's [`ContactBounds`] on the nominal outline, so that f_C on a perturbation
 /// visits only the edges that can touch. Built once per job (it costs about one f_C per
-/// candidate), shared by every shard.
+/// candidate), shared by every shard; none for a job whose bounds would take more than
+/// [`MAX_CONTACT_BOUND_EDGES`] entries, which evaluates every edge as before.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NominalContacts {
     nominal: Vec<Point>,
@@ -53,14 +57,21 @@ pub struct NominalContacts {
 }
 
 impl NominalContacts {
-    /// The bounds of `grasps`' first jaws (of width `jaw_width`) on `nominal`.
+    /// The bounds of `grasps`' first jaws (of width `jaw_width`) on `nominal` (none beyond
+    /// [`MAX_CONTACT_BOUND_EDGES`]).
     pub fn new(nominal: &[Point], grasps: &[Grasp], jaw_width: f64) -> NominalContacts {
-        NominalContacts {
-            nominal: nominal.to_vec(),
-            bounds: grasps
+        let within = grasps.len().saturating_mul(nominal.len()) <= MAX_CONTACT_BOUND_EDGES;
+        let bounds = if within {
+            grasps
                 .iter()
                 .map(|g| ContactBounds::new(nominal, &Jaw::new(g, jaw_width)))
-                .collect(),
+                .collect()
+        } else {
+            Vec::new()
+        };
+        NominalContacts {
+            nominal: nominal.to_vec(),
+            bounds,
         }
     }
 
@@ -103,7 +114,8 @@ impl<'a> Evaluator<'a> {
 
     /// The same evaluator, finding first contacts from `nominal`'s bounds (the same outcomes,
     /// sooner, on outlines near the nominal one). `nominal` must belong to these grasps under
-    /// this configuration's jaw width; one of another candidate count is ignored.
+    /// this configuration's jaw width; one without bounds for every grasp (another candidate
+    /// count, or beyond the size limit) is ignored.
     pub fn near(self, nominal: &'a NominalContacts) -> Self {
         let fits = nominal.bounds.len() == self.grasps.len();
         Evaluator {
@@ -218,4 +230,72 @@ impl<'a> Evaluator<'a> {
 
 fn case_index(case: PushCase) -> usize {
     PushCase::ALL.iter().position(|&c| c == case).unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::candidates::{CandidateConfig, generate_candidates};
+    use crate::gripper::Gripper;
+    use crate::model::{ClosureOptions, Margins};
+    use crate::part::Part;
+
+    #[test]
+    fn bounds_beyond_their_limit_are_left_out_and_change_nothing() {
+        let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#)
+            .expect("valid part");
+        let grasps = generate_candidates(&part, &CandidateConfig::default())
+            .expect("defaults")
+            .grasps;
+        let config = ModelConfig::new(
+            &part,
+            &Gripper::default(),
+            &Margins::default(),
+            ClosureOptions::default(),
+        )
+        .expect("defaults");
+        let nominal = NominalContacts::new(part.vertices(), &grasps, config.jaw_width);
+        assert_eq!(nominal.bounds.len(), grasps.len());
+        // So many candidates that their bounds would pass the limit: none are kept.
+        let many: Vec<Grasp> = grasps
+            .iter()
+            .cycle()
+            .take(MAX_CONTACT_BOUND_EDGES / part.vertices().len() + 1)
+            .copied()
+            .collect();
+        let too_many = NominalContacts::new(part.vertices(), &many, config.jaw_width);
+        assert!(too_many.bounds.is_empty());
+        let active: Vec<usize> = (0..grasps.len()).collect();
+        let moved: Vec<Point> = part
+            .vertices()
+            .iter()
+            .map(|v| v + crate::geometry::Vector::new(0.3, -0.2))
+            .collect();
+        let outcomes = |evaluator: &Evaluator| {
+            let mut outcomes = Vec::new();
+            evaluator.evaluate(
+                &moved,
+                part.com(),
+                &active,
+                &mut Scratch::default(),
+                &mut outcomes,
+            );
+            outcomes
+        };
+        let plain = outcomes(&Evaluator::new(&grasps, config));
+        assert_eq!(
+            outcomes(&Evaluator::new(&grasps, config).near(&nominal)),
+            plain
+        );
+        assert_eq!(
+            outcomes(&Evaluator::new(&many, config).near(&too_many))[..],
+            plain[..]
+        );
+        assert!(
+            Evaluator::new(&many, config)
+                .near(&too_many)
+                .nominal
+                .is_none()
+        );
+    }
 }

@@ -69,6 +69,21 @@ pub fn plan_shard_rows(active: usize, max_attempts: u32, vertices: usize) -> u64
     (SHARD_WORK_UNITS / row.max(1)).clamp(1, MAX_SHARD_ROWS)
 }
 
+/// What one row (perturbation index) of a plan shard on `active` grasps of a part of
+/// `vertices` vertices costs in evaluation units, expected: its evaluations and one draw.
+pub fn plan_row_units(active: usize, vertices: usize) -> u64 {
+    (active as u64).saturating_add((vertices as u64 / 2).max(1))
+}
+
+/// What one row of a tolerance shard at `tolerances` tolerances costs, expected: a draw and
+/// an evaluation per tolerance.
+pub fn tolerance_row_units(tolerances: usize, vertices: usize) -> u64 {
+    plan_row_units(1, vertices).saturating_mul(tolerances.max(1) as u64)
+}
+
+/// One simulated grasp in evaluation units: about a millisecond of one core.
+pub const SIMULATION_UNITS: u64 = 5_000;
+
 /// The most rows a coordinator puts in one tolerance shard estimating Q at `tolerances`
 /// tolerances of a part of `vertices` vertices drawn up to `max_attempts` times per row
 /// (each tolerance draws its own): [`SHARD_WORK_UNITS`] of work, one row at least.

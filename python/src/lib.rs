@@ -626,7 +626,7 @@ fn plan(
                 .transpose()?;
             let distributed = Distributed {
                 mode: reduction.name(),
-                shard_size: cluster.shard_size,
+                shard_size: outcome.shard_size,
                 workers: &outcome.workers,
                 async_report: outcome.async_report.as_ref(),
             };

@@ -35,11 +35,23 @@ fn optimise_for(
 
 /// The arguments of [`optimise_for`]'s run: the small settings, writing to `out`.
 fn small_run(part: &str, objective: &[&str], out: &Path, extra: &[&str]) -> Vec<String> {
+    sized_run(part, objective, ("200", "1000"), out, extra)
+}
+
+/// [`small_run`] with `(perturbations, check perturbations)`.
+fn sized_run(
+    part: &str,
+    objective: &[&str],
+    (perturbations, check): (&str, &str),
+    out: &Path,
+    extra: &[&str],
+) -> Vec<String> {
     let part = example_part(part);
     ["tolerance", "optimise", part.to_str().expect("utf-8")]
         .iter()
         .chain(objective)
-        .chain(&["-n", "200", "--check-perturbations", "1000", "--rungs", "8"])
+        .chain(&["-n", perturbations, "--check-perturbations", check])
+        .chain(&["--rungs", "8"])
         .chain(&["--out", out.to_str().expect("utf-8")])
         .chain(extra)
         .map(|s| s.to_string())
@@ -328,7 +340,16 @@ fn through_workers_the_allocation_is_the_in_process_one() {
 fn a_worker_stopped_mid_run_delays_the_allocation_but_does_not_change_it() {
     let dir = tempfile::tempdir().expect("tempdir");
     let objective = ["--target", "0.8"];
-    let (local, _) = optimise_for(dir.path(), "local", "l-bracket", &objective, &["-q"]);
+    // Ten times the small run's perturbations: long enough on a fast machine that the worker
+    // is stopped mid-run (the first check below says so if not).
+    let sizes = ("2000", "10000");
+    let local = dir.path().join("local");
+    let args = sized_run("l-bracket", &objective, sizes, &local, &["-q"]);
+    let output = grasp(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        dir.path(),
+    );
+    assert!(output.status.success(), "{args:?}: {}", stderr(&output));
     let steady = WorkerProcess::start(&["--threads", "1"]);
     let paused = WorkerProcess::start(&["--threads", "1"]);
     let list = format!("{},{}", steady.address, paused.address);
@@ -343,7 +364,7 @@ fn a_worker_stopped_mid_run_delays_the_allocation_but_does_not_change_it() {
         "2",
     ];
     let child = std::process::Command::new(grasp_tests::binary("grasp"))
-        .args(small_run("l-bracket", &objective, &out, &extra))
+        .args(sized_run("l-bracket", &objective, sizes, &out, &extra))
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("grasp runs");

@@ -111,6 +111,60 @@ fn results_are_bit_identical_for_any_worker_count_and_shard_size() {
     );
     assert!(output.status.success(), "{}", stderr(&output));
     assert_eq!(reproducible_result(&out), expected);
+    // Without a size the coordinator chooses one per round; small rounds get small shards.
+    let out = dir.path().join("adaptive-chosen");
+    let output = through(
+        &workers.iter().take(3).collect::<Vec<_>>(),
+        &part,
+        &out,
+        &adaptive,
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected);
+}
+
+#[test]
+fn the_shard_size_is_chosen_from_the_job_when_none_is_given() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let part = example_part("flange-plate");
+    let job = ["-n", "4000"];
+    let expected = in_process(&part, dir.path(), &job);
+    let workers: Vec<WorkerProcess> = (0..2)
+        .map(|_| WorkerProcess::start(&["--threads", "1"]))
+        .collect();
+    let out = dir.path().join("chosen");
+    let output = through(&workers.iter().collect::<Vec<_>>(), &part, &out, &job);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(reproducible_result(&out), expected);
+    // 160 candidates and a 20-vertex draw: 170 evaluation units a row, so 70,000 units take
+    // 412 rows, fewer than the 500 that leave each of 2 workers 4 shards of 4,000 rows.
+    let distributed = &read_json(&out)["run"]["distributed"];
+    assert_eq!(distributed["shard_size"], 412, "{distributed}");
+    let shards: u64 = worker_reports(&out)
+        .iter()
+        .filter_map(|w| w["shards"].as_u64())
+        .sum();
+    assert_eq!(shards, 4000u64.div_ceil(412));
+    // A small job keeps 4 shards per worker: 100 rows over 2 workers, shards of 12.
+    let out = dir.path().join("small");
+    let output = through(
+        &workers.iter().collect::<Vec<_>>(),
+        &part,
+        &out,
+        &["-n", "100"],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(read_json(&out)["run"]["distributed"]["shard_size"], 12);
+    // An asynchronous run waits for its first K shards: they stay of the default 25 rows.
+    let out = dir.path().join("async");
+    let output = through(
+        &workers.iter().collect::<Vec<_>>(),
+        &part,
+        &out,
+        &["-n", "100", "--mode", "async", "--first", "2"],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(read_json(&out)["run"]["distributed"]["shard_size"], 25);
 }
 
 /// A job on two workers with extra cluster flags; 400 ms in, one of them gets `signal`. The

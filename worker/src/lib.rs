@@ -5,7 +5,8 @@
 //! to the same [`ShardRequest`] and its answers are the v2 answers re-read as v1 messages.
 //!
 //! Every request carries the part, the parameters, the candidate count and the active grasps;
-//! the worker rebuilds the job context from them (a few microseconds), evaluates the shard's
+//! the worker rebuilds the job context from them (or takes it from its cache of the latest
+//! jobs' contexts, [`context`]), evaluates the shard's
 //! perturbation indices, drawing each perturbation from its own `(seed, k)` stream, and
 //! answers with packed success bitmaps and outcome counts. It keeps no job state.
 //!
@@ -35,6 +36,7 @@ use grasp_proto::v2;
 use grasp_proto::v2::worker_server::{Worker, WorkerServer};
 use rayon::prelude::*;
 
+mod context;
 pub mod metrics;
 mod simulation;
 mod tolerance;
@@ -43,6 +45,7 @@ mod v1;
 use metrics::ShardKind;
 pub use metrics::WorkerMetrics;
 
+use context::ContextCache;
 use simulation::SimulationShard;
 use tokio::net::TcpListener;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
@@ -104,6 +107,8 @@ pub struct WorkerService {
     /// Set when shutdown's grace is over: every in-flight shard stops.
     halted: Arc<AtomicBool>,
     metrics: Arc<WorkerMetrics>,
+    /// The job contexts of the latest jobs' shards.
+    contexts: Arc<ContextCache>,
 }
 
 impl WorkerService {
@@ -115,6 +120,7 @@ impl WorkerService {
             max_message_bytes: WorkerConfig::default().max_message_bytes,
             halted: Arc::new(AtomicBool::new(false)),
             metrics: Arc::default(),
+            contexts: Arc::default(),
         }
     }
 
@@ -130,6 +136,7 @@ impl WorkerService {
             max_message_bytes: config.max_message_bytes,
             halted: Arc::new(AtomicBool::new(false)),
             metrics: config.metrics.clone(),
+            contexts: Arc::default(),
         })
     }
 }
@@ -179,12 +186,14 @@ impl ShardRequest {
     }
 }
 
-/// Validate a request into the job context and the shard it names.
+/// Validate a request into the job context (`contexts`' own if it holds the job's) and the
+/// shard it names.
 fn prepare(
     request: &ShardRequest,
+    contexts: &ContextCache,
     max_message_bytes: usize,
-) -> Result<(JobContext, Vec<usize>), Status> {
-    let context = JobContext::new(&request.part, &request.config).map_err(invalid_argument)?;
+) -> Result<(Arc<JobContext>, Vec<usize>), Status> {
+    let context = contexts.context(request).map_err(invalid_argument)?;
     let g = context.candidates.grasps.len();
     if request.candidate_count != g as u64 {
         return Err(invalid_argument(format!(
@@ -235,7 +244,7 @@ impl WorkerService {
     ) -> Result<v2::EvaluateShardResponse, Status> {
         let permit = self.permit()?;
         let request = request?;
-        let (context, active) = prepare(&request, self.max_message_bytes)?;
+        let (context, active) = prepare(&request, &self.contexts, self.max_message_bytes)?;
         let (first, end) = (request.first, request.end);
         let started = Instant::now();
         let shard = self

@@ -146,7 +146,7 @@ async fn load(
     }
     let cluster = ClusterConfig {
         workers: WorkerSource::List(addresses),
-        shard_size: args.shard_size,
+        shard_size: Some(args.shard_size),
         ..ClusterConfig::default()
     };
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")

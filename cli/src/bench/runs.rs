@@ -79,7 +79,7 @@ pub(super) async fn run_job(
 ) -> anyhow::Result<(PlanResult, Option<AsyncReport>, f64)> {
     let cluster = ClusterConfig {
         workers: WorkerSource::List(addresses),
-        shard_size,
+        shard_size: Some(shard_size),
         ..ClusterConfig::default()
     };
     let started = Instant::now();

@@ -83,7 +83,7 @@ pub fn run_bench(args: BenchStoreArgs) -> Result<(), CliError> {
         }
         let cluster = ClusterConfig {
             workers: WorkerSource::List(addresses),
-            shard_size: args.shard_size,
+            shard_size: Some(args.shard_size),
             ..ClusterConfig::default()
         };
         let shards = args.perturbations.div_ceil(args.shard_size);
@@ -109,10 +109,7 @@ async fn recording(
         dir.path().join("recording.sqlite"),
     ))?);
     let writer = ShardWriter::new(store.clone());
-    let shape = JobShape {
-        reduction: Reduction::Sync,
-        shard_size: args.shard_size,
-    };
+    let shape = JobShape::new(Reduction::Sync, Some(args.shard_size));
     let (mut bare, mut recorded) = (Vec::new(), Vec::new());
     // A first run warms the connections and the workers.
     for run in 0..=args.repeats {

@@ -226,12 +226,14 @@ pub fn run(args: PlanArgs) -> Result<(), CliError> {
         Some(job) => Some(physics::judge(&args, job, cluster)?),
         None => None,
     };
-    let distributed = workers.as_ref().map(|(reports, async_report)| Distributed {
-        mode: args.mode.name(),
-        shard_size: args.cluster.shard_size,
-        workers: reports,
-        async_report: async_report.as_ref(),
-    });
+    let distributed = workers
+        .as_ref()
+        .map(|(reports, async_report, shard_size)| Distributed {
+            mode: args.mode.name(),
+            shard_size: *shard_size,
+            workers: reports,
+            async_report: async_report.as_ref(),
+        });
     let mut file = result_file(
         &part,
         &config,
@@ -291,7 +293,8 @@ fn physics_settings(args: &PlanArgs) -> Result<Option<SimConfig>, CliError> {
 
 /// What a run through workers adds to its result: each worker's report and, for async, the
 /// ranges used.
-type RunReports = Option<(Vec<WorkerReport>, Option<AsyncReport>)>;
+/// Through workers: each worker's report, the asynchronous report, the most rows per shard.
+type RunReports = Option<(Vec<WorkerReport>, Option<AsyncReport>, u64)>;
 
 /// Evaluate the plan in-process, or through the workers when there are any, with a progress
 /// bar on a terminal for long runs.
@@ -319,7 +322,7 @@ fn evaluate(
             ))?;
             (
                 outcome.result,
-                Some((outcome.workers, outcome.async_report)),
+                Some((outcome.workers, outcome.async_report, outcome.shard_size)),
             )
         }
     };

@@ -29,7 +29,7 @@ pub fn plan_remotely(
         parameters: Some(parameters_to_wire(config)),
         mode: mode as i32,
         first_shards,
-        shard_size: Some(args.cluster.shard_size),
+        shard_size: args.cluster.shard_size,
         keep_matrix: args.matrix.is_some(),
         include_result_json: true,
         include_whisker_svg: true,

@@ -57,14 +57,14 @@ use tokio_util::sync::CancellationToken;
 use crate::metrics::{CoordinatorMetrics, QueueShare};
 use dispatch::{JobRun, RoundShared, dispatch};
 pub use journal::{ShardJournal, ShardWriter};
+pub use pool::{CHOSEN_DNS_WORKERS, WorkerHealth, WorkerSource, WorkerStatus};
 use pool::{PooledWorker, WorkerPool};
-pub use pool::{WorkerHealth, WorkerSource, WorkerStatus};
 pub use round::MissingShards;
 use round::{RoundConfig, RoundState};
 pub use settings::{
-    ClusterSettings, DEFAULT_MAX_MESSAGE_BYTES, DEFAULT_RESOLVE_TIMEOUT_SECS,
-    DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS, InvalidCluster, check_shard_size_setting,
-    read_ca,
+    CHOSEN_SHARD_UNITS, CHOSEN_SHARDS_PER_WORKER, ClusterSettings, DEFAULT_MAX_MESSAGE_BYTES,
+    DEFAULT_RESOLVE_TIMEOUT_SECS, DEFAULT_SHARD_DEADLINE_SECS, DEFAULT_WORKER_SLOTS,
+    InvalidCluster, check_shard_size_setting, chosen_shard_rows, read_ca,
 };
 pub use simulation::{
     PhysicsOutcome, SimulationOutcome, SimulationRequest, plan_by_physics_on_cluster,
@@ -78,8 +78,9 @@ use work::{PlanFold, PlanWork, ShardWork};
 pub struct ClusterConfig {
     /// Where the workers are.
     pub workers: WorkerSource,
-    /// Perturbation indices per shard (a job may ask for its own).
-    pub shard_size: u64,
+    /// Perturbation indices per shard (a job may ask for its own); `None`: chosen for each
+    /// round from its work and the workers ([`chosen_shard_rows`]).
+    pub shard_size: Option<u64>,
     /// A shard not answered within this is abandoned and retried elsewhere.
     pub shard_deadline: Duration,
     /// Attempts per shard before the job fails (busy answers do not count).
@@ -103,7 +104,7 @@ impl Default for ClusterConfig {
     fn default() -> Self {
         ClusterConfig {
             workers: WorkerSource::List(Vec::new()),
-            shard_size: grasp_proto::limits::DEFAULT_SHARD_SIZE,
+            shard_size: None,
             shard_deadline: Duration::from_secs_f64(DEFAULT_SHARD_DEADLINE_SECS),
             max_attempts: grasp_proto::limits::DEFAULT_SHARD_ATTEMPTS,
             max_consecutive_failures: 3,
@@ -193,25 +194,62 @@ pub struct AsyncReport {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct JobShape {
     pub reduction: Reduction,
-    pub shard_size: u64,
+    /// Rows per shard; `None`: chosen for each round ([`chosen_shard_rows`]).
+    pub shard_size: Option<u64>,
+    /// The most rows a chosen shard holds (see [`JobShape::bounded`]).
+    most_rows: u64,
 }
 
 impl JobShape {
+    /// A job's shape: its reduction and the shard size it asks for, if any. An asynchronous
+    /// reduction waits for its first K shards, so its shards are always of a known size (the
+    /// default where none is asked for); the others' results do not depend on the cut, and
+    /// theirs is chosen for each round from its work when none is asked for.
+    pub fn new(reduction: Reduction, shard_size: Option<u64>) -> JobShape {
+        let shard_size = match reduction {
+            Reduction::Async { .. } => {
+                Some(shard_size.unwrap_or(grasp_proto::limits::DEFAULT_SHARD_SIZE))
+            }
+            _ => shard_size,
+        };
+        JobShape {
+            reduction,
+            shard_size,
+            most_rows: u64::MAX,
+        }
+    }
+
     /// The shape with shards of at most `most_rows` rows: a larger asked size is cut into
     /// equal parts, and an asynchronous round waits for as many times more shards, so it uses
     /// about the perturbations it asked for. (Sync and backup results do not depend on the
-    /// cut; an asynchronous one records what it used.)
+    /// cut; an asynchronous one records what it used.) A chosen size is chosen below it.
     pub fn bounded(self, most_rows: u64) -> JobShape {
-        let split = self.shard_size.div_ceil(most_rows.max(1)).max(1);
+        let most_rows = most_rows.max(1);
+        let Some(size) = self.shard_size else {
+            return JobShape {
+                most_rows: self.most_rows.min(most_rows),
+                ..self
+            };
+        };
+        let split = size.div_ceil(most_rows).max(1);
         JobShape {
-            shard_size: self.shard_size.div_ceil(split).max(1),
+            shard_size: Some(size.div_ceil(split).max(1)),
             reduction: match self.reduction {
                 Reduction::Async { shards } => Reduction::Async {
                     shards: shards.saturating_mul(usize::try_from(split).unwrap_or(usize::MAX)),
                 },
                 other => other,
             },
+            most_rows: self.most_rows.min(most_rows),
         }
+    }
+
+    /// Rows per shard in a round of `rows` rows, each costing `row_units` evaluation units,
+    /// over `workers` workers: the asked size, or the chosen one.
+    pub fn rows_per_shard(&self, rows: u64, row_units: u64, workers: usize) -> u64 {
+        self.shard_size
+            .unwrap_or_else(|| chosen_shard_rows(rows, row_units, workers).min(self.most_rows))
+            .max(1)
     }
 }
 
@@ -221,6 +259,8 @@ pub struct ClusterOutcome {
     pub result: PlanResult,
     pub workers: Vec<WorkerReport>,
     pub async_report: Option<AsyncReport>,
+    /// The most rows per shard of its rounds (asked for, or chosen).
+    pub shard_size: u64,
 }
 
 /// Runs jobs through a pool of workers; jobs run at the same time share the workers' slots.
@@ -367,6 +407,7 @@ impl Scheduler {
             result: run.fold.planner.finish(part),
             workers: reporting.workers.into_values().collect(),
             async_report,
+            shard_size: reporting.largest_shard,
         })
     }
 
@@ -384,9 +425,13 @@ impl Scheduler {
         let (healthy, waiting) = self.pool.first_healthy().await?;
         let workers = healthy.len() + waiting.len();
         let grasps = work.grasps();
+        let planned = self.config().workers.planned_count();
+        let shard_size = shape.rows_per_shard(end - first, work.row_units(), planned);
+        reporting.largest_shard = reporting.largest_shard.max(shard_size);
         {
             let mut run = lock(job);
-            run.round = RoundState::new(first, end, self.round_config(shape, workers, grasps));
+            let config = self.round_config(shape, workers, grasps, shard_size);
+            run.round = RoundState::new(first, end, config);
             run.round_number += 1;
         }
         let round = Arc::new(self.round_shared(job, work, &reporting.sender));
@@ -420,14 +465,20 @@ impl Scheduler {
     }
 
     /// The most bytes of finished answers one round of a job may hold while it waits for a
-    /// straggler (its window of shards), with the workers known now.
-    pub fn held_answer_bytes(&self, shape: JobShape, grasps: usize) -> u64 {
-        let config = self.round_config(shape, self.pool.known(), grasps);
+    /// straggler (its window of shards of `shard_size` rows), with the workers known now.
+    pub fn held_answer_bytes(&self, shape: JobShape, grasps: usize, shard_size: u64) -> u64 {
+        let config = self.round_config(shape, self.pool.known(), grasps, shard_size);
         config.window as u64 * config.shard_size * grasps.div_ceil(8) as u64
     }
 
-    fn round_config(&self, shape: JobShape, workers: usize, active: usize) -> RoundConfig {
-        let shard_size = shape.shard_size.max(1);
+    fn round_config(
+        &self,
+        shape: JobShape,
+        workers: usize,
+        active: usize,
+        shard_size: u64,
+    ) -> RoundConfig {
+        let shard_size = shard_size.max(1);
         let answer_bytes = (shard_size * active.div_ceil(8) as u64).max(1);
         let by_bytes = (WINDOW_BYTES / answer_bytes) as usize;
         let window = (WINDOW_PER_WORKER * workers)
@@ -530,6 +581,8 @@ struct Reporting<'a> {
     sender: watch::Sender<u64>,
     sink: ProgressSink<'a>,
     workers: BTreeMap<String, WorkerReport>,
+    /// The most rows per shard of the job's rounds so far.
+    largest_shard: u64,
 }
 
 impl<'a> Reporting<'a> {
@@ -543,6 +596,7 @@ impl<'a> Reporting<'a> {
                 total,
             },
             workers: BTreeMap::new(),
+            largest_shard: 0,
         }
     }
 }
@@ -607,10 +661,7 @@ pub async fn plan_on_cluster(
     reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<ClusterOutcome, ClusterError> {
-    let shape = JobShape {
-        reduction,
-        shard_size: cluster.shard_size,
-    };
+    let shape = JobShape::new(reduction, cluster.shard_size);
     Scheduler::new(cluster.clone())
         .plan(part, config, outputs, shape, progress, None)
         .await
@@ -636,4 +687,37 @@ fn pearson(samples: &[(f64, f64)]) -> Option<f64> {
         syy += (y - my) * (y - my);
     }
     (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_job_shape_chooses_its_size_unless_asked_or_async() {
+        let sync = JobShape::new(Reduction::Sync, None);
+        assert_eq!(sync.shard_size, None);
+        assert_eq!(sync.rows_per_shard(40_000, 170, 4), 412);
+        // The work bound caps a chosen size too.
+        assert_eq!(sync.bounded(100).rows_per_shard(40_000, 170, 4), 100);
+        assert_eq!(
+            sync.bounded(100)
+                .bounded(1_000)
+                .rows_per_shard(40_000, 170, 4),
+            100
+        );
+        // An asked size stands, cut into equal parts by the bound.
+        let asked = JobShape::new(Reduction::Backup, Some(30));
+        assert_eq!(asked.rows_per_shard(40_000, 170, 4), 30);
+        assert_eq!(asked.bounded(20).rows_per_shard(40_000, 170, 4), 15);
+        // Async waits for its first K shards: of the default size where none is asked for.
+        let first = JobShape::new(Reduction::Async { shards: 3 }, None);
+        assert_eq!(
+            first.shard_size,
+            Some(grasp_proto::limits::DEFAULT_SHARD_SIZE)
+        );
+        let split = first.bounded(10);
+        assert_eq!(split.shard_size, Some(9));
+        assert_eq!(split.reduction, Reduction::Async { shards: 9 });
+    }
 }

@@ -37,7 +37,22 @@ pub enum WorkerSource {
     Dns(String),
 }
 
+/// The workers a name is taken to stand for when the coordinator chooses a shard size (it
+/// may resolve to any number, and to another number after a restart).
+pub const CHOSEN_DNS_WORKERS: usize = 8;
+
 impl WorkerSource {
+    /// How many workers a chosen shard size is cut for: the list's, or
+    /// [`CHOSEN_DNS_WORKERS`] for a name. Fixed by the configuration, not by who answers, so
+    /// that a job's cuts depend only on its request and the configuration, and a resumed job
+    /// asks for the shards it recorded.
+    pub fn planned_count(&self) -> usize {
+        match self {
+            WorkerSource::List(list) => list.len().max(1),
+            WorkerSource::Dns(_) => CHOSEN_DNS_WORKERS,
+        }
+    }
+
     /// The current worker addresses, sorted; empty when a name resolves to nothing (yet).
     pub async fn resolve_once(&self) -> Result<Vec<String>, ClusterError> {
         match self {

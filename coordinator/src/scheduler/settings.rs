@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use grasp_proto::limits::{
-    DEFAULT_SHARD_ATTEMPTS, DEFAULT_SHARD_SIZE, MAX_SHARD_ATTEMPTS, check_shard_size,
+    DEFAULT_SHARD_ATTEMPTS, MAX_SHARD_ATTEMPTS, MAX_SHARD_ROWS, check_shard_size,
 };
 use grasp_proto::serve::ClientTls;
 
@@ -90,6 +90,29 @@ impl InvalidCluster {
     }
 }
 
+/// The least work, in evaluation units (one grasp on one perturbation: 0.15-0.3 us of one
+/// core on the example parts), a shard of a chosen size carries: a shard costs the
+/// coordinator and its worker about 0.5 ms beyond its work on loopback (docs/perf.md), and
+/// twenty times that keeps the overhead under 5%.
+pub const CHOSEN_SHARD_UNITS: u64 = 70_000;
+
+/// The fewest shards per worker a round of a chosen shard size keeps, where its rows allow:
+/// a straggler's shards can go to the others, and backup copies have shards to copy.
+pub const CHOSEN_SHARDS_PER_WORKER: u64 = 4;
+
+/// The shard size the coordinator chooses for a round of `rows` rows, each costing
+/// `row_units` evaluation units, over `workers` workers (`WorkerSource::planned_count`),
+/// when neither the job nor the operator names one: the smaller of the rows that carry [`CHOSEN_SHARD_UNITS`] of work and
+/// the rows that give every worker [`CHOSEN_SHARDS_PER_WORKER`] shards, one row at least.
+/// Large rounds get shards large enough to hide their overhead; small ones keep enough shards
+/// to spread and to back up.
+pub fn chosen_shard_rows(rows: u64, row_units: u64, workers: usize) -> u64 {
+    let for_overhead = CHOSEN_SHARD_UNITS.div_ceil(row_units.max(1));
+    let workers = u64::try_from(workers.max(1)).unwrap_or(u64::MAX);
+    let for_spread = rows / CHOSEN_SHARDS_PER_WORKER.saturating_mul(workers);
+    for_overhead.min(for_spread).clamp(1, MAX_SHARD_ROWS)
+}
+
 /// `shard-size`, checked: one row at least, and no more than a worker takes.
 pub fn check_shard_size_setting(rows: u64) -> Result<u64, InvalidCluster> {
     check_shard_size(rows)
@@ -115,9 +138,9 @@ fn check_seconds(
 }
 
 impl ClusterSettings {
-    /// The shard size: the setting, checked, or the default.
-    pub fn shard_size(&self) -> Result<u64, InvalidCluster> {
-        check_shard_size_setting(self.shard_size.unwrap_or(DEFAULT_SHARD_SIZE))
+    /// The shard size: the setting, checked, or `None` (chosen for each round).
+    pub fn shard_size(&self) -> Result<Option<u64>, InvalidCluster> {
+        self.shard_size.map(check_shard_size_setting).transpose()
     }
 
     /// The bearer token from the token file or `GRASP_TOKEN`.
@@ -232,6 +255,33 @@ mod tests {
         ClusterSettings {
             workers: Some(vec![" 127.0.0.1:1 ".to_owned()]),
             ..ClusterSettings::default()
+        }
+    }
+
+    #[test]
+    fn a_chosen_shard_hides_its_overhead_and_leaves_shards_to_spread() {
+        // A large round: shards of 70,000 units (flange plate: 160 grasps + a 20-vertex draw).
+        assert_eq!(chosen_shard_rows(40_000, 170, 4), 412);
+        assert_eq!(CHOSEN_SHARD_UNITS.div_ceil(170), 412);
+        // The same round over 100 workers: 4 shards each come first.
+        assert_eq!(chosen_shard_rows(40_000, 170, 100), 100);
+        // A small round or a dear row: never below one row.
+        assert_eq!(chosen_shard_rows(10, 170, 4), 1);
+        assert_eq!(chosen_shard_rows(0, 170, 4), 1);
+        assert_eq!(chosen_shard_rows(1_000_000, 5_000 * 100, 2), 1);
+        // Rows of one unit, many of them: 70,000 rows (and no division by zero workers).
+        assert_eq!(chosen_shard_rows(u64::MAX, 1, 1), CHOSEN_SHARD_UNITS);
+        assert_eq!(chosen_shard_rows(u64::MAX, 0, 0), CHOSEN_SHARD_UNITS);
+        // Never more rows than a round's share, never fewer for more work per row.
+        for rows in [1, 100, 4_000, 1_000_000] {
+            for units in [1, 170, 5_000] {
+                for workers in [1, 2, 10, 500] {
+                    let size = chosen_shard_rows(rows, units, workers);
+                    assert!(size >= 1);
+                    assert!(size <= (rows / (4 * workers as u64)).max(1));
+                    assert!(size >= chosen_shard_rows(rows, units * 2, workers));
+                }
+            }
         }
     }
 

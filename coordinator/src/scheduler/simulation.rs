@@ -55,10 +55,7 @@ pub async fn simulate_on_cluster(
     reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<SimulationOutcome, ClusterError> {
-    let shape = JobShape {
-        reduction,
-        shard_size: cluster.shard_size,
-    };
+    let shape = JobShape::new(reduction, cluster.shard_size);
     Scheduler::new(cluster.clone())
         .simulate(request, shape, progress, None)
         .await
@@ -231,10 +228,7 @@ pub async fn plan_by_physics_on_cluster(
     reduction: Reduction,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PhysicsOutcome, ClusterError> {
-    let shape = JobShape {
-        reduction,
-        shard_size: cluster.shard_size,
-    };
+    let shape = JobShape::new(reduction, cluster.shard_size);
     Scheduler::new(cluster.clone())
         .plan_by_physics(physics, shape, progress)
         .await

@@ -116,10 +116,7 @@ impl ClusterEstimator {
                 first_index: 0,
                 end_index: 0,
             },
-            shape: JobShape {
-                reduction,
-                shard_size: cluster.shard_size,
-            },
+            shape: JobShape::new(reduction, cluster.shard_size),
             workers: Mutex::default(),
         }
     }

@@ -33,6 +33,9 @@ pub trait ShardWork: Send + Sync + 'static {
     /// Grasps per answer (for the bytes a round's window may hold).
     fn grasps(&self) -> usize;
 
+    /// What one row of a shard costs a worker, in evaluation units (for a chosen shard size).
+    fn row_units(&self) -> u64;
+
     /// The counter of the work a counted answer did (evaluations or simulations).
     fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter;
 
@@ -119,6 +122,15 @@ impl ShardWork for PlanWork {
 
     fn grasps(&self) -> usize {
         self.template.active.len()
+    }
+
+    fn row_units(&self) -> u64 {
+        let vertices = self
+            .template
+            .part
+            .as_ref()
+            .map_or(0, |part| part.vertices.len());
+        grasp_proto::limits::plan_row_units(self.template.active.len(), vertices)
     }
 
     fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter {
@@ -220,6 +232,10 @@ impl ShardWork for SimulationWork {
         self.template.grasps.len()
     }
 
+    fn row_units(&self) -> u64 {
+        (self.template.grasps.len() as u64).saturating_mul(grasp_proto::limits::SIMULATION_UNITS)
+    }
+
     fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter {
         &metrics.simulations
     }
@@ -317,6 +333,15 @@ impl ShardWork for ToleranceWork {
     /// One column per tolerance.
     fn grasps(&self) -> usize {
         self.template.tolerances.len()
+    }
+
+    fn row_units(&self) -> u64 {
+        let vertices = self
+            .template
+            .part
+            .as_ref()
+            .map_or(0, |part| part.vertices.len());
+        grasp_proto::limits::tolerance_row_units(self.template.tolerances.len(), vertices)
     }
 
     fn counted_in<'m>(&self, metrics: &'m CoordinatorMetrics) -> &'m Counter {

@@ -383,10 +383,14 @@ pub(crate) struct JobSpec {
 }
 
 /// Shard size a job asked for (`None`: the coordinator's own), checked.
-pub(crate) fn shard_size(asked: Option<u64>, cluster: &ClusterConfig) -> Result<u64, Status> {
+pub(crate) fn shard_size(
+    asked: Option<u64>,
+    cluster: &ClusterConfig,
+) -> Result<Option<u64>, Status> {
     match asked {
         None | Some(0) => Ok(cluster.shard_size),
         Some(size) => grasp_proto::limits::check_shard_size(size)
+            .map(Some)
             .map_err(|e| InvalidMessage::invalid("shard_size", format!("{size}: {e}")).to_status()),
     }
 }
@@ -480,16 +484,18 @@ impl CoordinatorService {
         }
         // The shards the scheduler will cut (bounded work each; the first round has every
         // grasp).
-        let shape = &shape.bounded(grasp_proto::limits::plan_shard_rows(
+        let shape = shape.bounded(grasp_proto::limits::plan_shard_rows(
             grasps as usize,
             config.sampler.max_attempts,
             part.vertices().len(),
         ));
-        let answer_bytes = shape.shard_size.saturating_mul(grasps.div_ceil(8)) + grasps * 96;
+        // A chosen size grows with the round's rows: the whole job's bounds every round's.
+        let row_units = grasp_proto::limits::plan_row_units(grasps as usize, part.vertices().len());
+        let shard_size = shape.rows_per_shard(n, row_units, self.cluster().workers.planned_count());
+        let answer_bytes = shard_size.saturating_mul(grasps.div_ceil(8)) + grasps * 96;
         if answer_bytes > message_limit {
             return Err(Status::invalid_argument(format!(
-                "shard_size {}: a shard's answer on {grasps} grasps would exceed the {} message limit; use smaller shards",
-                shape.shard_size,
+                "shard_size {shard_size}: a shard's answer on {grasps} grasps would exceed the {} message limit; use smaller shards",
                 size(message_limit)
             )));
         }
@@ -502,7 +508,10 @@ impl CoordinatorService {
         // and as kept, and the finished answers a straggler may hold back.
         let bytes = matrix_in_memory
             .saturating_add(2 * result_message)
-            .saturating_add(self.scheduler.held_answer_bytes(*shape, grasps as usize));
+            .saturating_add(
+                self.scheduler
+                    .held_answer_bytes(shape, grasps as usize, shard_size),
+            );
         if bytes > self.limits.max_job_bytes {
             return Err(Status::invalid_argument(format!(
                 "the job needs about {}, more than the {} a job may hold (--max-job-memory): ask for fewer perturbations{}",
@@ -1045,7 +1054,7 @@ fn finished_plan(
 ) -> Result<FinishedPlan, JobFailure> {
     let distributed = Distributed {
         mode: job.shape.reduction.name(),
-        shard_size: job.shape.shard_size,
+        shard_size: outcome.shard_size,
         workers: &outcome.workers,
         async_report: outcome.async_report.as_ref(),
     };

@@ -90,10 +90,7 @@ impl JobSpec {
         Ok(JobSpec {
             part,
             config,
-            shape: JobShape {
-                reduction,
-                shard_size: shard_size(request.shard_size, cluster)?,
-            },
+            shape: JobShape::new(reduction, shard_size(request.shard_size, cluster)?),
             keep_matrix: request.keep_matrix,
             matrix_in_result: false,
         })
@@ -107,7 +104,7 @@ impl JobSpec {
             parameters: Some(parameters_to_wire(&self.config)),
             mode: mode as i32,
             first_shards,
-            shard_size: Some(self.shape.shard_size),
+            shard_size: self.shape.shard_size,
             keep_matrix: self.keep_matrix,
             ..wire::SubmitPlanRequest::default()
         };
@@ -146,7 +143,7 @@ impl SimulationSubmission {
             grasps: self.grasps.iter().map(|&g| g as u32).collect(),
             config: Some(sim_config_to_wire(&self.sim)),
             backup: self.backup,
-            shard_size: Some(self.shard_size),
+            shard_size: self.shard_size,
             ..wire::SubmitSimulationRequest::default()
         };
         Stored::new(

@@ -39,7 +39,8 @@ pub(crate) struct SimulationSubmission {
     /// Candidate ids to simulate.
     pub(crate) grasps: Vec<usize>,
     pub(crate) backup: bool,
-    pub(crate) shard_size: u64,
+    /// Rows per shard; `None`: chosen for the round.
+    pub(crate) shard_size: Option<u64>,
 }
 
 /// A simulation job, admitted.
@@ -137,10 +138,7 @@ pub(super) fn admit(submission: SimulationSubmission) -> Result<SimulationSpec, 
         job,
         candidate_count: candidates.len(),
         ids,
-        shape: JobShape {
-            reduction,
-            shard_size,
-        },
+        shape: JobShape::new(reduction, shard_size),
     })
 }
 

@@ -106,10 +106,10 @@ impl Coordinator for V1Coordinator {
         let spec = JobSpec {
             part,
             config,
-            shape: JobShape {
+            shape: JobShape::new(
                 reduction,
-                shard_size: shard_size(Some(request.shard_size), self.0.cluster())?,
-            },
+                shard_size(Some(request.shard_size), self.0.cluster())?,
+            ),
             keep_matrix: request.matrix,
             matrix_in_result: request.matrix,
         };
