@@ -35,7 +35,7 @@ pub mod support;
 mod travel;
 mod vertex;
 
-use std::cell::OnceCell;
+use std::cell::{Cell, OnceCell};
 
 use crate::contact::{Contact, ContactKind, Jaw};
 use std::ops::ControlFlow;
@@ -278,6 +278,9 @@ pub struct PushedPart<'a> {
     pub vertices: &'a [Point],
     pub com: Point,
     support_bound: OnceCell<f64>,
+    /// Per pivot wedge side (`vertex::WedgeSide::key`): 0 not asked yet, 1 no vertex on
+    /// the half-plane's side, 2 some.
+    outside: OnceCell<Vec<Cell<u8>>>,
 }
 
 impl<'a> PushedPart<'a> {
@@ -286,6 +289,28 @@ impl<'a> PushedPart<'a> {
             vertices,
             com,
             support_bound: OnceCell::new(),
+            outside: OnceCell::new(),
+        }
+    }
+
+    /// Whether every vertex lies strictly outside `plane` (`HalfPlane::side` above 0), which
+    /// then no edge enters; asked once per `key`, which must name `plane` (the same key, the
+    /// same half-plane, for this part and model).
+    fn all_outside(&self, key: usize, plane: &HalfPlane) -> bool {
+        let slots = self
+            .outside
+            .get_or_init(|| vec![Cell::new(0); 4 * self.vertices.len()]);
+        let Some(slot) = slots.get(key) else {
+            return self.vertices.iter().all(|&p| plane.side(p) > 0.0);
+        };
+        match slot.get() {
+            1 => true,
+            2 => false,
+            _ => {
+                let outside = self.vertices.iter().all(|&p| plane.side(p) > 0.0);
+                slot.set(if outside { 1 } else { 2 });
+                outside
+            }
         }
     }
 

@@ -18,7 +18,7 @@ use super::{
 };
 use std::ops::ControlFlow;
 
-use crate::geometry::{HalfPlane, Point, Vector, clip_outline};
+use crate::geometry::{HalfPlane, Point, Vector, clip_outline, perp_ccw};
 use crate::model::ModelConfig;
 use crate::outcome::FailureReason;
 
@@ -71,15 +71,21 @@ pub(super) fn pivot_on_vertex(
     // The edge's direction from v, at angle psi from the face (x_axis cos psi + up sin psi).
     let edge_ray = pivot.along_edge;
     let (x_axis, up) = (pivot.x_axis, pivot.up);
-    let wedge = [
-        HalfPlane::through(v + up * tol, -up),
-        HalfPlane::through(
-            v - perp_toward(edge_ray, x_axis) * tol,
-            perp_toward(edge_ray, x_axis),
-        ),
-    ];
+    let beyond_edge = perp_toward(edge_ray, x_axis);
+    let edge_side = HalfPlane::through(v - beyond_edge * tol, beyond_edge);
+    let wedge = [HalfPlane::through(v + up * tol, -up), edge_side];
     let skip = [pivot.previous, vertex];
-    if boundary_enters(part.vertices, &wedge, Some((v, reach)), &skip) {
+    // The side of the edge's line is the same for every grasp that pivots on this vertex onto
+    // this edge: where no vertex lies on it (the edge is on the outline's hull), no edge can
+    // enter the wedge, and the part says so from the first such pivot on.
+    let side = WedgeSide {
+        vertex,
+        onto_next: pivot.edge == vertex,
+        flipped: beyond_edge != perp_ccw(edge_ray),
+    };
+    if !part.all_outside(side.key(), &edge_side)
+        && boundary_enters(part.vertices, &wedge, Some((v, reach)), &skip)
+    {
         // Something stops the turn before the edge comes down. A vertex that sticks at one
         // known place on the face turns the part onto the first vertex the face meets; a
         // sliding vertex or an uncertain place leaves the stop unknown.
@@ -102,6 +108,23 @@ pub(super) fn pivot_on_vertex(
         );
     }
     pivot.onto_edge(part, sticks, pivots_left, config)
+}
+
+/// Which side of which adjacent edge's line bounds a pivot's wedge: the half-plane is a
+/// function of these alone (and of the model's length tolerance), so the part can remember
+/// whether it holds any vertex.
+struct WedgeSide {
+    vertex: usize,
+    /// The edge coming down runs to the next vertex (else to the previous one).
+    onto_next: bool,
+    /// The half-plane's normal is the edge ray's clockwise perpendicular.
+    flipped: bool,
+}
+
+impl WedgeSide {
+    fn key(&self) -> usize {
+        self.vertex * 4 + usize::from(self.onto_next) * 2 + usize::from(self.flipped)
+    }
 }
 
 /// A vertex `v` resting on the face, about to pivot: in the frame where the edge on the +x
