@@ -62,6 +62,11 @@ pub trait ShardWork: Send + Sync + 'static {
     ) -> Result<(), String>;
 }
 
+/// The vertices of a request's part (what a row's draw costs).
+fn vertex_count(part: Option<&v2::Part>) -> usize {
+    part.map_or(0, |part| part.vertices.len())
+}
+
 /// A call's outcome as the round counts it: the answer, or why it failed.
 async fn answer_within<R>(
     deadline: Duration,
@@ -125,11 +130,7 @@ impl ShardWork for PlanWork {
     }
 
     fn row_units(&self) -> u64 {
-        let vertices = self
-            .template
-            .part
-            .as_ref()
-            .map_or(0, |part| part.vertices.len());
+        let vertices = vertex_count(self.template.part.as_ref());
         grasp_proto::limits::plan_row_units(self.template.active.len(), vertices)
     }
 
@@ -336,11 +337,7 @@ impl ShardWork for ToleranceWork {
     }
 
     fn row_units(&self) -> u64 {
-        let vertices = self
-            .template
-            .part
-            .as_ref()
-            .map_or(0, |part| part.vertices.len());
+        let vertices = vertex_count(self.template.part.as_ref());
         grasp_proto::limits::tolerance_row_units(self.template.tolerances.len(), vertices)
     }
 
