@@ -218,6 +218,9 @@ pub struct NearbyEdges {
     nominal: Vec<Point>,
     /// `(distance apart on the nominal outline, i, j)`, `i < j` non-adjacent, nearest first.
     pairs: Vec<(f64, u16, u16)>,
+    /// `(displacement below which the outline cannot fold back at vertex m, m)`, smallest
+    /// first (see [`fold_free_displacement`]).
+    folds: Vec<(f64, u16)>,
     /// A length beyond the rounding of any distance computed here.
     slack: f64,
 }
@@ -253,6 +256,13 @@ impl NearbyEdges {
             }
         }
         pairs.sort_by(|p, q| p.0.total_cmp(&q.0).then((p.1, p.2).cmp(&(q.1, q.2))));
+        let mut folds: Vec<(f64, u16)> = (0..n)
+            .map(|m| {
+                let (a, b, c) = (nominal[(m + n - 1) % n], nominal[m], nominal[(m + 1) % n]);
+                (fold_free_displacement(a, b, c), m as u16)
+            })
+            .collect();
+        folds.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
         let reach = nominal
             .iter()
             .map(|v| v.x.abs() + v.y.abs())
@@ -260,6 +270,7 @@ impl NearbyEdges {
         Some(NearbyEdges {
             nominal: nominal.to_vec(),
             pairs,
+            folds,
             slack: 1e-9 * (1.0 + reach),
         })
     }
@@ -273,17 +284,27 @@ impl NearbyEdges {
             return has_self_intersection(vertices);
         }
         let edge = |i: usize| (vertices[i], vertices[(i + 1) % n]);
-        let folds = (0..n).any(|i| {
-            adjacent_edges_fold_back(vertices[i], vertices[(i + 1) % n], vertices[(i + 2) % n])
-        });
-        if folds {
-            return true;
-        }
         let displacement = vertices
             .iter()
             .zip(&self.nominal)
             .map(|(v, nominal)| (v - nominal).norm())
             .fold(0.0, f64::max);
+        let folds = self
+            .folds
+            .iter()
+            .take_while(|&&(free_below, _)| free_below <= displacement)
+            .any(|&(_, m)| {
+                let m = usize::from(m);
+                let (a, b, c) = (
+                    vertices[(m + n - 1) % n],
+                    vertices[m],
+                    vertices[(m + 1) % n],
+                );
+                adjacent_edges_fold_back(a, b, c)
+            });
+        if folds {
+            return true;
+        }
         let reach = 2.0 * displacement * (1.0 + 1e-9) + self.slack;
         self.pairs
             .iter()
@@ -293,6 +314,22 @@ impl NearbyEdges {
                 boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d)
             })
     }
+}
+
+/// A displacement of every vertex below which the nominal corner `a b c` cannot fold back
+/// (edge `b c` turning straight back along `a b`): a segment of length `L` whose ends move by
+/// at most `D < L / 2` turns by at most `asin(2 D / L) <= pi D / L`, and folding back needs the
+/// two edges to turn by `pi - theta` between them, `theta` the nominal turn at `b`. Kept a
+/// millionth below that bound, and at most a quarter of the shorter edge.
+fn fold_free_displacement(a: Point, b: Point, c: Point) -> f64 {
+    let (first, second) = (b - a, c - b);
+    let (l1, l2) = (first.norm(), second.norm());
+    if l1 == 0.0 || l2 == 0.0 {
+        return 0.0;
+    }
+    let turn = cross(first, second).abs().atan2(first.dot(&second));
+    let bound = (std::f64::consts::PI - turn) / (std::f64::consts::PI * (1.0 / l1 + 1.0 / l2));
+    (bound * (1.0 - 1e-6)).min(l1.min(l2) / 4.0).max(0.0)
 }
 
 /// Sort-and-sweep over x-extents: near-linear on real outlines, where few edges overlap in x.
@@ -564,6 +601,53 @@ mod tests {
         assert_eq!(first_self_intersection(&spike), Some((1, 2)));
         let triangle = pts(&[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]);
         assert_eq!(first_self_intersection(&triangle), None);
+    }
+
+    #[test]
+    fn nearby_edges_find_folds_and_skip_only_corners_that_cannot_fold() {
+        let nominal = pts(&[
+            (0.0, 0.0),
+            (2.0, 0.0),
+            (3.0, 1.0),
+            (2.5, 2.0),
+            (2.0, 4.0),
+            (0.0, 4.0),
+        ]);
+        let nearby = NearbyEdges::new(&nominal).expect("six vertices");
+        assert!(!nearby.crosses_itself(&nominal));
+        // Vertex 3 moved onto the line of edge 1, behind vertex 2: the outline folds back
+        // at vertex 2 (a zero-width spike), which only the fold test sees.
+        let mut folded = nominal.clone();
+        folded[3] = Point::new(2.5, 0.5);
+        assert!(adjacent_edges_fold_back(folded[1], folded[2], folded[3]));
+        assert!(nearby.crosses_itself(&folded));
+        assert_eq!(
+            nearby.crosses_itself(&folded),
+            has_self_intersection(&folded)
+        );
+        // The safe displacement at a right-angle corner of two edges of length 2 and 4:
+        // (pi - pi/2) / (pi (1/2 + 1/4)) = 2/3, kept below a quarter of the shorter edge.
+        let corner = fold_free_displacement(
+            Point::new(0.0, 0.0),
+            Point::new(2.0, 0.0),
+            Point::new(2.0, 4.0),
+        );
+        assert!((corner - 0.5).abs() < 1e-9, "{corner}");
+        // A sharp corner (a turn of 135 degrees) of two edges of 20: (pi / 4) / (pi / 10).
+        let turned = Vector::new(-1.0, 1.0).normalize() * 20.0;
+        let sharp = fold_free_displacement(
+            Point::new(0.0, 0.0),
+            Point::new(20.0, 0.0),
+            Point::new(20.0, 0.0) + turned,
+        );
+        assert!((sharp - 2.5 * (1.0 - 1e-6)).abs() < 1e-9, "{sharp}");
+        // A nominal spike folds at any displacement: it is always tested.
+        let back = fold_free_displacement(
+            Point::new(0.0, 0.0),
+            Point::new(2.0, 0.0),
+            Point::new(1.0, 0.0),
+        );
+        assert_eq!(back, 0.0);
     }
 
     #[test]
