@@ -24,7 +24,7 @@ pub(super) fn corner_on_edge(
     config: &ModelConfig,
 ) -> Push {
     let com = part.com;
-    let frame = EdgeFrame::new(part.vertices, edge);
+    let frame = part.frame(edge);
     let c = contact.point;
     // The edge frame of the notes: x toward the side the jaw extends to from the touching
     // corner, y into the part.

@@ -222,7 +222,7 @@ pub(super) fn settle(
     config: &ModelConfig,
 ) -> Push {
     let (vertices, com) = (part.vertices, part.com);
-    let frame = EdgeFrame::new(vertices, edge);
+    let frame = part.frame(edge);
     let com_x = frame.coordinate(com);
     let (b_lo, b_hi) = (positions.0.min(positions.1), positions.0.max(positions.1));
     if covers(&frame, com_x, b_lo, config) && covers(&frame, com_x, b_hi, config) {
@@ -281,6 +281,8 @@ pub struct PushedPart<'a> {
     /// Per pivot wedge side (`vertex::WedgeSide::key`): 0 not asked yet, 1 no vertex on
     /// the half-plane's side, 2 some.
     outside: OnceCell<Vec<Cell<u8>>>,
+    /// Every edge's frame, worked out the first time a push needs one.
+    frames: OnceCell<Vec<EdgeFrame>>,
 }
 
 impl<'a> PushedPart<'a> {
@@ -290,7 +292,21 @@ impl<'a> PushedPart<'a> {
             com,
             support_bound: OnceCell::new(),
             outside: OnceCell::new(),
+            frames: OnceCell::new(),
         }
+    }
+
+    /// `EdgeFrame::new(self.vertices, edge)`, computed once per edge for all grasps.
+    fn frame(&self, edge: usize) -> EdgeFrame {
+        let frames = self.frames.get_or_init(|| {
+            (0..self.vertices.len())
+                .map(|e| EdgeFrame::new(self.vertices, e))
+                .collect()
+        });
+        frames
+            .get(edge)
+            .copied()
+            .unwrap_or_else(|| EdgeFrame::new(self.vertices, edge))
     }
 
     /// Whether every vertex lies strictly outside `plane` (`HalfPlane::side` above 0), which
@@ -357,13 +373,12 @@ pub fn analyze_push_on(
 
 /// The push from its first contact, before the travel check.
 fn first_push(part: &PushedPart, jaw: &Jaw, contact: &Contact, config: &ModelConfig) -> Push {
-    let vertices = part.vertices;
     match contact.kind {
         ContactKind::CornerOnVertex { .. } | ContactKind::MultiPoint => {
             Push::Failed(FailureReason::AmbiguousContact)
         }
         ContactKind::Line { edge } => {
-            let frame = EdgeFrame::new(vertices, edge);
+            let frame = part.frame(edge);
             let corner = jaw.point_at(0.0, contact.travel);
             let sign = jaw.across.dot(&frame.along).signum();
             let b = interval_start(frame.coordinate(corner), sign, config.jaw_width);

@@ -13,8 +13,8 @@
 //! (`first_vertex_met`, `bridge`).
 
 use super::{
-    EdgeFrame, Push, PushCase, PushedPart, TwoPointPush, after_turn, boundary_enters, perp_toward,
-    settle, sticks_behind, travel,
+    Push, PushCase, PushedPart, TwoPointPush, after_turn, boundary_enters, perp_toward, settle,
+    sticks_behind, travel,
 };
 use std::ops::ControlFlow;
 
@@ -233,7 +233,7 @@ impl Pivot {
         let turn = || travel::vertex_travel(xi * self.side, r, self.psi, config.support_radius);
         // Positions along the edge: the face covers `ahead` in front of v (along the edge away
         // from v) and `w - ahead` behind it.
-        let frame = EdgeFrame::new(part.vertices, edge);
+        let frame = part.frame(edge);
         let v_x = frame.coordinate(v);
         let toward = along_edge.dot(&frame.along).signum();
         let b_for = |ahead: f64| {
