@@ -48,7 +48,7 @@ fn requests(part: &Part) -> Vec<v2::SubmitPlanRequest> {
                 0 => (
                     v2::Mode::Backup,
                     v2::Parameters {
-                        perturbations: Some(8000),
+                        perturbations: Some(16000),
                         ..v2::Parameters::default()
                     },
                 ),
@@ -58,14 +58,14 @@ fn requests(part: &Part) -> Vec<v2::SubmitPlanRequest> {
                         strategy: v2::Strategy::Race as i32,
                         epsilon: Some(0.1),
                         batch: Some(500),
-                        max_perturbations: Some(8000),
+                        max_perturbations: Some(16000),
                         ..v2::Parameters::default()
                     },
                 ),
                 _ => (
                     v2::Mode::Sync,
                     v2::Parameters {
-                        schedule: vec![4000, 4000],
+                        schedule: vec![8000, 8000],
                         elimination: Some(0.5),
                         ..v2::Parameters::default()
                     },
@@ -192,7 +192,9 @@ fn twenty_jobs_survive_kill_9_with_the_uninterrupted_result_and_no_shard_compute
             .cloned()
             .map(|request| runtime.spawn(submit_and_follow(address.clone(), request)))
             .collect();
-        std::thread::sleep(random_delay(if kill == 0 { 400 } else { 200 }, 2000));
+        // Twenty jobs of 16,000 perturbations take two workers a few seconds: a kill within
+        // the first 1.5 s finds most of them running.
+        std::thread::sleep(random_delay(if kill == 0 { 400 } else { 200 }, 1500));
         process.child.kill().expect("kill -9");
         let _ = process.child.wait();
         // Their streams broke with the kill: what they ended with is not the point here.
