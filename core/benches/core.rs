@@ -8,6 +8,7 @@ use grasp_core::LENGTH_TOLERANCE_FRACTION;
 use grasp_core::candidates::{CandidateConfig, generate_candidates};
 use grasp_core::contact::{ContactBounds, Jaw, first_contact, first_contact_near};
 use grasp_core::evaluate::Scratch;
+use grasp_core::geometry::largest_displacement;
 use grasp_core::gripper::Gripper;
 use grasp_core::part::Part;
 use grasp_core::plan::{JobContext, PlanConfig};
@@ -45,12 +46,7 @@ fn bench(c: &mut Criterion) {
         .iter()
         .map(|jaw| ContactBounds::new(part.vertices(), jaw))
         .collect();
-    let displacement = perturbed
-        .vertices
-        .iter()
-        .zip(part.vertices())
-        .map(|(v, n)| (v - n).norm())
-        .fold(0.0, f64::max);
+    let displacement = largest_displacement(&perturbed.vertices, part.vertices());
     group.bench_function("first_contact_near/flange-plate-20-edges", |b| {
         b.iter(|| {
             for (jaw, bounds) in jaws.iter().zip(&bounds) {

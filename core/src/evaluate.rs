@@ -26,7 +26,7 @@
 use crate::candidates::Grasp;
 use crate::closure::{ClosureSpans, EdgeView, closure_spans, slip_closure_at, two_point_closure};
 use crate::contact::{ContactBounds, Jaw, first_contact, first_contact_near};
-use crate::geometry::Point;
+use crate::geometry::{Point, largest_displacement};
 use crate::model::ModelConfig;
 use crate::outcome::{ClosureMode, FailureReason, Outcome};
 use crate::push::{PUSH_CASES, Push, PushCase, PushedPart, analyze_push_on};
@@ -78,13 +78,8 @@ impl NominalContacts {
     /// How far the farthest vertex of `vertices` lies from its nominal place; `None` for an
     /// outline of another vertex count.
     fn displacement(&self, vertices: &[Point]) -> Option<f64> {
-        (vertices.len() == self.nominal.len()).then(|| {
-            vertices
-                .iter()
-                .zip(&self.nominal)
-                .map(|(v, nominal)| (v - nominal).norm())
-                .fold(0.0, f64::max)
-        })
+        (vertices.len() == self.nominal.len())
+            .then(|| largest_displacement(vertices, &self.nominal))
     }
 }
 
@@ -235,26 +230,16 @@ fn case_index(case: PushCase) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::candidates::{CandidateConfig, generate_candidates};
-    use crate::gripper::Gripper;
-    use crate::model::{ClosureOptions, Margins};
     use crate::part::Part;
+    use crate::plan::{JobContext, PlanConfig};
 
     #[test]
     fn bounds_beyond_their_limit_are_left_out_and_change_nothing() {
         let part = Part::from_json_str(r#"{"name":"r","vertices":[[0,0],[60,0],[60,30],[0,30]]}"#)
             .expect("valid part");
-        let grasps = generate_candidates(&part, &CandidateConfig::default())
-            .expect("defaults")
-            .grasps;
-        let config = ModelConfig::new(
-            &part,
-            &Gripper::default(),
-            &Margins::default(),
-            ClosureOptions::default(),
-        )
-        .expect("defaults");
-        let nominal = NominalContacts::new(part.vertices(), &grasps, config.jaw_width);
+        // The job's candidates, model and bounds, as every shard has them.
+        let job = JobContext::new(&part, &PlanConfig::default()).expect("defaults");
+        let (grasps, config, nominal) = (&job.candidates.grasps, job.model, &job.nominal_contacts);
         assert_eq!(nominal.bounds.len(), grasps.len());
         // So many candidates that their bounds would pass the limit: none are kept.
         let many: Vec<Grasp> = grasps
@@ -282,9 +267,9 @@ mod tests {
             );
             outcomes
         };
-        let plain = outcomes(&Evaluator::new(&grasps, config));
+        let plain = outcomes(&Evaluator::new(grasps, config));
         assert_eq!(
-            outcomes(&Evaluator::new(&grasps, config).near(&nominal)),
+            outcomes(&Evaluator::new(grasps, config).near(nominal)),
             plain
         );
         assert_eq!(

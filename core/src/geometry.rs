@@ -284,11 +284,7 @@ impl NearbyEdges {
             return has_self_intersection(vertices);
         }
         let edge = |i: usize| (vertices[i], vertices[(i + 1) % n]);
-        let displacement = vertices
-            .iter()
-            .zip(&self.nominal)
-            .map(|(v, nominal)| (v - nominal).norm())
-            .fold(0.0, f64::max);
+        let displacement = largest_displacement(vertices, &self.nominal);
         let folds = self
             .folds
             .iter()
@@ -314,6 +310,16 @@ impl NearbyEdges {
                 boxes_overlap(a, b, c, d) && segments_intersect(a, b, c, d)
             })
     }
+}
+
+/// How far the farthest vertex of `vertices` lies from its counterpart in `nominal` (vertex for
+/// vertex): the bound every shortcut for outlines near a nominal one is taken from.
+pub fn largest_displacement(vertices: &[Point], nominal: &[Point]) -> f64 {
+    vertices
+        .iter()
+        .zip(nominal)
+        .map(|(v, nominal)| (v - nominal).norm())
+        .fold(0.0, f64::max)
 }
 
 /// A displacement of every vertex below which the nominal corner `a b c` cannot fold back

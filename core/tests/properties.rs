@@ -6,7 +6,8 @@ use grasp_core::contact::{
     Contact, ContactBounds, ContactKind, Jaw, first_contact, first_contact_near,
 };
 use grasp_core::geometry::{
-    NearbyEdges, Point, Vector, closest_on_segment, has_self_intersection, rotate,
+    NearbyEdges, Point, Vector, closest_on_segment, has_self_intersection, largest_displacement,
+    rotate,
 };
 use grasp_core::part::{Part, PartSpec};
 use grasp_core::sampling::{PerturbationSampler, PerturbedPart, SamplerConfig};
@@ -136,11 +137,7 @@ proptest! {
     ) {
         let jaw = Jaw::new(&grasp, width);
         let bounds = ContactBounds::new(&nominal, &jaw);
-        let displacement = near
-            .iter()
-            .zip(&nominal)
-            .map(|(v, n)| (v - n).norm())
-            .fold(0.0, f64::max);
+        let displacement = largest_displacement(&near, &nominal);
         let full = first_contact(&near, &jaw, tol);
         prop_assert_eq!(first_contact_near(&near, &jaw, tol, &bounds, displacement + extra), full);
         prop_assert_eq!(first_contact_near(&near, &jaw, tol, &bounds, f64::INFINITY), full);

@@ -69,12 +69,12 @@ impl ContextCache {
 
 /// Everything the context is built from, as the wire encodes it.
 fn key_of(request: &ShardRequest) -> Vec<u8> {
-    let mut key = part_to_wire(&request.part).encode_to_vec();
+    let part = part_to_wire(&request.part).encode_to_vec();
     // The part's length first, so that no part and parameters run into each other.
-    let mut framed = (key.len() as u64).to_le_bytes().to_vec();
-    framed.append(&mut key);
-    framed.extend(parameters_to_wire(&request.config).encode_to_vec());
-    framed
+    let mut key = (part.len() as u64).to_le_bytes().to_vec();
+    key.extend(part);
+    key.extend(parameters_to_wire(&request.config).encode_to_vec());
+    key
 }
 
 #[cfg(test)]

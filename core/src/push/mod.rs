@@ -316,15 +316,15 @@ impl<'a> PushedPart<'a> {
         let slots = self
             .outside
             .get_or_init(|| vec![Cell::new(0); 4 * self.vertices.len()]);
-        let Some(slot) = slots.get(key) else {
-            return self.vertices.iter().all(|&p| plane.side(p) > 0.0);
-        };
-        match slot.get() {
-            1 => true,
-            2 => false,
+        let slot = slots.get(key);
+        match slot.map(Cell::get) {
+            Some(1) => true,
+            Some(2) => false,
             _ => {
                 let outside = self.vertices.iter().all(|&p| plane.side(p) > 0.0);
-                slot.set(if outside { 1 } else { 2 });
+                if let Some(slot) = slot {
+                    slot.set(if outside { 1 } else { 2 });
+                }
                 outside
             }
         }
